@@ -1,0 +1,1 @@
+"""The follower agent role: its pure core (estimates, triggers, controller) and its process shell."""

@@ -1,0 +1,130 @@
+"""The follower agent of chapters 4 and 5: a bank of model-based estimates, a trigger, a controller.
+
+One sample (SPEC 2) is driven from outside in three calls, so that the in-process engine and a Zenoh
+process shell run the same object:
+
+    out = agent.sense(k, x_i, leader_states, neighbours)   # steps 2-4: propagate, switch, trigger
+    agent.receive(delivery) for each delivery due at k     # step 5
+    u = agent.control()                                    # step 6: u_i = K z_hat_i
+
+The object does no I/O and reads no clock.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+from scipy.linalg import expm
+
+from agent.triggers import TriggerRule
+from contracts.messages import Broadcast, Delivery
+from contracts.topology import AgentId
+
+
+class Propagator:
+    """expm(A d dt) for the model-based estimates (4-9)/(4-46)/(5-8), cached per delay d in samples."""
+
+    def __init__(self, A: np.ndarray, dt: float) -> None:
+        self.A = np.asarray(A, dtype=float)
+        self.dt = dt
+        self._cache: dict[int, np.ndarray] = {1: expm(self.A * dt)}
+
+    def __call__(self, samples: int) -> np.ndarray:
+        phi = self._cache.get(samples)
+        if phi is None:
+            phi = self._cache[samples] = expm(self.A * (samples * self.dt))
+        return phi
+
+
+class FollowerAgent:
+    """Follower i: estimates x_hat_j of itself and its neighbours, reset only by broadcasts."""
+
+    def __init__(self, agent_id: AgentId, K: np.ndarray, rule: TriggerRule, propagator: Propagator) -> None:
+        self.id = agent_id
+        self.K = np.asarray(K, dtype=float)
+        self.rule = rule
+        self.phi = propagator
+        self.estimates: dict[AgentId, np.ndarray] = {}
+        self.neighbours: frozenset[AgentId] | None = None  # None until sample 0
+        self.leader_states: dict[AgentId, np.ndarray] = {}
+        self.state: np.ndarray | None = None
+        self.sample = -1
+        self._seq = 0
+        self._last_seen: dict[AgentId, int] = {}  # newest applied seq per sender
+        self.stale = 0  # deliveries ignored: from a non-neighbour, or older than one already applied
+        self.last_error_norm = 0.0
+        self.last_z_norm = 0.0
+
+    # -- steps 2 to 4 --------------------------------------------------------------------------
+    def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
+              neighbours: frozenset[AgentId]) -> list[Broadcast]:
+        """Sense x_i(t_k) and the leaders it is fed; return the broadcasts it sends at t_k."""
+        if sample != self.sample + 1:
+            raise ValueError(f"agent {self.id}: sample {sample} after sample {self.sample}; samples must be consecutive")
+        self.sample = sample
+        self.state = np.array(state, dtype=float)
+        self.leader_states = {leader: np.asarray(x, dtype=float) for leader, x in leader_states.items()}
+        if self.neighbours is None:  # t = 0: every follower broadcasts its initial state
+            self.neighbours = neighbours
+            return [self._broadcast("initial")]
+        phi = self.phi(1)
+        for j, x_hat in self.estimates.items():  # step 2
+            self.estimates[j] = phi @ x_hat
+        out: list[Broadcast] = []
+        if neighbours != self.neighbours:  # step 3: the topology switched for this agent
+            gained = neighbours - self.neighbours
+            for lost in self.neighbours - neighbours:
+                self.estimates.pop(lost, None)
+                self._last_seen.pop(lost, None)
+            self.neighbours = neighbours
+            if gained:
+                out.append(self._broadcast("switch"))
+        error = self.estimates[self.id] - self.state  # e_i = x_hat_i - x_i (4-11)
+        self.last_error_norm = math.sqrt(float(error @ error))
+        z = self.z_hat()
+        self.last_z_norm = math.sqrt(float(z @ z))
+        if not out and self.rule.fires(sample, self.last_error_norm, self.last_z_norm):  # step 4
+            out.append(self._broadcast("trigger"))
+        return out
+
+    def _broadcast(self, kind: str) -> Broadcast:
+        assert self.state is not None
+        self.estimates[self.id] = self.state.copy()
+        message = Broadcast(self.id, self.sample, self._seq, kind, self.state.copy())
+        self._seq += 1
+        return message
+
+    # -- step 5 --------------------------------------------------------------------------------
+    def receive(self, delivery: Delivery) -> bool:
+        """Apply a neighbour's broadcast: x_hat_j = expm(A d dt) x_j(t_s) (4-10). False when stale."""
+        b = delivery.broadcast
+        if delivery.due != self.sample:
+            raise ValueError(f"agent {self.id}: delivery due at sample {delivery.due} applied at sample {self.sample}")
+        if self.neighbours is None or b.sender not in self.neighbours or self._last_seen.get(b.sender, -1) >= b.seq:
+            self.stale += 1
+            return False
+        self._last_seen[b.sender] = b.seq
+        self.estimates[b.sender] = b.state.copy() if delivery.delay == 0 else self.phi(delivery.delay) @ b.state
+        return True
+
+    # -- step 6 --------------------------------------------------------------------------------
+    def z_hat(self) -> np.ndarray:
+        """(4-8)/(4-44)/(5-5): sum_j (x_hat_j - x_hat_i) + sum_l (x_l - x_hat_i), ascending ids.
+
+        A neighbour whose first broadcast has not arrived yet (only under network delay) is left out.
+        """
+        own = self.estimates[self.id]
+        z = np.zeros_like(own)
+        assert self.neighbours is not None
+        for j in sorted(self.neighbours):
+            x_hat = self.estimates.get(j)
+            if x_hat is not None:
+                z = z + (x_hat - own)
+        for leader in sorted(self.leader_states):
+            z = z + (self.leader_states[leader] - own)
+        return z
+
+    def control(self) -> np.ndarray:
+        """u_i = K z_hat_i (4-7), (4-43), (5-4)."""
+        return self.K @ self.z_hat()

@@ -1,0 +1,55 @@
+"""One small error hierarchy; the CLI maps it to exit codes (docs/cli.md)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+EXIT_OK = 0
+EXIT_FAILED = 1  # a run failed, or a regression was found
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+
+class EtswarmError(Exception):
+    """Base of every error etswarm raises on purpose."""
+
+    exit_code = EXIT_FAILED
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One thing wrong with an input: where, what was found, what is expected."""
+
+    path: str
+    value: Any
+    expected: str
+
+    def __str__(self) -> str:
+        return f"{self.path}: {_show(self.value)} -- {self.expected}"
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+class ScenarioError(EtswarmError, ValueError):
+    """A scenario (or a command-line value) is invalid; carries every problem found."""
+
+    exit_code = EXIT_BAD_INPUT
+
+    def __init__(self, problems: list[Problem], source: str = "") -> None:
+        self.problems = list(problems)
+        self.source = source
+        head = f"{source}: " if source else ""
+        super().__init__(head + "; ".join(str(p) for p in self.problems))
+
+    def lines(self) -> list[str]:
+        prefix = f"{self.source}: " if self.source else ""
+        return [prefix + str(p) for p in self.problems]
+
+
+class RunError(EtswarmError):
+    """A run could not complete (a process died or hung, a timeout, ...)."""
+
+    exit_code = EXIT_FAILED

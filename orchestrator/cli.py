@@ -1,0 +1,43 @@
+"""etswarm: the command line. One error boundary maps errors to the exit codes of docs/cli.md."""
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from contracts.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EtswarmError, ScenarioError
+from orchestrator.commands import design, run, validate
+
+COMMANDS = (run, validate, design)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="etswarm",
+        description="Event-triggered multi-agent control over Zenoh: run, validate and design scenarios.",
+        epilog="exit codes: 0 ok, 1 failed run or regression, 2 bad input, 130 interrupted",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for command in COMMANDS:
+        command.add_parser(sub)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ScenarioError as exc:
+        for line in exc.lines():
+            print(line, file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except EtswarmError as exc:
+        print(f"etswarm: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("etswarm: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

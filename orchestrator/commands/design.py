@@ -1,0 +1,65 @@
+"""etswarm design FILE: the gain design table (SPEC 3) of a scenario."""
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+from contracts.design import Design, design, thresholds
+from contracts.errors import EXIT_OK
+from contracts.scenario import Scenario, load
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("design", help="print lambda_min, P, K, k1..k3, beta, certified c_i and the inter-event bound",
+                       description="Design (or verify) the gains of a scenario and print the table of SPEC 3.")
+    p.add_argument("file", metavar="FILE", help="scenario TOML file")
+    p.add_argument("--json", action="store_true", help="print the table as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    s = load(args.file)
+    d = design(s)
+    if args.json:
+        print(json.dumps(design_json(s, d), indent=2))
+    else:
+        print(table(s, d))
+    return EXIT_OK
+
+
+def design_json(s: Scenario, d: Design) -> dict[str, object]:
+    out: dict[str, object] = {"scenario": s.name, **d.to_json()}
+    if s.trigger.rule == "estimate":
+        out["threshold"] = {"mode": s.trigger.threshold, "c": {str(i): v for i, v in thresholds(s, d).items()}}
+    return out
+
+
+def _m(a: np.ndarray) -> str:
+    return "[" + "; ".join(", ".join(f"{v:.6g}" for v in row) for row in np.atleast_2d(a)) + "]"
+
+
+def table(s: Scenario, d: Design) -> str:
+    theory = "chapter 4, (4-20)/(4-57)" if d.theory == "chapter4" else "chapter 5, (5-22)"
+    label = "H" if d.theory == "chapter4" else "L_F"
+    lines = [f"design of {s.name} ({theory})"]
+    for name, lam in d.lambda_min.items():
+        lines.append(f"  lambda_min({label} of {name})  {lam:.4f}")
+    lines += [
+        f"  delta_min                {d.delta_min:.4f}",
+        f"  P ({d.P_source})            {_m(d.P)}",
+        f"  Riccati residual eig     {', '.join(f'{v:.4g}' for v in d.riccati_eigenvalues)}  (< 0 required)",
+        f"  K = B^T P                {_m(d.K)}",
+        f"  delta_1                  {d.delta1:.6g}",
+    ]
+    lines += [f"  {name:<24} {value:.6g}" for name, value in d.k.items()]
+    lines += [f"  beta                     {d.beta:.6g}",
+              f"  c_bar = max(c0, c1)      {d.c_bar:.6g}",
+              "  agent  sigma   certified c     bound on interval (s)   c that runs"]
+    run_c = thresholds(s, d) if s.trigger.rule == "estimate" else {}
+    for i in s.followers:
+        ran = f"{run_c[i]:.6g} ({s.trigger.threshold})" if i in run_c else f"- (rule {s.trigger.rule})"
+        lines.append(f"  {i:<6} {s.trigger.sigma.get(i, 0):<7.3g} {d.c_certified[i]:<15.6g} {d.tau_bound_s[i]:<23.6g} {ran}")
+    lines += [f"  note: {n}" for n in d.notes]
+    return "\n".join(lines)

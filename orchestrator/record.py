@@ -1,0 +1,144 @@
+"""What a run records and how it is written: results.json, trace.csv, events.csv (docs/results.md).
+
+Both engines fill a Recorder with the same calls; files are written atomically (a temporary file in
+the same folder, then os.replace), so a crash never leaves a truncated file behind.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from contracts.design import Design
+from contracts.scenario import Scenario
+from contracts.topology import AgentId
+
+SCHEMA = 1
+
+
+@dataclass
+class Recorder:
+    scenario: Scenario
+    events: list[tuple[int, AgentId, str, int]] = field(default_factory=list)  # sample, sender, kind, seq
+    trace: list[tuple[int, dict[AgentId, float], dict[AgentId, np.ndarray]]] = field(default_factory=list)
+    samples_done: int = 0
+
+    def broadcast(self, sample: int, sender: AgentId, kind: str, seq: int) -> None:
+        self.events.append((sample, sender, kind, seq))
+
+    def wants(self, sample: int) -> bool:
+        return sample % self.scenario.record_every == 0 or sample == self.scenario.n_samples
+
+    def sample(self, sample: int, errors: dict[AgentId, float], states: Mapping[AgentId, np.ndarray]) -> None:
+        self.trace.append((sample, dict(errors), {i: np.array(x) for i, x in states.items()}))
+
+
+def intervals(recorder: Recorder) -> tuple[dict[str, float | None], dict[str, float | None]]:
+    """Mean and minimum time between consecutive broadcasts (of any kind) of each follower."""
+    dt = recorder.scenario.dt
+    times: dict[AgentId, list[int]] = {i: [] for i in recorder.scenario.followers}
+    for sample, sender, _kind, _seq in recorder.events:
+        times[sender].append(sample)
+    mean: dict[str, float | None] = {}
+    low: dict[str, float | None] = {}
+    for i, ks in times.items():
+        ks = sorted(ks)
+        gaps = np.diff(ks) * dt if len(ks) > 1 else np.array([])
+        mean[str(i)] = float(gaps.mean()) if gaps.size else None
+        low[str(i)] = float(gaps.min()) if gaps.size else None
+    return mean, low
+
+
+def build_results(s: Scenario, d: Design, c: Mapping[AgentId, float], rec: Recorder, *, engine: str,
+                  complete: bool, error: str | None = None, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    counts = {str(i): 0 for i in s.followers}
+    switch_counts = {str(i): 0 for i in s.followers}
+    for _sample, sender, kind, _seq in rec.events:
+        (switch_counts if kind == "switch" else counts)[str(sender)] += 1
+    mean, low = intervals(rec)
+    first = rec.trace[0] if rec.trace else None
+    last = rec.trace[-1] if rec.trace else None
+    results: dict[str, Any] = {
+        "schema": SCHEMA,
+        "scenario": s.name,
+        "source": s.source,
+        "engine": engine,
+        "clock": "virtual",
+        "seed": s.seed,
+        "complete": complete,
+        "error": error,
+        "objective": s.objective,
+        "dt": s.dt,
+        "duration": s.duration,
+        "samples": rec.samples_done,
+        "samples_planned": s.n_samples,
+        "trigger": {"rule": s.trigger.rule, "period": s.trigger.period},
+        "threshold": {"mode": s.trigger.threshold if s.trigger.rule == "estimate" else None,
+                      "c": {str(i): c[i] for i in s.followers} if s.trigger.rule == "estimate" else None},
+        "design": d.to_json(),
+        "broadcasts": counts,
+        "switch_broadcasts": switch_counts,
+        "mean_interval_s": mean,
+        "min_interval_s": low,
+        "initial_error": {str(i): v for i, v in first[1].items()} if first else None,
+        "final_error": {str(i): v for i, v in last[1].items()} if last else None,
+        "final_error_time_s": last[0] * s.dt if last else None,
+        "continuous_broadcasts": rec.samples_done,
+        "switches": [{"sample": w.sample, "t": w.sample * s.dt, "graph": w.graph}
+                     for w in s.topology.switches if w.sample < s.n_samples],
+        "files": {"trace": "trace.csv", "events": "events.csv"},
+    }
+    if extra:
+        results.update(extra)
+    return results
+
+
+def write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_run(out: Path, results: dict[str, Any], rec: Recorder) -> None:
+    """trace.csv and events.csv first, results.json last: a results.json always has its files."""
+    s = rec.scenario
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    n = s.A.shape[0]
+    ids = [a.id for a in s.agents]
+    w.writerow(["sample", "t"] + [f"error_{i}" for i in s.followers]
+               + [f"x_{i}_{c}" for i in ids for c in range(n)])
+    for sample, errors, states in rec.trace:
+        w.writerow([sample, _num(sample * s.dt)] + [_num(errors[i]) for i in s.followers]
+                   + [_num(v) for i in ids for v in states[i]])
+    write_atomic(out / "trace.csv", buf.getvalue())
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["sample", "t", "agent", "kind", "seq"])
+    for sample, sender, kind, seq in rec.events:
+        w.writerow([sample, _num(sample * s.dt), sender, kind, seq])
+    write_atomic(out / "events.csv", buf.getvalue())
+    write_atomic(out / "results.json", json.dumps(results, indent=2, allow_nan=False) + "\n")
+
+
+def _num(v: float) -> str:
+    return repr(float(v))

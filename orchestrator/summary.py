@@ -1,0 +1,38 @@
+"""The per-agent summary table printed at the end of a run."""
+from __future__ import annotations
+
+from typing import Any
+
+
+def _ms(v: float | None) -> str:
+    return "-" if v is None else f"{1000 * v:.1f}"
+
+
+def summary(results: dict[str, Any]) -> str:
+    ids = list(results["broadcasts"])
+    state = "complete" if results["complete"] else f"INCOMPLETE ({results.get('error') or 'stopped'})"
+    thr = results["threshold"]
+    head = (f"{results['scenario']}: {results['engine']} engine, {results['clock']} clock, "
+            f"{results['samples']}/{results['samples_planned']} samples, {state}")
+    if thr["mode"]:
+        head += f"; threshold {thr['mode']}"
+    err_name = "consensus" if results["objective"] == "consensus" else "containment"
+    lines = [head,
+             f"  agent  broadcasts  switch  mean ms  min ms  {err_name} error: initial -> final",]
+    total = 0
+    for i in ids:
+        b, sw = results["broadcasts"][i], results["switch_broadcasts"][i]
+        total += b + sw
+        e0 = (results["initial_error"] or {}).get(i)
+        e1 = (results["final_error"] or {}).get(i)
+        err = f"{e0:.4g} -> {e1:.4g}" if e0 is not None and e1 is not None else "-"
+        lines.append(f"  {i:<6} {b:<11} {sw:<7} {_ms(results['mean_interval_s'][i]):<8} "
+                     f"{_ms(results['min_interval_s'][i]):<7} {err}")
+    continuous = results["continuous_broadcasts"] * len(ids)
+    share = f"{100 * total / continuous:.2f}%" if continuous else "-"
+    lines.append(f"  total  {total} inter-agent broadcasts; continuous broadcast would send {continuous} ({share})")
+    messages = results.get("messages")
+    if messages:
+        lines.append(f"  deliveries {messages['delivered']} over {len(messages['per_link'])} links; "
+                     f"plumbing messages {sum(results.get('plumbing', {}).values())}")
+    return "\n".join(lines)

@@ -1,0 +1,47 @@
+"""Linear agents x' = A x + B u (4-1), (4-2), (5-1), (5-2), integrated exactly under zero-order hold.
+
+The plant is pure: `step(inputs)` advances every agent from t_k to t_{k+1} with u_i held constant
+(SPEC 2, step 1); leaders have u = 0. scipy.signal.cont2discrete(method="zoh") computes the matrix
+exponential of the augmented [[A, B], [0, 0]] system.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+import numpy as np
+from scipy.signal import cont2discrete
+
+from contracts.topology import AgentId
+
+
+class LinearPlant:
+    def __init__(self, A: np.ndarray, B: np.ndarray, dt: float, initial: Mapping[AgentId, np.ndarray],
+                 followers: Iterable[AgentId]) -> None:
+        n, m = B.shape
+        Ad, Bd, *_ = cont2discrete((A, B, np.eye(n), np.zeros((n, m))), dt, method="zoh")
+        self.Ad = np.asarray(Ad)
+        self.Bd = np.asarray(Bd)
+        self.m = m
+        self.followers = frozenset(followers)
+        self._states = {i: np.array(x, dtype=float) for i, x in sorted(initial.items())}
+        self.sample = 0
+
+    def states(self) -> dict[AgentId, np.ndarray]:
+        """x(t_k) of every agent (copies)."""
+        return {i: x.copy() for i, x in self._states.items()}
+
+    def state(self, agent: AgentId) -> np.ndarray:
+        return self._states[agent].copy()
+
+    def step(self, inputs: Mapping[AgentId, np.ndarray]) -> None:
+        """Hold every follower's u_i(t_k) over [t_k, t_k + dt) and integrate exactly."""
+        missing = self.followers - inputs.keys()
+        if missing:
+            raise ValueError(f"plant at sample {self.sample}: no input from followers {sorted(missing)}")
+        for i, x in self._states.items():
+            if i in self.followers:
+                u = np.asarray(inputs[i], dtype=float).reshape(self.m)
+                self._states[i] = self.Ad @ x + self.Bd @ u
+            else:
+                self._states[i] = self.Ad @ x
+        self.sample += 1
