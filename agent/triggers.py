@@ -6,7 +6,8 @@ from typing import Protocol
 
 
 class TriggerRule(Protocol):
-    name: str
+    @property
+    def name(self) -> str: ...
 
     def fires(self, sample: int, error_norm: float, z_norm: float) -> bool:
         """True when agent must broadcast at this sample (estimate error e_i, z_hat_i of (4-8))."""

@@ -99,7 +99,8 @@ class Scenario:
         if mode not in THRESHOLDS:
             raise ScenarioError([Problem("--threshold", mode, f"one of {', '.join(THRESHOLDS)}")])
         if self.trigger.rule != "estimate":
-            raise ScenarioError([Problem("--threshold", mode, f"a threshold mode applies to trigger.rule = 'estimate', not {self.trigger.rule!r}")], self.source)
+            why = f"a threshold mode applies to trigger.rule = 'estimate', not {self.trigger.rule!r}"
+            raise ScenarioError([Problem("--threshold", mode, why)], self.source)
         if mode == "given" and set(self.trigger.c) != set(self.followers):
             raise ScenarioError([Problem("trigger.c", "<missing>", "a given c for every follower (needed by --threshold given)")], self.source)
         return dataclasses.replace(self, trigger=dataclasses.replace(self.trigger, threshold=mode))
@@ -139,9 +140,9 @@ def parse(raw: dict[str, Any], source: str = "<scenario>") -> Scenario:
 
     A, B = _dynamics(raw, out)
     n = A.shape[0] if A is not None else None
-    agents = _agents(raw, n, out)
-    ids = {a.id: a.role for a in agents}
-    followers = [a.id for a in agents if a.role == "follower"]
+    ids: dict[int, str] = {}
+    agents = _agents(raw, n, out, ids)
+    followers = sorted(i for i, role in ids.items() if role == "follower")
     graphs = _graphs(raw, ids, out)
     topology, topo_spec = _topology(raw, graphs, dt, n_samples, seed or 0, out)
     trigger = _trigger(raw, followers, out)
@@ -183,7 +184,8 @@ def _dynamics(raw: dict[str, Any], out: list[Problem]) -> tuple[np.ndarray | Non
     return A, B
 
 
-def _agents(raw: dict[str, Any], n: int | None, out: list[Problem]) -> list[AgentSpec]:
+def _agents(raw: dict[str, Any], n: int | None, out: list[Problem], ids: dict[int, str]) -> list[AgentSpec]:
+    """The agents; `ids` gets the role of every well-formed id, even one whose x0 is wrong."""
     items = raw.get("agents")
     if items is None:
         return []
@@ -203,12 +205,12 @@ def _agents(raw: dict[str, Any], n: int | None, out: list[Problem]) -> list[Agen
             continue
         if aid is not None:
             seen[aid] = k
+            ids[aid] = role or "?"  # "?": a role already reported as wrong; edges to it are not judged
         if aid is not None and role is not None and x0 is not None:
             agents.append(AgentSpec(aid, role, x0))
-    if items and not any(a.role == "follower" for a in agents) and not out:
-        out.append(Problem("agents", [a.id for a in agents], "at least one agent with role = 'follower'"))
-    if items and not any(a.role == "leader" for a in agents) and not out:
-        out.append(Problem("agents", [a.id for a in agents], "at least one agent with role = 'leader'"))
+    for role in ("follower", "leader"):
+        if role not in ids.values() and not out:
+            out.append(Problem("agents", sorted(ids), f"at least one agent with role = '{role}'"))
     return agents
 
 
@@ -236,8 +238,9 @@ def _graphs(raw: dict[str, Any], ids: dict[int, str], out: list[Problem]) -> dic
         f.check_keys(body, path, {"edges", "leader_edges"}, set(), out)
         edges = _pairs(body.get("edges", []), f"{path}.edges", out) or []
         leader_edges = _pairs(body.get("leader_edges", []), f"{path}.leader_edges", out) or []
-        bad = False
-        for k, (i, j) in enumerate(edges):
+        skip = any(ids.get(a) == "?" for pair in edges + leader_edges for a in pair)
+        bad = skip
+        for k, (i, j) in enumerate(edges if not skip else []):
             for end in (i, j):
                 if end not in ids:
                     out.append(Problem(f"{path}.edges[{k}]", [i, j], f"an edge between known agents; {end} is not an agent id"))
@@ -248,7 +251,7 @@ def _graphs(raw: dict[str, Any], ids: dict[int, str], out: list[Problem]) -> dic
             if i == j:
                 out.append(Problem(f"{path}.edges[{k}]", [i, j], "an edge between two different agents"))
                 bad = True
-        for k, (lead, fol) in enumerate(leader_edges):
+        for k, (lead, fol) in enumerate(leader_edges if not skip else []):
             if ids.get(lead) != "leader" or ids.get(fol) != "follower":
                 out.append(Problem(f"{path}.leader_edges[{k}]", [lead, fol],
                                    f"[leader, follower] of known agents; {lead} is {_role(ids, lead)}, {fol} is {_role(ids, fol)}"))
@@ -320,19 +323,21 @@ def _topology(raw: dict[str, Any], graphs: dict[str, Graph], dt: float | None, n
         switches.append(Switch(sample, g))
     if out:
         return None, None
-    for prev, nxt in zip(switches, switches[1:]):
+    for prev, nxt in zip(switches, switches[1:], strict=False):
         gap = (nxt.sample - prev.sample) * dt
         k = switches.index(nxt)
         if dwell_min is not None and not gap > dwell_min:
             out.append(Problem(f"topology.schedule[{k}].t", nxt.sample * dt,
-                               f"a dwell of more than topology.dwell_min = {dwell_min} s after the switch at {prev.sample * dt} s (Assumption 4.5); found {gap:g} s"))
+                               f"a dwell of more than topology.dwell_min = {dwell_min} s after the switch at {prev.sample * dt} s "
+                               f"(Assumption 4.5); found {gap:g} s"))
         if dwell_max is not None and not gap < dwell_max:
             out.append(Problem(f"topology.schedule[{k}].t", nxt.sample * dt,
-                               f"a dwell of less than topology.dwell_max = {dwell_max} s after the switch at {prev.sample * dt} s (Assumption 4.5); found {gap:g} s"))
+                               f"a dwell of less than topology.dwell_max = {dwell_max} s after the switch at {prev.sample * dt} s "
+                               f"(Assumption 4.5); found {gap:g} s"))
     return (Topology(graphs, switches) if not out else None), spec
 
 
-def _random_topology(table: dict[str, Any], graphs: dict[str, Graph], spec: TopologySpec, dt: float,
+def _random_topology(table: f.Table, graphs: dict[str, Graph], spec: TopologySpec, dt: float,
                      n_samples: int, out: list[Problem]) -> Topology | None:
     if spec.dwell_min is None or spec.dwell_max is None:
         for key in ("dwell_min", "dwell_max"):
@@ -341,7 +346,8 @@ def _random_topology(table: dict[str, Any], graphs: dict[str, Graph], spec: Topo
         return None
     lo, hi = round(spec.dwell_min / dt), round(spec.dwell_max / dt)
     if hi - lo < 2:
-        out.append(Problem("topology.dwell_max", spec.dwell_max, f"at least 2 samples above dwell_min = {spec.dwell_min} so that a dwell fits strictly between them"))
+        out.append(Problem("topology.dwell_max", spec.dwell_max,
+                           f"at least 2 samples above dwell_min = {spec.dwell_min} so that a dwell fits strictly between them"))
         return None
     initial = f.string(table, "initial", "topology", out, default=next(iter(graphs)))
     if initial not in graphs:
@@ -385,7 +391,8 @@ def _trigger(raw: dict[str, Any], followers: list[int], out: list[Problem]) -> T
     if rule == "estimate" and threshold == "given":
         missing = [i for i in followers if i not in cs]
         if missing and "c" not in table:
-            out.append(Problem("trigger.c", "<missing>", f"a positive c for threshold = 'given' (missing for followers {missing}); or set threshold = 'certified'"))
+            out.append(Problem("trigger.c", "<missing>",
+                               f"a positive c for threshold = 'given' (missing for followers {missing}); or set threshold = 'certified'"))
     if rule == "periodic" and period is None and "period" not in table:
         out.append(Problem("trigger.period", "<missing>", "the broadcast period in samples, for rule = 'periodic'"))
     return TriggerSpec(rule, threshold, cs, sigmas, period, delta1, beta)

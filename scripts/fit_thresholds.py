@@ -22,7 +22,7 @@ def main(argv: list[str]) -> int:
     d = design(s)
     targets = dict(zip(s.followers, targets_ms, strict=True))
     c = {i: s.trigger.c.get(i, 0.05) for i in s.followers}
-    for it in range(int(12)):
+    for it in range(12):
         trial = dataclasses.replace(s, trigger=dataclasses.replace(s.trigger, threshold="given", c=dict(c)))
         rec = Recorder(trial)
         inprocess.run(trial, d, rec)
