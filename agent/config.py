@@ -2,15 +2,17 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from agent.follower import FollowerAgent, Propagator
 from agent.triggers import make_rule
-from contracts.design import Design, thresholds
-from contracts.scenario import Scenario
 from contracts.topology import AgentId
+
+if TYPE_CHECKING:
+    from contracts.design import Design
+    from contracts.scenario import Scenario
 
 
 @dataclass(frozen=True)
@@ -36,6 +38,8 @@ class AgentConfig:
 
 
 def agent_configs(s: Scenario, d: Design) -> dict[AgentId, AgentConfig]:
+    from contracts.design import thresholds
+
     c = thresholds(s, d) if s.trigger.rule == "estimate" else {}
     return {i: AgentConfig(i, s.A.tolist(), d.K.tolist(), s.dt, s.trigger.rule, c.get(i), s.trigger.period)
             for i in s.followers}

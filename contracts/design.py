@@ -12,7 +12,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.linalg import solve_continuous_are, svdvals
-from scipy.optimize import minimize_scalar
 
 if TYPE_CHECKING:
     from contracts.scenario import Scenario
@@ -151,6 +150,8 @@ def design(s: Scenario) -> Design:
     if theory == "chapter5" and len(hs) > 1:
         notes.append("chapter 5 analyses a fixed topology; constants are taken over the first graph only")
         hs = hs[:1]
+
+    from scipy.optimize import minimize_scalar  # only the orchestrator designs; keep processes' start-up light
 
     def c2(d1: float, beta: float | None) -> tuple[float, float, dict[str, float]]:
         k = _constants(theory, hs, M, n, d1)

@@ -123,7 +123,9 @@ TOP_KEYS = {"name", "description", "dt", "duration", "seed", "dynamics", "agents
             "topology", "trigger", "gains", "record"}
 
 
-def parse(raw: dict[str, Any], source: str = "<scenario>") -> Scenario:
+def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True) -> Scenario:
+    """The Scenario of a raw TOML dict; `check=False` skips the semantic checks (for processes handed
+    a scenario that their orchestrator has already validated)."""
     out: list[Problem] = []
     f.check_keys(raw, "", TOP_KEYS, {"name", "dt", "duration", "dynamics", "agents", "graphs", "trigger"}, out)
     name = f.string(raw, "name", "", out, default="")
@@ -159,6 +161,8 @@ def parse(raw: dict[str, Any], source: str = "<scenario>") -> Scenario:
                         agents=tuple(agents), graphs=graphs, topology=topology, topology_spec=topo_spec,
                         trigger=trigger, gains=gains, dt=dt, duration=duration, seed=seed or 0,
                         record_every=record_every or 1, source=source, raw=raw)
+    if not check:
+        return scenario
     from contracts.checks import semantic_problems  # the checks that need the parsed whole
 
     problems = semantic_problems(scenario)

@@ -39,18 +39,27 @@ class Network:
         if sample <= self.sample:
             raise ValueError(f"network: sample {sample} routed after sample {self.sample}")
         self.sample = sample
-        graph = self.topology.graph_at(sample)
         for b in sorted(broadcasts, key=lambda b: (b.sender, b.seq)):
             if b.sample != sample:
                 raise ValueError(f"network: broadcast of agent {b.sender} from sample {b.sample} routed at sample {sample}")
-            for receiver in sorted(graph.neighbours(b.sender)):
-                counters = self.links[(b.sender, receiver)]
-                counters.sent += 1
-                self._pending[sample].append(Delivery(receiver, sample, b))
+            self._fan_out(b)
         due = self._pending.pop(sample, [])
         for d in due:
             self.links[(d.broadcast.sender, d.receiver)].delivered += 1
         return sorted(due, key=lambda d: (d.receiver, d.broadcast.sender, d.broadcast.seq))
+
+    def route_one(self, b: Broadcast) -> list[Delivery]:
+        """Wall clock: route one broadcast as it arrives; returns what is due at its own sample."""
+        self._fan_out(b)
+        due = self._pending.pop(b.sample, [])
+        for d in due:
+            self.links[(d.broadcast.sender, d.receiver)].delivered += 1
+        return due
+
+    def _fan_out(self, b: Broadcast) -> None:
+        for receiver in sorted(self.topology.graph_at(b.sample).neighbours(b.sender)):
+            self.links[(b.sender, receiver)].sent += 1
+            self._pending[b.sample].append(Delivery(receiver, b.sample, b))
 
     def in_flight(self) -> int:
         return sum(len(v) for v in self._pending.values())

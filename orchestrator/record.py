@@ -71,7 +71,7 @@ def build_results(s: Scenario, d: Design, c: Mapping[AgentId, float], rec: Recor
         "scenario": s.name,
         "source": s.source,
         "engine": engine,
-        "clock": "virtual",
+        "clock": "virtual",  # overridden by the engine's extra keys
         "seed": s.seed,
         "complete": complete,
         "error": error,

@@ -1,26 +1,35 @@
 """Linear agents x' = A x + B u (4-1), (4-2), (5-1), (5-2), integrated exactly under zero-order hold.
 
 The plant is pure: `step(inputs)` advances every agent from t_k to t_{k+1} with u_i held constant
-(SPEC 2, step 1); leaders have u = 0. scipy.signal.cont2discrete(method="zoh") computes the matrix
-exponential of the augmented [[A, B], [0, 0]] system.
+(SPEC 2, step 1); leaders have u = 0. The discretisation is expm([[A, B], [0, 0]] dt), which is what
+scipy.signal.cont2discrete(method="zoh") computes (tests/test_plant.py checks they agree); importing
+scipy.signal costs 0.66 s of start-up in every plant process, scipy.linalg.expm does not.
 """
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 
 import numpy as np
-from scipy.signal import cont2discrete
+from scipy.linalg import expm
 
 from contracts.topology import AgentId
+
+
+def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation: Ad = expm(A dt), Bd = int_0^dt expm(A s) ds B."""
+    n, m = B.shape
+    block = np.zeros((n + m, n + m))
+    block[:n, :n] = A
+    block[:n, n:] = B
+    phi = expm(block * dt)
+    return phi[:n, :n].copy(), phi[:n, n:].copy()
 
 
 class LinearPlant:
     def __init__(self, A: np.ndarray, B: np.ndarray, dt: float, initial: Mapping[AgentId, np.ndarray],
                  followers: Iterable[AgentId]) -> None:
-        n, m = B.shape
-        Ad, Bd, *_ = cont2discrete((A, B, np.eye(n), np.zeros((n, m))), dt, method="zoh")
-        self.Ad = np.asarray(Ad)
-        self.Bd = np.asarray(Bd)
+        self.Ad, self.Bd = zoh(A, B, dt)
+        m = B.shape[1]
         self.m = m
         self.followers = frozenset(followers)
         self._states = {i: np.array(x, dtype=float) for i, x in sorted(initial.items())}

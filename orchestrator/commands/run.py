@@ -3,14 +3,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from contracts.design import design, thresholds
-from contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
+from contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, RunError, ScenarioError
+from contracts.keys import check_name
 from contracts.scenario import THRESHOLDS, Scenario, load
 from orchestrator import inprocess
+from orchestrator.launcher import Interrupted, Launcher
 from orchestrator.progress import ProgressBar
 from orchestrator.record import Recorder, build_results, write_run
 from orchestrator.summary import summary
@@ -22,8 +25,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p = sub.add_parser("run", help="run a scenario and write DIR/results.json, trace.csv, events.csv",
                        description="Validate a scenario, run it, write results atomically and print a per-agent summary.")
     p.add_argument("file", metavar="FILE", help="scenario TOML file")
-    p.add_argument("--engine", choices=ENGINES, default="inprocess",
-                   help="inprocess: one process, the reference loop; distributed: one OS process per role over Zenoh")
+    p.add_argument("--engine", choices=ENGINES, default="distributed",
+                   help="distributed (default): one OS process per role over Zenoh; inprocess: one process, the reference loop")
+    p.add_argument("--clock", choices=("virtual", "wall"), default="virtual",
+                   help="distributed engine: virtual (lock-step, deterministic) or wall (paced at 1/dt, no barrier)")
+    p.add_argument("--agents-per-process", type=int, default=1, metavar="K",
+                   help="distributed engine: host K agents per OS process (each keeps its own keys)")
+    p.add_argument("--listen", metavar="ENDPOINT", default=None,
+                   help="distributed engine: the hub's Zenoh endpoint (default tcp/127.0.0.1:<free port>)")
+    p.add_argument("--zenoh-config", metavar="FILE", default=None,
+                   help="distributed engine: a Zenoh JSON config merged into every session (TLS, authentication)")
+    p.add_argument("--run-id", default=None, metavar="ID",
+                   help="distributed engine: the run id that namespaces every key (default: random)")
+    p.add_argument("--watchdog", type=float, default=10.0, metavar="SECONDS",
+                   help="distributed engine: fail when no sample completes for this long")
     p.add_argument("--out", metavar="DIR", type=Path, default=None, help="output folder (default runs/<scenario name>)")
     p.add_argument("--threshold", choices=THRESHOLDS, default=None,
                    help="override trigger.threshold: 'given' c_i or 'certified' c_i from sigma_i (4-20)")
@@ -39,7 +54,29 @@ def prepare(args: argparse.Namespace) -> Scenario:
     return s
 
 
+def check_options(args: argparse.Namespace) -> None:
+    problems = []
+    if args.agents_per_process < 1:
+        problems.append(Problem("--agents-per-process", args.agents_per_process, "an integer >= 1"))
+    if args.watchdog <= 0:
+        problems.append(Problem("--watchdog", args.watchdog, "a positive number of seconds"))
+    if args.engine == "inprocess" and args.clock != "virtual":
+        problems.append(Problem("--clock", args.clock, "'virtual' with --engine inprocess (the wall clock needs processes)"))
+    if args.listen is not None and not args.listen.startswith(("tcp/", "tls/", "quic/", "udp/")):
+        problems.append(Problem("--listen", args.listen, "a Zenoh endpoint such as tcp/127.0.0.1:7447"))
+    if args.run_id is not None:
+        try:
+            check_name("--run-id", args.run_id)
+        except ValueError as exc:
+            problems.append(Problem("--run-id", args.run_id, str(exc).split(": ", 1)[1]))
+    if args.zenoh_config is not None and not Path(args.zenoh_config).is_file():
+        problems.append(Problem("--zenoh-config", args.zenoh_config, "an existing JSON file"))
+    if problems:
+        raise ScenarioError(problems)
+
+
 def run(args: argparse.Namespace) -> int:
+    check_options(args)
     s = prepare(args)
     out: Path = args.out or Path("runs") / s.name
     d = design(s)
@@ -48,23 +85,37 @@ def run(args: argparse.Namespace) -> int:
     bar = ProgressBar(s.n_samples, s.name, enabled=None if not (args.quiet or args.json) else False)
     started = time.monotonic()
     complete, error, status = True, None, EXIT_OK
-    extra: dict[str, Any] = {}
+    extra: dict[str, Any] = {"clock": args.clock}
+    launcher = None
     try:
-        network = inprocess.run(s, d, rec, progress=bar)
-        extra.update(inprocess_messages(network))
-    except KeyboardInterrupt:
-        complete, error, status = False, f"interrupted at sample {rec.samples_done}", EXIT_INTERRUPTED
+        if args.engine == "inprocess":
+            network = inprocess.run(s, d, rec, progress=bar)
+            extra.update(inprocess_messages(network))
+        else:
+            launcher = Launcher(s, d, rec, out=out, agents_per_process=args.agents_per_process, listen=args.listen,
+                                clock=args.clock, zenoh_file=args.zenoh_config, watchdog_s=args.watchdog, progress=bar,
+                                run_id=args.run_id)
+            extra.update(launcher.run())
+    except (KeyboardInterrupt, Interrupted) as exc:
+        name = exc.args[0] if isinstance(exc, Interrupted) else "SIGINT"
+        complete, error, status = False, f"interrupted ({name}) at sample {rec.samples_done}", EXIT_INTERRUPTED
+    except RunError as exc:
+        complete, error, status = False, str(exc), EXIT_FAILED
     finally:
         bar.close()
+    if launcher is not None:
+        extra.update(launcher.accounting())
     extra["wall_time_s"] = round(time.monotonic() - started, 3)
-    results = build_results(s, d, c, rec, engine="inprocess", complete=complete, error=error, extra=extra)
+    results = build_results(s, d, c, rec, engine=args.engine, complete=complete, error=error, extra=extra)
     write_run(out, results, rec)
     if args.json:
         print(json.dumps(results, indent=2))
     elif not args.quiet:
         print(summary(results))
         print(f"  results in {out}/results.json")
-    return status if complete or status != EXIT_OK else EXIT_FAILED
+    if error:
+        print(f"etswarm: run failed: {error}", file=sys.stderr)
+    return status
 
 
 def inprocess_messages(network: inprocess.Network) -> dict[str, Any]:

@@ -1,0 +1,3 @@
+from agent.host import main
+
+raise SystemExit(main())

@@ -1,0 +1,132 @@
+"""An agent host process: K follower agents, each keeping its own identity on the wire.
+
+Virtual clock, per sample k: take the plant's sensing, run steps 2-4 of every hosted agent, publish
+each broadcast on its sender's key and a barrier marker saying how many each agent sent; then wait for
+the network emulation's marker (how many deliveries each receiver gets) and those deliveries, apply
+them in (receiver, sender, seq) order, and publish u_i(t_k). Wall clock: no markers; deliveries are
+applied whenever they have arrived, propagated by the samples they are late.
+"""
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from typing import Any
+
+import numpy as np
+
+from agent.config import AgentConfig
+from agent.follower import FollowerAgent, Propagator
+from contracts import wire
+from contracts.messages import Delivery
+from contracts.scenario import parse
+from contracts.transport import Shell, Stopped
+
+
+class AgentHost:
+    def __init__(self, shell: Shell, config: dict[str, Any]) -> None:
+        self.shell = shell
+        self.s = parse(config["scenario"], "<from orchestrator>", check=False)
+        self.clock: str = config.get("clock", "virtual")
+        phi = Propagator(self.s.A, self.s.dt)
+        self.agents: dict[int, FollowerAgent] = {}
+        for data in config["agents"]:
+            cfg = AgentConfig.from_wire(data)
+            self.agents[cfg.id] = cfg.build(phi)
+        self.agents = dict(sorted(self.agents.items()))
+        self.early: dict[int, list[Delivery]] = defaultdict(list)  # deliveries by due sample
+        self.applied = 0
+
+    def serve(self) -> int:
+        keys = self.shell.keys
+        self.shell.subscribe(keys.sense(self.shell.name), "sense")
+        self.shell.subscribe(keys.routed(), "routed")
+        for i in self.agents:
+            self.shell.subscribe(keys.inbox(i), "inbox")
+        self.shell.ready()
+        self.shell.wait_for("go")
+        for k in range(self.s.n_samples):
+            sense = self._next_sense(k)
+            self._sense(k, sense)
+            if self.clock == "virtual":
+                self._receive_virtual(k)
+            else:
+                self._receive_wall(k)
+            u = {i: wire.vec(agent.control()) for i, agent in self.agents.items()}
+            self.shell.put(keys.actuate(self.shell.name), "actuate", {"n": k, "h": self.shell.name, "u": u}, "actuation")
+        self.shell.put(keys.report("agent", self.shell.name), "report", self._report(), "telemetry")
+        self.shell.linger()
+        return 0
+
+    def _next_sense(self, k: int) -> dict[str, Any]:
+        while True:
+            topic, msg = self.shell.next_event()
+            if topic == "sense":
+                if msg["n"] == k:
+                    return msg
+                raise Stopped(f"host {self.shell.name}: sensing of sample {msg['n']} while at sample {k}")
+            self._other(topic, msg, k)
+
+    def _sense(self, k: int, msg: dict[str, Any]) -> None:
+        keys = self.shell.keys
+        graph = self.s.topology.graph_at(k)
+        leaders = {int(leader): np.array(x) for leader, x in msg["L"].items()}
+        counts: dict[int, int] = {}
+        for i, agent in self.agents.items():
+            fed = {leader: leaders[leader] for leader in graph.leaders_of(i)}
+            out = agent.sense(k, np.array(msg["x"][i]), fed, graph.neighbours(i))
+            counts[i] = len(out)
+            for b in out:
+                self.shell.put(keys.broadcast(b.sender), "bcast", wire.broadcast_body(b), "inter_agent")
+        if self.clock == "virtual":
+            self.shell.put(keys.sent(self.shell.name), "sent", {"n": k, "h": self.shell.name, "c": counts}, "barrier")
+
+    def _other(self, topic: str, msg: dict[str, Any], k: int) -> int | None:
+        """Buffer a delivery; return the count of a routed marker for sample k (None otherwise)."""
+        if topic == "inbox":
+            d = wire.delivery_from(msg)
+            self.early[d.due].append(d)
+            return None
+        if topic == "routed":
+            if msg["n"] != k:
+                raise Stopped(f"host {self.shell.name}: routing marker of sample {msg['n']} while at sample {k}")
+            return sum(int(msg["c"].get(i, 0)) for i in self.agents)
+        raise Stopped(f"host {self.shell.name}: unexpected {topic!r} at sample {k}")
+
+    def _receive_virtual(self, k: int) -> None:
+        expected: int | None = None
+        while expected is None or len(self.early[k]) < expected:
+            topic, msg = self.shell.next_event()
+            count = self._other(topic, msg, k)
+            if count is not None:
+                expected = count
+        self._apply(self.early.pop(k, []))
+
+    def _receive_wall(self, k: int) -> None:
+        """Apply whatever has arrived; a late delivery is applied now, propagated by its lateness."""
+        while True:
+            topic, msg = self.shell.next_event(timeout=0.0)
+            if topic == "timeout":
+                break
+            if topic == "inbox":
+                d = wire.delivery_from(msg)
+                self.early[d.due].append(d)
+            else:  # the plant is ahead: keep its sensing for the next sample
+                self.shell.held.append((topic, msg))
+                break
+        due = [d for sample in sorted(s for s in self.early if s <= k) for d in self.early.pop(sample)]
+        self._apply([Delivery(d.receiver, k, d.broadcast) for d in due])
+
+    def _apply(self, deliveries: list[Delivery]) -> None:
+        for d in sorted(deliveries, key=lambda d: (d.receiver, d.broadcast.sender, d.broadcast.seq)):
+            self.applied += self.agents[d.receiver].receive(d)
+
+    def _report(self) -> dict[str, Any]:
+        return {"name": self.shell.name, "role": "agent", "cpu_s": time.process_time(), "agents": list(self.agents), "published": dict(self.shell.published),
+                "applied": self.applied, "stale": {i: a.stale for i, a in self.agents.items()},
+                "decode_errors": self.shell.decode_errors}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from contracts.transport import run_role
+
+    return run_role("agent", argv, lambda shell, config: AgentHost(shell, config).serve())

@@ -1,0 +1,98 @@
+"""Every Zenoh key expression of a run, built here and nowhere else.
+
+All keys live under etswarm/<run id>/ so that two runs on one machine (or one hub) never mix.
+"""
+from __future__ import annotations
+
+import re
+import secrets
+from dataclasses import dataclass
+
+PREFIX = "etswarm"
+_SAFE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+def new_run_id() -> str:
+    return secrets.token_hex(6)
+
+
+def check_name(kind: str, value: str) -> str:
+    if not _SAFE.match(value):
+        raise ValueError(f"{kind} {value!r}: expected 1-64 characters of letters, digits, '_' or '-'")
+    return value
+
+
+@dataclass(frozen=True)
+class Keys:
+    run: str
+
+    def __post_init__(self) -> None:
+        check_name("run id", self.run)
+
+    @property
+    def root(self) -> str:
+        return f"{PREFIX}/{self.run}"
+
+    # -- control and plumbing -------------------------------------------------------------------
+    def config(self, role: str, name: str) -> str:
+        """Queryable: the configuration of one process (orchestrator -> process)."""
+        return f"{self.root}/cfg/{role}/{name}"
+
+    def config_all(self) -> str:
+        return f"{self.root}/cfg/**"
+
+    def alive(self, role: str, name: str) -> str:
+        """Liveliness token of one process."""
+        return f"{self.root}/alive/{role}/{name}"
+
+    def alive_all(self) -> str:
+        return f"{self.root}/alive/**"
+
+    def control(self) -> str:
+        """go / stop from the orchestrator to every process."""
+        return f"{self.root}/ctl"
+
+    def sense(self, host: str) -> str:
+        """Plant -> agent host: x_i(t_k) of its agents and the leader states they are fed."""
+        return f"{self.root}/sense/{host}"
+
+    def actuate(self, host: str) -> str:
+        """Agent host -> plant: u_i(t_k) of its agents."""
+        return f"{self.root}/actuate/{host}"
+
+    def actuate_all(self) -> str:
+        return f"{self.root}/actuate/*"
+
+    def sent(self, host: str) -> str:
+        """Agent host -> netem barrier: how many broadcasts each of its agents sent at sample k."""
+        return f"{self.root}/sent/{host}"
+
+    def sent_all(self) -> str:
+        return f"{self.root}/sent/*"
+
+    def routed(self) -> str:
+        """Netem -> every host barrier: how many deliveries each receiver gets at sample k."""
+        return f"{self.root}/routed"
+
+    def telemetry(self) -> str:
+        """Plant -> orchestrator: true states at the recorded samples."""
+        return f"{self.root}/telemetry"
+
+    def report(self, role: str, name: str) -> str:
+        """Every process -> orchestrator, once, at the end: its counters."""
+        return f"{self.root}/report/{role}/{name}"
+
+    def report_all(self) -> str:
+        return f"{self.root}/report/**"
+
+    # -- inter-agent messages -------------------------------------------------------------------
+    def broadcast(self, sender: int) -> str:
+        """Agent -> network emulation: one trigger or switch broadcast."""
+        return f"{self.root}/msg/{sender}"
+
+    def broadcast_all(self) -> str:
+        return f"{self.root}/msg/*"
+
+    def inbox(self, receiver: int) -> str:
+        """Network emulation -> agent: one delivery on one link."""
+        return f"{self.root}/inbox/{receiver}"

@@ -1,0 +1,234 @@
+"""Zenoh set-up shared by every process, and the thin shell a role process is built on.
+
+Every session: multicast and gossip scouting off, explicit listen/connect endpoints, a 1 s lease (a
+hung process is seen gone in about a second). The orchestrator's session is a listening peer that
+routes for the others, which are clients (notes/zenoh.md: peers behind a listening peer are not
+routed to each other).
+
+A role process is one loop over typed events from one queue: every subscription's callback decodes
+its payload and queues (topic, message); a payload that fails to decode is counted and logged, never
+raised. The loop ends on an explicit stop: the orchestrator's stop message, the orchestrator's
+liveliness token going away, SIGTERM/SIGINT, or (for processes it started) the orchestrator's death.
+"""
+from __future__ import annotations
+
+import ctypes
+import json
+import queue
+import signal
+import sys
+import time
+from collections import Counter, deque
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from contracts import wire
+from contracts.keys import Keys
+
+LEASE_MS = 1000
+DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+
+
+def zenoh_config(mode: str, *, listen: list[str] | None = None, connect: list[str] | None = None,
+                 file: str | Path | None = None) -> zenoh.Config:
+    """A full config dict (notes/zenoh.md: insert_json5 refuses some keys, so build it whole).
+
+    `file` is a user's JSON config (TLS, authentication, ...) merged under ours: its own listen and
+    connect endpoints win over the command line's only when the command line gives none."""
+    conf: dict[str, Any] = {}
+    if file is not None:
+        conf = json.loads(Path(file).read_text(encoding="utf-8"))
+    conf["mode"] = mode
+    conf.setdefault("scouting", {})
+    conf["scouting"]["multicast"] = {"enabled": False}
+    conf["scouting"]["gossip"] = {"enabled": False}
+    transport = conf.setdefault("transport", {})
+    transport.setdefault("link", {}).setdefault("tx", {}).setdefault("lease", LEASE_MS)
+    if listen:
+        conf["listen"] = {"endpoints": list(listen)}
+    if connect:
+        conf["connect"] = {"endpoints": list(connect)}
+    return zenoh.Config.from_json5(json.dumps(conf))
+
+
+def exit_with_parent() -> None:
+    """In a child started by the orchestrator: get SIGTERM when the parent dies (Linux prctl)."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class Stopped(Exception):
+    """The process was told to stop (or lost its orchestrator); `reason` says which."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+BLOCK = zenoh.CongestionControl.BLOCK
+
+
+class Shell:
+    """Session, configuration, liveliness and the event queue of one role process."""
+
+    def __init__(self, role: str, name: str, run: str, connect: list[str], zenoh_file: str | None = None) -> None:
+        self.role = role
+        self.name = name
+        self.keys = Keys(run)
+        self.events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self.held: deque[tuple[str, Any]] = deque()  # events taken ahead of their turn, served first
+        self.decode_errors = 0
+        self.published: Counter[str] = Counter()  # messages this process sent, per category
+        self._config = zenoh_config("client", connect=connect, file=zenoh_file)
+        self._session: zenoh.Session | None = None
+        self._keep: list[Any] = []  # declared entities, kept alive until close
+        self._publishers: dict[str, zenoh.Publisher] = {}
+
+    # -- lifecycle -------------------------------------------------------------------------------
+    def __enter__(self) -> Shell:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda signum, _frame: self.events.put(("signal", signum)))
+        self._session = zenoh.open(self._config)
+        self.subscribe(self.keys.control(), "control")
+        self._keep.append(self.session.liveliness().declare_subscriber(
+            self.keys.alive("orchestrator", "main"), self._on_orchestrator, history=True))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for entity in reversed(self._keep):
+            try:
+                entity.undeclare()
+            except Exception:  # already gone with a dying session
+                pass
+        self._keep.clear()
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+
+    @property
+    def session(self) -> zenoh.Session:
+        assert self._session is not None, "use the shell inside a with block"
+        return self._session
+
+    # -- plumbing --------------------------------------------------------------------------------
+    def fetch_config(self, timeout: float = 20.0) -> dict[str, Any]:
+        """Ask the orchestrator's queryable for this process's configuration."""
+        deadline = time.monotonic() + timeout
+        key = self.keys.config(self.role, self.name)
+        while time.monotonic() < deadline:
+            for reply in self.session.get(key, timeout=2.0):
+                if reply.ok is not None:
+                    msg = wire.decode(reply.ok.payload.to_bytes())
+                    if msg["k"] == "error":
+                        raise Stopped(f"orchestrator refused configuration: {msg['why']}")
+                    return msg
+            self._raise_if_stopped(0.2)
+        raise Stopped(f"no configuration for {self.role}/{self.name} at {key} within {timeout:.0f} s")
+
+    def subscribe(self, key: str, topic: str) -> None:
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                msg = wire.decode(sample.payload.to_bytes())
+            except wire.DecodeError as exc:
+                self.decode_errors += 1
+                if self.decode_errors <= 10:
+                    print(f"{self.role}/{self.name}: dropped undecodable payload on {sample.key_expr}: {exc}", file=sys.stderr)
+                return
+            self.events.put((topic, msg))
+
+        self._keep.append(self.session.declare_subscriber(key, on_sample))
+
+    def publisher(self, key: str) -> zenoh.Publisher:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self._publishers[key] = self.session.declare_publisher(key, congestion_control=BLOCK)
+            self._keep.append(pub)
+        return pub
+
+    def put(self, key: str, kind: str, body: dict[str, Any], category: str) -> None:
+        self.publisher(key).put(wire.encode(kind, body))
+        self.published[category] += 1
+
+    def ready(self) -> None:
+        """Declare the liveliness token: everything this process subscribes to is in place."""
+        self._keep.append(self.session.liveliness().declare_token(self.keys.alive(self.role, self.name)))
+
+    def _on_orchestrator(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self.events.put(("orchestrator-gone", None))
+
+    # -- the loop --------------------------------------------------------------------------------
+    def next_event(self, timeout: float | None = None) -> tuple[str, Any]:
+        """The next event other than control; raises Stopped on stop, signal or lost orchestrator."""
+        if self.held:
+            return self.held.popleft()
+        while True:
+            try:
+                topic, msg = self.events.get(timeout=timeout)
+            except queue.Empty:
+                return "timeout", None
+            if topic == "control":
+                if msg["k"] == "stop":
+                    raise Stopped(f"stop from orchestrator ({msg.get('why', 'run ended')})")
+                return msg["k"], msg
+            if topic == "signal":
+                raise Stopped(f"signal {signal.Signals(msg).name}")
+            if topic == "orchestrator-gone":
+                raise Stopped("the orchestrator's liveliness token went away")
+            return topic, msg
+
+    def _raise_if_stopped(self, wait: float) -> None:
+        try:
+            topic, msg = self.events.get(timeout=wait)
+        except queue.Empty:
+            return
+        if topic in ("signal", "orchestrator-gone") or (topic == "control" and msg["k"] == "stop"):
+            self.events.put((topic, msg))
+            self.next_event()
+
+    def wait_for(self, topic: str) -> dict[str, Any]:
+        """Block until `topic` arrives, keeping every other event, in order, for next_event.
+
+        Zenoh orders messages per publisher only: the plant's first sensing may arrive before the
+        orchestrator's go that made the plant send it."""
+        early: list[tuple[str, Any]] = []
+        while True:
+            got, msg = self.next_event()
+            if got == topic:
+                self.held.extend(early)
+                return msg
+            early.append((got, msg))
+
+    def linger(self) -> None:
+        """After this process's report: drop late events until the orchestrator's stop (raises Stopped)."""
+        while True:
+            self.next_event()
+
+
+def run_role(role: str, argv: list[str] | None, body: Callable[[Shell, dict[str, Any]], int]) -> int:
+    """Parse the common process arguments, open the shell, fetch the config and run `body`."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog=f"python -m {role}", description=f"etswarm {role} process")
+    p.add_argument("--connect", required=True, action="append", metavar="ENDPOINT",
+                   help="Zenoh endpoint of the run's hub, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--run", required=True, metavar="RUN_ID", help="the run id the orchestrator printed")
+    p.add_argument("--name", required=True, help="this process's name in the run (e.g. h0 for an agent host)")
+    p.add_argument("--zenoh-config", default=None, metavar="FILE", help="Zenoh JSON config (TLS, authentication)")
+    p.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.exit_with_parent:
+        exit_with_parent()
+    try:
+        with Shell(role, args.name, args.run, args.connect, args.zenoh_config) as shell:
+            config = shell.fetch_config()
+            return body(shell, config)
+    except Stopped as stop:
+        print(f"{role}/{args.name}: {stop.reason}", file=sys.stderr)
+        return 0 if stop.reason.startswith("stop from orchestrator") else 1

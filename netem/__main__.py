@@ -1,0 +1,3 @@
+from netem.process import main
+
+raise SystemExit(main())

@@ -1,0 +1,97 @@
+"""The network-emulation process: every inter-agent message passes through it.
+
+Virtual clock, per sample k: collect the barrier marker of every agent host and as many broadcasts as
+the markers announce (Zenoh orders messages per publisher only, so a broadcast may arrive before or
+after its sender's marker), route them with the pure Network, publish each delivery on its receiver's
+key, then one marker with the delivery count per receiver. Wall clock: route each broadcast as it
+arrives.
+"""
+from __future__ import annotations
+
+import time
+from collections import Counter, defaultdict
+from typing import Any
+
+from contracts import wire
+from contracts.messages import Broadcast, Delivery
+from contracts.scenario import parse
+from contracts.transport import Shell, Stopped
+from netem.network import Network
+
+
+class NetemProcess:
+    def __init__(self, shell: Shell, config: dict[str, Any]) -> None:
+        self.shell = shell
+        self.s = parse(config["scenario"], "<from orchestrator>", check=False)
+        self.hosts: dict[str, list[int]] = {h: list(ids) for h, ids in config["hosts"].items()}
+        self.clock: str = config.get("clock", "virtual")
+        self.network = Network(self.s.topology)
+        self.broadcasts: dict[int, list[Broadcast]] = defaultdict(list)
+        self.markers: dict[int, dict[str, int]] = defaultdict(dict)
+        self.seen: list[tuple[int, int, str, int]] = []  # every broadcast received: sample, sender, kind, seq
+
+    def serve(self) -> int:
+        keys = self.shell.keys
+        self.shell.subscribe(keys.broadcast_all(), "bcast")
+        self.shell.subscribe(keys.sent_all(), "sent")
+        self.shell.ready()
+        self.shell.wait_for("go")
+        if self.clock == "wall":
+            self._run_wall()
+        else:
+            self._run_virtual()
+        self.shell.put(keys.report("netem", self.shell.name), "report", self._report(), "telemetry")
+        self.shell.linger()
+        return 0
+
+    def _take(self) -> None:
+        topic, msg = self.shell.next_event()
+        if topic == "bcast":
+            b = wire.broadcast_from(msg)
+            self.seen.append((b.sample, b.sender, b.kind, b.seq))
+            self.broadcasts[b.sample].append(b)
+        elif topic == "sent":
+            self.markers[int(msg["n"])][msg["h"]] = sum(int(v) for v in msg["c"].values())
+        else:
+            raise Stopped(f"netem: unexpected {topic!r}")
+
+    def _complete(self, k: int) -> bool:
+        marks = self.markers.get(k, {})
+        return len(marks) == len(self.hosts) and len(self.broadcasts.get(k, [])) >= sum(marks.values())
+
+    def _run_virtual(self) -> None:
+        keys = self.shell.keys
+        for k in range(self.s.n_samples):
+            while not self._complete(k):
+                self._take()
+            self.markers.pop(k)
+            deliveries = self.network.route(k, self.broadcasts.pop(k, []))
+            self._publish(deliveries)
+            counts = Counter(d.receiver for d in deliveries)
+            self.shell.put(keys.routed(), "routed", {"n": k, "c": dict(counts)}, "barrier")
+
+    def _run_wall(self) -> None:
+        """Route every broadcast as soon as it arrives, until the orchestrator says the run is over."""
+        while True:
+            topic, msg = self.shell.next_event()
+            if topic == "end":
+                return
+            if topic == "bcast":
+                b = wire.broadcast_from(msg)
+                self.seen.append((b.sample, b.sender, b.kind, b.seq))
+                self._publish(self.network.route_one(b))
+
+    def _publish(self, deliveries: list[Delivery]) -> None:
+        for d in deliveries:
+            self.shell.put(self.shell.keys.inbox(d.receiver), "dlv", wire.delivery_body(d), "inter_agent")
+
+    def _report(self) -> dict[str, Any]:
+        return {"name": self.shell.name, "role": "netem", "cpu_s": time.process_time(), "published": dict(self.shell.published),
+                "links": {f"{a}->{b}": c.to_json() for (a, b), c in sorted(self.network.links.items())},
+                "decode_errors": self.shell.decode_errors, "events": sorted(self.seen)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from contracts.transport import run_role
+
+    return run_role("netem", argv, lambda shell, config: NetemProcess(shell, config).serve())

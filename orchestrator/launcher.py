@@ -1,0 +1,328 @@
+"""The distributed engine: one OS process per role, all talking over Zenoh through the orchestrator.
+
+The orchestrator's session is the run's hub (a listening peer, loopback by default). It serves each
+process its configuration from a queryable, waits for every liveliness token, says go, collects the
+plant's telemetry and a tap of the inter-agent broadcasts, and ends the run: on the last report, on a
+process that dies or stops answering (its token goes away: lease 1 s), on no progress for
+`watchdog_s`, or on SIGINT/SIGTERM. Whatever happens, every process it started is gone when it returns.
+"""
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from agent.config import agent_configs
+from contracts import wire
+from contracts.design import Design
+from contracts.errors import RunError
+from contracts.keys import Keys, new_run_id
+from contracts.metrics import ErrorMetric
+from contracts.scenario import Scenario
+from contracts.transport import BLOCK, zenoh_config
+from orchestrator.record import Recorder
+
+STARTUP_TIMEOUT_S = 60.0
+STOP_GRACE_S = 2.0
+
+
+@dataclass
+class Process:
+    role: str
+    name: str
+    agents: list[int] = field(default_factory=list)
+    popen: subprocess.Popen[bytes] | None = None
+    log: Path | None = None
+    ready: bool = False
+    reported: bool = False
+    exit_code: int | None = None
+
+    def describe(self) -> str:
+        who = f"{self.role} process {self.name}"
+        if self.agents:
+            who += f" (agent{'s' if len(self.agents) > 1 else ''} {', '.join(map(str, self.agents))})"
+        if self.popen is not None:
+            who += f", pid {self.popen.pid}"
+        return who
+
+
+def free_endpoint(host: str = "127.0.0.1") -> str:
+    with socket.socket() as sock:
+        sock.bind((host, 0))
+        return f"tcp/{host}:{sock.getsockname()[1]}"
+
+
+def hosts_of(s: Scenario, per_process: int) -> dict[str, list[int]]:
+    ids = list(s.followers)
+    return {f"h{k // per_process}": ids[k:k + per_process] for k in range(0, len(ids), per_process)}
+
+
+class Interrupted(Exception):
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class Launcher:
+    def __init__(self, s: Scenario, d: Design, recorder: Recorder, *, out: Path, agents_per_process: int = 1,
+                 listen: str | None = None, clock: str = "virtual", zenoh_file: str | None = None,
+                 watchdog_s: float = 10.0, progress: Callable[[int], None] | None = None, run_id: str | None = None) -> None:
+        self.s, self.d, self.rec = s, d, recorder
+        self.out = out
+        self.clock = clock
+        self.listen = listen or free_endpoint()
+        self.connect = self.listen.replace("0.0.0.0", "127.0.0.1")
+        self.zenoh_file = zenoh_file
+        self.watchdog_s = watchdog_s
+        self.progress = progress
+        self.keys = Keys(run_id or new_run_id())
+        self.hosts = hosts_of(s, agents_per_process)
+        self.processes: dict[tuple[str, str], Process] = {("plant", "plant"): Process("plant", "plant"),
+                                                           ("netem", "netem"): Process("netem", "netem")}
+        for host, ids in self.hosts.items():
+            self.processes[("agent", host)] = Process("agent", host, ids)
+        self.configs = self._configs()
+        self.events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self.reports: dict[tuple[str, str], dict[str, Any]] = {}
+        self.metric = ErrorMetric(s)
+        self.sample = 0  # last sample whose true states arrived
+        self.control_sent = 0
+        self.stop_sent = False
+        self.events_source = "tap"
+        self.final_seen = False
+
+    # -- configuration ---------------------------------------------------------------------------
+    def _configs(self) -> dict[tuple[str, str], bytes]:
+        base = {"scenario": self.s.raw, "hosts": self.hosts, "clock": self.clock}
+        configs = {("plant", "plant"): wire.encode("config", base), ("netem", "netem"): wire.encode("config", base)}
+        agents = agent_configs(self.s, self.d)
+        for host, ids in self.hosts.items():
+            configs[("agent", host)] = wire.encode("config", {**base, "agents": [agents[i].to_wire() for i in ids]})
+        return configs
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        parts = str(query.key_expr).split("/")
+        key = (parts[-2], parts[-1])
+        payload = self.configs.get(key) or wire.encode("error", {"why": f"no process {key[0]}/{key[1]} in run {self.keys.run}"})
+        query.reply(query.key_expr, payload)
+
+    # -- callbacks (zenoh threads) -> the event queue ----------------------------------------------------
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        parts = str(sample.key_expr).split("/")
+        self.events.put(("alive", ((parts[-2], parts[-1]), sample.kind == zenoh.SampleKind.PUT)))
+
+    def _tap(self, topic: str) -> Callable[[zenoh.Sample], None]:
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                self.events.put((topic, wire.decode(sample.payload.to_bytes())))
+            except wire.DecodeError as exc:
+                print(f"orchestrator: dropped undecodable payload on {sample.key_expr}: {exc}", file=sys.stderr)
+        return on_sample
+
+    # -- the run ---------------------------------------------------------------------------------
+    def run(self) -> dict[str, Any]:
+        """Run to the end; raises RunError (or Interrupted) with `self.rec` holding what was gathered."""
+        old = {sig: signal.signal(sig, lambda signum, _f: self.events.put(("signal", signum))) for sig in (signal.SIGINT, signal.SIGTERM)}
+        started = time.monotonic()
+        try:
+            with zenoh.open(zenoh_config("peer", listen=[self.listen], file=self.zenoh_file)) as session:
+                keep: list[Any] = [
+                    session.declare_queryable(self.keys.config_all(), self._on_query),
+                    session.liveliness().declare_subscriber(self.keys.alive_all(), self._on_alive, history=True),
+                    session.declare_subscriber(self.keys.telemetry(), self._tap("telemetry")),
+                    session.declare_subscriber(self.keys.report_all(), self._tap("report")),
+                    session.declare_subscriber(self.keys.broadcast_all(), self._tap("bcast")),
+                ]
+                control = session.declare_publisher(self.keys.control(), congestion_control=BLOCK)
+                keep.append(session.liveliness().declare_token(self.keys.alive("orchestrator", "main")))
+                try:
+                    self._spawn()
+                    self._await_ready(started)
+                    ready_s = time.monotonic() - started
+                    self._control(control, "go")
+                    self._collect()
+                    if self.clock == "wall":
+                        self._control(control, "end")
+                        self._collect_netem()
+                    self._control(control, "stop", why="run complete")
+                finally:
+                    if not self.stop_sent:
+                        try:
+                            self._control(control, "stop", why="run ended")
+                        except Exception:  # the session may be failing too; _reap still ends every process
+                            pass
+                    self._reap()
+                    for entity in reversed(keep):
+                        entity.undeclare()
+        finally:
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
+            self._settle_events()
+        return {"startup_s": round(ready_s, 3)}
+
+    def _settle_events(self) -> None:
+        """Broadcast events from netem's report (it receives every one by protocol); the orchestrator's
+        own tap only stands in when netem never reported, and then may miss messages still in flight."""
+        netem = self.reports.get(("netem", "netem"))
+        if netem is not None and "events" in netem:
+            self.rec.events = [(int(k), int(i), str(kind), int(q)) for k, i, kind, q in netem["events"]]
+        self.rec.events.sort()
+        self.events_source = "netem" if netem is not None else "tap"
+
+    def _control(self, publisher: zenoh.Publisher, kind: str, **body: Any) -> None:
+        publisher.put(wire.encode(kind, body))
+        self.control_sent += 1
+        self.stop_sent = self.stop_sent or kind == "stop"
+
+    def _spawn(self) -> None:
+        logs = self.out / "logs"
+        logs.mkdir(parents=True, exist_ok=True)
+        for proc in self.processes.values():
+            proc.log = logs / f"{proc.role}-{proc.name}.log"
+            cmd = [sys.executable, "-m", proc.role, "--connect", self.connect, "--run", self.keys.run,
+                   "--name", proc.name, "--exit-with-parent"]
+            if self.zenoh_file:
+                cmd += ["--zenoh-config", self.zenoh_file]
+            with open(proc.log, "wb") as log:
+                proc.popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                              start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+    def _await_ready(self, started: float) -> None:
+        deadline = started + STARTUP_TIMEOUT_S
+        while not all(p.ready for p in self.processes.values()):
+            self._step(timeout=0.2, phase="start-up")
+            if time.monotonic() > deadline:
+                missing = [p.describe() for p in self.processes.values() if not p.ready]
+                raise RunError(f"start-up: no liveliness token within {STARTUP_TIMEOUT_S:.0f} s from {'; '.join(missing)}")
+
+    def _collect(self) -> None:
+        last = time.monotonic()
+        waiting = [k for k in self.processes if k != ("netem", "netem") or self.clock == "virtual"]
+        while not (all(self.processes[k].reported for k in waiting) and self.final_seen):
+            before = self.sample
+            self._step(timeout=0.2, phase="run")
+            now = time.monotonic()
+            if self.sample != before:
+                last = now
+            elif now - last > self.watchdog_s:
+                raise RunError(f"no progress for {self.watchdog_s:.0f} s at sample {self.sample}: the run is stuck")
+
+    def _collect_netem(self) -> None:
+        deadline = time.monotonic() + 10.0
+        while not self.processes[("netem", "netem")].reported:
+            self._step(timeout=0.2, phase="end")
+            if time.monotonic() > deadline:
+                raise RunError("netem did not report within 10 s after the end of the run")
+
+    def _step(self, timeout: float, phase: str) -> None:
+        try:
+            topic, msg = self.events.get(timeout=timeout)
+        except queue.Empty:
+            self._check_exits(phase)
+            return
+        if topic == "telemetry":
+            k = int(msg["n"])
+            states = {int(i): np.array(x) for i, x in msg["x"].items()}
+            self.rec.sample(k, self.metric.errors(states, self.s.topology.graph_at(k)), states)
+            self.sample = self.rec.samples_done = k
+            self.final_seen = self.final_seen or k == self.s.n_samples
+            if self.progress is not None:
+                self.progress(k)
+        elif topic == "bcast":
+            b = wire.broadcast_from(msg)
+            self.rec.broadcast(b.sample, b.sender, b.kind, b.seq)
+        elif topic == "report":
+            key = (msg["role"], msg["name"])
+            self.reports[key] = msg
+            if key in self.processes:
+                self.processes[key].reported = True
+        elif topic == "alive":
+            key, present = msg
+            proc = self.processes.get(key)
+            if proc is None:
+                return
+            if present:
+                proc.ready = True
+            elif not proc.reported:
+                code = proc.popen.poll() if proc.popen else None
+                how = f"exited with code {code}" if code is not None else "stopped answering (its liveliness lease ran out)"
+                raise RunError(f"{proc.describe()} {how} at sample {self.sample} during {phase}")
+        elif topic == "signal":
+            raise Interrupted(msg)
+
+    def _check_exits(self, phase: str) -> None:
+        for proc in self.processes.values():
+            if proc.popen is not None and not proc.reported and proc.popen.poll() is not None:
+                tail = proc.log.read_text(errors="replace").strip().splitlines()[-3:] if proc.log else []
+                raise RunError(f"{proc.describe()} exited with code {proc.popen.returncode} at sample {self.sample} "
+                               f"during {phase}" + (f": {' | '.join(tail)}" if tail else ""))
+
+    def _reap(self) -> None:
+        """Every process gone: wait for the stop to be obeyed, then SIGTERM, then SIGKILL."""
+        procs = [p for p in self.processes.values() if p.popen is not None]
+        deadline = time.monotonic() + STOP_GRACE_S
+        for sig in (None, signal.SIGTERM, signal.SIGKILL):
+            for p in procs:
+                assert p.popen is not None
+                if p.popen.poll() is None and sig is not None:
+                    try:
+                        os.killpg(p.popen.pid, sig)
+                    except ProcessLookupError:
+                        pass
+            for p in procs:
+                assert p.popen is not None
+                try:
+                    p.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+            if all(p.popen is not None and p.popen.poll() is not None for p in procs):
+                break
+            deadline = time.monotonic() + 1.0
+        for p in procs:
+            assert p.popen is not None
+            p.exit_code = p.popen.poll()
+
+    # -- what the run reports ------------------------------------------------------------------------
+    def accounting(self) -> dict[str, Any]:
+        per_sender: dict[str, int] = {str(i): 0 for i in self.s.followers}
+        for _k, sender, _kind, _seq in self.rec.events:
+            per_sender[str(sender)] += 1
+        netem = self.reports.get(("netem", "netem"), {})
+        links = netem.get("links", {})
+        plumbing = {"sensing": 0, "leader_feed": 0, "actuation": 0, "barrier": self.control_sent, "telemetry": 0}
+        for rep in self.reports.values():
+            pub = rep.get("published", {})
+            plumbing["sensing"] += pub.get("sensing", 0)
+            plumbing["actuation"] += pub.get("actuation", 0)
+            plumbing["barrier"] += pub.get("barrier", 0)
+            plumbing["telemetry"] += pub.get("telemetry", 0)
+            plumbing["leader_feed"] += rep.get("leader_feed", 0)
+        plant = self.reports.get(("plant", "plant"), {})
+        decode_errors = sum(int(r.get("decode_errors", 0)) for r in self.reports.values())
+        out: dict[str, Any] = {
+            "messages": {"per_sender": per_sender, "per_link": links,
+                         "delivered": sum(int(c.get("delivered", 0)) for c in links.values()),
+                         "broadcasts": sum(per_sender.values())},
+            "plumbing": plumbing,
+            "processes": [{"role": p.role, "name": p.name, "agents": p.agents, "pid": p.popen.pid if p.popen else None,
+                           "exit_code": p.exit_code, "cpu_s": self.reports.get((p.role, p.name), {}).get("cpu_s")}
+                          for p in self.processes.values()],
+            "events_source": self.events_source,
+            "run_id": self.keys.run,
+            "hub": self.listen,
+            "decode_errors": decode_errors,
+        }
+        if self.clock == "wall":
+            out["wall"] = {k: plant.get(k) for k in ("late_samples", "missing_inputs", "max_lag_s")}
+        return out

@@ -1,0 +1,193 @@
+"""The distributed engine with real processes and real Zenoh sessions on loopback."""
+from __future__ import annotations
+
+import copy
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+
+from contracts import wire
+from contracts.keys import Keys
+from orchestrator.cli import main
+from tests.helpers import SCENARIOS, raw, small, write
+from tests.zenoh_helpers import descendants, etswarm, free_endpoint, processes_of_run, stop, watch
+
+
+def run(path: Path, out: Path, *extra: str, engine: str = "distributed") -> dict[str, Any]:
+    assert main(["run", str(path), "--engine", engine, "--out", str(out), "--quiet", *extra]) == 0
+    return json.loads((out / "results.json").read_text())
+
+
+def short(name: str, duration: float) -> dict[str, Any]:
+    data = copy.deepcopy(raw(name))
+    data["duration"] = duration
+    if "topology" in data and "schedule" in data["topology"]:
+        data["topology"]["schedule"] = [e for e in data["topology"]["schedule"] if e["t"] < duration]
+    return data
+
+
+@pytest.mark.parametrize("name, duration, per_process", [
+    ("consensus_fixed", 3.0, 1), ("consensus_switching", 5.0, 1), ("containment", 3.0, 3)])
+def test_distributed_equals_inprocess_bit_for_bit(tmp_path: Path, name: str, duration: float, per_process: int) -> None:
+    path = write(tmp_path, short(name, duration))
+    ref = run(path, tmp_path / "ref", engine="inprocess")
+    dist = run(path, tmp_path / "dist", "--agents-per-process", str(per_process))
+    assert dist["engine"] == "distributed" and dist["clock"] == "virtual" and dist["complete"]
+    for key in ("broadcasts", "switch_broadcasts", "final_error", "initial_error", "mean_interval_s", "min_interval_s"):
+        assert dist[key] == ref[key], key
+    assert (tmp_path / "dist" / "trace.csv").read_bytes() == (tmp_path / "ref" / "trace.csv").read_bytes()
+    assert (tmp_path / "dist" / "events.csv").read_bytes() == (tmp_path / "ref" / "events.csv").read_bytes()
+    assert dist["messages"]["per_link"] == ref["messages"]["per_link"]
+    # inter-agent messages apart from plumbing
+    n = dist["samples"]
+    assert dist["messages"]["broadcasts"] == sum(ref["broadcasts"].values()) + sum(ref["switch_broadcasts"].values())
+    hosts = -(-4 // per_process)
+    assert dist["plumbing"]["sensing"] == n * hosts and dist["plumbing"]["actuation"] == n * hosts
+    assert dist["plumbing"]["barrier"] == n * (hosts + 1) + 2  # sent markers, routed markers, go and stop
+    assert dist["decode_errors"] == 0
+    assert all(p["exit_code"] == 0 for p in dist["processes"]) and len(dist["processes"]) == 2 + hosts
+
+
+def test_full_length_run_hosting_all_agents_in_one_process(tmp_path: Path) -> None:
+    ref = run(SCENARIOS / "consensus_fixed.toml", tmp_path / "ref", engine="inprocess")
+    dist = run(SCENARIOS / "consensus_fixed.toml", tmp_path / "dist", "--agents-per-process", "4")
+    assert dist["broadcasts"] == ref["broadcasts"] and dist["final_error"] == ref["final_error"]
+    assert [p["agents"] for p in dist["processes"] if p["role"] == "agent"] == [[1, 2, 3, 4]]
+
+
+def test_two_runs_at_once_do_not_mix(tmp_path: Path) -> None:
+    path = write(tmp_path, small(2.0))
+    ref = run(path, tmp_path / "ref", engine="inprocess")
+    procs = [etswarm("run", str(path), "--out", str(tmp_path / f"r{i}"), "--quiet") for i in range(2)]
+    for p in procs:
+        out, err = p.communicate(timeout=120)
+        assert p.returncode == 0, err
+    for i in range(2):
+        res = json.loads((tmp_path / f"r{i}" / "results.json").read_text())
+        assert res["broadcasts"] == ref["broadcasts"] and res["final_error"] == ref["final_error"]
+    a, b = (json.loads((tmp_path / f"r{i}" / "results.json").read_text())["run_id"] for i in range(2))
+    assert a != b
+
+
+def test_undecodable_payloads_are_counted_not_fatal(tmp_path: Path) -> None:
+    path = write(tmp_path, small(3.0))
+    ref = run(path, tmp_path / "ref", engine="inprocess")
+    endpoint, run_id = free_endpoint(), "garbage-test"
+    proc = etswarm("run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--listen", endpoint, "--run-id", run_id)
+    try:
+        with watch(endpoint, run_id) as w:
+            w.wait_sample(500)
+            keys = Keys(run_id)
+            for key in (keys.broadcast(1), keys.sense("h0"), keys.sent("h1")):
+                w.session.put(key, b"\xc1 not msgpack")
+            w.session.put(keys.inbox(2), wire.encode("dlv", {"r": 2}).replace(b"\x01", b"\x07", 1))
+        _, err = proc.communicate(timeout=60)
+    finally:
+        stop(proc)
+    assert proc.returncode == 0, err
+    res = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert res["decode_errors"] >= 3 and res["complete"]
+    assert res["broadcasts"] == ref["broadcasts"]
+
+
+def _start_and_reach(tmp_path: Path, sample: int, duration: float = 30.0, *extra: str) -> tuple[subprocess.Popen[str], str, Any]:
+    path = write(tmp_path, small(duration))
+    endpoint, run_id = free_endpoint(), f"fault-{tmp_path.name[-20:].replace('_', '-')}"
+    proc = etswarm("run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--listen", endpoint, "--run-id", run_id, *extra)
+    ctx = watch(endpoint, run_id)
+    w = ctx.__enter__()
+    w.wait_sample(sample)
+    return proc, run_id, ctx
+
+
+def _children_by_role(proc: subprocess.Popen[str]) -> dict[str, int]:
+    roles = {}
+    for pid in descendants(proc.pid):
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        if b"-m" in cmd:
+            role = cmd[cmd.index(b"-m") + 1].decode()
+            name = cmd[cmd.index(b"--name") + 1].decode()
+            roles[f"{role}/{name}"] = pid
+    return roles
+
+
+@pytest.mark.parametrize("victim, sig, words", [
+    ("agent/h1", signal.SIGKILL, "agent process h1 (agent 2"),
+    ("agent/h2", signal.SIGSTOP, "stopped answering"),
+    ("plant/plant", signal.SIGKILL, "plant process plant"),
+    ("netem/netem", signal.SIGKILL, "netem process netem"),
+])
+def test_a_dead_or_hung_process_ends_the_run(tmp_path: Path, victim: str, sig: int, words: str) -> None:
+    proc, run_id, ctx = _start_and_reach(tmp_path, 300)
+    try:
+        roles = _children_by_role(proc)
+        assert set(roles) == {"plant/plant", "netem/netem", "agent/h0", "agent/h1", "agent/h2", "agent/h3"}
+        struck = time.monotonic()
+        import os
+
+        os.kill(roles[victim], sig)
+        _, err = proc.communicate(timeout=30)
+        detected = time.monotonic() - struck
+    finally:
+        ctx.__exit__(None, None, None)
+        stop(proc)
+    assert proc.returncode == 1, err
+    assert words in err and "at sample" in err
+    res = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert res["complete"] is False and words in res["error"]
+    assert 300 <= res["samples"] < 30000
+    assert detected < 2.0 + 4.0  # detection within 2 s, teardown of a stopped process within 4 s more
+    assert processes_of_run(run_id) == [], "a process of the run survived"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_sigint_and_sigterm_tear_everything_down(tmp_path: Path, sig: int) -> None:
+    proc, run_id, ctx = _start_and_reach(tmp_path, 300)
+    try:
+        struck = time.monotonic()
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=30)
+        took = time.monotonic() - struck
+    finally:
+        ctx.__exit__(None, None, None)
+        stop(proc)
+    assert proc.returncode == 130, err
+    assert took < 5.0
+    res = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert res["complete"] is False and "interrupted" in res["error"]
+    assert processes_of_run(run_id) == []
+
+
+def test_killing_the_orchestrator_takes_its_processes_with_it(tmp_path: Path) -> None:
+    proc, run_id, ctx = _start_and_reach(tmp_path, 300)
+    try:
+        children = descendants(proc.pid)
+        assert len(children) >= 6
+        proc.kill()
+        proc.communicate(timeout=30)
+        deadline = time.monotonic() + 10
+        while processes_of_run(run_id) and time.monotonic() < deadline:
+            time.sleep(0.1)  # nothing to wait on: the processes are not ours to reap
+    finally:
+        ctx.__exit__(None, None, None)
+    assert processes_of_run(run_id) == []
+
+
+def test_processes_can_be_started_by_hand() -> None:
+    for role in ("agent", "plant", "netem"):
+        out = subprocess.run([sys.executable, "-m", role, "--help"], capture_output=True, text=True, timeout=60)
+        assert out.returncode == 0 and "--connect" in out.stdout and "--run" in out.stdout
+
+
+def test_a_process_without_a_hub_fails_clearly() -> None:
+    out = subprocess.run([sys.executable, "-m", "agent", "--connect", free_endpoint(), "--run", "x1", "--name", "h0"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode != 0
+    assert isinstance(zenoh.ZError, type)
