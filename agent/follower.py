@@ -58,9 +58,13 @@ class FollowerAgent:
 
     # -- steps 2 to 4 --------------------------------------------------------------------------
     def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
-              neighbours: frozenset[AgentId]) -> list[Broadcast]:
-        """Sense x_i(t_k) and the leaders it is fed; return the broadcasts it sends at t_k."""
-        if sample != self.sample + 1:
+              neighbours: frozenset[AgentId], *, allow_gap: bool = False) -> list[Broadcast]:
+        """Sense x_i(t_k) and the leaders it is fed; return the broadcasts it sends at t_k.
+
+        Samples are consecutive (SPEC 2). `allow_gap` (wall clock only) lets an agent that fell behind
+        jump to the newest sample, propagating its estimates over the samples it skipped."""
+        gap = sample - self.sample
+        if gap != 1 and not (allow_gap and gap > 1):
             raise ValueError(f"agent {self.id}: sample {sample} after sample {self.sample}; samples must be consecutive")
         self.sample = sample
         self.state = np.array(state, dtype=float)
@@ -68,7 +72,7 @@ class FollowerAgent:
         if self.neighbours is None:  # t = 0: every follower broadcasts its initial state
             self.neighbours = neighbours
             return [self._broadcast("initial")]
-        phi = self.phi(1)
+        phi = self.phi(gap)
         for j, x_hat in self.estimates.items():  # step 2
             self.estimates[j] = phi @ x_hat
         out: list[Broadcast] = []

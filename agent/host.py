@@ -35,6 +35,7 @@ class AgentHost:
         self.agents = dict(sorted(self.agents.items()))
         self.early: dict[int, list[Delivery]] = defaultdict(list)  # deliveries by due sample
         self.applied = 0
+        self.skipped = 0  # wall clock: sensings skipped because a newer one had arrived
 
     def serve(self) -> int:
         keys = self.shell.keys
@@ -44,8 +45,10 @@ class AgentHost:
             self.shell.subscribe(keys.inbox(i), "inbox")
         self.shell.ready()
         self.shell.wait_for("go")
-        for k in range(self.s.n_samples):
-            sense = self._next_sense(k)
+        k = 0
+        while k < self.s.n_samples:
+            sense = self._next_sense(k) if self.clock == "virtual" else self._newest_sense(k)
+            k = int(sense["n"])
             self._sense(k, sense)
             if self.clock == "virtual":
                 self._receive_virtual(k)
@@ -53,6 +56,7 @@ class AgentHost:
                 self._receive_wall(k)
             u = {i: wire.vec(agent.control()) for i, agent in self.agents.items()}
             self.shell.put(keys.actuate(self.shell.name), "actuate", {"n": k, "h": self.shell.name, "u": u}, "actuation")
+            k += 1
         self.shell.put(keys.report("agent", self.shell.name), "report", self._report(), "telemetry")
         self.shell.linger()
         return 0
@@ -66,6 +70,23 @@ class AgentHost:
                 raise Stopped(f"host {self.shell.name}: sensing of sample {msg['n']} while at sample {k}")
             self._other(topic, msg, k)
 
+    def _newest_sense(self, k: int) -> dict[str, Any]:
+        """Wall clock: the newest sensing at or after sample k; older ones are skipped and counted."""
+        newest: dict[str, Any] | None = None
+        while True:
+            topic, msg = self.shell.next_event(timeout=None if newest is None else 0.0)
+            if topic == "timeout":
+                break
+            if topic == "sense" and int(msg["n"]) >= k:
+                if newest is not None:
+                    self.skipped += 1
+                newest = msg
+            elif topic == "inbox":
+                d = wire.delivery_from(msg)
+                self.early[d.due].append(d)
+        assert newest is not None
+        return newest
+
     def _sense(self, k: int, msg: dict[str, Any]) -> None:
         keys = self.shell.keys
         graph = self.s.topology.graph_at(k)
@@ -73,7 +94,7 @@ class AgentHost:
         counts: dict[int, int] = {}
         for i, agent in self.agents.items():
             fed = {leader: leaders[leader] for leader in graph.leaders_of(i)}
-            out = agent.sense(k, np.array(msg["x"][i]), fed, graph.neighbours(i))
+            out = agent.sense(k, np.array(msg["x"][i]), fed, graph.neighbours(i), allow_gap=self.clock == "wall")
             counts[i] = len(out)
             for b in out:
                 self.shell.put(keys.broadcast(b.sender), "bcast", wire.broadcast_body(b), "inter_agent")
@@ -111,7 +132,7 @@ class AgentHost:
                 d = wire.delivery_from(msg)
                 self.early[d.due].append(d)
             else:  # the plant is ahead: keep its sensing for the next sample
-                self.shell.held.append((topic, msg))
+                self.shell.held.appendleft((topic, msg))
                 break
         due = [d for sample in sorted(s for s in self.early if s <= k) for d in self.early.pop(sample)]
         self._apply([Delivery(d.receiver, k, d.broadcast) for d in due])
@@ -122,7 +143,7 @@ class AgentHost:
 
     def _report(self) -> dict[str, Any]:
         return {"name": self.shell.name, "role": "agent", "cpu_s": time.process_time(), "agents": list(self.agents), "published": dict(self.shell.published),
-                "applied": self.applied, "stale": {i: a.stale for i, a in self.agents.items()},
+                "applied": self.applied, "skipped_samples": self.skipped, "stale": {i: a.stale for i, a in self.agents.items()},
                 "decode_errors": self.shell.decode_errors}
 
 

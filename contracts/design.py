@@ -102,19 +102,22 @@ def lambda_mins(s: Scenario) -> dict[str, float]:
 
 
 def _constants(theory: str, hs: list[np.ndarray], M: np.ndarray, n: int, d1: float) -> dict[str, float]:
-    """k1..k3 (4.3.5, S_max per SPEC 3) or k1, k2 of (5-24)/(5-25); M = 2 P B B^T P."""
-    N = hs[0].shape[0]
-    eye_n = np.eye(n)
+    """k1..k3 (4.3.5, S_max per SPEC 3) or k1, k2 of (5-24)/(5-25); M = 2 P B B^T P.
+
+    H (or L_F) and M are symmetric, so every Kronecker sum below is diagonalised by U (x) V (H = U L U^T,
+    M = V D V^T) and its singular values are |f(lambda_i, mu_j)| over all pairs: the same numbers as an
+    SVD of the Nn x Nn matrix (tests/test_design.py checks it), at the cost of two small eigh."""
+    mu = np.linalg.eigvalsh(M)
+    lams = [np.linalg.eigvalsh(h) for h in hs]
     if theory == "chapter4":
         return {
-            "k1": min(d1 * smin(np.linalg.matrix_power(np.linalg.inv(h), 2)) for h in hs),
-            "k2": max(smax(np.kron(h, M)) - d1 for h in hs),
-            "k3": max(smax(np.kron(np.eye(N), M) - np.kron(np.linalg.inv(h), 2 * d1 * eye_n)) for h in hs),
+            "k1": min(d1 / float(lam.max()) ** 2 for lam in lams),  # d1 S_min(H^-2) = d1 / lambda_max(H)^2
+            "k2": max(float(lam.max()) * float(np.abs(mu).max()) - d1 for lam in lams),  # S_max(H (x) M) - d1
+            "k3": max(float(np.abs(mu[None, :] - 2 * d1 / lam[:, None]).max()) for lam in lams),
         }
-    (lf,) = hs
-    lf2 = lf @ lf
-    return {"k1": smax(np.kron(lf2 @ lf, M) - np.kron(lf2, d1 * eye_n)),
-            "k2": 0.5 * smax(np.kron(lf, 2 * d1 * eye_n) - np.kron(lf2, M))}
+    (lam,) = lams
+    return {"k1": float(np.abs(lam[:, None] ** 3 * mu[None, :] - lam[:, None] ** 2 * d1).max()),
+            "k2": 0.5 * float(np.abs(2 * d1 * lam[:, None] - lam[:, None] ** 2 * mu[None, :]).max())}
 
 
 def _abg(theory: str, k: dict[str, float], d1: float) -> tuple[float, float, float]:
@@ -186,13 +189,15 @@ def design(s: Scenario) -> Design:
 
 
 def _c_bar(theory: str, A: np.ndarray, B: np.ndarray, K: np.ndarray, hs: list[np.ndarray]) -> float:
-    """max(c_bar_0, c_bar_1) of (4-30)/(4-31)/(4-68)/(4-69), or (5-37)/(5-38)."""
-    N = hs[0].shape[0]
+    """max(c_bar_0, c_bar_1) of (4-30)/(4-31)/(4-68)/(4-69), or (5-37)/(5-38).
+
+    With H = U diag(lambda) U^T, (U (x) I) turns I (x) A + H (x) BK into blockdiag(A + lambda_i BK), an
+    orthogonal change of basis, so S_max is the largest S_max of the n x n blocks; likewise
+    S_max(H (x) BK) = lambda_max(H) S_max(BK) and S_max(I (x) X) = S_max(X)."""
     BK = B @ K
-    eye = np.eye(N)
-    c1 = max(smax(np.kron(eye, A) + np.kron(h, BK)) + smax(np.kron(h, BK)) + smax(A if theory == "chapter4" else np.kron(eye, A))
+    c1 = max(max(smax(A + lam * BK) for lam in np.linalg.eigvalsh(h)) + float(np.abs(np.linalg.eigvalsh(h)).max()) * smax(BK) + smax(A)
              for h in hs)
-    c0 = smax(A) if theory == "chapter4" else smax(np.kron(eye, BK))
+    c0 = smax(A) if theory == "chapter4" else smax(BK)
     return max(c0, c1)
 
 

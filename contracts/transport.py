@@ -13,6 +13,7 @@ liveliness token going away, SIGTERM/SIGINT, or (for processes it started) the o
 from __future__ import annotations
 
 import ctypes
+import faulthandler
 import json
 import queue
 import signal
@@ -223,6 +224,7 @@ def run_role(role: str, argv: list[str] | None, body: Callable[[Shell, dict[str,
     p.add_argument("--zenoh-config", default=None, metavar="FILE", help="Zenoh JSON config (TLS, authentication)")
     p.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID prints every thread's stack to the log
     if args.exit_with_parent:
         exit_with_parent()
     try:

@@ -2,13 +2,17 @@
 from __future__ import annotations
 
 import argparse
+import faulthandler
+import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 from contracts.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EtswarmError, ScenarioError
-from orchestrator.commands import design, run, validate
+from orchestrator.commands import design, generate, run, validate
 
-COMMANDS = (run, validate, design)
+COMMANDS = (run, validate, design, generate)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -25,6 +29,8 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    if hasattr(signal, "SIGUSR1") and threading.current_thread() is threading.main_thread():
+        faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID prints every thread's stack
     try:
         return int(args.func(args))
     except ScenarioError as exc:
@@ -37,6 +43,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("etswarm: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:  # `etswarm design FILE | head`: the reader left, nothing is wrong
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

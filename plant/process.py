@@ -110,8 +110,8 @@ class PlantProcess:
             self.plant.step(held)
 
     def _report(self) -> dict[str, Any]:
-        return {"name": self.shell.name, "role": "plant", "cpu_s": time.process_time(), "published": dict(self.shell.published), "leader_feed": self.leader_feed,
-                "decode_errors": self.shell.decode_errors, "late_samples": self.late_samples,
+        return {"name": self.shell.name, "role": "plant", "cpu_s": time.process_time(), "published": dict(self.shell.published),
+                "leader_feed": self.leader_feed, "decode_errors": self.shell.decode_errors, "late_samples": self.late_samples,
                 "missing_inputs": self.missing_inputs, "max_lag_s": self.max_lag_s}
 
 

@@ -118,3 +118,32 @@ def test_stabilizable_pbh() -> None:
     assert dz.stabilizable(A, B)
     assert not dz.stabilizable(A, np.array([[1.0], [0.0]]))
     assert dz.stabilizable(np.array([[-1.0, 0.0], [0.0, 1.0]]), np.array([[0.0], [1.0]]))
+
+
+def _kron_constants(theory: str, hs: list[np.ndarray], M: np.ndarray, n: int, d1: float) -> dict[str, float]:
+    """The constants as printed, by SVD of the full Kronecker matrices (the reference)."""
+    N = hs[0].shape[0]
+    if theory == "chapter4":
+        return {"k1": min(d1 * dz.smin(np.linalg.matrix_power(np.linalg.inv(h), 2)) for h in hs),
+                "k2": max(dz.smax(np.kron(h, M)) - d1 for h in hs),
+                "k3": max(dz.smax(np.kron(np.eye(N), M) - np.kron(np.linalg.inv(h), 2 * d1 * np.eye(n))) for h in hs)}
+    (lf,) = hs
+    return {"k1": dz.smax(np.kron(lf @ lf @ lf, M) - np.kron(lf @ lf, d1 * np.eye(n))),
+            "k2": 0.5 * dz.smax(np.kron(lf, 2 * d1 * np.eye(n)) - np.kron(lf @ lf, M))}
+
+
+@pytest.mark.parametrize("name", ["consensus_fixed", "consensus_switching", "containment"])
+def test_closed_form_constants_equal_the_kronecker_svds(name: str) -> None:
+    s = load(SCENARIOS / f"{name}.toml")
+    d = dz.design(s)
+    hs = list(dz.follower_matrices(s).values())
+    M = 2 * d.P @ B @ B.T @ d.P
+    for d1 in (0.3 * d.delta_min, d.delta1):
+        fast = dz._constants(d.theory, hs, M, 2, d1)
+        slow = _kron_constants(d.theory, hs, M, 2, d1)
+        assert fast == pytest.approx(slow, rel=1e-9)
+    BK = B @ d.K
+    eye = np.eye(4)
+    ref_c1 = max(dz.smax(np.kron(eye, A) + np.kron(h, BK)) + dz.smax(np.kron(h, BK)) + dz.smax(A) for h in hs)
+    ref_c0 = dz.smax(A) if d.theory == "chapter4" else dz.smax(np.kron(eye, BK))
+    assert d.c_bar == pytest.approx(max(ref_c0, ref_c1), rel=1e-9)

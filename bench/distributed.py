@@ -1,0 +1,129 @@
+"""Benchmark of the distributed engine on the virtual clock, with the Zenoh round trip as the floor.
+
+    .venv/bin/python bench/distributed.py [--quick]
+
+1. The floor: the median round trip of a 64-byte message between two client processes through a
+   listening hub process, the same Zenoh set-up the runtime uses (2000 round trips).
+2. Runs of `etswarm run` (distributed, virtual clock) for N = 4, 16, 64 and 256 followers, several
+   agents per process for large N; samples per second exclude start-up (time to all liveliness
+   tokens) but the wall time includes everything.
+Prints one markdown table: samples/s, the cost of one sample in measured round trips, wall time.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import queue
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import zenoh
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from contracts.transport import BLOCK, zenoh_config  # noqa: E402
+from orchestrator.launcher import free_endpoint  # noqa: E402
+
+
+def echo(endpoint: str) -> None:
+    """Child: answer every ping on bench/ping with the same bytes on bench/pong."""
+    with zenoh.open(zenoh_config("client", connect=[endpoint])) as session:
+        pub = session.declare_publisher("bench/pong", congestion_control=BLOCK)
+        done: queue.SimpleQueue[None] = queue.SimpleQueue()
+        sub = session.declare_subscriber("bench/ping", lambda s: pub.put(s.payload.to_bytes()) if s.payload.to_bytes() != b"end" else done.put(None))
+        token = session.liveliness().declare_token("bench/alive/echo")
+        done.get(timeout=600)
+        token.undeclare()
+        sub.undeclare()
+
+
+def round_trip(count: int = 2000) -> float:
+    """Median seconds of a round trip client -> hub -> client -> hub -> client."""
+    endpoint = free_endpoint()
+    with zenoh.open(zenoh_config("peer", listen=[endpoint])) as hub:
+        ready: queue.SimpleQueue[None] = queue.SimpleQueue()
+        alive = hub.liveliness().declare_subscriber("bench/alive/**", lambda s: ready.put(None), history=True)
+        child = subprocess.Popen([sys.executable, __file__, "--echo", endpoint])
+        try:
+            ready.get(timeout=60)
+            with zenoh.open(zenoh_config("client", connect=[endpoint])) as client:
+                got: queue.SimpleQueue[None] = queue.SimpleQueue()
+                sub = client.declare_subscriber("bench/pong", lambda s: got.put(None))
+                pub = client.declare_publisher("bench/ping", congestion_control=BLOCK)
+                while True:  # until the echo's subscription is known through the hub
+                    pub.put(b"x" * 64)
+                    try:
+                        got.get(timeout=0.2)
+                        break
+                    except queue.Empty:
+                        continue
+                times = []
+                for _ in range(count):
+                    t = time.perf_counter()
+                    pub.put(b"x" * 64)
+                    got.get(timeout=10)
+                    times.append(time.perf_counter() - t)
+                pub.put(b"end")
+                sub.undeclare()
+        finally:
+            child.wait(timeout=30)
+            alive.undeclare()
+    return statistics.median(times)
+
+
+def run(scenario: Path, per_process: int, out: Path) -> dict[str, float]:
+    cmd = [sys.executable, "-m", "orchestrator", "run", str(scenario), "--out", str(out), "--quiet",
+           "--agents-per-process", str(per_process), "--watchdog", "60"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if proc.returncode != 0:
+        raise SystemExit(f"benchmark run failed: {' '.join(cmd)}\n{proc.stderr}")
+    res = json.loads((out / "results.json").read_text())
+    loop = res["wall_time_s"] - res["startup_s"]
+    return {"samples": res["samples"], "wall": res["wall_time_s"], "startup": res["startup_s"], "rate": res["samples"] / loop,
+            "broadcasts": sum(res["broadcasts"].values()) + sum(res["switch_broadcasts"].values())}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--echo", metavar="ENDPOINT", help=argparse.SUPPRESS)
+    p.add_argument("--quick", action="store_true", help="shorter runs (2 s scenarios only)")
+    args = p.parse_args(argv)
+    if args.echo:
+        echo(args.echo)
+        return 0
+    rtt = round_trip()
+    cases = [("consensus_fixed (20 s)", ROOT / "scenarios" / "consensus_fixed.toml", 4, 1),
+             ("consensus_fixed (20 s)", ROOT / "scenarios" / "consensus_fixed.toml", 4, 4)]
+    if args.quick:
+        cases = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmpdir = Path(tmp)
+        for n, per, duration in ((4, 1, 2.0), (4, 4, 2.0), (16, 4, 2.0), (64, 16, 2.0), (256, 64, 1.0)):
+            path = tmpdir / f"ring{n}.toml"
+            subprocess.run([sys.executable, "-m", "orchestrator", "generate", "--followers", str(n), "--graph", "ring",
+                            "--duration", str(duration), "--out", str(path)], check=True, capture_output=True, cwd=ROOT)
+            cases.append((f"ring, {duration:g} s", path, n, per))
+        rows = []
+        for label, path, n, per in cases:
+            r = run(path, per, tmpdir / f"out-{n}-{per}")
+            rows.append((label, n, per, r))
+            print(f"  ran {label}: N={n}, K={per}: {r['rate']:.0f} samples/s", file=sys.stderr, flush=True)
+    print(f"machine: {platform.platform()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+          f"eclipse-zenoh {zenoh.__version__ if hasattr(zenoh, '__version__') else '?'}")
+    print(f"floor: Zenoh round trip client -> hub -> client, 64 B, median of 2000: {rtt * 1e6:.0f} us\n")
+    print("| scenario | N | agents per process | samples | samples/s | one sample, in round trips | start-up s | wall time s |")
+    print("|---|---|---|---|---|---|---|---|")
+    for label, n, per, r in rows:
+        print(f"| {label} | {n} | {per} | {r['samples']} | {r['rate']:.0f} | {1 / r['rate'] / rtt:.1f} | {r['startup']:.1f} | {r['wall']:.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
