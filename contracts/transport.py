@@ -30,6 +30,7 @@ from contracts import wire
 from contracts.keys import Keys
 
 LEASE_MS = 1000
+MIN_WAIT_S = 1e-3  # shorter waits are non-blocking polls (see Shell.next_event)
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 
 
@@ -171,7 +172,11 @@ class Shell:
             return self.held.popleft()
         while True:
             try:
-                topic, msg = self.events.get(timeout=timeout)
+                if timeout is not None and timeout < MIN_WAIT_S:
+                    # a SimpleQueue.get with a timeout of microseconds was seen never to return: poll instead
+                    topic, msg = self.events.get_nowait()
+                else:
+                    topic, msg = self.events.get(timeout=timeout)
             except queue.Empty:
                 return "timeout", None
             if topic == "control":

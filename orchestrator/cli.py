@@ -30,7 +30,10 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     if hasattr(signal, "SIGUSR1") and threading.current_thread() is threading.main_thread():
-        faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID prints every thread's stack
+        try:  # kill -USR1 PID prints every thread's stack
+            faulthandler.register(signal.SIGUSR1, file=sys.__stderr__ or sys.stderr)
+        except (ValueError, OSError, AttributeError):  # no file descriptor behind stderr (embedded, captured)
+            pass
     try:
         return int(args.func(args))
     except ScenarioError as exc:

@@ -40,12 +40,12 @@ def edges_for(kind: str, n: int, rng: random.Random) -> list[list[int]]:
         # a random spanning tree (connected), then extra edges up to an average degree of about 4
         order = ids[:]
         rng.shuffle(order)
-        out = {tuple(sorted((order[k], order[rng.randrange(k)]))) for k in range(1, n)}
+        chosen = {(min(order[k], j), max(order[k], j)) for k in range(1, n) for j in [order[rng.randrange(k)]]}
         target = min(2 * n, n * (n - 1) // 2)
-        while len(out) < target:
+        while len(chosen) < target:
             a, b = rng.sample(ids, 2)
-            out.add(tuple(sorted((a, b))))
-        return [list(e) for e in sorted(out)]
+            chosen.add((min(a, b), max(a, b)))
+        return [list(e) for e in sorted(chosen)]
     raise ValueError(f"graph {kind!r}: expected one of {', '.join(GRAPHS)}")
 
 

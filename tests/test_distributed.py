@@ -191,3 +191,43 @@ def test_a_process_without_a_hub_fails_clearly() -> None:
                          capture_output=True, text=True, timeout=60)
     assert out.returncode != 0
     assert isinstance(zenoh.ZError, type)
+
+
+@pytest.mark.parametrize("graph, n, per_process", [("random", 11, 4), ("grid", 12, 5)])
+def test_generated_scenarios_match_inprocess_with_uneven_hosting(tmp_path: Path, graph: str, n: int, per_process: int) -> None:
+    path = tmp_path / "g.toml"
+    assert main(["generate", "--followers", str(n), "--graph", graph, "--seed", "5", "--duration", "1.5", "--out", str(path)]) == 0
+    ref = run(path, tmp_path / "ref", engine="inprocess")
+    dist = run(path, tmp_path / "dist", "--agents-per-process", str(per_process))
+    assert dist["broadcasts"] == ref["broadcasts"] and dist["final_error"] == ref["final_error"]
+    assert (tmp_path / "dist" / "trace.csv").read_bytes() == (tmp_path / "ref" / "trace.csv").read_bytes()
+    hosts = [p["agents"] for p in dist["processes"] if p["role"] == "agent"]
+    assert sorted(i for h in hosts for i in h) == list(range(1, n + 1)) and max(map(len, hosts)) == per_process
+
+
+def test_wall_clock_run_is_paced_and_reports_its_lateness(tmp_path: Path) -> None:
+    path = write(tmp_path, small(3.0))
+    ref = run(path, tmp_path / "ref", engine="inprocess")
+    res = run(path, tmp_path / "wall", "--clock", "wall", "--agents-per-process", "4")
+    assert res["clock"] == "wall" and res["complete"] and res["samples"] == 3000
+    assert res["wall_time_s"] - res["startup_s"] >= 3.0  # paced at 1/dt, not faster
+    assert set(res["wall"]) == {"late_samples", "missing_inputs", "max_lag_s"}
+    assert 0 <= res["wall"]["missing_inputs"] <= 3000 * 4
+    for i, v in ref["broadcasts"].items():  # the same scheme: the same order of magnitude of messages
+        assert 0.5 * v <= res["broadcasts"][i] <= 2.0 * v
+    for i, e in ref["final_error"].items():  # the loop is closed with at most a few samples of delay
+        assert res["final_error"][i] < 2.0 * e
+
+
+def test_generate_writes_valid_connected_scenarios(tmp_path: Path) -> None:
+    from contracts.scenario import load
+
+    for graph in ("ring", "grid", "random"):
+        path = tmp_path / f"{graph}.toml"
+        assert main(["generate", "--followers", "64", "--graph", graph, "--seed", "1", "--out", str(path)]) == 0
+        s = load(path)
+        assert len(s.followers) == 64 and s.leaders == (0,) and s.graphs["G"].unreached_followers(s.followers) == []
+        again = tmp_path / f"{graph}-again.toml"
+        assert main(["generate", "--followers", "64", "--graph", graph, "--seed", "1", "--out", str(again)]) == 0
+        assert again.read_text() == path.read_text()
+    assert main(["generate", "--followers", "0", "--out", str(tmp_path / "x.toml")]) == 2
