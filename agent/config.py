@@ -24,6 +24,7 @@ class AgentConfig:
     rule: str
     c: float | None
     period: int | None
+    heartbeat: int | None = None
 
     def to_wire(self) -> dict[str, Any]:
         return dict(vars(self))
@@ -34,12 +35,12 @@ class AgentConfig:
 
     def build(self, propagator: Propagator | None = None) -> FollowerAgent:
         phi = propagator or Propagator(np.array(self.A), self.dt)
-        return FollowerAgent(self.id, np.array(self.K), make_rule(self.rule, self.c, self.period), phi)
+        return FollowerAgent(self.id, np.array(self.K), make_rule(self.rule, self.c, self.period), phi, self.heartbeat)
 
 
 def agent_configs(s: Scenario, d: Design) -> dict[AgentId, AgentConfig]:
     from contracts.design import thresholds
 
     c = thresholds(s, d) if s.trigger.rule == "estimate" else {}
-    return {i: AgentConfig(i, s.A.tolist(), d.K.tolist(), s.dt, s.trigger.rule, c.get(i), s.trigger.period)
+    return {i: AgentConfig(i, s.A.tolist(), d.K.tolist(), s.dt, s.trigger.rule, c.get(i), s.trigger.period, s.trigger.heartbeat)
             for i in s.followers}

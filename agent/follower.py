@@ -40,7 +40,8 @@ class Propagator:
 class FollowerAgent:
     """Follower i: estimates x_hat_j of itself and its neighbours, reset only by broadcasts."""
 
-    def __init__(self, agent_id: AgentId, K: np.ndarray, rule: TriggerRule, propagator: Propagator) -> None:
+    def __init__(self, agent_id: AgentId, K: np.ndarray, rule: TriggerRule, propagator: Propagator,
+                 heartbeat: int | None = None) -> None:
         self.id = agent_id
         self.K = np.asarray(K, dtype=float)
         self.rule = rule
@@ -53,6 +54,8 @@ class FollowerAgent:
         self._seq = 0
         self._last_seen: dict[AgentId, int] = {}  # newest applied seq per sender
         self.stale = 0  # deliveries ignored: from a non-neighbour, or older than one already applied
+        self.heartbeat = heartbeat  # samples without a broadcast before a heartbeat re-broadcast (None: off)
+        self.last_broadcast = 0
         self.last_error_norm = 0.0
         self.last_z_norm = 0.0
 
@@ -90,11 +93,14 @@ class FollowerAgent:
         self.last_z_norm = math.sqrt(float(z @ z))
         if not out and self.rule.fires(sample, self.last_error_norm, self.last_z_norm):  # step 4
             out.append(self._broadcast("trigger"))
+        if not out and self.heartbeat and sample - self.last_broadcast >= self.heartbeat:
+            out.append(self._broadcast("heartbeat"))  # refreshes neighbours whose copy a lost message left stale
         return out
 
     def _broadcast(self, kind: str) -> Broadcast:
         assert self.state is not None
         self.estimates[self.id] = self.state.copy()
+        self.last_broadcast = self.sample
         message = Broadcast(self.id, self.sample, self._seq, kind, self.state.copy())
         self._seq += 1
         return message

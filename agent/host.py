@@ -8,6 +8,8 @@ applied whenever they have arrived, propagated by the samples they are late.
 """
 from __future__ import annotations
 
+import os
+import sys
 import time
 from collections import defaultdict
 from typing import Any
@@ -49,6 +51,7 @@ class AgentHost:
         while k < self.s.n_samples:
             sense = self._next_sense(k) if self.clock == "virtual" else self._newest_sense(k)
             k = int(sense["n"])
+            self._crash_if_scripted(k)
             self._sense(k, sense)
             if self.clock == "virtual":
                 self._receive_virtual(k)
@@ -60,6 +63,13 @@ class AgentHost:
         self.shell.put(keys.report("agent", self.shell.name), "report", self._report(), "telemetry")
         self.shell.linger()
         return 0
+
+    def _crash_if_scripted(self, k: int) -> None:
+        """netem.faults kind = "crash": the process really exits, as a crashed agent would."""
+        for agent_id, at in self.s.netem.crashes.items():
+            if agent_id in self.agents and k >= at:
+                print(f"agent/{self.shell.name}: agent {agent_id} crashes at sample {k} (scripted fault)", file=sys.stderr, flush=True)
+                os._exit(3)
 
     def _next_sense(self, k: int) -> dict[str, Any]:
         while True:

@@ -7,7 +7,7 @@ import numpy as np
 
 from contracts.topology import AgentId
 
-KINDS = ("initial", "trigger", "switch")
+KINDS = ("initial", "trigger", "switch", "heartbeat")
 
 
 @dataclass(frozen=True)
@@ -17,7 +17,7 @@ class Broadcast:
     sender: AgentId
     sample: int
     seq: int  # per-sender sequence number, from 0
-    kind: str  # "initial" (t = 0), "trigger" (4-20 fired) or "switch" (gained a neighbour at t_q)
+    kind: str  # "initial" (t = 0), "trigger" (4-20 fired), "switch" (gained a neighbour), "heartbeat" (mitigation)
     state: np.ndarray
 
 

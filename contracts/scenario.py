@@ -15,6 +15,7 @@ import numpy as np
 
 from contracts import fields as f
 from contracts.errors import Problem, ScenarioError
+from contracts.netem_spec import NetemSpec, parse_netem
 from contracts.topology import AgentId, Graph, Switch, Topology, random_switches
 
 RULES = ("estimate", "continuous", "periodic")
@@ -39,6 +40,7 @@ class TriggerSpec:
     period: int | None  # samples, for the periodic rule
     delta1: float | None
     beta: float | None
+    heartbeat: int | None = None  # mitigation: broadcast after this many samples without a broadcast
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,7 @@ class Scenario:
     record_every: int
     source: str
     raw: dict[str, Any]
+    netem: NetemSpec = dataclasses.field(default_factory=NetemSpec)
 
     @property
     def followers(self) -> tuple[AgentId, ...]:
@@ -120,7 +123,7 @@ def load(path: str | Path) -> Scenario:
 
 
 TOP_KEYS = {"name", "description", "dt", "duration", "seed", "dynamics", "agents", "graphs",
-            "topology", "trigger", "gains", "record"}
+            "topology", "trigger", "gains", "record", "netem"}
 
 
 def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True) -> Scenario:
@@ -153,6 +156,7 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
     f.check_keys(record, "record", {"every"}, set(), out)
     default_every = max(1, (n_samples or 1) // 2000)
     record_every = f.integer(record, "every", "record", out, default=default_every, minimum=1)
+    netem = parse_netem(raw, followers, graphs, dt or 1.0, n_samples or 1, seed or 0, out) if dt and n_samples else NetemSpec()
 
     if out:
         raise ScenarioError(out, source)
@@ -160,7 +164,7 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
     scenario = Scenario(name=name or Path(source).stem, description=description or "", A=A, B=B,
                         agents=tuple(agents), graphs=graphs, topology=topology, topology_spec=topo_spec,
                         trigger=trigger, gains=gains, dt=dt, duration=duration, seed=seed or 0,
-                        record_every=record_every or 1, source=source, raw=raw)
+                        record_every=record_every or 1, source=source, raw=raw, netem=netem)
     if not check:
         return scenario
     from contracts.checks import semantic_problems  # the checks that need the parsed whole
@@ -362,7 +366,7 @@ def _random_topology(table: f.Table, graphs: dict[str, Graph], spec: TopologySpe
 
 def _trigger(raw: dict[str, Any], followers: list[int], out: list[Problem]) -> TriggerSpec:
     table = f.table(raw, "trigger", "", out, required=True) or {}
-    f.check_keys(table, "trigger", {"rule", "threshold", "c", "sigma", "period", "delta1", "beta", "agents"}, set(), out)
+    f.check_keys(table, "trigger", {"rule", "threshold", "c", "sigma", "period", "delta1", "beta", "agents", "heartbeat"}, set(), out)
     rule = f.string(table, "rule", "trigger", out, default="estimate", choices=RULES) or "estimate"
     threshold = f.string(table, "threshold", "trigger", out, default="given", choices=THRESHOLDS) or "given"
     unit = {"check": lambda v: 0 < v < 1, "expected": "a number strictly between 0 and 1 (sigma_i of (4-20))"}
@@ -372,6 +376,7 @@ def _trigger(raw: dict[str, Any], followers: list[int], out: list[Problem]) -> T
     period = f.integer(table, "period", "trigger", out, default=None, minimum=1)
     delta1 = f.number(table, "delta1", "trigger", out, default=None, **pos)  # type: ignore[arg-type]
     beta = f.number(table, "beta", "trigger", out, default=None, **pos)  # type: ignore[arg-type]
+    heartbeat = f.integer(table, "heartbeat", "trigger", out, default=0, minimum=0)
     cs = {i: c for i in followers} if c is not None else {}
     sigmas = {i: sigma for i in followers if sigma is not None}
     per_agent = f.table(table, "agents", "trigger", out, required=False) or {}
@@ -399,7 +404,7 @@ def _trigger(raw: dict[str, Any], followers: list[int], out: list[Problem]) -> T
                                f"a positive c for threshold = 'given' (missing for followers {missing}); or set threshold = 'certified'"))
     if rule == "periodic" and period is None and "period" not in table:
         out.append(Problem("trigger.period", "<missing>", "the broadcast period in samples, for rule = 'periodic'"))
-    return TriggerSpec(rule, threshold, cs, sigmas, period, delta1, beta)
+    return TriggerSpec(rule, threshold, cs, sigmas, period, delta1, beta, heartbeat or None)
 
 
 def _gains(raw: dict[str, Any], n: int | None, out: list[Problem]) -> GainSpec:

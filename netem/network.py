@@ -1,39 +1,39 @@
-"""Routing of broadcasts over the topology of the current sample, with per-link counters.
+"""Routing of broadcasts over the topology of the current sample, through the link model.
 
 `route(k, broadcasts)` takes every broadcast sent at sample k and returns the deliveries due at k
-(SPEC 2, step 5). A broadcast goes to the sender's follower neighbours in the graph that holds at k;
-deliveries are returned in a fixed order (receiver, sender, sequence) so that both engines agree.
+(SPEC 2, step 5), including delayed ones sent earlier. A broadcast goes to the sender's follower
+neighbours in the graph that holds at k; each copy then meets its link (netem/links.py): a scripted
+fault, the up/down process, loss, duplication, delay. Deliveries come out in a fixed order (receiver,
+sender, sequence) so that both engines agree.
 """
 from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Iterable
-from dataclasses import dataclass
 
 from contracts.messages import Broadcast, Delivery
+from contracts.netem_spec import NetemSpec
 from contracts.topology import AgentId, Topology
+from netem.links import Link, LinkCounters
 
-Link = tuple[AgentId, AgentId]
-
-
-@dataclass
-class LinkCounters:
-    sent: int = 0
-    delivered: int = 0
-    dropped: int = 0
-    delayed: int = 0
-    duplicated: int = 0
-
-    def to_json(self) -> dict[str, int]:
-        return dict(vars(self))
+LinkKey = tuple[AgentId, AgentId]
 
 
 class Network:
-    def __init__(self, topology: Topology) -> None:
+    def __init__(self, topology: Topology, spec: NetemSpec | None = None) -> None:
         self.topology = topology
-        self.links: dict[Link, LinkCounters] = defaultdict(LinkCounters)
+        self.spec = spec or NetemSpec()
+        self.links: dict[LinkKey, LinkCounters] = defaultdict(LinkCounters)
+        self._state: dict[LinkKey, Link] = {}
         self._pending: dict[int, list[Delivery]] = defaultdict(list)
         self.sample = -1
+
+    def link(self, sender: AgentId, receiver: AgentId) -> Link:
+        key = (sender, receiver)
+        state = self._state.get(key)
+        if state is None:
+            state = self._state[key] = Link(sender, receiver, self.spec.spec(sender, receiver), self.spec.seed)
+        return state
 
     def route(self, sample: int, broadcasts: Iterable[Broadcast]) -> list[Delivery]:
         if sample <= self.sample:
@@ -42,24 +42,43 @@ class Network:
         for b in sorted(broadcasts, key=lambda b: (b.sender, b.seq)):
             if b.sample != sample:
                 raise ValueError(f"network: broadcast of agent {b.sender} from sample {b.sample} routed at sample {sample}")
-            self._fan_out(b)
+            for d, _seconds in self._fan_out(b):
+                self._pending[d.due].append(d)
         due = self._pending.pop(sample, [])
         for d in due:
             self.links[(d.broadcast.sender, d.receiver)].delivered += 1
         return sorted(due, key=lambda d: (d.receiver, d.broadcast.sender, d.broadcast.seq))
 
-    def route_one(self, b: Broadcast) -> list[Delivery]:
-        """Wall clock: route one broadcast as it arrives; returns what is due at its own sample."""
-        self._fan_out(b)
-        due = self._pending.pop(b.sample, [])
-        for d in due:
+    def route_one(self, b: Broadcast) -> list[tuple[Delivery, float]]:
+        """Wall clock: route one broadcast as it arrives; (delivery, seconds to hold it) per copy."""
+        out = self._fan_out(b)
+        for d, _ in out:
             self.links[(d.broadcast.sender, d.receiver)].delivered += 1
-        return due
+        return out
 
-    def _fan_out(self, b: Broadcast) -> None:
+    def _fan_out(self, b: Broadcast) -> list[tuple[Delivery, float]]:
+        out: list[tuple[Delivery, float]] = []
         for receiver in sorted(self.topology.graph_at(b.sample).neighbours(b.sender)):
-            self.links[(b.sender, receiver)].sent += 1
-            self._pending[b.sample].append(Delivery(receiver, b.sample, b))
+            counters = self.links[(b.sender, receiver)]
+            counters.sent += 1
+            cause: str | None
+            if any(w.cuts(b.sender, receiver, b.sample) for w in self.spec.windows):
+                cause, copies = "fault", 0
+            else:
+                cause, copies = self.link(b.sender, receiver).transmit(b.sample)
+            if cause is not None:
+                counters.dropped += 1
+                counters.dropped_by[cause] += 1
+                continue
+            link = self.link(b.sender, receiver)
+            delay = link.delay_samples()
+            if delay > 0:
+                counters.delayed += 1
+            if copies > 1:
+                counters.duplicated += copies - 1
+            for _ in range(copies):
+                out.append((Delivery(receiver, b.sample + delay, b), link.delay_seconds()))
+        return out
 
     def in_flight(self) -> int:
         return sum(len(v) for v in self._pending.values())

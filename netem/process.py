@@ -8,6 +8,7 @@ arrives.
 """
 from __future__ import annotations
 
+import heapq
 import time
 from collections import Counter, defaultdict
 from typing import Any
@@ -25,7 +26,7 @@ class NetemProcess:
         self.s = parse(config["scenario"], "<from orchestrator>", check=False)
         self.hosts: dict[str, list[int]] = {h: list(ids) for h, ids in config["hosts"].items()}
         self.clock: str = config.get("clock", "virtual")
-        self.network = Network(self.s.topology)
+        self.network = Network(self.s.topology, self.s.netem)
         self.broadcasts: dict[int, list[Broadcast]] = defaultdict(list)
         self.markers: dict[int, dict[str, int]] = defaultdict(dict)
         self.seen: list[tuple[int, int, str, int]] = []  # every broadcast received: sample, sender, kind, seq
@@ -71,15 +72,28 @@ class NetemProcess:
             self.shell.put(keys.routed(), "routed", {"n": k, "c": dict(counts)}, "barrier")
 
     def _run_wall(self) -> None:
-        """Route every broadcast as soon as it arrives, until the orchestrator says the run is over."""
+        """Route every broadcast as soon as it arrives (holding delayed copies for their delay_ms),
+        until the orchestrator says the run is over."""
+        held: list[tuple[float, int, Delivery]] = []  # (due wall time, tie-breaker, delivery)
+        count = 0
         while True:
-            topic, msg = self.shell.next_event()
+            timeout = None if not held else max(0.0, held[0][0] - time.monotonic())
+            topic, msg = self.shell.next_event(timeout=timeout)
+            now = time.monotonic()
+            while held and held[0][0] <= now:
+                self._publish([heapq.heappop(held)[2]])
             if topic == "end":
+                self._publish([d for _, _, d in sorted(held)])
                 return
             if topic == "bcast":
                 b = wire.broadcast_from(msg)
                 self.seen.append((b.sample, b.sender, b.kind, b.seq))
-                self._publish(self.network.route_one(b))
+                for d, seconds in self.network.route_one(b):
+                    if seconds <= 0:
+                        self._publish([d])
+                    else:
+                        count += 1
+                        heapq.heappush(held, (now + seconds, count, d))
 
     def _publish(self, deliveries: list[Delivery]) -> None:
         for d in deliveries:

@@ -10,9 +10,9 @@ import threading
 from collections.abc import Sequence
 
 from contracts.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EtswarmError, ScenarioError
-from orchestrator.commands import design, generate, run, validate
+from orchestrator.commands import design, generate, run, sweep, validate
 
-COMMANDS = (run, validate, design, generate)
+COMMANDS = (run, validate, design, generate, sweep)
 
 
 def parser() -> argparse.ArgumentParser:

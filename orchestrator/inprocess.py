@@ -6,6 +6,7 @@ from collections.abc import Callable
 from agent.config import agent_configs
 from agent.follower import Propagator
 from contracts.design import Design
+from contracts.errors import RunError
 from contracts.messages import Broadcast
 from contracts.metrics import ErrorMetric
 from contracts.scenario import Scenario
@@ -25,9 +26,12 @@ def run(s: Scenario, d: Design, recorder: Recorder, progress: Progress | None = 
     phi = Propagator(s.A, s.dt)
     agents = {i: cfg.build(phi) for i, cfg in agent_configs(s, d).items()}
     plant = LinearPlant(s.A, s.B, s.dt, s.initial_states(), s.followers)
-    network = Network(s.topology)
+    network = Network(s.topology, s.netem)
     metric = ErrorMetric(s)
     for k in range(s.n_samples):
+        for agent_id, at in s.netem.crashes.items():
+            if at == k:
+                raise RunError(f"agent {agent_id} crashed at sample {k} (scripted fault netem.faults)")
         states = plant.states()  # x(t_k), step 1 of the previous sample
         graph = s.topology.graph_at(k)
         if recorder.wants(k):

@@ -59,10 +59,10 @@ def intervals(recorder: Recorder) -> tuple[dict[str, float | None], dict[str, fl
 
 def build_results(s: Scenario, d: Design, c: Mapping[AgentId, float], rec: Recorder, *, engine: str,
                   complete: bool, error: str | None = None, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    counts = {str(i): 0 for i in s.followers}
-    switch_counts = {str(i): 0 for i in s.followers}
+    by_kind: dict[str, dict[str, int]] = {kind: {str(i): 0 for i in s.followers} for kind in ("broadcast", "switch", "heartbeat")}
     for _sample, sender, kind, _seq in rec.events:
-        (switch_counts if kind == "switch" else counts)[str(sender)] += 1
+        by_kind[kind if kind in ("switch", "heartbeat") else "broadcast"][str(sender)] += 1
+    counts, switch_counts = by_kind["broadcast"], by_kind["switch"]
     mean, low = intervals(rec)
     first = rec.trace[0] if rec.trace else None
     last = rec.trace[-1] if rec.trace else None
@@ -80,12 +80,14 @@ def build_results(s: Scenario, d: Design, c: Mapping[AgentId, float], rec: Recor
         "duration": s.duration,
         "samples": rec.samples_done,
         "samples_planned": s.n_samples,
-        "trigger": {"rule": s.trigger.rule, "period": s.trigger.period},
+        "trigger": {"rule": s.trigger.rule, "period": s.trigger.period, "heartbeat": s.trigger.heartbeat},
+        "netem": {"perfect": s.netem.perfect, "seed": s.netem.seed, "crashes": {str(i): k for i, k in s.netem.crashes.items()}},
         "threshold": {"mode": s.trigger.threshold if s.trigger.rule == "estimate" else None,
                       "c": {str(i): c[i] for i in s.followers} if s.trigger.rule == "estimate" else None},
         "design": d.to_json(),
         "broadcasts": counts,
         "switch_broadcasts": switch_counts,
+        "heartbeat_broadcasts": by_kind["heartbeat"],
         "mean_interval_s": mean,
         "min_interval_s": low,
         "initial_error": {str(i): v for i, v in first[1].items()} if first else None,

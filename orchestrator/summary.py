@@ -20,9 +20,10 @@ def summary(results: dict[str, Any]) -> str:
     lines = [head,
              f"  agent  broadcasts  switch  mean ms  min ms  {err_name} error: initial -> final",]
     total = 0
+    heartbeats = results.get("heartbeat_broadcasts", {})
     for i in ids:
         b, sw = results["broadcasts"][i], results["switch_broadcasts"][i]
-        total += b + sw
+        total += b + sw + heartbeats.get(i, 0)
         e0 = (results["initial_error"] or {}).get(i)
         e1 = (results["final_error"] or {}).get(i)
         err = f"{e0:.4g} -> {e1:.4g}" if e0 is not None and e1 is not None else "-"
@@ -31,8 +32,16 @@ def summary(results: dict[str, Any]) -> str:
     continuous = results["continuous_broadcasts"] * len(ids)
     share = f"{100 * total / continuous:.2f}%" if continuous else "-"
     lines.append(f"  total  {total} inter-agent broadcasts; continuous broadcast would send {continuous} ({share})")
+    if sum(heartbeats.values()):
+        lines.append(f"  of which heartbeat re-broadcasts {sum(heartbeats.values())}")
     messages = results.get("messages")
     if messages:
-        lines.append(f"  deliveries {messages['delivered']} over {len(messages['per_link'])} links; "
-                     f"plumbing messages {sum(results.get('plumbing', {}).values())}")
+        links = messages["per_link"].values()
+        dropped = sum(int(c.get("dropped", 0)) for c in links)
+        line = f"  deliveries {messages['delivered']} over {len(messages['per_link'])} links"
+        if dropped:
+            line += f", {dropped} dropped"
+        if "plumbing" in results:
+            line += f"; plumbing messages {sum(results['plumbing'].values())} (counted apart)"
+        lines.append(line)
     return "\n".join(lines)

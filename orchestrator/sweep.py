@@ -1,0 +1,102 @@
+"""Parameter sweeps: a grid over dotted scenario keys, one run per setting, one table of outcomes."""
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+import tomllib
+from collections.abc import Sequence
+from typing import Any
+
+from contracts.errors import Problem, ScenarioError
+
+
+def parse_set(text: str) -> tuple[str, list[Any]]:
+    """'netem.loss=0,0.1,0.3' -> ('netem.loss', [0, 0.1, 0.3]); values read as TOML scalars."""
+    key, sep, values = text.partition("=")
+    if not sep or not key.strip() or not values.strip():
+        raise ScenarioError([Problem("--set", text, "KEY=V1,V2,... such as netem.loss=0,0.1,0.3")])
+    out = []
+    for value in values.split(","):
+        value = value.strip()
+        try:
+            out.append(tomllib.loads(f"v = {value}")["v"])
+        except tomllib.TOMLDecodeError:
+            out.append(value)
+    return key.strip(), out
+
+
+def set_path(raw: dict[str, Any], key: str, value: Any) -> None:
+    node = raw
+    parts = key.split(".")
+    for part in parts[:-1]:
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        if not isinstance(child, dict):
+            raise ScenarioError([Problem("--set", key, f"a path through tables; {part} is not a table")])
+        node = child
+    node[parts[-1]] = value
+
+
+def grid(raw: dict[str, Any], sets: Sequence[tuple[str, list[Any]]]) -> list[tuple[dict[str, Any], dict[str, Any]]]:
+    """Every combination: (the setting {key: value}, the modified raw scenario)."""
+    keys = [k for k, _ in sets]
+    out = []
+    for values in itertools.product(*(v for _, v in sets)):
+        data = copy.deepcopy(raw)
+        setting = dict(zip(keys, values, strict=True))
+        for k, v in setting.items():
+            set_path(data, k, v)
+        out.append((setting, data))
+    return out
+
+
+def settling_time(times: Sequence[float], norms: Sequence[float], fraction: float) -> float | None:
+    """First time after which the stacked error stays at or below fraction x its initial value."""
+    if not norms:
+        return None
+    bound = fraction * norms[0]
+    if norms[-1] > bound:
+        return None
+    t = times[-1]
+    for time, value in zip(reversed(times), reversed(norms), strict=True):
+        if value > bound:
+            return t
+        t = time
+    return times[0]
+
+
+def outcome(results: dict[str, Any], trace_rows: list[list[str]], header: list[str]) -> dict[str, Any]:
+    cols = [k for k, name in enumerate(header) if name.startswith("error_")]
+    times = [float(r[1]) for r in trace_rows]
+    norms = [math.sqrt(sum(float(r[c]) ** 2 for c in cols)) for r in trace_rows]
+    links = results.get("messages", {}).get("per_link", {})
+    return {
+        "complete": results["complete"],
+        "final_error_max": max(results["final_error"].values()) if results["final_error"] else None,
+        "final_error_norm": norms[-1] if norms else None,
+        "initial_error_norm": norms[0] if norms else None,
+        "time_to_10pct_s": settling_time(times, norms, 0.10),
+        "time_to_1pct_s": settling_time(times, norms, 0.01),
+        "broadcasts": sum(results["broadcasts"].values()) + sum(results["switch_broadcasts"].values())
+        + sum(results.get("heartbeat_broadcasts", {}).values()),
+        "heartbeats": sum(results.get("heartbeat_broadcasts", {}).values()),
+        "deliveries": sum(int(c.get("delivered", 0)) for c in links.values()),
+        "dropped": sum(int(c.get("dropped", 0)) for c in links.values()),
+    }
+
+
+def table(rows: list[tuple[dict[str, Any], dict[str, Any]]]) -> str:
+    def t(v: float | None) -> str:
+        return "not reached" if v is None else f"{v:.2f}"
+
+    keys = list(rows[0][0]) if rows else []
+    head = "| " + " | ".join(keys) + " | final error (norm) | time to 10% s | time to 1% s | broadcasts | of which heartbeats | deliveries | dropped |"
+    lines = [head, "|" + "---|" * (len(keys) + 7)]
+    for setting, o in rows:
+        err = "-" if o["final_error_norm"] is None else f"{o['final_error_norm']:.4g}"
+        lines.append("| " + " | ".join(str(setting[k]) for k in keys)
+                     + f" | {err}{'' if o['complete'] else ' (incomplete)'} | {t(o['time_to_10pct_s'])} | {t(o['time_to_1pct_s'])}"
+                     f" | {o['broadcasts']} | {o['heartbeats']} | {o['deliveries']} | {o['dropped']} |")
+    return "\n".join(lines)

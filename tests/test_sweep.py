@@ -1,0 +1,42 @@
+"""etswarm sweep: a grid, validated first, one reproducible table."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from orchestrator.cli import main
+from orchestrator.sweep import parse_set, settling_time
+from tests.helpers import small, write
+
+
+def test_parse_set_reads_toml_scalars() -> None:
+    assert parse_set("netem.loss=0,0.1,0.5") == ("netem.loss", [0, 0.1, 0.5])
+    assert parse_set("trigger.rule=continuous") == ("trigger.rule", ["continuous"])
+
+
+def test_settling_time() -> None:
+    t = [0.0, 1.0, 2.0, 3.0, 4.0]
+    assert settling_time(t, [10, 0.5, 2.0, 0.9, 0.8], 0.1) == 3.0  # stays below 1 from t = 3 on
+    assert settling_time(t, [10, 5, 4, 3, 2], 0.1) is None
+
+
+def test_sweep_table_and_reproducibility(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write(tmp_path, small(1.0))
+    args = ["sweep", str(path), "--set", "netem.loss=0,0.3", "--set", "trigger.heartbeat=0,20", "--jobs", "2"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    printed = capsys.readouterr().out
+    assert "| netem.loss | trigger.heartbeat | final error (norm) |" in printed and printed.count("\n| 0 |") == 2 and printed.count("\n| 0.3 |") == 2
+    rows = json.loads((tmp_path / "a" / "sweep.json").read_text())
+    assert [r["setting"] for r in rows] == [{"netem.loss": a, "trigger.heartbeat": b} for a in (0, 0.3) for b in (0, 20)]
+    assert rows[0]["dropped"] == 0 and rows[2]["dropped"] > 0 and rows[3]["heartbeats"] > 0
+    assert main([*args, "--out", str(tmp_path / "b")]) == 0
+    assert (tmp_path / "a" / "sweep.json").read_text() == (tmp_path / "b" / "sweep.json").read_text()
+
+
+def test_sweep_validates_every_setting_before_running(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write(tmp_path, small(1.0))
+    assert main(["sweep", str(path), "--set", "netem.loss=0,1.5", "--out", str(tmp_path / "o")]) == 2
+    assert "netem.loss: 1.5 -- a probability in [0, 1]" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
