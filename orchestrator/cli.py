@@ -10,9 +10,9 @@ import threading
 from collections.abc import Sequence
 
 from contracts.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EtswarmError, ScenarioError
-from orchestrator.commands import design, generate, run, sweep, validate
+from orchestrator.commands import design, generate, regress, run, sweep, validate
 
-COMMANDS = (run, validate, design, generate, sweep)
+COMMANDS = (run, validate, design, generate, sweep, regress)
 
 
 def parser() -> argparse.ArgumentParser:

@@ -319,7 +319,6 @@ class Launcher:
                            "exit_code": p.exit_code, "cpu_s": self.reports.get((p.role, p.name), {}).get("cpu_s")}
                           for p in self.processes.values()],
             "events_source": self.events_source,
-            "run_id": self.keys.run,
             "hub": self.listen,
             "decode_errors": decode_errors,
         }

@@ -96,7 +96,7 @@ def build_results(s: Scenario, d: Design, c: Mapping[AgentId, float], rec: Recor
         "continuous_broadcasts": rec.samples_done,
         "switches": [{"sample": w.sample, "t": w.sample * s.dt, "graph": w.graph}
                      for w in s.topology.switches if w.sample < s.n_samples],
-        "files": {"trace": "trace.csv", "events": "events.csv"},
+        "files": {"trace": "trace.csv", "events": "events.csv", "recording": "run.rrd"},
     }
     if extra:
         results.update(extra)

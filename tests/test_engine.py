@@ -55,7 +55,8 @@ def test_two_runs_give_identical_results(tmp_path: Path) -> None:
     path = write(tmp_path, small(2.0))
     a = run(path, tmp_path / "a")
     b = run(path, tmp_path / "b")
-    a.pop("wall_time_s"), b.pop("wall_time_s")
+    for key in ("wall_time_s", "run_id"):  # the only keys that differ between two runs
+        a.pop(key), b.pop(key)
     assert a == b
     assert (tmp_path / "a" / "trace.csv").read_bytes() == (tmp_path / "b" / "trace.csv").read_bytes()
 

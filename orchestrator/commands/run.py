@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -10,12 +12,13 @@ from typing import Any
 
 from contracts.design import design, thresholds
 from contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, RunError, ScenarioError
-from contracts.keys import check_name
+from contracts.keys import check_name, new_run_id
 from contracts.scenario import THRESHOLDS, Scenario, load
 from orchestrator import inprocess
 from orchestrator.launcher import Interrupted, Launcher
 from orchestrator.progress import ProgressBar
 from orchestrator.record import Recorder, build_results, write_run
+from orchestrator.recording import write_recording
 from orchestrator.summary import summary
 
 ENGINES = ("distributed", "inprocess")
@@ -42,6 +45,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--out", metavar="DIR", type=Path, default=None, help="output folder (default runs/<scenario name>)")
     p.add_argument("--threshold", choices=THRESHOLDS, default=None,
                    help="override trigger.threshold: 'given' c_i or 'certified' c_i from sigma_i (4-20)")
+    p.add_argument("--view", action="store_true",
+                   help="after the run, serve DIR/run.rrd in Rerun's web viewer on 127.0.0.1 until Ctrl-C")
     p.add_argument("--json", action="store_true", help="print results.json to stdout instead of the summary")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
@@ -79,6 +84,21 @@ def run(args: argparse.Namespace) -> int:
     check_options(args)
     s = prepare(args)
     out: Path = args.out or Path("runs") / s.name
+    results, status = execute(args, s, out)
+    if args.json:
+        print(json.dumps(results, indent=2))
+    elif not args.quiet:
+        print(summary(results))
+        print(f"  results in {out}/results.json, recording in {out}/run.rrd")
+    if results["error"]:
+        print(f"etswarm: run failed: {results['error']}", file=sys.stderr)
+    if args.view:
+        serve_viewer(out / "run.rrd")
+    return status
+
+
+def execute(args: argparse.Namespace, s: Scenario, out: Path) -> tuple[dict[str, Any], int]:
+    """Run a valid scenario on the engine of `args`; write results, trace, events and run.rrd to `out`."""
     d = design(s)
     c = thresholds(s, d) if s.trigger.rule == "estimate" else {}
     rec = Recorder(s)
@@ -87,6 +107,8 @@ def run(args: argparse.Namespace) -> int:
     complete, error, status = True, None, EXIT_OK
     extra: dict[str, Any] = {"clock": args.clock}
     launcher = None
+    run_id = args.run_id or new_run_id()
+    extra["run_id"] = run_id
     try:
         if args.engine == "inprocess":
             network = inprocess.run(s, d, rec, progress=bar)
@@ -94,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             launcher = Launcher(s, d, rec, out=out, agents_per_process=args.agents_per_process, listen=args.listen,
                                 clock=args.clock, zenoh_file=args.zenoh_config, watchdog_s=args.watchdog, progress=bar,
-                                run_id=args.run_id)
+                                run_id=run_id)
             extra.update(launcher.run())
     except (KeyboardInterrupt, Interrupted) as exc:
         name = exc.args[0] if isinstance(exc, Interrupted) else "SIGINT"
@@ -108,14 +130,31 @@ def run(args: argparse.Namespace) -> int:
     extra["wall_time_s"] = round(time.monotonic() - started, 3)
     results = build_results(s, d, c, rec, engine=args.engine, complete=complete, error=error, extra=extra)
     write_run(out, results, rec)
-    if args.json:
-        print(json.dumps(results, indent=2))
-    elif not args.quiet:
-        print(summary(results))
-        print(f"  results in {out}/results.json")
-    if error:
-        print(f"etswarm: run failed: {error}", file=sys.stderr)
-    return status
+    write_recording(out / "run.rrd", s, rec, results, run_id)
+    return results, status
+
+
+def serve_viewer(path: Path) -> None:
+    """Rerun's web viewer for the recording, on loopback only, until Ctrl-C."""
+    import shutil
+
+    rerun = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
+    if rerun is None:
+        print("etswarm: --view needs the rerun viewer (it ships with rerun-sdk)", file=sys.stderr)
+        return
+    web, grpc = free_port(), free_port()
+    print(f"serving {path} at http://127.0.0.1:{web}/?url=rerun%2Bhttp://127.0.0.1:{grpc}/proxy (Ctrl-C to stop)", file=sys.stderr)
+    try:
+        subprocess.run([rerun, str(path), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web), "--port", str(grpc)],
+                       check=False)
+    except KeyboardInterrupt:
+        pass
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
 
 
 def inprocess_messages(network: inprocess.Network) -> dict[str, Any]:

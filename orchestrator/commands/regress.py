@@ -1,0 +1,96 @@
+"""etswarm regress BASELINE.json FILE...: fail when inter-agent messages or errors exceed a baseline."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, Problem, ScenarioError
+from contracts.scenario import load
+from orchestrator.commands.run import check_options, execute
+from orchestrator.record import write_atomic
+from orchestrator.regress import BASELINE_SCHEMA, DEFAULT_ERROR_REL, DEFAULT_MESSAGES_PCT, Tolerance, compare, entry
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("regress", help="run scenarios and fail (exit 1) when messages or final errors exceed a baseline",
+                       description="Run each scenario and compare every follower's inter-agent messages and final error with "
+                                   "BASELINE.json. Exit 0 when within tolerance, 1 on a regression (with a readable diff), "
+                                   "2 on bad input. --update rewrites the baseline from these runs.")
+    p.add_argument("baseline", type=Path, metavar="BASELINE.json")
+    p.add_argument("files", nargs="+", metavar="FILE", help="scenario TOML files")
+    p.add_argument("--update", action="store_true", help="write this run's numbers as the new baseline")
+    p.add_argument("--engine", choices=("distributed", "inprocess"), default="distributed")
+    p.add_argument("--clock", choices=("virtual", "wall"), default="virtual")
+    p.add_argument("--agents-per-process", type=int, default=1, metavar="K")
+    p.add_argument("--tolerance", type=int, default=None, metavar="N",
+                   help="messages an agent may exceed its baseline by (default 0 on the virtual clock)")
+    p.add_argument("--tolerance-pct", type=float, default=None, metavar="P",
+                   help="percent an agent may exceed its baseline by (default 0 virtual, 5 wall)")
+    p.add_argument("--error-tolerance", type=float, default=None, metavar="REL",
+                   help="relative increase of a final error allowed (default 1e-9 virtual, 0.25 wall)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="keep each run's output in DIR/<scenario>")
+    p.set_defaults(func=run)
+
+
+def _baseline(path: Path, update: bool) -> dict[str, Any]:
+    if not path.exists():
+        if update:
+            return {"schema": BASELINE_SCHEMA, "scenarios": {}}
+        raise ScenarioError([Problem("BASELINE.json", str(path), "an existing baseline file (create one with --update)")])
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ScenarioError([Problem("BASELINE.json", str(path), f"a readable JSON baseline ({exc})")]) from exc
+    if not isinstance(data, dict) or data.get("schema") != BASELINE_SCHEMA or not isinstance(data.get("scenarios"), dict):
+        raise ScenarioError([Problem("BASELINE.json", str(path), f"a baseline with schema {BASELINE_SCHEMA} and a scenarios table")])
+    return data
+
+
+def run(args: argparse.Namespace) -> int:
+    for name, value in (("--tolerance", args.tolerance), ("--tolerance-pct", args.tolerance_pct), ("--error-tolerance", args.error_tolerance)):
+        if value is not None and value < 0:
+            raise ScenarioError([Problem(name, value, "a number >= 0")])
+    baseline = _baseline(args.baseline, args.update)
+    scenarios = [load(f) for f in args.files]  # every file valid before anything runs
+    missing = [s.name for s in scenarios if s.name not in baseline["scenarios"]]
+    if missing and not args.update:
+        raise ScenarioError([Problem("BASELINE.json", str(args.baseline), f"an entry for {name} (add it with --update)") for name in missing])
+    stored = baseline.get("tolerance", {})
+    tol = Tolerance(
+        messages=args.tolerance if args.tolerance is not None else int(stored.get("messages", 0)),
+        messages_pct=args.tolerance_pct if args.tolerance_pct is not None else float(stored.get("messages_pct", DEFAULT_MESSAGES_PCT[args.clock])),
+        error_rel=args.error_tolerance if args.error_tolerance is not None else float(stored.get("error_rel", DEFAULT_ERROR_REL[args.clock])),
+    )
+    run_args = argparse.Namespace(engine=args.engine, clock=args.clock, agents_per_process=args.agents_per_process, listen=None,
+                                  zenoh_config=None, watchdog=10.0, run_id=None, quiet=True, json=False)
+    check_options(run_args)
+    status = EXIT_OK
+    with tempfile.TemporaryDirectory() as tmp:
+        for s, file in zip(scenarios, args.files, strict=True):
+            out = (args.out or Path(tmp)) / s.name
+            results, _ = execute(run_args, s, out)
+            if args.update:
+                baseline["scenarios"][s.name] = entry(results, file)
+                print(f"{s.name}: baseline updated ({sum(entry(results, file)['messages'].values())} messages)")
+                continue
+            ok, lines = compare(s.name, baseline["scenarios"][s.name], results, tol)
+            print(f"{s.name}: {'ok' if ok else 'REGRESSION'}")
+            for line in lines:
+                print(line)
+            if not ok:
+                status = EXIT_FAILED
+    if args.update:
+        baseline["tolerance"] = {"messages": tol.messages, "messages_pct": tol.messages_pct, "error_rel": tol.error_rel}
+        write_atomic(args.baseline, json.dumps(baseline, indent=2, sort_keys=True) + "\n")
+        print(f"wrote {args.baseline}")
+    elif status != EXIT_OK:
+        print(f"etswarm: regression against {args.baseline} (tolerance: {tol.messages} messages or {tol.messages_pct:g}% per agent, "
+              f"final error +{100 * tol.error_rel:g}%)", file=sys.stderr)
+    return status
+
+
+__all__ = ["EXIT_BAD_INPUT", "run"]

@@ -1,0 +1,122 @@
+"""DIR/run.rrd: a Rerun recording of a run, with a default blueprint (rerun-sdk 0.41).
+
+Recording id = run id; no wall-clock log time, so a virtual-clock file is deterministic. Dense
+histories (errors, states, cumulative messages, the event raster) go in as columns (send_columns) on
+the `sim_time` timeline; sparse things (topology switches, link state changes) are logged row by row.
+
+Entities:
+  /error/<id>                consensus (4-4) or containment (5-3) error of each follower (Scalars)
+  /state/<id>                the components of x_i over time (Scalars, one series per component)
+  /trajectory/<id>           the 2-D state path (LineStrips2D, static), for n = 2
+  /events/<id>               one point at the agent's index each time it broadcasts (SeriesPoints)
+  /messages/cumulative       inter-agent broadcasts so far (Scalars)
+  /topology                  the follower graph and its leaders as it switches (GraphNodes, GraphEdges)
+  /links/<i>-<j>             up / down / absent for every pair of possible neighbours (StateChange)
+  /summary                   the per-agent summary (TextLog, static)
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from contracts.scenario import Scenario
+from netem.links import Link
+from orchestrator.record import Recorder
+
+TIMELINE = "sim_time"
+
+
+def blueprint(s: Scenario) -> rrb.Blueprint:
+    err = "consensus error" if s.objective == "consensus" else "containment error"
+    spatial = [rrb.Spatial2DView(origin="/trajectory", name="state trajectories")] if s.A.shape[0] == 2 else []
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(rrb.TimeSeriesView(origin="/error", name=f"{err} per follower"), *spatial),
+            rrb.Horizontal(rrb.TimeSeriesView(origin="/events", name="event raster (one row per agent)"),
+                           rrb.GraphView(origin="/topology", name="topology")),
+            rrb.Horizontal(rrb.TimeSeriesView(origin="/messages", name="cumulative inter-agent messages"),
+                           rrb.StateTimelineView(origin="/links", name="link states"),
+                           rrb.TimeSeriesView(origin="/state", name="states")),
+        ),
+        rrb.TimePanel(timeline=TIMELINE),
+        collapse_panels=True,
+    )
+
+
+def link_states(s: Scenario) -> dict[str, list[tuple[int, str]]]:
+    """For every pair that is neighbours in some graph: (sample, state) at each change."""
+    pairs = sorted({e for g in s.graphs.values() for e in g.edges})
+    spec = s.netem
+    points = {0} | {w.sample for w in s.topology.switches} | {w.start for w in spec.windows} | {w.stop for w in spec.windows}
+    for (i, j) in pairs:
+        ud = spec.spec(i, j).updown
+        if ud is not None:
+            points |= set(range(0, s.n_samples, ud.period_samples))
+    out: dict[str, list[tuple[int, str]]] = {}
+    for i, j in pairs:
+        link = Link(i, j, spec.spec(i, j), spec.seed)
+        changes: list[tuple[int, str]] = []
+        for k in sorted(p for p in points if p < s.n_samples):
+            if j not in s.topology.graph_at(k).neighbours(i):
+                state = "absent"
+            elif any(w.cuts(i, j, k) for w in spec.windows) or not link.up(k):
+                state = "down"
+            else:
+                state = "up"
+            if not changes or changes[-1][1] != state:
+                changes.append((k, state))
+        out[f"{i}-{j}"] = changes
+    return out
+
+
+def write_recording(path: Path, s: Scenario, rec: Recorder, results: dict[str, Any], run_id: str) -> None:
+    stream = rr.RecordingStream("etswarm", recording_id=run_id)
+    stream.set_log_time_enabled(False)
+    tmp = path.with_name(f".{path.name}.tmp")
+    stream.save(str(tmp), default_blueprint=blueprint(s))
+    dt = s.dt
+    times = np.array([k * dt for k, _, _ in rec.trace])
+    if len(times):
+        time_col = rr.TimeColumn(TIMELINE, duration=times)
+        for i in s.followers:
+            stream.send_columns(f"/error/{i}", indexes=[time_col],
+                                columns=rr.Scalars.columns(scalars=np.array([e[i] for _, e, _ in rec.trace])))
+        for a in s.agents:
+            xs = np.stack([x[a.id] for _, _, x in rec.trace])
+            stream.send_columns(f"/state/{a.id}", indexes=[time_col], columns=rr.Scalars.columns(scalars=xs))
+            if xs.shape[1] == 2:
+                stream.log(f"/trajectory/{a.id}", rr.LineStrips2D([xs], labels=[f"{a.role} {a.id}"]), static=True)
+    events = sorted(rec.events)
+    if events:
+        ev_times = np.array([k * dt for k, _, _, _ in events])
+        stream.send_columns("/messages/cumulative", indexes=[rr.TimeColumn(TIMELINE, duration=ev_times)],
+                            columns=rr.Scalars.columns(scalars=np.arange(1, len(events) + 1, dtype=float)))
+        for row, i in enumerate(s.followers, start=1):
+            ks = np.array([k for k, sender, _, _ in events if sender == i])
+            stream.log(f"/events/{i}", rr.SeriesPoints(names=[f"agent {i}"], marker_sizes=[2.0]), static=True)
+            if ks.size:
+                stream.send_columns(f"/events/{i}", indexes=[rr.TimeColumn(TIMELINE, duration=ks * dt)],
+                                    columns=rr.Scalars.columns(scalars=np.full(ks.size, float(row))))
+    nodes = [str(a.id) for a in s.agents]
+    labels = [f"{'L' if a.role == 'leader' else 'F'}{a.id}" for a in s.agents]
+    for switch in s.topology.switches:
+        if switch.sample >= s.n_samples:
+            continue
+        stream.set_time(TIMELINE, duration=switch.sample * dt)
+        g = s.graphs[switch.graph]
+        stream.log("/topology", rr.GraphNodes(nodes, labels=labels))
+        stream.log("/topology", rr.GraphEdges([(str(i), str(j)) for i, j in sorted(g.edges)]
+                                              + [(str(a), str(b)) for a, b in sorted(g.leader_edges)], graph_type="directed"))
+    for pair, changes in link_states(s).items():
+        for k, state in changes:
+            stream.set_time(TIMELINE, duration=k * dt)
+            stream.log(f"/links/{pair}", rr.StateChange(state=state))
+    from orchestrator.summary import summary
+
+    stream.log("/summary", rr.TextLog(summary(results)), static=True)
+    stream.disconnect()
+    tmp.replace(path)

@@ -1,0 +1,59 @@
+"""DIR/run.rrd: read back with rerun's own reader and checked against results.json."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pytest
+from rerun.chunk import RrdReader
+
+from orchestrator.cli import main
+from tests.helpers import small, write
+
+
+def scalars(path: Path, entity: str) -> list[Any]:
+    chunks = RrdReader(str(path)).stream().filter(content=entity, is_static=False).to_chunks()
+    values: list[Any] = []
+    for chunk in chunks:
+        batch: pa.RecordBatch = chunk.to_record_batch()
+        values += batch.column("Scalars:scalars").to_pylist()
+    return values
+
+
+def entities(path: Path) -> set[str]:
+    return {str(c.entity_path) for c in RrdReader(str(path)).stream().to_chunks()}
+
+
+@pytest.mark.parametrize("engine", ["distributed", "inprocess"])
+def test_recording_matches_results(tmp_path: Path, engine: str) -> None:
+    data = small(2.0)
+    data["netem"] = {"updown": {"p_up": 0.5, "period": 0.5}}
+    path = write(tmp_path, data)
+    assert main(["run", str(path), "--engine", engine, "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    res = json.loads((tmp_path / "o" / "results.json").read_text())
+    rrd = tmp_path / "o" / "run.rrd"
+    assert res["files"]["recording"] == "run.rrd" and rrd.stat().st_size > 0
+    names = entities(rrd)
+    for i in ("1", "2", "3", "4"):
+        assert {f"/error/{i}", f"/state/{i}", f"/trajectory/{i}", f"/events/{i}"} <= names
+    assert {"/messages/cumulative", "/topology", "/links/1-2", "/links/1-4", "/summary", "/state/0"} <= names
+    for i, final in res["final_error"].items():
+        errors = scalars(rrd, f"/error/{i}")
+        assert len(errors) == 2001 and errors[-1] == [final] and errors[0] == [res["initial_error"][i]]
+    total = sum(res["broadcasts"].values()) + sum(res["switch_broadcasts"].values())
+    assert scalars(rrd, "/messages/cumulative")[-1] == [float(total)]
+    assert len(scalars(rrd, "/events/2")) == res["broadcasts"]["2"] + res["switch_broadcasts"]["2"]
+
+
+def test_virtual_clock_recordings_are_deterministic(tmp_path: Path) -> None:
+    path = write(tmp_path, small(1.0))
+    for name in ("a", "b"):
+        assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / name), "--quiet", "--run-id", "same"]) == 0
+    rerun = Path(sys.executable).parent / "rerun"
+    out = subprocess.run([str(rerun), "rrd", "compare", str(tmp_path / "a" / "run.rrd"), str(tmp_path / "b" / "run.rrd")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr

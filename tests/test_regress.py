@@ -1,0 +1,66 @@
+"""etswarm regress: the shipped baselines hold, and a changed trigger constant is caught."""
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import pytest
+
+from orchestrator.cli import main
+from tests.helpers import ROOT, SCENARIOS, small, write
+
+
+def test_shipped_baselines_hold_on_the_distributed_engine(capsys: pytest.CaptureFixture[str]) -> None:
+    files = [str(SCENARIOS / f"{n}.toml") for n in ("consensus_fixed", "consensus_switching", "containment")]
+    assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--agents-per-process", "4"]) == 0
+    out = capsys.readouterr().out
+    assert out.count(": ok") == 3 and "total messages 2716 (baseline 2716, +0)" in out
+
+
+def test_a_changed_trigger_constant_fails_and_update_accepts_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = small(1.5)
+    path = write(tmp_path, data)
+    baseline = tmp_path / "baseline.json"
+    args = ["--engine", "inprocess"]
+    assert main(["regress", str(baseline), str(path), "--update", *args]) == 0
+    assert main(["regress", str(baseline), str(path), *args]) == 0
+    capsys.readouterr()
+    changed = copy.deepcopy(data)
+    changed["trigger"]["agents"]["2"]["c"] = data["trigger"]["agents"]["2"]["c"] / 2  # a tighter threshold: more messages
+    write(tmp_path, changed)
+    assert main(["regress", str(baseline), str(path), *args]) == 1
+    captured = capsys.readouterr()
+    assert "consensus_fixed: REGRESSION" in captured.out
+    assert "  agent 2: messages " in captured.out and "> baseline" in captured.out and "allowed up to" in captured.out
+    assert "etswarm: regression against" in captured.err
+    before = json.loads(baseline.read_text())
+    assert main(["regress", str(baseline), str(path), *args, "--tolerance-pct", "1000", "--error-tolerance", "100"]) == 0  # escape hatches
+    assert main(["regress", str(baseline), str(path), "--update", *args]) == 0
+    assert json.loads(baseline.read_text()) != before
+    assert main(["regress", str(baseline), str(path), *args]) == 0
+
+
+def test_fewer_messages_pass_and_say_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = small(1.0)
+    path = write(tmp_path, data)
+    baseline = tmp_path / "b.json"
+    assert main(["regress", str(baseline), str(path), "--update", "--engine", "inprocess"]) == 0
+    looser = copy.deepcopy(data)
+    for agent in looser["trigger"]["agents"].values():
+        agent["c"] *= 3
+    write(tmp_path, looser)
+    capsys.readouterr()
+    assert main(["regress", str(baseline), str(path), "--engine", "inprocess", "--error-tolerance", "100"]) == 0
+    assert "fewer messages than the baseline" in capsys.readouterr().out
+
+
+def test_bad_baselines_are_input_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write(tmp_path, small(0.5))
+    assert main(["regress", str(tmp_path / "none.json"), str(path)]) == 2
+    assert "create one with --update" in capsys.readouterr().err
+    (tmp_path / "bad.json").write_text("{not json")
+    assert main(["regress", str(tmp_path / "bad.json"), str(path)]) == 2
+    (tmp_path / "empty.json").write_text(json.dumps({"schema": 1, "scenarios": {}}))
+    assert main(["regress", str(tmp_path / "empty.json"), str(path)]) == 2
+    assert "an entry for consensus_fixed (add it with --update)" in capsys.readouterr().err
