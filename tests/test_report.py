@@ -1,0 +1,39 @@
+"""etswarm report: readable PNGs and a summary from a run folder."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.image as mpimg
+import pytest
+
+from orchestrator.cli import main
+from tests.helpers import small, write
+
+
+@pytest.mark.parametrize("name", ["consensus_fixed", "containment"])
+def test_report_writes_figures_and_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str) -> None:
+    from tests.helpers import raw
+
+    data = raw(name)
+    data["duration"] = 2.0
+    path = write(tmp_path, data)
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    assert main(["report", str(tmp_path / "o")]) == 0
+    out = tmp_path / "o" / "report"
+    for png in ("errors", "components", "events", "messages", "trajectories"):
+        image = mpimg.imread(out / f"{png}.png")
+        assert image.shape[0] > 300 and image.shape[1] > 500 and image.std() > 0.01  # a real picture, not blank
+    summary = (out / "summary.md").read_text()
+    assert summary.startswith(f"# {name}") and "| follower | broadcasts |" in summary and "![events](events.png)" in summary
+
+
+def test_report_on_a_folder_without_a_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["report", str(tmp_path)]) == 2
+    assert "a run folder with results.json" in capsys.readouterr().err
+
+
+def test_report_of_a_distributed_run(tmp_path: Path) -> None:
+    path = write(tmp_path, small(1.0))
+    assert main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--agents-per-process", "4"]) == 0
+    assert main(["report", str(tmp_path / "o")]) == 0
+    assert (tmp_path / "o" / "report" / "events.png").stat().st_size > 10_000
