@@ -99,8 +99,7 @@ def write_report(run_dir: Path) -> list[Path]:
         for kind, color in kinds.items():
             times = [float(e[1]) for e in events if e[2] == i and e[3] == kind]
             if times:
-                ax.vlines(times, row + 0.6, row + 1.4, colors=color, linewidth=0.6,
-                          label=kind if row == 0 or kind != "trigger" else None)
+                ax.vlines(times, row + 0.6, row + 1.4, colors=color, linewidth=0.6, label=kind)
     handles, labels = ax.get_legend_handles_labels()
     unique = dict(zip(labels, handles, strict=True))
     ax.legend(unique.values(), unique.keys(), loc="upper right", fontsize=7)
