@@ -30,6 +30,7 @@ from contracts import wire
 from contracts.keys import Keys
 
 LEASE_MS = 1000
+CONNECT_TIMEOUT_S = 30.0
 MIN_WAIT_S = 1e-3  # shorter waits are non-blocking polls (see Shell.next_event)
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 
@@ -96,11 +97,28 @@ class Shell:
     def __enter__(self) -> Shell:
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda signum, _frame: self.events.put(("signal", signum)))
-        self._session = zenoh.open(self._config)
+        self._session = self._open()
         self.subscribe(self.keys.control(), "control")
         self._keep.append(self.session.liveliness().declare_subscriber(
             self.keys.alive("orchestrator", "main"), self._on_orchestrator, history=True))
         return self
+
+    def _open(self, timeout: float = CONNECT_TIMEOUT_S) -> zenoh.Session:
+        """A client fails at once when nothing listens yet: a process that joins from another machine
+        may start before the orchestrator, so keep trying for a while."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                return zenoh.open(self._config)
+            except zenoh.ZError:
+                if time.monotonic() > deadline:
+                    raise Stopped(f"could not connect to the hub within {timeout:.0f} s") from None
+                try:  # wait, but wake for SIGTERM / SIGINT
+                    topic, _ = self.events.get(timeout=0.25)
+                    if topic == "signal":
+                        raise Stopped("signal while connecting") from None
+                except queue.Empty:
+                    pass
 
     def __exit__(self, *exc: object) -> None:
         for entity in reversed(self._keep):

@@ -10,9 +10,9 @@ import threading
 from collections.abc import Sequence
 
 from contracts.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EtswarmError, ScenarioError
-from orchestrator.commands import design, generate, regress, report, run, sweep, validate
+from orchestrator.commands import design, generate, join, regress, report, run, sweep, validate
 
-COMMANDS = (run, validate, design, generate, sweep, regress, report)
+COMMANDS = (run, validate, design, generate, sweep, regress, report, join)
 
 
 def parser() -> argparse.ArgumentParser:

@@ -47,6 +47,7 @@ class Process:
     ready: bool = False
     reported: bool = False
     exit_code: int | None = None
+    remote: bool = False  # joins from elsewhere (etswarm agent|plant|netem --connect ...); not started here
 
     def describe(self) -> str:
         who = f"{self.role} process {self.name}"
@@ -54,7 +55,13 @@ class Process:
             who += f" (agent{'s' if len(self.agents) > 1 else ''} {', '.join(map(str, self.agents))})"
         if self.popen is not None:
             who += f", pid {self.popen.pid}"
+        if self.remote:
+            who += ", remote"
         return who
+
+    def join_command(self, endpoint: str, run_id: str) -> str:
+        who = f"--id {self.agents[0]}" if self.role == "agent" else ""
+        return f"etswarm {self.role} --connect {endpoint} --run {run_id} {who}".strip()
 
 
 def free_endpoint(host: str = "127.0.0.1") -> str:
@@ -63,9 +70,16 @@ def free_endpoint(host: str = "127.0.0.1") -> str:
         return f"tcp/{host}:{sock.getsockname()[1]}"
 
 
-def hosts_of(s: Scenario, per_process: int) -> dict[str, list[int]]:
-    ids = list(s.followers)
-    return {f"h{k // per_process}": ids[k:k + per_process] for k in range(0, len(ids), per_process)}
+def hosts_of(s: Scenario, per_process: int, remote: frozenset[int] = frozenset()) -> dict[str, list[int]]:
+    """Local hosts h0, h1, ... of up to per_process agents; each remote agent i alone in host a<i>."""
+    ids = [i for i in s.followers if i not in remote]
+    hosts = {f"h{k // per_process}": ids[k:k + per_process] for k in range(0, len(ids), per_process)}
+    hosts.update({remote_host(i): [i] for i in sorted(remote)})
+    return hosts
+
+
+def remote_host(agent: int) -> str:
+    return f"a{agent}"
 
 
 class Interrupted(Exception):
@@ -77,7 +91,9 @@ class Interrupted(Exception):
 class Launcher:
     def __init__(self, s: Scenario, d: Design, recorder: Recorder, *, out: Path, agents_per_process: int = 1,
                  listen: str | None = None, clock: str = "virtual", zenoh_file: str | None = None,
-                 watchdog_s: float = 10.0, progress: Callable[[int], None] | None = None, run_id: str | None = None) -> None:
+                 watchdog_s: float = 10.0, progress: Callable[[int], None] | None = None, run_id: str | None = None,
+                 remote_agents: frozenset[int] = frozenset(), remote_roles: frozenset[str] = frozenset(),
+                 join_timeout_s: float = 120.0) -> None:
         self.s, self.d, self.rec = s, d, recorder
         self.out = out
         self.clock = clock
@@ -87,11 +103,13 @@ class Launcher:
         self.watchdog_s = watchdog_s
         self.progress = progress
         self.keys = Keys(run_id or new_run_id())
-        self.hosts = hosts_of(s, agents_per_process)
-        self.processes: dict[tuple[str, str], Process] = {("plant", "plant"): Process("plant", "plant"),
-                                                           ("netem", "netem"): Process("netem", "netem")}
+        self.hosts = hosts_of(s, agents_per_process, remote_agents)
+        self.processes: dict[tuple[str, str], Process] = {
+            ("plant", "plant"): Process("plant", "plant", remote="plant" in remote_roles),
+            ("netem", "netem"): Process("netem", "netem", remote="netem" in remote_roles)}
         for host, ids in self.hosts.items():
-            self.processes[("agent", host)] = Process("agent", host, ids)
+            self.processes[("agent", host)] = Process("agent", host, ids, remote=host.startswith("a"))
+        self.join_timeout_s = join_timeout_s
         self.configs = self._configs()
         self.events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.reports: dict[tuple[str, str], dict[str, Any]] = {}
@@ -188,7 +206,15 @@ class Launcher:
     def _spawn(self) -> None:
         logs = self.out / "logs"
         logs.mkdir(parents=True, exist_ok=True)
+        remote = [p for p in self.processes.values() if p.remote]
+        if remote:
+            print(f"etswarm: run {self.keys.run} on {self.listen}: waiting for {len(remote)} remote process(es) to join:",
+                  file=sys.stderr)
+            for proc in remote:
+                print(f"  {proc.join_command(self.listen, self.keys.run)}", file=sys.stderr)
         for proc in self.processes.values():
+            if proc.remote:
+                continue
             proc.log = logs / f"{proc.role}-{proc.name}.log"
             cmd = [sys.executable, "-m", proc.role, "--connect", self.connect, "--run", self.keys.run,
                    "--name", proc.name, "--exit-with-parent"]
@@ -199,12 +225,13 @@ class Launcher:
                                               start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
     def _await_ready(self, started: float) -> None:
-        deadline = started + STARTUP_TIMEOUT_S
+        limit = max(STARTUP_TIMEOUT_S, self.join_timeout_s) if any(p.remote for p in self.processes.values()) else STARTUP_TIMEOUT_S
+        deadline = started + limit
         while not all(p.ready for p in self.processes.values()):
             self._step(timeout=0.2, phase="start-up")
             if time.monotonic() > deadline:
                 missing = [p.describe() for p in self.processes.values() if not p.ready]
-                raise RunError(f"start-up: no liveliness token within {STARTUP_TIMEOUT_S:.0f} s from {'; '.join(missing)}")
+                raise RunError(f"start-up: no liveliness token within {limit:.0f} s from {'; '.join(missing)}")
 
     def _collect(self) -> None:
         last = time.monotonic()
@@ -315,7 +342,7 @@ class Launcher:
                          "delivered": sum(int(c.get("delivered", 0)) for c in links.values()),
                          "broadcasts": sum(per_sender.values())},
             "plumbing": plumbing,
-            "processes": [{"role": p.role, "name": p.name, "agents": p.agents, "pid": p.popen.pid if p.popen else None,
+            "processes": [{"role": p.role, "name": p.name, "agents": p.agents, "pid": p.popen.pid if p.popen else None, "remote": p.remote,
                            "exit_code": p.exit_code, "cpu_s": self.reports.get((p.role, p.name), {}).get("cpu_s")}
                           for p in self.processes.values()],
             "events_source": self.events_source,

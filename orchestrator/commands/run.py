@@ -38,6 +38,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                    help="distributed engine: the hub's Zenoh endpoint (default tcp/127.0.0.1:<free port>)")
     p.add_argument("--zenoh-config", metavar="FILE", default=None,
                    help="distributed engine: a Zenoh JSON config merged into every session (TLS, authentication)")
+    p.add_argument("--remote", default=None, metavar="IDS",
+                   help="distributed engine: comma-separated follower ids that join from elsewhere (etswarm agent --id I)")
+    p.add_argument("--remote-plant", action="store_true", help="the plant joins from elsewhere (etswarm plant ...)")
+    p.add_argument("--remote-netem", action="store_true", help="the network emulation joins from elsewhere (etswarm netem ...)")
+    p.add_argument("--join-timeout", type=float, default=120.0, metavar="SECONDS",
+                   help="how long to wait for remote processes to join (default 120)")
     p.add_argument("--run-id", default=None, metavar="ID",
                    help="distributed engine: the run id that namespaces every key (default: random)")
     p.add_argument("--watchdog", type=float, default=10.0, metavar="SECONDS",
@@ -76,13 +82,29 @@ def check_options(args: argparse.Namespace) -> None:
             problems.append(Problem("--run-id", args.run_id, str(exc).split(": ", 1)[1]))
     if args.zenoh_config is not None and not Path(args.zenoh_config).is_file():
         problems.append(Problem("--zenoh-config", args.zenoh_config, "an existing JSON file"))
+    if getattr(args, "remote", None):
+        try:
+            args.remote_ids = frozenset(int(v) for v in args.remote.split(","))
+        except ValueError:
+            problems.append(Problem("--remote", args.remote, "comma-separated follower ids such as 3,4"))
     if problems:
         raise ScenarioError(problems)
+
+
+def remote_problems(args: argparse.Namespace, s: Scenario) -> None:
+    ids = getattr(args, "remote_ids", frozenset())
+    unknown = sorted(ids - set(s.followers))
+    if unknown:
+        raise ScenarioError([Problem("--remote", args.remote, f"follower ids of {s.name} ({', '.join(map(str, s.followers))}); "
+                                                              f"{', '.join(map(str, unknown))} are not")])
+    if (ids or getattr(args, "remote_plant", False) or getattr(args, "remote_netem", False)) and args.engine != "distributed":
+        raise ScenarioError([Problem("--remote", args.remote, "remote processes with --engine distributed")])
 
 
 def run(args: argparse.Namespace) -> int:
     check_options(args)
     s = prepare(args)
+    remote_problems(args, s)
     out: Path = args.out or Path("runs") / s.name
     results, status = execute(args, s, out)
     if args.json:
@@ -116,7 +138,9 @@ def execute(args: argparse.Namespace, s: Scenario, out: Path) -> tuple[dict[str,
         else:
             launcher = Launcher(s, d, rec, out=out, agents_per_process=args.agents_per_process, listen=args.listen,
                                 clock=args.clock, zenoh_file=args.zenoh_config, watchdog_s=args.watchdog, progress=bar,
-                                run_id=run_id)
+                                run_id=run_id, remote_agents=getattr(args, "remote_ids", frozenset()),
+                                remote_roles=frozenset(r for r in ("plant", "netem") if getattr(args, f"remote_{r}", False)),
+                                join_timeout_s=getattr(args, "join_timeout", 120.0))
             extra.update(launcher.run())
     except (KeyboardInterrupt, Interrupted) as exc:
         name = exc.args[0] if isinstance(exc, Interrupted) else "SIGINT"

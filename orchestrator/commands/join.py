@@ -1,0 +1,36 @@
+"""etswarm agent|plant|netem --connect ENDPOINT --run RUN_ID: join a run from another machine."""
+from __future__ import annotations
+
+import argparse
+
+from orchestrator.launcher import remote_host
+
+ROLES = ("agent", "plant", "netem")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    for role in ROLES:
+        p = sub.add_parser(role, help=f"join a run as its {role}{' (one follower)' if role == 'agent' else ''} from another machine",
+                           description=f"Connect to a run's hub, receive this {role}'s configuration from the orchestrator "
+                                       "(a Zenoh queryable), take part in the run and leave when it ends.")
+        p.add_argument("--connect", required=True, action="append", metavar="ENDPOINT",
+                       help="the hub, e.g. tcp/HOST:7447 (the orchestrator's --listen)")
+        p.add_argument("--run", required=True, metavar="RUN_ID", help="the run id the orchestrator printed")
+        if role == "agent":
+            p.add_argument("--id", required=True, type=int, help="the follower id this process runs (one of --remote)")
+        p.add_argument("--zenoh-config", default=None, metavar="FILE", help="Zenoh JSON config (TLS, user/password)")
+        p.set_defaults(func=run, role=role)
+
+
+def run(args: argparse.Namespace) -> int:
+    name = remote_host(args.id) if args.role == "agent" else args.role
+    argv = [arg for ep in args.connect for arg in ("--connect", ep)] + ["--run", args.run, "--name", name]
+    if args.zenoh_config:
+        argv += ["--zenoh-config", args.zenoh_config]
+    if args.role == "agent":
+        from agent.host import main
+    elif args.role == "plant":
+        from plant.process import main
+    else:
+        from netem.process import main
+    return main(argv)
