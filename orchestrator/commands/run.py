@@ -92,7 +92,7 @@ def check_options(args: argparse.Namespace) -> None:
 
 
 def remote_problems(args: argparse.Namespace, s: Scenario) -> None:
-    ids = getattr(args, "remote_ids", frozenset())
+    ids: frozenset[int] = getattr(args, "remote_ids", frozenset())
     unknown = sorted(ids - set(s.followers))
     if unknown:
         raise ScenarioError([Problem("--remote", args.remote, f"follower ids of {s.name} ({', '.join(map(str, s.followers))}); "
