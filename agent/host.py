@@ -41,12 +41,12 @@ class AgentHost:
 
     def serve(self) -> int:
         keys = self.shell.keys
-        self.shell.subscribe(keys.sense(self.shell.name), "sense")
-        self.shell.subscribe(keys.routed(), "routed")
-        for i in self.agents:
-            self.shell.subscribe(keys.inbox(i), "inbox")
-        self.shell.ready()
-        self.shell.wait_for("go")
+        subscriptions = {keys.sense(self.shell.name): "sense", keys.routed(): "routed"}
+        subscriptions.update({keys.inbox(i): "inbox" for i in self.agents})
+        return self.shell.serve(subscriptions, self._run, self._report)
+
+    def _run(self) -> None:
+        keys = self.shell.keys
         k = 0
         while k < self.s.n_samples:
             sense = self._next_sense(k) if self.clock == "virtual" else self._newest_sense(k)
@@ -60,9 +60,6 @@ class AgentHost:
             u = {i: wire.vec(agent.control()) for i, agent in self.agents.items()}
             self.shell.put(keys.actuate(self.shell.name), "actuate", {"n": k, "h": self.shell.name, "u": u}, "actuation")
             k += 1
-        self.shell.put(keys.report("agent", self.shell.name), "report", self._report(), "telemetry")
-        self.shell.linger()
-        return 0
 
     def _crash_if_scripted(self, k: int) -> None:
         """netem.faults kind = "crash": the process really exits, as a crashed agent would."""

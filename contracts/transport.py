@@ -229,6 +229,18 @@ class Shell:
                 return msg
             early.append((got, msg))
 
+    def serve(self, subscriptions: dict[str, str], body: Callable[[], None], report: Callable[[], dict[str, Any]]) -> int:
+        """The life of every role process: subscribe (key -> topic), declare the liveliness token, wait
+        for the orchestrator's go, run `body`, publish the report, then linger until the stop."""
+        for key, topic in subscriptions.items():
+            self.subscribe(key, topic)
+        self.ready()
+        self.wait_for("go")
+        body()
+        self.put(self.keys.report(self.role, self.name), "report", report(), "telemetry")
+        self.linger()
+        return 0
+
     def linger(self) -> None:
         """After this process's report: drop late events until the orchestrator's stop (raises Stopped)."""
         while True:

@@ -20,8 +20,9 @@ LinkKey = tuple[AgentId, AgentId]
 
 
 class Network:
-    def __init__(self, topology: Topology, spec: NetemSpec | None = None) -> None:
+    def __init__(self, topology: Topology, spec: NetemSpec | None = None, clock: str = "virtual") -> None:
         self.topology = topology
+        self.clock = clock  # virtual: delays in samples (delay); wall: in seconds (delay_ms, jitter_ms)
         self.spec = spec or NetemSpec()
         self.links: dict[LinkKey, LinkCounters] = defaultdict(LinkCounters)
         self._state: dict[LinkKey, Link] = {}
@@ -71,13 +72,13 @@ class Network:
                 counters.dropped_by[cause] += 1
                 continue
             link = self.link(b.sender, receiver)
-            delay = link.delay_samples()
-            if delay > 0:
+            delay = link.delay_samples() if self.clock == "virtual" else 0
+            seconds = [link.delay_seconds() if self.clock == "wall" else 0.0 for _ in range(copies)]
+            if delay > 0 or max(seconds) > 0:
                 counters.delayed += 1
             if copies > 1:
                 counters.duplicated += copies - 1
-            for _ in range(copies):
-                out.append((Delivery(receiver, b.sample + delay, b), link.delay_seconds()))
+            out += [(Delivery(receiver, b.sample + delay, b), wait) for wait in seconds]
         return out
 
     def in_flight(self) -> int:

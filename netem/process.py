@@ -26,24 +26,15 @@ class NetemProcess:
         self.s = parse(config["scenario"], "<from orchestrator>", check=False)
         self.hosts: dict[str, list[int]] = {h: list(ids) for h, ids in config["hosts"].items()}
         self.clock: str = config.get("clock", "virtual")
-        self.network = Network(self.s.topology, self.s.netem)
+        self.network = Network(self.s.topology, self.s.netem, self.clock)
         self.broadcasts: dict[int, list[Broadcast]] = defaultdict(list)
         self.markers: dict[int, dict[str, int]] = defaultdict(dict)
         self.seen: list[tuple[int, int, str, int]] = []  # every broadcast received: sample, sender, kind, seq
 
     def serve(self) -> int:
         keys = self.shell.keys
-        self.shell.subscribe(keys.broadcast_all(), "bcast")
-        self.shell.subscribe(keys.sent_all(), "sent")
-        self.shell.ready()
-        self.shell.wait_for("go")
-        if self.clock == "wall":
-            self._run_wall()
-        else:
-            self._run_virtual()
-        self.shell.put(keys.report("netem", self.shell.name), "report", self._report(), "telemetry")
-        self.shell.linger()
-        return 0
+        return self.shell.serve({keys.broadcast_all(): "bcast", keys.sent_all(): "sent"},
+                                self._run_wall if self.clock == "wall" else self._run_virtual, self._report)
 
     def _take(self) -> None:
         topic, msg = self.shell.next_event()

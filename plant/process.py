@@ -30,18 +30,14 @@ class PlantProcess:
         self.max_lag_s = 0.0
 
     def serve(self) -> int:
-        keys = self.shell.keys
-        self.shell.subscribe(keys.actuate_all(), "actuate")
-        self.shell.ready()
-        self.shell.wait_for("go")
+        return self.shell.serve({self.shell.keys.actuate_all(): "actuate"}, self._run, self._report)
+
+    def _run(self) -> None:
         if self.clock == "wall":
             self._run_wall()
         else:
             self._run_virtual()
         self._telemetry(self.s.n_samples)
-        self.shell.put(keys.report("plant", self.shell.name), "report", self._report(), "telemetry")
-        self.shell.linger()
-        return 0
 
     # -- one sample's sensing ------------------------------------------------------------------------
     def _sense(self, k: int) -> None:

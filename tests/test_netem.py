@@ -167,3 +167,12 @@ def test_netem_validation(tmp_path: Path, capsys: pytest.CaptureFixture[str], ne
     path = write(tmp_path, lossy(1.0, **netem))
     assert main(["validate", str(path)]) == 2
     assert words in capsys.readouterr().err
+
+
+def test_wall_clock_delays_in_milliseconds(tmp_path: Path) -> None:
+    path = write(tmp_path, lossy(2.0, delay_ms=4.0, jitter_ms=2.0))
+    res = run(path, tmp_path / "o", "--clock", "wall", "--agents-per-process", "4")
+    assert res["complete"] and res["clock"] == "wall"
+    links = res["messages"]["per_link"]
+    assert all(c["delayed"] == c["sent"] > 0 for c in links.values())
+    assert sum(c["delivered"] for c in links.values()) == sum(c["sent"] for c in links.values())
