@@ -30,15 +30,20 @@ class Recorder:
     events: list[tuple[int, AgentId, str, int]] = field(default_factory=list)  # sample, sender, kind, seq
     trace: list[tuple[int, dict[AgentId, float], dict[AgentId, np.ndarray]]] = field(default_factory=list)
     samples_done: int = 0
+    listener: Any = None  # an object with sample() and broadcast() fed as the run goes (the live view)
 
     def broadcast(self, sample: int, sender: AgentId, kind: str, seq: int) -> None:
         self.events.append((sample, sender, kind, seq))
+        if self.listener is not None:
+            self.listener.broadcast(sample, sender, kind, seq)
 
     def wants(self, sample: int) -> bool:
         return sample % self.scenario.record_every == 0 or sample == self.scenario.n_samples
 
     def sample(self, sample: int, errors: dict[AgentId, float], states: Mapping[AgentId, np.ndarray]) -> None:
         self.trace.append((sample, dict(errors), {i: np.array(x) for i, x in states.items()}))
+        if self.listener is not None:
+            self.listener.sample(sample, errors, states)
 
 
 def intervals(recorder: Recorder) -> tuple[dict[str, float | None], dict[str, float | None]]:

@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -16,6 +14,7 @@ from contracts.keys import check_name, new_run_id
 from contracts.scenario import THRESHOLDS, Scenario, load
 from orchestrator import inprocess
 from orchestrator.launcher import Interrupted, Launcher
+from orchestrator.live import LiveView
 from orchestrator.progress import ProgressBar
 from orchestrator.record import Recorder, build_results, write_run
 from orchestrator.recording import write_recording
@@ -52,7 +51,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--threshold", choices=THRESHOLDS, default=None,
                    help="override trigger.threshold: 'given' c_i or 'certified' c_i from sigma_i (4-20)")
     p.add_argument("--view", action="store_true",
-                   help="after the run, serve DIR/run.rrd in Rerun's web viewer on 127.0.0.1 until Ctrl-C")
+                   help="serve Rerun's web viewer on 127.0.0.1, fed live during the run, and keep it up until Ctrl-C")
     p.add_argument("--json", action="store_true", help="print results.json to stdout instead of the summary")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
@@ -106,7 +105,10 @@ def run(args: argparse.Namespace) -> int:
     s = prepare(args)
     remote_problems(args, s)
     out: Path = args.out or Path("runs") / s.name
-    results, status = execute(args, s, out)
+    live = LiveView(s, args.run_id or new_run_id()) if args.view else None
+    if live is not None:
+        args.run_id = live.stream.get_recording_id()
+    results, status = execute(args, s, out, listener=live)
     if args.json:
         print(json.dumps(results, indent=2))
     elif not args.quiet:
@@ -114,16 +116,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"  results in {out}/results.json, recording in {out}/run.rrd")
     if results["error"]:
         print(f"etswarm: run failed: {results['error']}", file=sys.stderr)
-    if args.view:
-        serve_viewer(out / "run.rrd")
+    if live is not None:
+        live.hold()
     return status
 
 
-def execute(args: argparse.Namespace, s: Scenario, out: Path) -> tuple[dict[str, Any], int]:
+def execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any = None) -> tuple[dict[str, Any], int]:
     """Run a valid scenario on the engine of `args`; write results, trace, events and run.rrd to `out`."""
     d = design(s)
     c = thresholds(s, d) if s.trigger.rule == "estimate" else {}
-    rec = Recorder(s)
+    rec = Recorder(s, listener=listener)
     bar = ProgressBar(s.n_samples, s.name, enabled=None if not (args.quiet or args.json) else False)
     started = time.monotonic()
     complete, error, status = True, None, EXIT_OK
@@ -156,29 +158,6 @@ def execute(args: argparse.Namespace, s: Scenario, out: Path) -> tuple[dict[str,
     write_run(out, results, rec)
     write_recording(out / "run.rrd", s, rec, results, run_id)
     return results, status
-
-
-def serve_viewer(path: Path) -> None:
-    """Rerun's web viewer for the recording, on loopback only, until Ctrl-C."""
-    import shutil
-
-    rerun = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
-    if rerun is None:
-        print("etswarm: --view needs the rerun viewer (it ships with rerun-sdk)", file=sys.stderr)
-        return
-    web, grpc = free_port(), free_port()
-    print(f"serving {path} at http://127.0.0.1:{web}/?url=rerun%2Bhttp://127.0.0.1:{grpc}/proxy (Ctrl-C to stop)", file=sys.stderr)
-    try:
-        subprocess.run([rerun, str(path), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web), "--port", str(grpc)],
-                       check=False)
-    except KeyboardInterrupt:
-        pass
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def inprocess_messages(network: inprocess.Network) -> dict[str, Any]:

@@ -1,0 +1,43 @@
+"""etswarm run --view: a viewer on loopback during the run, gone after Ctrl-C."""
+from __future__ import annotations
+
+import re
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+from tests.helpers import small, write
+
+
+def viewers() -> list[str]:
+    out = subprocess.run(["pgrep", "-fa", "rerun_cli/rerun --serve-web"], capture_output=True, text=True)
+    return out.stdout.strip().splitlines()
+
+
+def test_view_serves_on_loopback_and_leaves_nothing_behind(tmp_path: Path) -> None:
+    before = viewers()
+    path = write(tmp_path, small(2.0))
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator", "run", str(path), "--view", "--engine", "inprocess",
+                             "--out", str(tmp_path / "o"), "--quiet"], stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stderr is not None
+        first = proc.stderr.readline()
+        url = re.search(r"http://127\.0\.0\.1:(\d+)/", first)
+        assert url, first
+        with urllib.request.urlopen(f"http://127.0.0.1:{url.group(1)}/", timeout=30) as page:
+            assert page.status == 200
+        held = proc.stderr.readline()  # printed once the run is over
+        assert "the live view stays" in held
+        assert (tmp_path / "o" / "results.json").exists() and (tmp_path / "o" / "run.rrd").exists()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    deadline = time.monotonic() + 10
+    while viewers() != before and time.monotonic() < deadline:
+        time.sleep(0.1)  # the viewer is another program: nothing to wait on
+    assert viewers() == before
