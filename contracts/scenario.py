@@ -277,8 +277,9 @@ def _topology(raw: dict[str, Any], graphs: dict[str, Graph], dt: float | None, n
               seed: int, out: list[Problem]) -> tuple[Topology | None, TopologySpec | None]:
     table = f.table(raw, "topology", "", out, required=False)
     names = list(graphs)
+    declared = raw["graphs"] if isinstance(raw.get("graphs"), dict) else {}  # as written, valid or not
     if table is None:
-        if len(raw.get("graphs", {}) or {}) > 1:
+        if len(declared) > 1:
             out.append(Problem("topology", "<missing>", "a [topology] table with a schedule when there are several graphs"))
             return None, None
         if len(names) != 1:
@@ -293,7 +294,7 @@ def _topology(raw: dict[str, Any], graphs: dict[str, Graph], dt: float | None, n
     if dwell_min is not None and dwell_max is not None and dwell_min >= dwell_max:
         out.append(Problem("topology.dwell_max", dwell_max, f"greater than topology.dwell_min = {dwell_min}"))
         return None, None
-    if dt is None or n_samples is None or len(names) != len(raw.get("graphs", {}) or {}):
+    if dt is None or n_samples is None or len(names) != len(declared):
         return None, None
     spec = TopologySpec(mode or "explicit", dwell_min, dwell_max, topo_seed)
     if mode == "random":

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import copy
+import os
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,11 @@ from netem.network import Network
 from tests.helpers import raw
 
 BASE = raw("consensus_switching")
+BASE["trigger"]["heartbeat"] = 20
+BASE["netem"] = {"loss": 0.1, "delay": 1, "duplicate": 0.01, "gemodel": [0.1, 0.3, 1.0, 0.0], "updown": {"p_up": 0.5, "period": 1.0},
+                 "links": {"1->2": {"loss": 0.2}, "1-4": {"delay": 2}},
+                 "faults": [{"kind": "link_down", "link": "1-2", "t": [1.0, 2.0]}, {"kind": "partition", "agents": [3], "t": [2.0, 3.0]},
+                            {"kind": "crash", "agent": 4, "t": 5.0}]}
 values = st.recursive(st.none() | st.booleans() | st.integers(-5, 30) | st.floats(allow_nan=True, allow_infinity=True)
                       | st.text(max_size=6), lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=4), inner, max_size=3),
                       max_leaves=8)
@@ -36,7 +42,7 @@ def paths(node: Any, prefix: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
 PATHS = paths(BASE)
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=int(os.environ.get("ETSWARM_FUZZ_EXAMPLES", "300")), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.tuples(st.sampled_from(PATHS), values), min_size=1, max_size=3))
 def test_the_loader_answers_a_scenario_or_a_scenario_error(mutations: list[tuple[tuple[Any, ...], Any]]) -> None:
     data = copy.deepcopy(BASE)
