@@ -156,7 +156,7 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
     f.check_keys(record, "record", {"every"}, set(), out)
     default_every = max(1, (n_samples or 1) // 2000)
     record_every = f.integer(record, "every", "record", out, default=default_every, minimum=1)
-    netem = parse_netem(raw, followers, graphs, dt or 1.0, n_samples or 1, seed or 0, out) if dt and n_samples else NetemSpec()
+    netem = parse_netem(raw, followers, graphs, dt, n_samples, seed or 0, out) if dt and n_samples else NetemSpec()
 
     if out:
         raise ScenarioError(out, source)

@@ -197,24 +197,28 @@ class Shell:
                     topic, msg = self.events.get(timeout=timeout)
             except queue.Empty:
                 return "timeout", None
-            if topic == "control":
-                if msg["k"] == "stop":
-                    raise Stopped(f"stop from orchestrator ({msg.get('why', 'run ended')})")
-                return msg["k"], msg
-            if topic == "signal":
-                raise Stopped(f"signal {signal.Signals(msg).name}")
-            if topic == "orchestrator-gone":
-                raise Stopped("the orchestrator's liveliness token went away")
-            return topic, msg
+            return self._unless_stop(topic, msg)
+
+    @staticmethod
+    def _unless_stop(topic: str, msg: Any) -> tuple[str, Any]:
+        """The event as (topic, message), control messages by their kind; Stopped for a stop."""
+        if topic == "control":
+            if msg["k"] == "stop":
+                raise Stopped(f"stop from orchestrator ({msg.get('why', 'run ended')})")
+            return msg["k"], msg
+        if topic == "signal":
+            raise Stopped(f"signal {signal.Signals(msg).name}")
+        if topic == "orchestrator-gone":
+            raise Stopped("the orchestrator's liveliness token went away")
+        return topic, msg
 
     def _raise_if_stopped(self, wait: float) -> None:
+        """While waiting for something else: raise on a stop, keep any other event for later."""
         try:
             topic, msg = self.events.get(timeout=wait)
         except queue.Empty:
             return
-        if topic in ("signal", "orchestrator-gone") or (topic == "control" and msg["k"] == "stop"):
-            self.events.put((topic, msg))
-            self.next_event()
+        self.held.append(self._unless_stop(topic, msg))
 
     def wait_for(self, topic: str) -> dict[str, Any]:
         """Block until `topic` arrives, keeping every other event, in order, for next_event.

@@ -62,16 +62,16 @@ class Network:
         for receiver in sorted(self.topology.graph_at(b.sample).neighbours(b.sender)):
             counters = self.links[(b.sender, receiver)]
             counters.sent += 1
+            link = self.link(b.sender, receiver)
             cause: str | None
             if any(w.cuts(b.sender, receiver, b.sample) for w in self.spec.windows):
                 cause, copies = "fault", 0
             else:
-                cause, copies = self.link(b.sender, receiver).transmit(b.sample)
+                cause, copies = link.transmit(b.sample)
             if cause is not None:
                 counters.dropped += 1
                 counters.dropped_by[cause] += 1
                 continue
-            link = self.link(b.sender, receiver)
             delay = link.delay_samples() if self.clock == "virtual" else 0
             seconds = [link.delay_seconds() if self.clock == "wall" else 0.0 for _ in range(copies)]
             if delay > 0 or max(seconds) > 0:

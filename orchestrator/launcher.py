@@ -64,10 +64,14 @@ class Process:
         return f"etswarm {self.role} --connect {endpoint} --run {run_id} {who}".strip()
 
 
-def free_endpoint(host: str = "127.0.0.1") -> str:
+def free_port(host: str = "127.0.0.1") -> int:
     with socket.socket() as sock:
         sock.bind((host, 0))
-        return f"tcp/{host}:{sock.getsockname()[1]}"
+        return int(sock.getsockname()[1])
+
+
+def free_endpoint(host: str = "127.0.0.1") -> str:
+    return f"tcp/{host}:{free_port(host)}"
 
 
 def hosts_of(s: Scenario, per_process: int, remote: frozenset[int] = frozenset()) -> dict[str, list[int]]:

@@ -16,13 +16,8 @@ import rerun as rr
 
 from contracts.scenario import Scenario
 from contracts.topology import AgentId
+from orchestrator.launcher import free_port
 from orchestrator.recording import TIMELINE, blueprint
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def _wait_for_port(port: int, timeout: float) -> bool:

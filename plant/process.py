@@ -90,7 +90,7 @@ class PlantProcess:
             end = start + (k + 1) * dt
             while True:
                 remaining = end - time.monotonic()
-                topic, msg = self.shell.next_event(timeout=max(remaining, 0.0) if remaining > 0 else 0.0)
+                topic, msg = self.shell.next_event(timeout=max(remaining, 0.0))
                 if topic == "timeout":
                     break
                 if topic == "actuate" and msg["n"] == k:

@@ -8,9 +8,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, Problem, ScenarioError
+from contracts.errors import EXIT_FAILED, EXIT_OK, Problem, ScenarioError
 from contracts.scenario import load
-from orchestrator.commands.run import check_options, execute
+from orchestrator.commands.run import check_options, execute, run_options
 from orchestrator.record import write_atomic
 from orchestrator.regress import BASELINE_SCHEMA, DEFAULT_ERROR_REL, DEFAULT_MESSAGES_PCT, Tolerance, compare, entry
 
@@ -65,8 +65,7 @@ def run(args: argparse.Namespace) -> int:
         messages_pct=args.tolerance_pct if args.tolerance_pct is not None else float(stored.get("messages_pct", DEFAULT_MESSAGES_PCT[args.clock])),
         error_rel=args.error_tolerance if args.error_tolerance is not None else float(stored.get("error_rel", DEFAULT_ERROR_REL[args.clock])),
     )
-    run_args = argparse.Namespace(engine=args.engine, clock=args.clock, agents_per_process=args.agents_per_process, listen=None,
-                                  zenoh_config=None, watchdog=10.0, run_id=None, quiet=True, json=False)
+    run_args = run_options(engine=args.engine, clock=args.clock, agents_per_process=args.agents_per_process, quiet=True)
     check_options(run_args)
     status = EXIT_OK
     with tempfile.TemporaryDirectory() as tmp:
@@ -92,5 +91,3 @@ def run(args: argparse.Namespace) -> int:
               f"final error +{100 * tol.error_rel:g}%)", file=sys.stderr)
     return status
 
-
-__all__ = ["EXIT_BAD_INPUT", "run"]

@@ -57,6 +57,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.set_defaults(func=run)
 
 
+def run_options(**overrides: Any) -> argparse.Namespace:
+    """The options of `etswarm run` with their defaults, for commands that run scenarios themselves."""
+    parser = argparse.ArgumentParser()
+    add_parser(parser.add_subparsers())
+    args = parser.parse_args(["run", "-"])
+    for key, value in overrides.items():
+        if not hasattr(args, key):
+            raise TypeError(f"run_options: no run option {key!r}")
+        setattr(args, key, value)
+    return args
+
+
 def prepare(args: argparse.Namespace) -> Scenario:
     s = load(args.file)
     if args.threshold is not None and s.trigger.rule == "estimate":
@@ -81,7 +93,8 @@ def check_options(args: argparse.Namespace) -> None:
             problems.append(Problem("--run-id", args.run_id, str(exc).split(": ", 1)[1]))
     if args.zenoh_config is not None and not Path(args.zenoh_config).is_file():
         problems.append(Problem("--zenoh-config", args.zenoh_config, "an existing JSON file"))
-    if getattr(args, "remote", None):
+    args.remote_ids = frozenset()
+    if args.remote:
         try:
             args.remote_ids = frozenset(int(v) for v in args.remote.split(","))
         except ValueError:
@@ -91,12 +104,12 @@ def check_options(args: argparse.Namespace) -> None:
 
 
 def remote_problems(args: argparse.Namespace, s: Scenario) -> None:
-    ids: frozenset[int] = getattr(args, "remote_ids", frozenset())
+    ids: frozenset[int] = args.remote_ids
     unknown = sorted(ids - set(s.followers))
     if unknown:
         raise ScenarioError([Problem("--remote", args.remote, f"follower ids of {s.name} ({', '.join(map(str, s.followers))}); "
                                                               f"{', '.join(map(str, unknown))} are not")])
-    if (ids or getattr(args, "remote_plant", False) or getattr(args, "remote_netem", False)) and args.engine != "distributed":
+    if (ids or args.remote_plant or args.remote_netem) and args.engine != "distributed":
         raise ScenarioError([Problem("--remote", args.remote, "remote processes with --engine distributed")])
 
 
@@ -140,9 +153,9 @@ def execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any = No
         else:
             launcher = Launcher(s, d, rec, out=out, agents_per_process=args.agents_per_process, listen=args.listen,
                                 clock=args.clock, zenoh_file=args.zenoh_config, watchdog_s=args.watchdog, progress=bar,
-                                run_id=run_id, remote_agents=getattr(args, "remote_ids", frozenset()),
-                                remote_roles=frozenset(r for r in ("plant", "netem") if getattr(args, f"remote_{r}", False)),
-                                join_timeout_s=getattr(args, "join_timeout", 120.0))
+                                run_id=run_id, remote_agents=args.remote_ids,
+                                remote_roles=frozenset(r for r in ("plant", "netem") if getattr(args, f"remote_{r}")),
+                                join_timeout_s=args.join_timeout)
             extra.update(launcher.run())
     except (KeyboardInterrupt, Interrupted) as exc:
         name = exc.args[0] if isinstance(exc, Interrupted) else "SIGINT"

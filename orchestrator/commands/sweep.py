@@ -5,18 +5,15 @@ import argparse
 import csv
 import json
 import os
-import subprocess
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from contracts.design import design, thresholds
-from contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, RunError, ScenarioError
+from contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, ScenarioError
 from contracts.scenario import load, parse
-from orchestrator import inprocess
-from orchestrator.commands.run import inprocess_messages
-from orchestrator.record import Recorder, build_results, write_atomic, write_run
+from orchestrator.commands.run import execute, run_options
+from orchestrator.record import write_atomic
 from orchestrator.sweep import grid, outcome, parse_set, table
 
 
@@ -35,24 +32,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.set_defaults(func=run)
 
 
-def _run_inprocess(raw: dict[str, Any], source: str, out: str) -> dict[str, Any]:
-    s = parse(raw, source)
-    d = design(s)
-    rec = Recorder(s)
-    complete, error, extra = True, None, {}
-    try:
-        extra = inprocess_messages(inprocess.run(s, d, rec))
-    except RunError as exc:
-        complete, error = False, str(exc)
-    c = thresholds(s, d) if s.trigger.rule == "estimate" else {}
-    results = build_results(s, d, c, rec, engine="inprocess", complete=complete, error=error, extra=extra)
-    write_run(Path(out), results, rec)
+def _run_one(raw: dict[str, Any], source: str, out: str, engine: str) -> dict[str, Any]:
+    """One setting, through the same execute() as `etswarm run` (results, trace, events, run.rrd)."""
+    results, _ = execute(run_options(engine=engine, quiet=True), parse(raw, source), Path(out))
     return results
-
-
-def _run_distributed(path: Path, out: Path) -> dict[str, Any]:
-    subprocess.run([sys.executable, "-m", "orchestrator", "run", str(path), "--out", str(out), "--quiet"], check=False)
-    return json.loads((out / "results.json").read_text())
 
 
 def run(args: argparse.Namespace) -> int:
@@ -70,19 +53,12 @@ def run(args: argparse.Namespace) -> int:
     if invalid:
         return EXIT_BAD_INPUT
     folders = [args.out / "-".join(f"{k}={v}" for k, v in setting.items()).replace("/", "_") for setting, _ in combos]
+    jobs = [(raw, f"{args.file} with {setting}", str(folder), args.engine) for (setting, raw), folder in zip(combos, folders, strict=True)]
     if args.engine == "inprocess":
         with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-            futures = [pool.submit(_run_inprocess, raw, args.file, str(folder)) for (_, raw), folder in zip(combos, folders, strict=True)]
-            results = [f.result() for f in futures]
-    else:
-        from contracts.toml_writer import dumps
-
-        results = []
-        for (_, raw), folder in zip(combos, folders, strict=True):
-            folder.mkdir(parents=True, exist_ok=True)
-            path = folder / "scenario.toml"
-            write_atomic(path, dumps(raw))
-            results.append(_run_distributed(path, folder))
+            results = list(pool.map(_run_one, *zip(*jobs, strict=True)))
+    else:  # distributed runs share the machine's cores already: one at a time
+        results = [_run_one(*job) for job in jobs]
     rows = []
     for (setting, _), folder, res in zip(combos, folders, results, strict=True):
         with open(folder / "trace.csv", newline="") as fh:
