@@ -1,10 +1,12 @@
 """An agent host process: K follower agents, each keeping its own identity on the wire.
 
 Virtual clock, per sample k: take the plant's sensing, run steps 2-4 of every hosted agent, publish
-each broadcast on its sender's key and a barrier marker saying how many each agent sent; then wait for
-the network emulation's marker (how many deliveries each receiver gets) and those deliveries, apply
-them in (receiver, sender, seq) order, and publish u_i(t_k). Wall clock: no markers; deliveries are
-applied whenever they have arrived, propagated by the samples they are late.
+each broadcast on its sender's key (to netem), and at once u_i(t_k) as if nothing were delivered (the
+provisional input), with how many broadcasts each agent sent. Then either the plant's sensing of k+1
+arrives (no delivery for these agents at k: the plant would have waited for a final input), or netem's
+marker of k does: when it announces deliveries for these agents, take them, apply them in (receiver,
+sender, seq) order (step 5) and publish the final u_i(t_k). Wall clock: no markers; deliveries are
+applied whenever they have arrived, propagated by the samples they are late, and u_i goes out once.
 """
 from __future__ import annotations
 
@@ -36,6 +38,7 @@ class AgentHost:
             self.agents[cfg.id] = cfg.build(phi)
         self.agents = dict(sorted(self.agents.items()))
         self.early: dict[int, list[Delivery]] = defaultdict(list)  # deliveries by due sample
+        self.ahead: dict[str, Any] | None = None  # sensing of k+1, arrived before sample k's marker
         self.applied = 0
         self.skipped = 0  # wall clock: sensings skipped because a newer one had arrived
 
@@ -46,20 +49,27 @@ class AgentHost:
         return self.shell.serve(subscriptions, self._run, self._report)
 
     def _run(self) -> None:
-        keys = self.shell.keys
         k = 0
         while k < self.s.n_samples:
             sense = self._next_sense(k) if self.clock == "virtual" else self._newest_sense(k)
             k = int(sense["n"])
+            if k >= self.s.n_samples:  # the plant's end marker
+                break
             self._crash_if_scripted(k)
-            self._sense(k, sense)
+            sent = self._sense(k, sense)
             if self.clock == "virtual":
-                self._receive_virtual(k)
+                self._actuate(k, sent, final=False)
+                if self._receive_virtual(k):
+                    self._actuate(k, sent, final=True)
             else:
                 self._receive_wall(k)
-            u = {i: wire.vec(agent.control()) for i, agent in self.agents.items()}
-            self.shell.put(keys.actuate(self.shell.name), "actuate", {"n": k, "h": self.shell.name, "u": u}, "actuation")
+                self._actuate(k, sent, final=True)
             k += 1
+
+    def _actuate(self, k: int, sent: dict[int, int], final: bool) -> None:
+        u = {i: wire.vec(agent.control()) for i, agent in self.agents.items()}
+        body = {"n": k, "h": self.shell.name, "u": u, "c": sent, "final": final}
+        self.shell.put(self.shell.keys.actuate(self.shell.name), "actuate", body, "actuation")
 
     def _crash_if_scripted(self, k: int) -> None:
         """netem.faults kind = "crash": the process really exits, as a crashed agent would."""
@@ -69,6 +79,11 @@ class AgentHost:
                 os._exit(3)
 
     def _next_sense(self, k: int) -> dict[str, Any]:
+        if self.ahead is not None:
+            msg, self.ahead = self.ahead, None
+            if msg["n"] == k:
+                return msg
+            raise Stopped(f"host {self.shell.name}: sensing of sample {msg['n']} while at sample {k}")
         while True:
             topic, msg = self.shell.next_event()
             if topic == "sense":
@@ -94,7 +109,8 @@ class AgentHost:
         assert newest is not None
         return newest
 
-    def _sense(self, k: int, msg: dict[str, Any]) -> None:
+    def _sense(self, k: int, msg: dict[str, Any]) -> dict[int, int]:
+        """Steps 2-4 of every hosted agent; publishes its broadcasts; how many each agent sent."""
         keys = self.shell.keys
         graph = self.s.topology.graph_at(k)
         leaders = {int(leader): np.array(x) for leader, x in msg["L"].items()}
@@ -105,11 +121,12 @@ class AgentHost:
             counts[i] = len(out)
             for b in out:
                 self.shell.put(keys.broadcast(b.sender), "bcast", wire.broadcast_body(b), "inter_agent")
-        if self.clock == "virtual":
-            self.shell.put(keys.sent(self.shell.name), "sent", {"n": k, "h": self.shell.name, "c": counts}, "barrier")
+        return counts
 
     def _other(self, topic: str, msg: dict[str, Any], k: int) -> int | None:
         """Buffer a delivery; return the count of a routed marker for sample k (None otherwise)."""
+        if topic == "routed" and msg["n"] < k:  # a marker that announced nothing for these agents, overtaken
+            return None
         if topic == "inbox":
             d = wire.delivery_from(msg)
             self.early[d.due].append(d)
@@ -118,16 +135,25 @@ class AgentHost:
             if msg["n"] != k:
                 raise Stopped(f"host {self.shell.name}: routing marker of sample {msg['n']} while at sample {k}")
             return sum(int(msg["c"].get(i, 0)) for i in self.agents)
+        if topic == "sense" and msg["n"] == k + 1 and self.ahead is None:
+            self.ahead = msg  # sample k is over for this host: no delivery at k
+            return 0
         raise Stopped(f"host {self.shell.name}: unexpected {topic!r} at sample {k}")
 
-    def _receive_virtual(self, k: int) -> None:
+    def _receive_virtual(self, k: int) -> int:
+        """Wait until sample k is over for these agents: the plant's next sensing, or netem's marker of k
+        and the deliveries it announces (applied here). How many deliveries there were."""
         expected: int | None = None
         while expected is None or len(self.early[k]) < expected:
             topic, msg = self.shell.next_event()
             count = self._other(topic, msg, k)
-            if count is not None:
+            if count is not None and (count > 0 or self.ahead is not None):
                 expected = count
-        self._apply(self.early.pop(k, []))
+        due = self.early.pop(k, [])
+        if due and self.ahead is not None:
+            raise Stopped(f"host {self.shell.name}: the plant went on to sample {k + 1} before the deliveries of sample {k} were applied")
+        self._apply(due)
+        return len(due)
 
     def _receive_wall(self, k: int) -> None:
         """Apply whatever has arrived; a late delivery is applied now, propagated by its lateness."""

@@ -2,12 +2,13 @@
 
     .venv/bin/python bench/distributed.py [--quick]
 
-1. The floor: the median round trip of a 64-byte message between two client processes through a
-   listening hub process, the same Zenoh set-up the runtime uses (2000 round trips).
+1. The floors: the median round trip of a 64-byte message between two processes over each data path
+   the runtime has, with its Zenoh set-up (2000 round trips each): direct (a peer that connects to a
+   listening peer, as an agent host to the plant) and hub (two clients through a listening hub).
 2. Runs of `etswarm run` (distributed, virtual clock) for N = 4, 16, 64 and 256 followers, several
-   agents per process for large N; samples per second exclude start-up (time to all liveliness
-   tokens) but the wall time includes everything.
-Prints one markdown table: samples/s, the cost of one sample in measured round trips, wall time.
+   agents per process for large N, on the direct path (the default), and N = 4 on the hub path too;
+   samples per second exclude start-up (time to all liveliness tokens), the wall time includes everything.
+Prints one markdown table: samples/s, the cost of one sample in round trips of its own data path, wall time.
 """
 from __future__ import annotations
 
@@ -32,9 +33,10 @@ from contracts.transport import BLOCK, zenoh_config  # noqa: E402
 from orchestrator.launcher import free_endpoint  # noqa: E402
 
 
-def echo(endpoint: str) -> None:
+def echo(endpoint: str, path: str) -> None:
     """Child: answer every ping on bench/ping with the same bytes on bench/pong."""
-    with zenoh.open(zenoh_config("client", connect=[endpoint])) as session:
+    conf = zenoh_config("client", connect=[endpoint]) if path == "hub" else zenoh_config("peer", listen=[endpoint])
+    with zenoh.open(conf) as session:
         pub = session.declare_publisher("bench/pong", congestion_control=BLOCK)
         done: queue.SimpleQueue[None] = queue.SimpleQueue()
         sub = session.declare_subscriber("bench/ping", lambda s: pub.put(s.payload.to_bytes()) if s.payload.to_bytes() != b"end" else done.put(None))
@@ -44,43 +46,56 @@ def echo(endpoint: str) -> None:
         sub.undeclare()
 
 
-def round_trip(count: int = 2000) -> float:
-    """Median seconds of a round trip client -> hub -> client -> hub -> client."""
+def round_trip(path: str, count: int = 2000) -> float:
+    """Median seconds of a round trip: direct, peer -> peer -> peer; hub, client -> hub -> client and back."""
     endpoint = free_endpoint()
-    with zenoh.open(zenoh_config("peer", listen=[endpoint])) as hub:
-        ready: queue.SimpleQueue[None] = queue.SimpleQueue()
-        alive = hub.liveliness().declare_subscriber("bench/alive/**", lambda s: ready.put(None), history=True)
-        child = subprocess.Popen([sys.executable, __file__, "--echo", endpoint])
-        try:
-            ready.get(timeout=60)
-            with zenoh.open(zenoh_config("client", connect=[endpoint])) as client:
-                got: queue.SimpleQueue[None] = queue.SimpleQueue()
-                sub = client.declare_subscriber("bench/pong", lambda s: got.put(None))
-                pub = client.declare_publisher("bench/ping", congestion_control=BLOCK)
-                while True:  # until the echo's subscription is known through the hub
-                    pub.put(b"x" * 64)
-                    try:
-                        got.get(timeout=0.2)
-                        break
-                    except queue.Empty:
-                        continue
-                times = []
-                for _ in range(count):
-                    t = time.perf_counter()
-                    pub.put(b"x" * 64)
-                    got.get(timeout=10)
-                    times.append(time.perf_counter() - t)
-                pub.put(b"end")
-                sub.undeclare()
-        finally:
-            child.wait(timeout=30)
-            alive.undeclare()
+    child = subprocess.Popen([sys.executable, __file__, "--echo", endpoint, "--path", path])
+    try:
+        if path == "hub":
+            with zenoh.open(zenoh_config("peer", listen=[endpoint])) as hub:
+                ready: queue.SimpleQueue[None] = queue.SimpleQueue()
+                alive = hub.liveliness().declare_subscriber("bench/alive/**", lambda s: ready.put(None), history=True)
+                ready.get(timeout=60)
+                times = ping(zenoh_config("client", connect=[endpoint]), count)
+                alive.undeclare()
+        else:
+            times = ping(zenoh_config("peer", connect=[endpoint]), count)
+    finally:
+        child.wait(timeout=30)
     return statistics.median(times)
 
 
-def run(scenario: Path, per_process: int, out: Path) -> dict[str, float]:
+def ping(conf: zenoh.Config, count: int) -> list[float]:
+    with zenoh.open(conf) as client:
+        got: queue.SimpleQueue[None] = queue.SimpleQueue()
+        sub = client.declare_subscriber("bench/pong", lambda s: got.put(None))
+        pub = client.declare_publisher("bench/ping", congestion_control=BLOCK)
+        while True:  # until the echo's subscription is known
+            pub.put(b"x" * 64)
+            try:
+                got.get(timeout=0.2)
+                break
+            except queue.Empty:
+                continue
+        while True:  # drain the pongs of the probes that were answered late
+            try:
+                got.get(timeout=0.3)
+            except queue.Empty:
+                break
+        times = []
+        for _ in range(count):
+            t = time.perf_counter()
+            pub.put(b"x" * 64)
+            got.get(timeout=10)
+            times.append(time.perf_counter() - t)
+        pub.put(b"end")
+        sub.undeclare()
+    return times
+
+
+def run(scenario: Path, per_process: int, out: Path, path: str) -> dict[str, float]:
     cmd = [sys.executable, "-m", "orchestrator", "run", str(scenario), "--out", str(out), "--quiet",
-           "--agents-per-process", str(per_process), "--watchdog", "60"]
+           "--agents-per-process", str(per_process), "--watchdog", "60", "--data-path", path]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if proc.returncode != 0:
         raise SystemExit(f"benchmark run failed: {' '.join(cmd)}\n{proc.stderr}")
@@ -93,14 +108,16 @@ def run(scenario: Path, per_process: int, out: Path) -> dict[str, float]:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--echo", metavar="ENDPOINT", help=argparse.SUPPRESS)
+    p.add_argument("--path", default="direct", help=argparse.SUPPRESS)
     p.add_argument("--quick", action="store_true", help="shorter runs (2 s scenarios only)")
     args = p.parse_args(argv)
     if args.echo:
-        echo(args.echo)
+        echo(args.echo, args.path)
         return 0
-    rtt = round_trip()
-    cases = [("consensus_fixed (20 s)", ROOT / "scenarios" / "consensus_fixed.toml", 4, 1),
-             ("consensus_fixed (20 s)", ROOT / "scenarios" / "consensus_fixed.toml", 4, 4)]
+    rtt = {path: round_trip(path) for path in ("direct", "hub")}
+    fixed = ROOT / "scenarios" / "consensus_fixed.toml"
+    cases = [("consensus_fixed (20 s)", fixed, 4, 1, "direct"), ("consensus_fixed (20 s)", fixed, 4, 4, "direct"),
+             ("consensus_fixed (20 s)", fixed, 4, 4, "hub")]
     if args.quick:
         cases = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -109,19 +126,21 @@ def main(argv: list[str] | None = None) -> int:
             path = tmpdir / f"ring{n}.toml"
             subprocess.run([sys.executable, "-m", "orchestrator", "generate", "--followers", str(n), "--graph", "ring",
                             "--duration", str(duration), "--out", str(path)], check=True, capture_output=True, cwd=ROOT)
-            cases.append((f"ring, {duration:g} s", path, n, per))
+            cases.append((f"ring, {duration:g} s", path, n, per, "direct"))
         rows = []
-        for label, path, n, per in cases:
-            r = run(path, per, tmpdir / f"out-{n}-{per}")
-            rows.append((label, n, per, r))
-            print(f"  ran {label}: N={n}, K={per}: {r['rate']:.0f} samples/s", file=sys.stderr, flush=True)
+        for label, path, n, per, data_path in cases:
+            r = run(path, per, tmpdir / f"out-{n}-{per}-{data_path}", data_path)
+            rows.append((label, n, per, data_path, r))
+            print(f"  ran {label}: N={n}, K={per}, {data_path}: {r['rate']:.0f} samples/s", file=sys.stderr, flush=True)
     print(f"machine: {platform.platform()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"eclipse-zenoh {zenoh.__version__ if hasattr(zenoh, '__version__') else '?'}")
-    print(f"floor: Zenoh round trip client -> hub -> client, 64 B, median of 2000: {rtt * 1e6:.0f} us\n")
-    print("| scenario | N | agents per process | samples | samples/s | one sample, in round trips | start-up s | wall time s |")
-    print("|---|---|---|---|---|---|---|---|")
-    for label, n, per, r in rows:
-        print(f"| {label} | {n} | {per} | {r['samples']} | {r['rate']:.0f} | {1 / r['rate'] / rtt:.1f} | {r['startup']:.1f} | {r['wall']:.1f} |")
+    print(f"floors: Zenoh round trip of 64 B, median of 2000: direct (peer -> listening peer) {rtt['direct'] * 1e6:.0f} us, "
+          f"hub (client -> hub -> client) {rtt['hub'] * 1e6:.0f} us\n")
+    print("| scenario | N | agents per process | data path | samples | samples/s | one sample, in round trips of its path | start-up s | wall time s |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for label, n, per, data_path, r in rows:
+        print(f"| {label} | {n} | {per} | {data_path} | {r['samples']} | {r['rate']:.0f} | {1 / r['rate'] / rtt[data_path]:.1f} "
+              f"| {r['startup']:.1f} | {r['wall']:.1f} |")
     return 0
 
 

@@ -48,6 +48,13 @@ class Keys:
     def alive_all(self) -> str:
         return f"{self.root}/alive/**"
 
+    def up(self, role: str, name: str) -> str:
+        """Liveliness token: this process's subscriptions are declared (it may still be waiting for others)."""
+        return f"{self.root}/up/{role}/{name}"
+
+    def up_all(self) -> str:
+        return f"{self.root}/up/**"
+
     def control(self) -> str:
         """go / stop from the orchestrator to every process."""
         return f"{self.root}/ctl"
@@ -63,15 +70,12 @@ class Keys:
     def actuate_all(self) -> str:
         return f"{self.root}/actuate/*"
 
-    def sent(self, host: str) -> str:
-        """Agent host -> netem barrier: how many broadcasts each of its agents sent at sample k."""
-        return f"{self.root}/sent/{host}"
-
-    def sent_all(self) -> str:
-        return f"{self.root}/sent/*"
+    def round(self) -> str:
+        """Plant -> netem barrier: route sample k, with how many broadcasts each host sent at k."""
+        return f"{self.root}/round"
 
     def routed(self) -> str:
-        """Netem -> every host barrier: how many deliveries each receiver gets at sample k."""
+        """Netem -> every host and the plant barrier: how many deliveries each receiver gets at sample k."""
         return f"{self.root}/routed"
 
     def telemetry(self) -> str:

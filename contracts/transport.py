@@ -1,9 +1,17 @@
 """Zenoh set-up shared by every process, and the thin shell a role process is built on.
 
 Every session: multicast and gossip scouting off, explicit listen/connect endpoints, a 1 s lease (a
-hung process is seen gone in about a second). The orchestrator's session is a listening peer that
-routes for the others, which are clients (notes/zenoh.md: peers behind a listening peer are not
-routed to each other).
+hung process is seen gone in about a second). The orchestrator's session is a listening peer, the
+run's hub. Two data paths (docs/distributed.md):
+
+- hub: every other process is a client of the hub, which forwards every message (notes/zenoh.md:
+  peers behind a listening peer are not routed to each other). Works across machines, TLS, auth.
+- direct: plant and netem are peers that listen too; every process connects to each process it
+  talks to, so each message crosses one link and the hub forwards nothing. Local runs use it.
+
+Readiness is two-stage on either path: a process declares its "up" token once subscribed, waits for
+the "up" tokens of the processes it publishes to (their subscriptions travel on the same link, ahead
+of the token), and only then declares its "alive" token, which the orchestrator waits for.
 
 A role process is one loop over typed events from one queue: every subscription's callback decodes
 its payload and queues (topic, message); a payload that fails to decode is counted and logged, never
@@ -35,6 +43,9 @@ MIN_WAIT_S = 1e-3  # shorter waits are non-blocking polls (see Shell.next_event)
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 
 
+MODES = ("client", "peer")
+
+
 def zenoh_config(mode: str, *, listen: list[str] | None = None, connect: list[str] | None = None,
                  file: str | Path | None = None) -> zenoh.Config:
     """A full config dict (notes/zenoh.md: insert_json5 refuses some keys, so build it whole).
@@ -48,12 +59,15 @@ def zenoh_config(mode: str, *, listen: list[str] | None = None, connect: list[st
     conf.setdefault("scouting", {})
     conf["scouting"]["multicast"] = {"enabled": False}
     conf["scouting"]["gossip"] = {"enabled": False}
+    conf["scouting"].setdefault("delay", 0)  # peers otherwise spend 500 ms scouting at open, with nothing to scout
     transport = conf.setdefault("transport", {})
     transport.setdefault("link", {}).setdefault("tx", {}).setdefault("lease", LEASE_MS)
     if listen:
         conf["listen"] = {"endpoints": list(listen)}
     if connect:
         conf["connect"] = {"endpoints": list(connect)}
+        if mode == "peer":  # a peer opens at once and keeps trying: a process started at the same time may listen a moment later
+            conf["connect"]["retry"] = {"period_init_ms": 20, "period_max_ms": 500, "period_increase_factor": 2}
     return zenoh.Config.from_json5(json.dumps(conf))
 
 
@@ -80,7 +94,8 @@ BLOCK = zenoh.CongestionControl.BLOCK
 class Shell:
     """Session, configuration, liveliness and the event queue of one role process."""
 
-    def __init__(self, role: str, name: str, run: str, connect: list[str], zenoh_file: str | None = None) -> None:
+    def __init__(self, role: str, name: str, run: str, connect: list[str], zenoh_file: str | None = None,
+                 mode: str = "client", listen: list[str] | None = None) -> None:
         self.role = role
         self.name = name
         self.keys = Keys(run)
@@ -88,7 +103,8 @@ class Shell:
         self.held: deque[tuple[str, Any]] = deque()  # events taken ahead of their turn, served first
         self.decode_errors = 0
         self.published: Counter[str] = Counter()  # messages this process sent, per category
-        self._config = zenoh_config("client", connect=connect, file=zenoh_file)
+        self.awaited: set[tuple[str, str]] = set()  # processes whose "up" token must be seen before this one is alive
+        self._config = zenoh_config(mode, connect=connect, listen=listen, file=zenoh_file)
         self._session: zenoh.Session | None = None
         self._keep: list[Any] = []  # declared entities, kept alive until close
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -147,6 +163,7 @@ class Shell:
                     msg = wire.decode(reply.ok.payload.to_bytes())
                     if msg["k"] == "error":
                         raise Stopped(f"orchestrator refused configuration: {msg['why']}")
+                    self.awaited = {(str(role), str(name)) for role, name in msg.get("await", [])}
                     return msg
             self._raise_if_stopped(0.2)
         raise Stopped(f"no configuration for {self.role}/{self.name} at {key} within {timeout:.0f} s")
@@ -176,16 +193,38 @@ class Shell:
         self.published[category] += 1
 
     def ready(self) -> None:
-        """Declare the liveliness token: everything this process subscribes to is in place."""
-        self._keep.append(self.session.liveliness().declare_token(self.keys.alive(self.role, self.name)))
+        """Declare "up" (subscriptions in place), wait for the "up" of every process this one publishes
+        to, then declare "alive": from then on nothing this process sends can miss its subscriber."""
+        liveliness = self.session.liveliness()
+        missing = set(self.awaited)
+        watch = None
+        if missing:
+            def on_up(sample: zenoh.Sample) -> None:
+                parts = str(sample.key_expr).split("/")
+                if sample.kind == zenoh.SampleKind.PUT:
+                    self.events.put(("up", (parts[-2], parts[-1])))
+            watch = liveliness.declare_subscriber(self.keys.up_all(), on_up, history=True)
+        self._keep.append(liveliness.declare_token(self.keys.up(self.role, self.name)))
+        early: list[tuple[str, Any]] = []
+        while missing:
+            topic, msg = self.next_event(up=True)
+            if topic == "up":
+                missing.discard(tuple(msg))
+            else:
+                early.append((topic, msg))
+        if watch is not None:
+            watch.undeclare()
+        self.held.extend(early)
+        self._keep.append(liveliness.declare_token(self.keys.alive(self.role, self.name)))
 
     def _on_orchestrator(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.DELETE:
             self.events.put(("orchestrator-gone", None))
 
     # -- the loop --------------------------------------------------------------------------------
-    def next_event(self, timeout: float | None = None) -> tuple[str, Any]:
-        """The next event other than control; raises Stopped on stop, signal or lost orchestrator."""
+    def next_event(self, timeout: float | None = None, up: bool = False) -> tuple[str, Any]:
+        """The next event other than control; raises Stopped on stop, signal or lost orchestrator.
+        "up" tokens (seen again through a second link, or late) are skipped unless `up`."""
         if self.held:
             return self.held.popleft()
         while True:
@@ -197,6 +236,8 @@ class Shell:
                     topic, msg = self.events.get(timeout=timeout)
             except queue.Empty:
                 return "timeout", None
+            if topic == "up" and not up:
+                continue
             return self._unless_stop(topic, msg)
 
     @staticmethod
@@ -261,13 +302,19 @@ def run_role(role: str, argv: list[str] | None, body: Callable[[Shell, dict[str,
     p.add_argument("--run", required=True, metavar="RUN_ID", help="the run id the orchestrator printed")
     p.add_argument("--name", required=True, help="this process's name in the run (e.g. h0 for an agent host)")
     p.add_argument("--zenoh-config", default=None, metavar="FILE", help="Zenoh JSON config (TLS, authentication)")
+    p.add_argument("--mode", choices=MODES, default="client",
+                   help="client (default): everything through the hub; peer: direct links to every --connect endpoint")
+    p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                   help="peer mode: also listen here, for the processes that connect to this one directly")
     p.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    if args.listen and args.mode != "peer":
+        p.error(f"--listen {args.listen[0]}: expected together with --mode peer (a client only connects)")
     faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID prints every thread's stack to the log
     if args.exit_with_parent:
         exit_with_parent()
     try:
-        with Shell(role, args.name, args.run, args.connect, args.zenoh_config) as shell:
+        with Shell(role, args.name, args.run, args.connect, args.zenoh_config, args.mode, args.listen) as shell:
             config = shell.fetch_config()
             return body(shell, config)
     except Stopped as stop:

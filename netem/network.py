@@ -81,5 +81,9 @@ class Network:
             out += [(Delivery(receiver, b.sample + delay, b), wait) for wait in seconds]
         return out
 
+    def due_samples(self) -> list[int]:
+        """The samples at which delayed deliveries are still to come out."""
+        return sorted(k for k, due in self._pending.items() if due)
+
     def in_flight(self) -> int:
         return sum(len(v) for v in self._pending.values())

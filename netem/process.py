@@ -1,10 +1,13 @@
 """The network-emulation process: every inter-agent message passes through it.
 
-Virtual clock, per sample k: collect the barrier marker of every agent host and as many broadcasts as
-the markers announce (Zenoh orders messages per publisher only, so a broadcast may arrive before or
-after its sender's marker), route them with the pure Network, publish each delivery on its receiver's
-key, then one marker with the delivery count per receiver. Wall clock: route each broadcast as it
-arrives.
+Virtual clock: only the samples that need routing cost a round. For each, the plant's round marker
+says how many broadcasts each host sent at k (the hosts told the plant with their inputs); collect as
+many (Zenoh orders messages per publisher only, so a broadcast may arrive before or after the marker),
+route them with the pure Network, publish each delivery on its receiver's key, then one marker, to the
+hosts and the plant, with the delivery count per receiver and the samples at which delayed deliveries
+are still due (the plant calls a round at those too). A sample with no broadcast and nothing due is
+not routed at all: Network.route of such a sample changes nothing. Wall clock: route each broadcast as
+it arrives.
 """
 from __future__ import annotations
 
@@ -28,12 +31,12 @@ class NetemProcess:
         self.clock: str = config.get("clock", "virtual")
         self.network = Network(self.s.topology, self.s.netem, self.clock)
         self.broadcasts: dict[int, list[Broadcast]] = defaultdict(list)
-        self.markers: dict[int, dict[str, int]] = defaultdict(dict)
+        self.rounds: dict[int, int] = {}  # sample -> broadcasts the plant's round marker announces
         self.seen: list[tuple[int, int, str, int]] = []  # every broadcast received: sample, sender, kind, seq
 
     def serve(self) -> int:
         keys = self.shell.keys
-        return self.shell.serve({keys.broadcast_all(): "bcast", keys.sent_all(): "sent"},
+        return self.shell.serve({keys.broadcast_all(): "bcast", keys.round(): "round"},
                                 self._run_wall if self.clock == "wall" else self._run_virtual, self._report)
 
     def _take(self) -> None:
@@ -42,25 +45,27 @@ class NetemProcess:
             b = wire.broadcast_from(msg)
             self.seen.append((b.sample, b.sender, b.kind, b.seq))
             self.broadcasts[b.sample].append(b)
-        elif topic == "sent":
-            self.markers[int(msg["n"])][msg["h"]] = sum(int(v) for v in msg["c"].values())
+        elif topic == "round":
+            self.rounds[int(msg["n"])] = sum(int(v) for v in msg["c"].values())
         else:
             raise Stopped(f"netem: unexpected {topic!r}")
 
-    def _complete(self, k: int) -> bool:
-        marks = self.markers.get(k, {})
-        return len(marks) == len(self.hosts) and len(self.broadcasts.get(k, [])) >= sum(marks.values())
-
     def _run_virtual(self) -> None:
         keys = self.shell.keys
-        for k in range(self.s.n_samples):
-            while not self._complete(k):
+        while True:
+            while not self.rounds:
                 self._take()
-            self.markers.pop(k)
+            k = min(self.rounds)
+            if k >= self.s.n_samples:  # the plant's end marker
+                return
+            while len(self.broadcasts.get(k, [])) < self.rounds[k]:
+                self._take()
+            del self.rounds[k]
             deliveries = self.network.route(k, self.broadcasts.pop(k, []))
             self._publish(deliveries)
             counts = Counter(d.receiver for d in deliveries)
-            self.shell.put(keys.routed(), "routed", {"n": k, "c": dict(counts)}, "barrier")
+            body = {"n": k, "c": dict(counts), "due": self.network.due_samples()}
+            self.shell.put(keys.routed(), "routed", body, "barrier")
 
     def _run_wall(self) -> None:
         """Route every broadcast as soon as it arrives (holding delayed copies for their delay_ms),

@@ -1,6 +1,8 @@
-"""The distributed engine: one OS process per role, all talking over Zenoh through the orchestrator.
+"""The distributed engine: one OS process per role, all talking over Zenoh.
 
-The orchestrator's session is the run's hub (a listening peer, loopback by default). It serves each
+The orchestrator's session is the run's hub (a listening peer, loopback by default). On the direct
+data path (local runs) plant and netem listen on loopback too and every message crosses one link; on
+the hub path (remote processes, a --zenoh-config) the hub forwards every message. It serves each
 process its configuration from a queryable, waits for every liveliness token, says go, collects the
 plant's telemetry and a tap of the inter-agent broadcasts, and ends the run: on the last report, on a
 process that dies or stops answering (its token goes away: lease 1 s), on no progress for
@@ -35,6 +37,7 @@ from orchestrator.record import Recorder
 
 STARTUP_TIMEOUT_S = 60.0
 STOP_GRACE_S = 2.0
+DATA_PATHS = ("auto", "direct", "hub")
 
 
 @dataclass
@@ -97,7 +100,7 @@ class Launcher:
                  listen: str | None = None, clock: str = "virtual", zenoh_file: str | None = None,
                  watchdog_s: float = 10.0, progress: Callable[[int], None] | None = None, run_id: str | None = None,
                  remote_agents: frozenset[int] = frozenset(), remote_roles: frozenset[str] = frozenset(),
-                 join_timeout_s: float = 120.0) -> None:
+                 join_timeout_s: float = 120.0, data_path: str = "auto") -> None:
         self.s, self.d, self.rec = s, d, recorder
         self.out = out
         self.clock = clock
@@ -114,6 +117,9 @@ class Launcher:
         for host, ids in self.hosts.items():
             self.processes[("agent", host)] = Process("agent", host, ids, remote=host.startswith("a"))
         self.join_timeout_s = join_timeout_s
+        self.data_path = self.choose_data_path(data_path)
+        # direct path: the endpoints plant and netem listen on, for the processes that talk to them
+        self.endpoints = {"plant": free_endpoint(), "netem": free_endpoint()} if self.data_path == "direct" else {}
         self.configs = self._configs()
         self.events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.reports: dict[tuple[str, str], dict[str, Any]] = {}
@@ -124,14 +130,38 @@ class Launcher:
         self.events_source = "tap"
         self.final_seen = False
 
+    def choose_data_path(self, asked: str) -> str:
+        """direct when every process runs here on plain links; hub otherwise (remote processes reach
+        the run through the hub only, and a --zenoh-config's TLS or authentication covers the hub's link)."""
+        remote = [f"{p.role} {p.name}" for p in self.processes.values() if p.remote]
+        if asked == "direct" and (remote or self.zenoh_file):
+            why = f"remote processes ({', '.join(remote)})" if remote else f"--zenoh-config {self.zenoh_file}"
+            raise ValueError(f"--data-path direct: not possible with {why}; expected --data-path hub or auto")
+        if asked == "auto":
+            return "hub" if remote or self.zenoh_file else "direct"
+        return asked
+
     # -- configuration ---------------------------------------------------------------------------
     def _configs(self) -> dict[tuple[str, str], bytes]:
+        """Each process's configuration, with the processes it publishes to ("await": their "up" tokens)."""
         base = {"scenario": self.s.raw, "hosts": self.hosts, "clock": self.clock}
-        configs = {("plant", "plant"): wire.encode("config", base), ("netem", "netem"): wire.encode("config", base)}
+        hosts = [["agent", h] for h in self.hosts]
+        configs = {("plant", "plant"): wire.encode("config", {**base, "await": hosts}),
+                   ("netem", "netem"): wire.encode("config", {**base, "await": [*hosts, ["plant", "plant"]]})}
         agents = agent_configs(self.s, self.d)
         for host, ids in self.hosts.items():
-            configs[("agent", host)] = wire.encode("config", {**base, "agents": [agents[i].to_wire() for i in ids]})
+            configs[("agent", host)] = wire.encode("config", {**base, "agents": [agents[i].to_wire() for i in ids],
+                                                              "await": [["plant", "plant"], ["netem", "netem"]]})
         return configs
+
+    def _links(self, role: str) -> list[str]:
+        """The command-line arguments that give a local process its Zenoh links."""
+        if self.data_path == "hub":
+            return ["--connect", self.connect]
+        listen = ["--listen", self.endpoints[role]] if role in self.endpoints else []
+        talks_to = {"plant": [], "netem": ["plant"], "agent": ["plant", "netem"]}[role]
+        connect = [arg for ep in [self.connect, *(self.endpoints[r] for r in talks_to)] for arg in ("--connect", ep)]
+        return ["--mode", "peer", *listen, *connect]
 
     def _on_query(self, query: zenoh.Query) -> None:
         parts = str(query.key_expr).split("/")
@@ -220,7 +250,7 @@ class Launcher:
             if proc.remote:
                 continue
             proc.log = logs / f"{proc.role}-{proc.name}.log"
-            cmd = [sys.executable, "-m", proc.role, "--connect", self.connect, "--run", self.keys.run,
+            cmd = [sys.executable, "-m", proc.role, *self._links(proc.role), "--run", self.keys.run,
                    "--name", proc.name, "--exit-with-parent"]
             if self.zenoh_file:
                 cmd += ["--zenoh-config", self.zenoh_file]
@@ -351,6 +381,8 @@ class Launcher:
                           for p in self.processes.values()],
             "events_source": self.events_source,
             "hub": self.listen,
+            "data_path": self.data_path,
+            "netem_rounds": plant.get("rounds"),  # virtual clock: samples netem routed (broadcasts sent or deliveries due)
             "decode_errors": decode_errors,
         }
         if self.clock == "wall":

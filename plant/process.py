@@ -1,7 +1,11 @@
 """The plant process: integrates every agent's true dynamics and serves sensing to agent hosts.
 
-Virtual clock: at sample k it publishes x(t_k) to every host, waits for the u_i(t_k) of all hosts,
-then steps the pure LinearPlant. Wall clock: it paces the samples at 1/dt and holds the last u_i
+Virtual clock, per sample k: publish x(t_k) to every host and take each host's provisional input,
+which says how many broadcasts its agents sent at k. When some were sent, or netem said delayed
+deliveries fall due at k, call a netem round (a marker with those counts), take netem's marker of k
+(which receivers got deliveries) and the final input of each host whose agents got one; then step
+the pure LinearPlant. Most samples need no round: they cost two hops, plant -> host -> plant. After
+the last sample an end marker goes to every host and to netem. Wall clock: it paces the samples at 1/dt and holds the last u_i
 received from each follower (zero-order hold), counting the samples that ran late.
 """
 from __future__ import annotations
@@ -28,15 +32,26 @@ class PlantProcess:
         self.late_samples = 0
         self.missing_inputs = 0  # wall clock: samples integrated with a held u because the new one was late
         self.max_lag_s = 0.0
+        self.due: set[int] = set()  # samples at which netem holds delayed deliveries
+        self.rounds = 0  # samples routed by netem
 
     def serve(self) -> int:
-        return self.shell.serve({self.shell.keys.actuate_all(): "actuate"}, self._run, self._report)
+        keys = self.shell.keys
+        subscriptions = {keys.actuate_all(): "actuate"}
+        if self.clock == "virtual":
+            subscriptions[keys.routed()] = "routed"
+        self.host_of = {i: h for h, ids in self.hosts.items() for i in ids}
+        return self.shell.serve(subscriptions, self._run, self._report)
 
     def _run(self) -> None:
         if self.clock == "wall":
             self._run_wall()
         else:
             self._run_virtual()
+            end = {"n": self.s.n_samples, "x": {}, "L": {}}
+            for host in self.hosts:
+                self.shell.put(self.shell.keys.sense(host), "sense", end, "barrier")
+            self.shell.put(self.shell.keys.round(), "round", {"n": self.s.n_samples, "c": {}}, "barrier")
         self._telemetry(self.s.n_samples)
 
     # -- one sample's sensing ------------------------------------------------------------------------
@@ -60,17 +75,38 @@ class PlantProcess:
     def _run_virtual(self) -> None:
         for k in range(self.s.n_samples):
             self._sense(k)
-            inputs: dict[int, np.ndarray] = {}
-            waiting = set(self.hosts)
-            while waiting:
-                topic, msg = self.shell.next_event()
-                if topic != "actuate":
-                    raise Stopped(f"plant: unexpected {topic!r} at sample {k}")
-                if msg["n"] != k:
-                    raise Stopped(f"plant: actuation of sample {msg['n']} from host {msg['h']} while at sample {k}")
-                inputs.update({int(i): np.array(u) for i, u in msg["u"].items()})
-                waiting.discard(msg["h"])
+            got: dict[tuple[str, bool], dict[str, Any]] = {}  # (host, final) -> its actuation message
+            self.marker: dict[str, Any] | None = None
+            while len(got) < len(self.hosts):  # provisional inputs (a final one needs the round below)
+                self._take(k, got)
+            sent = sum(int(c) for msg in got.values() for c in msg["c"].values())
+            corrected: set[str] = set()
+            if sent or k in self.due:
+                self.rounds += 1
+                counts = {h: sum(int(c) for c in got[(h, False)]["c"].values()) for h in self.hosts}
+                self.shell.put(self.shell.keys.round(), "round", {"n": k, "c": counts}, "barrier")
+                while self.marker is None:
+                    self._take(k, got)
+                self.due.update(int(n) for n in self.marker["due"])
+                corrected = {self.host_of[int(i)] for i, c in self.marker["c"].items() if int(c) > 0}
+                while any((h, True) not in got for h in corrected):
+                    self._take(k, got)
+            self.due.discard(k)
+            inputs = {int(i): np.array(u) for h in self.hosts for i, u in got[(h, h in corrected)]["u"].items()}
             self.plant.step(inputs)
+
+    def _take(self, k: int, got: dict[tuple[str, bool], dict[str, Any]]) -> None:
+        """One message of sample k: an actuation into `got`, netem's marker into `self.marker`."""
+        topic, msg = self.shell.next_event()
+        if topic not in ("actuate", "routed"):
+            raise Stopped(f"plant: unexpected {topic!r} at sample {k}")
+        if msg["n"] != k:
+            who = f" from host {msg['h']}" if topic == "actuate" else ""
+            raise Stopped(f"plant: {topic} message of sample {msg['n']}{who} while at sample {k}")
+        if topic == "routed":
+            self.marker = msg
+        else:
+            got[(msg["h"], bool(msg["final"]))] = msg
 
     # -- wall clock: paced, no barrier ----------------------------------------------------------
     def _run_wall(self) -> None:
@@ -107,7 +143,7 @@ class PlantProcess:
 
     def _report(self) -> dict[str, Any]:
         return {"name": self.shell.name, "role": "plant", "cpu_s": time.process_time(), "published": dict(self.shell.published),
-                "leader_feed": self.leader_feed, "decode_errors": self.shell.decode_errors, "late_samples": self.late_samples,
+                "leader_feed": self.leader_feed, "rounds": self.rounds, "decode_errors": self.shell.decode_errors, "late_samples": self.late_samples,
                 "missing_inputs": self.missing_inputs, "max_lag_s": self.max_lag_s}
 
 

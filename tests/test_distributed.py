@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import copy
+import csv
 import json
 import signal
 import subprocess
@@ -49,8 +50,15 @@ def test_distributed_equals_inprocess_bit_for_bit(tmp_path: Path, name: str, dur
     n = dist["samples"]
     assert dist["messages"]["broadcasts"] == sum(ref["broadcasts"].values()) + sum(ref["switch_broadcasts"].values())
     hosts = -(-4 // per_process)
-    assert dist["plumbing"]["sensing"] == n * hosts and dist["plumbing"]["actuation"] == n * hosts
-    assert dist["plumbing"]["barrier"] == n * (hosts + 1) + 2  # sent markers, routed markers, go and stop
+    # one provisional input per host and sample, a final one only after a delivery
+    assert dist["plumbing"]["sensing"] == n * hosts
+    assert n * hosts < dist["plumbing"]["actuation"] <= n * hosts + dist["messages"]["delivered"]
+    # netem routes exactly the samples with a broadcast (no delay here); round and routed markers, the
+    # end markers to every host and to netem, go and stop
+    with open(tmp_path / "ref" / "events.csv") as f:
+        samples_with_broadcasts = {row["sample"] for row in csv.DictReader(f)}
+    assert dist["netem_rounds"] == len(samples_with_broadcasts)
+    assert dist["plumbing"]["barrier"] == 2 * dist["netem_rounds"] + hosts + 1 + 2
     assert dist["decode_errors"] == 0
     assert all(p["exit_code"] == 0 for p in dist["processes"]) and len(dist["processes"]) == 2 + hosts
 
@@ -85,7 +93,7 @@ def test_undecodable_payloads_are_counted_not_fatal(tmp_path: Path) -> None:
         with watch(endpoint, run_id) as w:
             w.wait_sample(500)
             keys = Keys(run_id)
-            for key in (keys.broadcast(1), keys.sense("h0"), keys.sent("h1")):
+            for key in (keys.broadcast(1), keys.sense("h0"), keys.round()):
                 w.session.put(key, b"\xc1 not msgpack")
             w.session.put(keys.inbox(2), wire.encode("dlv", {"r": 2}).replace(b"\x01", b"\x07", 1))
         _, err = proc.communicate(timeout=60)

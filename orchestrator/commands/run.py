@@ -13,7 +13,7 @@ from contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, Ru
 from contracts.keys import check_name, new_run_id
 from contracts.scenario import THRESHOLDS, Scenario, load
 from orchestrator import inprocess
-from orchestrator.launcher import Interrupted, Launcher
+from orchestrator.launcher import DATA_PATHS, Interrupted, Launcher
 from orchestrator.live import LiveView
 from orchestrator.progress import ProgressBar
 from orchestrator.record import Recorder, build_results, write_run
@@ -35,6 +35,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                    help="distributed engine: host K agents per OS process (each keeps its own keys)")
     p.add_argument("--listen", metavar="ENDPOINT", default=None,
                    help="distributed engine: the hub's Zenoh endpoint (default tcp/127.0.0.1:<free port>)")
+    p.add_argument("--data-path", choices=DATA_PATHS, default="auto",
+                   help="distributed engine: direct (plant and netem listen on loopback, one link per message), hub "
+                        "(everything through the hub), auto (default): direct unless processes join remotely or --zenoh-config is given")
     p.add_argument("--zenoh-config", metavar="FILE", default=None,
                    help="distributed engine: a Zenoh JSON config merged into every session (TLS, authentication)")
     p.add_argument("--remote", default=None, metavar="IDS",
@@ -111,6 +114,10 @@ def remote_problems(args: argparse.Namespace, s: Scenario) -> None:
                                                               f"{', '.join(map(str, unknown))} are not")])
     if (ids or args.remote_plant or args.remote_netem) and args.engine != "distributed":
         raise ScenarioError([Problem("--remote", args.remote, "remote processes with --engine distributed")])
+    if args.data_path == "direct" and (ids or args.remote_plant or args.remote_netem or args.zenoh_config):
+        why = ("--zenoh-config (its TLS or authentication covers the hub's link only)" if args.zenoh_config
+               else "remote processes (they reach the run through the hub)")
+        raise ScenarioError([Problem("--data-path", "direct", f"'hub' or 'auto' with {why}")])
 
 
 def run(args: argparse.Namespace) -> int:
@@ -155,7 +162,7 @@ def execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any = No
                                 clock=args.clock, zenoh_file=args.zenoh_config, watchdog_s=args.watchdog, progress=bar,
                                 run_id=run_id, remote_agents=args.remote_ids,
                                 remote_roles=frozenset(r for r in ("plant", "netem") if getattr(args, f"remote_{r}")),
-                                join_timeout_s=args.join_timeout)
+                                join_timeout_s=args.join_timeout, data_path=args.data_path)
             extra.update(launcher.run())
     except (KeyboardInterrupt, Interrupted) as exc:
         name = exc.args[0] if isinstance(exc, Interrupted) else "SIGINT"
