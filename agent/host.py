@@ -21,9 +21,11 @@ import numpy as np
 from agent.config import AgentConfig
 from agent.follower import FollowerAgent, Propagator
 from contracts import wire
-from contracts.messages import Delivery
+from contracts.messages import Broadcast, Delivery
 from contracts.scenario import parse
 from contracts.transport import Shell, Stopped
+
+COHOSTED_WAIT = 0.3  # wall clock: at most this fraction of dt spent waiting for co-hosted deliveries
 
 
 class AgentHost:
@@ -62,7 +64,7 @@ class AgentHost:
                 if self._receive_virtual(k):
                     self._actuate(k, sent, final=True)
             else:
-                self._receive_wall(k)
+                self._receive_wall(k, self._cohosted(k), time.monotonic() + COHOSTED_WAIT * self.s.dt)
                 self._actuate(k, sent, final=True)
             k += 1
 
@@ -115,12 +117,14 @@ class AgentHost:
         graph = self.s.topology.graph_at(k)
         leaders = {int(leader): np.array(x) for leader, x in msg["L"].items()}
         counts: dict[int, int] = {}
+        self.sent_now: list[Broadcast] = []
         for i, agent in self.agents.items():
             fed = {leader: leaders[leader] for leader in graph.leaders_of(i)}
             out = agent.sense(k, np.array(msg["x"][i]), fed, graph.neighbours(i), allow_gap=self.clock == "wall")
             counts[i] = len(out)
             for b in out:
                 self.shell.put(keys.broadcast(b.sender), "bcast", wire.broadcast_body(b), "inter_agent")
+            self.sent_now.extend(out)
         return counts
 
     def _other(self, topic: str, msg: dict[str, Any], k: int) -> int | None:
@@ -155,11 +159,25 @@ class AgentHost:
         self._apply(due)
         return len(due)
 
-    def _receive_wall(self, k: int) -> None:
-        """Apply whatever has arrived; a late delivery is applied now, propagated by its lateness."""
+    def _cohosted(self, k: int) -> int:
+        """Wall clock: deliveries due now from this host's own broadcasts of sample k to its own agents."""
+        graph = self.s.topology.graph_at(k)
+        return sum(1 for b in self.sent_now for j in graph.neighbours(b.sender) if j in self.agents)
+
+    def _receive_wall(self, k: int, cohosted: int, until: float) -> None:
+        """Apply whatever has arrived; a late delivery is applied now, propagated by its lateness.
+
+        The copies of this host's own broadcasts of sample k to its own agents are known to be on their
+        way through netem: wait for them until `until` (netem may drop or delay them), so that agents
+        hosted together see each other's broadcasts in the same sample, as on the virtual clock."""
         while True:
-            topic, msg = self.shell.next_event(timeout=0.0)
+            waiting = sum(1 for d in self.early.get(k, []) if d.broadcast.sample == k and d.broadcast.sender in self.agents) < cohosted
+            remaining = until - time.monotonic() if waiting else 0.0
+            topic, msg = self.shell.next_event(timeout=max(remaining, 0.0))
             if topic == "timeout":
+                if remaining > 0:
+                    time.sleep(min(remaining, 50e-6))  # next_event only polls below MIN_WAIT_S
+                    continue
                 break
             if topic == "inbox":
                 d = wire.delivery_from(msg)

@@ -5,8 +5,10 @@ which says how many broadcasts its agents sent at k. When some were sent, or net
 deliveries fall due at k, call a netem round (a marker with those counts), take netem's marker of k
 (which receivers got deliveries) and the final input of each host whose agents got one; then step
 the pure LinearPlant. Most samples need no round: they cost two hops, plant -> host -> plant. After
-the last sample an end marker goes to every host and to netem. Wall clock: it paces the samples at 1/dt and holds the last u_i
-received from each follower (zero-order hold), counting the samples that ran late.
+the last sample an end marker goes to every host and to netem. Wall clock: sample k starts at
+start + k dt; it takes inputs until every follower's u(t_k) is in or the period ends, integrates with
+the newest input of each (zero-order hold) and counts the samples that started late and the inputs
+that were held.
 """
 from __future__ import annotations
 
@@ -17,8 +19,11 @@ import numpy as np
 
 from contracts import wire
 from contracts.scenario import Scenario, parse
-from contracts.transport import Shell, Stopped
+from contracts.transport import MIN_WAIT_S, Shell, Stopped
 from plant.linear import LinearPlant
+
+STEP_MARGIN_S = 50e-6  # wall clock: the integration step and the next sensing take about this long
+POLL_S = 50e-6  # wall clock: how often to look for late inputs in the last millisecond of a period
 
 
 class PlantProcess:
@@ -110,35 +115,40 @@ class PlantProcess:
 
     # -- wall clock: paced, no barrier ----------------------------------------------------------
     def _run_wall(self) -> None:
+        """Sample k starts at start + k dt: publish x(t_k), take inputs until every follower's u(t_k) is
+        in or the period is over, integrate with the newest input of each (zero-order hold)."""
         dt = self.s.dt
         held = {i: np.zeros(self.s.B.shape[1]) for i in self.s.followers}
+        followers = set(self.s.followers)
         fresh: set[int] = set()
         start = time.monotonic()
         for k in range(self.s.n_samples):
             due = start + k * dt
+            wait = due - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
             lag = time.monotonic() - due
             if lag > dt:
                 self.late_samples += 1
             self.max_lag_s = max(self.max_lag_s, lag)
             self._sense(k)
             fresh.clear()
-            # take actuations until the end of this sample's period
-            end = start + (k + 1) * dt
-            while True:
+            end = due + dt - STEP_MARGIN_S  # leave the step itself inside the period
+            while fresh != followers:
                 remaining = end - time.monotonic()
-                topic, msg = self.shell.next_event(timeout=max(remaining, 0.0))
-                if topic == "timeout":
-                    break
-                if topic == "actuate" and msg["n"] == k:
-                    for i, u in msg["u"].items():
-                        held[int(i)] = np.array(u)
-                        fresh.add(int(i))
-                elif topic == "actuate" and msg["n"] < k:
-                    for i, u in msg["u"].items():
-                        held[int(i)] = np.array(u)
                 if remaining <= 0:
                     break
-            self.missing_inputs += len(set(self.s.followers) - fresh)
+                topic, msg = self.shell.next_event(timeout=remaining)
+                if topic == "timeout":
+                    if remaining < MIN_WAIT_S:  # next_event only polls below MIN_WAIT_S: wait a little and poll again
+                        time.sleep(min(remaining, POLL_S))
+                    continue
+                if topic == "actuate" and msg["n"] <= k:
+                    for i, u in msg["u"].items():
+                        held[int(i)] = np.array(u)
+                        if msg["n"] == k:
+                            fresh.add(int(i))
+            self.missing_inputs += len(followers - fresh)
             self.plant.step(held)
 
     def _report(self) -> dict[str, Any]:

@@ -34,13 +34,15 @@ def short(name: str, duration: float) -> dict[str, Any]:
     return data
 
 
-@pytest.mark.parametrize("name, duration, per_process", [
-    ("consensus_fixed", 3.0, 1), ("consensus_switching", 5.0, 1), ("containment", 3.0, 3)])
-def test_distributed_equals_inprocess_bit_for_bit(tmp_path: Path, name: str, duration: float, per_process: int) -> None:
+@pytest.mark.parametrize("name, duration, per_process, data_path", [
+    ("consensus_fixed", 3.0, 1, "direct"), ("consensus_switching", 5.0, 1, "direct"), ("containment", 3.0, 3, "direct"),
+    ("consensus_switching", 3.0, 2, "hub")])
+def test_distributed_equals_inprocess_bit_for_bit(tmp_path: Path, name: str, duration: float, per_process: int, data_path: str) -> None:
     path = write(tmp_path, short(name, duration))
     ref = run(path, tmp_path / "ref", engine="inprocess")
-    dist = run(path, tmp_path / "dist", "--agents-per-process", str(per_process))
+    dist = run(path, tmp_path / "dist", "--agents-per-process", str(per_process), *(["--data-path", "hub"] if data_path == "hub" else []))
     assert dist["engine"] == "distributed" and dist["clock"] == "virtual" and dist["complete"]
+    assert dist["data_path"] == data_path  # auto picks direct for a local run
     for key in ("broadcasts", "switch_broadcasts", "final_error", "initial_error", "mean_interval_s", "min_interval_s"):
         assert dist[key] == ref[key], key
     assert (tmp_path / "dist" / "trace.csv").read_bytes() == (tmp_path / "ref" / "trace.csv").read_bytes()
@@ -61,6 +63,16 @@ def test_distributed_equals_inprocess_bit_for_bit(tmp_path: Path, name: str, dur
     assert dist["plumbing"]["barrier"] == 2 * dist["netem_rounds"] + hosts + 1 + 2
     assert dist["decode_errors"] == 0
     assert all(p["exit_code"] == 0 for p in dist["processes"]) and len(dist["processes"]) == 2 + hosts
+
+
+def test_direct_data_path_is_refused_where_it_cannot_work(tmp_path: Path) -> None:
+    path = write(tmp_path, small(1.0))
+    for extra in (["--remote", "3"], ["--remote-plant"], ["--zenoh-config", str(path)]):
+        proc = subprocess.run([sys.executable, "-m", "orchestrator", "run", str(path), "--data-path", "direct", *extra,
+                               "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2, proc.stderr
+        assert "--data-path" in proc.stderr and "'direct'" in proc.stderr and "'hub' or 'auto'" in proc.stderr
+    assert not (tmp_path / "o").exists()
 
 
 def test_full_length_run_hosting_all_agents_in_one_process(tmp_path: Path) -> None:
@@ -221,8 +233,8 @@ def test_wall_clock_run_is_paced_and_reports_its_lateness(tmp_path: Path) -> Non
     assert res["wall_time_s"] - res["startup_s"] >= 3.0  # paced at 1/dt, not faster
     assert set(res["wall"]) == {"late_samples", "missing_inputs", "max_lag_s"}
     assert 0 <= res["wall"]["missing_inputs"] <= 3000 * 4
-    for i, v in ref["broadcasts"].items():  # the same scheme: the same order of magnitude of messages
-        assert 0.5 * v <= res["broadcasts"][i] <= 2.0 * v
+    for i, v in ref["broadcasts"].items():  # close to the virtual clock (bench/wall_clock.py: within 3% over 20 s)
+        assert 0.7 * v <= res["broadcasts"][i] <= 1.4 * v
     for i, e in ref["final_error"].items():  # the loop is closed with at most a few samples of delay
         assert res["final_error"][i] < 2.0 * e
 
