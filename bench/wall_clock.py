@@ -67,9 +67,9 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append((f"wall clock, run {r + 1}", [f"{wall['total'][i]} ({pct(wall['total'][i], ref['total'][i])})" for i in ids]))
                 w = wall["wall"]
                 rows.append(("  late samples / inputs held", [f"{w['late_samples']} / {w['missing_inputs']}"] + [""] * (len(ids) - 1)))
-            for factor in (1 + 1e-6, 1 + 1e-5, 1 - 1e-5):
+            for label, factor in (("1 + 1e-6", 1 + 1e-6), ("1 + 1e-5", 1 + 1e-5), ("1 - 1e-5", 1 - 1e-5)):
                 pert = counts(perturbed(path, factor, tmpdir / f"{name}-p.toml"), tmpdir / f"{name}-p", "--engine", "inprocess")
-                rows.append((f"virtual, one x0 x {factor:g}", [f"{pert['total'][i]} ({pct(pert['total'][i], ref['total'][i])})" for i in ids]))
+                rows.append((f"virtual, first follower's x0 x ({label})", [f"{pert['total'][i]} ({pct(pert['total'][i], ref['total'][i])})" for i in ids]))
             print(f"\n{name} (20 s, dt = 1 ms, {args.agents_per_process} agents per process on the wall clock)\n")
             print("| run | " + " | ".join(f"agent {i}" for i in ids) + " |")
             print("|---|" + "---|" * len(ids))

@@ -67,10 +67,11 @@ class LiveView:
         self.stream.log(f"/events/{sender}", rr.Scalars(float(self.rows.get(sender, 0))))
 
     def hold(self) -> None:
-        """Keep the viewer up after the run until Ctrl-C, then stop its server."""
-        self.stream.flush()
-        print(f"etswarm: the run is over; the live view stays at {self.url} (Ctrl-C to stop)", file=sys.stderr)
+        """Keep the viewer up after the run until Ctrl-C, then stop its server. The Ctrl-C may come as soon
+        as the line below is printed (a test does exactly that), so the try starts before it."""
         try:
+            self.stream.flush()
+            print(f"etswarm: the run is over; the live view stays at {self.url} (Ctrl-C to stop)", file=sys.stderr)
             while self.proc.poll() is None:
                 time.sleep(0.5)
         except KeyboardInterrupt:

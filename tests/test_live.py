@@ -33,7 +33,14 @@ def test_view_serves_on_loopback_and_leaves_nothing_behind(tmp_path: Path) -> No
         assert "the live view stays" in held
         assert (tmp_path / "o" / "results.json").exists() and (tmp_path / "o" / "run.rrd").exists()
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 0
+        try:
+            code = proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:  # say where it hangs: etswarm dumps its threads' stacks on SIGUSR1
+            proc.send_signal(signal.SIGUSR1)
+            time.sleep(1.0)
+            proc.kill()
+            raise AssertionError(f"etswarm run --view did not end within 30 s of SIGINT:\n{proc.stderr.read()}") from None
+        assert code == 0, proc.stderr.read()
     finally:
         if proc.poll() is None:
             proc.kill()
