@@ -32,7 +32,7 @@ def decode(payload: bytes) -> dict[str, Any]:
 
 
 def vec(x: np.ndarray) -> list[float]:
-    return [float(v) for v in np.asarray(x).reshape(-1)]
+    return np.asarray(x, dtype=float).reshape(-1).tolist()  # type: ignore[no-any-return]
 
 
 def broadcast_body(b: Broadcast) -> dict[str, Any]:

@@ -102,6 +102,9 @@ def test_same_seed_same_drops_in_both_engines_and_every_run(tmp_path: Path) -> N
     assert a["messages"]["per_link"] == b["messages"]["per_link"] == d["messages"]["per_link"]
     assert a["broadcasts"] == d["broadcasts"] and a["final_error"] == d["final_error"]
     assert (tmp_path / "a" / "trace.csv").read_bytes() == (tmp_path / "d" / "trace.csv").read_bytes()
+    # netem routed the samples with broadcasts and, on top, samples where only delayed copies fell due
+    broadcast_samples = {line.split(",")[0] for line in (tmp_path / "d" / "events.csv").read_text().splitlines()[1:]}
+    assert d["netem_rounds"] > len(broadcast_samples)
     links = a["messages"]["per_link"]
     assert links["1->2"]["dropped_by"]["burst"] > 0 and links["2->1"]["dropped_by"]["loss"] > 0
     assert all(c["delayed"] == c["sent"] - c["dropped"] for c in links.values())
