@@ -382,7 +382,7 @@ class Launcher:
             "events_source": self.events_source,
             "hub": self.listen,
             "data_path": self.data_path,
-            "netem_rounds": plant.get("rounds"),  # virtual clock: samples netem routed (broadcasts sent or deliveries due)
+            "netem_rounds": plant.get("rounds") if self.clock == "virtual" else None,  # virtual clock: samples netem routed (broadcasts sent or deliveries due)
             "decode_errors": decode_errors,
         }
         if self.clock == "wall":

@@ -44,4 +44,9 @@ def summary(results: dict[str, Any]) -> str:
         if "plumbing" in results:
             line += f"; plumbing messages {sum(results['plumbing'].values())} (counted apart)"
         lines.append(line)
+    if results.get("processes"):
+        line = f"  {len(results['processes'])} processes besides the orchestrator, {results.get('data_path', '?')} data path"
+        if results.get("netem_rounds") is not None:
+            line += f"; netem routed {results['netem_rounds']} of {results['samples']} samples (the others: plant -> hosts -> plant)"
+        lines.append(line)
     return "\n".join(lines)
