@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from collections import defaultdict
+from collections import Counter, defaultdict
 from typing import Any
 
 import numpy as np
@@ -55,8 +55,6 @@ class AgentHost:
         while k < self.s.n_samples:
             sense = self._next_sense(k) if self.clock == "virtual" else self._newest_sense(k)
             k = int(sense["n"])
-            if k >= self.s.n_samples:  # the plant's end marker
-                break
             self._crash_if_scripted(k)
             sent = self._sense(k, sense)
             if self.clock == "virtual":
@@ -64,13 +62,14 @@ class AgentHost:
                 if self._receive_virtual(k):
                     self._actuate(k, sent, final=True)
             else:
-                self._receive_wall(k, self._cohosted(k), time.monotonic() + COHOSTED_WAIT * self.s.dt)
+                self._receive_wall(k, self._cohosted(k, sent), time.monotonic() + COHOSTED_WAIT * self.s.dt)
                 self._actuate(k, sent, final=True)
             k += 1
 
-    def _actuate(self, k: int, sent: dict[int, int], final: bool) -> None:
+    def _actuate(self, k: int, sent: list[Broadcast], final: bool) -> None:
+        """u_i(t_k) of every hosted agent, with how many broadcasts each sender among them sent at k."""
         u = {i: wire.vec(agent.control()) for i, agent in self.agents.items()}
-        body = {"n": k, "h": self.shell.name, "u": u, "c": sent, "final": final}
+        body = {"n": k, "h": self.shell.name, "u": u, "c": dict(Counter(b.sender for b in sent)), "final": final}
         self.shell.put(self.shell.keys.actuate(self.shell.name), "actuate", body, "actuation")
 
     def _crash_if_scripted(self, k: int) -> None:
@@ -111,21 +110,19 @@ class AgentHost:
         assert newest is not None
         return newest
 
-    def _sense(self, k: int, msg: dict[str, Any]) -> dict[int, int]:
-        """Steps 2-4 of every hosted agent; publishes its broadcasts; how many each agent sent."""
+    def _sense(self, k: int, msg: dict[str, Any]) -> list[Broadcast]:
+        """Steps 2-4 of every hosted agent; publishes and returns their broadcasts of sample k."""
         keys = self.shell.keys
         graph = self.s.topology.graph_at(k)
         leaders = {int(leader): np.array(x) for leader, x in msg["L"].items()}
-        counts: dict[int, int] = {}
-        self.sent_now: list[Broadcast] = []
+        sent: list[Broadcast] = []
         for i, agent in self.agents.items():
             fed = {leader: leaders[leader] for leader in graph.leaders_of(i)}
             out = agent.sense(k, np.array(msg["x"][i]), fed, graph.neighbours(i), allow_gap=self.clock == "wall")
-            counts[i] = len(out)
             for b in out:
                 self.shell.put(keys.broadcast(b.sender), "bcast", wire.broadcast_body(b), "inter_agent")
-            self.sent_now.extend(out)
-        return counts
+            sent += out
+        return sent
 
     def _other(self, topic: str, msg: dict[str, Any], k: int) -> int | None:
         """Buffer a delivery; return the count of a routed marker for sample k (None otherwise)."""
@@ -159,10 +156,10 @@ class AgentHost:
         self._apply(due)
         return len(due)
 
-    def _cohosted(self, k: int) -> int:
+    def _cohosted(self, k: int, sent: list[Broadcast]) -> int:
         """Wall clock: deliveries due now from this host's own broadcasts of sample k to its own agents."""
         graph = self.s.topology.graph_at(k)
-        return sum(1 for b in self.sent_now for j in graph.neighbours(b.sender) if j in self.agents)
+        return sum(1 for b in sent for j in graph.neighbours(b.sender) if j in self.agents)
 
     def _receive_wall(self, k: int, cohosted: int, until: float) -> None:
         """Apply whatever has arrived; a late delivery is applied now, propagated by its lateness.
@@ -175,9 +172,6 @@ class AgentHost:
             remaining = until - time.monotonic() if waiting else 0.0
             topic, msg = self.shell.next_event(timeout=max(remaining, 0.0))
             if topic == "timeout":
-                if remaining > 0:
-                    time.sleep(min(remaining, 50e-6))  # next_event only polls below MIN_WAIT_S
-                    continue
                 break
             if topic == "inbox":
                 d = wire.delivery_from(msg)

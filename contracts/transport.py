@@ -39,10 +39,9 @@ from contracts.keys import Keys
 
 LEASE_MS = 1000
 CONNECT_TIMEOUT_S = 30.0
-MIN_WAIT_S = 1e-3  # shorter waits are non-blocking polls (see Shell.next_event)
+MIN_WAIT_S = 1e-3  # shorter waits are polls every POLL_S (see Shell.next_event)
+POLL_S = 50e-6
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
-
-
 MODES = ("client", "peer")
 
 
@@ -230,8 +229,7 @@ class Shell:
         while True:
             try:
                 if timeout is not None and timeout < MIN_WAIT_S:
-                    # a SimpleQueue.get with a timeout of microseconds was seen never to return: poll instead
-                    topic, msg = self.events.get_nowait()
+                    topic, msg = self._poll(timeout)
                 else:
                     topic, msg = self.events.get(timeout=timeout)
             except queue.Empty:
@@ -239,6 +237,19 @@ class Shell:
             if topic == "up" and not up:
                 continue
             return self._unless_stop(topic, msg)
+
+    def _poll(self, timeout: float) -> tuple[str, Any]:
+        """A SimpleQueue.get with a timeout of microseconds was seen never to return: look every POLL_S
+        until `timeout` has passed (a timeout of 0 looks once); queue.Empty when nothing came."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                return self.events.get_nowait()
+            except queue.Empty:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise
+                time.sleep(min(left, POLL_S))
 
     @staticmethod
     def _unless_stop(topic: str, msg: Any) -> tuple[str, Any]:

@@ -19,11 +19,10 @@ import numpy as np
 
 from contracts import wire
 from contracts.scenario import Scenario, parse
-from contracts.transport import MIN_WAIT_S, Shell, Stopped
+from contracts.transport import Shell, Stopped
 from plant.linear import LinearPlant
 
 STEP_MARGIN_S = 50e-6  # wall clock: the integration step and the next sensing take about this long
-POLL_S = 50e-6  # wall clock: how often to look for late inputs in the last millisecond of a period
 
 
 class PlantProcess:
@@ -81,27 +80,27 @@ class PlantProcess:
         for k in range(self.s.n_samples):
             self._sense(k)
             got: dict[tuple[str, bool], dict[str, Any]] = {}  # (host, final) -> its actuation message
-            self.marker: dict[str, Any] | None = None
             while len(got) < len(self.hosts):  # provisional inputs (a final one needs the round below)
-                self._take(k, got)
-            sent = sum(int(c) for msg in got.values() for c in msg["c"].values())
+                if self._take(k, got) is not None:
+                    raise Stopped(f"plant: netem's marker of sample {k} before its round")
+            counts = {h: sum(int(c) for c in got[(h, False)]["c"].values()) for h in self.hosts}
             corrected: set[str] = set()
-            if sent or k in self.due:
+            if any(counts.values()) or k in self.due:
                 self.rounds += 1
-                counts = {h: sum(int(c) for c in got[(h, False)]["c"].values()) for h in self.hosts}
                 self.shell.put(self.shell.keys.round(), "round", {"n": k, "c": counts}, "barrier")
-                while self.marker is None:
-                    self._take(k, got)
-                self.due.update(int(n) for n in self.marker["due"])
-                corrected = {self.host_of[int(i)] for i, c in self.marker["c"].items() if int(c) > 0}
+                marker = None
+                while marker is None:
+                    marker = self._take(k, got)
+                self.due.update(int(n) for n in marker["due"])
+                corrected = {self.host_of[int(i)] for i, c in marker["c"].items() if int(c) > 0}
                 while any((h, True) not in got for h in corrected):
                     self._take(k, got)
             self.due.discard(k)
             inputs = {int(i): np.array(u) for h in self.hosts for i, u in got[(h, h in corrected)]["u"].items()}
             self.plant.step(inputs)
 
-    def _take(self, k: int, got: dict[tuple[str, bool], dict[str, Any]]) -> None:
-        """One message of sample k: an actuation into `got`, netem's marker into `self.marker`."""
+    def _take(self, k: int, got: dict[tuple[str, bool], dict[str, Any]]) -> dict[str, Any] | None:
+        """One message of sample k: an actuation goes into `got`; netem's marker is returned."""
         topic, msg = self.shell.next_event()
         if topic not in ("actuate", "routed"):
             raise Stopped(f"plant: unexpected {topic!r} at sample {k}")
@@ -109,9 +108,9 @@ class PlantProcess:
             who = f" from host {msg['h']}" if topic == "actuate" else ""
             raise Stopped(f"plant: {topic} message of sample {msg['n']}{who} while at sample {k}")
         if topic == "routed":
-            self.marker = msg
-        else:
-            got[(msg["h"], bool(msg["final"]))] = msg
+            return msg
+        got[(msg["h"], bool(msg["final"]))] = msg
+        return None
 
     # -- wall clock: paced, no barrier ----------------------------------------------------------
     def _run_wall(self) -> None:
@@ -139,10 +138,6 @@ class PlantProcess:
                 if remaining <= 0:
                     break
                 topic, msg = self.shell.next_event(timeout=remaining)
-                if topic == "timeout":
-                    if remaining < MIN_WAIT_S:  # next_event only polls below MIN_WAIT_S: wait a little and poll again
-                        time.sleep(min(remaining, POLL_S))
-                    continue
                 if topic == "actuate" and msg["n"] <= k:
                     for i, u in msg["u"].items():
                         held[int(i)] = np.array(u)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import copy
 import csv
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -150,8 +151,6 @@ def test_a_dead_or_hung_process_ends_the_run(tmp_path: Path, victim: str, sig: i
         roles = _children_by_role(proc)
         assert set(roles) == {"plant/plant", "netem/netem", "agent/h0", "agent/h1", "agent/h2", "agent/h3"}
         struck = time.monotonic()
-        import os
-
         os.kill(roles[victim], sig)
         _, err = proc.communicate(timeout=30)
         detected = time.monotonic() - struck
