@@ -58,6 +58,7 @@ class FollowerAgent:
         self.last_broadcast = 0
         self.last_error_norm = 0.0
         self.last_z_norm = 0.0
+        self._z: np.ndarray | None = None  # z_hat of this sample while no estimate changed since sense computed it
 
     # -- steps 2 to 4 --------------------------------------------------------------------------
     def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
@@ -89,7 +90,7 @@ class FollowerAgent:
                 out.append(self._broadcast("switch"))
         error = self.estimates[self.id] - self.state  # e_i = x_hat_i - x_i (4-11)
         self.last_error_norm = math.sqrt(float(error @ error))
-        z = self.z_hat()
+        z = self._z = self.z_hat()
         self.last_z_norm = math.sqrt(float(z @ z))
         if not out and self.rule.fires(sample, self.last_error_norm, self.last_z_norm):  # step 4
             out.append(self._broadcast("trigger"))
@@ -100,6 +101,7 @@ class FollowerAgent:
     def _broadcast(self, kind: str) -> Broadcast:
         assert self.state is not None
         self.estimates[self.id] = self.state.copy()
+        self._z = None
         self.last_broadcast = self.sample
         message = Broadcast(self.id, self.sample, self._seq, kind, self.state.copy())
         self._seq += 1
@@ -115,6 +117,7 @@ class FollowerAgent:
             self.stale += 1
             return False
         self._last_seen[b.sender] = b.seq
+        self._z = None
         self.estimates[b.sender] = b.state.copy() if delivery.delay == 0 else self.phi(delivery.delay) @ b.state
         return True
 
@@ -136,5 +139,5 @@ class FollowerAgent:
         return z
 
     def control(self) -> np.ndarray:
-        """u_i = K z_hat_i (4-7), (4-43), (5-4)."""
-        return self.K @ self.z_hat()
+        """u_i = K z_hat_i (4-7), (4-43), (5-4); the z_hat of steps 2-4 when step 5 changed no estimate."""
+        return self.K @ (self._z if self._z is not None else self.z_hat())

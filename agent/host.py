@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from collections import Counter, defaultdict
+from collections import defaultdict
 from typing import Any
 
 import numpy as np
@@ -69,7 +69,10 @@ class AgentHost:
     def _actuate(self, k: int, sent: list[Broadcast], final: bool) -> None:
         """u_i(t_k) of every hosted agent, with how many broadcasts each sender among them sent at k."""
         u = {i: wire.vec(agent.control()) for i, agent in self.agents.items()}
-        body = {"n": k, "h": self.shell.name, "u": u, "c": dict(Counter(b.sender for b in sent)), "final": final}
+        counts: dict[int, int] = {}
+        for b in sent:
+            counts[b.sender] = counts.get(b.sender, 0) + 1
+        body = {"n": k, "h": self.shell.name, "u": u, "c": counts, "final": final}
         self.shell.put(self.shell.keys.actuate(self.shell.name), "actuate", body, "actuation")
 
     def _crash_if_scripted(self, k: int) -> None:

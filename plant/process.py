@@ -61,8 +61,6 @@ class PlantProcess:
     # -- one sample's sensing ------------------------------------------------------------------------
     def _sense(self, k: int) -> None:
         states = self.plant.states()
-        if k % self.s.record_every == 0:
-            self._telemetry(k, states)
         graph = self.s.topology.graph_at(k)
         for host, ids in self.hosts.items():
             leaders = sorted({leader for i in ids for leader in graph.leaders_of(i)})
@@ -70,6 +68,8 @@ class PlantProcess:
             body = {"n": k, "x": {i: wire.vec(states[i]) for i in ids},
                     "L": {leader: wire.vec(states[leader]) for leader in leaders}}
             self.shell.put(self.shell.keys.sense(host), "sense", body, "sensing")
+        if k % self.s.record_every == 0:  # after the sensing: the hosts need it first
+            self._telemetry(k, states)
 
     def _telemetry(self, k: int, states: dict[int, np.ndarray] | None = None) -> None:
         states = states if states is not None else self.plant.states()
