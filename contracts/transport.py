@@ -15,7 +15,9 @@ of the token), and only then declares its "alive" token, which the orchestrator 
 
 A role process is one loop over typed events from one queue: every subscription's callback decodes
 its payload and queues (topic, message); a payload that fails to decode is counted and logged, never
-raised. The loop ends on an explicit stop: the orchestrator's stop message, the orchestrator's
+raised. With ETSWARM_TIMING=DIR in its environment a process also writes DIR/<role>-<name>.json at
+the end: when each sensing and actuation message was put and taken (bench/sample_phases.py reads it).
+The loop ends on an explicit stop: the orchestrator's stop message, the orchestrator's
 liveliness token going away, SIGTERM/SIGINT, or (for processes it started) the orchestrator's death.
 """
 from __future__ import annotations
@@ -23,6 +25,7 @@ from __future__ import annotations
 import ctypes
 import faulthandler
 import json
+import os
 import queue
 import signal
 import sys
@@ -41,6 +44,7 @@ LEASE_MS = 1000
 CONNECT_TIMEOUT_S = 30.0
 MIN_WAIT_S = 1e-3  # shorter waits are polls every POLL_S (see Shell.next_event)
 POLL_S = 50e-6
+TIMED = ("sense", "actuate", "round")  # the message kinds whose times ETSWARM_TIMING records
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 MODES = ("client", "peer")
 
@@ -107,6 +111,9 @@ class Shell:
         self._session: zenoh.Session | None = None
         self._keep: list[Any] = []  # declared entities, kept alive until close
         self._publishers: dict[str, zenoh.Publisher] = {}
+        timing = os.environ.get("ETSWARM_TIMING")
+        self._timing_file = Path(timing) / f"{role}-{name}.json" if timing else None
+        self.timing: dict[str, list[Any]] = {"put": [], "take": []}  # [kind, n, before, after] / [topic, n, final, arrived, taken]
 
     # -- lifecycle -------------------------------------------------------------------------------
     def __enter__(self) -> Shell:
@@ -145,6 +152,8 @@ class Shell:
         if self._session is not None:
             self._session.close()
             self._session = None
+        if self._timing_file is not None:
+            self._timing_file.write_text(json.dumps(self.timing), encoding="utf-8")
 
     @property
     def session(self) -> zenoh.Session:
@@ -176,6 +185,8 @@ class Shell:
                 if self.decode_errors <= 10:
                     print(f"{self.role}/{self.name}: dropped undecodable payload on {sample.key_expr}: {exc}", file=sys.stderr)
                 return
+            if self._timing_file is not None and topic in TIMED:
+                msg["_arrived"] = time.perf_counter()
             self.events.put((topic, msg))
 
         self._keep.append(self.session.declare_subscriber(key, on_sample))
@@ -188,7 +199,10 @@ class Shell:
         return pub
 
     def put(self, key: str, kind: str, body: dict[str, Any], category: str) -> None:
+        before = time.perf_counter()
         self.publisher(key).put(wire.encode(kind, body))
+        if self._timing_file is not None and kind in TIMED:
+            self.timing["put"].append([kind, body["n"], before, time.perf_counter()])
         self.published[category] += 1
 
     def ready(self) -> None:
@@ -236,6 +250,8 @@ class Shell:
                 return "timeout", None
             if topic == "up" and not up:
                 continue
+            if self._timing_file is not None and topic in TIMED:
+                self.timing["take"].append([topic, msg["n"], msg.get("final"), msg.pop("_arrived"), time.perf_counter()])
             return self._unless_stop(topic, msg)
 
     def _poll(self, timeout: float) -> tuple[str, Any]:

@@ -83,6 +83,36 @@ def test_full_length_run_hosting_all_agents_in_one_process(tmp_path: Path) -> No
     assert [p["agents"] for p in dist["processes"] if p["role"] == "agent"] == [[1, 2, 3, 4]]
 
 
+def test_timing_trace_records_every_sensing_and_actuation_in_order(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """ETSWARM_TIMING: each process writes when its sensing, actuation and round messages were put and
+    taken; one clock for all of them, so every message is put before it arrives and arrives before it is taken."""
+    path = write(tmp_path, small(1.0))
+    timing = tmp_path / "timing"
+    timing.mkdir()
+    monkeypatch.setenv("ETSWARM_TIMING", str(timing))
+    res = run(path, tmp_path / "out", "--agents-per-process", "2")
+    assert sorted(f.name for f in timing.iterdir()) == ["agent-h0.json", "agent-h1.json", "netem-netem.json", "plant-plant.json"]
+    plant = json.loads((timing / "plant-plant.json").read_text())
+    n = res["samples"]
+    first_put: dict[tuple[str, int], float] = {}  # sensing goes to h0, then to h1
+    for kind, k, before, after in plant["put"]:
+        assert before <= after
+        first_put.setdefault((kind, k), before)
+    assert sum(1 for kind, *_ in plant["put"] if kind == "sense") == 2 * (n + 1)  # both hosts, end marker included
+    assert sum(1 for kind, *_ in plant["put"] if kind == "round") == res["netem_rounds"] + 1
+    for host in ("h0", "h1"):
+        agent = json.loads((timing / f"agent-{host}.json").read_text())
+        taken = [(k, arrived, at) for topic, k, _final, arrived, at in agent["take"] if topic == "sense"]
+        assert [k for k, *_ in taken] == list(range(n + 1))
+        for k, arrived, at in taken:
+            assert first_put[("sense", k)] <= arrived <= at
+        provisional = {k: before for kind, k, before, _after in agent["put"] if kind == "actuate"}
+        assert sorted(provisional) == list(range(n))
+        for topic, k, _final, arrived, at in plant["take"]:
+            if topic == "actuate" and k in provisional:
+                assert arrived <= at
+
+
 def test_two_runs_at_once_do_not_mix(tmp_path: Path) -> None:
     path = write(tmp_path, small(2.0))
     ref = run(path, tmp_path / "ref", engine="inprocess")
