@@ -5,7 +5,11 @@
 1. The floors: the median round trip of a 64-byte message between two processes over each data path
    the runtime has, with its Zenoh set-up (2000 round trips each): direct (a peer that connects to a
    listening peer, as an agent host to the plant) and hub (two clients through a listening hub).
-2. Runs of `etswarm run` (distributed, virtual clock) for N = 4, 16, 64 and 256 followers, several
+2. The compute floor: one sample of the N = 4 ring in the in-process engine (the same agent, plant
+   and network objects, no messages), back to back and when every sample follows 300 us of idling,
+   as a process of the distributed engine does while the others work: what a sample costs before
+   any message is sent, and what waking up costs on this machine.
+3. Runs of `etswarm run` (distributed, virtual clock) for N = 4, 16, 64 and 256 followers, several
    agents per process for large N, on the direct path (the default), and N = 4 on the hub path too;
    samples per second exclude start-up (time to all liveliness tokens), the wall time includes everything.
 Prints one markdown table: samples/s, the cost of one sample in round trips of its own data path, wall time.
@@ -29,8 +33,14 @@ import zenoh
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from contracts.design import design  # noqa: E402
+from contracts.scenario import load  # noqa: E402
 from contracts.transport import BLOCK, zenoh_config  # noqa: E402
+from orchestrator import inprocess  # noqa: E402
 from orchestrator.launcher import free_endpoint  # noqa: E402
+from orchestrator.record import Recorder  # noqa: E402
+
+IDLE_S = 300e-6
 
 
 def echo(endpoint: str, path: str) -> None:
@@ -93,6 +103,21 @@ def ping(conf: zenoh.Config, count: int) -> list[float]:
     return times
 
 
+def compute_floor(scenario: Path, idle_s: float) -> float:
+    """Median seconds of one sample's computation in the in-process engine; `idle_s` of sleep before each."""
+    s = load(scenario)
+    marks: list[float] = []
+
+    def progress(_k: int) -> None:
+        marks.append(time.perf_counter())  # this sample's work is done
+        if idle_s:
+            time.sleep(idle_s)
+        marks.append(time.perf_counter())  # the next one starts
+
+    inprocess.run(s, design(s), Recorder(s), progress=progress)
+    return statistics.median(marks[i + 1] - marks[i] for i in range(1, len(marks) - 1, 2))
+
+
 def run(scenario: Path, per_process: int, out: Path, path: str) -> dict[str, float]:
     cmd = [sys.executable, "-m", "orchestrator", "run", str(scenario), "--out", str(out), "--quiet",
            "--agents-per-process", str(per_process), "--watchdog", "60", "--data-path", path]
@@ -127,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
             subprocess.run([sys.executable, "-m", "orchestrator", "generate", "--followers", str(n), "--graph", "ring",
                             "--duration", str(duration), "--out", str(path)], check=True, capture_output=True, cwd=ROOT)
             cases.append((f"ring, {duration:g} s", path, n, per, "direct"))
+        ring4 = tmpdir / "ring4.toml"
+        compute = {idle: compute_floor(ring4, idle) for idle in (0.0, IDLE_S)}
         rows = []
         for label, path, n, per, data_path in cases:
             r = run(path, per, tmpdir / f"out-{n}-{per}-{data_path}", data_path)
@@ -135,7 +162,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {platform.platform()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"eclipse-zenoh {zenoh.__version__ if hasattr(zenoh, '__version__') else '?'}")
     print(f"floors: Zenoh round trip of 64 B, median of 2000: direct (peer -> listening peer) {rtt['direct'] * 1e6:.0f} us, "
-          f"hub (client -> hub -> client) {rtt['hub'] * 1e6:.0f} us\n")
+          f"hub (client -> hub -> client) {rtt['hub'] * 1e6:.0f} us")
+    print(f"compute: one sample of the N = 4 ring in the in-process engine (same objects, no messages), median: "
+          f"{compute[0.0] * 1e6:.0f} us back to back, {compute[IDLE_S] * 1e6:.0f} us after {IDLE_S * 1e6:.0f} us idle "
+          f"({compute[0.0] / rtt['direct']:.1f} and {compute[IDLE_S] / rtt['direct']:.1f} direct round trips)\n")
     print("| scenario | N | agents per process | data path | samples | samples/s | one sample, in round trips of its path | start-up s | wall time s |")
     print("|---|---|---|---|---|---|---|---|---|")
     for label, n, per, data_path, r in rows:
