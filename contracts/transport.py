@@ -16,7 +16,7 @@ of the token), and only then declares its "alive" token, which the orchestrator 
 A role process is one loop over typed events from one queue: every subscription's callback decodes
 its payload and queues (topic, message); a payload that fails to decode is counted and logged, never
 raised. With ETSWARM_TIMING=DIR in its environment a process also writes DIR/<role>-<name>.json at
-the end: when each sensing and actuation message was put and taken (bench/sample_phases.py reads it).
+the end: when each sensing, actuation and round message was put and taken (bench/sample_phases.py).
 The loop ends on an explicit stop: the orchestrator's stop message, the orchestrator's
 liveliness token going away, SIGTERM/SIGINT, or (for processes it started) the orchestrator's death.
 """
@@ -112,6 +112,8 @@ class Shell:
         self._keep: list[Any] = []  # declared entities, kept alive until close
         self._publishers: dict[str, zenoh.Publisher] = {}
         timing = os.environ.get("ETSWARM_TIMING")
+        if timing and not Path(timing).is_dir():
+            raise Stopped(f"ETSWARM_TIMING={timing!r}: expected an existing directory for the timing trace, or unset")
         self._timing_file = Path(timing) / f"{role}-{name}.json" if timing else None
         self.timing: dict[str, list[Any]] = {"put": [], "take": []}  # [kind, n, before, after] / [topic, n, final, arrived, taken]
 

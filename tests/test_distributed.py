@@ -113,6 +113,16 @@ def test_timing_trace_records_every_sensing_and_actuation_in_order(tmp_path: Pat
                 assert arrived <= at
 
 
+def test_a_timing_directory_that_does_not_exist_is_a_usage_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    path = write(tmp_path, small(1.0))
+    monkeypatch.setenv("ETSWARM_TIMING", str(tmp_path / "nowhere"))
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "ETSWARM_TIMING" in err and "nowhere" in err and "an existing directory" in err
+    assert not (tmp_path / "out").exists()
+
+
 def test_two_runs_at_once_do_not_mix(tmp_path: Path) -> None:
     path = write(tmp_path, small(2.0))
     ref = run(path, tmp_path / "ref", engine="inprocess")

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -96,6 +97,9 @@ def check_options(args: argparse.Namespace) -> None:
             problems.append(Problem("--run-id", args.run_id, str(exc).split(": ", 1)[1]))
     if args.zenoh_config is not None and not Path(args.zenoh_config).is_file():
         problems.append(Problem("--zenoh-config", args.zenoh_config, "an existing JSON file"))
+    timing = os.environ.get("ETSWARM_TIMING")
+    if timing and not Path(timing).is_dir():
+        problems.append(Problem("ETSWARM_TIMING", timing, "an existing directory for the timing trace (docs/distributed.md), or unset"))
     args.remote_ids = frozenset()
     if args.remote:
         try:
