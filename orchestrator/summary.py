@@ -49,4 +49,22 @@ def summary(results: dict[str, Any]) -> str:
         if results.get("netem_rounds") is not None:
             line += f"; netem routed {results['netem_rounds']} of {results['samples']} samples (the others: plant -> hosts -> plant)"
         lines.append(line)
+    wall = results.get("wall")
+    if wall and wall.get("missing_inputs") is not None:
+        lines += _wall(wall, results["samples"] * len(ids))
     return "\n".join(lines)
+
+
+HELD_WARN = 0.05  # share of follower-samples integrated with a held input above which the summary warns
+
+
+def _wall(wall: dict[str, Any], follower_samples: int) -> list[str]:
+    """Wall clock: how late the run was, and a warning when the loop did not close within one period."""
+    held = int(wall["missing_inputs"])
+    share = held / follower_samples if follower_samples else 0.0
+    lines = [f"  wall clock: {wall['late_samples']} samples started more than dt late (max lag {_ms(wall['max_lag_s'])} ms); "
+             f"{held} of {follower_samples} follower-samples integrated with a held input ({100 * share:.1f}%)"]
+    if share > HELD_WARN:
+        lines.append("  warning: inputs missed their period on more than 5% of follower-samples, so these counts are not "
+                     "the virtual clock's; host the agents together (--agents-per-process) or lengthen dt")
+    return lines

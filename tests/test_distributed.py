@@ -276,6 +276,15 @@ def test_wall_clock_run_is_paced_and_reports_its_lateness(tmp_path: Path) -> Non
         assert 0.7 * v <= res["broadcasts"][i] <= 1.4 * v
     for i, e in ref["final_error"].items():  # the loop is closed with at most a few samples of delay
         assert res["final_error"][i] < 2.0 * e
+    from orchestrator.summary import summary
+    text = summary(res)
+    held = res["wall"]["missing_inputs"]
+    assert f"{res['wall']['late_samples']} samples started more than dt late" in text
+    assert f"{held} of 12000 follower-samples integrated with a held input" in text
+    assert ("warning: inputs missed their period" in text) == (held > 0.05 * 12000)
+    late = copy.deepcopy(res)
+    late["wall"]["missing_inputs"] = 6000
+    assert "warning: inputs missed their period on more than 5% of follower-samples" in summary(late)
 
 
 def test_generate_writes_valid_connected_scenarios(tmp_path: Path) -> None:
