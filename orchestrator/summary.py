@@ -65,6 +65,6 @@ def _wall(wall: dict[str, Any], follower_samples: int) -> list[str]:
     lines = [f"  wall clock: {wall['late_samples']} samples started more than dt late (max lag {_ms(wall['max_lag_s'])} ms); "
              f"{held} of {follower_samples} follower-samples integrated with a held input ({100 * share:.1f}%)"]
     if share > HELD_WARN:
-        lines.append("  warning: inputs missed their period on more than 5% of follower-samples, so these counts are not "
-                     "the virtual clock's; host the agents together (--agents-per-process) or lengthen dt")
+        lines.append(f"  warning: inputs missed their period on more than {HELD_WARN:.0%} of follower-samples, so these counts "
+                     "are not the virtual clock's; host the agents together (--agents-per-process) or lengthen dt")
     return lines
