@@ -42,8 +42,7 @@ class NetemProcess:
     def _take(self) -> None:
         topic, msg = self.shell.next_event()
         if topic == "bcast":
-            b = wire.broadcast_from(msg)
-            self.seen.append((b.sample, b.sender, b.kind, b.seq))
+            b = self._received(msg)
             self.broadcasts[b.sample].append(b)
         elif topic == "round":
             self.rounds[int(msg["n"])] = sum(int(v) for v in msg["c"].values())
@@ -82,14 +81,18 @@ class NetemProcess:
                 self._publish([d for _, _, d in sorted(held)])
                 return
             if topic == "bcast":
-                b = wire.broadcast_from(msg)
-                self.seen.append((b.sample, b.sender, b.kind, b.seq))
-                for d, seconds in self.network.route_one(b):
+                for d, seconds in self.network.route_one(self._received(msg)):
                     if seconds <= 0:
                         self._publish([d])
                     else:
                         count += 1
                         heapq.heappush(held, (now + seconds, count, d))
+
+    def _received(self, msg: dict[str, Any]) -> Broadcast:
+        """A broadcast off the wire, noted for the record of events."""
+        b = wire.broadcast_from(msg)
+        self.seen.append((b.sample, b.sender, b.kind, b.seq))
+        return b
 
     def _publish(self, deliveries: list[Delivery]) -> None:
         for d in deliveries:

@@ -89,6 +89,16 @@ def remote_host(agent: int) -> str:
     return f"a{agent}"
 
 
+def hub_only_because(remote: bool, zenoh_file: str | None) -> str | None:
+    """Why a run has to take the hub path (None: the direct path works): remote processes reach the run
+    through the hub only, and a --zenoh-config's TLS or authentication covers the hub's link only."""
+    if zenoh_file:
+        return "--zenoh-config (its TLS or authentication covers the hub's link only)"
+    if remote:
+        return "remote processes (they reach the run through the hub)"
+    return None
+
+
 class Interrupted(Exception):
     def __init__(self, signum: int) -> None:
         super().__init__(signal.Signals(signum).name)
@@ -115,7 +125,7 @@ class Launcher:
             ("plant", "plant"): Process("plant", "plant", remote="plant" in remote_roles),
             ("netem", "netem"): Process("netem", "netem", remote="netem" in remote_roles)}
         for host, ids in self.hosts.items():
-            self.processes[("agent", host)] = Process("agent", host, ids, remote=host.startswith("a"))
+            self.processes[("agent", host)] = Process("agent", host, ids, remote=any(i in remote_agents for i in ids))
         self.join_timeout_s = join_timeout_s
         self.data_path = self.choose_data_path(data_path)
         # direct path: the endpoints plant and netem listen on, for the processes that talk to them
@@ -131,14 +141,12 @@ class Launcher:
         self.final_seen = False
 
     def choose_data_path(self, asked: str) -> str:
-        """direct when every process runs here on plain links; hub otherwise (remote processes reach
-        the run through the hub only, and a --zenoh-config's TLS or authentication covers the hub's link)."""
-        remote = [f"{p.role} {p.name}" for p in self.processes.values() if p.remote]
-        if asked == "direct" and (remote or self.zenoh_file):
-            why = f"remote processes ({', '.join(remote)})" if remote else f"--zenoh-config {self.zenoh_file}"
+        """direct when every process runs here on plain links; hub otherwise (hub_only_because)."""
+        why = hub_only_because(any(p.remote for p in self.processes.values()), self.zenoh_file)
+        if asked == "direct" and why:
             raise ValueError(f"--data-path direct: not possible with {why}; expected --data-path hub or auto")
         if asked == "auto":
-            return "hub" if remote or self.zenoh_file else "direct"
+            return "hub" if why else "direct"
         return asked
 
     # -- configuration ---------------------------------------------------------------------------

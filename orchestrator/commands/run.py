@@ -14,7 +14,7 @@ from contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, Ru
 from contracts.keys import check_name, new_run_id
 from contracts.scenario import THRESHOLDS, Scenario, load
 from orchestrator import inprocess
-from orchestrator.launcher import DATA_PATHS, Interrupted, Launcher
+from orchestrator.launcher import DATA_PATHS, Interrupted, Launcher, hub_only_because
 from orchestrator.live import LiveView
 from orchestrator.progress import ProgressBar
 from orchestrator.record import Recorder, build_results, write_run
@@ -118,9 +118,8 @@ def remote_problems(args: argparse.Namespace, s: Scenario) -> None:
                                                               f"{', '.join(map(str, unknown))} are not")])
     if (ids or args.remote_plant or args.remote_netem) and args.engine != "distributed":
         raise ScenarioError([Problem("--remote", args.remote, "remote processes with --engine distributed")])
-    if args.data_path == "direct" and (ids or args.remote_plant or args.remote_netem or args.zenoh_config):
-        why = ("--zenoh-config (its TLS or authentication covers the hub's link only)" if args.zenoh_config
-               else "remote processes (they reach the run through the hub)")
+    why = hub_only_because(bool(ids or args.remote_plant or args.remote_netem), args.zenoh_config)
+    if args.data_path == "direct" and why:
         raise ScenarioError([Problem("--data-path", "direct", f"'hub' or 'auto' with {why}")])
 
 
