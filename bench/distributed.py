@@ -37,7 +37,7 @@ from contracts.design import design  # noqa: E402
 from contracts.scenario import load  # noqa: E402
 from contracts.transport import BLOCK, zenoh_config  # noqa: E402
 from orchestrator import inprocess  # noqa: E402
-from orchestrator.launcher import free_endpoint  # noqa: E402
+from orchestrator.ports import free_endpoint  # noqa: E402
 from orchestrator.record import Recorder  # noqa: E402
 
 IDLE_S = 300e-6

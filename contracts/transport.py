@@ -27,6 +27,7 @@ import faulthandler
 import json
 import os
 import queue
+import re
 import signal
 import sys
 import time
@@ -74,6 +75,12 @@ def zenoh_config(mode: str, *, listen: list[str] | None = None, connect: list[st
     return zenoh.Config.from_json5(json.dumps(conf))
 
 
+def listen_problem(error: str) -> str:
+    """Zenoh's listener error in short: "tcp/127.0.0.1:41721: Address already in use (os error 98)"."""
+    found = re.search(r"bound to (\S+?): \[.*?: (.*?\(os error \d+\))", error)
+    return f"{found[1]}: {found[2]}" if found else error
+
+
 def exit_with_parent() -> None:
     """In a child started by the orchestrator: get SIGTERM when the parent dies (Linux prctl)."""
     try:
@@ -98,8 +105,10 @@ class Shell:
     """Session, configuration, liveliness and the event queue of one role process."""
 
     def __init__(self, role: str, name: str, run: str, connect: list[str], zenoh_file: str | None = None,
-                 mode: str = "client", listen: list[str] | None = None) -> None:
+                 mode: str = "client", listen: list[str] | None = None, connect_timeout: float = CONNECT_TIMEOUT_S) -> None:
         self.role = role
+        self.connect = list(connect)
+        self.connect_timeout = connect_timeout
         self.name = name
         self.keys = Keys(run)
         self.events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
@@ -121,22 +130,24 @@ class Shell:
     def __enter__(self) -> Shell:
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda signum, _frame: self.events.put(("signal", signum)))
-        self._session = self._open()
+        self._session = self._open(self.connect_timeout)
         self.subscribe(self.keys.control(), "control")
         self._keep.append(self.session.liveliness().declare_subscriber(
             self.keys.alive("orchestrator", "main"), self._on_orchestrator, history=True))
         return self
 
-    def _open(self, timeout: float = CONNECT_TIMEOUT_S) -> zenoh.Session:
+    def _open(self, timeout: float) -> zenoh.Session:
         """A client fails at once when nothing listens yet: a process that joins from another machine
         may start before the orchestrator, so keep trying for a while."""
         deadline = time.monotonic() + timeout
         while True:
             try:
                 return zenoh.open(self._config)
-            except zenoh.ZError:
+            except zenoh.ZError as exc:
+                if "listener" in str(exc):  # its own endpoint is taken: waiting would not free it
+                    raise Stopped(f"could not listen on {listen_problem(str(exc))}") from None
                 if time.monotonic() > deadline:
-                    raise Stopped(f"could not connect to the hub within {timeout:.0f} s") from None
+                    raise Stopped(f"could not connect to {', '.join(self.connect)} within {timeout:g} s (nothing listening there?)") from None
                 try:  # wait, but wake for SIGTERM / SIGINT
                     topic, _ = self.events.get(timeout=0.25)
                     if topic == "signal":
@@ -335,15 +346,19 @@ def run_role(role: str, argv: list[str] | None, body: Callable[[Shell, dict[str,
                    help="client (default): everything through the hub; peer: direct links to every --connect endpoint")
     p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                    help="peer mode: also listen here, for the processes that connect to this one directly")
+    p.add_argument("--connect-timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="SECONDS",
+                   help=f"how long to keep trying to reach the hub (default {CONNECT_TIMEOUT_S:g})")
     p.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    if not args.connect_timeout > 0:
+        p.error(f"--connect-timeout {args.connect_timeout}: expected a positive number of seconds")
     if args.listen and args.mode != "peer":
         p.error(f"--listen {args.listen[0]}: expected together with --mode peer (a client only connects)")
     faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID prints every thread's stack to the log
     if args.exit_with_parent:
         exit_with_parent()
     try:
-        with Shell(role, args.name, args.run, args.connect, args.zenoh_config, args.mode, args.listen) as shell:
+        with Shell(role, args.name, args.run, args.connect, args.zenoh_config, args.mode, args.listen, args.connect_timeout) as shell:
             config = shell.fetch_config()
             return body(shell, config)
     except Stopped as stop:

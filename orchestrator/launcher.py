@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -33,6 +32,7 @@ from contracts.keys import Keys, new_run_id
 from contracts.metrics import ErrorMetric
 from contracts.scenario import Scenario
 from contracts.transport import BLOCK, zenoh_config
+from orchestrator.ports import free_endpoint
 from orchestrator.record import Recorder
 
 STARTUP_TIMEOUT_S = 60.0
@@ -65,16 +65,6 @@ class Process:
     def join_command(self, endpoint: str, run_id: str) -> str:
         who = f"--id {self.agents[0]}" if self.role == "agent" else ""
         return f"etswarm {self.role} --connect {endpoint} --run {run_id} {who}".strip()
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    with socket.socket() as sock:
-        sock.bind((host, 0))
-        return int(sock.getsockname()[1])
-
-
-def free_endpoint(host: str = "127.0.0.1") -> str:
-    return f"tcp/{host}:{free_port(host)}"
 
 
 def hosts_of(s: Scenario, per_process: int, remote: frozenset[int] = frozenset()) -> dict[str, list[int]]:

@@ -16,7 +16,7 @@ import rerun as rr
 
 from contracts.scenario import Scenario
 from contracts.topology import AgentId
-from orchestrator.launcher import free_port
+from orchestrator.ports import free_port
 from orchestrator.recording import TIMELINE, blueprint
 
 

@@ -6,6 +6,7 @@ import csv
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -17,7 +18,9 @@ import zenoh
 
 from contracts import wire
 from contracts.keys import Keys
+from contracts.transport import Shell, Stopped, zenoh_config
 from orchestrator.cli import main
+from orchestrator.ports import LOWEST, ephemeral_range, free_port
 from tests.helpers import SCENARIOS, raw, small, write
 from tests.zenoh_helpers import descendants, etswarm, free_endpoint, processes_of_run, stop, watch
 
@@ -246,10 +249,41 @@ def test_processes_can_be_started_by_hand() -> None:
 
 
 def test_a_process_without_a_hub_fails_clearly() -> None:
-    out = subprocess.run([sys.executable, "-m", "agent", "--connect", free_endpoint(), "--run", "x1", "--name", "h0"],
+    endpoint = free_endpoint()
+    start = time.monotonic()
+    out = subprocess.run([sys.executable, "-m", "agent", "--connect", endpoint, "--run", "x1", "--name", "h0", "--connect-timeout", "1"],
                          capture_output=True, text=True, timeout=60)
-    assert out.returncode != 0
-    assert isinstance(zenoh.ZError, type)
+    assert out.returncode == 1 and time.monotonic() - start < 20
+    assert f"agent/h0: could not connect to {endpoint} within 1 s" in out.stderr
+    bad = subprocess.run([sys.executable, "-m", "plant", "--connect", endpoint, "--run", "x1", "--name", "plant", "--connect-timeout", "0"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--connect-timeout 0.0: expected a positive number of seconds" in bad.stderr
+
+
+def test_a_listening_port_already_taken_stops_at_once_and_names_it() -> None:
+    """Plant and netem listen on the direct path: a port taken since the orchestrator chose it must
+    end that process at once with the endpoint and the OS's reason, not after the connect timeout."""
+    with zenoh.open(zenoh_config("peer", listen=[hub := free_endpoint()])), socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        endpoint = f"tcp/127.0.0.1:{taken.getsockname()[1]}"
+        start = time.monotonic()
+        with pytest.raises(Stopped) as stop, Shell("plant", "plant", "x1", [hub], mode="peer", listen=[endpoint]):
+            pass
+        assert time.monotonic() - start < 5
+        assert stop.value.reason == f"could not listen on {endpoint}: Address already in use (os error 98)"
+
+
+def test_listening_ports_are_chosen_outside_the_ephemeral_range() -> None:
+    """Outgoing connections take their source port from the ephemeral range, so a listening port
+    chosen there can be taken before the process that should listen on it starts (a CI failure)."""
+    low, high = ephemeral_range()
+    ports = [free_port() for _ in range(200)]
+    assert all(not low <= p <= high and p >= 1024 for p in ports) and len(set(ports)) > 100
+    with socket.socket() as held:  # a port something is bound to is never handed out
+        held.bind(("127.0.0.1", 65534))
+        assert {free_port(ephemeral=(LOWEST, 65533)) for _ in range(20)} == {65535}
+    assert LOWEST <= free_port(ephemeral=(LOWEST, 65535)) <= 65535  # no room outside: the kernel's choice
 
 
 @pytest.mark.parametrize("graph, n, per_process", [("random", 11, 4), ("grid", 12, 5)])

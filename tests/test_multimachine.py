@@ -138,7 +138,7 @@ def test_tls_transport(tmp_path: Path) -> None:
     conf.write_text(json.dumps({"transport": {"link": {"tls": {"root_ca_certificate": str(d / "ca.pem"),
                                                                "listen_private_key": str(d / "hub.key"),
                                                                "listen_certificate": str(d / "hub.pem")}}}}))
-    from orchestrator.launcher import free_endpoint
+    from orchestrator.ports import free_endpoint
 
     port = free_endpoint().rsplit(":", 1)[1]
     path = write(tmp_path, small(1.0))

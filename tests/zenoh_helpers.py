@@ -17,7 +17,7 @@ import zenoh
 from contracts import wire
 from contracts.keys import Keys
 from contracts.transport import zenoh_config
-from orchestrator.launcher import free_endpoint
+from orchestrator.ports import free_endpoint
 
 
 def etswarm(*args: str, **kw: Any) -> subprocess.Popen[str]:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 
+from contracts.transport import CONNECT_TIMEOUT_S
 from orchestrator.launcher import remote_host
 
 ROLES = ("agent", "plant", "netem")
@@ -19,12 +20,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         if role == "agent":
             p.add_argument("--id", required=True, type=int, help="the follower id this process runs (one of --remote)")
         p.add_argument("--zenoh-config", default=None, metavar="FILE", help="Zenoh JSON config (TLS, user/password)")
+        p.add_argument("--connect-timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="SECONDS",
+                       help=f"how long to keep trying to reach the hub, for a process started before the orchestrator (default {CONNECT_TIMEOUT_S:g})")
         p.set_defaults(func=run, role=role)
 
 
 def run(args: argparse.Namespace) -> int:
     name = remote_host(args.id) if args.role == "agent" else args.role
-    argv = [arg for ep in args.connect for arg in ("--connect", ep)] + ["--run", args.run, "--name", name]
+    argv = [arg for ep in args.connect for arg in ("--connect", ep)] + ["--run", args.run, "--name", name,
+                                                                         "--connect-timeout", str(args.connect_timeout)]
     if args.zenoh_config:
         argv += ["--zenoh-config", args.zenoh_config]
     if args.role == "agent":

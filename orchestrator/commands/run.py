@@ -84,8 +84,10 @@ def check_options(args: argparse.Namespace) -> None:
     problems = []
     if args.agents_per_process < 1:
         problems.append(Problem("--agents-per-process", args.agents_per_process, "an integer >= 1"))
-    if args.watchdog <= 0:
+    if not args.watchdog > 0:
         problems.append(Problem("--watchdog", args.watchdog, "a positive number of seconds"))
+    if not args.join_timeout > 0:
+        problems.append(Problem("--join-timeout", args.join_timeout, "a positive number of seconds"))
     if args.engine == "inprocess" and args.clock != "virtual":
         problems.append(Problem("--clock", args.clock, "'virtual' with --engine inprocess (the wall clock needs processes)"))
     if args.listen is not None and not args.listen.startswith(("tcp/", "tls/", "quic/", "udp/")):

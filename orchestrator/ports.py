@@ -1,0 +1,59 @@
+"""Ports for a run's listeners, chosen where the kernel never puts the source of an outgoing connection.
+
+A port from bind(0) lies in the kernel's ephemeral range, the range it also draws the source port of
+every outgoing connection from. Between the orchestrator choosing a port and a child process
+listening on it, any connection made meanwhile on this machine (the run's own processes connecting to
+the hub, a connection retried at a port nobody listens on yet) can take it, and the child then cannot
+listen for the whole run. A port outside that range is only ever taken by another listener, which the
+bind check just before catches, apart from a window of milliseconds.
+"""
+from __future__ import annotations
+
+import random
+import socket
+from pathlib import Path
+
+EPHEMERAL_RANGE = Path("/proc/sys/net/ipv4/ip_local_port_range")
+DEFAULT_EPHEMERAL = (32768, 60999)  # Linux's default, where /proc does not say
+LOWEST = 10000  # below: the registered ports of well-known services
+AVOID = frozenset({7447})  # Zenoh's default port, where a user's own router may listen
+TRIES = 200
+
+_pick = random.SystemRandom()  # not the run's seed: which port a run listens on never enters its results
+
+
+def ephemeral_range(path: Path = EPHEMERAL_RANGE) -> tuple[int, int]:
+    try:
+        low, high = (int(v) for v in path.read_text(encoding="ascii").split())
+        return low, high
+    except (OSError, ValueError):
+        return DEFAULT_EPHEMERAL
+
+
+def candidates(ephemeral: tuple[int, int]) -> list[int]:
+    low, high = ephemeral
+    return [p for p in (*range(LOWEST, min(low, 65536)), *range(max(high + 1, LOWEST), 65536)) if p not in AVOID]
+
+
+def _bindable(host: str, port: int) -> bool:
+    with socket.socket() as sock:
+        try:
+            sock.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def free_port(host: str = "127.0.0.1", ephemeral: tuple[int, int] | None = None) -> int:
+    """A port nothing listens on, outside the ephemeral range when the range leaves room for one."""
+    pool = candidates(ephemeral or ephemeral_range())
+    for port in _pick.sample(pool, min(TRIES, len(pool))):
+        if _bindable(host, port):
+            return port
+    with socket.socket() as sock:  # the ephemeral range covers every port: the kernel's choice, race and all
+        sock.bind((host, 0))
+        return int(sock.getsockname()[1])
+
+
+def free_endpoint(host: str = "127.0.0.1") -> str:
+    return f"tcp/{host}:{free_port(host)}"
