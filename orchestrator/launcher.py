@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import queue
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -32,7 +33,7 @@ from contracts.keys import Keys, new_run_id
 from contracts.metrics import ErrorMetric
 from contracts.scenario import Scenario
 from contracts.transport import BLOCK, zenoh_config
-from orchestrator.ports import free_endpoint
+from orchestrator.ports import reserve_port
 from orchestrator.record import Recorder
 
 STARTUP_TIMEOUT_S = 60.0
@@ -104,7 +105,8 @@ class Launcher:
         self.s, self.d, self.rec = s, d, recorder
         self.out = out
         self.clock = clock
-        self.listen = listen or free_endpoint()
+        self._reserved: list[socket.socket] = []  # ports chosen for this run's listeners, held until the run ends
+        self.listen = listen or self._reserve()
         self.connect = self.listen.replace("0.0.0.0", "127.0.0.1")
         self.zenoh_file = zenoh_file
         self.watchdog_s = watchdog_s
@@ -119,7 +121,7 @@ class Launcher:
         self.join_timeout_s = join_timeout_s
         self.data_path = self.choose_data_path(data_path)
         # direct path: the endpoints plant and netem listen on, for the processes that talk to them
-        self.endpoints = {"plant": free_endpoint(), "netem": free_endpoint()} if self.data_path == "direct" else {}
+        self.endpoints = {"plant": self._reserve(), "netem": self._reserve()} if self.data_path == "direct" else {}
         self.configs = self._configs()
         self.events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.reports: dict[tuple[str, str], dict[str, Any]] = {}
@@ -129,6 +131,11 @@ class Launcher:
         self.stop_sent = False
         self.events_source = "tap"
         self.final_seen = False
+
+    def _reserve(self) -> str:
+        sock = reserve_port()
+        self._reserved.append(sock)
+        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
 
     def choose_data_path(self, asked: str) -> str:
         """direct when every process runs here on plain links; hub otherwise (hub_only_because)."""
@@ -218,6 +225,8 @@ class Launcher:
         finally:
             for sig, handler in old.items():
                 signal.signal(sig, handler)
+            for sock in self._reserved:
+                sock.close()
             self._settle_events()
         return {"startup_s": round(ready_s, 3)}
 

@@ -44,14 +44,29 @@ def _bindable(host: str, port: int) -> bool:
     return True
 
 
-def free_port(host: str = "127.0.0.1", ephemeral: tuple[int, int] | None = None) -> int:
-    """A port nothing listens on, outside the ephemeral range when the range leaves room for one."""
+def reserve_port(host: str = "127.0.0.1", ephemeral: tuple[int, int] | None = None) -> socket.socket:
+    """A socket bound, with SO_REUSEADDR and not listening, to a free port outside the ephemeral range
+    when the range leaves room for one. Keep it open until the port's listener is up: the listener
+    binds beside it (Zenoh sets SO_REUSEADDR), while neither the kernel's choice of a source port nor
+    another run's bind check can take the port meanwhile."""
     pool = candidates(ephemeral or ephemeral_range())
-    for port in _pick.sample(pool, min(TRIES, len(pool))):
-        if _bindable(host, port):
-            return port
-    with socket.socket() as sock:  # the ephemeral range covers every port: the kernel's choice, race and all
-        sock.bind((host, 0))
+    for port in [*_pick.sample(pool, min(TRIES, len(pool))), 0]:  # 0: no room outside the range, the kernel's choice
+        if port and not _bindable(host, port):  # taken, or a reservation of another run
+            continue
+        sock = socket.socket()
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((host, port))
+        except OSError:
+            sock.close()
+            continue
+        return sock
+    raise OSError(f"no free port to listen on at {host}")
+
+
+def free_port(host: str = "127.0.0.1", ephemeral: tuple[int, int] | None = None) -> int:
+    """A port nothing is bound to, chosen as reserve_port chooses, for a listener that starts at once."""
+    with reserve_port(host, ephemeral) as sock:
         return int(sock.getsockname()[1])
 
 

@@ -20,7 +20,7 @@ from contracts import wire
 from contracts.keys import Keys
 from contracts.transport import Shell, Stopped, zenoh_config
 from orchestrator.cli import main
-from orchestrator.ports import LOWEST, ephemeral_range, free_port
+from orchestrator.ports import LOWEST, ephemeral_range, free_port, reserve_port
 from tests.helpers import SCENARIOS, raw, small, write
 from tests.zenoh_helpers import descendants, etswarm, free_endpoint, processes_of_run, stop, watch
 
@@ -284,6 +284,11 @@ def test_listening_ports_are_chosen_outside_the_ephemeral_range() -> None:
         held.bind(("127.0.0.1", 65534))
         assert {free_port(ephemeral=(LOWEST, 65533)) for _ in range(20)} == {65535}
     assert LOWEST <= free_port(ephemeral=(LOWEST, 65535)) <= 65535  # no room outside: the kernel's choice
+    with reserve_port(ephemeral=(LOWEST, 65533)) as held:  # a reserved port goes to nobody else, yet Zenoh listens on it
+        port, other = held.getsockname()[1], {65534: 65535, 65535: 65534}[held.getsockname()[1]]
+        assert {free_port(ephemeral=(LOWEST, 65533)) for _ in range(20)} == {other}
+        with zenoh.open(zenoh_config("peer", listen=[f"tcp/127.0.0.1:{port}"])):
+            zenoh.open(zenoh_config("client", connect=[f"tcp/127.0.0.1:{port}"])).close()  # a client opens only if it connects
 
 
 @pytest.mark.parametrize("graph, n, per_process", [("random", 11, 4), ("grid", 12, 5)])
