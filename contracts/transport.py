@@ -332,6 +332,19 @@ class Shell:
             self.next_event()
 
 
+def positive_seconds(text: str) -> float:
+    """argparse type of a timeout: its error names the value and what is expected."""
+    import argparse
+
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive number of seconds")
+    return value
+
+
 def run_role(role: str, argv: list[str] | None, body: Callable[[Shell, dict[str, Any]], int]) -> int:
     """Parse the common process arguments, open the shell, fetch the config and run `body`."""
     import argparse
@@ -346,12 +359,10 @@ def run_role(role: str, argv: list[str] | None, body: Callable[[Shell, dict[str,
                    help="client (default): everything through the hub; peer: direct links to every --connect endpoint")
     p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                    help="peer mode: also listen here, for the processes that connect to this one directly")
-    p.add_argument("--connect-timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="SECONDS",
+    p.add_argument("--connect-timeout", type=positive_seconds, default=CONNECT_TIMEOUT_S, metavar="SECONDS",
                    help=f"how long to keep trying to reach the hub (default {CONNECT_TIMEOUT_S:g})")
     p.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    if not args.connect_timeout > 0:
-        p.error(f"--connect-timeout {args.connect_timeout}: expected a positive number of seconds")
     if args.listen and args.mode != "peer":
         p.error(f"--listen {args.listen[0]}: expected together with --mode peer (a client only connects)")
     faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID prints every thread's stack to the log

@@ -257,7 +257,10 @@ def test_a_process_without_a_hub_fails_clearly() -> None:
     assert f"agent/h0: could not connect to {endpoint} within 1 s" in out.stderr
     bad = subprocess.run([sys.executable, "-m", "plant", "--connect", endpoint, "--run", "x1", "--name", "plant", "--connect-timeout", "0"],
                          capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 2 and "--connect-timeout 0.0: expected a positive number of seconds" in bad.stderr
+    assert bad.returncode == 2 and "argument --connect-timeout: '0': expected a positive number of seconds" in bad.stderr
+    joined = subprocess.run([sys.executable, "-m", "orchestrator", "agent", "--connect", endpoint, "--run", "x1", "--id", "3",
+                             "--connect-timeout", "soon"], capture_output=True, text=True, timeout=60)
+    assert joined.returncode == 2 and "etswarm agent: error: argument --connect-timeout: 'soon': expected a positive" in joined.stderr
 
 
 def test_a_listening_port_already_taken_stops_at_once_and_names_it() -> None:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from contracts.transport import CONNECT_TIMEOUT_S
+from contracts.transport import CONNECT_TIMEOUT_S, positive_seconds
 from orchestrator.launcher import remote_host
 
 ROLES = ("agent", "plant", "netem")
@@ -20,7 +20,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         if role == "agent":
             p.add_argument("--id", required=True, type=int, help="the follower id this process runs (one of --remote)")
         p.add_argument("--zenoh-config", default=None, metavar="FILE", help="Zenoh JSON config (TLS, user/password)")
-        p.add_argument("--connect-timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="SECONDS",
+        p.add_argument("--connect-timeout", type=positive_seconds, default=CONNECT_TIMEOUT_S, metavar="SECONDS",
                        help=f"how long to keep trying to reach the hub, for a process started before the orchestrator (default {CONNECT_TIMEOUT_S:g})")
         p.set_defaults(func=run, role=role)
 
