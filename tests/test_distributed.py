@@ -18,7 +18,7 @@ import zenoh
 
 from contracts import wire
 from contracts.keys import Keys
-from contracts.transport import Shell, Stopped, zenoh_config
+from contracts.transport import zenoh_config
 from orchestrator.cli import main
 from orchestrator.ports import LOWEST, ephemeral_range, free_port, reserve_port
 from tests.helpers import SCENARIOS, raw, small, write
@@ -263,18 +263,32 @@ def test_a_process_without_a_hub_fails_clearly() -> None:
     assert joined.returncode == 2 and "etswarm agent: error: argument --connect-timeout: 'soon': expected a positive" in joined.stderr
 
 
-def test_a_listening_port_already_taken_stops_at_once_and_names_it() -> None:
-    """Plant and netem listen on the direct path: a port taken since the orchestrator chose it must
-    end that process at once with the endpoint and the OS's reason, not after the connect timeout."""
-    with zenoh.open(zenoh_config("peer", listen=[hub := free_endpoint()])), socket.socket() as taken:
+def test_a_listening_port_already_taken_ends_the_run_at_once_and_names_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The CI failure this guards against: the plant's port was taken before the plant listened, and the
+    run waited 30 s for a "hub". Now the plant stops at once with the endpoint and the OS's reason,
+    the run fails naming it, and no process of the run is left."""
+    from orchestrator.launcher import Launcher
+
+    reserve = Launcher._reserve
+    with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         endpoint = f"tcp/127.0.0.1:{taken.getsockname()[1]}"
+        chosen: list[str] = []
+
+        def plant_port_taken(self: Launcher) -> str:  # hub, plant, netem: the order Launcher reserves them
+            chosen.append(endpoint if len(chosen) == 1 else reserve(self))
+            return chosen[-1]
+
+        monkeypatch.setattr(Launcher, "_reserve", plant_port_taken)
+        path = write(tmp_path, small(1.0))
         start = time.monotonic()
-        with pytest.raises(Stopped) as stop, Shell("plant", "plant", "x1", [hub], mode="peer", listen=[endpoint]):
-            pass
-        assert time.monotonic() - start < 5
-        assert stop.value.reason == f"could not listen on {endpoint}: Address already in use (os error 98)"
+        assert main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--run-id", "taken-port"]) == 1
+        assert time.monotonic() - start < 15
+    res = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert res["complete"] is False
+    assert "plant process plant" in res["error"] and f"could not listen on {endpoint}: Address already in use" in res["error"]
+    assert processes_of_run("taken-port") == []
 
 
 def test_listening_ports_are_chosen_outside_the_ephemeral_range() -> None:
