@@ -29,6 +29,7 @@ import os
 import queue
 import re
 import signal
+import socket
 import sys
 import time
 from collections import Counter, deque
@@ -79,6 +80,22 @@ def listen_problem(error: str) -> str:
     """Zenoh's listener error in short: "tcp/127.0.0.1:41721: Address already in use (os error 98)"."""
     found = re.search(r"bound to (\S+?): \[.*?: (.*?\(os error \d+\))", error)
     return f"{found[1]}: {found[2]}" if found else error
+
+
+def unreachable_because(endpoint: str) -> str:
+    """Why a Zenoh session could not be opened to an endpoint, as far as a plain TCP connection can
+    tell: Zenoh's own error is the same whether nothing listens or the hub refused the session."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.split("?")[0].split("#")[0].rpartition(":")
+    if proto not in ("tcp", "tls") or not port.isdigit():
+        return "unreachable"
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=1.0):
+            pass
+    except OSError as exc:
+        return f"nothing accepts connections there ({exc.strerror or exc})"
+    return ("something listens there but refused the Zenoh session (wrong or missing credentials or TLS "
+            "settings in --zenoh-config, or not a Zenoh endpoint)")
 
 
 def exit_with_parent() -> None:
@@ -147,7 +164,8 @@ class Shell:
                 if "listener" in str(exc):  # its own endpoint is taken: waiting would not free it
                     raise Stopped(f"could not listen on {listen_problem(str(exc))}") from None
                 if time.monotonic() > deadline:
-                    raise Stopped(f"could not connect to {', '.join(self.connect)} within {timeout:g} s (nothing listening there?)") from None
+                    why = "; ".join(f"{ep}: {unreachable_because(ep)}" for ep in self.connect)
+                    raise Stopped(f"could not connect within {timeout:g} s: {why}") from None
                 try:  # wait, but wake for SIGTERM / SIGINT
                     topic, _ = self.events.get(timeout=0.25)
                     if topic == "signal":

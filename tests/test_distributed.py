@@ -254,7 +254,7 @@ def test_a_process_without_a_hub_fails_clearly() -> None:
     out = subprocess.run([sys.executable, "-m", "agent", "--connect", endpoint, "--run", "x1", "--name", "h0", "--connect-timeout", "1"],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 1 and time.monotonic() - start < 20
-    assert f"agent/h0: could not connect to {endpoint} within 1 s" in out.stderr
+    assert f"agent/h0: could not connect within 1 s: {endpoint}: nothing accepts connections there (Connection refused)" in out.stderr
     bad = subprocess.run([sys.executable, "-m", "plant", "--connect", endpoint, "--run", "x1", "--name", "plant", "--connect-timeout", "0"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "argument --connect-timeout: '0': expected a positive number of seconds" in bad.stderr

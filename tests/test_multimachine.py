@@ -109,6 +109,9 @@ def test_user_password_authentication(tmp_path: Path) -> None:
         for config in (wrong, None):
             with pytest.raises(zenoh.ZError):
                 zenoh.open(zenoh_config("client", connect=[endpoint], file=config))
+        refused = subprocess.run([sys.executable, "-m", "orchestrator", "agent", "--connect", endpoint, "--run", "auth", "--id", "4",
+                                  "--zenoh-config", str(wrong), "--connect-timeout", "1"], capture_output=True, text=True, timeout=60)
+        assert refused.returncode == 1 and f"{endpoint}: something listens there but refused the Zenoh session" in refused.stderr
         agent = subprocess.run([sys.executable, "-m", "orchestrator", "agent", "--connect", endpoint, "--run", "auth", "--id", "4",
                                 "--zenoh-config", str(good)], capture_output=True, text=True, timeout=120)
         _, err = proc.communicate(timeout=120)
