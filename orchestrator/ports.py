@@ -4,8 +4,8 @@ A port from bind(0) lies in the kernel's ephemeral range, the range it also draw
 every outgoing connection from. Between the orchestrator choosing a port and a child process
 listening on it, any connection made meanwhile on this machine (the run's own processes connecting to
 the hub, a connection retried at a port nobody listens on yet) can take it, and the child then cannot
-listen for the whole run. A port outside that range is only ever taken by another listener, which the
-bind check just before catches, apart from a window of milliseconds.
+listen for the whole run. A port outside that range is only ever taken by another listener, and a
+socket bound to it until its listener is up (reserve_port) keeps even that away.
 """
 from __future__ import annotations
 
