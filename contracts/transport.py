@@ -37,6 +37,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import zenoh
 
 from contracts import wire
@@ -384,6 +385,7 @@ def run_role(role: str, argv: list[str] | None, body: Callable[[Shell, dict[str,
     if args.listen and args.mode != "peer":
         p.error(f"--listen {args.listen[0]}: expected together with --mode peer (a client only connects)")
     faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID prints every thread's stack to the log
+    np.seterr(over="ignore", invalid="ignore")  # a diverging run is reported by the orchestrator, not by warnings in every log
     if args.exit_with_parent:
         exit_with_parent()
     try:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import tempfile
 from collections.abc import Mapping
@@ -18,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from contracts.design import Design
+from contracts.errors import RunError
 from contracts.scenario import Scenario
 from contracts.topology import AgentId
 
@@ -41,9 +43,21 @@ class Recorder:
         return sample % self.scenario.record_every == 0 or sample == self.scenario.n_samples
 
     def sample(self, sample: int, errors: dict[AgentId, float], states: Mapping[AgentId, np.ndarray]) -> None:
+        """Record the true errors and states of a sample; raises Diverged (after recording it) when an
+        error is no longer a finite number, in either engine at the same recorded sample."""
         self.trace.append((sample, dict(errors), {i: np.array(x) for i, x in states.items()}))
         if self.listener is not None:
             self.listener.sample(sample, errors, states)
+        lost = [i for i, e in errors.items() if not math.isfinite(e)]
+        if lost:
+            self.samples_done = sample
+            raise Diverged(f"the run diverged: the error of follower{'s' if len(lost) > 1 else ''} "
+                           f"{', '.join(map(str, lost))} left the floating-point range by sample {sample} "
+                           f"(t = {sample * self.scenario.dt:g} s); the trace up to there is written")
+
+
+class Diverged(RunError):
+    """The true states overflowed: nothing after this sample would mean anything."""
 
 
 def intervals(recorder: Recorder) -> tuple[dict[str, float | None], dict[str, float | None]]:
@@ -144,7 +158,18 @@ def write_run(out: Path, results: dict[str, Any], rec: Recorder) -> None:
     for sample, sender, kind, seq in rec.events:
         w.writerow([sample, _num(sample * s.dt), sender, kind, seq])
     write_atomic(out / "events.csv", buf.getvalue())
-    write_atomic(out / "results.json", json.dumps(results, indent=2, allow_nan=False) + "\n")
+    write_atomic(out / "results.json", json.dumps(finite(results), indent=2, allow_nan=False) + "\n")
+
+
+def finite(value: Any) -> Any:
+    """JSON has no inf or nan: they are written as null (a diverged run's last errors; docs/results.md)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite(v) for v in value]
+    return value
 
 
 def _num(v: float) -> str:

@@ -141,10 +141,15 @@ def write_report(run_dir: Path) -> list[Path]:
         mean, low = results["mean_interval_s"][i], results["min_interval_s"][i]
         lines.append(f"| {i} | {results['broadcasts'][i]} | {results['switch_broadcasts'][i]} | "
                      f"{'-' if mean is None else f'{1000 * mean:.1f}'} | {'-' if low is None else f'{1000 * low:.1f}'} | "
-                     f"{results['initial_error'][i]:.4g} | {results['final_error'][i]:.4g} |")
+                     f"{_error((results['initial_error'] or {}).get(i))} | {_error((results['final_error'] or {}).get(i))} |")
     total = sum(results["broadcasts"].values()) + sum(results["switch_broadcasts"].values())
     lines += ["", f"Inter-agent broadcasts: {total}; continuous broadcast would send {results['continuous_broadcasts'] * len(followers)}.",
               "", *[f"![{p.stem}]({p.name})" for p in written]]
     summary = out / "summary.md"
     summary.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return [*written, summary]
+
+
+def _error(value: float | None) -> str:
+    """An error norm of results.json; null there is a value beyond the floating-point range (a diverged run)."""
+    return "not finite" if value is None else f"{value:.4g}"

@@ -69,6 +69,30 @@ def test_distributed_equals_inprocess_bit_for_bit(tmp_path: Path, name: str, dur
     assert all(p["exit_code"] == 0 for p in dist["processes"]) and len(dist["processes"]) == 2 + hosts
 
 
+def test_a_diverging_run_ends_at_the_same_sample_in_both_engines_and_keeps_its_record(tmp_path: Path) -> None:
+    """dt = 1 s is far too long for the gains of 4.4.1: the states grow by orders of magnitude each
+    sample. Both engines stop where an error is first not finite, name it, write every file (JSON
+    null for what is not finite) and agree on everything up to there; the report reads the run."""
+    path = write(tmp_path, small(2000.0, dt=1.0))
+    outs = {}
+    for engine in ("inprocess", "distributed"):
+        out = tmp_path / engine
+        assert main(["run", str(path), "--engine", engine, "--out", str(out), "--quiet"]) == 1
+        outs[engine] = json.loads((out / "results.json").read_text())  # strict JSON: parses without inf/nan
+        res = outs[engine]
+        assert res["complete"] is False and res["error"].startswith("the run diverged: the error of follower")
+        assert 10 < res["samples"] < 2000 and f"by sample {res['samples']} " in res["error"]
+        assert None in res["final_error"].values() and all(v is not None and v < 10 for v in res["initial_error"].values())
+        assert (out / "run.rrd").stat().st_size > 0
+    ref, dist = outs["inprocess"], outs["distributed"]
+    for key in ("samples", "error", "broadcasts", "final_error", "initial_error"):
+        assert dist[key] == ref[key], key
+    for name in ("trace.csv", "events.csv"):
+        assert (tmp_path / "distributed" / name).read_bytes() == (tmp_path / "inprocess" / name).read_bytes(), name
+    assert main(["report", str(tmp_path / "inprocess")]) == 0
+    assert "| not finite |" in (tmp_path / "inprocess" / "report" / "summary.md").read_text()
+
+
 def test_direct_data_path_is_refused_where_it_cannot_work(tmp_path: Path) -> None:
     path = write(tmp_path, small(1.0))
     for extra in (["--remote", "3"], ["--remote-plant"], ["--zenoh-config", str(path)]):

@@ -9,6 +9,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from contracts.design import design, thresholds
 from contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, RunError, ScenarioError
 from contracts.keys import check_name, new_run_id
@@ -17,7 +19,7 @@ from orchestrator import inprocess
 from orchestrator.launcher import DATA_PATHS, Interrupted, Launcher, hub_only_because
 from orchestrator.live import LiveView
 from orchestrator.progress import ProgressBar
-from orchestrator.record import Recorder, build_results, write_run
+from orchestrator.record import Diverged, Recorder, build_results, write_run
 from orchestrator.recording import write_recording
 from orchestrator.summary import summary
 
@@ -148,6 +150,11 @@ def run(args: argparse.Namespace) -> int:
 
 def execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any = None) -> tuple[dict[str, Any], int]:
     """Run a valid scenario on the engine of `args`; write results, trace, events and run.rrd to `out`."""
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverging run ends with Diverged, not with warnings
+        return _execute(args, s, out, listener)
+
+
+def _execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any) -> tuple[dict[str, Any], int]:
     d = design(s)
     c = thresholds(s, d) if s.trigger.rule == "estimate" else {}
     rec = Recorder(s, listener=listener)
@@ -174,6 +181,8 @@ def execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any = No
         complete, error, status = False, f"interrupted ({name}) at sample {rec.samples_done}", EXIT_INTERRUPTED
     except RunError as exc:
         complete, error, status = False, str(exc), EXIT_FAILED
+        if isinstance(exc, Diverged):  # both engines end at the same sample; processes may have run ahead of it
+            rec.events = [e for e in rec.events if e[0] < rec.samples_done]
     finally:
         bar.close()
     if launcher is not None:
