@@ -6,6 +6,7 @@ raises ScenarioError with one Problem per thing wrong, so that nothing runs half
 from __future__ import annotations
 
 import dataclasses
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -122,6 +123,7 @@ def load(path: str | Path) -> Scenario:
     return parse(raw, str(path))
 
 
+NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9 ._-]{0,63}")
 TOP_KEYS = {"name", "description", "dt", "duration", "seed", "dynamics", "agents", "graphs",
             "topology", "trigger", "gains", "record", "netem"}
 
@@ -132,6 +134,9 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
     out: list[Problem] = []
     f.check_keys(raw, "", TOP_KEYS, {"name", "dt", "duration", "dynamics", "agents", "graphs", "trigger"}, out)
     name = f.string(raw, "name", "", out, default="")
+    if "name" in raw and name is not None and not NAME.fullmatch(name):
+        out.append(Problem("name", name, "1-64 letters, digits, spaces, '.', '_' or '-', not starting with '.' "
+                                         "(it names the output folder runs/<name>)"))
     description = f.string(raw, "description", "", out, default="")
     dt = f.number(raw, "dt", "", out, default=None, check=lambda v: v > 0, expected="a positive number of seconds")
     duration = f.number(raw, "duration", "", out, default=None, check=lambda v: v > 0, expected="a positive number of seconds")

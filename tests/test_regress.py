@@ -64,3 +64,18 @@ def test_bad_baselines_are_input_errors(tmp_path: Path, capsys: pytest.CaptureFi
     (tmp_path / "empty.json").write_text(json.dumps({"schema": 1, "scenarios": {}}))
     assert main(["regress", str(tmp_path / "empty.json"), str(path)]) == 2
     assert "an entry for consensus_fixed (add it with --update)" in capsys.readouterr().err
+
+
+def test_two_files_of_one_name_are_refused_and_a_failed_run_is_no_baseline(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    one, other = write(tmp_path, small(0.5), "one.toml"), write(tmp_path, small(0.5, seed=2), "other.toml")
+    baseline = tmp_path / "b.json"
+    assert main(["regress", str(baseline), str(one), str(other), "--update", "--engine", "inprocess"]) == 2
+    assert f"FILE: '{other}' -- a scenario whose name is not also that of {one} ('consensus_fixed'" in capsys.readouterr().err
+    assert not baseline.exists()
+    assert main(["regress", str(baseline), str(one), "--update", "--engine", "inprocess"]) == 0
+    kept = json.loads(baseline.read_text())
+    diverging = write(tmp_path, small(2000.0, dt=1.0), "one.toml")  # dt far too long for the gains: the run diverges
+    capsys.readouterr()
+    assert main(["regress", str(baseline), str(diverging), "--update", "--engine", "inprocess"]) == 1
+    assert "consensus_fixed: NOT updated, the run did not complete: the run diverged" in capsys.readouterr().out
+    assert json.loads(baseline.read_text())["scenarios"] == kept["scenarios"]

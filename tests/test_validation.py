@@ -157,6 +157,16 @@ def test_dt_and_duration_must_be_positive(tmp_path: Path, capsys: pytest.Capture
     assert line == f"{key}: {value} -- a positive number of seconds"
 
 
+@pytest.mark.parametrize("name", ["../../etc/x", "", ".hidden", "a/b", "x" * 65, "tab\there"])
+def test_a_name_that_is_no_folder_name_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str) -> None:
+    """The name is the default output folder runs/<name>: it must not climb out of runs/ or hide."""
+    data = raw()
+    data["name"] = name
+    (line,) = problems(tmp_path, data, capsys)
+    assert line == (f"name: {name!r} -- 1-64 letters, digits, spaces, '.', '_' or '-', not starting with '.' "
+                    "(it names the output folder runs/<name>)")
+
+
 def test_several_problems_are_all_reported(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     data = copy.deepcopy(raw())
     data["dt"] = -1

@@ -56,6 +56,12 @@ def run(args: argparse.Namespace) -> int:
             raise ScenarioError([Problem(name, value, "a number >= 0")])
     baseline = _baseline(args.baseline, args.update)
     scenarios = [load(f) for f in args.files]  # every file valid before anything runs
+    first: dict[str, Path] = {}
+    for s, file in zip(scenarios, args.files, strict=True):
+        if s.name in first:  # the baseline is keyed by name: the second would overwrite the first
+            raise ScenarioError([Problem("FILE", str(file), f"a scenario whose name is not also that of {first[s.name]} "
+                                                            f"({s.name!r}; the baseline is keyed by scenario name)")])
+        first[s.name] = file
     missing = [s.name for s in scenarios if s.name not in baseline["scenarios"]]
     if missing and not args.update:
         raise ScenarioError([Problem("BASELINE.json", str(args.baseline), f"an entry for {name} (add it with --update)") for name in missing])
@@ -72,6 +78,10 @@ def run(args: argparse.Namespace) -> int:
         for s, file in zip(scenarios, args.files, strict=True):
             out = (args.out or Path(tmp)) / s.name
             results, _ = execute(run_args, s, out)
+            if args.update and not results["complete"]:  # a failed run is no baseline: keep what was there
+                print(f"{s.name}: NOT updated, the run did not complete: {results['error']}")
+                status = EXIT_FAILED
+                continue
             if args.update:
                 baseline["scenarios"][s.name] = entry(results, file)
                 print(f"{s.name}: baseline updated ({sum(entry(results, file)['messages'].values())} messages)")
