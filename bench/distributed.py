@@ -150,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
         for n, per, duration in ((4, 1, 2.0), (4, 4, 2.0), (16, 4, 2.0), (64, 16, 2.0), (256, 64, 1.0)):
             path = tmpdir / f"ring{n}.toml"
             subprocess.run([sys.executable, "-m", "orchestrator", "generate", "--followers", str(n), "--graph", "ring",
-                            "--duration", str(duration), "--out", str(path)], check=True, capture_output=True, cwd=ROOT)
+                            "--duration", str(duration), "--out", str(path), "--force"], check=True, capture_output=True, cwd=ROOT)
             cases.append((f"ring, {duration:g} s", path, n, per, "direct"))
         ring4 = tmpdir / "ring4.toml"
         compute = {idle: compute_floor(ring4, idle) for idle in (0.0, IDLE_S)}

@@ -379,3 +379,8 @@ def test_generate_writes_valid_connected_scenarios(tmp_path: Path) -> None:
         assert main(["generate", "--followers", "64", "--graph", graph, "--seed", "1", "--out", str(again)]) == 0
         assert again.read_text() == path.read_text()
     assert main(["generate", "--followers", "0", "--out", str(tmp_path / "x.toml")]) == 2
+    kept = (tmp_path / "ring.toml").read_text()  # an existing file is not replaced without --force
+    assert main(["generate", "--followers", "8", "--out", str(tmp_path / "ring.toml")]) == 2
+    assert (tmp_path / "ring.toml").read_text() == kept
+    assert main(["generate", "--followers", "8", "--out", str(tmp_path / "ring.toml"), "--force"]) == 0
+    assert (tmp_path / "ring.toml").read_text() != kept

@@ -141,3 +141,13 @@ def test_design_json_reports_delta_min(capsys: pytest.CaptureFixture[str]) -> No
     assert round(out["delta_min"], 4) == 0.1392
     assert {"P", "K", "k1", "k2", "k3", "beta", "c_certified", "tau_bound_s", "lambda_min"} <= out.keys()
     assert raw("consensus_switching")["gains"]["P"] == out["P"]
+
+
+def test_an_output_folder_that_cannot_be_made_is_refused_before_the_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write(tmp_path, small(0.5))
+    taken = tmp_path / "taken"
+    taken.write_text("not a folder")
+    for out, why in ((taken, "it is a file"), (taken / "sub", f"Not a directory: {taken / 'sub'}")):
+        assert main(["run", str(path), "--engine", "inprocess", "--out", str(out), "--quiet"]) == 2
+        assert f"--out: '{out}' -- a folder for the run's files ({why})" in capsys.readouterr().err
+    assert taken.read_text() == "not a folder"

@@ -155,6 +155,11 @@ def execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any = No
 
 
 def _execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any) -> tuple[dict[str, Any], int]:
+    try:  # before anything runs: a run's results must have somewhere to go
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        why = "it is a file" if out.is_file() else f"{exc.strerror}: {exc.filename}"
+        raise ScenarioError([Problem("--out", str(out), f"a folder for the run's files ({why})")]) from exc
     d = design(s)
     c = thresholds(s, d) if s.trigger.rule == "estimate" else {}
     rec = Recorder(s, listener=listener)
