@@ -35,6 +35,17 @@ def test_sweep_table_and_reproducibility(tmp_path: Path, capsys: pytest.CaptureF
     assert (tmp_path / "a" / "sweep.json").read_text() == (tmp_path / "b" / "sweep.json").read_text()
 
 
+def test_a_distributed_sweep_gives_the_in_process_table(tmp_path: Path) -> None:
+    """A sweep on the distributed engine (it crashed on an option only `etswarm run` derived) agrees
+    with the in-process sweep, row for row."""
+    path = write(tmp_path, small(0.5))
+    args = ["sweep", str(path), "--set", "netem.loss=0,0.3"]
+    assert main([*args, "--out", str(tmp_path / "d"), "--engine", "distributed"]) == 0
+    assert main([*args, "--out", str(tmp_path / "i")]) == 0
+    assert (tmp_path / "d" / "sweep.json").read_text() == (tmp_path / "i" / "sweep.json").read_text()
+    assert json.loads((tmp_path / "d" / "netem.loss=0.3" / "results.json").read_text())["engine"] == "distributed"
+
+
 def test_sweep_validates_every_setting_before_running(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = write(tmp_path, small(1.0))
     assert main(["sweep", str(path), "--set", "netem.loss=0,1.5", "--out", str(tmp_path / "o")]) == 2

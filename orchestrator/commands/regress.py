@@ -10,7 +10,7 @@ from typing import Any
 
 from contracts.errors import EXIT_FAILED, EXIT_OK, Problem, ScenarioError
 from contracts.scenario import load
-from orchestrator.commands.run import check_options, execute, run_options
+from orchestrator.commands.run import execute, run_options
 from orchestrator.record import write_atomic
 from orchestrator.regress import BASELINE_SCHEMA, DEFAULT_ERROR_REL, DEFAULT_MESSAGES_PCT, Tolerance, compare, entry
 
@@ -72,7 +72,6 @@ def run(args: argparse.Namespace) -> int:
         error_rel=args.error_tolerance if args.error_tolerance is not None else float(stored.get("error_rel", DEFAULT_ERROR_REL[args.clock])),
     )
     run_args = run_options(engine=args.engine, clock=args.clock, agents_per_process=args.agents_per_process, quiet=True)
-    check_options(run_args)
     status = EXIT_OK
     with tempfile.TemporaryDirectory() as tmp:
         for s, file in zip(scenarios, args.files, strict=True):

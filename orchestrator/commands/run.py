@@ -72,6 +72,7 @@ def run_options(**overrides: Any) -> argparse.Namespace:
         if not hasattr(args, key):
             raise TypeError(f"run_options: no run option {key!r}")
         setattr(args, key, value)
+    check_options(args)  # also derives what execute() reads (remote_ids)
     return args
 
 
