@@ -19,6 +19,22 @@ class Tolerance:
         return baseline + max(self.messages, baseline * self.messages_pct / 100.0)
 
 
+def tolerances(stored: dict[str, Any], clock: str, *, messages: int | None = None, messages_pct: float | None = None,
+               error_rel: float | None = None) -> Tolerance:
+    """The tolerance of a comparison on `clock`: the command line's, else the baseline's for that clock,
+    else the clock's default. A baseline keeps one tolerance per clock (`tolerance.virtual`,
+    `tolerance.wall`); a flat `tolerance` table, as earlier versions wrote, is the virtual clock's."""
+    kept = per_clock(stored).get(clock, {})
+    return Tolerance(
+        messages=messages if messages is not None else int(kept.get("messages", 0)),
+        messages_pct=messages_pct if messages_pct is not None else float(kept.get("messages_pct", DEFAULT_MESSAGES_PCT[clock])),
+        error_rel=error_rel if error_rel is not None else float(kept.get("error_rel", DEFAULT_ERROR_REL[clock])))
+
+
+def per_clock(stored: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    return {"virtual": stored} if "messages" in stored else dict(stored)
+
+
 def messages_of(results: dict[str, Any]) -> dict[str, int]:
     """Inter-agent messages each follower sent: initial, trigger, switch and heartbeat broadcasts."""
     hb = results.get("heartbeat_broadcasts", {})

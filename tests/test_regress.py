@@ -79,3 +79,17 @@ def test_two_files_of_one_name_are_refused_and_a_failed_run_is_no_baseline(tmp_p
     assert main(["regress", str(baseline), str(diverging), "--update", "--engine", "inprocess"]) == 1
     assert "consensus_fixed: NOT updated, the run did not complete: the run diverged" in capsys.readouterr().out
     assert json.loads(baseline.read_text())["scenarios"] == kept["scenarios"]
+
+
+def test_each_clock_keeps_its_own_tolerance() -> None:
+    """A baseline recorded on the virtual clock (tolerance 0) is checked on the wall clock with the wall
+    clock's defaults, 5% and 0.25, not with the virtual clock's zero (they were applied before)."""
+    from orchestrator.regress import Tolerance, tolerances
+
+    flat = {"messages": 0, "messages_pct": 0.0, "error_rel": 1e-9}  # as earlier versions wrote it: the virtual clock's
+    assert tolerances(flat, "virtual") == Tolerance(0, 0.0, 1e-9)
+    assert tolerances(flat, "wall") == Tolerance(0, 5.0, 0.25)
+    both = {"virtual": flat, "wall": {"messages": 3, "messages_pct": 10.0, "error_rel": 0.5}}
+    assert tolerances(both, "wall") == Tolerance(3, 10.0, 0.5)
+    assert tolerances(both, "wall", messages_pct=1.0) == Tolerance(3, 1.0, 0.5)  # the command line wins
+    assert tolerances({}, "virtual") == Tolerance(0, 0.0, 1e-9)

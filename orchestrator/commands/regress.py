@@ -12,7 +12,7 @@ from contracts.errors import EXIT_FAILED, EXIT_OK, Problem, ScenarioError
 from contracts.scenario import load
 from orchestrator.commands.run import execute, run_options
 from orchestrator.record import write_atomic
-from orchestrator.regress import BASELINE_SCHEMA, DEFAULT_ERROR_REL, DEFAULT_MESSAGES_PCT, Tolerance, compare, entry
+from orchestrator.regress import BASELINE_SCHEMA, compare, entry, per_clock, tolerances
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -45,8 +45,10 @@ def _baseline(path: Path, update: bool) -> dict[str, Any]:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as exc:
         raise ScenarioError([Problem("BASELINE.json", str(path), f"a readable JSON baseline ({exc})")]) from exc
-    if not isinstance(data, dict) or data.get("schema") != BASELINE_SCHEMA or not isinstance(data.get("scenarios"), dict):
-        raise ScenarioError([Problem("BASELINE.json", str(path), f"a baseline with schema {BASELINE_SCHEMA} and a scenarios table")])
+    tolerance = data.get("tolerance", {}) if isinstance(data, dict) else None
+    if (not isinstance(data, dict) or data.get("schema") != BASELINE_SCHEMA or not isinstance(data.get("scenarios"), dict)
+            or not isinstance(tolerance, dict) or not all(isinstance(t, dict) for t in per_clock(tolerance).values())):
+        raise ScenarioError([Problem("BASELINE.json", str(path), f"a baseline with schema {BASELINE_SCHEMA}, a scenarios table and tolerance tables per clock")])
     return data
 
 
@@ -66,11 +68,7 @@ def run(args: argparse.Namespace) -> int:
     if missing and not args.update:
         raise ScenarioError([Problem("BASELINE.json", str(args.baseline), f"an entry for {name} (add it with --update)") for name in missing])
     stored = baseline.get("tolerance", {})
-    tol = Tolerance(
-        messages=args.tolerance if args.tolerance is not None else int(stored.get("messages", 0)),
-        messages_pct=args.tolerance_pct if args.tolerance_pct is not None else float(stored.get("messages_pct", DEFAULT_MESSAGES_PCT[args.clock])),
-        error_rel=args.error_tolerance if args.error_tolerance is not None else float(stored.get("error_rel", DEFAULT_ERROR_REL[args.clock])),
-    )
+    tol = tolerances(stored, args.clock, messages=args.tolerance, messages_pct=args.tolerance_pct, error_rel=args.error_tolerance)
     run_args = run_options(engine=args.engine, clock=args.clock, agents_per_process=args.agents_per_process, quiet=True)
     status = EXIT_OK
     with tempfile.TemporaryDirectory() as tmp:
@@ -92,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
             if not ok:
                 status = EXIT_FAILED
     if args.update:
-        baseline["tolerance"] = {"messages": tol.messages, "messages_pct": tol.messages_pct, "error_rel": tol.error_rel}
+        baseline["tolerance"] = {**per_clock(stored), args.clock: {"messages": tol.messages, "messages_pct": tol.messages_pct,
+                                                                   "error_rel": tol.error_rel}}
         write_atomic(args.baseline, json.dumps(baseline, indent=2, sort_keys=True) + "\n")
         print(f"wrote {args.baseline}")
     elif status != EXIT_OK:
