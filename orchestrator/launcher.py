@@ -48,6 +48,7 @@ class Process:
     agents: list[int] = field(default_factory=list)
     popen: subprocess.Popen[bytes] | None = None
     log: Path | None = None
+    up: bool = False  # subscriptions declared; may still wait for the processes it talks to
     ready: bool = False
     reported: bool = False
     exit_code: int | None = None
@@ -179,6 +180,11 @@ class Launcher:
         parts = str(sample.key_expr).split("/")
         self.events.put(("alive", ((parts[-2], parts[-1]), sample.kind == zenoh.SampleKind.PUT)))
 
+    def _on_up(self, sample: zenoh.Sample) -> None:
+        parts = str(sample.key_expr).split("/")
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.events.put(("up", (parts[-2], parts[-1])))
+
     def _tap(self, topic: str) -> Callable[[zenoh.Sample], None]:
         def on_sample(sample: zenoh.Sample) -> None:
             try:
@@ -197,6 +203,7 @@ class Launcher:
                 keep: list[Any] = [
                     session.declare_queryable(self.keys.config_all(), self._on_query),
                     session.liveliness().declare_subscriber(self.keys.alive_all(), self._on_alive, history=True),
+                    session.liveliness().declare_subscriber(self.keys.up_all(), self._on_up, history=True),
                     session.declare_subscriber(self.keys.telemetry(), self._tap("telemetry")),
                     session.declare_subscriber(self.keys.report_all(), self._tap("report")),
                     session.declare_subscriber(self.keys.broadcast_all(), self._tap("bcast")),
@@ -266,13 +273,26 @@ class Launcher:
                                               start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
     def _await_ready(self, started: float) -> None:
-        limit = max(STARTUP_TIMEOUT_S, self.join_timeout_s) if any(p.remote for p in self.processes.values()) else STARTUP_TIMEOUT_S
+        limit = self.join_timeout_s if any(p.remote for p in self.processes.values()) else STARTUP_TIMEOUT_S
         deadline = started + limit
         while not all(p.ready for p in self.processes.values()):
             self._step(timeout=0.2, phase="start-up")
             if time.monotonic() > deadline:
-                missing = [p.describe() for p in self.processes.values() if not p.ready]
-                raise RunError(f"start-up: no liveliness token within {limit:.0f} s from {'; '.join(missing)}")
+                raise RunError(f"start-up: not ready within {limit:g} s: {'; '.join(self._not_ready())}")
+
+    def _not_ready(self) -> list[str]:
+        """Who the start-up is waiting for: a process that is up only waits for another one."""
+        why = []
+        for p in self.processes.values():
+            if p.ready:
+                continue
+            if p.up:
+                why.append(f"{p.describe()}: up, waiting for the processes it talks to")
+            elif p.remote:
+                why.append(f"{p.describe()}: has not joined ({p.join_command(self.listen, self.keys.run)})")
+            else:
+                why.append(f"{p.describe()}: did not come up")
+        return sorted(why, key=lambda line: ": up, waiting" in line)  # the cause first
 
     def _collect(self) -> None:
         last = time.monotonic()
@@ -326,6 +346,10 @@ class Launcher:
                 code = proc.popen.poll() if proc.popen else None
                 how = f"exited with code {code}" if code is not None else "stopped answering (its liveliness lease ran out)"
                 raise RunError(f"{proc.describe()} {how} at sample {self.sample} during {phase}")
+        elif topic == "up":
+            proc = self.processes.get(msg)
+            if proc is not None:
+                proc.up = True
         elif topic == "signal":
             raise Interrupted(msg)
 

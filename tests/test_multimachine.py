@@ -150,3 +150,19 @@ def test_tls_transport(tmp_path: Path) -> None:
     res = json.loads((d / "o" / "results.json").read_text())
     ref = json.loads((d / "ref" / "results.json").read_text())
     assert res["hub"].startswith("tls/") and res["broadcasts"] == ref["broadcasts"]
+
+
+def test_a_remote_process_that_never_joins_is_named_as_the_cause(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Plant and netem wait for every host: when agent 4 never joins they are up but not ready, and the
+    error must say that agent 4 is the one missing (and how to start it), within --join-timeout."""
+    path = write(tmp_path, small(1.0))
+    start = time.monotonic()
+    assert main(["run", str(path), "--remote", "4", "--join-timeout", "2", "--run-id", "nojoin", "--out", str(tmp_path / "o"),
+                 "--quiet"]) == 1
+    assert time.monotonic() - start < 20
+    error = json.loads((tmp_path / "o" / "results.json").read_text())["error"]
+    assert error.startswith("start-up: not ready within 2 s: agent process a4 (agent 4), remote: has not joined "
+                            "(etswarm agent --connect tcp/127.0.0.1:")
+    assert "--run nojoin --id 4); plant process plant" in error and ": up, waiting for the processes it talks to" in error
+    assert "did not come up" not in error
+    assert processes_of_run("nojoin") == []
