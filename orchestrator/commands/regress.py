@@ -48,7 +48,8 @@ def _baseline(path: Path, update: bool) -> dict[str, Any]:
     tolerance = data.get("tolerance", {}) if isinstance(data, dict) else None
     if (not isinstance(data, dict) or data.get("schema") != BASELINE_SCHEMA or not isinstance(data.get("scenarios"), dict)
             or not isinstance(tolerance, dict) or not all(isinstance(t, dict) for t in per_clock(tolerance).values())):
-        raise ScenarioError([Problem("BASELINE.json", str(path), f"a baseline with schema {BASELINE_SCHEMA}, a scenarios table and tolerance tables per clock")])
+        expected = f"a baseline with schema {BASELINE_SCHEMA}, a scenarios table and tolerance tables per clock"
+        raise ScenarioError([Problem("BASELINE.json", str(path), expected)])
     return data
 
 
