@@ -72,6 +72,23 @@ class NetemSpec:
     def perfect(self) -> bool:
         return self.default.perfect and all(s.perfect for s in self.links.values()) and not self.windows
 
+    def clock_problems(self, clock: str) -> list[Problem]:
+        """Delays of the other clock: in samples (`delay`) only the virtual clock applies them, in
+        milliseconds (`delay_ms`, `jitter_ms`) only the wall clock; ignoring one silently would mislead.
+        A link is named only where it sets its own value (links inherit the [netem] defaults)."""
+        keys: tuple[str, ...]
+        if clock == "virtual":
+            keys, expected = ("delay_ms", "jitter_ms"), ("0 on the virtual clock, which delays in samples (netem.delay); "
+                                                         "milliseconds apply with --clock wall")
+        else:
+            keys, expected = ("delay",), ("0 on the wall clock, which delays in milliseconds (netem.delay_ms, jitter_ms); "
+                                          "samples apply on the virtual clock")
+        out = [Problem(f"netem.{key}", getattr(self.default, key), expected) for key in keys if getattr(self.default, key)]
+        for (a, b), spec in sorted(self.links.items()):
+            out += [Problem(f'netem.links."{a}->{b}".{key}', getattr(spec, key), expected) for key in keys
+                    if getattr(spec, key) and getattr(spec, key) != getattr(self.default, key)]
+        return out
+
 
 
 

@@ -172,8 +172,17 @@ def test_netem_validation(tmp_path: Path, capsys: pytest.CaptureFixture[str], ne
     assert words in capsys.readouterr().err
 
 
-def test_wall_clock_delays_in_milliseconds(tmp_path: Path) -> None:
+def test_wall_clock_delays_in_milliseconds(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = write(tmp_path, lossy(2.0, delay_ms=4.0, jitter_ms=2.0))
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "v"), "--quiet"]) == 2  # ms mean nothing here
+    err = capsys.readouterr().err
+    assert "netem.delay_ms: 4.0 -- 0 on the virtual clock, which delays in samples (netem.delay)" in err
+    assert "netem.jitter_ms: 2.0 -- 0 on the virtual clock" in err and not (tmp_path / "v").exists()
+    samples = write(tmp_path, lossy(2.0, delay=3, links={"1->2": {"delay": 5}}), "samples.toml")
+    assert main(["run", str(samples), "--clock", "wall", "--out", str(tmp_path / "w"), "--quiet"]) == 2  # and samples nothing here
+    err = capsys.readouterr().err
+    assert "netem.delay: 3 -- 0 on the wall clock, which delays in milliseconds" in err
+    assert 'netem.links."1->2".delay: 5 -- 0 on the wall clock' in err and '"2->1"' not in err
     res = run(path, tmp_path / "o", "--clock", "wall", "--agents-per-process", "4")
     assert res["complete"] and res["clock"] == "wall"
     links = res["messages"]["per_link"]

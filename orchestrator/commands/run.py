@@ -156,6 +156,9 @@ def execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any = No
 
 
 def _execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any) -> tuple[dict[str, Any], int]:
+    clock = s.netem.clock_problems(args.clock)
+    if clock:
+        raise ScenarioError(clock)
     try:  # before anything runs: a run's results must have somewhere to go
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
