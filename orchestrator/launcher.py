@@ -35,6 +35,7 @@ from contracts.scenario import Scenario
 from contracts.transport import BLOCK, zenoh_config
 from orchestrator.ports import reserve_port
 from orchestrator.record import Recorder
+from orchestrator.signals import SIGNALS, Interrupted
 
 STARTUP_TIMEOUT_S = 60.0
 STOP_GRACE_S = 2.0
@@ -89,12 +90,6 @@ def hub_only_because(remote: bool, zenoh_file: str | None) -> str | None:
     if remote:
         return "remote processes (they reach the run through the hub)"
     return None
-
-
-class Interrupted(Exception):
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
 
 
 class Launcher:
@@ -196,7 +191,7 @@ class Launcher:
     # -- the run ---------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         """Run to the end; raises RunError (or Interrupted) with `self.rec` holding what was gathered."""
-        old = {sig: signal.signal(sig, lambda signum, _f: self.events.put(("signal", signum))) for sig in (signal.SIGINT, signal.SIGTERM)}
+        old = {sig: signal.signal(sig, lambda signum, _f: self.events.put(("signal", signum))) for sig in SIGNALS}
         started = time.monotonic()
         try:
             with zenoh.open(zenoh_config("peer", listen=[self.listen], file=self.zenoh_file)) as session:

@@ -18,6 +18,7 @@ from contracts.scenario import Scenario
 from contracts.topology import AgentId
 from orchestrator.ports import free_port
 from orchestrator.recording import TIMELINE, blueprint
+from orchestrator.signals import Interrupted, interruptible
 
 
 def _wait_for_port(port: int, timeout: float) -> bool:
@@ -70,11 +71,12 @@ class LiveView:
         """Keep the viewer up after the run until Ctrl-C, then stop its server. The Ctrl-C may come as soon
         as the line below is printed (a test does exactly that), so the try starts before it."""
         try:
-            self.stream.flush()
-            print(f"etswarm: the run is over; the live view stays at {self.url} (Ctrl-C to stop)", file=sys.stderr)
-            while self.proc.poll() is None:
-                time.sleep(0.5)
-        except KeyboardInterrupt:
+            with interruptible():  # SIGTERM too, and SIGINT where it was ignored: the viewer must not outlive us
+                self.stream.flush()
+                print(f"etswarm: the run is over; the live view stays at {self.url} (Ctrl-C to stop)", file=sys.stderr)
+                while self.proc.poll() is None:
+                    time.sleep(0.5)
+        except (KeyboardInterrupt, Interrupted):
             pass
         finally:
             self.close()

@@ -4,6 +4,10 @@ from __future__ import annotations
 import copy
 import json
 import math
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -151,3 +155,20 @@ def test_an_output_folder_that_cannot_be_made_is_refused_before_the_run(tmp_path
         assert main(["run", str(path), "--engine", "inprocess", "--out", str(out), "--quiet"]) == 2
         assert f"--out: '{out}' -- a folder for the run's files ({why})" in capsys.readouterr().err
     assert taken.read_text() == "not a folder"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_ends_an_in_process_run_with_its_partial_results(tmp_path: Path, sig: int) -> None:
+    """SIGTERM, and SIGINT even when the run was started with it ignored (a background job of a script),
+    end the run like Ctrl-C: exit 130 and the results so far; before, SIGTERM lost them all."""
+    path = write(tmp_path, small(300.0))
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator", "run", str(path), "--engine", "inprocess", "--out",
+                             str(tmp_path / "o"), "--quiet"], stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    time.sleep(4.0)  # started, and well inside its 300 000 samples (about 25 s)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    res = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert res["complete"] is False and res["error"].startswith(f"interrupted ({signal.Signals(sig).name}) at sample ")
+    assert 0 < res["samples"] < 300000

@@ -9,6 +9,8 @@ import time
 import urllib.request
 from pathlib import Path
 
+import pytest
+
 from tests.helpers import small, write
 
 
@@ -17,11 +19,18 @@ def viewers() -> list[str]:
     return out.stdout.strip().splitlines()
 
 
-def test_view_serves_on_loopback_and_leaves_nothing_behind(tmp_path: Path) -> None:
+def ignore_sigint() -> None:
+    """As in a job started in the background of a script: SIGINT ignored from the start."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@pytest.mark.parametrize("sig, ignored", [(signal.SIGINT, False), (signal.SIGINT, True), (signal.SIGTERM, False)])
+def test_view_serves_on_loopback_and_leaves_nothing_behind(tmp_path: Path, sig: int, ignored: bool) -> None:
     before = viewers()
     path = write(tmp_path, small(2.0))
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator", "run", str(path), "--view", "--engine", "inprocess",
-                             "--out", str(tmp_path / "o"), "--quiet"], stderr=subprocess.PIPE, text=True)
+                             "--out", str(tmp_path / "o"), "--quiet"], stderr=subprocess.PIPE, text=True,
+                            preexec_fn=ignore_sigint if ignored else None)
     try:
         assert proc.stderr is not None
         first = proc.stderr.readline()
@@ -32,14 +41,14 @@ def test_view_serves_on_loopback_and_leaves_nothing_behind(tmp_path: Path) -> No
         held = proc.stderr.readline()  # printed once the run is over
         assert "the live view stays" in held
         assert (tmp_path / "o" / "results.json").exists() and (tmp_path / "o" / "run.rrd").exists()
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         try:
             code = proc.wait(timeout=30)
         except subprocess.TimeoutExpired:  # say where it hangs: etswarm dumps its threads' stacks on SIGUSR1
             proc.send_signal(signal.SIGUSR1)
             time.sleep(1.0)
             proc.kill()
-            raise AssertionError(f"etswarm run --view did not end within 30 s of SIGINT:\n{proc.stderr.read()}") from None
+            raise AssertionError(f"etswarm run --view did not end within 30 s of {signal.Signals(sig).name}:\n{proc.stderr.read()}") from None
         assert code == 0, proc.stderr.read()
     finally:
         if proc.poll() is None:

@@ -16,11 +16,12 @@ from contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, Ru
 from contracts.keys import check_name, new_run_id
 from contracts.scenario import THRESHOLDS, Scenario, load
 from orchestrator import inprocess
-from orchestrator.launcher import DATA_PATHS, Interrupted, Launcher, hub_only_because
+from orchestrator.launcher import DATA_PATHS, Launcher, hub_only_because
 from orchestrator.live import LiveView
 from orchestrator.progress import ProgressBar
 from orchestrator.record import Diverged, Recorder, build_results, write_run
 from orchestrator.recording import write_recording
+from orchestrator.signals import Interrupted, interruptible
 from orchestrator.summary import summary
 
 ENGINES = ("distributed", "inprocess")
@@ -176,7 +177,8 @@ def _execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any) ->
     extra["run_id"] = run_id
     try:
         if args.engine == "inprocess":
-            network = inprocess.run(s, d, rec, progress=bar)
+            with interruptible():  # SIGTERM, or SIGINT even where it was ignored: partial results, exit 130
+                network = inprocess.run(s, d, rec, progress=bar)
             extra.update(inprocess_messages(network))
         else:
             launcher = Launcher(s, d, rec, out=out, agents_per_process=args.agents_per_process, listen=args.listen,
