@@ -57,3 +57,14 @@ def test_view_serves_on_loopback_and_leaves_nothing_behind(tmp_path: Path, sig: 
     while viewers() != before and time.monotonic() < deadline:
         time.sleep(0.1)  # the viewer is another program: nothing to wait on
     assert viewers() == before
+
+
+def test_a_run_refused_after_the_viewer_started_stops_it(tmp_path: Path) -> None:
+    """--out is checked once the viewer is up: a refusal there must not leave the viewer behind."""
+    before = viewers()
+    path = write(tmp_path, small(1.0))
+    (tmp_path / "taken").write_text("a file")
+    out = subprocess.run([sys.executable, "-m", "orchestrator", "run", str(path), "--view", "--engine", "inprocess",
+                          "--out", str(tmp_path / "taken"), "--quiet"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "--out:" in out.stderr
+    assert viewers() == before

@@ -137,7 +137,12 @@ def run(args: argparse.Namespace) -> int:
     live = LiveView(s, args.run_id or new_run_id()) if args.view else None
     if live is not None:
         args.run_id = live.stream.get_recording_id()
-    results, status = execute(args, s, out, listener=live)
+    try:
+        results, status = execute(args, s, out, listener=live)
+    except BaseException:  # refused (exit 2) or crashed: the viewer is ours to stop
+        if live is not None:
+            live.close()
+        raise
     if args.json:
         print(json.dumps(results, indent=2))
     elif not args.quiet:
@@ -145,7 +150,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"  results in {out}/results.json, recording in {out}/run.rrd")
     if results["error"]:
         print(f"etswarm: run failed: {results['error']}", file=sys.stderr)
-    if live is not None:
+    if live is not None and status == EXIT_INTERRUPTED:  # told to stop: stop, viewer included
+        live.close()
+    elif live is not None:
         live.hold()
     return status
 
