@@ -116,6 +116,8 @@ def load(path: str | Path) -> Scenario:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError([Problem("file", str(path), f"a readable scenario file ({exc.strerror})")]) from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError([Problem("file", str(path), f"a TOML text file in UTF-8 (byte {exc.start} is not UTF-8)")]) from exc
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

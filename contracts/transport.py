@@ -77,6 +77,21 @@ def zenoh_config(mode: str, *, listen: list[str] | None = None, connect: list[st
     return zenoh.Config.from_json5(json.dumps(conf))
 
 
+def zenoh_file_problem(file: str | Path) -> str | None:
+    """What is wrong with a --zenoh-config file (None: Zenoh accepts it merged under ours)."""
+    try:
+        conf = json.loads(Path(file).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        return f"a readable JSON file ({exc})"
+    if not isinstance(conf, dict):
+        return f"a JSON object of Zenoh settings, not a {type(conf).__name__}"
+    try:
+        zenoh_config("peer", file=file)
+    except (zenoh.ZError, TypeError, AttributeError) as exc:
+        return f"a configuration Zenoh accepts ({exc})"
+    return None
+
+
 def listen_problem(error: str) -> str:
     """Zenoh's listener error in short: "tcp/127.0.0.1:41721: Address already in use (os error 98)"."""
     found = re.search(r"bound to (\S+?): \[.*?: (.*?\(os error \d+\))", error)
@@ -382,6 +397,8 @@ def run_role(role: str, argv: list[str] | None, body: Callable[[Shell, dict[str,
                    help=f"how long to keep trying to reach the hub (default {CONNECT_TIMEOUT_S:g})")
     p.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    if args.zenoh_config and (problem := zenoh_file_problem(args.zenoh_config)):
+        p.error(f"--zenoh-config {args.zenoh_config}: expected {problem}")
     if args.listen and args.mode != "peer":
         p.error(f"--listen {args.listen[0]}: expected together with --mode peer (a client only connects)")
     faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID prints every thread's stack to the log

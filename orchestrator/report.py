@@ -28,12 +28,24 @@ def _load(run_dir: Path) -> tuple[dict[str, Any], list[str], np.ndarray, list[li
             problems.append(Problem("DIR", str(run_dir), f"a run folder with {name} (written by etswarm run)"))
     if problems:
         raise ScenarioError(problems)
-    results = json.loads((run_dir / "results.json").read_text())
-    with open(run_dir / "trace.csv", newline="") as fh:
-        rows = list(csv.reader(fh))
-    header, data = rows[0], np.array([[float(v) for v in r] for r in rows[1:]]) if len(rows) > 1 else np.zeros((0, len(rows[0])))
-    with open(run_dir / "events.csv", newline="") as fh:
-        events = list(csv.reader(fh))[1:]
+    name = "results.json"
+    try:  # files a user may have edited or cut short: a clear refusal, not a traceback
+        results = json.loads((run_dir / name).read_text(encoding="utf-8"))
+        if not isinstance(results, dict) or "scenario" not in results:
+            raise ValueError("no scenario key: not a results.json of etswarm run")
+        name = "trace.csv"
+        with open(run_dir / name, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+        header = rows[0]
+        short = next((n for n, r in enumerate(rows[1:], start=2) if len(r) != len(header)), None)
+        if short is not None:
+            raise ValueError(f"line {short} has {len(rows[short - 1])} values, the header {len(header)}")
+        data = np.array([[float(v) for v in r] for r in rows[1:]]) if len(rows) > 1 else np.zeros((0, len(header)))
+        name = "events.csv"
+        with open(run_dir / name, newline="", encoding="utf-8") as fh:
+            events = list(csv.reader(fh))[1:]
+    except (OSError, ValueError, IndexError) as exc:
+        raise ScenarioError([Problem("DIR", str(run_dir), f"a run folder whose {name} etswarm can read ({exc})")]) from exc
     return results, header, data, events
 
 

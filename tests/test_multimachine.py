@@ -166,3 +166,22 @@ def test_a_remote_process_that_never_joins_is_named_as_the_cause(tmp_path: Path,
     assert "--run nojoin --id 4); plant process plant" in error and ": up, waiting for the processes it talks to" in error
     assert "did not come up" not in error
     assert processes_of_run("nojoin") == []
+
+
+@pytest.mark.parametrize("text, words", [
+    ("{bad", "a readable JSON file (Expecting property name"),
+    ("[1, 2]", "a JSON object of Zenoh settings, not a list"),
+    ('{"transport": {"no_such_key": 1}}', "a configuration Zenoh accepts (unknown field `no_such_key`"),
+    ('{"scouting": 5}', "a configuration Zenoh accepts ("),
+])
+def test_a_zenoh_config_zenoh_would_refuse_is_a_usage_error(tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str,
+                                                             words: str) -> None:
+    """Refused with its reason before anything starts, by the run and by a joining process (they crashed)."""
+    conf = tmp_path / "z.json"
+    conf.write_text(text)
+    path = write(tmp_path, small(0.5))
+    assert main(["run", str(path), "--zenoh-config", str(conf), "--out", str(tmp_path / "o")]) == 2
+    assert f"--zenoh-config: '{conf}' -- {words}" in capsys.readouterr().err
+    assert main(["agent", "--connect", "tcp/127.0.0.1:7447", "--run", "x1", "--id", "1", "--zenoh-config", str(conf)]) == 2
+    assert f"--zenoh-config: '{conf}' -- {words}" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

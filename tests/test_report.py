@@ -32,6 +32,19 @@ def test_report_on_a_folder_without_a_run(tmp_path: Path, capsys: pytest.Capture
     assert "a run folder with results.json" in capsys.readouterr().err
 
 
+def test_report_on_files_cut_short_or_edited(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write(tmp_path, small(0.5))
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    trace = tmp_path / "o" / "trace.csv"
+    lines = trace.read_text().splitlines()
+    trace.write_text("\n".join([*lines, "1,2"]) + "\n")
+    assert main(["report", str(tmp_path / "o")]) == 2
+    assert f"a run folder whose trace.csv etswarm can read (line {len(lines) + 1} has 2 values" in capsys.readouterr().err
+    (tmp_path / "o" / "results.json").write_text("{")
+    assert main(["report", str(tmp_path / "o")]) == 2
+    assert "a run folder whose results.json etswarm can read (Expecting property name" in capsys.readouterr().err
+
+
 def test_report_of_a_distributed_run(tmp_path: Path) -> None:
     path = write(tmp_path, small(1.0))
     assert main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--agents-per-process", "4"]) == 0

@@ -184,6 +184,10 @@ def test_bad_toml_and_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture
     assert "valid TOML" in capsys.readouterr().err
     assert main(["validate", str(tmp_path / "nope.toml")]) == 2
     assert "a readable scenario file" in capsys.readouterr().err
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b'name = "x"\n\xd0\x00\xff')
+    assert main(["validate", str(binary)]) == 2
+    assert f"file: '{binary}' -- a TOML text file in UTF-8 (byte 11 is not UTF-8)" in capsys.readouterr().err
 
 
 def test_run_refuses_an_invalid_scenario_and_writes_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

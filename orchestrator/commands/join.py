@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import argparse
 
-from contracts.transport import CONNECT_TIMEOUT_S, positive_seconds
+from contracts.errors import Problem, ScenarioError
+from contracts.transport import CONNECT_TIMEOUT_S, positive_seconds, zenoh_file_problem
 from orchestrator.launcher import remote_host
 
 ROLES = ("agent", "plant", "netem")
@@ -26,6 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.zenoh_config and (problem := zenoh_file_problem(args.zenoh_config)):
+        raise ScenarioError([Problem("--zenoh-config", args.zenoh_config, problem)])
     name = remote_host(args.id) if args.role == "agent" else args.role
     argv = [arg for ep in args.connect for arg in ("--connect", ep)] + ["--run", args.run, "--name", name,
                                                                          "--connect-timeout", str(args.connect_timeout)]

@@ -43,7 +43,7 @@ def _baseline(path: Path, update: bool) -> dict[str, Any]:
         raise ScenarioError([Problem("BASELINE.json", str(path), "an existing baseline file (create one with --update)")])
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # ValueError: not JSON, or not UTF-8
         raise ScenarioError([Problem("BASELINE.json", str(path), f"a readable JSON baseline ({exc})")]) from exc
     tolerance = data.get("tolerance", {}) if isinstance(data, dict) else None
     if (not isinstance(data, dict) or data.get("schema") != BASELINE_SCHEMA or not isinstance(data.get("scenarios"), dict)

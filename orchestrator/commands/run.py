@@ -15,6 +15,7 @@ from contracts.design import design, thresholds
 from contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, RunError, ScenarioError
 from contracts.keys import check_name, new_run_id
 from contracts.scenario import THRESHOLDS, Scenario, load
+from contracts.transport import zenoh_file_problem
 from orchestrator import inprocess
 from orchestrator.launcher import DATA_PATHS, Launcher, hub_only_because
 from orchestrator.live import LiveView
@@ -101,8 +102,8 @@ def check_options(args: argparse.Namespace) -> None:
             check_name("--run-id", args.run_id)
         except ValueError as exc:
             problems.append(Problem("--run-id", args.run_id, str(exc).split(": ", 1)[1]))
-    if args.zenoh_config is not None and not Path(args.zenoh_config).is_file():
-        problems.append(Problem("--zenoh-config", args.zenoh_config, "an existing JSON file"))
+    if args.zenoh_config is not None and (problem := zenoh_file_problem(args.zenoh_config)):
+        problems.append(Problem("--zenoh-config", args.zenoh_config, problem))
     timing = os.environ.get("ETSWARM_TIMING")
     if timing and not Path(timing).is_dir():
         problems.append(Problem("ETSWARM_TIMING", timing, "an existing directory for the timing trace (docs/distributed.md), or unset"))
