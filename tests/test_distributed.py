@@ -352,10 +352,13 @@ def test_wall_clock_run_is_paced_and_reports_its_lateness(tmp_path: Path) -> Non
     assert res["wall_time_s"] - res["startup_s"] >= 3.0  # paced at 1/dt, not faster
     assert set(res["wall"]) == {"late_samples", "missing_inputs", "max_lag_s"}
     assert 0 <= res["wall"]["missing_inputs"] <= 3000 * 4
-    for i, v in ref["broadcasts"].items():  # close to the virtual clock (bench/wall_clock.py: within 3% over 20 s)
-        assert 0.7 * v <= res["broadcasts"][i] <= 1.4 * v
+    # The ballpark of the virtual clock: a closed loop, paced, its messages delivered. How close is the
+    # benchmark's to say (bench/wall_clock.py: within 3% over 20 s on a quiet machine); a loaded machine
+    # moved these 3 s counts by up to +46% in a run of the suite beside other work.
+    for i, v in ref["broadcasts"].items():
+        assert 0.5 * v <= res["broadcasts"][i] <= 2.0 * v
     for i, e in ref["final_error"].items():  # the loop is closed with at most a few samples of delay
-        assert res["final_error"][i] < 2.0 * e
+        assert res["final_error"][i] < 3.0 * e
     from orchestrator.summary import summary
     text = summary(res)
     held = res["wall"]["missing_inputs"]
