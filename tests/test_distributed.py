@@ -95,7 +95,8 @@ def test_a_diverging_run_ends_at_the_same_sample_in_both_engines_and_keeps_its_r
 
 def test_direct_data_path_is_refused_where_it_cannot_work(tmp_path: Path) -> None:
     path = write(tmp_path, small(1.0))
-    for extra in (["--remote", "3"], ["--remote-plant"], ["--zenoh-config", str(path)]):
+    (conf := tmp_path / "zenoh.json").write_text("{}")  # a valid config: only its presence forces the hub path
+    for extra in (["--remote", "3"], ["--remote-plant"], ["--zenoh-config", str(conf)]):
         proc = subprocess.run([sys.executable, "-m", "orchestrator", "run", str(path), "--data-path", "direct", *extra,
                                "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2, proc.stderr
