@@ -32,7 +32,7 @@ from contracts.errors import RunError
 from contracts.keys import Keys, new_run_id
 from contracts.metrics import ErrorMetric
 from contracts.scenario import Scenario
-from contracts.transport import BLOCK, zenoh_config
+from contracts.transport import BLOCK, listen_problem, zenoh_config
 from orchestrator.ports import reserve_port
 from orchestrator.record import Recorder
 from orchestrator.signals import SIGNALS, Interrupted
@@ -194,7 +194,13 @@ class Launcher:
         old = {sig: signal.signal(sig, lambda signum, _f: self.events.put(("signal", signum))) for sig in SIGNALS}
         started = time.monotonic()
         try:
-            with zenoh.open(zenoh_config("peer", listen=[self.listen], file=self.zenoh_file)) as session:
+            try:
+                hub = zenoh.open(zenoh_config("peer", listen=[self.listen], file=self.zenoh_file))
+            except zenoh.ZError as exc:  # the port is taken, or a --zenoh-config names files that are not there
+                short = listen_problem(str(exc))
+                raise RunError(f"the hub could not listen on {short}" if short != str(exc) else
+                               f"the hub on {self.listen} could not open: {exc}") from None
+            with hub as session:
                 keep: list[Any] = [
                     session.declare_queryable(self.keys.config_all(), self._on_query),
                     session.liveliness().declare_subscriber(self.keys.alive_all(), self._on_alive, history=True),

@@ -316,6 +316,21 @@ def test_a_listening_port_already_taken_ends_the_run_at_once_and_names_it(tmp_pa
     assert processes_of_run("taken-port") == []
 
 
+def test_a_hub_port_in_use_is_a_clear_failure(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--listen on a port another program holds (it was a Zenoh traceback and no results.json)."""
+    path = write(tmp_path, small(0.5))
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        endpoint = f"tcp/127.0.0.1:{taken.getsockname()[1]}"
+        assert main(["run", str(path), "--listen", endpoint, "--out", str(tmp_path / "o"), "--quiet"]) == 1
+    why = f"the hub could not listen on {endpoint}: Address already in use (os error 98)"
+    assert why in capsys.readouterr().err
+    assert json.loads((tmp_path / "o" / "results.json").read_text())["error"] == why
+    assert main(["run", str(path), "--listen", "tcp/127.0.0.1:0", "--out", str(tmp_path / "p"), "--quiet"]) == 2
+    assert "--listen: 'tcp/127.0.0.1:0' -- a Zenoh endpoint with its port" in capsys.readouterr().err
+
+
 def test_listening_ports_are_chosen_outside_the_ephemeral_range() -> None:
     """Outgoing connections take their source port from the ephemeral range, so a listening port
     chosen there can be taken before the process that should listen on it starts (a CI failure)."""

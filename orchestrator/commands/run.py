@@ -95,8 +95,11 @@ def check_options(args: argparse.Namespace) -> None:
         problems.append(Problem("--join-timeout", args.join_timeout, "a positive number of seconds"))
     if args.engine == "inprocess" and args.clock != "virtual":
         problems.append(Problem("--clock", args.clock, "'virtual' with --engine inprocess (the wall clock needs processes)"))
-    if args.listen is not None and not args.listen.startswith(("tcp/", "tls/", "quic/", "udp/")):
-        problems.append(Problem("--listen", args.listen, "a Zenoh endpoint such as tcp/127.0.0.1:7447"))
+    if args.listen is not None:
+        port = args.listen.split("?")[0].split("#")[0].rpartition(":")[2]
+        if not args.listen.startswith(("tcp/", "tls/", "quic/", "udp/")) or not port.isdigit() or not 0 < int(port) < 65536:
+            problems.append(Problem("--listen", args.listen, "a Zenoh endpoint with its port, such as tcp/127.0.0.1:7447 (not port 0: "
+                                                             "the other processes must know it; without --listen a free one is chosen)"))
     if args.run_id is not None:
         try:
             check_name("--run-id", args.run_id)
