@@ -20,7 +20,7 @@ from orchestrator import inprocess
 from orchestrator.launcher import DATA_PATHS, Launcher, hub_only_because
 from orchestrator.live import LiveView
 from orchestrator.progress import ProgressBar
-from orchestrator.record import Diverged, Recorder, build_results, write_run
+from orchestrator.record import Diverged, Recorder, build_results, finite, write_run
 from orchestrator.recording import write_recording
 from orchestrator.signals import Interrupted, interruptible
 from orchestrator.summary import summary
@@ -148,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
             live.close()
         raise
     if args.json:
-        print(json.dumps(results, indent=2))
+        print(json.dumps(finite(results), indent=2, allow_nan=False))
     elif not args.quiet:
         print(summary(results))
         print(f"  results in {out}/results.json, recording in {out}/run.rrd")
