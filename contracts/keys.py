@@ -22,6 +22,12 @@ def check_name(kind: str, value: str) -> str:
     return value
 
 
+def process_of(key: object) -> tuple[str, str]:
+    """(role, name) of a per-process key: config, alive and up keys end in <role>/<name>."""
+    role, name = str(key).split("/")[-2:]
+    return role, name
+
+
 @dataclass(frozen=True)
 class Keys:
     run: str

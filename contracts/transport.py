@@ -41,7 +41,7 @@ import numpy as np
 import zenoh
 
 from contracts import wire
-from contracts.keys import Keys
+from contracts.keys import Keys, process_of
 
 LEASE_MS = 1000
 CONNECT_TIMEOUT_S = 30.0
@@ -98,11 +98,17 @@ def listen_problem(error: str) -> str:
     return f"{found[1]}: {found[2]}" if found else error
 
 
+def endpoint_parts(endpoint: str) -> tuple[str, str, str]:
+    """(protocol, host, port) of a Zenoh endpoint such as tcp/127.0.0.1:7447?opt#cfg; "" where absent."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.split("?")[0].split("#")[0].rpartition(":")
+    return proto, host, port
+
+
 def unreachable_because(endpoint: str) -> str:
     """Why a Zenoh session could not be opened to an endpoint, as far as a plain TCP connection can
     tell: Zenoh's own error is the same whether nothing listens or the hub refused the session."""
-    proto, _, address = endpoint.partition("/")
-    host, _, port = address.split("?")[0].split("#")[0].rpartition(":")
+    proto, host, port = endpoint_parts(endpoint)
     if proto not in ("tcp", "tls") or not port.isdigit():
         return "unreachable"
     try:
@@ -112,6 +118,14 @@ def unreachable_because(endpoint: str) -> str:
         return f"nothing accepts connections there ({exc.strerror or exc})"
     return ("something listens there but refused the Zenoh session (wrong or missing credentials or TLS "
             "settings in --zenoh-config, or not a Zenoh endpoint)")
+
+
+def up_events(events: queue.SimpleQueue[tuple[str, Any]]) -> Callable[[zenoh.Sample], None]:
+    """A liveliness callback that queues ("up", (role, name)) for every "up" token declared."""
+    def on_up(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            events.put(("up", process_of(sample.key_expr)))
+    return on_up
 
 
 def exit_with_parent() -> None:
@@ -259,11 +273,7 @@ class Shell:
         missing = set(self.awaited)
         watch = None
         if missing:
-            def on_up(sample: zenoh.Sample) -> None:
-                parts = str(sample.key_expr).split("/")
-                if sample.kind == zenoh.SampleKind.PUT:
-                    self.events.put(("up", (parts[-2], parts[-1])))
-            watch = liveliness.declare_subscriber(self.keys.up_all(), on_up, history=True)
+            watch = liveliness.declare_subscriber(self.keys.up_all(), up_events(self.events), history=True)
         self._keep.append(liveliness.declare_token(self.keys.up(self.role, self.name)))
         early: list[tuple[str, Any]] = []
         while missing:

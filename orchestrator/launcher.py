@@ -29,11 +29,11 @@ from agent.config import agent_configs
 from contracts import wire
 from contracts.design import Design
 from contracts.errors import RunError
-from contracts.keys import Keys, new_run_id
+from contracts.keys import Keys, new_run_id, process_of
 from contracts.metrics import ErrorMetric
 from contracts.scenario import Scenario
-from contracts.transport import BLOCK, listen_problem, zenoh_config
-from orchestrator.ports import reserve_port
+from contracts.transport import BLOCK, listen_problem, up_events, zenoh_config
+from orchestrator.ports import endpoint, reserve_port
 from orchestrator.record import Recorder
 from orchestrator.signals import SIGNALS, Interrupted
 
@@ -131,7 +131,7 @@ class Launcher:
     def _reserve(self) -> str:
         sock = reserve_port()
         self._reserved.append(sock)
-        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+        return endpoint(sock)
 
     def choose_data_path(self, asked: str) -> str:
         """direct when every process runs here on plain links; hub otherwise (hub_only_because)."""
@@ -165,20 +165,13 @@ class Launcher:
         return ["--mode", "peer", *listen, *connect]
 
     def _on_query(self, query: zenoh.Query) -> None:
-        parts = str(query.key_expr).split("/")
-        key = (parts[-2], parts[-1])
+        key = process_of(query.key_expr)
         payload = self.configs.get(key) or wire.encode("error", {"why": f"no process {key[0]}/{key[1]} in run {self.keys.run}"})
         query.reply(query.key_expr, payload)
 
     # -- callbacks (zenoh threads) -> the event queue ----------------------------------------------------
     def _on_alive(self, sample: zenoh.Sample) -> None:
-        parts = str(sample.key_expr).split("/")
-        self.events.put(("alive", ((parts[-2], parts[-1]), sample.kind == zenoh.SampleKind.PUT)))
-
-    def _on_up(self, sample: zenoh.Sample) -> None:
-        parts = str(sample.key_expr).split("/")
-        if sample.kind == zenoh.SampleKind.PUT:
-            self.events.put(("up", (parts[-2], parts[-1])))
+        self.events.put(("alive", (process_of(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)))
 
     def _tap(self, topic: str) -> Callable[[zenoh.Sample], None]:
         def on_sample(sample: zenoh.Sample) -> None:
@@ -204,7 +197,7 @@ class Launcher:
                 keep: list[Any] = [
                     session.declare_queryable(self.keys.config_all(), self._on_query),
                     session.liveliness().declare_subscriber(self.keys.alive_all(), self._on_alive, history=True),
-                    session.liveliness().declare_subscriber(self.keys.up_all(), self._on_up, history=True),
+                    session.liveliness().declare_subscriber(self.keys.up_all(), up_events(self.events), history=True),
                     session.declare_subscriber(self.keys.telemetry(), self._tap("telemetry")),
                     session.declare_subscriber(self.keys.report_all(), self._tap("report")),
                     session.declare_subscriber(self.keys.broadcast_all(), self._tap("bcast")),

@@ -70,5 +70,12 @@ def free_port(host: str = "127.0.0.1", ephemeral: tuple[int, int] | None = None)
         return int(sock.getsockname()[1])
 
 
+def endpoint(sock: socket.socket) -> str:
+    """The tcp endpoint a socket from reserve_port is bound to."""
+    host, port = sock.getsockname()[:2]
+    return f"tcp/{host}:{port}"
+
+
 def free_endpoint(host: str = "127.0.0.1") -> str:
-    return f"tcp/{host}:{free_port(host)}"
+    with reserve_port(host) as sock:
+        return endpoint(sock)

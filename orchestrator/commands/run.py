@@ -15,7 +15,7 @@ from contracts.design import design, thresholds
 from contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, RunError, ScenarioError
 from contracts.keys import check_name, new_run_id
 from contracts.scenario import THRESHOLDS, Scenario, load
-from contracts.transport import zenoh_file_problem
+from contracts.transport import endpoint_parts, zenoh_file_problem
 from orchestrator import inprocess
 from orchestrator.launcher import DATA_PATHS, Launcher, hub_only_because
 from orchestrator.live import LiveView
@@ -96,8 +96,8 @@ def check_options(args: argparse.Namespace) -> None:
     if args.engine == "inprocess" and args.clock != "virtual":
         problems.append(Problem("--clock", args.clock, "'virtual' with --engine inprocess (the wall clock needs processes)"))
     if args.listen is not None:
-        port = args.listen.split("?")[0].split("#")[0].rpartition(":")[2]
-        if not args.listen.startswith(("tcp/", "tls/", "quic/", "udp/")) or not port.isdigit() or not 0 < int(port) < 65536:
+        proto, _, port = endpoint_parts(args.listen)
+        if proto not in ("tcp", "tls", "quic", "udp") or not port.isdigit() or not 0 < int(port) < 65536:
             problems.append(Problem("--listen", args.listen, "a Zenoh endpoint with its port, such as tcp/127.0.0.1:7447 (not port 0: "
                                                              "the other processes must know it; without --listen a free one is chosen)"))
     if args.run_id is not None:
