@@ -1,3 +1,3 @@
-from agent.host import main
+from etswarm.agent.host import main
 
 raise SystemExit(main())

@@ -5,14 +5,13 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-
-from agent.follower import FollowerAgent, Propagator
-from agent.triggers import make_rule
-from contracts.topology import AgentId
+from etswarm.agent.follower import FollowerAgent, Propagator
+from etswarm.agent.triggers import make_rule
+from etswarm.contracts.topology import AgentId
 
 if TYPE_CHECKING:
-    from contracts.design import Design
-    from contracts.scenario import Scenario
+    from etswarm.contracts.design import Design
+    from etswarm.contracts.scenario import Scenario
 
 
 @dataclass(frozen=True)
@@ -39,7 +38,7 @@ class AgentConfig:
 
 
 def agent_configs(s: Scenario, d: Design) -> dict[AgentId, AgentConfig]:
-    from contracts.design import thresholds
+    from etswarm.contracts.design import thresholds
 
     c = thresholds(s, d) if s.trigger.rule == "estimate" else {}
     return {i: AgentConfig(i, s.A.tolist(), d.K.tolist(), s.dt, s.trigger.rule, c.get(i), s.trigger.period, s.trigger.heartbeat)

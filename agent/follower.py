@@ -15,11 +15,10 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
+from etswarm.agent.triggers import TriggerRule
+from etswarm.contracts.messages import Broadcast, Delivery
+from etswarm.contracts.topology import AgentId
 from scipy.linalg import expm
-
-from agent.triggers import TriggerRule
-from contracts.messages import Broadcast, Delivery
-from contracts.topology import AgentId
 
 
 class Propagator:

@@ -17,13 +17,12 @@ from collections import defaultdict
 from typing import Any
 
 import numpy as np
-
-from agent.config import AgentConfig
-from agent.follower import FollowerAgent, Propagator
-from contracts import wire
-from contracts.messages import Broadcast, Delivery
-from contracts.scenario import parse
-from contracts.transport import Shell, Stopped
+from etswarm.agent.config import AgentConfig
+from etswarm.agent.follower import FollowerAgent, Propagator
+from etswarm.contracts import wire
+from etswarm.contracts.messages import Broadcast, Delivery
+from etswarm.contracts.scenario import parse
+from etswarm.contracts.transport import Shell, Stopped
 
 COHOSTED_WAIT = 0.3  # wall clock: at most this fraction of dt spent waiting for co-hosted deliveries
 
@@ -196,6 +195,6 @@ class AgentHost:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from contracts.transport import run_role
+    from etswarm.contracts.transport import run_role
 
     return run_role("agent", argv, lambda shell, config: AgentHost(shell, config).serve())

@@ -33,12 +33,12 @@ import zenoh
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from contracts.design import design  # noqa: E402
-from contracts.scenario import load  # noqa: E402
-from contracts.transport import BLOCK, zenoh_config  # noqa: E402
-from orchestrator import inprocess  # noqa: E402
-from orchestrator.ports import free_endpoint  # noqa: E402
-from orchestrator.record import Recorder  # noqa: E402
+from etswarm.contracts.design import design  # noqa: E402
+from etswarm.contracts.scenario import load  # noqa: E402
+from etswarm.contracts.transport import BLOCK, zenoh_config  # noqa: E402
+from etswarm.orchestrator import inprocess  # noqa: E402
+from etswarm.orchestrator.ports import free_endpoint  # noqa: E402
+from etswarm.orchestrator.record import Recorder  # noqa: E402
 
 IDLE_S = 300e-6
 
@@ -119,7 +119,7 @@ def compute_floor(scenario: Path, idle_s: float) -> float:
 
 
 def run(scenario: Path, per_process: int, out: Path, path: str) -> dict[str, float]:
-    cmd = [sys.executable, "-m", "orchestrator", "run", str(scenario), "--out", str(out), "--quiet",
+    cmd = [sys.executable, "-m", "etswarm.orchestrator", "run", str(scenario), "--out", str(out), "--quiet",
            "--agents-per-process", str(per_process), "--watchdog", "60", "--data-path", path]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if proc.returncode != 0:
@@ -149,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         tmpdir = Path(tmp)
         for n, per, duration in ((4, 1, 2.0), (4, 4, 2.0), (16, 4, 2.0), (64, 16, 2.0), (256, 64, 1.0)):
             path = tmpdir / f"ring{n}.toml"
-            subprocess.run([sys.executable, "-m", "orchestrator", "generate", "--followers", str(n), "--graph", "ring",
+            subprocess.run([sys.executable, "-m", "etswarm.orchestrator", "generate", "--followers", str(n), "--graph", "ring",
                             "--duration", str(duration), "--out", str(path), "--force"], check=True, capture_output=True, cwd=ROOT)
             cases.append((f"ring, {duration:g} s", path, n, per, "direct"))
         ring4 = tmpdir / "ring4.toml"

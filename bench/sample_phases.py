@@ -77,14 +77,14 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmpdir = Path(tmp)
         scenario = tmpdir / "ring.toml"
-        subprocess.run([sys.executable, "-m", "orchestrator", "generate", "--followers", str(args.followers), "--graph", "ring",
+        subprocess.run([sys.executable, "-m", "etswarm.orchestrator", "generate", "--followers", str(args.followers), "--graph", "ring",
                         "--duration", str(args.duration), "--out", str(scenario)], check=True, capture_output=True, cwd=ROOT)
         compute = {idle: compute_floor(scenario, idle) for idle in (0.0, IDLE_S)}
         for r in range(args.runs):
             timing = tmpdir / f"timing-{r}"
             timing.mkdir()
             out = tmpdir / f"out-{r}"
-            cmd = [sys.executable, "-m", "orchestrator", "run", str(scenario), "--out", str(out), "--quiet",
+            cmd = [sys.executable, "-m", "etswarm.orchestrator", "run", str(scenario), "--out", str(out), "--quiet",
                    "--agents-per-process", str(args.followers), "--data-path", "direct"]
             proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env={**os.environ, "ETSWARM_TIMING": str(timing)})
             if proc.returncode != 0:

@@ -22,13 +22,13 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from contracts.toml_writer import dumps  # noqa: E402
+from etswarm.contracts.toml_writer import dumps  # noqa: E402
 
 SCENARIOS = ("consensus_fixed", "consensus_switching", "containment")
 
 
 def counts(path: Path, out: Path, *extra: str) -> dict[str, Any]:
-    cmd = [sys.executable, "-m", "orchestrator", "run", str(path), "--out", str(out), "--quiet", *extra]
+    cmd = [sys.executable, "-m", "etswarm.orchestrator", "run", str(path), "--out", str(out), "--quiet", *extra]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if proc.returncode != 0:
         raise SystemExit(f"run failed: {' '.join(cmd)}\n{proc.stderr}")

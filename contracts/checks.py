@@ -4,12 +4,11 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-
-from contracts import design
-from contracts.errors import Problem
+from etswarm.contracts import design
+from etswarm.contracts.errors import Problem
 
 if TYPE_CHECKING:
-    from contracts.scenario import Scenario
+    from etswarm.contracts.scenario import Scenario
 
 
 def semantic_problems(s: Scenario) -> list[Problem]:

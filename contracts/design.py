@@ -14,7 +14,7 @@ import numpy as np
 from scipy.linalg import solve_continuous_are, svdvals
 
 if TYPE_CHECKING:
-    from contracts.scenario import Scenario
+    from etswarm.contracts.scenario import Scenario
 
 DELTA1_FRACTION = 0.99  # delta_1 <= 0.99 delta_min keeps delta_2 = delta_min - delta_1 of (4-29) positive
 SYMMETRY_TOL = 1e-9

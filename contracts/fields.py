@@ -10,8 +10,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
-
-from contracts.errors import Problem
+from etswarm.contracts.errors import Problem
 
 Table = Mapping[str, Any]
 _MISSING = object()

@@ -4,8 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts.topology import AgentId
+from etswarm.contracts.topology import AgentId
 
 KINDS = ("initial", "trigger", "switch", "heartbeat")
 

@@ -5,9 +5,8 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
-
-from contracts.scenario import Scenario
-from contracts.topology import AgentId, Graph
+from etswarm.contracts.scenario import Scenario
+from etswarm.contracts.topology import AgentId, Graph
 
 
 class ErrorMetric:

@@ -4,9 +4,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from contracts import fields as f
-from contracts.errors import Problem
-from contracts.topology import AgentId, Graph
+from etswarm.contracts import fields as f
+from etswarm.contracts.errors import Problem
+from etswarm.contracts.topology import AgentId, Graph
 
 
 @dataclass(frozen=True)

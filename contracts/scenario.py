@@ -13,11 +13,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from contracts import fields as f
-from contracts.errors import Problem, ScenarioError
-from contracts.netem_spec import NetemSpec, parse_netem
-from contracts.topology import AgentId, Graph, Switch, Topology, random_switches
+from etswarm.contracts import fields as f
+from etswarm.contracts.errors import Problem, ScenarioError
+from etswarm.contracts.netem_spec import NetemSpec, parse_netem
+from etswarm.contracts.topology import AgentId, Graph, Switch, Topology, random_switches
 
 RULES = ("estimate", "continuous", "periodic")
 THRESHOLDS = ("given", "certified")
@@ -174,7 +173,7 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
                         record_every=record_every or 1, source=source, raw=raw, netem=netem)
     if not check:
         return scenario
-    from contracts.checks import semantic_problems  # the checks that need the parsed whole
+    from etswarm.contracts.checks import semantic_problems  # the checks that need the parsed whole
 
     problems = semantic_problems(scenario)
     if problems:

@@ -39,9 +39,8 @@ from typing import Any
 
 import numpy as np
 import zenoh
-
-from contracts import wire
-from contracts.keys import Keys, process_of
+from etswarm.contracts import wire
+from etswarm.contracts.keys import Keys, process_of
 
 LEASE_MS = 1000
 CONNECT_TIMEOUT_S = 30.0
@@ -393,7 +392,7 @@ def run_role(role: str, argv: list[str] | None, body: Callable[[Shell, dict[str,
     """Parse the common process arguments, open the shell, fetch the config and run `body`."""
     import argparse
 
-    p = argparse.ArgumentParser(prog=f"python -m {role}", description=f"etswarm {role} process")
+    p = argparse.ArgumentParser(prog=f"python -m etswarm.{role}", description=f"etswarm {role} process")
     p.add_argument("--connect", required=True, action="append", metavar="ENDPOINT",
                    help="Zenoh endpoint of the run's hub, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--run", required=True, metavar="RUN_ID", help="the run id the orchestrator printed")

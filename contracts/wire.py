@@ -5,8 +5,7 @@ from typing import Any
 
 import msgpack
 import numpy as np
-
-from contracts.messages import Broadcast, Delivery
+from etswarm.contracts.messages import Broadcast, Delivery
 
 VERSION = 1
 

@@ -1,3 +1,3 @@
-from netem.process import main
+from etswarm.netem.process import main
 
 raise SystemExit(main())

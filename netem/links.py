@@ -21,8 +21,8 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass, field
 
-from contracts.netem_spec import LinkSpec
-from contracts.topology import AgentId
+from etswarm.contracts.netem_spec import LinkSpec
+from etswarm.contracts.topology import AgentId
 
 DROP_CAUSES = ("loss", "burst", "down", "fault")
 

@@ -11,10 +11,10 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Iterable
 
-from contracts.messages import Broadcast, Delivery
-from contracts.netem_spec import NetemSpec
-from contracts.topology import AgentId, Topology
-from netem.links import Link, LinkCounters
+from etswarm.contracts.messages import Broadcast, Delivery
+from etswarm.contracts.netem_spec import NetemSpec
+from etswarm.contracts.topology import AgentId, Topology
+from etswarm.netem.links import Link, LinkCounters
 
 LinkKey = tuple[AgentId, AgentId]
 

@@ -16,11 +16,11 @@ import time
 from collections import Counter, defaultdict
 from typing import Any
 
-from contracts import wire
-from contracts.messages import Broadcast, Delivery
-from contracts.scenario import parse
-from contracts.transport import Shell, Stopped
-from netem.network import Network
+from etswarm.contracts import wire
+from etswarm.contracts.messages import Broadcast, Delivery
+from etswarm.contracts.scenario import parse
+from etswarm.contracts.transport import Shell, Stopped
+from etswarm.netem.network import Network
 
 
 class NetemProcess:
@@ -105,6 +105,6 @@ class NetemProcess:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from contracts.transport import run_role
+    from etswarm.contracts.transport import run_role
 
     return run_role("netem", argv, lambda shell, config: NetemProcess(shell, config).serve())

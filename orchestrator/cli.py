@@ -9,8 +9,8 @@ import sys
 import threading
 from collections.abc import Sequence
 
-from contracts.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EtswarmError, ScenarioError
-from orchestrator.commands import design, generate, join, regress, report, run, sweep, validate
+from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EtswarmError, ScenarioError
+from etswarm.orchestrator.commands import design, generate, join, regress, report, run, sweep, validate
 
 COMMANDS = (run, validate, design, generate, sweep, regress, report, join)
 

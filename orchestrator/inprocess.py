@@ -3,16 +3,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from agent.config import agent_configs
-from agent.follower import Propagator
-from contracts.design import Design
-from contracts.errors import RunError
-from contracts.messages import Broadcast
-from contracts.metrics import ErrorMetric
-from contracts.scenario import Scenario
-from netem.network import Network
-from orchestrator.record import Recorder
-from plant.linear import LinearPlant
+from etswarm.agent.config import agent_configs
+from etswarm.agent.follower import Propagator
+from etswarm.contracts.design import Design
+from etswarm.contracts.errors import RunError
+from etswarm.contracts.messages import Broadcast
+from etswarm.contracts.metrics import ErrorMetric
+from etswarm.contracts.scenario import Scenario
+from etswarm.netem.network import Network
+from etswarm.orchestrator.record import Recorder
+from etswarm.plant.linear import LinearPlant
 
 Progress = Callable[[int], None]
 

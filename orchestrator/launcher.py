@@ -24,18 +24,17 @@ from typing import Any
 
 import numpy as np
 import zenoh
-
-from agent.config import agent_configs
-from contracts import wire
-from contracts.design import Design
-from contracts.errors import RunError
-from contracts.keys import Keys, new_run_id, process_of
-from contracts.metrics import ErrorMetric
-from contracts.scenario import Scenario
-from contracts.transport import BLOCK, listen_problem, up_events, zenoh_config
-from orchestrator.ports import endpoint, reserve_port
-from orchestrator.record import Recorder
-from orchestrator.signals import SIGNALS, Interrupted
+from etswarm.agent.config import agent_configs
+from etswarm.contracts import wire
+from etswarm.contracts.design import Design
+from etswarm.contracts.errors import RunError
+from etswarm.contracts.keys import Keys, new_run_id, process_of
+from etswarm.contracts.metrics import ErrorMetric
+from etswarm.contracts.scenario import Scenario
+from etswarm.contracts.transport import BLOCK, listen_problem, up_events, zenoh_config
+from etswarm.orchestrator.ports import endpoint, reserve_port
+from etswarm.orchestrator.record import Recorder
+from etswarm.orchestrator.signals import SIGNALS, Interrupted
 
 STARTUP_TIMEOUT_S = 60.0
 STOP_GRACE_S = 2.0
@@ -258,7 +257,7 @@ class Launcher:
             if proc.remote:
                 continue
             proc.log = logs / f"{proc.role}-{proc.name}.log"
-            cmd = [sys.executable, "-m", proc.role, *self._links(proc.role), "--run", self.keys.run,
+            cmd = [sys.executable, "-P", "-m", f"etswarm.{proc.role}", *self._links(proc.role), "--run", self.keys.run,
                    "--name", proc.name, "--exit-with-parent"]
             if self.zenoh_file:
                 cmd += ["--zenoh-config", self.zenoh_file]

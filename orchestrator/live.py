@@ -13,12 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
-
-from contracts.scenario import Scenario
-from contracts.topology import AgentId
-from orchestrator.ports import free_port
-from orchestrator.recording import TIMELINE, blueprint
-from orchestrator.signals import Interrupted, interruptible
+from etswarm.contracts.scenario import Scenario
+from etswarm.contracts.topology import AgentId
+from etswarm.orchestrator.ports import free_port
+from etswarm.orchestrator.recording import TIMELINE, blueprint
+from etswarm.orchestrator.signals import Interrupted, interruptible
 
 
 def _wait_for_port(port: int, timeout: float) -> bool:

@@ -17,11 +17,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from contracts.design import Design
-from contracts.errors import RunError
-from contracts.scenario import Scenario
-from contracts.topology import AgentId
+from etswarm.contracts.design import Design
+from etswarm.contracts.errors import RunError
+from etswarm.contracts.scenario import Scenario
+from etswarm.contracts.topology import AgentId
 
 SCHEMA = 1
 

@@ -22,10 +22,9 @@ from typing import Any
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
-
-from contracts.scenario import Scenario
-from netem.links import Link
-from orchestrator.record import Recorder
+from etswarm.contracts.scenario import Scenario
+from etswarm.netem.links import Link
+from etswarm.orchestrator.record import Recorder
 
 TIMELINE = "sim_time"
 
@@ -115,7 +114,7 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: dict[str, A
         for k, state in changes:
             stream.set_time(TIMELINE, duration=k * dt)
             stream.log(f"/links/{pair}", rr.StateChange(state=state))
-    from orchestrator.summary import summary
+    from etswarm.orchestrator.summary import summary
 
     stream.log("/summary", rr.TextLog(summary(results)), static=True)
     stream.disconnect()

@@ -17,8 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from contracts.errors import Problem, ScenarioError
+from etswarm.contracts.errors import Problem, ScenarioError
 
 
 def _load(run_dir: Path) -> tuple[dict[str, Any], list[str], np.ndarray, list[list[str]]]:

@@ -8,7 +8,7 @@ import tomllib
 from collections.abc import Sequence
 from typing import Any
 
-from contracts.errors import Problem, ScenarioError
+from etswarm.contracts.errors import Problem, ScenarioError
 
 
 def parse_set(text: str) -> tuple[str, list[Any]]:

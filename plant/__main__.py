@@ -1,3 +1,3 @@
-from plant.process import main
+from etswarm.plant.process import main
 
 raise SystemExit(main())

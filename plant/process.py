@@ -16,11 +16,10 @@ import time
 from typing import Any
 
 import numpy as np
-
-from contracts import wire
-from contracts.scenario import Scenario, parse
-from contracts.transport import Shell, Stopped
-from plant.linear import LinearPlant
+from etswarm.contracts import wire
+from etswarm.contracts.scenario import Scenario, parse
+from etswarm.contracts.transport import Shell, Stopped
+from etswarm.plant.linear import LinearPlant
 
 STEP_MARGIN_S = 50e-6  # wall clock: the integration step and the next sensing take about this long
 
@@ -153,6 +152,6 @@ class PlantProcess:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from contracts.transport import run_role
+    from etswarm.contracts.transport import run_role
 
     return run_role("plant", argv, lambda shell, config: PlantProcess(shell, config).serve())

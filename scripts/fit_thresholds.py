@@ -10,10 +10,10 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-from contracts.design import design, thresholds
-from contracts.scenario import load
-from orchestrator import inprocess
-from orchestrator.record import Recorder, build_results
+from etswarm.contracts.design import design, thresholds
+from etswarm.contracts.scenario import load
+from etswarm.orchestrator import inprocess
+from etswarm.orchestrator.record import Recorder, build_results
 
 
 def main(argv: list[str]) -> int:

@@ -5,10 +5,10 @@ import math
 
 import numpy as np
 import pytest
+from etswarm.contracts import design as dz
+from etswarm.contracts.errors import ScenarioError
+from etswarm.contracts.scenario import load, parse
 
-from contracts import design as dz
-from contracts.errors import ScenarioError
-from contracts.scenario import load, parse
 from tests.helpers import SCENARIOS, raw
 
 A = np.array([[1.0, 1.0], [0.0, 1.0]])

@@ -15,12 +15,12 @@ from typing import Any
 
 import pytest
 import zenoh
+from etswarm.contracts import wire
+from etswarm.contracts.keys import Keys
+from etswarm.contracts.transport import zenoh_config
+from etswarm.orchestrator.cli import main
+from etswarm.orchestrator.ports import LOWEST, ephemeral_range, free_port, reserve_port
 
-from contracts import wire
-from contracts.keys import Keys
-from contracts.transport import zenoh_config
-from orchestrator.cli import main
-from orchestrator.ports import LOWEST, ephemeral_range, free_port, reserve_port
 from tests.helpers import SCENARIOS, raw, small, write
 from tests.zenoh_helpers import descendants, etswarm, free_endpoint, processes_of_run, stop, watch
 
@@ -97,7 +97,7 @@ def test_direct_data_path_is_refused_where_it_cannot_work(tmp_path: Path) -> Non
     path = write(tmp_path, small(1.0))
     (conf := tmp_path / "zenoh.json").write_text("{}")  # a valid config: only its presence forces the hub path
     for extra in (["--remote", "3"], ["--remote-plant"], ["--zenoh-config", str(conf)]):
-        proc = subprocess.run([sys.executable, "-m", "orchestrator", "run", str(path), "--data-path", "direct", *extra,
+        proc = subprocess.run([sys.executable, "-m", "etswarm.orchestrator", "run", str(path), "--data-path", "direct", *extra,
                                "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2, proc.stderr
         assert "--data-path" in proc.stderr and "'direct'" in proc.stderr and "'hub' or 'auto'" in proc.stderr
@@ -201,7 +201,7 @@ def _children_by_role(proc: subprocess.Popen[str]) -> dict[str, int]:
     for pid in descendants(proc.pid):
         cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
         if b"-m" in cmd:
-            role = cmd[cmd.index(b"-m") + 1].decode()
+            role = cmd[cmd.index(b"-m") + 1].decode().removeprefix("etswarm.")
             name = cmd[cmd.index(b"--name") + 1].decode()
             roles[f"{role}/{name}"] = pid
     return roles
@@ -269,21 +269,21 @@ def test_killing_the_orchestrator_takes_its_processes_with_it(tmp_path: Path) ->
 
 def test_processes_can_be_started_by_hand() -> None:
     for role in ("agent", "plant", "netem"):
-        out = subprocess.run([sys.executable, "-m", role, "--help"], capture_output=True, text=True, timeout=60)
+        out = subprocess.run([sys.executable, "-m", f"etswarm.{role}", "--help"], capture_output=True, text=True, timeout=60)
         assert out.returncode == 0 and "--connect" in out.stdout and "--run" in out.stdout
 
 
 def test_a_process_without_a_hub_fails_clearly() -> None:
     endpoint = free_endpoint()
     start = time.monotonic()
-    out = subprocess.run([sys.executable, "-m", "agent", "--connect", endpoint, "--run", "x1", "--name", "h0", "--connect-timeout", "1"],
+    out = subprocess.run([sys.executable, "-m", "etswarm.agent", "--connect", endpoint, "--run", "x1", "--name", "h0", "--connect-timeout", "1"],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 1 and time.monotonic() - start < 20
     assert f"agent/h0: could not connect within 1 s: {endpoint}: nothing accepts connections there (Connection refused)" in out.stderr
-    bad = subprocess.run([sys.executable, "-m", "plant", "--connect", endpoint, "--run", "x1", "--name", "plant", "--connect-timeout", "0"],
+    bad = subprocess.run([sys.executable, "-m", "etswarm.plant", "--connect", endpoint, "--run", "x1", "--name", "plant", "--connect-timeout", "0"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "argument --connect-timeout: '0': expected a positive number of seconds" in bad.stderr
-    joined = subprocess.run([sys.executable, "-m", "orchestrator", "agent", "--connect", endpoint, "--run", "x1", "--id", "3",
+    joined = subprocess.run([sys.executable, "-m", "etswarm.orchestrator", "agent", "--connect", endpoint, "--run", "x1", "--id", "3",
                              "--connect-timeout", "soon"], capture_output=True, text=True, timeout=60)
     assert joined.returncode == 2 and "etswarm agent: error: argument --connect-timeout: 'soon': expected a positive" in joined.stderr
 
@@ -292,7 +292,7 @@ def test_a_listening_port_already_taken_ends_the_run_at_once_and_names_it(tmp_pa
     """The CI failure this guards against: the plant's port was taken before the plant listened, and the
     run waited 30 s for a "hub". Now the plant stops at once with the endpoint and the OS's reason,
     the run fails naming it, and no process of the run is left."""
-    from orchestrator.launcher import Launcher
+    from etswarm.orchestrator.launcher import Launcher
 
     reserve = Launcher._reserve
     with socket.socket() as taken:
@@ -375,7 +375,7 @@ def test_wall_clock_run_is_paced_and_reports_its_lateness(tmp_path: Path) -> Non
         assert 0.5 * v <= res["broadcasts"][i] <= 2.0 * v
     for i, e in ref["final_error"].items():  # the loop is closed with at most a few samples of delay
         assert res["final_error"][i] < 3.0 * e
-    from orchestrator.summary import summary
+    from etswarm.orchestrator.summary import summary
     text = summary(res)
     held = res["wall"]["missing_inputs"]
     assert f"{res['wall']['late_samples']} samples started more than dt late" in text
@@ -387,7 +387,7 @@ def test_wall_clock_run_is_paced_and_reports_its_lateness(tmp_path: Path) -> Non
 
 
 def test_generate_writes_valid_connected_scenarios(tmp_path: Path) -> None:
-    from contracts.scenario import load
+    from etswarm.contracts.scenario import load
 
     for graph in ("ring", "grid", "random"):
         path = tmp_path / f"{graph}.toml"
@@ -403,3 +403,18 @@ def test_generate_writes_valid_connected_scenarios(tmp_path: Path) -> None:
     assert (tmp_path / "ring.toml").read_text() == kept
     assert main(["generate", "--followers", "8", "--out", str(tmp_path / "ring.toml"), "--force"]) == 0
     assert (tmp_path / "ring.toml").read_text() != kept
+
+
+def test_a_run_started_from_a_folder_with_files_named_like_the_roles_is_not_shadowed(tmp_path: Path) -> None:
+    """A robotics user's folder often holds plant.py or agent.py: the role processes are etswarm.<role>,
+    started with -P, so neither the working folder nor a generic top-level name can stand in for them."""
+    for name in ("plant", "agent", "netem", "contracts", "orchestrator", "runtime"):
+        (tmp_path / f"{name}.py").write_text(f"raise SystemExit('the user\\'s {name}.py was imported')\n")
+    path = write(tmp_path, small(0.5))
+    script = Path(sys.executable).parent / "etswarm"
+    proc = subprocess.run([str(script), "run", str(path), "--out", str(tmp_path / "out"), "--quiet", "--agents-per-process", "2"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((tmp_path / "out" / "results.json").read_text())["complete"]
+    logs = "".join(p.read_text() for p in (tmp_path / "out" / "logs").iterdir())
+    assert "was imported" not in logs + proc.stderr

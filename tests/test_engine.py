@@ -12,9 +12,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from etswarm.orchestrator.cli import main
+from etswarm.orchestrator.record import write_atomic
 
-from orchestrator.cli import main
-from orchestrator.record import write_atomic
 from tests.helpers import SCENARIOS, raw, small, write
 
 REQUIRED = {"scenario", "engine", "seed", "complete", "threshold", "design", "broadcasts", "switch_broadcasts",
@@ -114,7 +114,7 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path: Path) -> N
 
 
 def test_interrupted_run_writes_partial_results(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from orchestrator import progress
+    from etswarm.orchestrator import progress
 
     def interrupt(self: progress.ProgressBar, done: int) -> None:
         if done == 300:
@@ -128,7 +128,7 @@ def test_interrupted_run_writes_partial_results(tmp_path: Path, monkeypatch: pyt
 
 
 def test_every_subcommand_has_help(capsys: pytest.CaptureFixture[str]) -> None:
-    from orchestrator.cli import parser
+    from etswarm.orchestrator.cli import parser
 
     names = list(parser()._subparsers._group_actions[0].choices)  # type: ignore[union-attr]
     assert {"run", "validate", "design"} <= set(names)
@@ -162,7 +162,7 @@ def test_a_signal_ends_an_in_process_run_with_its_partial_results(tmp_path: Path
     """SIGTERM, and SIGINT even when the run was started with it ignored (a background job of a script),
     end the run like Ctrl-C: exit 130 and the results so far; before, SIGTERM lost them all."""
     path = write(tmp_path, small(300.0))
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator", "run", str(path), "--engine", "inprocess", "--out",
+    proc = subprocess.Popen([sys.executable, "-m", "etswarm.orchestrator", "run", str(path), "--engine", "inprocess", "--out",
                              str(tmp_path / "o"), "--quiet"], stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     time.sleep(4.0)  # started, and well inside its 300 000 samples (about 25 s)

@@ -28,7 +28,7 @@ def ignore_sigint() -> None:
 def test_view_serves_on_loopback_and_leaves_nothing_behind(tmp_path: Path, sig: int, ignored: bool) -> None:
     before = viewers()
     path = write(tmp_path, small(2.0))
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator", "run", str(path), "--view", "--engine", "inprocess",
+    proc = subprocess.Popen([sys.executable, "-m", "etswarm.orchestrator", "run", str(path), "--view", "--engine", "inprocess",
                              "--out", str(tmp_path / "o"), "--quiet"], stderr=subprocess.PIPE, text=True,
                             preexec_fn=ignore_sigint if ignored else None)
     try:
@@ -64,7 +64,7 @@ def test_a_run_refused_after_the_viewer_started_stops_it(tmp_path: Path) -> None
     before = viewers()
     path = write(tmp_path, small(1.0))
     (tmp_path / "taken").write_text("a file")
-    out = subprocess.run([sys.executable, "-m", "orchestrator", "run", str(path), "--view", "--engine", "inprocess",
+    out = subprocess.run([sys.executable, "-m", "etswarm.orchestrator", "run", str(path), "--view", "--engine", "inprocess",
                           "--out", str(tmp_path / "taken"), "--quiet"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and "--out:" in out.stderr
     assert viewers() == before

@@ -13,8 +13,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from etswarm.orchestrator.cli import main
 
-from orchestrator.cli import main
 from tests.helpers import small, write
 from tests.zenoh_helpers import processes_of_run
 
@@ -56,10 +56,10 @@ def test_run_across_two_namespaces_gives_the_local_broadcasts(tmp_path: Path, na
     ref = json.loads((tmp_path / "ref" / "results.json").read_text())
     run_id, hub = "netns-test", "tcp/127.101.0.1:7447"
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
-    orch = subprocess.Popen(["ip", "netns", "exec", a, sys.executable, "-m", "orchestrator", "run", str(path), "--listen", hub,
+    orch = subprocess.Popen(["ip", "netns", "exec", a, sys.executable, "-m", "etswarm.orchestrator", "run", str(path), "--listen", hub,
                              "--remote", "3,4", "--run-id", run_id, "--out", str(tmp_path / "o"), "--quiet", "--join-timeout", "60"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    agents = [subprocess.Popen(["ip", "netns", "exec", b, sys.executable, "-m", "orchestrator", "agent", "--connect", hub,
+    agents = [subprocess.Popen(["ip", "netns", "exec", b, sys.executable, "-m", "etswarm.orchestrator", "agent", "--connect", hub,
                                 "--run", run_id, "--id", str(i)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
               for i in (3, 4)]
     try:
@@ -82,8 +82,8 @@ def test_run_across_two_namespaces_gives_the_local_broadcasts(tmp_path: Path, na
 
 def test_user_password_authentication(tmp_path: Path) -> None:
     import zenoh
+    from etswarm.contracts.transport import zenoh_config
 
-    from contracts.transport import zenoh_config
     from tests.zenoh_helpers import etswarm, free_endpoint
 
     (tmp_path / "creds.txt").write_text("etswarm:s3cret\n")
@@ -109,10 +109,10 @@ def test_user_password_authentication(tmp_path: Path) -> None:
         for config in (wrong, None):
             with pytest.raises(zenoh.ZError):
                 zenoh.open(zenoh_config("client", connect=[endpoint], file=config))
-        refused = subprocess.run([sys.executable, "-m", "orchestrator", "agent", "--connect", endpoint, "--run", "auth", "--id", "4",
+        refused = subprocess.run([sys.executable, "-m", "etswarm.orchestrator", "agent", "--connect", endpoint, "--run", "auth", "--id", "4",
                                   "--zenoh-config", str(wrong), "--connect-timeout", "1"], capture_output=True, text=True, timeout=60)
         assert refused.returncode == 1 and f"{endpoint}: something listens there but refused the Zenoh session" in refused.stderr
-        agent = subprocess.run([sys.executable, "-m", "orchestrator", "agent", "--connect", endpoint, "--run", "auth", "--id", "4",
+        agent = subprocess.run([sys.executable, "-m", "etswarm.orchestrator", "agent", "--connect", endpoint, "--run", "auth", "--id", "4",
                                 "--zenoh-config", str(good)], capture_output=True, text=True, timeout=120)
         _, err = proc.communicate(timeout=120)
     finally:
@@ -141,7 +141,7 @@ def test_tls_transport(tmp_path: Path) -> None:
     conf.write_text(json.dumps({"transport": {"link": {"tls": {"root_ca_certificate": str(d / "ca.pem"),
                                                                "listen_private_key": str(d / "hub.key"),
                                                                "listen_certificate": str(d / "hub.pem")}}}}))
-    from orchestrator.ports import free_endpoint
+    from etswarm.orchestrator.ports import free_endpoint
 
     port = free_endpoint().rsplit(":", 1)[1]
     path = write(tmp_path, small(1.0))

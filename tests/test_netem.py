@@ -9,13 +9,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+from etswarm.contracts.messages import Broadcast
+from etswarm.contracts.netem_spec import GilbertElliott, LinkSpec, NetemSpec, UpDown, Window
+from etswarm.contracts.topology import Graph, Switch, Topology
+from etswarm.netem.links import Link
+from etswarm.netem.network import Network
+from etswarm.orchestrator.cli import main
 
-from contracts.messages import Broadcast
-from contracts.netem_spec import GilbertElliott, LinkSpec, NetemSpec, UpDown, Window
-from contracts.topology import Graph, Switch, Topology
-from netem.links import Link
-from netem.network import Network
-from orchestrator.cli import main
 from tests.helpers import small, write
 
 

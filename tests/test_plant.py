@@ -3,9 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from etswarm.plant.linear import LinearPlant, zoh
 from scipy.signal import cont2discrete
-
-from plant.linear import LinearPlant, zoh
 
 A = np.array([[1.0, 1.0], [0.0, 1.0]])
 B = np.array([[0.0], [1.0]])

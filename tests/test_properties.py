@@ -6,15 +6,15 @@ import os
 from typing import Any
 
 import numpy as np
+from etswarm.contracts.errors import ScenarioError
+from etswarm.contracts.messages import Broadcast
+from etswarm.contracts.netem_spec import LinkSpec, NetemSpec
+from etswarm.contracts.scenario import Scenario, parse
+from etswarm.contracts.topology import Graph, Switch, Topology
+from etswarm.netem.network import Network
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from contracts.errors import ScenarioError
-from contracts.messages import Broadcast
-from contracts.netem_spec import LinkSpec, NetemSpec
-from contracts.scenario import Scenario, parse
-from contracts.topology import Graph, Switch, Topology
-from netem.network import Network
 from tests.helpers import raw
 
 BASE = raw("consensus_switching")

@@ -9,9 +9,9 @@ from typing import Any
 
 import pyarrow as pa
 import pytest
+from etswarm.orchestrator.cli import main
 from rerun.chunk import RrdReader
 
-from orchestrator.cli import main
 from tests.helpers import small, write
 
 

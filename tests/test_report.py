@@ -5,8 +5,8 @@ from pathlib import Path
 
 import matplotlib.image as mpimg
 import pytest
+from etswarm.orchestrator.cli import main
 
-from orchestrator.cli import main
 from tests.helpers import small, write
 
 

@@ -3,13 +3,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from etswarm.agent.follower import FollowerAgent, Propagator
+from etswarm.agent.triggers import ContinuousTrigger, EstimateTrigger, PeriodicTrigger
+from etswarm.contracts.messages import Broadcast, Delivery
+from etswarm.contracts.topology import Graph, Switch, Topology
+from etswarm.netem.network import Network
 from scipy.linalg import expm
-
-from agent.follower import FollowerAgent, Propagator
-from agent.triggers import ContinuousTrigger, EstimateTrigger, PeriodicTrigger
-from contracts.messages import Broadcast, Delivery
-from contracts.topology import Graph, Switch, Topology
-from netem.network import Network
 
 A = np.array([[1.0, 1.0], [0.0, 1.0]])
 K = np.array([[10.58, 9.13]])

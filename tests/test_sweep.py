@@ -5,9 +5,9 @@ import json
 from pathlib import Path
 
 import pytest
+from etswarm.orchestrator.cli import main
+from etswarm.orchestrator.sweep import parse_set, settling_time
 
-from orchestrator.cli import main
-from orchestrator.sweep import parse_set, settling_time
 from tests.helpers import small, write
 
 

@@ -6,8 +6,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from etswarm.orchestrator.cli import main
 
-from orchestrator.cli import main
 from tests.helpers import SCENARIOS, raw, write
 
 

@@ -13,15 +13,14 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
-
-from contracts import wire
-from contracts.keys import Keys
-from contracts.transport import zenoh_config
-from orchestrator.ports import free_endpoint
+from etswarm.contracts import wire
+from etswarm.contracts.keys import Keys
+from etswarm.contracts.transport import zenoh_config
+from etswarm.orchestrator.ports import free_endpoint
 
 
 def etswarm(*args: str, **kw: Any) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", "orchestrator", *args], stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", "etswarm.orchestrator", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, **kw)
 
 

@@ -5,10 +5,9 @@ import argparse
 import json
 
 import numpy as np
-
-from contracts.design import Design, design, thresholds
-from contracts.errors import EXIT_OK
-from contracts.scenario import Scenario, load
+from etswarm.contracts.design import Design, design, thresholds
+from etswarm.contracts.errors import EXIT_OK
+from etswarm.contracts.scenario import Scenario, load
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -4,11 +4,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from contracts.errors import EXIT_OK, Problem, ScenarioError
-from contracts.scenario import parse
-from contracts.toml_writer import dumps
-from orchestrator.generate import GRAPHS, scenario
-from orchestrator.record import write_atomic
+from etswarm.contracts.errors import EXIT_OK, Problem, ScenarioError
+from etswarm.contracts.scenario import parse
+from etswarm.contracts.toml_writer import dumps
+from etswarm.orchestrator.generate import GRAPHS, scenario
+from etswarm.orchestrator.record import write_atomic
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

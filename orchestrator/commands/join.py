@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import argparse
 
-from contracts.errors import Problem, ScenarioError
-from contracts.transport import CONNECT_TIMEOUT_S, positive_seconds, zenoh_file_problem
-from orchestrator.launcher import remote_host
+from etswarm.contracts.errors import Problem, ScenarioError
+from etswarm.contracts.transport import CONNECT_TIMEOUT_S, positive_seconds, zenoh_file_problem
+from etswarm.orchestrator.launcher import remote_host
 
 ROLES = ("agent", "plant", "netem")
 
@@ -35,9 +35,9 @@ def run(args: argparse.Namespace) -> int:
     if args.zenoh_config:
         argv += ["--zenoh-config", args.zenoh_config]
     if args.role == "agent":
-        from agent.host import main
+        from etswarm.agent.host import main
     elif args.role == "plant":
-        from plant.process import main
+        from etswarm.plant.process import main
     else:
-        from netem.process import main
+        from etswarm.netem.process import main
     return main(argv)

@@ -8,11 +8,11 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from contracts.errors import EXIT_FAILED, EXIT_OK, Problem, ScenarioError
-from contracts.scenario import load
-from orchestrator.commands.run import execute, run_options
-from orchestrator.record import write_atomic
-from orchestrator.regress import BASELINE_SCHEMA, compare, entry, per_clock, tolerances
+from etswarm.contracts.errors import EXIT_FAILED, EXIT_OK, Problem, ScenarioError
+from etswarm.contracts.scenario import load
+from etswarm.orchestrator.commands.run import execute, run_options
+from etswarm.orchestrator.record import write_atomic
+from etswarm.orchestrator.regress import BASELINE_SCHEMA, compare, entry, per_clock, tolerances
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

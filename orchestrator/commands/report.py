@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from contracts.errors import EXIT_OK
-from orchestrator.report import write_report
+from etswarm.contracts.errors import EXIT_OK
+from etswarm.orchestrator.report import write_report
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -10,20 +10,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from contracts.design import design, thresholds
-from contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, RunError, ScenarioError
-from contracts.keys import check_name, new_run_id
-from contracts.scenario import THRESHOLDS, Scenario, load
-from contracts.transport import endpoint_parts, zenoh_file_problem
-from orchestrator import inprocess
-from orchestrator.launcher import DATA_PATHS, Launcher, hub_only_because
-from orchestrator.live import LiveView
-from orchestrator.progress import ProgressBar
-from orchestrator.record import Diverged, Recorder, build_results, finite, write_run
-from orchestrator.recording import write_recording
-from orchestrator.signals import Interrupted, interruptible
-from orchestrator.summary import summary
+from etswarm.contracts.design import design, thresholds
+from etswarm.contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, RunError, ScenarioError
+from etswarm.contracts.keys import check_name, new_run_id
+from etswarm.contracts.scenario import THRESHOLDS, Scenario, load
+from etswarm.contracts.transport import endpoint_parts, zenoh_file_problem
+from etswarm.orchestrator import inprocess
+from etswarm.orchestrator.launcher import DATA_PATHS, Launcher, hub_only_because
+from etswarm.orchestrator.live import LiveView
+from etswarm.orchestrator.progress import ProgressBar
+from etswarm.orchestrator.record import Diverged, Recorder, build_results, finite, write_run
+from etswarm.orchestrator.recording import write_recording
+from etswarm.orchestrator.signals import Interrupted, interruptible
+from etswarm.orchestrator.summary import summary
 
 ENGINES = ("distributed", "inprocess")
 

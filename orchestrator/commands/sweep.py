@@ -10,11 +10,11 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, ScenarioError
-from contracts.scenario import load, parse
-from orchestrator.commands.run import execute, run_options
-from orchestrator.record import write_atomic
-from orchestrator.sweep import grid, outcome, parse_set, table
+from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, ScenarioError
+from etswarm.contracts.scenario import load, parse
+from etswarm.orchestrator.commands.run import execute, run_options
+from etswarm.orchestrator.record import write_atomic
+from etswarm.orchestrator.sweep import grid, outcome, parse_set, table
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from contracts.errors import EXIT_BAD_INPUT, EXIT_OK, ScenarioError
-from contracts.scenario import load
+from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_OK, ScenarioError
+from etswarm.contracts.scenario import load
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
