@@ -91,7 +91,7 @@ class FollowerAgent:
         self.last_error_norm = math.sqrt(float(error @ error))
         z = self._z = self.z_hat()
         self.last_z_norm = math.sqrt(float(z @ z))
-        if not out and self.rule.fires(sample, self.last_error_norm, self.last_z_norm):  # step 4
+        if not out and self.rule.fires(sample, sample * self.phi.dt, self.last_error_norm, self.last_z_norm):  # step 4
             out.append(self._broadcast("trigger"))
         if not out and self.heartbeat and sample - self.last_broadcast >= self.heartbeat:
             out.append(self._broadcast("heartbeat"))  # refreshes neighbours whose copy a lost message left stale

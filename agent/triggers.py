@@ -1,38 +1,124 @@
-"""Trigger rules: when does a follower broadcast? All are pure functions of the sample's values."""
+"""Trigger rules: when does a follower broadcast? Each rule is one class, registered by name, with its
+own keys in the scenario's [trigger] table (and [trigger.agents.<id>]), their validation, and
+`fires(sample, t, error_norm, z_norm)`, a pure function of the sample's values.
+
+A rule type has three parts: `parse` reads and checks its keys (Problems, never raises) into a spec;
+`params(spec, agent, design)` is one agent's share of it as plain data (it travels to the agent's
+process); `build(params)` makes the agent's rule object. `trigger.rule = "module:Class"` names a rule
+of the user's own code with the same three parts (docs/models.md).
+"""
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
+
+from etswarm.contracts import fields as f
+from etswarm.contracts.design import DEFAULT_SIGMA
+from etswarm.contracts.errors import Problem
+from etswarm.contracts.topology import AgentId
+
+Table = Mapping[str, Any]
+THRESHOLDS = ("given", "certified")
+COMMON_KEYS = frozenset({"rule", "heartbeat", "agents"})  # read by the scenario loader for every rule
 
 
 class TriggerRule(Protocol):
-    @property
-    def name(self) -> str: ...
-
-    def fires(self, sample: int, error_norm: float, z_norm: float) -> bool:
-        """True when agent must broadcast at this sample (estimate error e_i, z_hat_i of (4-8))."""
+    def fires(self, sample: int, t: float, error_norm: float, z_norm: float) -> bool:
+        """True when the agent must broadcast at this sample (t = sample dt), from its estimate error
+        ||e_i|| and ||z_hat_i|| of (4-8)."""
         ...
 
 
+class RuleType(Protocol):
+    name: str
+    keys: frozenset[str]  # its keys in [trigger]
+    agent_keys: frozenset[str]  # its keys in [trigger.agents.<id>]
+
+    def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> Any: ...
+
+    def params(self, spec: Any, agent: AgentId, design: Any) -> dict[str, Any]: ...
+
+    def build(self, params: dict[str, Any]) -> TriggerRule: ...
+
+
+# -- the estimate rule of chapters 4 and 5 -------------------------------------------------------------
 @dataclass(frozen=True)
 class EstimateTrigger:
-    """(4-19)/(4-20), (4-57), (5-22) on samples: fire when ||e_i|| > c_i ||z_hat_i|| (strict, SPEC 2)."""
+    """(4-19)/(4-20), (4-57), (5-22) on samples: fire when ||e_i|| > c_i ||z_hat_i|| (strict, docs/semantics.md)."""
 
     c: float
-    name: str = "estimate"
 
-    def fires(self, sample: int, error_norm: float, z_norm: float) -> bool:
+    def fires(self, sample: int, t: float, error_norm: float, z_norm: float) -> bool:
         return error_norm > self.c * z_norm
 
 
 @dataclass(frozen=True)
+class EstimateSpec:
+    threshold: str  # "given" c_i, or "certified" from sigma_i by the design
+    c: dict[AgentId, float]  # given thresholds per follower (may be empty when certified)
+    sigma: dict[AgentId, float]  # sigma_i (eta_i) per follower, for the certified threshold
+    delta1: float | None = None
+    beta: float | None = None
+
+
+class EstimateRule:
+    name = "estimate"
+    keys = frozenset({"threshold", "c", "sigma", "delta1", "beta"})
+    agent_keys = frozenset({"c", "sigma"})
+    unit = {"check": lambda v: 0 < v < 1, "expected": "a number strictly between 0 and 1 (sigma_i of (4-20))"}
+    pos = {"check": lambda v: v > 0, "expected": "a positive number"}
+
+    def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> EstimateSpec:
+        threshold = f.string(table, "threshold", "trigger", out, default="given", choices=THRESHOLDS) or "given"
+        c = f.number(table, "c", "trigger", out, default=None, **self.pos)  # type: ignore[arg-type]
+        sigma = f.number(table, "sigma", "trigger", out, default=DEFAULT_SIGMA, **self.unit)  # type: ignore[arg-type]
+        delta1 = f.number(table, "delta1", "trigger", out, default=None, **self.pos)  # type: ignore[arg-type]
+        beta = f.number(table, "beta", "trigger", out, default=None, **self.pos)  # type: ignore[arg-type]
+        cs = {i: c for i in followers} if c is not None else {}
+        sigmas = {i: sigma for i in followers if sigma is not None}
+        for i, body in agents.items():
+            path = f"trigger.agents.{i}"
+            if "c" in body and (value := f.number(body, "c", path, out, default=None, **self.pos)) is not None:  # type: ignore[arg-type]
+                cs[i] = value
+            if "sigma" in body and (value := f.number(body, "sigma", path, out, default=None, **self.unit)) is not None:  # type: ignore[arg-type]
+                sigmas[i] = value
+        if threshold == "given":
+            missing = [i for i in followers if i not in cs]
+            if missing and "c" not in table:
+                out.append(Problem("trigger.c", "<missing>",
+                                   f"a positive c for threshold = 'given' (missing for followers {missing}); or set threshold = 'certified'"))
+        return EstimateSpec(threshold, cs, sigmas, delta1, beta)
+
+    def params(self, spec: EstimateSpec, agent: AgentId, design: Any) -> dict[str, Any]:
+        return {"c": design.c_certified[agent] if spec.threshold == "certified" else spec.c[agent]}
+
+    def build(self, params: dict[str, Any]) -> EstimateTrigger:
+        return EstimateTrigger(float(params["c"]))
+
+
+# -- baselines -----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
 class ContinuousTrigger:
     """Baseline: broadcast at every sample."""
 
-    name: str = "continuous"
-
-    def fires(self, sample: int, error_norm: float, z_norm: float) -> bool:
+    def fires(self, sample: int, t: float, error_norm: float, z_norm: float) -> bool:
         return True
+
+
+class ContinuousRule:
+    name = "continuous"
+    keys: frozenset[str] = frozenset()
+    agent_keys: frozenset[str] = frozenset()
+
+    def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> None:
+        return None
+
+    def params(self, spec: None, agent: AgentId, design: Any) -> dict[str, Any]:
+        return {}
+
+    def build(self, params: dict[str, Any]) -> ContinuousTrigger:
+        return ContinuousTrigger()
 
 
 @dataclass(frozen=True)
@@ -40,21 +126,36 @@ class PeriodicTrigger:
     """Baseline: broadcast every `period` samples (k mod period = 0)."""
 
     period: int
-    name: str = "periodic"
 
-    def fires(self, sample: int, error_norm: float, z_norm: float) -> bool:
+    def fires(self, sample: int, t: float, error_norm: float, z_norm: float) -> bool:
         return sample % self.period == 0
 
 
-def make_rule(rule: str, c: float | None, period: int | None) -> TriggerRule:
-    if rule == "estimate":
-        if c is None:
-            raise ValueError("the estimate trigger needs a threshold c")
-        return EstimateTrigger(c)
-    if rule == "continuous":
-        return ContinuousTrigger()
-    if rule == "periodic":
-        if period is None:
-            raise ValueError("the periodic trigger needs a period in samples")
-        return PeriodicTrigger(period)
-    raise ValueError(f"unknown trigger rule {rule!r}; expected estimate, continuous or periodic")
+class PeriodicRule:
+    name = "periodic"
+    keys = frozenset({"period"})
+    agent_keys: frozenset[str] = frozenset()
+
+    def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> int | None:
+        period = f.integer(table, "period", "trigger", out, default=None, minimum=1)
+        if period is None and "period" not in table:
+            out.append(Problem("trigger.period", "<missing>", "the broadcast period in samples, for rule = 'periodic'"))
+        return period
+
+    def params(self, spec: int, agent: AgentId, design: Any) -> dict[str, Any]:
+        return {"period": spec}
+
+    def build(self, params: dict[str, Any]) -> PeriodicTrigger:
+        return PeriodicTrigger(int(params["period"]))
+
+
+RULES: dict[str, Callable[[], RuleType]] = {"estimate": EstimateRule, "continuous": ContinuousRule, "periodic": PeriodicRule}
+RULE_CALLS = ("parse", "params", "build", "keys", "agent_keys")
+
+
+def rule_type(name: str) -> RuleType:
+    """The rule type `trigger.rule` names (raises contracts.plugins.PluginError)."""
+    from etswarm.contracts.plugins import load
+
+    rule: RuleType = load("trigger.rule", name, RULES, RULE_CALLS)
+    return rule

@@ -35,10 +35,10 @@ sys.path.insert(0, str(ROOT))
 
 from etswarm.contracts.design import design  # noqa: E402
 from etswarm.contracts.scenario import load  # noqa: E402
-from etswarm.contracts.transport import BLOCK, zenoh_config  # noqa: E402
 from etswarm.orchestrator import inprocess  # noqa: E402
 from etswarm.orchestrator.ports import free_endpoint  # noqa: E402
 from etswarm.orchestrator.record import Recorder  # noqa: E402
+from etswarm.runtime.zenoh_setup import BLOCK, zenoh_config  # noqa: E402
 
 IDLE_S = 300e-6
 

@@ -13,8 +13,8 @@ if TYPE_CHECKING:
 
 def semantic_problems(s: Scenario) -> list[Problem]:
     out: list[Problem] = []
-    if not design.stabilizable(s.A, s.B):
-        out.append(Problem("dynamics", {"A": s.A.tolist(), "B": s.B.tolist()},
+    if not design.stabilizable(s.params.A, s.params.B):
+        out.append(Problem("dynamics", {"A": s.params.A.tolist(), "B": s.params.B.tolist()},
                            "a stabilizable pair (A, B) (Assumptions 4.1, 5.1); an unstable mode of A is not reachable from B"))
     for name, graph in s.graphs.items():
         cut = graph.unreached_followers(s.followers)
@@ -26,12 +26,12 @@ def semantic_problems(s: Scenario) -> list[Problem]:
         return out
     lams = design.lambda_mins(s)
     delta_min = min(lams.values())
-    if s.gains.P is not None:
-        for why in design.p_problems(s.gains.P, s.A, s.B, delta_min):
-            out.append(Problem("gains.P", s.gains.P.tolist(), why + " (Riccati inequality (4-5)/(4-50)/(5-7))"))
+    if s.params.gains.P is not None:
+        for why in design.p_problems(s.params.gains.P, s.params.A, s.params.B, delta_min):
+            out.append(Problem("gains.P", s.params.gains.P.tolist(), why + " (Riccati inequality (4-5)/(4-50)/(5-7))"))
     if out:
         return out
-    if s.trigger.rule == "estimate" and s.trigger.threshold == "certified":
+    if s.params.trigger.rule == "estimate" and s.params.trigger.estimate.threshold == "certified":
         if len(s.leaders) > 1 and len(s.graphs) > 1:
             out.append(Problem("trigger.threshold", "certified",
                                "threshold = 'given' for several leaders on switching graphs: chapter 5 certifies a fixed topology only"))

@@ -18,6 +18,7 @@ if TYPE_CHECKING:
 
 DELTA1_FRACTION = 0.99  # delta_1 <= 0.99 delta_min keeps delta_2 = delta_min - delta_1 of (4-29) positive
 SYMMETRY_TOL = 1e-9
+DEFAULT_SIGMA = 0.5  # sigma_i of (4-20) where the scenario gives none
 
 
 def smax(m: np.ndarray) -> float:
@@ -142,13 +143,13 @@ def design(s: Scenario) -> Design:
     delta_min = min(lams.values())
     theory = "chapter4" if len(s.leaders) == 1 else "chapter5"
     notes: list[str] = []
-    if s.gains.P is not None:
-        P, source = s.gains.P, "given"
+    if s.params.gains.P is not None:
+        P, source = s.params.gains.P, "given"
     else:
-        P, source = design_p(s.A, s.B, delta_min, s.gains.margin), "designed"
-    K = s.B.T @ P
-    M = 2.0 * P @ s.B @ s.B.T @ P
-    n = s.A.shape[0]
+        P, source = design_p(s.params.A, s.params.B, delta_min, s.params.gains.margin), "designed"
+    K = s.params.B.T @ P
+    M = 2.0 * P @ s.params.B @ s.params.B.T @ P
+    n = s.params.A.shape[0]
     hs = list(follower_matrices(s).values())
     if theory == "chapter5" and len(hs) > 1:
         notes.append("chapter 5 analyses a fixed topology; constants are taken over the first graph only")
@@ -165,26 +166,26 @@ def design(s: Scenario) -> Design:
         return _c2_over_sigma(a, b, g, chosen), chosen, k
 
     upper = DELTA1_FRACTION * delta_min
-    if s.trigger.delta1 is not None:
-        d1 = s.trigger.delta1
+    if s.params.trigger.estimate.delta1 is not None:
+        d1 = s.params.trigger.estimate.delta1
         if not 0 < d1 < delta_min:
             notes.append(f"trigger.delta1 = {d1} is outside (0, delta_min = {delta_min:.6g})")
     else:
-        res = minimize_scalar(lambda d: -c2(d, s.trigger.beta)[0], bounds=(1e-6 * delta_min, upper),
+        res = minimize_scalar(lambda d: -c2(d, s.params.trigger.estimate.beta)[0], bounds=(1e-6 * delta_min, upper),
                               method="bounded", options={"xatol": 1e-10 * delta_min})
-        d1 = float(res.x) if -res.fun >= c2(upper, s.trigger.beta)[0] else upper
-    value, beta, k = c2(d1, s.trigger.beta)
+        d1 = float(res.x) if -res.fun >= c2(upper, s.params.trigger.estimate.beta)[0] else upper
+    value, beta, k = c2(d1, s.params.trigger.estimate.beta)
     feasible = value > 0 and 0 < d1 < delta_min and all(v > 0 for v in k.values())
-    if s.trigger.beta is not None and value <= 0:
+    if s.params.trigger.estimate.beta is not None and value <= 0:
         a, b, _ = _abg(theory, k, d1)
-        notes.append(f"trigger.beta = {s.trigger.beta} does not satisfy beta > {b / a if a > 0 else float('inf'):.6g} ((4-21)/(5-23))")
-    sigmas = {i: s.trigger.sigma.get(i, 0.0) for i in s.followers}
+        notes.append(f"trigger.beta = {s.params.trigger.estimate.beta} does not satisfy beta > {b / a if a > 0 else float('inf'):.6g} ((4-21)/(5-23))")
+    sigmas = {i: s.params.trigger.estimate.sigma.get(i, DEFAULT_SIGMA) for i in s.followers}
     c_cert = {i: math.sqrt(sigmas[i] * value) if value > 0 else 0.0 for i in s.followers}
-    c_bar = _c_bar(theory, s.A, s.B, K, hs)
+    c_bar = _c_bar(theory, s.params.A, s.params.B, K, hs)
     count = len(s.followers)
     tau = {i: math.log(c / count + 1.0) / c_bar for i, c in c_cert.items()}
     return Design(theory, lams, delta_min, P, source,
-                  [float(v) for v in np.linalg.eigvalsh(riccati_residual(P, s.A, s.B, delta_min))], K, d1, k,
+                  [float(v) for v in np.linalg.eigvalsh(riccati_residual(P, s.params.A, s.params.B, delta_min))], K, d1, k,
                   float(beta), c_bar, c_cert, tau, feasible, notes)
 
 
@@ -199,10 +200,3 @@ def _c_bar(theory: str, A: np.ndarray, B: np.ndarray, K: np.ndarray, hs: list[np
              for h in hs)
     c0 = smax(A) if theory == "chapter4" else smax(BK)
     return max(c0, c1)
-
-
-def thresholds(s: Scenario, d: Design) -> dict[int, float]:
-    """The c_i that runs: given per agent, or certified from sigma_i."""
-    if s.trigger.threshold == "certified":
-        return dict(d.c_certified)
-    return {i: s.trigger.c[i] for i in s.followers}

@@ -1,17 +1,26 @@
-"""The inter-agent message types every role speaks (pure data; wire encoding in contracts/wire.py)."""
+"""Every message a run's roles exchange, as typed data (pure; their wire encoding is contracts/codec.py).
+
+Inter-agent messages (the figure of merit): Broadcast (agent -> netem) and Delivery (netem -> agent).
+Plumbing (counted apart): Sense (plant -> host), Actuate (host -> plant), Round and Routed (the
+lock-step markers between plant, netem and hosts), Telemetry (plant -> orchestrator), Control
+(orchestrator -> everyone) and Report (every process -> orchestrator, once, at its end).
+On the in-process bus these objects pass as they are; receivers never modify them.
+"""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from etswarm.contracts.topology import AgentId
 
 KINDS = ("initial", "trigger", "switch", "heartbeat")
+CONTROLS = ("go", "end", "stop")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Broadcast:
-    """Agent `sender` sends its true state x_i(t_k) to all its current neighbours (SPEC 2, steps 3-4)."""
+    """Agent `sender` sends its true state x_i(t_k) to all its current neighbours (docs/semantics.md, steps 3-4)."""
 
     sender: AgentId
     sample: int
@@ -20,7 +29,7 @@ class Broadcast:
     state: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Delivery:
     """A broadcast that the network emulation hands to one receiver, to apply at sample `due`."""
 
@@ -31,3 +40,87 @@ class Delivery:
     @property
     def delay(self) -> int:
         return self.due - self.broadcast.sample
+
+
+@dataclass(frozen=True, slots=True)
+class Sense:
+    """Plant -> one agent host: x_i(t_k) of its agents and the states of the leaders that feed them.
+    The sample after the last (`sample` = the run's sample count, nothing in it) ends the host's run."""
+
+    sample: int
+    states: dict[AgentId, np.ndarray]
+    leaders: dict[AgentId, np.ndarray]
+
+
+@dataclass(frozen=True, slots=True)
+class Actuate:
+    """Host -> plant: u_i(t_k) of its agents and how many broadcasts each sent at t_k. A provisional
+    input (`final` False) is computed before step 5; a final one after deliveries were applied."""
+
+    sample: int
+    host: str
+    inputs: dict[AgentId, np.ndarray]
+    counts: dict[AgentId, int]
+    final: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Round:
+    """Plant -> netem: route sample k; how many broadcasts each host said it sent at k."""
+
+    sample: int
+    counts: dict[str, int]
+
+
+@dataclass(frozen=True, slots=True)
+class Routed:
+    """Netem -> hosts and plant: how many deliveries each receiver got at sample k, and the samples at
+    which delayed deliveries are still due (the plant calls a round at those too)."""
+
+    sample: int
+    counts: dict[AgentId, int]
+    due: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Telemetry:
+    """Plant -> orchestrator: the true states at a recorded sample."""
+
+    sample: int
+    states: dict[AgentId, np.ndarray]
+
+
+@dataclass(frozen=True, slots=True)
+class Control:
+    """Orchestrator -> every process: go (start), end (wall clock: the samples are over), stop."""
+
+    kind: str
+    why: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Report:
+    """Every process -> orchestrator, once, at its end: what it counted (keys per role, docs/results.md)."""
+
+    role: str
+    name: str
+    body: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    """Orchestrator -> one process, by query: its configuration, and the processes it publishes to
+    (their "up" tokens must be seen before it declares itself alive)."""
+
+    body: dict[str, Any]
+    awaits: tuple[tuple[str, str], ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Refusal:
+    """Orchestrator -> a process that asked for a configuration it has none for."""
+
+    why: str
+
+
+Message = Broadcast | Delivery | Sense | Actuate | Round | Routed | Telemetry | Control | Report | Config | Refusal

@@ -1,13 +1,17 @@
 """The scenario model and its loader. Every key is documented in docs/scenarios.md.
 
 `load(path)` reads TOML with tomllib, checks every key and value, and either returns a Scenario or
-raises ScenarioError with one Problem per thing wrong, so that nothing runs half-valid.
+raises ScenarioError with one Problem per thing wrong, so that nothing runs half-valid. The loader
+checks the tables every run has (name, dt, duration, agents, graphs, topology, record, netem) and
+hands the others to the scenario's model (contracts/model.py), which checks its own.
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 import re
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -15,13 +19,14 @@ from typing import Any
 import numpy as np
 from etswarm.contracts import fields as f
 from etswarm.contracts.errors import Problem, ScenarioError
+from etswarm.contracts.model import MODEL_CALLS, Model
 from etswarm.contracts.netem_spec import NetemSpec, parse_netem
+from etswarm.contracts.plugins import PluginError, search_in
+from etswarm.contracts.plugins import load as load_plugin
 from etswarm.contracts.topology import AgentId, Graph, Switch, Topology, random_switches
 
-RULES = ("estimate", "continuous", "periodic")
-THRESHOLDS = ("given", "certified")
-DEFAULT_SIGMA = 0.5
-DEFAULT_MARGIN = 0.1
+DEFAULT_MODEL = "linear_consensus"
+MODELS = {"linear_consensus": "etswarm.models.linear_consensus:LinearConsensus"}  # names etswarm ships -> import path
 
 
 @dataclass(frozen=True)
@@ -29,24 +34,6 @@ class AgentSpec:
     id: AgentId
     role: str  # "leader" or "follower"
     x0: np.ndarray
-
-
-@dataclass(frozen=True)
-class TriggerSpec:
-    rule: str
-    threshold: str
-    c: dict[AgentId, float]  # given thresholds per follower (empty when certified)
-    sigma: dict[AgentId, float]  # sigma_i (eta_i) per follower, for the certified threshold
-    period: int | None  # samples, for the periodic rule
-    delta1: float | None
-    beta: float | None
-    heartbeat: int | None = None  # mitigation: broadcast after this many samples without a broadcast
-
-
-@dataclass(frozen=True)
-class GainSpec:
-    P: np.ndarray | None
-    margin: float
 
 
 @dataclass(frozen=True)
@@ -61,21 +48,20 @@ class TopologySpec:
 class Scenario:
     name: str
     description: str
-    A: np.ndarray
-    B: np.ndarray
     agents: tuple[AgentSpec, ...]
     graphs: dict[str, Graph]
     topology: Topology
     topology_spec: TopologySpec
-    trigger: TriggerSpec
-    gains: GainSpec
     dt: float
     duration: float
     seed: int
     record_every: int
     source: str
     raw: dict[str, Any]
+    model: Model
+    params: Any  # the model's own tables, as its parse() returned them
     netem: NetemSpec = dataclasses.field(default_factory=NetemSpec)
+    base_dir: str | None = None  # where the scenario file is: user plug-ins are imported from there too
 
     @property
     def followers(self) -> tuple[AgentId, ...]:
@@ -90,23 +76,29 @@ class Scenario:
         return round(self.duration / self.dt)
 
     @property
-    def objective(self) -> str:
-        """Consensus (4-4) with one leader, containment (5-3) with several."""
-        return "consensus" if len(self.leaders) == 1 else "containment"
+    def state_size(self) -> int:
+        return int(self.agents[0].x0.shape[0])
 
     def initial_states(self) -> dict[AgentId, np.ndarray]:
         return {a.id: a.x0.copy() for a in self.agents}
 
-    def with_threshold(self, mode: str) -> Scenario:
-        """The same scenario with the estimate trigger's threshold mode switched (--threshold)."""
-        if mode not in THRESHOLDS:
-            raise ScenarioError([Problem("--threshold", mode, f"one of {', '.join(THRESHOLDS)}")])
-        if self.trigger.rule != "estimate":
-            why = f"a threshold mode applies to trigger.rule = 'estimate', not {self.trigger.rule!r}"
-            raise ScenarioError([Problem("--threshold", mode, why)], self.source)
-        if mode == "given" and set(self.trigger.c) != set(self.followers):
-            raise ScenarioError([Problem("trigger.c", "<missing>", "a given c for every follower (needed by --threshold given)")], self.source)
-        return dataclasses.replace(self, trigger=dataclasses.replace(self.trigger, threshold=mode))
+    def replace(self, **changes: Any) -> Scenario:
+        return dataclasses.replace(self, **changes)
+
+
+def model_named(name: Any, base_dir: str | None) -> Model:
+    """The model a scenario names (raises PluginError with the key, the name and the fix)."""
+    builtin: dict[str, Callable[[], Any]] = {short: functools.partial(_builtin, path) for short, path in MODELS.items()}
+    search_in(base_dir)
+    model: Model = load_plugin("model", name, builtin, MODEL_CALLS)
+    return model
+
+
+def _builtin(path: str) -> Any:
+    import importlib
+
+    module, _, attribute = path.partition(":")
+    return getattr(importlib.import_module(module), attribute)()
 
 
 def load(path: str | Path) -> Scenario:
@@ -121,19 +113,22 @@ def load(path: str | Path) -> Scenario:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError([Problem("file", str(path), f"valid TOML ({exc})")], str(path)) from exc
-    return parse(raw, str(path))
+    return parse(raw, str(path), base_dir=str(path.resolve().parent))
 
 
 NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9 ._-]{0,63}")
-TOP_KEYS = {"name", "description", "dt", "duration", "seed", "dynamics", "agents", "graphs",
-            "topology", "trigger", "gains", "record", "netem"}
+COMMON_KEYS = {"name", "description", "model", "dt", "duration", "seed", "agents", "graphs", "topology", "record", "netem"}
 
 
-def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True) -> Scenario:
+def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True, base_dir: str | None = None) -> Scenario:
     """The Scenario of a raw TOML dict; `check=False` skips the semantic checks (for processes handed
     a scenario that their orchestrator has already validated)."""
     out: list[Problem] = []
-    f.check_keys(raw, "", TOP_KEYS, {"name", "dt", "duration", "dynamics", "agents", "graphs", "trigger"}, out)
+    try:
+        model = model_named(raw.get("model", DEFAULT_MODEL), base_dir)
+    except PluginError as exc:
+        raise ScenarioError([Problem(exc.key, exc.name, exc.why)], source) from None
+    f.check_keys(raw, "", COMMON_KEYS | set(model.tables), {"name", "dt", "duration", "agents", "graphs"}, out)
     name = f.string(raw, "name", "", out, default="")
     if "name" in raw and name is not None and not NAME.fullmatch(name):
         out.append(Problem("name", name, "1-64 letters, digits, spaces, '.', '_' or '-', not starting with '.' "
@@ -149,15 +144,16 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
             out.append(Problem("duration", duration, f"a whole, positive number of samples of dt = {dt}"))
             n_samples = None
 
-    A, B = _dynamics(raw, out)
-    n = A.shape[0] if A is not None else None
     ids: dict[int, str] = {}
-    agents = _agents(raw, n, out, ids)
+    agents_table = raw.get("agents")
+    followers_hint = tuple(sorted(a["id"] for a in agents_table if isinstance(a, dict) and a.get("role") == "follower"
+                                  and isinstance(a.get("id"), int))) if isinstance(agents_table, list) else ()
+    params = _model_params(model, raw, followers_hint, out)
+    n = model.state_size(params) if params is not None else None
+    agents = _agents(raw, n, out, ids, model.needs_leader)
     followers = sorted(i for i, role in ids.items() if role == "follower")
     graphs = _graphs(raw, ids, out)
     topology, topo_spec = _topology(raw, graphs, dt, n_samples, seed or 0, out)
-    trigger = _trigger(raw, followers, out)
-    gains = _gains(raw, n, out)
     record = f.table(raw, "record", "", out, required=False) or {}
     f.check_keys(record, "record", {"every"}, set(), out)
     default_every = max(1, (n_samples or 1) // 2000)
@@ -166,39 +162,38 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
 
     if out:
         raise ScenarioError(out, source)
-    assert A is not None and B is not None and dt is not None and duration is not None and topology and topo_spec
-    scenario = Scenario(name=name or Path(source).stem, description=description or "", A=A, B=B,
-                        agents=tuple(agents), graphs=graphs, topology=topology, topology_spec=topo_spec,
-                        trigger=trigger, gains=gains, dt=dt, duration=duration, seed=seed or 0,
-                        record_every=record_every or 1, source=source, raw=raw, netem=netem)
+    assert dt is not None and duration is not None and topology and topo_spec
+    scenario = Scenario(name=name or Path(source).stem, description=description or "", agents=tuple(agents), graphs=graphs,
+                        topology=topology, topology_spec=topo_spec, dt=dt, duration=duration, seed=seed or 0,
+                        record_every=record_every or 1, source=source, raw=raw, model=model, params=params, netem=netem,
+                        base_dir=base_dir)
     if not check:
         return scenario
-    from etswarm.contracts.checks import semantic_problems  # the checks that need the parsed whole
-
-    problems = semantic_problems(scenario)
+    problems = _model_problems(model, scenario)
     if problems:
         raise ScenarioError(problems, source)
     return scenario
 
 
-def _dynamics(raw: dict[str, Any], out: list[Problem]) -> tuple[np.ndarray | None, np.ndarray | None]:
-    dyn = f.table(raw, "dynamics", "", out, required=True)
-    if dyn is None:
-        return None, None
-    f.check_keys(dyn, "dynamics", {"A", "B"}, {"A", "B"}, out)
-    A = f.matrix(dyn["A"], "dynamics.A", out, name="A") if "A" in dyn else None
-    B = f.matrix(dyn["B"], "dynamics.B", out, name="B") if "B" in dyn else None
-    if A is not None and A.shape[0] != A.shape[1]:
-        out.append(Problem("dynamics.A", A.tolist(), f"a square matrix A; expected (n, n) but found {A.shape}"))
-        A = None
-    if A is not None and B is not None and B.shape[0] != A.shape[0]:
-        out.append(Problem("dynamics.B", B.tolist(),
-                           f"Incompatible dimensions of B matrix; expected ({A.shape[0]}, m) to match A {A.shape} but found {B.shape}"))
-        B = None
-    return A, B
+def _model_params(model: Model, raw: dict[str, Any], followers: tuple[int, ...], out: list[Problem]) -> Any:
+    """The model's parse of its tables; a model that raises is reported, not propagated."""
+    try:
+        return model.parse(raw, followers, out)
+    except Exception as exc:
+        out.append(Problem("model", raw.get("model", DEFAULT_MODEL), f"a model whose parse() reports problems instead of raising; "
+                                                                     f"it raised {type(exc).__name__}: {exc}"))
+        return None
 
 
-def _agents(raw: dict[str, Any], n: int | None, out: list[Problem], ids: dict[int, str]) -> list[AgentSpec]:
+def _model_problems(model: Model, s: Scenario) -> list[Problem]:
+    try:
+        return list(model.problems(s))
+    except Exception as exc:
+        return [Problem("model", s.raw.get("model", DEFAULT_MODEL), f"a model whose problems() reports problems instead of raising; "
+                                                                   f"it raised {type(exc).__name__}: {exc}")]
+
+
+def _agents(raw: dict[str, Any], n: int | None, out: list[Problem], ids: dict[int, str], needs_leader: bool) -> list[AgentSpec]:
     """The agents; `ids` gets the role of every well-formed id, even one whose x0 is wrong."""
     items = raw.get("agents")
     if items is None:
@@ -222,7 +217,7 @@ def _agents(raw: dict[str, Any], n: int | None, out: list[Problem], ids: dict[in
             ids[aid] = role or "?"  # "?": a role already reported as wrong; edges to it are not judged
         if aid is not None and role is not None and x0 is not None:
             agents.append(AgentSpec(aid, role, x0))
-    for role in ("follower", "leader"):
+    for role in ("follower", "leader") if needs_leader else ("follower",):
         if role not in ids.values() and not out:
             out.append(Problem("agents", sorted(ids), f"at least one agent with role = '{role}'"))
     return agents
@@ -369,58 +364,3 @@ def _random_topology(table: f.Table, graphs: dict[str, Graph], spec: TopologySpe
         out.append(Problem("topology.initial", initial, f"the name of a graph in [graphs] ({', '.join(graphs)})"))
         return None
     return Topology(graphs, random_switches(list(graphs), n_samples, lo, hi, spec.seed or 0, initial))
-
-
-def _trigger(raw: dict[str, Any], followers: list[int], out: list[Problem]) -> TriggerSpec:
-    table = f.table(raw, "trigger", "", out, required=True) or {}
-    f.check_keys(table, "trigger", {"rule", "threshold", "c", "sigma", "period", "delta1", "beta", "agents", "heartbeat"}, set(), out)
-    rule = f.string(table, "rule", "trigger", out, default="estimate", choices=RULES) or "estimate"
-    threshold = f.string(table, "threshold", "trigger", out, default="given", choices=THRESHOLDS) or "given"
-    unit = {"check": lambda v: 0 < v < 1, "expected": "a number strictly between 0 and 1 (sigma_i of (4-20))"}
-    pos = {"check": lambda v: v > 0, "expected": "a positive number"}
-    c = f.number(table, "c", "trigger", out, default=None, **pos)  # type: ignore[arg-type]
-    sigma = f.number(table, "sigma", "trigger", out, default=DEFAULT_SIGMA, **unit)  # type: ignore[arg-type]
-    period = f.integer(table, "period", "trigger", out, default=None, minimum=1)
-    delta1 = f.number(table, "delta1", "trigger", out, default=None, **pos)  # type: ignore[arg-type]
-    beta = f.number(table, "beta", "trigger", out, default=None, **pos)  # type: ignore[arg-type]
-    heartbeat = f.integer(table, "heartbeat", "trigger", out, default=0, minimum=0)
-    cs = {i: c for i in followers} if c is not None else {}
-    sigmas = {i: sigma for i in followers if sigma is not None}
-    per_agent = f.table(table, "agents", "trigger", out, required=False) or {}
-    for key, body in per_agent.items():
-        path = f"trigger.agents.{key}"
-        if not key.isdigit() or int(key) not in followers:
-            out.append(Problem(path, key, f"the id of a follower ({', '.join(map(str, followers))})"))
-            continue
-        if not isinstance(body, dict):
-            out.append(Problem(path, body, "a table with c and/or sigma"))
-            continue
-        f.check_keys(body, path, {"c", "sigma"}, set(), out)
-        if "c" in body:
-            value = f.number(body, "c", path, out, default=None, **pos)  # type: ignore[arg-type]
-            if value is not None:
-                cs[int(key)] = value
-        if "sigma" in body:
-            value = f.number(body, "sigma", path, out, default=None, **unit)  # type: ignore[arg-type]
-            if value is not None:
-                sigmas[int(key)] = value
-    if rule == "estimate" and threshold == "given":
-        missing = [i for i in followers if i not in cs]
-        if missing and "c" not in table:
-            out.append(Problem("trigger.c", "<missing>",
-                               f"a positive c for threshold = 'given' (missing for followers {missing}); or set threshold = 'certified'"))
-    if rule == "periodic" and period is None and "period" not in table:
-        out.append(Problem("trigger.period", "<missing>", "the broadcast period in samples, for rule = 'periodic'"))
-    return TriggerSpec(rule, threshold, cs, sigmas, period, delta1, beta, heartbeat or None)
-
-
-def _gains(raw: dict[str, Any], n: int | None, out: list[Problem]) -> GainSpec:
-    table = f.table(raw, "gains", "", out, required=False) or {}
-    f.check_keys(table, "gains", {"P", "margin"}, set(), out)
-    margin = f.number(table, "margin", "gains", out, default=DEFAULT_MARGIN, check=lambda v: v > 0,
-                      expected="a positive number (Q = (delta + margin) I in the Riccati design)")
-    P = f.matrix(table["P"], "gains.P", out, name="P") if "P" in table else None
-    if P is not None and n is not None and P.shape != (n, n):
-        out.append(Problem("gains.P", P.tolist(), f"Incompatible dimensions of P matrix; expected ({n}, {n}) but found {P.shape}"))
-        P = None
-    return GainSpec(P, margin or DEFAULT_MARGIN)

@@ -1,3 +1,3 @@
-from etswarm.netem.process import main
+from etswarm.netem.role import main
 
 raise SystemExit(main())

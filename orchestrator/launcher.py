@@ -22,19 +22,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import zenoh
-from etswarm.agent.config import agent_configs
-from etswarm.contracts import wire
+from etswarm.contracts import codec
 from etswarm.contracts.design import Design
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.keys import Keys, new_run_id, process_of
-from etswarm.contracts.metrics import ErrorMetric
+from etswarm.contracts.messages import Broadcast, Control, Refusal, Report, Telemetry
 from etswarm.contracts.scenario import Scenario
-from etswarm.contracts.transport import BLOCK, listen_problem, up_events, zenoh_config
+from etswarm.orchestrator.collector import Collector
+from etswarm.orchestrator.configs import hosts_of, role_configs
 from etswarm.orchestrator.ports import endpoint, reserve_port
 from etswarm.orchestrator.record import Recorder
 from etswarm.orchestrator.signals import SIGNALS, Interrupted
+from etswarm.runtime.zenoh_setup import BLOCK, listen_problem, up_events, zenoh_config
 
 STARTUP_TIMEOUT_S = 60.0
 STOP_GRACE_S = 2.0
@@ -67,18 +67,6 @@ class Process:
     def join_command(self, endpoint: str, run_id: str) -> str:
         who = f"--id {self.agents[0]}" if self.role == "agent" else ""
         return f"etswarm {self.role} --connect {endpoint} --run {run_id} {who}".strip()
-
-
-def hosts_of(s: Scenario, per_process: int, remote: frozenset[int] = frozenset()) -> dict[str, list[int]]:
-    """Local hosts h0, h1, ... of up to per_process agents; each remote agent i alone in host a<i>."""
-    ids = [i for i in s.followers if i not in remote]
-    hosts = {f"h{k // per_process}": ids[k:k + per_process] for k in range(0, len(ids), per_process)}
-    hosts.update({remote_host(i): [i] for i in sorted(remote)})
-    return hosts
-
-
-def remote_host(agent: int) -> str:
-    return f"a{agent}"
 
 
 def hub_only_because(remote: bool, zenoh_file: str | None) -> str | None:
@@ -117,15 +105,11 @@ class Launcher:
         self.data_path = self.choose_data_path(data_path)
         # direct path: the endpoints plant and netem listen on, for the processes that talk to them
         self.endpoints = {"plant": self._reserve(), "netem": self._reserve()} if self.data_path == "direct" else {}
-        self.configs = self._configs()
+        self.configs = {key: codec.encode(config) for key, config in role_configs(s, d, self.hosts, clock).items()}
         self.events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
-        self.reports: dict[tuple[str, str], dict[str, Any]] = {}
-        self.metric = ErrorMetric(s)
-        self.sample = 0  # last sample whose true states arrived
+        self.collector = Collector(s, recorder, progress)
         self.control_sent = 0
         self.stop_sent = False
-        self.events_source = "tap"
-        self.final_seen = False
 
     def _reserve(self) -> str:
         sock = reserve_port()
@@ -142,18 +126,6 @@ class Launcher:
         return asked
 
     # -- configuration ---------------------------------------------------------------------------
-    def _configs(self) -> dict[tuple[str, str], bytes]:
-        """Each process's configuration, with the processes it publishes to ("await": their "up" tokens)."""
-        base = {"scenario": self.s.raw, "hosts": self.hosts, "clock": self.clock}
-        hosts = [["agent", h] for h in self.hosts]
-        configs = {("plant", "plant"): wire.encode("config", {**base, "await": hosts}),
-                   ("netem", "netem"): wire.encode("config", {**base, "await": [*hosts, ["plant", "plant"]]})}
-        agents = agent_configs(self.s, self.d)
-        for host, ids in self.hosts.items():
-            configs[("agent", host)] = wire.encode("config", {**base, "agents": [agents[i].to_wire() for i in ids],
-                                                              "await": [["plant", "plant"], ["netem", "netem"]]})
-        return configs
-
     def _links(self, role: str) -> list[str]:
         """The command-line arguments that give a local process its Zenoh links."""
         if self.data_path == "hub":
@@ -165,7 +137,7 @@ class Launcher:
 
     def _on_query(self, query: zenoh.Query) -> None:
         key = process_of(query.key_expr)
-        payload = self.configs.get(key) or wire.encode("error", {"why": f"no process {key[0]}/{key[1]} in run {self.keys.run}"})
+        payload = self.configs.get(key) or codec.encode(Refusal(f"no process {key[0]}/{key[1]} in run {self.keys.run}"))
         query.reply(query.key_expr, payload)
 
     # -- callbacks (zenoh threads) -> the event queue ----------------------------------------------------
@@ -175,8 +147,8 @@ class Launcher:
     def _tap(self, topic: str) -> Callable[[zenoh.Sample], None]:
         def on_sample(sample: zenoh.Sample) -> None:
             try:
-                self.events.put((topic, wire.decode(sample.payload.to_bytes())))
-            except wire.DecodeError as exc:
+                self.events.put((topic, codec.decode(sample.payload.to_bytes())))
+            except codec.DecodeError as exc:
                 print(f"orchestrator: dropped undecodable payload on {sample.key_expr}: {exc}", file=sys.stderr)
         return on_sample
 
@@ -196,7 +168,7 @@ class Launcher:
                 keep: list[Any] = [
                     session.declare_queryable(self.keys.config_all(), self._on_query),
                     session.liveliness().declare_subscriber(self.keys.alive_all(), self._on_alive, history=True),
-                    session.liveliness().declare_subscriber(self.keys.up_all(), up_events(self.events), history=True),
+                    session.liveliness().declare_subscriber(self.keys.up_all(), up_events(self.events.put), history=True),
                     session.declare_subscriber(self.keys.telemetry(), self._tap("telemetry")),
                     session.declare_subscriber(self.keys.report_all(), self._tap("report")),
                     session.declare_subscriber(self.keys.broadcast_all(), self._tap("bcast")),
@@ -227,20 +199,11 @@ class Launcher:
                 signal.signal(sig, handler)
             for sock in self._reserved:
                 sock.close()
-            self._settle_events()
+            self.collector.settle_events()
         return {"startup_s": round(ready_s, 3)}
 
-    def _settle_events(self) -> None:
-        """Broadcast events from netem's report (it receives every one by protocol); the orchestrator's
-        own tap only stands in when netem never reported, and then may miss messages still in flight."""
-        netem = self.reports.get(("netem", "netem"))
-        if netem is not None and "events" in netem:
-            self.rec.events = [(int(k), int(i), str(kind), int(q)) for k, i, kind, q in netem["events"]]
-        self.rec.events.sort()
-        self.events_source = "netem" if netem is not None else "tap"
-
-    def _control(self, publisher: zenoh.Publisher, kind: str, **body: Any) -> None:
-        publisher.put(wire.encode(kind, body))
+    def _control(self, publisher: zenoh.Publisher, kind: str, why: str = "") -> None:
+        publisher.put(codec.encode(Control(kind, why)))
         self.control_sent += 1
         self.stop_sent = self.stop_sent or kind == "stop"
 
@@ -290,14 +253,14 @@ class Launcher:
     def _collect(self) -> None:
         last = time.monotonic()
         waiting = [k for k in self.processes if k != ("netem", "netem") or self.clock == "virtual"]
-        while not (all(self.processes[k].reported for k in waiting) and self.final_seen):
-            before = self.sample
+        while not (all(self.processes[k].reported for k in waiting) and self.collector.final_seen):
+            before = self.collector.sample
             self._step(timeout=0.2, phase="run")
             now = time.monotonic()
-            if self.sample != before:
+            if self.collector.sample != before:
                 last = now
             elif now - last > self.watchdog_s:
-                raise RunError(f"no progress for {self.watchdog_s:.0f} s at sample {self.sample}: the run is stuck")
+                raise RunError(f"no progress for {self.watchdog_s:.0f} s at sample {self.collector.sample}: the run is stuck")
 
     def _collect_netem(self) -> None:
         deadline = time.monotonic() + 10.0
@@ -312,20 +275,12 @@ class Launcher:
         except queue.Empty:
             self._check_exits(phase)
             return
-        if topic == "telemetry":
-            k = int(msg["n"])
-            states = {int(i): np.array(x) for i, x in msg["x"].items()}
-            self.rec.sample(k, self.metric.errors(states, self.s.topology.graph_at(k)), states)
-            self.sample = self.rec.samples_done = k
-            self.final_seen = self.final_seen or k == self.s.n_samples
-            if self.progress is not None:
-                self.progress(k)
-        elif topic == "bcast":
-            b = wire.broadcast_from(msg)
-            self.rec.broadcast(b.sample, b.sender, b.kind, b.seq)
-        elif topic == "report":
-            key = (msg["role"], msg["name"])
-            self.reports[key] = msg
+        if topic == "telemetry" and isinstance(msg, Telemetry):
+            self.collector.telemetry(msg)
+        elif topic == "bcast" and isinstance(msg, Broadcast):
+            self.collector.broadcast(msg)
+        elif topic == "report" and isinstance(msg, Report):
+            key = self.collector.report(msg)
             if key in self.processes:
                 self.processes[key].reported = True
         elif topic == "alive":
@@ -338,7 +293,7 @@ class Launcher:
             elif not proc.reported:
                 code = proc.popen.poll() if proc.popen else None
                 how = f"exited with code {code}" if code is not None else "stopped answering (its liveliness lease ran out)"
-                raise RunError(f"{proc.describe()} {how} at sample {self.sample} during {phase}")
+                raise RunError(f"{proc.describe()} {how} at sample {self.collector.sample} during {phase}")
         elif topic == "up":
             proc = self.processes.get(msg)
             if proc is not None:
@@ -350,7 +305,7 @@ class Launcher:
         for proc in self.processes.values():
             if proc.popen is not None and not proc.reported and proc.popen.poll() is not None:
                 tail = proc.log.read_text(errors="replace").strip().splitlines()[-3:] if proc.log else []
-                raise RunError(f"{proc.describe()} exited with code {proc.popen.returncode} at sample {self.sample} "
+                raise RunError(f"{proc.describe()} exited with code {proc.popen.returncode} at sample {self.collector.sample} "
                                f"during {phase}" + (f": {' | '.join(tail)}" if tail else ""))
 
     def _reap(self) -> None:
@@ -380,35 +335,11 @@ class Launcher:
 
     # -- what the run reports ------------------------------------------------------------------------
     def accounting(self) -> dict[str, Any]:
-        per_sender: dict[str, int] = {str(i): 0 for i in self.s.followers}
-        for _k, sender, _kind, _seq in self.rec.events:
-            per_sender[str(sender)] += 1
-        netem = self.reports.get(("netem", "netem"), {})
-        links = netem.get("links", {})
-        plumbing = {"sensing": 0, "leader_feed": 0, "actuation": 0, "barrier": self.control_sent, "telemetry": 0}
-        for rep in self.reports.values():
-            pub = rep.get("published", {})
-            plumbing["sensing"] += pub.get("sensing", 0)
-            plumbing["actuation"] += pub.get("actuation", 0)
-            plumbing["barrier"] += pub.get("barrier", 0)
-            plumbing["telemetry"] += pub.get("telemetry", 0)
-            plumbing["leader_feed"] += rep.get("leader_feed", 0)
-        plant = self.reports.get(("plant", "plant"), {})
-        decode_errors = sum(int(r.get("decode_errors", 0)) for r in self.reports.values())
-        out: dict[str, Any] = {
-            "messages": {"per_sender": per_sender, "per_link": links,
-                         "delivered": sum(int(c.get("delivered", 0)) for c in links.values()),
-                         "broadcasts": sum(per_sender.values())},
-            "plumbing": plumbing,
-            "processes": [{"role": p.role, "name": p.name, "agents": p.agents, "pid": p.popen.pid if p.popen else None, "remote": p.remote,
-                           "exit_code": p.exit_code, "cpu_s": self.reports.get((p.role, p.name), {}).get("cpu_s")}
-                          for p in self.processes.values()],
-            "events_source": self.events_source,
-            "hub": self.listen,
-            "data_path": self.data_path,
-            "netem_rounds": plant.get("rounds") if self.clock == "virtual" else None,  # virtual clock: samples netem routed (broadcasts sent or deliveries due)
-            "decode_errors": decode_errors,
-        }
-        if self.clock == "wall":
-            out["wall"] = {k: plant.get(k) for k in ("late_samples", "missing_inputs", "max_lag_s")}
+        out = self.collector.totals(self.control_sent, self.clock)
+        reports = self.collector.reports
+        out["processes"] = [{"role": p.role, "name": p.name, "agents": p.agents, "pid": p.popen.pid if p.popen else None,
+                             "remote": p.remote, "exit_code": p.exit_code, "cpu_s": reports.get((p.role, p.name), {}).get("cpu_s")}
+                            for p in self.processes.values()]
+        out["hub"] = self.listen
+        out["data_path"] = self.data_path
         return out

@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from etswarm.contracts.design import Design
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.scenario import Scenario
 from etswarm.contracts.topology import AgentId
@@ -75,7 +74,7 @@ def intervals(recorder: Recorder) -> tuple[dict[str, float | None], dict[str, fl
     return mean, low
 
 
-def build_results(s: Scenario, d: Design, c: Mapping[AgentId, float], rec: Recorder, *, engine: str,
+def build_results(s: Scenario, d: Any, rec: Recorder, *, engine: str,
                   complete: bool, error: str | None = None, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     by_kind: dict[str, dict[str, int]] = {kind: {str(i): 0 for i in s.followers} for kind in ("broadcast", "switch", "heartbeat")}
     for _sample, sender, kind, _seq in rec.events:
@@ -93,16 +92,13 @@ def build_results(s: Scenario, d: Design, c: Mapping[AgentId, float], rec: Recor
         "seed": s.seed,
         "complete": complete,
         "error": error,
-        "objective": s.objective,
         "dt": s.dt,
         "duration": s.duration,
         "samples": rec.samples_done,
         "samples_planned": s.n_samples,
-        "trigger": {"rule": s.trigger.rule, "period": s.trigger.period, "heartbeat": s.trigger.heartbeat},
+        "model": s.model.name,
+        **_described(s, d),
         "netem": {"perfect": s.netem.perfect, "seed": s.netem.seed, "crashes": {str(i): k for i, k in s.netem.crashes.items()}},
-        "threshold": {"mode": s.trigger.threshold if s.trigger.rule == "estimate" else None,
-                      "c": {str(i): c[i] for i in s.followers} if s.trigger.rule == "estimate" else None},
-        "design": d.to_json(),
         "broadcasts": counts,
         "switch_broadcasts": switch_counts,
         "heartbeat_broadcasts": by_kind["heartbeat"],
@@ -119,6 +115,13 @@ def build_results(s: Scenario, d: Design, c: Mapping[AgentId, float], rec: Recor
     if extra:
         results.update(extra)
     return results
+
+
+def _described(s: Scenario, d: Any) -> dict[str, Any]:
+    """What the model says of its set-up: objective, trigger, threshold and design (null where it has none)."""
+    out = {"objective": "error", "trigger": None, "threshold": {"mode": None, "c": None}, "design": None}
+    out.update(s.model.describe(s, d))
+    return out
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -143,7 +146,7 @@ def write_run(out: Path, results: dict[str, Any], rec: Recorder) -> None:
     s = rec.scenario
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    n = s.A.shape[0]
+    n = s.state_size
     ids = [a.id for a in s.agents]
     w.writerow(["sample", "t"] + [f"error_{i}" for i in s.followers]
                + [f"x_{i}_{c}" for i in ids for c in range(n)])

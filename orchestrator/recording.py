@@ -29,9 +29,15 @@ from etswarm.orchestrator.record import Recorder
 TIMELINE = "sim_time"
 
 
+def error_name(s: Scenario) -> str:
+    """What the model calls its error ("consensus error", ...): its optional error_name(s), or "error"."""
+    name = getattr(s.model, "error_name", None)
+    return str(name(s)) if callable(name) else "error"
+
+
 def blueprint(s: Scenario) -> rrb.Blueprint:
-    err = "consensus error" if s.objective == "consensus" else "containment error"
-    spatial = [rrb.Spatial2DView(origin="/trajectory", name="state trajectories")] if s.A.shape[0] == 2 else []
+    err = error_name(s)
+    spatial = [rrb.Spatial2DView(origin="/trajectory", name="state trajectories")] if s.state_size == 2 else []
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(rrb.TimeSeriesView(origin="/error", name=f"{err} per follower"), *spatial),

@@ -1,3 +1,3 @@
-from etswarm.plant.process import main
+from etswarm.plant.role import main
 
 raise SystemExit(main())

@@ -30,6 +30,7 @@ class LinearPlant:
         self.Ad, self.Bd = zoh(A, B, dt)
         m = B.shape[1]
         self.m = m
+        self.input_size = m
         self.followers = frozenset(followers)
         self._states = {i: np.array(x, dtype=float) for i, x in sorted(initial.items())}
         self.sample = 0

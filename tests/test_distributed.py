@@ -15,11 +15,12 @@ from typing import Any
 
 import pytest
 import zenoh
-from etswarm.contracts import wire
+from etswarm.contracts import codec
 from etswarm.contracts.keys import Keys
-from etswarm.contracts.transport import zenoh_config
+from etswarm.contracts.messages import Control
 from etswarm.orchestrator.cli import main
 from etswarm.orchestrator.ports import LOWEST, ephemeral_range, free_port, reserve_port
+from etswarm.runtime.zenoh_setup import zenoh_config
 
 from tests.helpers import SCENARIOS, raw, small, write
 from tests.zenoh_helpers import descendants, etswarm, free_endpoint, processes_of_run, stop, watch
@@ -176,7 +177,7 @@ def test_undecodable_payloads_are_counted_not_fatal(tmp_path: Path) -> None:
             keys = Keys(run_id)
             for key in (keys.broadcast(1), keys.sense("h0"), keys.round()):
                 w.session.put(key, b"\xc1 not msgpack")
-            w.session.put(keys.inbox(2), wire.encode("dlv", {"r": 2}).replace(b"\x01", b"\x07", 1))
+            w.session.put(keys.inbox(2), codec.encode(Control("go")).replace(b"\x02", b"\x07", 1))
         _, err = proc.communicate(timeout=60)
     finally:
         stop(proc)

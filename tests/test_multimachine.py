@@ -82,7 +82,7 @@ def test_run_across_two_namespaces_gives_the_local_broadcasts(tmp_path: Path, na
 
 def test_user_password_authentication(tmp_path: Path) -> None:
     import zenoh
-    from etswarm.contracts.transport import zenoh_config
+    from etswarm.runtime.zenoh_setup import zenoh_config
 
     from tests.zenoh_helpers import etswarm, free_endpoint
 

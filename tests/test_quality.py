@@ -8,7 +8,7 @@ from pathlib import Path
 
 from tests.helpers import ROOT
 
-FOLDERS = ["contracts", "runtime", "agent", "plant", "netem", "orchestrator"]
+FOLDERS = ["contracts", "runtime", "agent", "plant", "netem", "models", "orchestrator"]
 
 
 def test_ruff() -> None:

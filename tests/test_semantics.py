@@ -35,9 +35,9 @@ def test_initial_broadcast_at_t0_and_estimates_reset() -> None:
 
 def test_strict_inequality_on_the_threshold() -> None:
     rule = EstimateTrigger(0.5)
-    assert not rule.fires(3, 1.0, 2.0)  # ||e|| == c ||z||: no event
-    assert rule.fires(3, np.nextafter(1.0, 2.0), 2.0)
-    assert not rule.fires(3, 0.0, 0.0)  # e = 0 never fires, even with z = 0
+    assert not rule.fires(3, 0.003, 1.0, 2.0)  # ||e|| == c ||z||: no event
+    assert rule.fires(3, 0.003, np.nextafter(1.0, 2.0), 2.0)
+    assert not rule.fires(3, 0.003, 0.0, 0.0)  # e = 0 never fires, even with z = 0
     # the same at the agent: A = 0, so estimates stay put and e and z are exact
     a = agent(1, c=0.5, a=ZERO)
     a.sense(0, np.array([0.0, 0.0]), {0: np.array([2.0, 0.0])}, frozenset())
@@ -87,7 +87,7 @@ def test_simultaneous_triggers_do_not_see_each_other() -> None:
     assert scenario((2, 1))[0] == fired
     assert np.array_equal(est, [-10.0, 0.0])  # applied in step 5
     # had agent 1's broadcast been applied before agent 2 evaluated, ||z_2|| = 11 and 0.6 < 0.5 * 11
-    assert not EstimateTrigger(0.5).fires(1, 0.6, 11.0)
+    assert not EstimateTrigger(0.5).fires(1, 0.001, 0.6, 11.0)
 
 
 def test_switch_broadcasts_on_gaining_a_neighbour_and_dropping_a_lost_one() -> None:
@@ -150,8 +150,8 @@ def test_a_neighbour_not_yet_heard_from_is_left_out_of_z_hat() -> None:
 
 @pytest.mark.parametrize("period", [1, 7])
 def test_baselines(period: int) -> None:
-    assert all(ContinuousTrigger().fires(k, 0.0, 1.0) for k in range(5))
-    assert [k for k in range(20) if PeriodicTrigger(period).fires(k, 0, 0)] == list(range(0, 20, period))
+    assert all(ContinuousTrigger().fires(k, k * 1e-3, 0.0, 1.0) for k in range(5))
+    assert [k for k in range(20) if PeriodicTrigger(period).fires(k, k * 1e-3, 0, 0)] == list(range(0, 20, period))
 
 
 def test_samples_must_be_consecutive() -> None:

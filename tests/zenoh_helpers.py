@@ -13,10 +13,10 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
-from etswarm.contracts import wire
+from etswarm.contracts import codec
 from etswarm.contracts.keys import Keys
-from etswarm.contracts.transport import zenoh_config
 from etswarm.orchestrator.ports import free_endpoint
+from etswarm.runtime.zenoh_setup import zenoh_config
 
 
 def etswarm(*args: str, **kw: Any) -> subprocess.Popen[str]:
@@ -68,7 +68,7 @@ class Watcher:
         self.sample = -1
         self._keep = [
             session.liveliness().declare_subscriber(keys.alive_all(), lambda s: self.events.put(("alive", str(s.key_expr))), history=True),
-            session.declare_subscriber(keys.telemetry(), lambda s: self.events.put(("telemetry", wire.decode(s.payload.to_bytes())))),
+            session.declare_subscriber(keys.telemetry(), lambda s: self.events.put(("telemetry", codec.decode(s.payload.to_bytes())))),
         ]
 
     def wait_sample(self, at_least: int, timeout: float = 60.0) -> int:
@@ -79,7 +79,7 @@ class Watcher:
             except queue.Empty:
                 raise AssertionError(f"run did not reach sample {at_least} (at {self.sample})") from None
             if topic == "telemetry":
-                self.sample = max(self.sample, int(msg["n"]))
+                self.sample = max(self.sample, msg.sample)
         return self.sample
 
     def close(self) -> None:

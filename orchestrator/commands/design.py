@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 import numpy as np
-from etswarm.contracts.design import Design, design, thresholds
+from etswarm.contracts.design import DEFAULT_SIGMA, Design
 from etswarm.contracts.errors import EXIT_OK
 from etswarm.contracts.scenario import Scenario, load
 
@@ -20,18 +21,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 def run(args: argparse.Namespace) -> int:
     s = load(args.file)
-    d = design(s)
-    if args.json:
+    d = s.model.design(s)
+    if d is None:
+        print(f"{s.name}: model {s.model.name} brings no design")
+    elif args.json or not isinstance(d, Design):
         print(json.dumps(design_json(s, d), indent=2))
     else:
         print(table(s, d))
     return EXIT_OK
 
 
-def design_json(s: Scenario, d: Design) -> dict[str, object]:
+def design_json(s: Scenario, d: Any) -> dict[str, object]:
     out: dict[str, object] = {"scenario": s.name, **d.to_json()}
-    if s.trigger.rule == "estimate":
-        out["threshold"] = {"mode": s.trigger.threshold, "c": {str(i): v for i, v in thresholds(s, d).items()}}
+    threshold = s.model.describe(s, d).get("threshold") or {}
+    if threshold.get("mode") is not None:
+        out["threshold"] = threshold
     return out
 
 
@@ -56,9 +60,12 @@ def table(s: Scenario, d: Design) -> str:
     lines += [f"  beta                     {d.beta:.6g}",
               f"  c_bar = max(c0, c1)      {d.c_bar:.6g}",
               "  agent  sigma   certified c     bound on interval (s)   c that runs"]
-    run_c = thresholds(s, d) if s.trigger.rule == "estimate" else {}
+    threshold = s.model.describe(s, d)["threshold"]
+    run_c = threshold["c"] or {}
+    trigger = s.params.trigger
     for i in s.followers:
-        ran = f"{run_c[i]:.6g} ({s.trigger.threshold})" if i in run_c else f"- (rule {s.trigger.rule})"
-        lines.append(f"  {i:<6} {s.trigger.sigma.get(i, 0):<7.3g} {d.c_certified[i]:<15.6g} {d.tau_bound_s[i]:<23.6g} {ran}")
+        ran = f"{run_c[str(i)]:.6g} ({threshold['mode']})" if str(i) in run_c else f"- (rule {trigger.rule})"
+        sigma = trigger.estimate.sigma.get(i, DEFAULT_SIGMA)
+        lines.append(f"  {i:<6} {sigma:<7.3g} {d.c_certified[i]:<15.6g} {d.tau_bound_s[i]:<23.6g} {ran}")
     lines += [f"  note: {n}" for n in d.notes]
     return "\n".join(lines)

@@ -4,8 +4,9 @@ from __future__ import annotations
 import argparse
 
 from etswarm.contracts.errors import Problem, ScenarioError
-from etswarm.contracts.transport import CONNECT_TIMEOUT_S, positive_seconds, zenoh_file_problem
-from etswarm.orchestrator.launcher import remote_host
+from etswarm.orchestrator.configs import remote_host
+from etswarm.runtime.process import positive_seconds
+from etswarm.runtime.zenoh_setup import CONNECT_TIMEOUT_S, zenoh_file_problem
 
 ROLES = ("agent", "plant", "netem")
 
@@ -37,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     if args.role == "agent":
         from etswarm.agent.host import main
     elif args.role == "plant":
-        from etswarm.plant.process import main
+        from etswarm.plant.role import main
     else:
-        from etswarm.netem.process import main
+        from etswarm.netem.role import main
     return main(argv)

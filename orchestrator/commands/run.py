@@ -10,11 +10,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from etswarm.contracts.design import design, thresholds
+from etswarm.agent.triggers import THRESHOLDS
 from etswarm.contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, RunError, ScenarioError
 from etswarm.contracts.keys import check_name, new_run_id
-from etswarm.contracts.scenario import THRESHOLDS, Scenario, load
-from etswarm.contracts.transport import endpoint_parts, zenoh_file_problem
+from etswarm.contracts.scenario import Scenario, load
 from etswarm.orchestrator import inprocess
 from etswarm.orchestrator.launcher import DATA_PATHS, Launcher, hub_only_because
 from etswarm.orchestrator.live import LiveView
@@ -23,6 +22,7 @@ from etswarm.orchestrator.record import Diverged, Recorder, build_results, finit
 from etswarm.orchestrator.recording import write_recording
 from etswarm.orchestrator.signals import Interrupted, interruptible
 from etswarm.orchestrator.summary import summary
+from etswarm.runtime.zenoh_setup import endpoint_parts, zenoh_file_problem
 
 ENGINES = ("distributed", "inprocess")
 
@@ -79,8 +79,10 @@ def run_options(**overrides: Any) -> argparse.Namespace:
 
 def prepare(args: argparse.Namespace) -> Scenario:
     s = load(args.file)
-    if args.threshold is not None and s.trigger.rule == "estimate":
-        s = s.with_threshold(args.threshold)
+    if args.threshold is not None:
+        if not hasattr(s.model, "with_threshold"):
+            raise ScenarioError([Problem("--threshold", args.threshold, f"a model with a threshold to switch; {s.model.name} has none")])
+        s = s.model.with_threshold(s, args.threshold)
     return s
 
 
@@ -175,8 +177,7 @@ def _execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any) ->
     except OSError as exc:
         why = "it is a file" if out.is_file() else f"{exc.strerror}: {exc.filename}"
         raise ScenarioError([Problem("--out", str(out), f"a folder for the run's files ({why})")]) from exc
-    d = design(s)
-    c = thresholds(s, d) if s.trigger.rule == "estimate" else {}
+    d = s.model.design(s)
     rec = Recorder(s, listener=listener)
     bar = ProgressBar(s.n_samples, s.name, enabled=None if not (args.quiet or args.json) else False)
     started = time.monotonic()
@@ -188,8 +189,8 @@ def _execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any) ->
     try:
         if args.engine == "inprocess":
             with interruptible():  # SIGTERM, or SIGINT even where it was ignored: partial results, exit 130
-                network = inprocess.run(s, d, rec, progress=bar)
-            extra.update(inprocess_messages(network))
+                collector = inprocess.run(s, d, rec, progress=bar, run_id=run_id)
+            extra.update(collector.totals(control_sent=0, clock=args.clock))
         else:
             launcher = Launcher(s, d, rec, out=out, agents_per_process=args.agents_per_process, listen=args.listen,
                                 clock=args.clock, zenoh_file=args.zenoh_config, watchdog_s=args.watchdog, progress=bar,
@@ -209,12 +210,8 @@ def _execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any) ->
     if launcher is not None:
         extra.update(launcher.accounting())
     extra["wall_time_s"] = round(time.monotonic() - started, 3)
-    results = build_results(s, d, c, rec, engine=args.engine, complete=complete, error=error, extra=extra)
+    results = build_results(s, d, rec, engine=args.engine, complete=complete, error=error, extra=extra)
     write_run(out, results, rec)
     write_recording(out / "run.rrd", s, rec, results, run_id)
     return results, status
 
-
-def inprocess_messages(network: inprocess.Network) -> dict[str, Any]:
-    per_link = {f"{a}->{b}": c.to_json() for (a, b), c in sorted(network.links.items())}
-    return {"messages": {"per_link": per_link, "delivered": sum(c.delivered for c in network.links.values())}}

@@ -1,0 +1,187 @@
+"""The one wire encoding of contracts/messages.py: msgpack maps with a schema version and a kind tag.
+
+`encode(message)` gives bytes; `decode(payload)` gives the typed message back, every field checked for
+its type, or raises DecodeError (never anything else): a payload off the wire can be dropped and
+counted, never crash a process. Floats travel as IEEE doubles, so a state decodes bit for bit.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import msgpack
+import numpy as np
+from etswarm.contracts.messages import (
+    CONTROLS,
+    KINDS,
+    Actuate,
+    Broadcast,
+    Config,
+    Control,
+    Delivery,
+    Message,
+    Refusal,
+    Report,
+    Round,
+    Routed,
+    Sense,
+    Telemetry,
+)
+
+VERSION = 2
+
+
+class DecodeError(ValueError):
+    pass
+
+
+# -- field checks (each raises DecodeError naming the field) -----------------------------------------
+def _int(msg: dict[Any, Any], key: str, low: int = 0) -> int:
+    value = msg.get(key)
+    if not isinstance(value, int) or isinstance(value, bool) or value < low:
+        raise DecodeError(f"field {key!r}: expected an integer >= {low}, found {value!r:.60}")
+    return value
+
+
+def _str(msg: dict[Any, Any], key: str, choices: tuple[str, ...] | None = None) -> str:
+    value = msg.get(key)
+    if not isinstance(value, str) or (choices is not None and value not in choices):
+        raise DecodeError(f"field {key!r}: expected {'one of ' + ', '.join(choices) if choices else 'a string'}, found {value!r:.60}")
+    return value
+
+
+def _vec(value: Any, where: str) -> np.ndarray:
+    if (not isinstance(value, list) or not value
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+        raise DecodeError(f"{where}: expected a non-empty list of finite numbers, found {value!r:.60}")
+    return np.array(value, dtype=float)
+
+
+def _map(msg: dict[Any, Any], key: str, value_of: Callable[[Any, str], Any], key_type: type = int) -> dict[Any, Any]:
+    value = msg.get(key)
+    if not isinstance(value, dict):
+        raise DecodeError(f"field {key!r}: expected a map, found {value!r:.60}")
+    out = {}
+    for k, v in value.items():
+        if not isinstance(k, key_type) or isinstance(k, bool) or (isinstance(k, int) and k < 0):
+            raise DecodeError(f"field {key!r}: expected {key_type.__name__} keys, found {k!r:.60}")
+        out[k] = value_of(v, f"field {key!r}[{k!r}]")
+    return out
+
+
+def _count(value: Any, where: str) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+        raise DecodeError(f"{where}: expected a count >= 0, found {value!r:.60}")
+    return value
+
+
+def _vecs(states: dict[int, np.ndarray]) -> dict[int, list[float]]:
+    return {i: x.tolist() for i, x in states.items()}
+
+
+# -- one encoder and one decoder per message type ----------------------------------------------------
+def _broadcast_body(b: Broadcast) -> dict[str, Any]:
+    return {"s": b.sender, "n": b.sample, "q": b.seq, "kind": b.kind, "x": b.state.tolist()}
+
+
+def _broadcast(m: dict[Any, Any]) -> Broadcast:
+    return Broadcast(_int(m, "s"), _int(m, "n"), _int(m, "q"), _str(m, "kind", KINDS), _vec(m.get("x"), "field 'x'"))
+
+
+def _body(message: Message) -> tuple[str, dict[str, Any]]:
+    if isinstance(message, Broadcast):
+        return "bcast", _broadcast_body(message)
+    if isinstance(message, Delivery):
+        return "dlv", {"r": message.receiver, "due": message.due, **_broadcast_body(message.broadcast)}
+    if isinstance(message, Sense):
+        return "sense", {"n": message.sample, "x": _vecs(message.states), "L": _vecs(message.leaders)}
+    if isinstance(message, Actuate):
+        return "actuate", {"n": message.sample, "h": message.host, "u": _vecs(message.inputs), "c": message.counts,
+                           "final": message.final}
+    if isinstance(message, Round):
+        return "round", {"n": message.sample, "c": message.counts}
+    if isinstance(message, Routed):
+        return "routed", {"n": message.sample, "c": message.counts, "due": list(message.due)}
+    if isinstance(message, Telemetry):
+        return "telemetry", {"n": message.sample, "x": _vecs(message.states)}
+    if isinstance(message, Control):
+        return message.kind, {"why": message.why}
+    if isinstance(message, Report):
+        return "report", {"role": message.role, "name": message.name, "body": message.body}
+    if isinstance(message, Config):
+        return "config", {"body": message.body, "await": [list(a) for a in message.awaits]}
+    if isinstance(message, Refusal):
+        return "error", {"why": message.why}
+    raise TypeError(f"not an etswarm message: {type(message).__name__}")
+
+
+def _actuate(m: dict[Any, Any]) -> Actuate:
+    final = m.get("final")
+    if not isinstance(final, bool):
+        raise DecodeError(f"field 'final': expected true or false, found {final!r:.60}")
+    return Actuate(_int(m, "n"), _str(m, "h"), _map(m, "u", _vec), _map(m, "c", _count), final)
+
+
+def _routed(m: dict[Any, Any]) -> Routed:
+    due = m.get("due")
+    if not isinstance(due, list) or not all(isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in due):
+        raise DecodeError(f"field 'due': expected a list of sample numbers, found {due!r:.60}")
+    return Routed(_int(m, "n"), _map(m, "c", _count), tuple(due))
+
+
+def _report(m: dict[Any, Any]) -> Report:
+    body = m.get("body")
+    if not isinstance(body, dict):
+        raise DecodeError(f"field 'body': expected a map, found {body!r:.60}")
+    return Report(_str(m, "role"), _str(m, "name"), body)
+
+
+def _config(m: dict[Any, Any]) -> Config:
+    body, awaits = m.get("body"), m.get("await")
+    if not isinstance(body, dict):
+        raise DecodeError(f"field 'body': expected a map, found {body!r:.60}")
+    if not isinstance(awaits, list) or not all(isinstance(a, list) and len(a) == 2 and all(isinstance(x, str) for x in a) for a in awaits):
+        raise DecodeError(f"field 'await': expected a list of [role, name], found {awaits!r:.60}")
+    return Config(body, tuple((a[0], a[1]) for a in awaits))
+
+
+DECODERS: dict[str, Callable[[dict[Any, Any]], Message]] = {
+    "bcast": _broadcast,
+    "dlv": lambda m: Delivery(_int(m, "r"), _int(m, "due"), _broadcast(m)),
+    "sense": lambda m: Sense(_int(m, "n"), _map(m, "x", _vec), _map(m, "L", _vec)),
+    "actuate": _actuate,
+    "round": lambda m: Round(_int(m, "n"), _map(m, "c", _count, str)),
+    "routed": _routed,
+    "telemetry": lambda m: Telemetry(_int(m, "n"), _map(m, "x", _vec)),
+    **{kind: (lambda m, kind=kind: Control(kind, _str(m, "why"))) for kind in CONTROLS},  # type: ignore[misc]
+    "report": _report,
+    "config": _config,
+    "error": lambda m: Refusal(_str(m, "why")),
+}
+
+
+def encode(message: Message) -> bytes:
+    kind, body = _body(message)
+    return msgpack.packb({"v": VERSION, "k": kind, **body}, use_bin_type=True)  # type: ignore[no-any-return]
+
+
+def decode(payload: bytes) -> Message:
+    """The typed message of a payload; DecodeError when it is not a well-formed etswarm message."""
+    try:
+        msg = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise DecodeError(f"not msgpack: {exc}") from exc
+    if not isinstance(msg, dict) or msg.get("v") != VERSION:
+        version = msg.get("v") if isinstance(msg, dict) else None
+        raise DecodeError(f"not an etswarm v{VERSION} message (version {version!r:.40})")
+    kind = msg.get("k")
+    decoder = DECODERS.get(kind) if isinstance(kind, str) else None
+    if decoder is None:
+        raise DecodeError(f"unknown message kind {msg.get('k')!r:.40}")
+    try:
+        return decoder(msg)
+    except DecodeError:
+        raise
+    except Exception as exc:  # a field of an unexpected shape that a check above did not foresee
+        raise DecodeError(f"bad {msg['k']} message: {exc}") from exc

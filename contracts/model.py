@@ -1,0 +1,102 @@
+"""Models as plug-ins: what a model brings to a run, through one small interface (docs/models.md).
+
+A scenario names its model (`model = "linear_consensus"`, the default: chapters 4 and 5), either one
+etswarm ships or one in the user's own code (`model = "mypkg.flock:Model"`, importable from the
+scenario's folder or the environment). The runtime and the orchestrator only ever talk to a model
+through `Model`; its parts (dynamics, agents, error metric) are plain objects with no I/O and no
+clock, driven the same way by the in-process engine and by the Zenoh processes.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+import numpy as np
+from etswarm.contracts.messages import Broadcast, Delivery
+from etswarm.contracts.topology import AgentId, Graph
+
+if TYPE_CHECKING:
+    from etswarm.contracts.errors import Problem
+    from etswarm.contracts.scenario import Scenario
+
+
+class Agent(Protocol):
+    """One agent, driven once per sample in three calls (docs/semantics.md):
+
+        out = agent.sense(k, x_i, leader_states, neighbours)   # steps 2-4: the broadcasts it sends at t_k
+        agent.receive(delivery) for each delivery due at k     # step 5
+        u = agent.control()                                    # step 6
+    """
+
+    stale: int  # deliveries it ignored (from a non-neighbour, or older than one applied)
+
+    def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
+              neighbours: frozenset[AgentId], *, allow_gap: bool = False) -> list[Broadcast]: ...
+
+    def receive(self, delivery: Delivery) -> bool: ...
+
+    def control(self) -> np.ndarray: ...
+
+
+class Plant(Protocol):
+    """The true dynamics of every agent (leaders included), stepped over one sample with inputs held."""
+
+    def states(self) -> dict[AgentId, np.ndarray]:
+        """x(t_k) of every agent (copies)."""
+        ...
+
+    def step(self, inputs: Mapping[AgentId, np.ndarray]) -> None:
+        """From t_k to t_k + dt with every follower's u_i(t_k) held (zero-order hold)."""
+        ...
+
+
+class Metric(Protocol):
+    def errors(self, states: Mapping[AgentId, np.ndarray], graph: Graph) -> dict[AgentId, float]:
+        """Each follower's error from the true states (the quantity the model drives to zero)."""
+        ...
+
+
+@runtime_checkable
+class Model(Protocol):
+    """What a model brings. `parse` and `problems` report Problems (never raise); the others are
+    called only on a scenario that validated."""
+
+    name: str
+    tables: tuple[str, ...]  # the top-level scenario tables it reads, beside the common ones
+    needs_leader: bool  # at least one agent with role = "leader"
+
+    def parse(self, raw: dict[str, Any], followers: tuple[AgentId, ...], out: list[Problem]) -> Any:
+        """Its own tables of the raw scenario, checked: the parameters the other calls get as s.params.
+        `followers` are the ids the [[agents]] table declares as followers (for per-agent tables)."""
+        ...
+
+    def state_size(self, params: Any) -> int | None:
+        """The length of every agent's x0 (None: not fixed by the parameters)."""
+        ...
+
+    def problems(self, s: Scenario) -> list[Problem]:
+        """Checks that need the whole scenario (its assumptions, given gains)."""
+        ...
+
+    def design(self, s: Scenario) -> Any:
+        """Its design (an object with to_json()), or None when it has none."""
+        ...
+
+    def agent_configs(self, s: Scenario, design: Any) -> dict[AgentId, dict[str, Any]]:
+        """What each follower is told (plain data: it travels to the agent's process)."""
+        ...
+
+    def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, Agent]:
+        """The agents of one host, from their configs."""
+        ...
+
+    def plant(self, s: Scenario) -> Plant: ...
+
+    def metric(self, s: Scenario) -> Metric: ...
+
+    def describe(self, s: Scenario, design: Any) -> dict[str, Any]:
+        """What results.json says of this model's set-up: at least "trigger", "threshold", "design"."""
+        ...
+
+
+MODEL_CALLS = ("parse", "state_size", "problems", "design", "agent_configs", "agents", "plant", "metric", "describe")

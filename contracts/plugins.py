@@ -1,0 +1,68 @@
+"""Finding a model or a trigger rule by the name a scenario gives it.
+
+A name without a colon is one etswarm ships ("linear_consensus", "estimate"); "module:attribute" is
+the user's own code, imported from the environment or, failing that, from the scenario's folder (added
+at the end of sys.path, so that it can never stand in for an installed module). Whatever goes wrong
+(no such module, no such attribute, an object that lacks the interface, an import that raises) is a
+PluginError naming the scenario key, the import path and the fix, never a traceback.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+
+class PluginError(ValueError):
+    def __init__(self, key: str, name: str, why: str) -> None:
+        super().__init__(f"{key}: {name!r} -- {why}")
+        self.key, self.name, self.why = key, name, why
+
+
+def search_in(folder: str | None) -> None:
+    """Let plug-ins be imported from `folder` (a scenario's folder), after everything installed."""
+    if folder and str(Path(folder).resolve()) not in sys.path:
+        sys.path.append(str(Path(folder).resolve()))
+
+
+def load(key: str, name: str, builtins: dict[str, Callable[[], Any]], calls: tuple[str, ...]) -> Any:
+    """The object `name` designates: a builtin, or `module:attribute` (a class is instantiated with no
+    arguments). It must have every one of `calls`."""
+    if not isinstance(name, str) or not name:
+        raise PluginError(key, str(name), f"a name: one of {', '.join(sorted(builtins))}, or 'module:attribute' of your own code")
+    if ":" not in name:
+        if name not in builtins:
+            raise PluginError(key, name, f"one of {', '.join(sorted(builtins))}, or 'module:attribute' of your own code")
+        return builtins[name]()
+    module_name, _, attribute = name.partition(":")
+    if not module_name or not attribute or not all(part.isidentifier() for part in [*module_name.split("."), *attribute.split(".")]):
+        raise PluginError(key, name, "'module:attribute' with Python identifiers, such as 'mypkg.flock:Model'")
+    module = _import(key, name, module_name)
+    obj: Any = module
+    for part in attribute.split("."):
+        if not hasattr(obj, part):
+            raise PluginError(key, name, f"module {module_name} ({getattr(module, '__file__', '?')}) has no attribute {attribute!r}")
+        obj = getattr(obj, part)
+    if isinstance(obj, type):
+        try:
+            obj = obj()
+        except Exception as exc:
+            raise PluginError(key, name, f"{attribute}() with no arguments raised {type(exc).__name__}: {exc}") from None
+    missing = [c for c in calls if not hasattr(obj, c)]
+    if missing:
+        raise PluginError(key, name, f"an object with {', '.join(calls)}; it has no {', '.join(missing)} (docs/models.md)")
+    return obj
+
+
+def _import(key: str, name: str, module_name: str) -> Any:
+    try:
+        return importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name is not None and (module_name + ".").startswith(exc.name + "."):
+            raise PluginError(key, name, f"an importable module: {module_name} is neither installed nor in the scenario's folder "
+                                         f"(pip install it, or put {module_name.split('.')[0]}.py beside the scenario)") from None
+        raise PluginError(key, name, f"module {module_name} could not import {exc.name}: {exc}") from None
+    except Exception as exc:
+        raise PluginError(key, name, f"module {module_name} raised {type(exc).__name__} on import: {exc}") from None

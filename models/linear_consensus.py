@@ -1,0 +1,192 @@
+"""The model of chapters 4 and 5: linear agents x' = A x + B u (4-1), (4-2), (5-1), (5-2) with
+model-based estimates and event-triggered broadcasts, one leader (consensus, chapter 4) or several
+(containment, chapter 5). Its tables: [dynamics] A, B; [trigger] (a rule from agent/triggers.py or the
+user's own); [gains] P, margin. Its parts: the exact ZOH plant (plant/linear.py), FollowerAgent
+(agent/follower.py), the error metric (4-4)/(5-3) (contracts/metrics.py) and the gain design with the
+certified threshold (contracts/design.py).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from etswarm.agent.follower import FollowerAgent, Propagator
+from etswarm.agent.triggers import RULES, THRESHOLDS, EstimateSpec, RuleType, rule_type
+from etswarm.contracts import fields as f
+from etswarm.contracts.errors import Problem, ScenarioError
+from etswarm.contracts.plugins import PluginError
+from etswarm.contracts.topology import AgentId
+from etswarm.plant.linear import LinearPlant
+
+if TYPE_CHECKING:
+    from etswarm.contracts.design import Design
+    from etswarm.contracts.metrics import ErrorMetric
+    from etswarm.contracts.scenario import Scenario
+
+DEFAULT_MARGIN = 0.1
+TRIGGER_KEYS = {"rule", "heartbeat", "agents"}
+
+
+@dataclass(frozen=True)
+class TriggerSpec:
+    rule: str  # the name the scenario gives
+    kind: RuleType  # its rule type (agent/triggers.py)
+    spec: Any  # what kind.parse returned
+    heartbeat: int | None = None  # mitigation: broadcast after this many samples without a broadcast
+
+    @property
+    def estimate(self) -> EstimateSpec:
+        """The estimate rule's spec; for other rules its defaults (the design is reported for every run)."""
+        return self.spec if isinstance(self.spec, EstimateSpec) else EstimateSpec("given", {}, {}, None, None)
+
+
+@dataclass(frozen=True)
+class GainSpec:
+    P: np.ndarray | None
+    margin: float
+
+
+@dataclass(frozen=True)
+class LinearParams:
+    A: np.ndarray
+    B: np.ndarray
+    trigger: TriggerSpec
+    gains: GainSpec
+
+
+class LinearConsensus:
+    name = "linear_consensus"
+    tables = ("dynamics", "trigger", "gains")
+    needs_leader = True
+
+    # -- the scenario's tables -----------------------------------------------------------------------
+    def parse(self, raw: dict[str, Any], followers: tuple[AgentId, ...], out: list[Problem]) -> LinearParams | None:
+        before = len(out)
+        A, B = _dynamics(raw, out)
+        trigger = _trigger(raw, followers, out)
+        gains = _gains(raw, A.shape[0] if A is not None else None, out)
+        if len(out) > before or A is None or B is None or trigger is None:
+            return None
+        return LinearParams(A, B, trigger, gains)
+
+    def state_size(self, params: LinearParams | None) -> int | None:
+        return int(params.A.shape[0]) if params is not None else None
+
+    def problems(self, s: Scenario) -> list[Problem]:
+        from etswarm.contracts.checks import semantic_problems
+
+        return semantic_problems(s)
+
+    def design(self, s: Scenario) -> Design:
+        from etswarm.contracts.design import design
+
+        return design(s)
+
+    # -- the parts of a run --------------------------------------------------------------------------
+    def agent_configs(self, s: Scenario, design: Design) -> dict[AgentId, dict[str, Any]]:
+        p: LinearParams = s.params
+        return {i: {"id": i, "K": design.K.tolist(), "trigger": p.trigger.kind.params(p.trigger.spec, i, design),
+                    "heartbeat": p.trigger.heartbeat} for i in s.followers}
+
+    def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, FollowerAgent]:
+        p: LinearParams = s.params
+        phi = Propagator(p.A, s.dt)  # shared by the agents of one host: expm once per delay
+        return {int(c["id"]): FollowerAgent(int(c["id"]), np.array(c["K"]), p.trigger.kind.build(c["trigger"]), phi, c["heartbeat"])
+                for c in sorted(configs, key=lambda c: int(c["id"]))}
+
+    def plant(self, s: Scenario) -> LinearPlant:
+        p: LinearParams = s.params
+        return LinearPlant(p.A, p.B, s.dt, s.initial_states(), s.followers)
+
+    def metric(self, s: Scenario) -> ErrorMetric:
+        from etswarm.contracts.metrics import ErrorMetric
+
+        return ErrorMetric(s)
+
+    def describe(self, s: Scenario, design: Design) -> dict[str, Any]:
+        p: LinearParams = s.params
+        estimate = p.trigger.rule == "estimate"
+        c = {str(i): p.trigger.kind.params(p.trigger.spec, i, design)["c"] for i in s.followers} if estimate else None
+        return {"objective": "consensus" if len(s.leaders) == 1 else "containment",
+                "trigger": {"rule": p.trigger.rule, "period": p.trigger.spec if p.trigger.rule == "periodic" else None,
+                            "heartbeat": p.trigger.heartbeat},
+                "threshold": {"mode": p.trigger.estimate.threshold if estimate else None, "c": c},
+                "design": design.to_json()}
+
+    def error_name(self, s: Scenario) -> str:
+        return "consensus error" if len(s.leaders) == 1 else "containment error"
+
+    def with_threshold(self, s: Scenario, mode: str) -> Scenario:
+        """The same scenario with the estimate trigger's threshold mode switched (--threshold)."""
+        p: LinearParams = s.params
+        if mode not in THRESHOLDS:
+            raise ScenarioError([Problem("--threshold", mode, f"one of {', '.join(THRESHOLDS)}")])
+        if p.trigger.rule != "estimate":
+            why = f"a threshold mode applies to trigger.rule = 'estimate', not {p.trigger.rule!r}"
+            raise ScenarioError([Problem("--threshold", mode, why)], s.source)
+        spec = p.trigger.estimate
+        if mode == "given" and set(spec.c) != set(s.followers):
+            raise ScenarioError([Problem("trigger.c", "<missing>", "a given c for every follower (needed by --threshold given)")], s.source)
+        trigger = replace(p.trigger, spec=replace(spec, threshold=mode))
+        return s.replace(params=replace(p, trigger=trigger))
+
+
+def _dynamics(raw: dict[str, Any], out: list[Problem]) -> tuple[np.ndarray | None, np.ndarray | None]:
+    dyn = f.table(raw, "dynamics", "", out, required=True)
+    if dyn is None:
+        return None, None
+    f.check_keys(dyn, "dynamics", {"A", "B"}, {"A", "B"}, out)
+    A = f.matrix(dyn["A"], "dynamics.A", out, name="A") if "A" in dyn else None
+    B = f.matrix(dyn["B"], "dynamics.B", out, name="B") if "B" in dyn else None
+    if A is not None and A.shape[0] != A.shape[1]:
+        out.append(Problem("dynamics.A", A.tolist(), f"a square matrix A; expected (n, n) but found {A.shape}"))
+        A = None
+    if A is not None and B is not None and B.shape[0] != A.shape[0]:
+        out.append(Problem("dynamics.B", B.tolist(),
+                           f"Incompatible dimensions of B matrix; expected ({A.shape[0]}, m) to match A {A.shape} but found {B.shape}"))
+        B = None
+    return A, B
+
+
+def _trigger(raw: dict[str, Any], followers: tuple[AgentId, ...], out: list[Problem]) -> TriggerSpec | None:
+    """[trigger]: the rule by name, its own keys (the rule checks them), heartbeat and per-agent tables.
+    Keys of etswarm's other rules are accepted and ignored, so that a sweep can switch the rule."""
+    table = f.table(raw, "trigger", "", out, required=True) or {}
+    name = table.get("rule", "estimate")
+    try:
+        kind = rule_type(name)
+    except PluginError as exc:
+        out.append(Problem(exc.key, exc.name, exc.why))
+        return None
+    known = {key for make in RULES.values() for key in make().keys}
+    f.check_keys(table, "trigger", TRIGGER_KEYS | set(kind.keys) | known, set(), out)
+    heartbeat = f.integer(table, "heartbeat", "trigger", out, default=0, minimum=0)
+    per_agent: dict[AgentId, f.Table] = {}
+    for key, body in (f.table(table, "agents", "trigger", out, required=False) or {}).items():
+        path = f"trigger.agents.{key}"
+        if not key.isdigit() or int(key) not in followers:
+            out.append(Problem(path, key, f"the id of a follower ({', '.join(map(str, followers))})"))
+        elif not isinstance(body, dict):
+            out.append(Problem(path, body, f"a table with {' and/or '.join(sorted(kind.agent_keys)) or 'no keys for this rule'}"))
+        else:
+            f.check_keys(body, path, set(kind.agent_keys), set(), out)
+            per_agent[int(key)] = body
+    try:
+        spec = kind.parse(table, per_agent, followers, out)
+    except Exception as exc:
+        out.append(Problem("trigger.rule", name, f"a rule whose parse() reports problems instead of raising; it raised {type(exc).__name__}: {exc}"))
+        return None
+    return TriggerSpec(name, kind, spec, heartbeat or None)
+
+
+def _gains(raw: dict[str, Any], n: int | None, out: list[Problem]) -> GainSpec:
+    table = f.table(raw, "gains", "", out, required=False) or {}
+    f.check_keys(table, "gains", {"P", "margin"}, set(), out)
+    margin = f.number(table, "margin", "gains", out, default=DEFAULT_MARGIN, check=lambda v: v > 0,
+                      expected="a positive number (Q = (delta + margin) I in the Riccati design)")
+    P = f.matrix(table["P"], "gains.P", out, name="P") if "P" in table else None
+    if P is not None and n is not None and P.shape != (n, n):
+        out.append(Problem("gains.P", P.tolist(), f"Incompatible dimensions of P matrix; expected ({n}, {n}) but found {P.shape}"))
+        P = None
+    return GainSpec(P, margin or DEFAULT_MARGIN)

@@ -1,0 +1,55 @@
+"""The network-emulation role: every inter-agent message passes through it.
+
+It routes each broadcast with the pure Network (netem/network.py) over the topology of its sample and
+publishes one delivery per link on its receiver's key; runtime/protocol.py says when (on the virtual
+clock, only at the samples the plant calls a round for; on the wall clock, as each broadcast arrives).
+It notes every broadcast it receives: the run's record of events comes from here, in both engines.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from etswarm.contracts.messages import Broadcast, Delivery
+from etswarm.contracts.scenario import parse
+from etswarm.netem.network import Network
+from etswarm.runtime.bus import Bus, Program
+from etswarm.runtime.protocol import clock_named
+
+
+class NetemRole:
+    def __init__(self, bus: Bus, config: dict[str, Any]) -> None:
+        self.bus = bus
+        self.s = parse(config["scenario"], "<from orchestrator>", check=False, base_dir=config.get("base_dir"))
+        self.clock = clock_named(config.get("clock", "virtual"))
+        self.n_samples = self.s.n_samples
+        self.network = Network(self.s.topology, self.s.netem, self.clock.name)
+        self.seen: list[tuple[int, int, str, int]] = []  # every broadcast received: sample, sender, kind, seq
+
+    def subscriptions(self) -> dict[str, str]:
+        keys = self.bus.keys
+        return {keys.broadcast_all(): "bcast", keys.round(): "round"}
+
+    def run(self) -> Program:
+        return self.clock.netem(self)
+
+    def received(self, b: Broadcast) -> Broadcast:
+        """A broadcast off the bus, noted for the record of events."""
+        self.seen.append((b.sample, b.sender, b.kind, b.seq))
+        return b
+
+    def publish(self, deliveries: list[Delivery]) -> None:
+        key = self.bus.keys.inbox
+        for d in deliveries:
+            self.bus.put(key(d.receiver), d, "inter_agent")
+
+    def report(self) -> dict[str, Any]:
+        return {"cpu_s": time.process_time(), "published": dict(self.bus.published),
+                "links": {f"{a}->{b}": c.to_json() for (a, b), c in sorted(self.network.links.items())},
+                "decode_errors": self.bus.decode_errors, "events": sorted(self.seen)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from etswarm.runtime.process import run_role
+
+    return run_role("netem", argv, NetemRole)

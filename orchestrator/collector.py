@@ -1,0 +1,79 @@
+"""What the orchestrator gathers from a run's roles, the same for both engines: the plant's telemetry
+(true states -> errors in the Recorder), a tap of the inter-agent broadcasts (for the live view, and
+the record of a run that ended early), every role's report at its end, and from those the message
+totals of results.json, inter-agent messages apart from plumbing, computed here and nowhere else.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from etswarm.contracts.messages import Broadcast, Report, Telemetry
+from etswarm.contracts.scenario import Scenario
+from etswarm.orchestrator.record import Recorder
+
+PLUMBING = ("sensing", "leader_feed", "actuation", "barrier", "telemetry")
+
+
+class Collector:
+    def __init__(self, s: Scenario, recorder: Recorder, progress: Callable[[int], None] | None = None) -> None:
+        self.s = s
+        self.rec = recorder
+        self.progress = progress
+        self.metric = s.model.metric(s)
+        self.reports: dict[tuple[str, str], dict[str, Any]] = {}
+        self.sample = 0  # last sample whose true states arrived
+        self.final_seen = False
+        self.events_source = "tap"
+
+    def telemetry(self, msg: Telemetry) -> None:
+        k = msg.sample
+        self.rec.sample(k, self.metric.errors(msg.states, self.s.topology.graph_at(k)), msg.states)
+        self.sample = self.rec.samples_done = k
+        self.final_seen = self.final_seen or k == self.s.n_samples
+        if self.progress is not None:
+            self.progress(k)
+
+    def broadcast(self, b: Broadcast) -> None:
+        self.rec.broadcast(b.sample, b.sender, b.kind, b.seq)
+
+    def report(self, msg: Report) -> tuple[str, str]:
+        key = (msg.role, msg.name)
+        self.reports[key] = msg.body
+        return key
+
+    def settle_events(self) -> None:
+        """Broadcast events from netem's report (it receives every one by protocol); the tap only stands
+        in when netem never reported, and then may miss messages still in flight."""
+        netem = self.reports.get(("netem", "netem"))
+        if netem is not None and "events" in netem:
+            self.rec.events = [(int(k), int(i), str(kind), int(q)) for k, i, kind, q in netem["events"]]
+        self.rec.events.sort()
+        self.events_source = "netem" if netem is not None else "tap"
+
+    def totals(self, control_sent: int, clock: str) -> dict[str, Any]:
+        """messages (inter-agent: per sender, per link, deliveries) and plumbing, from the reports."""
+        per_sender: dict[str, int] = {str(i): 0 for i in self.s.followers}
+        for _k, sender, _kind, _seq in self.rec.events:
+            per_sender[str(sender)] += 1
+        links = self.reports.get(("netem", "netem"), {}).get("links", {})
+        plumbing = dict.fromkeys(PLUMBING, 0)
+        plumbing["barrier"] = control_sent
+        for rep in self.reports.values():
+            published = rep.get("published", {})
+            for category in ("sensing", "actuation", "barrier", "telemetry"):
+                plumbing[category] += int(published.get(category, 0))
+            plumbing["leader_feed"] += int(rep.get("leader_feed", 0))
+        plant = self.reports.get(("plant", "plant"), {})
+        out: dict[str, Any] = {
+            "messages": {"per_sender": per_sender, "per_link": links,
+                         "delivered": sum(int(c.get("delivered", 0)) for c in links.values()),
+                         "broadcasts": sum(per_sender.values())},
+            "plumbing": plumbing,
+            "events_source": self.events_source,
+            "netem_rounds": plant.get("rounds") if clock == "virtual" else None,  # samples netem routed (broadcasts sent or deliveries due)
+            "decode_errors": sum(int(r.get("decode_errors", 0)) for r in self.reports.values()),
+        }
+        if clock == "wall":
+            out["wall"] = {k: plant.get(k) for k in ("late_samples", "missing_inputs", "max_lag_s")}
+        return out

@@ -1,0 +1,125 @@
+"""The in-process bus: every role of a run in one process, deterministic, no thread, no encoding.
+
+A put hands the message object to the inbox of every role whose subscription matches the key (Zenoh's
+key-expression rules: `*` is one chunk, `**` any number), and to every tap, a plain callback the
+orchestrator uses to watch telemetry, reports and broadcasts. The scheduler resumes each waiting
+program, in a fixed order, with the events in its inbox, until every program has ended. Messages are
+delivered in the order they were put, as Zenoh orders them per publisher: the protocol is the one
+the processes run, so what the in-process engine computes is what the distributed engine computes.
+"""
+from __future__ import annotations
+
+from collections import Counter, deque
+from collections.abc import Callable
+from typing import Any
+
+from etswarm.contracts.keys import Keys
+from etswarm.contracts.messages import Message, Report
+from etswarm.runtime.bus import Event, Program, Role, Stopped
+
+Tap = Callable[[str, Message], None]
+
+
+def matches(pattern: str, key: str) -> bool:
+    """Does the key expression `pattern` (chunks, `*`, `**`) match the concrete `key`?"""
+    return _match(pattern.split("/"), key.split("/"))
+
+
+def _match(p: list[str], k: list[str]) -> bool:
+    if not p:
+        return not k
+    if p[0] == "**":
+        return any(_match(p[1:], k[i:]) for i in range(len(k) + 1))
+    return bool(k) and (p[0] == "*" or p[0] == k[0]) and _match(p[1:], k[1:])
+
+
+class LocalEndpoint:
+    """One role's handle on the in-process bus (the runtime.bus.Bus interface)."""
+
+    def __init__(self, bus: LocalBus, role: str, name: str) -> None:
+        self.bus = bus
+        self.role = role
+        self.name = name
+        self.keys = bus.keys
+        self.inbox: deque[Event] = deque()
+        self.published: Counter[str] = Counter()
+        self.decode_errors = 0  # nothing is decoded here
+
+    def put(self, key: str, message: Message, category: str) -> None:
+        self.published[category] += 1
+        self.bus.deliver(key, message)
+
+    def push_back(self, event: Event) -> None:
+        self.inbox.appendleft(event)
+
+
+class LocalBus:
+    def __init__(self, keys: Keys) -> None:
+        self.keys = keys
+        self._subscriptions: list[tuple[str, LocalEndpoint, str]] = []
+        self._taps: list[tuple[str, Tap]] = []
+        self._routes: dict[str, tuple[list[tuple[deque[Event], str]], list[Tap]]] = {}  # key -> (inboxes, taps), resolved once
+
+    def endpoint(self, role: str, name: str) -> LocalEndpoint:
+        return LocalEndpoint(self, role, name)
+
+    def subscribe(self, pattern: str, endpoint: LocalEndpoint, topic: str) -> None:
+        self._subscriptions.append((pattern, endpoint, topic))
+        self._routes.clear()
+
+    def tap(self, pattern: str, callback: Tap) -> None:
+        self._taps.append((pattern, callback))
+        self._routes.clear()
+
+    def deliver(self, key: str, message: Message) -> None:
+        route = self._routes.get(key)
+        if route is None:
+            route = self._routes[key] = ([(ep.inbox, topic) for pattern, ep, topic in self._subscriptions if matches(pattern, key)],
+                                         [tap for pattern, tap in self._taps if matches(pattern, key)])
+        for inbox, topic in route[0]:
+            inbox.append((topic, message))
+        for tap in route[1]:
+            tap(key, message)
+
+    def run(self, roles: list[tuple[LocalEndpoint, Role]]) -> None:
+        """Drive every role's program to its end; each role's report is put on its report key.
+        A program that waits with nothing left to happen anywhere is a protocol error: Stopped."""
+        for endpoint, role in roles:
+            for pattern, topic in role.subscriptions().items():
+                self.subscribe(pattern, endpoint, topic)
+        running: list[tuple[LocalEndpoint, Role, Program]] = []
+        for endpoint, role in roles:
+            program = role.run()
+            if _start(program):
+                running.append((endpoint, role, program))
+            else:
+                _report(endpoint, role)
+        while running:
+            progressed = False
+            for entry in list(running):
+                endpoint, role, program = entry
+                inbox = endpoint.inbox
+                try:
+                    while inbox:
+                        program.send(inbox.popleft())
+                        progressed = True
+                except StopIteration:
+                    running.remove(entry)
+                    progressed = True
+                    _report(endpoint, role)
+            if not progressed and running:
+                waiting = ", ".join(f"{ep.role}/{ep.name}" for ep, _, _ in running)
+                raise Stopped(f"in-process run stuck: {waiting} wait for messages that nothing will send")
+
+
+def _start(program: Program) -> bool:
+    try:
+        next(program)
+    except StopIteration:
+        return False
+    return True
+
+
+def _report(endpoint: LocalEndpoint, role: Role) -> None:
+    body: dict[str, Any] = role.report()
+    endpoint.put(endpoint.keys.report(endpoint.role, endpoint.name), Report(endpoint.role, endpoint.name, body), "telemetry")

@@ -1,0 +1,73 @@
+"""A role's OS process: `python -P -m etswarm.<role> --connect ENDPOINT --run RUN_ID --name NAME`."""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import faulthandler
+import os
+import signal
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from etswarm.runtime.bus import Crashed, Role, Stopped
+from etswarm.runtime.zenoh_bus import ZenohBus
+from etswarm.runtime.zenoh_setup import CONNECT_TIMEOUT_S, MODES, zenoh_file_problem
+
+
+def exit_with_parent() -> None:
+    """In a child started by the orchestrator: get SIGTERM when the parent dies (Linux prctl)."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type of a timeout: its error names the value and what is expected."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive number of seconds")
+    return value
+
+
+def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, dict[str, Any]], Role]) -> int:
+    """`python -m etswarm.<role>`: parse the common arguments, open the bus, fetch the configuration,
+    build the role and serve it until the run ends."""
+    p = argparse.ArgumentParser(prog=f"python -m etswarm.{role}", description=f"etswarm {role} process")
+    p.add_argument("--connect", required=True, action="append", metavar="ENDPOINT",
+                   help="Zenoh endpoint of the run's hub, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--run", required=True, metavar="RUN_ID", help="the run id the orchestrator printed")
+    p.add_argument("--name", required=True, help="this process's name in the run (e.g. h0 for an agent host)")
+    p.add_argument("--zenoh-config", default=None, metavar="FILE", help="Zenoh JSON config (TLS, authentication)")
+    p.add_argument("--mode", choices=MODES, default="client",
+                   help="client (default): everything through the hub; peer: direct links to every --connect endpoint")
+    p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                   help="peer mode: also listen here, for the processes that connect to this one directly")
+    p.add_argument("--connect-timeout", type=positive_seconds, default=CONNECT_TIMEOUT_S, metavar="SECONDS",
+                   help=f"how long to keep trying to reach the hub (default {CONNECT_TIMEOUT_S:g})")
+    p.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.zenoh_config and (problem := zenoh_file_problem(args.zenoh_config)):
+        p.error(f"--zenoh-config {args.zenoh_config}: expected {problem}")
+    if args.listen and args.mode != "peer":
+        p.error(f"--listen {args.listen[0]}: expected together with --mode peer (a client only connects)")
+    faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID prints every thread's stack to the log
+    np.seterr(over="ignore", invalid="ignore")  # a diverging run is reported by the orchestrator, not by warnings in every log
+    if args.exit_with_parent:
+        exit_with_parent()
+    try:
+        with ZenohBus(role, args.name, args.run, args.connect, args.zenoh_config, args.mode, args.listen, args.connect_timeout) as bus:
+            config = bus.fetch_config()
+            return bus.serve(build(bus, config))
+    except Crashed as crash:  # a scripted fault: end as a crashed process does, at once
+        print(f"{role}/{args.name}: {crash}", file=sys.stderr, flush=True)
+        os._exit(Crashed.CRASH_EXIT)
+    except Stopped as stop:
+        print(f"{role}/{args.name}: {stop.reason}", file=sys.stderr)
+        return 0 if stop.reason.startswith("stop from orchestrator") else 1

@@ -1,0 +1,337 @@
+"""The sample protocol, once, for each clock: how plant, netem and agent hosts move through a sample.
+
+A clock is the protocol its roles follow; roles never ask which clock they run on, they hand
+themselves to `clock.plant(...)`, `clock.host(...)` or `clock.netem(...)` and get their program.
+
+LockStep (the virtual clock; deterministic, docs/semantics.md exactly). Per sample k:
+- the plant publishes x(t_k) to every host (and telemetry at recorded samples);
+- every host runs steps 2-4 of its agents, publishes their broadcasts (to netem) and at once u_i(t_k)
+  as if nothing were delivered (the provisional input), with how many broadcasts each agent sent;
+- when some were sent, or netem said delayed deliveries fall due at k, the plant calls a netem round
+  (a marker with those counts); netem collects as many broadcasts (Zenoh orders messages per publisher
+  only, so a broadcast may arrive before or after the marker), routes them, publishes each delivery
+  on its receiver's key and then one marker, to hosts and plant, with the count per receiver and the
+  samples at which delayed deliveries are still due;
+- a host whose agents got deliveries applies them (step 5) and publishes the final u_i(t_k); the plant
+  takes it and steps (step 6, then step 1). A sample with no broadcast and nothing due needs no round:
+  two hops, plant -> host -> plant. After the last sample an end marker goes to every host and to netem.
+
+Paced (the wall clock; no barrier). Sample k starts at start + k dt: the plant publishes x(t_k), takes
+inputs until every follower's u(t_k) is in or the period ends, integrates with the newest input of each
+(zero-order hold), and counts late samples and held inputs. Hosts run on the newest sensing and apply
+deliveries whenever they have arrived; netem routes each broadcast as it arrives, holding delayed copies.
+"""
+from __future__ import annotations
+
+import heapq
+import time
+from collections import Counter
+from collections.abc import Generator
+from typing import Any, Protocol
+
+import numpy as np
+from etswarm.contracts.messages import Actuate, Broadcast, Delivery, Round, Routed, Sense
+from etswarm.runtime.bus import Bus, Event, Program, Stopped, Wait
+
+STEP_MARGIN_S = 50e-6  # wall clock: the integration step and the next sensing take about this long
+COHOSTED_WAIT = 0.3  # wall clock: at most this fraction of dt a host waits for co-hosted deliveries
+
+
+# -- what each role gives its protocol ------------------------------------------------------------------
+class PlantSide(Protocol):
+    bus: Bus
+    hosts: dict[str, list[int]]
+    host_of: dict[int, str]
+    n_samples: int
+    dt: float
+    followers: tuple[int, ...]
+    input_size: int
+    due: set[int]
+    rounds: int
+    late_samples: int
+    missing_inputs: int
+    max_lag_s: float
+
+    def sense(self, k: int) -> None: ...
+    def telemetry(self, k: int) -> None: ...
+    def step(self, inputs: dict[int, np.ndarray]) -> None: ...
+
+
+class HostSide(Protocol):
+    bus: Bus
+    n_samples: int
+    dt: float
+    agents: dict[int, Any]
+    skipped: int
+
+    def sense(self, k: int, msg: Sense, allow_gap: bool) -> list[Broadcast]: ...
+    def actuate(self, k: int, sent: list[Broadcast], final: bool) -> None: ...
+    def apply(self, deliveries: list[Delivery]) -> None: ...
+    def crash_if_scripted(self, k: int) -> None: ...
+    def cohosted(self, k: int, sent: list[Broadcast]) -> int: ...
+
+
+class NetemSide(Protocol):
+    bus: Bus
+    n_samples: int
+    network: Any
+
+    def received(self, b: Broadcast) -> Broadcast: ...
+    def publish(self, deliveries: list[Delivery]) -> None: ...
+
+
+class LockStep:
+    """The virtual clock: lock-step samples, bit for bit the same on every bus."""
+
+    name = "virtual"
+    allows_gaps = False
+
+    # -- plant ---------------------------------------------------------------------------------------
+    def plant(self, p: PlantSide) -> Program:
+        keys = p.bus.keys
+        for k in range(p.n_samples):
+            p.sense(k)
+            got: dict[tuple[str, bool], Actuate] = {}  # (host, final) -> its input
+            while len(got) < len(p.hosts):  # provisional inputs (a final one needs the round below)
+                if (yield from self._plant_take(k, got)) is not None:
+                    raise Stopped(f"plant: netem's marker of sample {k} before its round")
+            counts = {h: sum(got[(h, False)].counts.values()) for h in p.hosts}
+            corrected: set[str] = set()
+            if any(counts.values()) or k in p.due:
+                p.rounds += 1
+                p.bus.put(keys.round(), Round(k, counts), "barrier")
+                marker = None
+                while marker is None:
+                    marker = yield from self._plant_take(k, got)
+                p.due.update(marker.due)
+                corrected = {p.host_of[i] for i, c in marker.counts.items() if c > 0 and i in p.host_of}
+                while any((h, True) not in got for h in corrected):
+                    yield from self._plant_take(k, got)
+            p.due.discard(k)
+            p.step({i: u for h in p.hosts for i, u in got[(h, h in corrected)].inputs.items()})
+        end = Sense(p.n_samples, {}, {})
+        for host in p.hosts:
+            p.bus.put(keys.sense(host), end, "barrier")
+        p.bus.put(keys.round(), Round(p.n_samples, {}), "barrier")
+        p.telemetry(p.n_samples)
+
+    @staticmethod
+    def _plant_take(k: int, got: dict[tuple[str, bool], Actuate]) -> Generator[Wait, Event, Routed | None]:
+        """One message of sample k: an input goes into `got`; netem's marker is returned."""
+        topic, msg = yield None
+        if topic not in ("actuate", "routed"):
+            raise Stopped(f"plant: unexpected {topic!r} at sample {k}")
+        if msg.sample != k:
+            who = f" from host {msg.host}" if topic == "actuate" else ""
+            raise Stopped(f"plant: {topic} message of sample {msg.sample}{who} while at sample {k}")
+        if topic == "routed":
+            return msg  # type: ignore[no-any-return]
+        got[(msg.host, msg.final)] = msg
+        return None
+
+    # -- agent host ----------------------------------------------------------------------------------
+    def host(self, h: HostSide) -> Program:
+        name = h.bus.name
+        early: dict[int, list[Delivery]] = {}  # deliveries by due sample
+        ahead: Sense | None = None  # sensing of k+1, arrived before sample k's marker
+        k = 0
+        while k < h.n_samples:
+            if ahead is not None:
+                sense, ahead = ahead, None
+            else:
+                while True:
+                    topic, msg = yield None
+                    if topic == "sense":
+                        sense = msg
+                        break
+                    self._host_other(h, topic, msg, k, early)
+            if sense.sample != k:
+                raise Stopped(f"host {name}: sensing of sample {sense.sample} while at sample {k}")
+            h.crash_if_scripted(k)
+            sent = h.sense(k, sense, False)
+            h.actuate(k, sent, False)
+            # sample k is over for these agents at the plant's next sensing, or at netem's marker of k
+            # and the deliveries it announces
+            expected: int | None = None
+            while expected is None or len(early.get(k, ())) < expected:
+                topic, msg = yield None
+                if topic == "sense" and msg.sample == k + 1 and ahead is None:
+                    ahead = msg  # no delivery for these agents at k: the plant would have waited for a final input
+                    count: int | None = 0
+                else:
+                    count = self._host_other(h, topic, msg, k, early)
+                if count is not None and (count > 0 or ahead is not None):
+                    expected = count
+            due = early.pop(k, [])
+            if due and ahead is not None:
+                raise Stopped(f"host {name}: the plant went on to sample {k + 1} before the deliveries of sample {k} were applied")
+            if due:
+                h.apply(due)
+                h.actuate(k, sent, True)
+            k += 1
+
+    @staticmethod
+    def _host_other(h: HostSide, topic: str, msg: Any, k: int, early: dict[int, list[Delivery]]) -> int | None:
+        """Buffer a delivery; return the count of a routed marker of sample k for these agents (None otherwise)."""
+        if topic == "inbox":
+            early.setdefault(msg.due, []).append(msg)
+            return None
+        if topic == "routed":
+            if msg.sample < k:  # a marker that announced nothing for these agents, overtaken
+                return None
+            if msg.sample != k:
+                raise Stopped(f"host {h.bus.name}: routing marker of sample {msg.sample} while at sample {k}")
+            return sum(msg.counts.get(i, 0) for i in h.agents)
+        raise Stopped(f"host {h.bus.name}: unexpected {topic!r} at sample {k}")
+
+    # -- network emulation ---------------------------------------------------------------------------
+    def netem(self, t: NetemSide) -> Program:
+        keys = t.bus.keys
+        broadcasts: dict[int, list[Broadcast]] = {}
+        rounds: dict[int, int] = {}  # sample -> broadcasts the plant's round marker announces
+        while True:
+            while not rounds:
+                yield from self._netem_take(t, broadcasts, rounds)
+            k = min(rounds)
+            if k >= t.n_samples:  # the plant's end marker
+                return
+            while len(broadcasts.get(k, ())) < rounds[k]:
+                yield from self._netem_take(t, broadcasts, rounds)
+            del rounds[k]
+            deliveries = t.network.route(k, broadcasts.pop(k, []))
+            t.publish(deliveries)
+            t.bus.put(keys.routed(), Routed(k, dict(Counter(d.receiver for d in deliveries)), tuple(t.network.due_samples())), "barrier")
+
+    @staticmethod
+    def _netem_take(t: NetemSide, broadcasts: dict[int, list[Broadcast]], rounds: dict[int, int]) -> Program:
+        topic, msg = yield None
+        if topic == "bcast":
+            b = t.received(msg)
+            broadcasts.setdefault(b.sample, []).append(b)
+        elif topic == "round":
+            rounds[msg.sample] = sum(msg.counts.values())
+        else:
+            raise Stopped(f"netem: unexpected {topic!r}")
+
+
+class Paced:
+    """The wall clock: sample k starts at start + k dt; nobody waits for anybody beyond a period."""
+
+    name = "wall"
+    allows_gaps = True
+
+    def plant(self, p: PlantSide) -> Program:
+        dt = p.dt
+        held = {i: np.zeros(p.input_size) for i in p.followers}
+        followers = set(p.followers)
+        fresh: set[int] = set()
+        start = time.monotonic()
+        for k in range(p.n_samples):
+            due = start + k * dt
+            wait = due - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            lag = time.monotonic() - due
+            if lag > dt:
+                p.late_samples += 1
+            p.max_lag_s = max(p.max_lag_s, lag)
+            p.sense(k)
+            fresh.clear()
+            end = due + dt - STEP_MARGIN_S  # leave the step itself inside the period
+            while fresh != followers:
+                remaining = end - time.monotonic()
+                if remaining <= 0:
+                    break
+                topic, msg = yield remaining
+                if topic == "actuate" and msg.sample <= k:
+                    for i, u in msg.inputs.items():
+                        held[i] = u
+                        if msg.sample == k:
+                            fresh.add(i)
+            p.missing_inputs += len(followers - fresh)
+            p.step(held)
+        p.telemetry(p.n_samples)
+
+    def host(self, h: HostSide) -> Program:
+        early: dict[int, list[Delivery]] = {}
+        k = 0
+        while k < h.n_samples:
+            sense = yield from self._newest_sense(h, k, early)
+            k = sense.sample
+            h.crash_if_scripted(k)
+            sent = h.sense(k, sense, True)
+            yield from self._receive(h, k, h.cohosted(k, sent), time.monotonic() + COHOSTED_WAIT * h.dt, early)
+            h.actuate(k, sent, True)
+            k += 1
+
+    @staticmethod
+    def _newest_sense(h: HostSide, k: int, early: dict[int, list[Delivery]]) -> Generator[Wait, Event, Sense]:
+        """The newest sensing at or after sample k; older ones are skipped and counted."""
+        newest: Sense | None = None
+        while True:
+            topic, msg = yield (None if newest is None else 0.0)
+            if topic == "timeout":
+                break
+            if topic == "sense" and msg.sample >= k:
+                if newest is not None:
+                    h.skipped += 1
+                newest = msg
+            elif topic == "inbox":
+                early.setdefault(msg.due, []).append(msg)
+        assert newest is not None
+        return newest
+
+    @staticmethod
+    def _receive(h: HostSide, k: int, cohosted: int, until: float, early: dict[int, list[Delivery]]) -> Program:
+        """Apply whatever has arrived; a late delivery is applied now, propagated by its lateness.
+
+        The copies of this host's own broadcasts of sample k to its own agents are known to be on their
+        way through netem: wait for them until `until` (netem may drop or delay them), so that agents
+        hosted together see each other's broadcasts in the same sample, as on the virtual clock."""
+        while True:
+            waiting = sum(1 for d in early.get(k, []) if d.broadcast.sample == k and d.broadcast.sender in h.agents) < cohosted
+            remaining = until - time.monotonic() if waiting else 0.0
+            event: Event = yield max(remaining, 0.0)
+            topic, msg = event
+            if topic == "timeout":
+                break
+            if topic == "inbox":
+                early.setdefault(msg.due, []).append(msg)
+            else:  # the plant is ahead: keep its sensing for the next sample
+                h.bus.push_back(event)
+                break
+        due = [d for sample in sorted(s for s in early if s <= k) for d in early.pop(sample)]
+        h.apply([Delivery(d.receiver, k, d.broadcast) for d in due])
+
+    def netem(self, t: NetemSide) -> Program:
+        """Route every broadcast as soon as it arrives (holding delayed copies for their delay_ms),
+        until the orchestrator says the run is over."""
+        held: list[tuple[float, int, Delivery]] = []  # (due wall time, tie-breaker, delivery)
+        count = 0
+        while True:
+            timeout = None if not held else max(0.0, held[0][0] - time.monotonic())
+            topic, msg = yield timeout
+            now = time.monotonic()
+            while held and held[0][0] <= now:
+                t.publish([heapq.heappop(held)[2]])
+            if topic == "end":
+                t.publish([d for _, _, d in sorted(held)])
+                return
+            if topic == "bcast":
+                for d, seconds in t.network.route_one(t.received(msg)):
+                    if seconds <= 0:
+                        t.publish([d])
+                    else:
+                        count += 1
+                        heapq.heappush(held, (now + seconds, count, d))
+
+
+Clock = LockStep | Paced
+CLOCKS: dict[str, type[LockStep] | type[Paced]] = {"virtual": LockStep, "wall": Paced}
+
+
+def clock_named(name: str) -> Clock:
+    try:
+        return CLOCKS[name]()
+    except KeyError:
+        raise ValueError(f"clock {name!r}: expected one of {', '.join(CLOCKS)}") from None

@@ -1,0 +1,106 @@
+"""Zenoh session settings every etswarm process shares, and the diagnosis of a session that fails.
+
+Every session: multicast and gossip scouting off, explicit listen/connect endpoints, a 1 s lease (a
+hung process is seen gone in about a second). The orchestrator's session is a listening peer, the
+run's hub. Two data paths (docs/distributed.md):
+
+- hub: every other process is a client of the hub, which forwards every message (a listening peer
+  routes between clients, not between peers). Works across machines, TLS, auth.
+- direct: plant and netem are peers that listen too; every process connects to each process it
+  talks to, so each message crosses one link and the hub forwards nothing. Local runs use it.
+"""
+from __future__ import annotations
+
+import json
+import re
+import socket
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+from etswarm.contracts.keys import process_of
+
+LEASE_MS = 1000
+CONNECT_TIMEOUT_S = 30.0
+DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+MODES = ("client", "peer")
+
+
+def zenoh_config(mode: str, *, listen: list[str] | None = None, connect: list[str] | None = None,
+                 file: str | Path | None = None) -> zenoh.Config:
+    """A full config dict (notes/zenoh.md: insert_json5 refuses some keys, so build it whole).
+
+    `file` is a user's JSON config (TLS, authentication, ...) merged under ours: its own listen and
+    connect endpoints win over the command line's only when the command line gives none."""
+    conf: dict[str, Any] = {}
+    if file is not None:
+        conf = json.loads(Path(file).read_text(encoding="utf-8"))
+    conf["mode"] = mode
+    conf.setdefault("scouting", {})
+    conf["scouting"]["multicast"] = {"enabled": False}
+    conf["scouting"]["gossip"] = {"enabled": False}
+    conf["scouting"].setdefault("delay", 0)  # peers otherwise spend 500 ms scouting at open, with nothing to scout
+    transport = conf.setdefault("transport", {})
+    transport.setdefault("link", {}).setdefault("tx", {}).setdefault("lease", LEASE_MS)
+    if listen:
+        conf["listen"] = {"endpoints": list(listen)}
+    if connect:
+        conf["connect"] = {"endpoints": list(connect)}
+        if mode == "peer":  # a peer opens at once and keeps trying: a process started at the same time may listen a moment later
+            conf["connect"]["retry"] = {"period_init_ms": 20, "period_max_ms": 500, "period_increase_factor": 2}
+    return zenoh.Config.from_json5(json.dumps(conf))
+
+
+def zenoh_file_problem(file: str | Path) -> str | None:
+    """What is wrong with a --zenoh-config file (None: Zenoh accepts it merged under ours)."""
+    try:
+        conf = json.loads(Path(file).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        return f"a readable JSON file ({exc})"
+    if not isinstance(conf, dict):
+        return f"a JSON object of Zenoh settings, not a {type(conf).__name__}"
+    try:
+        zenoh_config("peer", file=file)
+    except (zenoh.ZError, TypeError, AttributeError) as exc:
+        return f"a configuration Zenoh accepts ({exc})"
+    return None
+
+
+def listen_problem(error: str) -> str:
+    """Zenoh's listener error in short: "tcp/127.0.0.1:41721: Address already in use (os error 98)"."""
+    found = re.search(r"bound to (\S+?): \[.*?: (.*?\(os error \d+\))", error)
+    return f"{found[1]}: {found[2]}" if found else error
+
+
+def endpoint_parts(endpoint: str) -> tuple[str, str, str]:
+    """(protocol, host, port) of a Zenoh endpoint such as tcp/127.0.0.1:7447?opt#cfg; "" where absent."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.split("?")[0].split("#")[0].rpartition(":")
+    return proto, host, port
+
+
+def unreachable_because(endpoint: str) -> str:
+    """Why a Zenoh session could not be opened to an endpoint, as far as a plain TCP connection can
+    tell: Zenoh's own error is the same whether nothing listens or the hub refused the session."""
+    proto, host, port = endpoint_parts(endpoint)
+    if proto not in ("tcp", "tls") or not port.isdigit():
+        return "unreachable"
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=1.0):
+            pass
+    except OSError as exc:
+        return f"nothing accepts connections there ({exc.strerror or exc})"
+    return ("something listens there but refused the Zenoh session (wrong or missing credentials or TLS "
+            "settings in --zenoh-config, or not a Zenoh endpoint)")
+
+
+def up_events(put: Callable[[tuple[str, Any]], None]) -> Callable[[zenoh.Sample], None]:
+    """A liveliness callback that passes ("up", (role, name)) to `put` for every "up" token declared."""
+    def on_up(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            put(("up", process_of(sample.key_expr)))
+    return on_up
+
+
+BLOCK = zenoh.CongestionControl.BLOCK

@@ -1,0 +1,106 @@
+"""Each role alone, driven through the protocol of one virtual-clock sample with scripted messages
+(runtime/testing.py), no process and no Zenoh: what it publishes, when it waits, what it refuses."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from etswarm.agent.host import AgentHost
+from etswarm.contracts.design import design
+from etswarm.contracts.messages import Actuate, Broadcast, Delivery, Round, Routed, Sense, Telemetry
+from etswarm.contracts.scenario import parse
+from etswarm.netem.role import NetemRole
+from etswarm.orchestrator.configs import role_configs
+from etswarm.plant.linear import zoh
+from etswarm.plant.role import PlantRole
+from etswarm.runtime.bus import Stopped
+from etswarm.runtime.testing import RoleDriver, ScriptedBus
+
+from tests.helpers import small
+
+HOSTS = {"h0": [1, 2], "h1": [3, 4]}
+
+
+def configs(duration: float = 0.01) -> dict[tuple[str, str], dict]:
+    s = parse(small(duration))
+    return {key: c.body for key, c in role_configs(s, design(s), HOSTS, "virtual").items()}
+
+
+def test_plant_calls_a_round_only_when_broadcasts_were_sent_and_steps_with_the_final_inputs() -> None:
+    bus = ScriptedBus("plant", "plant")
+    plant = RoleDriver(PlantRole(bus, configs()["plant", "plant"]), bus)
+    first = plant.new()
+    assert [(key.rsplit("/", 1)[-1], type(m)) for key, m, _ in first] == [("h0", Sense), ("h1", Sense), ("telemetry", Telemetry)]
+    x0 = {i: first[0][1].states[i] for i in (1, 2)} | {i: first[1][1].states[i] for i in (3, 4)}
+    u = np.array([1.0])
+    assert plant.send("actuate", Actuate(0, "h0", {1: u, 2: u}, {1: 1, 2: 1}, False)) == []
+    (rnd,) = plant.send("actuate", Actuate(0, "h1", {3: u, 4: u}, {3: 1}, False))
+    assert rnd[1] == Round(0, {"h0": 2, "h1": 1}) and rnd[2] == "barrier"
+    assert plant.send("routed", Routed(0, {2: 1, 4: 2})) == []  # waits for the final inputs of h0 and h1
+    final = np.array([-2.0])
+    assert plant.send("actuate", Actuate(0, "h0", {1: final, 2: final}, {}, True)) == []
+    out = plant.send("actuate", Actuate(0, "h1", {3: final, 4: final}, {}, True))
+    sense = [m for _, m, _ in out if isinstance(m, Sense)]
+    assert [m.sample for m in sense] == [1, 1]
+    Ad, Bd = zoh(np.array([[1.0, 1.0], [0.0, 1.0]]), np.array([[0.0], [1.0]]), 1e-3)
+    np.testing.assert_array_equal(sense[0].states[1], Ad @ x0[1] + Bd @ final)  # the final input, not the provisional one
+    # a quiet sample: no broadcast, no round, straight to the next sensing
+    plant.send("actuate", Actuate(1, "h0", {1: u, 2: u}, {}, False))
+    out = plant.send("actuate", Actuate(1, "h1", {3: u, 4: u}, {}, False))
+    assert [type(m) for _, m, _ in out][:2] == [Sense, Sense] and all(not isinstance(m, Round) for _, m, _ in out)
+    with pytest.raises(Stopped, match="actuate message of sample 7 from host h0 while at sample 2"):
+        plant.send("actuate", Actuate(7, "h0", {}, {}, False))
+
+
+def test_plant_ends_with_end_markers_to_every_host_and_netem() -> None:
+    bus = ScriptedBus("plant", "plant")
+    plant = RoleDriver(PlantRole(bus, configs(0.002)["plant", "plant"]), bus)
+    for k in range(2):
+        for h, ids in HOSTS.items():
+            plant.send("actuate", Actuate(k, h, {i: np.zeros(1) for i in ids}, {}, False))
+    assert plant.done
+    ends = [(key.rsplit("/", 1)[-1], m) for key, m, cat in bus.puts if cat == "barrier"]
+    assert ends == [("h0", Sense(2, {}, {})), ("h1", Sense(2, {}, {})), ("round", Round(2, {}))]
+    assert bus.published["sensing"] == 4 and bus.published["telemetry"] == 3  # samples 0, 1 and the final state
+
+
+def test_host_sends_a_provisional_input_then_a_final_one_after_its_deliveries() -> None:
+    bus = ScriptedBus("agent", "h0")
+    host = RoleDriver(AgentHost(bus, configs()["agent", "h0"]), bus)
+    assert host.new() == []  # waits for the plant
+    x = {1: np.array([10.0, 2.0]), 2: np.array([3.0, 7.0])}
+    out = host.send("sense", Sense(0, x, {0: np.array([1.0, 1.0])}))
+    assert [m.sender for _, m, _ in out if isinstance(m, Broadcast)] == [1, 2]  # every follower broadcasts at t = 0
+    (provisional,) = [m for _, m, _ in out if isinstance(m, Actuate)]
+    assert provisional.counts == {1: 1, 2: 1} and not provisional.final
+    assert host.send("routed", Routed(0, {1: 1})) == []  # one delivery announced for agent 1: wait for it
+    other = Broadcast(4, 0, 0, "initial", np.array([6.0, 5.0]))
+    out = host.send("inbox", Delivery(1, 0, other))
+    (final,) = [m for _, m, _ in out]
+    assert final.final and final.sample == 0 and not np.array_equal(final.inputs[1], provisional.inputs[1])
+    np.testing.assert_array_equal(final.inputs[2], provisional.inputs[2])
+
+
+def test_host_goes_on_when_the_plant_senses_the_next_sample_first() -> None:
+    """No marker for these agents at k: the plant's sensing of k+1 ends sample k for them."""
+    bus = ScriptedBus("agent", "h0")
+    host = RoleDriver(AgentHost(bus, configs()["agent", "h0"]), bus)
+    x = {1: np.array([10.0, 2.0]), 2: np.array([3.0, 7.0])}
+    host.send("sense", Sense(0, x, {0: np.array([1.0, 1.0])}))
+    out = host.send("sense", Sense(1, x, {0: np.array([1.0, 1.0])}))
+    assert [m.sample for _, m, _ in out if isinstance(m, Actuate)] == [1]
+    with pytest.raises(Stopped, match="host h0: unexpected .sense. at sample 1"):  # not k + 1: a protocol error
+        host.send("sense", Sense(5, x, {}))
+
+
+def test_netem_routes_a_round_once_its_broadcasts_are_in_whatever_their_order() -> None:
+    bus = ScriptedBus("netem", "netem")
+    netem = RoleDriver(NetemRole(bus, configs()["netem", "netem"]), bus)
+    b1 = Broadcast(1, 0, 0, "initial", np.array([10.0, 2.0]))
+    assert netem.send("bcast", b1) == []  # before its round marker
+    assert netem.send("round", Round(0, {"h0": 2})) == []  # one more to come
+    out = netem.send("bcast", Broadcast(2, 0, 0, "initial", np.array([3.0, 7.0])))
+    deliveries = [(key.rsplit("/", 1)[-1], m.receiver, m.broadcast.sender) for key, m, _ in out if isinstance(m, Delivery)]
+    assert deliveries == [("1", 1, 2), ("2", 2, 1), ("4", 4, 1)]  # edges 1-2, 1-4 of 4.4.1
+    assert out[-1][1] == Routed(0, {1: 1, 2: 1, 4: 1}, ())
+    netem.send("round", Round(10, {}))  # the end marker
+    assert netem.done and netem.role.report()["events"] == [(0, 1, "initial", 0), (0, 2, "initial", 0)]
