@@ -100,3 +100,28 @@ class Model(Protocol):
 
 
 MODEL_CALLS = ("parse", "state_size", "problems", "design", "agent_configs", "agents", "plant", "metric", "describe")
+
+
+class ModelBase:
+    """Defaults for a model of one's own: subclass it and write what differs (docs/models.md)."""
+
+    name = "model"
+    tables: tuple[str, ...] = ()
+    needs_leader = False
+    state_dimension: int | None = None  # the length of every x0, when the model fixes it
+
+    def state_size(self, params: Any) -> int | None:
+        return self.state_dimension
+
+    def agent_configs(self, s: Scenario, design: Any) -> dict[AgentId, dict[str, Any]]:
+        """Each agent is told its id; everything else its process reads from the scenario."""
+        return {i: {"id": i} for i in s.followers}
+
+    def problems(self, s: Scenario) -> list[Problem]:
+        return []
+
+    def design(self, s: Scenario) -> Any:
+        return None
+
+    def describe(self, s: Scenario, design: Any) -> dict[str, Any]:
+        return {}

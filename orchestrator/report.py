@@ -75,7 +75,8 @@ def write_report(run_dir: Path) -> list[Path]:
         plt.close(fig)
         written.append(path)
 
-    err_label = "consensus error ||x_i - x_0||" if results["objective"] == "consensus" else "containment error (5-3)"
+    err_label = {"consensus": "consensus error ||x_i - x_0||", "containment": "containment error (5-3)"}.get(
+        results["objective"], f"{results['objective']} error")
     fig, ax = plt.subplots(figsize=(8, 4.2))
     for i in followers:
         ax.semilogy(t, np.maximum(data[:, col[f"error_{i}"]], 1e-16), label=f"follower {i}")

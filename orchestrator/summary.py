@@ -16,7 +16,7 @@ def summary(results: dict[str, Any]) -> str:
             f"{results['samples']}/{results['samples_planned']} samples, {state}")
     if thr["mode"]:
         head += f"; threshold {thr['mode']}"
-    err_name = "consensus" if results["objective"] == "consensus" else "containment"
+    err_name = results.get("objective") or "final"
     lines = [head,
              f"  agent  broadcasts  switch  mean ms  min ms  {err_name} error: initial -> final",]
     total = 0

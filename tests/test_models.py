@@ -1,0 +1,126 @@
+"""Models and trigger rules as plug-ins: a user's model from a folder outside the repository runs in
+both engines and under regress; bad plug-in code is a clear error naming the key and the import path."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from etswarm.orchestrator.cli import main
+
+from tests.helpers import ROOT, small, write
+
+EXAMPLE = ROOT / "examples" / "kuramoto"
+ETSWARM = str(Path(sys.executable).parent / "etswarm")
+
+
+def user_folder(tmp_path: Path, duration: float = 2.0) -> Path:
+    """The example model in a folder of its own, beside files named like etswarm's roles."""
+    folder = tmp_path / "lab"
+    folder.mkdir()
+    shutil.copy(EXAMPLE / "kuramoto.py", folder / "kuramoto.py")
+    text = (EXAMPLE / "kuramoto.toml").read_text().replace("duration = 10.0", f"duration = {duration}")
+    (folder / "kuramoto.toml").write_text(text)
+    for name in ("plant", "agent", "netem", "runtime", "contracts"):
+        (folder / f"{name}.py").write_text(f"raise SystemExit('the user\\'s {name}.py was imported')\n")
+    return folder
+
+
+def etswarm(folder: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([ETSWARM, *args], cwd=folder, capture_output=True, text=True, timeout=300)
+
+
+def test_a_users_model_runs_distributed_and_in_process_alike_from_its_own_folder(tmp_path: Path) -> None:
+    folder = user_folder(tmp_path)
+    ref = etswarm(folder, "run", "kuramoto.toml", "--engine", "inprocess", "--out", "ref", "--quiet")
+    assert ref.returncode == 0, ref.stderr
+    dist = etswarm(folder, "run", "kuramoto.toml", "--agents-per-process", "2", "--out", "dist", "--quiet")
+    assert dist.returncode == 0, dist.stderr
+    a, b = (json.loads((folder / d / "results.json").read_text()) for d in ("ref", "dist"))
+    assert b["complete"] and b["engine"] == "distributed" and len(b["processes"]) == 2 + 4
+    assert a["broadcasts"] == b["broadcasts"] and a["final_error"] == b["final_error"]
+    for name in ("trace.csv", "events.csv"):
+        assert (folder / "ref" / name).read_bytes() == (folder / "dist" / name).read_bytes(), name
+    assert "was imported" not in ref.stderr + dist.stderr
+
+
+def test_a_users_model_under_regress(tmp_path: Path) -> None:
+    folder = user_folder(tmp_path, duration=1.0)
+    made = etswarm(folder, "regress", "baselines.json", "kuramoto.toml", "--update", "--agents-per-process", "2")
+    assert made.returncode == 0, made.stdout + made.stderr
+    same = etswarm(folder, "regress", "baselines.json", "kuramoto.toml", "--agents-per-process", "2")
+    assert same.returncode == 0, same.stdout + same.stderr
+    toml = folder / "kuramoto.toml"
+    toml.write_text(toml.read_text().replace("c = 0.05", "c = 0.02"))  # a tighter threshold: more messages
+    worse = etswarm(folder, "regress", "baselines.json", "kuramoto.toml", "--engine", "inprocess")
+    assert worse.returncode == 1 and "REGRESSION" in worse.stdout, worse.stdout + worse.stderr
+
+
+@pytest.mark.parametrize("module, model, words", [
+    (None, "nosuch:Model", "model: 'nosuch:Model' -- an importable module: nosuch is neither installed nor in the scenario's folder"),
+    ("class Other: pass\n", "mymodel:Model", "module mymodel ("),
+    ("class Model: pass\n", "mymodel:Model", "an object with parse, state_size"),
+    ("raise RuntimeError('half written')\n", "mymodel:Model", "module mymodel raised RuntimeError on import: half written"),
+    ("import nosuchdependency\n", "mymodel:Model", "module mymodel could not import nosuchdependency"),
+    ("from etswarm.contracts.model import ModelBase\nclass Model(ModelBase):\n    def parse(self, raw, followers, out):\n"
+     "        return raw['oscillators']['missing']\n    agents = plant = metric = None\n", "mymodel:Model",
+     "a model whose parse() reports problems instead of raising"),
+    (None, "no colon", "one of linear_consensus, or 'module:attribute'"),
+])
+def test_bad_plug_in_code_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str], module: str | None, model: str,
+                                          words: str) -> None:
+    unique = f"mymodel{abs(hash(words)) % 10**8}"  # one process imports each module name once
+    if module is not None:
+        (tmp_path / f"{unique}.py").write_text(module)
+    data = json.loads(json.dumps(small(0.1)))
+    data["model"] = model.replace("mymodel", unique)
+    words = words.replace("mymodel", unique)
+    data["oscillators"] = {}
+    for tables in ("dynamics", "trigger", "gains"):
+        data.pop(tables, None)
+    path = write(tmp_path, data)
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "Traceback" not in err, err
+
+
+def test_a_users_trigger_rule_in_the_linear_model(tmp_path: Path) -> None:
+    (tmp_path / "myrules.py").write_text('''
+from etswarm.contracts import fields as f
+
+
+class EveryN:
+    """Broadcast every n samples, n from [trigger]: a rule of one's own."""
+    keys = frozenset({"n"})
+    agent_keys = frozenset()
+
+    def parse(self, table, agents, followers, out):
+        return f.integer(table, "n", "trigger", out, default=5, minimum=1)
+
+    def params(self, spec, agent, design):
+        return {"n": spec}
+
+    def build(self, params):
+        return Fires(params["n"])
+
+
+class Fires:
+    def __init__(self, n):
+        self.n = n
+
+    def fires(self, sample, t, error_norm, z_norm):
+        return sample % self.n == 0
+''')
+    data = small(0.5)
+    data["trigger"] = {"rule": "myrules:EveryN", "n": 25}
+    path = write(tmp_path, data)
+    for engine in ("inprocess", "distributed"):
+        assert main(["run", str(path), "--engine", engine, "--out", str(tmp_path / engine), "--quiet"]) == 0
+    res = [json.loads((tmp_path / e / "results.json").read_text()) for e in ("inprocess", "distributed")]
+    assert res[0]["broadcasts"] == res[1]["broadcasts"] == {str(i): 20 for i in (1, 2, 3, 4)}
+    assert res[0]["trigger"]["rule"] == "myrules:EveryN"
+    data["trigger"] = {"rule": "myrules:EveryN", "n": 0}
+    assert main(["validate", str(write(tmp_path, data, "bad.toml"))]) == 2
