@@ -210,7 +210,7 @@ def _children_by_role(proc: subprocess.Popen[str]) -> dict[str, int]:
 
 @pytest.mark.parametrize("victim, sig, words", [
     ("agent/h1", signal.SIGKILL, "agent process h1 (agent 2"),
-    ("agent/h2", signal.SIGSTOP, "stopped answering"),
+    ("agent/h2", signal.SIGSTOP, "stopped answering (its liveliness lease ran out)"),
     ("plant/plant", signal.SIGKILL, "plant process plant"),
     ("netem/netem", signal.SIGKILL, "netem process netem"),
 ])
@@ -228,6 +228,8 @@ def test_a_dead_or_hung_process_ends_the_run(tmp_path: Path, victim: str, sig: i
         stop(proc)
     assert proc.returncode == 1, err
     assert words in err and "at sample" in err
+    if sig == signal.SIGKILL:  # told as it is: killed, not "stopped answering"
+        assert "was killed by SIGKILL at sample" in err, err
     res = json.loads((tmp_path / "o" / "results.json").read_text())
     assert res["complete"] is False and words in res["error"]
     assert 300 <= res["samples"] < 30000

@@ -15,7 +15,8 @@ from etswarm.contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Pro
 from etswarm.contracts.keys import check_name, new_run_id
 from etswarm.contracts.scenario import Scenario, load
 from etswarm.orchestrator import inprocess
-from etswarm.orchestrator.launcher import DATA_PATHS, Launcher, hub_only_because
+from etswarm.orchestrator.joining import DATA_PATHS, hub_only_because
+from etswarm.orchestrator.launcher import Launcher
 from etswarm.orchestrator.live import LiveView
 from etswarm.orchestrator.progress import ProgressBar
 from etswarm.orchestrator.record import Diverged, Recorder, build_results, finite, write_run

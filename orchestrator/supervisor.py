@@ -1,0 +1,95 @@
+"""The orchestrator's watch over a distributed run: one queue of events (liveliness, telemetry, reports,
+the broadcast tap, signals), fed by Zenoh callbacks, read here in the main thread.
+
+It waits until every process is alive, then until every report and the final state are in, and ends
+the run with a RunError that says what happened: a process that exited (its exit code or signal and
+the tail of its log), one that stopped answering (its lease ran out), no progress for the watchdog's
+time, or start-up that did not finish (naming who it waits for). No Zenoh here: a unit test feeds
+the queue with scripted events.
+"""
+from __future__ import annotations
+
+import queue
+import time
+from collections.abc import Callable
+from typing import Any
+
+from etswarm.contracts.errors import RunError
+from etswarm.contracts.messages import Broadcast, Report, Telemetry
+from etswarm.orchestrator.collector import Collector
+from etswarm.orchestrator.processes import EXIT_WAIT_S, Process
+from etswarm.orchestrator.signals import Interrupted
+
+POLL_S = 0.2
+
+
+class Supervisor:
+    def __init__(self, processes: dict[tuple[str, str], Process], collector: Collector,
+                 events: queue.SimpleQueue[tuple[str, Any]], not_ready: Callable[[], list[str]]) -> None:
+        self.processes = processes
+        self.collector = collector
+        self.events = events
+        self.not_ready = not_ready  # who start-up still waits for, the cause first
+
+    def await_ready(self, deadline: float, limit: float) -> None:
+        while not all(p.ready for p in self.processes.values()):
+            self.step(POLL_S, "start-up")
+            if time.monotonic() > deadline:
+                raise RunError(f"start-up: not ready within {limit:g} s: {'; '.join(self.not_ready())}")
+
+    def collect(self, waiting: list[tuple[str, str]], watchdog_s: float) -> None:
+        """Until every process of `waiting` reported and the final state arrived; RunError when no
+        sample completes for `watchdog_s`."""
+        last = time.monotonic()
+        while not (all(self.processes[k].reported for k in waiting) and self.collector.final_seen):
+            before = self.collector.sample
+            self.step(POLL_S, "run")
+            now = time.monotonic()
+            if self.collector.sample != before:
+                last = now
+            elif now - last > watchdog_s:
+                raise RunError(f"no progress for {watchdog_s:.0f} s at sample {self.collector.sample}: the run is stuck")
+
+    def await_report(self, key: tuple[str, str], limit: float) -> None:
+        deadline = time.monotonic() + limit
+        while not self.processes[key].reported:
+            self.step(POLL_S, "end")
+            if time.monotonic() > deadline:
+                raise RunError(f"{key[0]} did not report within {limit:g} s after the end of the run")
+
+    def step(self, timeout: float, phase: str) -> None:
+        try:
+            topic, msg = self.events.get(timeout=timeout)
+        except queue.Empty:
+            self.check_exits(phase)
+            return
+        if topic == "telemetry" and isinstance(msg, Telemetry):
+            self.collector.telemetry(msg)
+        elif topic == "bcast" and isinstance(msg, Broadcast):
+            self.collector.broadcast(msg)
+        elif topic == "report" and isinstance(msg, Report):
+            key = self.collector.report(msg)
+            if key in self.processes:
+                self.processes[key].reported = True
+        elif topic == "alive":
+            key, present = msg
+            proc = self.processes.get(key)
+            if proc is None:
+                return
+            if present:
+                proc.ready = True
+            elif not proc.reported:
+                how, tail = proc.gone(EXIT_WAIT_S)
+                raise RunError(f"{proc.describe()} {how} at sample {self.collector.sample} during {phase}{tail}")
+        elif topic == "up":
+            proc = self.processes.get(msg)
+            if proc is not None:
+                proc.up = True
+        elif topic == "signal":
+            raise Interrupted(msg)
+
+    def check_exits(self, phase: str) -> None:
+        for proc in self.processes.values():
+            if proc.popen is not None and not proc.reported and (code := proc.popen.poll()) is not None:
+                how, tail = proc.exit_description(code)
+                raise RunError(f"{proc.describe()} {how} at sample {self.collector.sample} during {phase}{tail}")

@@ -1,0 +1,108 @@
+"""The orchestrator's supervisor alone, fed scripted events (no Zenoh): start-up, the end of a run,
+and what it says of a process that exited, was killed or hangs; reaping leaves nothing running."""
+from __future__ import annotations
+
+import queue
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from etswarm.contracts.errors import RunError
+from etswarm.contracts.messages import Report, Telemetry
+from etswarm.contracts.scenario import parse
+from etswarm.orchestrator.collector import Collector
+from etswarm.orchestrator.joining import not_ready
+from etswarm.orchestrator.processes import Process, reap
+from etswarm.orchestrator.record import Recorder
+from etswarm.orchestrator.signals import Interrupted
+from etswarm.orchestrator.supervisor import Supervisor
+
+from tests.helpers import small
+
+
+def setup(*extra: Process) -> tuple[Supervisor, queue.SimpleQueue[tuple[str, Any]], dict[tuple[str, str], Process]]:
+    s = parse(small(0.002))
+    procs = {p.key: p for p in (Process("plant", "plant"), Process("netem", "netem"), Process("agent", "h0", [1, 2, 3, 4]), *extra)}
+    events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+    sup = Supervisor(procs, Collector(s, Recorder(s)), events, lambda: not_ready(procs.values(), "tcp/127.0.0.1:7447", "r1"))
+    return sup, events, procs
+
+
+def child(tmp_path: Path, code: str) -> Process:
+    proc = Process("agent", "h1", [5])
+    proc.log = tmp_path / "agent-h1.log"
+    with open(proc.log, "wb") as log:
+        proc.popen = subprocess.Popen([sys.executable, "-c", code], stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    return proc
+
+
+def test_start_up_waits_for_every_alive_token_and_names_who_it_still_waits_for() -> None:
+    sup, events, procs = setup()
+    for key in procs:
+        events.put(("up", key))
+    for key in list(procs)[:2]:
+        events.put(("alive", (key, True)))
+    with pytest.raises(RunError, match=r"start-up: not ready within 0.5 s: agent process h0 \(agents 1, 2, 3, 4\): up, waiting"):
+        sup.await_ready(deadline=time.monotonic() + 0.5, limit=0.5)  # takes what came, then says who is missing
+    events.put(("alive", (("agent", "h0"), True)))
+    sup.await_ready(deadline=float("inf"), limit=60)
+    assert all(p.ready for p in procs.values())
+
+
+def test_the_run_ends_when_every_report_and_the_final_state_are_in() -> None:
+    sup, events, procs = setup()
+    states = {i: np.zeros(2) for i in range(5)}
+    for k in (0, 1, 2):
+        events.put(("telemetry", Telemetry(k, states)))
+    for role, name in procs:
+        events.put(("report", Report(role, name, {"published": {"sensing": 2}})))
+    sup.collect(list(procs), watchdog_s=60)
+    assert sup.collector.final_seen and sup.collector.sample == 2 and all(p.reported for p in procs.values())
+    assert sup.collector.totals(control_sent=1, clock="virtual")["plumbing"]["sensing"] == 6
+
+
+def test_a_process_that_exited_is_named_with_its_exit_code_and_the_tail_of_its_log(tmp_path: Path) -> None:
+    proc = child(tmp_path, "import sys; print('agent 5 crashed at sample 0 (scripted fault)'); sys.exit(3)")
+    sup, events, _ = setup(proc)
+    assert proc.popen is not None
+    proc.popen.wait(timeout=60)
+    events.put(("alive", (proc.key, False)))
+    with pytest.raises(RunError) as err:
+        sup.step(1.0, "run")
+    assert str(err.value) == (f"agent process h1 (agent 5), pid {proc.popen.pid} exited with code 3 at sample 0 during run: "
+                              "agent 5 crashed at sample 0 (scripted fault)")
+
+
+def test_a_killed_process_is_named_with_its_signal(tmp_path: Path) -> None:
+    proc = child(tmp_path, "import time; time.sleep(120)")
+    sup, events, _ = setup(proc)
+    assert proc.popen is not None
+    proc.popen.send_signal(signal.SIGKILL)
+    proc.popen.wait(timeout=60)
+    with pytest.raises(RunError, match="was killed by SIGKILL at sample 0 during start-up"):
+        sup.step(0.0, "start-up")  # nothing queued: it looks at its children
+
+
+def test_a_hung_process_is_said_to_have_stopped_answering_and_is_killed_at_once(tmp_path: Path) -> None:
+    proc = child(tmp_path, "import time; time.sleep(120)")
+    sup, events, procs = setup(proc)
+    assert proc.popen is not None
+    proc.popen.send_signal(signal.SIGSTOP)
+    events.put(("alive", (proc.key, False)))
+    with pytest.raises(RunError, match=r"h1 \(agent 5\), pid \d+ stopped answering \(its liveliness lease ran out\)"):
+        sup.step(1.0, "run")
+    assert proc.hung
+    reap(list(procs.values()))
+    assert proc.exit_code == -signal.SIGKILL  # not SIGTERM: a stopped process cannot obey one
+
+
+def test_a_signal_interrupts_the_run() -> None:
+    sup, events, _ = setup()
+    events.put(("signal", signal.SIGTERM))
+    with pytest.raises(Interrupted):
+        sup.step(1.0, "run")
