@@ -21,7 +21,7 @@ class AgentHost:
     def __init__(self, bus: Bus, config: dict[str, Any]) -> None:
         self.bus = bus
         self.s = parse(config["scenario"], "<from orchestrator>", check=False, base_dir=config.get("base_dir"))
-        self.clock = clock_named(config.get("clock", "virtual"))
+        self.clock = clock_named(config.get("clock"))
         self.n_samples = self.s.n_samples
         self.dt = self.s.dt
         self.agents: dict[int, Agent] = dict(sorted(self.s.model.agents(self.s, list(config["agents"])).items()))

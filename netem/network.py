@@ -20,9 +20,11 @@ LinkKey = tuple[AgentId, AgentId]
 
 
 class Network:
-    def __init__(self, topology: Topology, spec: NetemSpec | None = None, clock: str = "virtual") -> None:
+    def __init__(self, topology: Topology, spec: NetemSpec | None = None, delays_in: str = "samples") -> None:
         self.topology = topology
-        self.clock = clock  # virtual: delays in samples (delay); wall: in seconds (delay_ms, jitter_ms)
+        if delays_in not in ("samples", "seconds"):
+            raise ValueError(f"delays_in {delays_in!r}: expected 'samples' (netem.delay) or 'seconds' (delay_ms, jitter_ms)")
+        self.delays_in = delays_in  # samples: the lock-step clock's delays (delay); seconds: a paced clock's (delay_ms, jitter_ms)
         self.spec = spec or NetemSpec()
         self.links: dict[LinkKey, LinkCounters] = defaultdict(LinkCounters)
         self._state: dict[LinkKey, Link] = {}
@@ -72,8 +74,8 @@ class Network:
                 counters.dropped += 1
                 counters.dropped_by[cause] += 1
                 continue
-            delay = link.delay_samples() if self.clock == "virtual" else 0
-            seconds = [link.delay_seconds() if self.clock == "wall" else 0.0 for _ in range(copies)]
+            delay = link.delay_samples() if self.delays_in == "samples" else 0
+            seconds = [link.delay_seconds() if self.delays_in == "seconds" else 0.0 for _ in range(copies)]
             if delay > 0 or max(seconds) > 0:
                 counters.delayed += 1
             if copies > 1:

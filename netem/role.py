@@ -21,9 +21,9 @@ class NetemRole:
     def __init__(self, bus: Bus, config: dict[str, Any]) -> None:
         self.bus = bus
         self.s = parse(config["scenario"], "<from orchestrator>", check=False, base_dir=config.get("base_dir"))
-        self.clock = clock_named(config.get("clock", "virtual"))
+        self.clock = clock_named(config.get("clock"))
         self.n_samples = self.s.n_samples
-        self.network = Network(self.s.topology, self.s.netem, self.clock.name)
+        self.network = Network(self.s.topology, self.s.netem, self.clock.delays_in)
         self.seen: list[tuple[int, int, str, int]] = []  # every broadcast received: sample, sender, kind, seq
 
     def subscriptions(self) -> dict[str, str]:

@@ -6,10 +6,13 @@ import faulthandler
 import os
 import signal
 import sys
+import tempfile
 import threading
+import traceback
 from collections.abc import Sequence
+from pathlib import Path
 
-from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EtswarmError, ScenarioError
+from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EtswarmError, ScenarioError
 from etswarm.orchestrator.commands import design, generate, join, regress, report, run, sweep, validate
 
 COMMANDS = (run, validate, design, generate, sweep, regress, report, join)
@@ -49,6 +52,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # `etswarm design FILE | head`: the reader left, nothing is wrong
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except Exception as exc:  # a bug of ours: one line here, the traceback in a file (ETSWARM_DEBUG=1 shows it)
+        if os.environ.get("ETSWARM_DEBUG"):
+            raise
+        log = Path(tempfile.gettempdir()) / f"etswarm-crash-{os.getpid()}.log"
+        log.write_text(traceback.format_exc(), encoding="utf-8")
+        print(f"etswarm: internal error: {type(exc).__name__}: {exc} (a bug in etswarm; the traceback is in {log}, "
+              "please report it)", file=sys.stderr)
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
+from etswarm.contracts.errors import RunError
 from etswarm.contracts.scenario import Scenario
 from etswarm.contracts.topology import AgentId
 from etswarm.orchestrator.ports import free_port
@@ -36,7 +37,7 @@ class LiveView:
     def __init__(self, s: Scenario, run_id: str) -> None:
         binary = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
         if binary is None:
-            raise RuntimeError("--view needs the rerun viewer, which ships with rerun-sdk")
+            raise RunError("--view needs the rerun viewer, which ships with rerun-sdk: pip install 'rerun-sdk>=0.41,<0.42'")
         self.s = s
         self.rows = {i: row for row, i in enumerate(s.followers, start=1)}
         self.web, self.grpc = free_port(), free_port()
@@ -45,7 +46,7 @@ class LiveView:
                                      stderr=subprocess.DEVNULL, start_new_session=True)
         if not _wait_for_port(self.grpc, 30.0):
             os.killpg(self.proc.pid, signal.SIGKILL)
-            raise RuntimeError("the rerun viewer server did not start within 30 s")
+            raise RunError(f"--view: the rerun viewer server ({binary}) did not listen on 127.0.0.1:{self.grpc} within 30 s")
         self.stream = rr.RecordingStream("etswarm", recording_id=run_id)
         self.stream.set_log_time_enabled(False)
         self.stream.connect_grpc(f"rerun+http://127.0.0.1:{self.grpc}/proxy", default_blueprint=blueprint(s))

@@ -21,7 +21,7 @@ class PlantRole:
     def __init__(self, bus: Bus, config: dict[str, Any]) -> None:
         self.bus = bus
         self.s: Scenario = parse(config["scenario"], "<from orchestrator>", check=False, base_dir=config.get("base_dir"))
-        self.clock = clock_named(config.get("clock", "virtual"))
+        self.clock = clock_named(config.get("clock"))
         self.hosts: dict[str, list[int]] = {h: list(ids) for h, ids in config["hosts"].items()}
         self.host_of = {i: h for h, ids in self.hosts.items() for i in ids}
         self.n_samples = self.s.n_samples

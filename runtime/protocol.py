@@ -85,6 +85,7 @@ class LockStep:
 
     name = "virtual"
     allows_gaps = False
+    delays_in = "samples"  # netem delays a delivery by whole samples
 
     # -- plant ---------------------------------------------------------------------------------------
     def plant(self, p: PlantSide) -> Program:
@@ -219,6 +220,7 @@ class Paced:
 
     name = "wall"
     allows_gaps = True
+    delays_in = "seconds"  # netem holds a delivery for delay_ms +- jitter_ms
 
     def plant(self, p: PlantSide) -> Program:
         dt = p.dt
@@ -330,8 +332,9 @@ Clock = LockStep | Paced
 CLOCKS: dict[str, type[LockStep] | type[Paced]] = {"virtual": LockStep, "wall": Paced}
 
 
-def clock_named(name: str) -> Clock:
+def clock_named(name: str | None) -> Clock:
+    """The clock of a role's configuration (none named: the virtual clock)."""
     try:
-        return CLOCKS[name]()
+        return CLOCKS[name or "virtual"]()
     except KeyError:
         raise ValueError(f"clock {name!r}: expected one of {', '.join(CLOCKS)}") from None
