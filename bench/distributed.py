@@ -33,9 +33,9 @@ import zenoh
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from etswarm.contracts.design import design  # noqa: E402
 from etswarm.contracts.scenario import load  # noqa: E402
 from etswarm.orchestrator import inprocess  # noqa: E402
+from etswarm.orchestrator.collector import Collector  # noqa: E402
 from etswarm.orchestrator.ports import free_endpoint  # noqa: E402
 from etswarm.orchestrator.record import Recorder  # noqa: E402
 from etswarm.runtime.zenoh_setup import BLOCK, zenoh_config  # noqa: E402
@@ -114,8 +114,8 @@ def compute_floor(scenario: Path, idle_s: float) -> float:
             time.sleep(idle_s)
         marks.append(time.perf_counter())  # the next one starts
 
-    inprocess.run(s, design(s), Recorder(s), progress=progress)
-    return statistics.median(marks[i + 1] - marks[i] for i in range(1, len(marks) - 1, 2))
+    inprocess.run(s, s.model.design(s), Collector(s, Recorder(s), progress))  # progress: at every recorded sample
+    return statistics.median(marks[i + 1] - marks[i] for i in range(1, len(marks) - 1, 2)) / s.record_every
 
 
 def run(scenario: Path, per_process: int, out: Path, path: str) -> dict[str, float]:

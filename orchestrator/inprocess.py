@@ -10,27 +10,22 @@ from collections.abc import Callable
 from typing import Any
 
 from etswarm.agent.host import AgentHost
-from etswarm.contracts.design import Design
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.scenario import Scenario
 from etswarm.netem.role import NetemRole
 from etswarm.orchestrator.collector import Collector
 from etswarm.orchestrator.configs import NETEM, PLANT, hosts_of, role_configs
-from etswarm.orchestrator.record import Recorder
 from etswarm.plant.role import PlantRole
 from etswarm.runtime.bus import Crashed, Role, Stopped
 from etswarm.runtime.local_bus import LocalBus, LocalEndpoint
 
-Progress = Callable[[int], None]
 
-
-def run(s: Scenario, d: Design, recorder: Recorder, progress: Progress | None = None, run_id: str = "inprocess") -> Collector:
-    """Run every sample; fills `recorder` and returns the collector with every role's report. An
-    exception from `progress` (Ctrl-C) or the recorder (Diverged) ends the run with the record intact."""
+def run(s: Scenario, d: Any, collector: Collector, run_id: str = "inprocess") -> None:
+    """Run every sample; `collector` gathers the record and every role's report. An exception from its
+    progress callback (Ctrl-C) or its recorder (Diverged) ends the run with the record intact."""
     keys = Keys(run_id)
     bus = LocalBus(keys)
-    collector = Collector(s, recorder, progress)
     bus.tap(keys.telemetry(), lambda _key, msg: collector.telemetry(msg))  # type: ignore[arg-type]
     bus.tap(keys.broadcast_all(), lambda _key, msg: collector.broadcast(msg))  # type: ignore[arg-type]
     bus.tap(keys.report_all(), lambda _key, msg: collector.report(msg))  # type: ignore[arg-type]
@@ -46,5 +41,5 @@ def run(s: Scenario, d: Design, recorder: Recorder, progress: Progress | None = 
         bus.run(roles)
     except (Crashed, Stopped) as exc:
         raise RunError(str(exc)) from None
-    collector.settle_events()
-    return collector
+    finally:
+        collector.settle_events()

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 STOP_GRACE_S = 2.0
-EXIT_WAIT_S = 0.5  # a process whose liveliness token went away is given this long to be seen exiting
+EXIT_WAIT_S = 3.0  # a process whose liveliness token went away (and that is not stopped) is given this long to be seen exiting
 
 
 @dataclass
@@ -53,7 +53,7 @@ class Process:
     def gone(self, wait: float = 0.0) -> tuple[str, str]:
         """What became of a process whose liveliness token went away: its exit (code or signal, and the
         tail of its log) once it is seen to have exited within `wait`, or that it stopped answering."""
-        if self.popen is not None:
+        if self.popen is not None and not self.stopped():
             try:
                 self.popen.wait(timeout=wait)
             except subprocess.TimeoutExpired:
@@ -63,6 +63,15 @@ class Process:
             self.hung = self.popen is not None
             return "stopped answering (its liveliness lease ran out)", ""
         return self.exit_description(code)
+
+    def stopped(self) -> bool:
+        """Stopped by a signal (SIGSTOP, SIGTSTP: state T in /proc): it cannot be exiting."""
+        if self.popen is None:
+            return False
+        try:
+            return Path(f"/proc/{self.popen.pid}/stat").read_text().rsplit(")", 1)[1].split()[0] in ("T", "t")
+        except (OSError, IndexError):
+            return False
 
     def exit_description(self, code: int) -> tuple[str, str]:
         """("exited with code 3" or "was killed by SIGKILL", ": the | last lines | of its log")."""

@@ -20,8 +20,7 @@ import numpy as np
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.scenario import Scenario
 from etswarm.contracts.topology import AgentId
-
-SCHEMA = 1
+from etswarm.orchestrator.results import Results
 
 
 @dataclass
@@ -74,8 +73,9 @@ def intervals(recorder: Recorder) -> tuple[dict[str, float | None], dict[str, fl
     return mean, low
 
 
-def build_results(s: Scenario, d: Any, rec: Recorder, *, engine: str,
-                  complete: bool, error: str | None = None, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+def build_results(s: Scenario, d: Any, rec: Recorder, *, engine: str, clock: str, run_id: str,
+                  complete: bool, error: str | None = None, **engine_keys: Any) -> Results:
+    """The Results of a run from its record; `engine_keys` are what the engine counted (messages, plumbing, ...)."""
     by_kind: dict[str, dict[str, int]] = {kind: {str(i): 0 for i in s.followers} for kind in ("broadcast", "switch", "heartbeat")}
     for _sample, sender, kind, _seq in rec.events:
         by_kind[kind if kind in ("switch", "heartbeat") else "broadcast"][str(sender)] += 1
@@ -83,44 +83,26 @@ def build_results(s: Scenario, d: Any, rec: Recorder, *, engine: str,
     mean, low = intervals(rec)
     first = rec.trace[0] if rec.trace else None
     last = rec.trace[-1] if rec.trace else None
-    results: dict[str, Any] = {
-        "schema": SCHEMA,
-        "scenario": s.name,
-        "source": s.source,
-        "engine": engine,
-        "clock": "virtual",  # overridden by the engine's extra keys
-        "seed": s.seed,
-        "complete": complete,
-        "error": error,
-        "dt": s.dt,
-        "duration": s.duration,
-        "samples": rec.samples_done,
-        "samples_planned": s.n_samples,
-        "model": s.model.name,
+    return Results(
+        scenario=s.name, source=s.source, engine=engine, clock=clock, seed=s.seed, complete=complete, error=error,
+        dt=s.dt, duration=s.duration, samples=rec.samples_done, samples_planned=s.n_samples, model=s.model.name,
         **_described(s, d),
-        "netem": {"perfect": s.netem.perfect, "seed": s.netem.seed, "crashes": {str(i): k for i, k in s.netem.crashes.items()}},
-        "broadcasts": counts,
-        "switch_broadcasts": switch_counts,
-        "heartbeat_broadcasts": by_kind["heartbeat"],
-        "mean_interval_s": mean,
-        "min_interval_s": low,
-        "initial_error": {str(i): v for i, v in first[1].items()} if first else None,
-        "final_error": {str(i): v for i, v in last[1].items()} if last else None,
-        "final_error_time_s": last[0] * s.dt if last else None,
-        "continuous_broadcasts": rec.samples_done,
-        "switches": [{"sample": w.sample, "t": w.sample * s.dt, "graph": w.graph}
-                     for w in s.topology.switches if w.sample < s.n_samples],
-        "files": {"trace": "trace.csv", "events": "events.csv", "recording": "run.rrd"},
-    }
-    if extra:
-        results.update(extra)
-    return results
+        netem={"perfect": s.netem.perfect, "seed": s.netem.seed, "crashes": {str(i): k for i, k in s.netem.crashes.items()}},
+        broadcasts=counts, switch_broadcasts=switch_counts, heartbeat_broadcasts=by_kind["heartbeat"],
+        mean_interval_s=mean, min_interval_s=low,
+        initial_error={str(i): v for i, v in first[1].items()} if first else None,
+        final_error={str(i): v for i, v in last[1].items()} if last else None,
+        final_error_time_s=last[0] * s.dt if last else None,
+        continuous_broadcasts=rec.samples_done,
+        switches=[{"sample": w.sample, "t": w.sample * s.dt, "graph": w.graph} for w in s.topology.switches if w.sample < s.n_samples],
+        run_id=run_id, **engine_keys)
 
 
 def _described(s: Scenario, d: Any) -> dict[str, Any]:
     """What the model says of its set-up: objective, trigger, threshold and design (null where it has none)."""
-    out = {"objective": "error", "trigger": None, "threshold": {"mode": None, "c": None}, "design": None}
-    out.update(s.model.describe(s, d))
+    out: dict[str, Any] = {"objective": "error", "trigger": None, "threshold": {"mode": None, "c": None}, "design": None}
+    said = s.model.describe(s, d)
+    out.update({key: said[key] for key in out if key in said})
     return out
 
 
@@ -141,7 +123,7 @@ def write_atomic(path: Path, text: str) -> None:
         raise
 
 
-def write_run(out: Path, results: dict[str, Any], rec: Recorder) -> None:
+def write_run(out: Path, results: Results, rec: Recorder) -> None:
     """trace.csv and events.csv first, results.json last: a results.json always has its files."""
     s = rec.scenario
     buf = io.StringIO()
@@ -160,7 +142,7 @@ def write_run(out: Path, results: dict[str, Any], rec: Recorder) -> None:
     for sample, sender, kind, seq in rec.events:
         w.writerow([sample, _num(sample * s.dt), sender, kind, seq])
     write_atomic(out / "events.csv", buf.getvalue())
-    write_atomic(out / "results.json", json.dumps(finite(results), indent=2, allow_nan=False) + "\n")
+    write_atomic(out / "results.json", json.dumps(finite(results.to_json()), indent=2, allow_nan=False) + "\n")
 
 
 def finite(value: Any) -> Any:

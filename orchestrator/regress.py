@@ -4,6 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from etswarm.orchestrator.results import Results
+
 BASELINE_SCHEMA = 1
 DEFAULT_ERROR_REL = {"virtual": 1e-9, "wall": 0.25}
 DEFAULT_MESSAGES_PCT = {"virtual": 0.0, "wall": 5.0}
@@ -35,25 +37,18 @@ def per_clock(stored: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return {"virtual": stored} if "messages" in stored else dict(stored)
 
 
-def messages_of(results: dict[str, Any]) -> dict[str, int]:
-    """Inter-agent messages each follower sent: initial, trigger, switch and heartbeat broadcasts."""
-    hb = results.get("heartbeat_broadcasts", {})
-    return {i: int(results["broadcasts"][i]) + int(results["switch_broadcasts"][i]) + int(hb.get(i, 0))
-            for i in results["broadcasts"]}
+def entry(results: Results, file: str) -> dict[str, Any]:
+    return {"file": file, "engine": results.engine, "clock": results.clock, "messages": results.messages_per_agent(),
+            "total_messages": results.total_messages(), "final_error": results.final_error}
 
 
-def entry(results: dict[str, Any], file: str) -> dict[str, Any]:
-    return {"file": file, "engine": results["engine"], "clock": results["clock"], "messages": messages_of(results),
-            "total_messages": sum(messages_of(results).values()), "final_error": results["final_error"]}
-
-
-def compare(name: str, base: dict[str, Any], results: dict[str, Any], tol: Tolerance) -> tuple[bool, list[str]]:
+def compare(name: str, base: dict[str, Any], results: Results, tol: Tolerance) -> tuple[bool, list[str]]:
     """(passed, readable lines) for one scenario."""
     lines: list[str] = []
     ok = True
-    if not results["complete"]:
-        return False, [f"  the run did not complete: {results['error']}"]
-    now = messages_of(results)
+    if not results.complete or results.final_error is None:
+        return False, [f"  the run did not complete: {results.error}"]
+    now = results.messages_per_agent()
     if set(now) != set(base["messages"]):
         return False, [f"  followers differ: baseline has {sorted(base['messages'])}, the run has {sorted(now)}"]
     better = []
@@ -66,7 +61,7 @@ def compare(name: str, base: dict[str, Any], results: dict[str, Any], tol: Toler
             lines.append(f"  agent {i}: messages {got} > baseline {was} (+{got - was}, {pct:+.1f}%; allowed up to {limit:g})")
         elif got < was:
             better.append(f"{i}: {was} -> {got}")
-        e_was, e_got = float(base["final_error"][i]), float(results["final_error"][i])
+        e_was, e_got = float(base["final_error"][i]), float(results.final_error[i])
         if e_got > e_was * (1.0 + tol.error_rel) + 1e-12:
             ok = False
             lines.append(f"  agent {i}: final error {e_got:.6g} > baseline {e_was:.6g} "

@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from etswarm.contracts.errors import Problem, ScenarioError
+from etswarm.orchestrator.results import Results
 
 
 def parse_set(text: str) -> tuple[str, list[Any]]:
@@ -67,21 +68,20 @@ def settling_time(times: Sequence[float], norms: Sequence[float], fraction: floa
     return times[0]
 
 
-def outcome(results: dict[str, Any], trace_rows: list[list[str]], header: list[str]) -> dict[str, Any]:
+def outcome(results: Results, trace_rows: list[list[str]], header: list[str]) -> dict[str, Any]:
     cols = [k for k, name in enumerate(header) if name.startswith("error_")]
     times = [float(r[1]) for r in trace_rows]
     norms = [math.sqrt(sum(float(r[c]) ** 2 for c in cols)) for r in trace_rows]
-    links = results.get("messages", {}).get("per_link", {})
+    links = results.messages.get("per_link", {})
     return {
-        "complete": results["complete"],
-        "final_error_max": max(results["final_error"].values()) if results["final_error"] else None,
+        "complete": results.complete,
+        "final_error_max": max(results.final_error.values()) if results.final_error else None,
         "final_error_norm": norms[-1] if norms else None,
         "initial_error_norm": norms[0] if norms else None,
         "time_to_10pct_s": settling_time(times, norms, 0.10),
         "time_to_1pct_s": settling_time(times, norms, 0.01),
-        "broadcasts": sum(results["broadcasts"].values()) + sum(results["switch_broadcasts"].values())
-        + sum(results.get("heartbeat_broadcasts", {}).values()),
-        "heartbeats": sum(results.get("heartbeat_broadcasts", {}).values()),
+        "broadcasts": results.total_messages(),
+        "heartbeats": sum(results.heartbeat_broadcasts.values()),
         "deliveries": sum(int(c.get("delivered", 0)) for c in links.values()),
         "dropped": sum(int(c.get("dropped", 0)) for c in links.values()),
     }

@@ -12,8 +12,10 @@ Topics are the names a role gives its subscriptions; control messages come as th
 """
 from __future__ import annotations
 
+import traceback
 from collections import Counter
 from collections.abc import Generator
+from pathlib import Path
 from typing import Any, Protocol
 
 from etswarm.contracts.keys import Keys
@@ -31,6 +33,21 @@ class Stopped(Exception):
     def __init__(self, reason: str) -> None:
         super().__init__(reason)
         self.reason = reason
+
+
+class RoleFailed(Stopped):
+    """A role's own code (a model's agent or plant, a user's trigger rule) raised: one line that says
+    which role, what and where, instead of a traceback."""
+
+    def __init__(self, role: str, exc: BaseException) -> None:
+        super().__init__(f"{role} failed: {describe_failure(exc)}")
+
+
+def describe_failure(exc: BaseException) -> str:
+    """"ZeroDivisionError: division by zero (kuramoto.py:29, in control)": the exception and its innermost frame."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = f" ({Path(frames[-1].filename).name}:{frames[-1].lineno}, in {frames[-1].name})" if frames else ""
+    return f"{type(exc).__name__}: {exc}{where}"
 
 
 class Crashed(Exception):

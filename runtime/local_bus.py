@@ -15,7 +15,7 @@ from typing import Any
 
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Message, Report
-from etswarm.runtime.bus import Event, Program, Role, Stopped
+from etswarm.runtime.bus import Crashed, Event, Program, Role, RoleFailed, Stopped
 
 Tap = Callable[[str, Message], None]
 
@@ -79,7 +79,10 @@ class LocalBus:
         for inbox, topic in route[0]:
             inbox.append((topic, message))
         for tap in route[1]:
-            tap(key, message)
+            try:
+                tap(key, message)
+            except BaseException as exc:  # the orchestrator's own (Diverged, Ctrl-C): through the role's code untouched
+                raise _FromTap(exc) from exc
 
     def run(self, roles: list[tuple[LocalEndpoint, Role]]) -> None:
         """Drive every role's program to its end; each role's report is put on its report key.
@@ -87,10 +90,22 @@ class LocalBus:
         for endpoint, role in roles:
             for pattern, topic in role.subscriptions().items():
                 self.subscribe(pattern, endpoint, topic)
+        try:
+            self._run(roles)
+        except _FromTap as wrapped:
+            raise wrapped.original from None
+
+    def _run(self, roles: list[tuple[LocalEndpoint, Role]]) -> None:
         running: list[tuple[LocalEndpoint, Role, Program]] = []
         for endpoint, role in roles:
             program = role.run()
-            if _start(program):
+            try:
+                started = _start(program)
+            except (Stopped, Crashed, _FromTap):
+                raise
+            except Exception as exc:
+                raise RoleFailed(f"{endpoint.role}/{endpoint.name}", exc) from exc
+            if started:
                 running.append((endpoint, role, program))
             else:
                 _report(endpoint, role)
@@ -107,9 +122,19 @@ class LocalBus:
                     running.remove(entry)
                     progressed = True
                     _report(endpoint, role)
+                except (Stopped, Crashed, _FromTap):
+                    raise
+                except Exception as exc:  # the role's own code (a model's agent, a user's rule): one line, not a traceback
+                    raise RoleFailed(f"{endpoint.role}/{endpoint.name}", exc) from exc
             if not progressed and running:
                 waiting = ", ".join(f"{ep.role}/{ep.name}" for ep, _, _ in running)
                 raise Stopped(f"in-process run stuck: {waiting} wait for messages that nothing will send")
+
+
+class _FromTap(BaseException):
+    def __init__(self, original: BaseException) -> None:
+        super().__init__(repr(original))
+        self.original = original
 
 
 def _start(program: Program) -> bool:

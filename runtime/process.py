@@ -7,11 +7,12 @@ import faulthandler
 import os
 import signal
 import sys
+import traceback
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from etswarm.runtime.bus import Crashed, Role, Stopped
+from etswarm.runtime.bus import Crashed, Role, Stopped, describe_failure
 from etswarm.runtime.zenoh_bus import ZenohBus
 from etswarm.runtime.zenoh_setup import CONNECT_TIMEOUT_S, MODES, zenoh_file_problem
 
@@ -71,3 +72,7 @@ def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, dict[
     except Stopped as stop:
         print(f"{role}/{args.name}: {stop.reason}", file=sys.stderr)
         return 0 if stop.reason.startswith("stop from orchestrator") else 1
+    except Exception as exc:  # the role's own code raised (a model, a user's rule): the traceback, then one line
+        traceback.print_exc()
+        print(f"{role}/{args.name}: failed: {describe_failure(exc)}", file=sys.stderr, flush=True)
+        return 1

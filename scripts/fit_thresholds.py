@@ -10,25 +10,28 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-from etswarm.contracts.design import design, thresholds
 from etswarm.contracts.scenario import load
 from etswarm.orchestrator import inprocess
+from etswarm.orchestrator.collector import Collector
 from etswarm.orchestrator.record import Recorder, build_results
 
 
 def main(argv: list[str]) -> int:
     path, targets_ms = argv[0], [float(v) for v in argv[1:]]
     s = load(path)
-    d = design(s)
+    d = s.model.design(s)
     targets = dict(zip(s.followers, targets_ms, strict=True))
-    c = {i: s.trigger.c.get(i, 0.05) for i in s.followers}
+    trigger = s.params.trigger
+    c = {i: trigger.estimate.c.get(i, 0.05) for i in s.followers}
     for it in range(12):
-        trial = dataclasses.replace(s, trigger=dataclasses.replace(s.trigger, threshold="given", c=dict(c)))
+        spec = dataclasses.replace(trigger.estimate, threshold="given", c=dict(c))
+        trial = s.replace(params=dataclasses.replace(s.params, trigger=dataclasses.replace(trigger, spec=spec)))
         rec = Recorder(trial)
-        inprocess.run(trial, d, rec)
-        res = build_results(trial, d, thresholds(trial, d), rec, engine="inprocess", complete=True)
-        mean = {i: 1000 * (res["mean_interval_s"][str(i)] or 0.0) for i in s.followers}
-        ratio = {i: res["initial_error"][str(i)] / res["final_error"][str(i)] for i in s.followers}
+        inprocess.run(trial, d, Collector(trial, rec))
+        res = build_results(trial, d, rec, engine="inprocess", clock="virtual", run_id="fit", complete=True)
+        mean = {i: 1000 * (res.mean_interval_s[str(i)] or 0.0) for i in s.followers}
+        assert res.initial_error is not None and res.final_error is not None
+        ratio = {i: res.initial_error[str(i)] / res.final_error[str(i)] for i in s.followers}
         print(it, {i: round(c[i], 5) for i in c}, {i: round(v, 1) for i, v in mean.items()},
               "reduction", {i: round(v, 1) for i, v in ratio.items()}, flush=True)
         c = {i: c[i] * (targets[i] / max(mean[i], 1.0)) ** 0.8 for i in c}

@@ -124,3 +124,31 @@ class Fires:
     assert res[0]["trigger"]["rule"] == "myrules:EveryN"
     data["trigger"] = {"rule": "myrules:EveryN", "n": 0}
     assert main(["validate", str(write(tmp_path, data, "bad.toml"))]) == 2
+
+
+def test_a_model_that_raises_during_the_run_is_named_with_where_it_raised(tmp_path: Path) -> None:
+    folder = user_folder(tmp_path, duration=0.2)
+    (folder / "broken.py").write_text('''
+from kuramoto import Kuramoto, Oscillator
+
+
+class Broken(Oscillator):
+    def control(self):
+        if self.sample == 50:
+            raise ZeroDivisionError("the model divided by zero")
+        return super().control()
+
+
+class Model(Kuramoto):
+    def agents(self, s, configs):
+        return {c["id"]: Broken(c["id"], *s.params, s.dt) for c in configs}
+''')
+    toml = folder / "kuramoto.toml"
+    toml.write_text(toml.read_text().replace('model = "kuramoto:Kuramoto"', 'model = "broken:Model"'))
+    for engine, words in (("inprocess", "agent/h0 failed: ZeroDivisionError: the model divided by zero (broken.py:8, in control)"),
+                          ("distributed", "exited with code 1 at sample 50 during run")):
+        done = etswarm(folder, "run", "kuramoto.toml", "--engine", engine, "--out", engine, "--quiet")
+        assert done.returncode == 1 and words in done.stderr and "Traceback" not in done.stderr, done.stderr
+        res = json.loads((folder / engine / "results.json").read_text())
+        assert res["complete"] is False and res["samples"] == 50
+    assert "failed: ZeroDivisionError: the model divided by zero (broken.py:8, in control)" in done.stderr

@@ -76,8 +76,8 @@ def run(args: argparse.Namespace) -> int:
         for s, file in zip(scenarios, args.files, strict=True):
             out = (args.out or Path(tmp)) / s.name
             results, _ = execute(run_args, s, out)
-            if args.update and not results["complete"]:  # a failed run is no baseline: keep what was there
-                print(f"{s.name}: NOT updated, the run did not complete: {results['error']}")
+            if args.update and not results.complete:  # a failed run is no baseline: keep what was there
+                print(f"{s.name}: NOT updated, the run did not complete: {results.error}")
                 status = EXIT_FAILED
                 continue
             if args.update:

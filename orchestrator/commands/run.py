@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -12,35 +11,35 @@ from typing import Any
 import numpy as np
 from etswarm.agent.triggers import THRESHOLDS
 from etswarm.contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, RunError, ScenarioError
-from etswarm.contracts.keys import check_name, new_run_id
+from etswarm.contracts.keys import new_run_id
 from etswarm.contracts.scenario import Scenario, load
 from etswarm.orchestrator import inprocess
+from etswarm.orchestrator.collector import Collector
 from etswarm.orchestrator.joining import DATA_PATHS, hub_only_because
 from etswarm.orchestrator.launcher import Launcher
 from etswarm.orchestrator.live import LiveView
+from etswarm.orchestrator.options import CLOCKS, DEFAULTS, ENGINES, RunOptions
 from etswarm.orchestrator.progress import ProgressBar
 from etswarm.orchestrator.record import Diverged, Recorder, build_results, finite, write_run
 from etswarm.orchestrator.recording import write_recording
+from etswarm.orchestrator.results import Results
 from etswarm.orchestrator.signals import Interrupted, interruptible
 from etswarm.orchestrator.summary import summary
-from etswarm.runtime.zenoh_setup import endpoint_parts, zenoh_file_problem
-
-ENGINES = ("distributed", "inprocess")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("run", help="run a scenario and write DIR/results.json, trace.csv, events.csv",
                        description="Validate a scenario, run it, write results atomically and print a per-agent summary.")
     p.add_argument("file", metavar="FILE", help="scenario TOML file")
-    p.add_argument("--engine", choices=ENGINES, default="distributed",
+    p.add_argument("--engine", choices=ENGINES, default=DEFAULTS.engine,
                    help="distributed (default): one OS process per role over Zenoh; inprocess: one process, the reference loop")
-    p.add_argument("--clock", choices=("virtual", "wall"), default="virtual",
+    p.add_argument("--clock", choices=CLOCKS, default=DEFAULTS.clock,
                    help="distributed engine: virtual (lock-step, deterministic) or wall (paced at 1/dt, no barrier)")
-    p.add_argument("--agents-per-process", type=int, default=1, metavar="K",
+    p.add_argument("--agents-per-process", type=int, default=DEFAULTS.agents_per_process, metavar="K",
                    help="distributed engine: host K agents per OS process (each keeps its own keys)")
     p.add_argument("--listen", metavar="ENDPOINT", default=None,
                    help="distributed engine: the hub's Zenoh endpoint (default tcp/127.0.0.1:<free port>)")
-    p.add_argument("--data-path", choices=DATA_PATHS, default="auto",
+    p.add_argument("--data-path", choices=DATA_PATHS, default=DEFAULTS.data_path,
                    help="distributed engine: direct (plant and netem listen on loopback, one link per message), hub "
                         "(everything through the hub), auto (default): direct unless processes join remotely or --zenoh-config is given")
     p.add_argument("--zenoh-config", metavar="FILE", default=None,
@@ -49,11 +48,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                    help="distributed engine: comma-separated follower ids that join from elsewhere (etswarm agent --id I)")
     p.add_argument("--remote-plant", action="store_true", help="the plant joins from elsewhere (etswarm plant ...)")
     p.add_argument("--remote-netem", action="store_true", help="the network emulation joins from elsewhere (etswarm netem ...)")
-    p.add_argument("--join-timeout", type=float, default=120.0, metavar="SECONDS",
+    p.add_argument("--join-timeout", type=float, default=DEFAULTS.join_timeout, metavar="SECONDS",
                    help="how long to wait for remote processes to join (default 120)")
     p.add_argument("--run-id", default=None, metavar="ID",
                    help="distributed engine: the run id that namespaces every key (default: random)")
-    p.add_argument("--watchdog", type=float, default=10.0, metavar="SECONDS",
+    p.add_argument("--watchdog", type=float, default=DEFAULTS.watchdog, metavar="SECONDS",
                    help="distributed engine: fail when no sample completes for this long")
     p.add_argument("--out", metavar="DIR", type=Path, default=None, help="output folder (default runs/<scenario name>)")
     p.add_argument("--threshold", choices=THRESHOLDS, default=None,
@@ -65,97 +64,56 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.set_defaults(func=run)
 
 
-def run_options(**overrides: Any) -> argparse.Namespace:
-    """The options of `etswarm run` with their defaults, for commands that run scenarios themselves."""
-    parser = argparse.ArgumentParser()
-    add_parser(parser.add_subparsers())
-    args = parser.parse_args(["run", "-"])
-    for key, value in overrides.items():
-        if not hasattr(args, key):
-            raise TypeError(f"run_options: no run option {key!r}")
-        setattr(args, key, value)
-    check_options(args)  # also derives what execute() reads (remote_ids)
-    return args
+def run_options(**overrides: Any) -> RunOptions:
+    """The options of `etswarm run` with their defaults and `overrides`, checked."""
+    try:
+        return RunOptions(**overrides).check()
+    except TypeError as exc:
+        raise TypeError(f"run_options: {exc}") from None
 
 
-def prepare(args: argparse.Namespace) -> Scenario:
-    s = load(args.file)
-    if args.threshold is not None:
+def prepare(file: str, opts: RunOptions) -> Scenario:
+    s = load(file)
+    if opts.threshold is not None:
         if not hasattr(s.model, "with_threshold"):
-            raise ScenarioError([Problem("--threshold", args.threshold, f"a model with a threshold to switch; {s.model.name} has none")])
-        s = s.model.with_threshold(s, args.threshold)
+            raise ScenarioError([Problem("--threshold", opts.threshold, f"a model with a threshold to switch; {s.model.name} has none")])
+        s = s.model.with_threshold(s, opts.threshold)
     return s
 
 
-def check_options(args: argparse.Namespace) -> None:
-    problems = []
-    if args.agents_per_process < 1:
-        problems.append(Problem("--agents-per-process", args.agents_per_process, "an integer >= 1"))
-    if not args.watchdog > 0:
-        problems.append(Problem("--watchdog", args.watchdog, "a positive number of seconds"))
-    if not args.join_timeout > 0:
-        problems.append(Problem("--join-timeout", args.join_timeout, "a positive number of seconds"))
-    if args.engine == "inprocess" and args.clock != "virtual":
-        problems.append(Problem("--clock", args.clock, "'virtual' with --engine inprocess (the wall clock needs processes)"))
-    if args.listen is not None:
-        proto, _, port = endpoint_parts(args.listen)
-        if proto not in ("tcp", "tls", "quic", "udp") or not port.isdigit() or not 0 < int(port) < 65536:
-            problems.append(Problem("--listen", args.listen, "a Zenoh endpoint with its port, such as tcp/127.0.0.1:7447 (not port 0: "
-                                                             "the other processes must know it; without --listen a free one is chosen)"))
-    if args.run_id is not None:
-        try:
-            check_name("--run-id", args.run_id)
-        except ValueError as exc:
-            problems.append(Problem("--run-id", args.run_id, str(exc).split(": ", 1)[1]))
-    if args.zenoh_config is not None and (problem := zenoh_file_problem(args.zenoh_config)):
-        problems.append(Problem("--zenoh-config", args.zenoh_config, problem))
-    timing = os.environ.get("ETSWARM_TIMING")
-    if timing and not Path(timing).is_dir():
-        problems.append(Problem("ETSWARM_TIMING", timing, "an existing directory for the timing trace (docs/distributed.md), or unset"))
-    args.remote_ids = frozenset()
-    if args.remote:
-        try:
-            args.remote_ids = frozenset(int(v) for v in args.remote.split(","))
-        except ValueError:
-            problems.append(Problem("--remote", args.remote, "comma-separated follower ids such as 3,4"))
-    if problems:
-        raise ScenarioError(problems)
-
-
-def remote_problems(args: argparse.Namespace, s: Scenario) -> None:
-    ids: frozenset[int] = args.remote_ids
-    unknown = sorted(ids - set(s.followers))
+def remote_problems(opts: RunOptions, s: Scenario) -> None:
+    unknown = sorted(opts.remote_ids - set(s.followers))
     if unknown:
-        raise ScenarioError([Problem("--remote", args.remote, f"follower ids of {s.name} ({', '.join(map(str, s.followers))}); "
+        raise ScenarioError([Problem("--remote", opts.remote, f"follower ids of {s.name} ({', '.join(map(str, s.followers))}); "
                                                               f"{', '.join(map(str, unknown))} are not")])
-    if (ids or args.remote_plant or args.remote_netem) and args.engine != "distributed":
-        raise ScenarioError([Problem("--remote", args.remote, "remote processes with --engine distributed")])
-    why = hub_only_because(bool(ids or args.remote_plant or args.remote_netem), args.zenoh_config)
-    if args.data_path == "direct" and why:
+    if opts.has_remote and opts.engine != "distributed":
+        raise ScenarioError([Problem("--remote", opts.remote, "remote processes with --engine distributed")])
+    why = hub_only_because(opts.has_remote, opts.zenoh_config)
+    if opts.data_path == "direct" and why:
         raise ScenarioError([Problem("--data-path", "direct", f"'hub' or 'auto' with {why}")])
 
 
 def run(args: argparse.Namespace) -> int:
-    check_options(args)
-    s = prepare(args)
-    remote_problems(args, s)
+    opts = RunOptions.from_args(args).check()
+    s = prepare(args.file, opts)
+    remote_problems(opts, s)
     out: Path = args.out or Path("runs") / s.name
-    live = LiveView(s, args.run_id or new_run_id()) if args.view else None
+    live = LiveView(s, opts.run_id or new_run_id()) if opts.view else None
     if live is not None:
-        args.run_id = live.stream.get_recording_id()
+        opts = opts.replace(run_id=live.stream.get_recording_id())
     try:
-        results, status = execute(args, s, out, listener=live)
+        results, status = execute(opts, s, out, listener=live)
     except BaseException:  # refused (exit 2) or crashed: the viewer is ours to stop
         if live is not None:
             live.close()
         raise
-    if args.json:
-        print(json.dumps(finite(results), indent=2, allow_nan=False))
-    elif not args.quiet:
-        print(summary(results))
+    if opts.json:
+        print(json.dumps(finite(results.to_json()), indent=2, allow_nan=False))
+    elif not opts.quiet:
+        print(summary(results.to_json()))
         print(f"  results in {out}/results.json, recording in {out}/run.rrd")
-    if results["error"]:
-        print(f"etswarm: run failed: {results['error']}", file=sys.stderr)
+    if results.error:
+        print(f"etswarm: run failed: {results.error}", file=sys.stderr)
     if live is not None and status == EXIT_INTERRUPTED:  # told to stop: stop, viewer included
         live.close()
     elif live is not None:
@@ -163,14 +121,14 @@ def run(args: argparse.Namespace) -> int:
     return status
 
 
-def execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any = None) -> tuple[dict[str, Any], int]:
-    """Run a valid scenario on the engine of `args`; write results, trace, events and run.rrd to `out`."""
+def execute(opts: RunOptions, s: Scenario, out: Path, listener: Any = None) -> tuple[Results, int]:
+    """Run a valid scenario as `opts` say; write results, trace, events and run.rrd to `out`."""
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging run ends with Diverged, not with warnings
-        return _execute(args, s, out, listener)
+        return _execute(opts, s, out, listener)
 
 
-def _execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any) -> tuple[dict[str, Any], int]:
-    clock = s.netem.clock_problems(args.clock)
+def _execute(opts: RunOptions, s: Scenario, out: Path, listener: Any) -> tuple[Results, int]:
+    clock = s.netem.clock_problems(opts.clock)
     if clock:
         raise ScenarioError(clock)
     try:  # before anything runs: a run's results must have somewhere to go
@@ -180,25 +138,25 @@ def _execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any) ->
         raise ScenarioError([Problem("--out", str(out), f"a folder for the run's files ({why})")]) from exc
     d = s.model.design(s)
     rec = Recorder(s, listener=listener)
-    bar = ProgressBar(s.n_samples, s.name, enabled=None if not (args.quiet or args.json) else False)
+    bar = ProgressBar(s.n_samples, s.name, enabled=None if not (opts.quiet or opts.json) else False)
     started = time.monotonic()
     complete, error, status = True, None, EXIT_OK
-    extra: dict[str, Any] = {"clock": args.clock}
-    launcher = None
-    run_id = args.run_id or new_run_id()
-    extra["run_id"] = run_id
+    run_id = opts.run_id or new_run_id()
+    counted: dict[str, Any] = {}
+    engine: Launcher | Collector
+    if opts.engine == "inprocess":
+        engine = Collector(s, rec, bar)
+    else:
+        engine = Launcher(s, d, rec, out=out, agents_per_process=opts.agents_per_process, listen=opts.listen,
+                          clock=opts.clock, zenoh_file=opts.zenoh_config, watchdog_s=opts.watchdog, progress=bar,
+                          run_id=run_id, remote_agents=opts.remote_ids, remote_roles=opts.remote_roles,
+                          join_timeout_s=opts.join_timeout, data_path=opts.data_path)
     try:
-        if args.engine == "inprocess":
+        if isinstance(engine, Collector):
             with interruptible():  # SIGTERM, or SIGINT even where it was ignored: partial results, exit 130
-                collector = inprocess.run(s, d, rec, progress=bar, run_id=run_id)
-            extra.update(collector.totals(control_sent=0, clock=args.clock))
+                inprocess.run(s, d, engine, run_id=run_id)
         else:
-            launcher = Launcher(s, d, rec, out=out, agents_per_process=args.agents_per_process, listen=args.listen,
-                                clock=args.clock, zenoh_file=args.zenoh_config, watchdog_s=args.watchdog, progress=bar,
-                                run_id=run_id, remote_agents=args.remote_ids,
-                                remote_roles=frozenset(r for r in ("plant", "netem") if getattr(args, f"remote_{r}")),
-                                join_timeout_s=args.join_timeout, data_path=args.data_path)
-            extra.update(launcher.run())
+            counted.update(engine.run())
     except (KeyboardInterrupt, Interrupted) as exc:
         name = exc.args[0] if isinstance(exc, Interrupted) else "SIGINT"
         complete, error, status = False, f"interrupted ({name}) at sample {rec.samples_done}", EXIT_INTERRUPTED
@@ -208,11 +166,9 @@ def _execute(args: argparse.Namespace, s: Scenario, out: Path, listener: Any) ->
             rec.events = [e for e in rec.events if e[0] < rec.samples_done]
     finally:
         bar.close()
-    if launcher is not None:
-        extra.update(launcher.accounting())
-    extra["wall_time_s"] = round(time.monotonic() - started, 3)
-    results = build_results(s, d, rec, engine=args.engine, complete=complete, error=error, extra=extra)
+    counted.update(engine.accounting() if isinstance(engine, Launcher) else engine.totals(control_sent=0, clock=opts.clock))
+    results = build_results(s, d, rec, engine=opts.engine, clock=opts.clock, run_id=run_id, complete=complete, error=error,
+                            wall_time_s=round(time.monotonic() - started, 3), **counted)
     write_run(out, results, rec)
-    write_recording(out / "run.rrd", s, rec, results, run_id)
+    write_recording(out / "run.rrd", s, rec, results.to_json(), run_id)
     return results, status
-

@@ -14,6 +14,7 @@ from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, Scena
 from etswarm.contracts.scenario import load, parse
 from etswarm.orchestrator.commands.run import execute, run_options
 from etswarm.orchestrator.record import write_atomic
+from etswarm.orchestrator.results import Results
 from etswarm.orchestrator.sweep import grid, outcome, parse_set, table
 
 
@@ -32,9 +33,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.set_defaults(func=run)
 
 
-def _run_one(raw: dict[str, Any], source: str, out: str, engine: str) -> dict[str, Any]:
+def _run_one(raw: dict[str, Any], source: str, out: str, engine: str, base_dir: str | None) -> Results:
     """One setting, through the same execute() as `etswarm run` (results, trace, events, run.rrd)."""
-    results, _ = execute(run_options(engine=engine, quiet=True), parse(raw, source), Path(out))
+    results, _ = execute(run_options(engine=engine, quiet=True), parse(raw, source, base_dir=base_dir), Path(out))
     return results
 
 
@@ -45,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     invalid = False
     for setting, raw in combos:
         try:
-            parse(raw, f"{args.file} with {setting}")
+            parse(raw, f"{args.file} with {setting}", base_dir=base.base_dir)
         except ScenarioError as exc:
             invalid = True
             for line in exc.lines():
@@ -53,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     if invalid:
         return EXIT_BAD_INPUT
     folders = [args.out / "-".join(f"{k}={v}" for k, v in setting.items()).replace("/", "_") for setting, _ in combos]
-    jobs = [(raw, f"{args.file} with {setting}", str(folder), args.engine) for (setting, raw), folder in zip(combos, folders, strict=True)]
+    jobs = [(raw, f"{args.file} with {setting}", str(folder), args.engine, base.base_dir) for (setting, raw), folder in zip(combos, folders, strict=True)]
     if args.engine == "inprocess":
         with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
             results = list(pool.map(_run_one, *zip(*jobs, strict=True)))

@@ -1,0 +1,76 @@
+"""The results of a run as one typed object, written to results.json (every key: docs/results.md).
+
+Both engines fill the same Results; keys that only one kind of run has (the processes of a distributed
+run, the lateness of a wall-clock run) are None elsewhere and left out of the file. Agent ids are JSON
+strings.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+SCHEMA = 1
+PerAgent = dict[str, Any]  # agent id (a string, as in JSON) -> value
+OPTIONAL = ("processes", "hub", "startup_s", "data_path", "wall")  # left out of the file when None
+
+
+@dataclass
+class Results:
+    scenario: str
+    source: str
+    engine: str  # "inprocess" or "distributed"
+    clock: str  # "virtual" or "wall"
+    seed: int
+    complete: bool
+    error: str | None
+    dt: float
+    duration: float
+    samples: int  # samples done
+    samples_planned: int
+    model: str
+    objective: str  # what the model drives to zero: "consensus" (4-4), "containment" (5-3), or the model's word
+    trigger: dict[str, Any] | None
+    threshold: dict[str, Any]  # mode ("given", "certified", None) and the c of every follower
+    design: dict[str, Any] | None  # the model's design (etswarm design --json), None when it has none
+    netem: dict[str, Any]
+    broadcasts: PerAgent  # initial + trigger broadcasts
+    switch_broadcasts: PerAgent
+    heartbeat_broadcasts: PerAgent
+    mean_interval_s: PerAgent
+    min_interval_s: PerAgent
+    initial_error: PerAgent | None
+    final_error: PerAgent | None
+    final_error_time_s: float | None
+    continuous_broadcasts: int  # what one follower broadcasting at every sample would have sent
+    switches: list[dict[str, Any]]
+    run_id: str
+    messages: dict[str, Any] = field(default_factory=dict)  # inter-agent: per_sender, per_link, delivered, broadcasts
+    plumbing: dict[str, int] = field(default_factory=dict)  # sensing, leader_feed, actuation, barrier, telemetry
+    events_source: str = "tap"
+    netem_rounds: int | None = None
+    decode_errors: int = 0
+    wall_time_s: float = 0.0
+    processes: list[dict[str, Any]] | None = None
+    hub: str | None = None
+    startup_s: float | None = None
+    data_path: str | None = None
+    wall: dict[str, Any] | None = None
+    files: dict[str, str] = field(default_factory=lambda: {"trace": "trace.csv", "events": "events.csv", "recording": "run.rrd"})
+    schema: int = SCHEMA
+
+    def messages_per_agent(self) -> dict[str, int]:
+        """Every inter-agent broadcast of each follower: trigger (with the initial one), switch, heartbeat."""
+        return {i: int(self.broadcasts[i]) + int(self.switch_broadcasts.get(i, 0)) + int(self.heartbeat_broadcasts.get(i, 0))
+                for i in self.broadcasts}
+
+    def total_messages(self) -> int:
+        return sum(self.messages_per_agent().values())
+
+    def to_json(self) -> dict[str, Any]:
+        out = {"schema": self.schema}
+        out.update({f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "schema"})
+        for key in OPTIONAL:
+            if out[key] is None:
+                del out[key]
+        return out
