@@ -27,6 +27,7 @@ class AgentHost:
         self.agents: dict[int, Agent] = dict(sorted(self.s.model.agents(self.s, list(config["agents"])).items()))
         self.applied = 0
         self.skipped = 0  # wall clock: sensings skipped because a newer one had arrived
+        self._wiring: dict[str, dict[int, tuple[tuple[int, ...], frozenset[int]]]] = {}
 
     def subscriptions(self) -> dict[str, str]:
         keys = self.bus.keys
@@ -38,22 +39,26 @@ class AgentHost:
     def sense(self, k: int, msg: Sense, allow_gap: bool) -> list[Broadcast]:
         """Steps 2-4 of every hosted agent; publishes and returns their broadcasts of sample k."""
         graph = self.s.topology.graph_at(k)
+        wiring = self._wiring.get(graph.name)
+        if wiring is None:  # once per graph: who feeds and who neighbours each hosted agent
+            wiring = self._wiring[graph.name] = {i: (tuple(sorted(graph.leaders_of(i))), graph.neighbours(i)) for i in self.agents}
         key = self.bus.keys.broadcast
         sent: list[Broadcast] = []
         for i, agent in self.agents.items():
-            fed = {leader: msg.leaders[leader] for leader in graph.leaders_of(i)}
-            out = agent.sense(k, msg.states[i], fed, graph.neighbours(i), allow_gap=allow_gap)
+            leaders, neighbours = wiring[i]
+            out = agent.sense(k, msg.states[i], {leader: msg.leaders[leader] for leader in leaders}, neighbours, allow_gap=allow_gap)
             for b in out:
                 self.bus.put(key(b.sender), b, "inter_agent")
             sent += out
         return sent
 
-    def actuate(self, k: int, sent: list[Broadcast], final: bool) -> None:
-        """u_i(t_k) of every hosted agent, with how many broadcasts each sender among them sent at k."""
+    def actuate(self, k: int, sent: list[Broadcast], final: bool, only: set[int] | None = None) -> None:
+        """u_i(t_k) of every hosted agent (or of `only` these), with how many broadcasts each sender
+        among them sent at k."""
         counts: dict[int, int] = {}
         for b in sent:
             counts[b.sender] = counts.get(b.sender, 0) + 1
-        inputs = {i: agent.control() for i, agent in self.agents.items()}
+        inputs = {i: agent.control() for i, agent in self.agents.items() if only is None or i in only}
         self.bus.put(self.bus.keys.actuate(self.bus.name), Actuate(k, self.bus.name, inputs, counts, final), "actuation")
 
     def apply(self, deliveries: list[Delivery]) -> None:

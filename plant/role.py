@@ -35,6 +35,7 @@ class PlantRole:
         self.max_lag_s = 0.0
         self.due: set[int] = set()  # samples at which netem holds delayed deliveries
         self.rounds = 0  # samples routed by netem
+        self._by_graph: dict[str, list[tuple[str, list[int], list[int], int]]] = {}
 
     def subscriptions(self) -> dict[str, str]:
         keys = self.bus.keys
@@ -46,13 +47,22 @@ class PlantRole:
     def sense(self, k: int) -> None:
         """x(t_k) to every host (its agents and the leaders they are fed); telemetry at recorded samples."""
         states = self.plant.states()
-        graph = self.s.topology.graph_at(k)
-        for host, ids in self.hosts.items():
-            leaders = sorted({leader for i in ids for leader in graph.leaders_of(i)})
-            self.leader_feed += sum(len(graph.leaders_of(i)) for i in ids)
-            self.bus.put(self.bus.keys.sense(host), Sense(k, {i: states[i] for i in ids}, {j: states[j] for j in leaders}), "sensing")
+        for key, ids, leaders, fed in self._feeds(k):
+            self.leader_feed += fed
+            self.bus.put(key, Sense(k, {i: states[i] for i in ids}, {j: states[j] for j in leaders}), "sensing")
         if k % self.s.record_every == 0:  # after the sensing: the hosts need it first
             self.bus.put(self.bus.keys.telemetry(), Telemetry(k, states), "telemetry")
+
+    def _feeds(self, k: int) -> list[tuple[str, list[int], list[int], int]]:
+        """Per host, in the graph of sample k: its key, its agents, the leaders that feed them and how many
+        leader states its agents are fed (computed once per graph)."""
+        graph = self.s.topology.graph_at(k)
+        feeds = self._by_graph.get(graph.name)
+        if feeds is None:
+            feeds = self._by_graph[graph.name] = [
+                (self.bus.keys.sense(host), ids, sorted({leader for i in ids for leader in graph.leaders_of(i)}),
+                 sum(len(graph.leaders_of(i)) for i in ids)) for host, ids in self.hosts.items()]
+        return feeds
 
     def telemetry(self, k: int) -> None:
         self.bus.put(self.bus.keys.telemetry(), Telemetry(k, self.plant.states()), "telemetry")

@@ -111,9 +111,11 @@ class LocalBus:
                 _report(endpoint, role)
         while running:
             progressed = False
-            for entry in list(running):
+            for entry in running[:]:  # a copy: an ended program leaves the list
                 endpoint, role, program = entry
                 inbox = endpoint.inbox
+                if not inbox:
+                    continue
                 try:
                     while inbox:
                         program.send(inbox.popleft())

@@ -12,8 +12,8 @@ LockStep (the virtual clock; deterministic, docs/semantics.md exactly). Per samp
   only, so a broadcast may arrive before or after the marker), routes them, publishes each delivery
   on its receiver's key and then one marker, to hosts and plant, with the count per receiver and the
   samples at which delayed deliveries are still due;
-- a host whose agents got deliveries applies them (step 5) and publishes the final u_i(t_k); the plant
-  takes it and steps (step 6, then step 1). A sample with no broadcast and nothing due needs no round:
+- a host whose agents got deliveries applies them (step 5) and publishes the final u_i(t_k) of those
+  agents (the others' provisional input stands); the plant takes it and steps (step 6, then step 1). A sample with no broadcast and nothing due needs no round:
   two hops, plant -> host -> plant. After the last sample an end marker goes to every host and to netem.
 
 Paced (the wall clock; no barrier). Sample k starts at start + k dt: the plant publishes x(t_k), takes
@@ -65,7 +65,7 @@ class HostSide(Protocol):
     skipped: int
 
     def sense(self, k: int, msg: Sense, allow_gap: bool) -> list[Broadcast]: ...
-    def actuate(self, k: int, sent: list[Broadcast], final: bool) -> None: ...
+    def actuate(self, k: int, sent: list[Broadcast], final: bool, only: set[int] | None = None) -> None: ...
     def apply(self, deliveries: list[Delivery]) -> None: ...
     def crash_if_scripted(self, k: int) -> None: ...
     def cohosted(self, k: int, sent: list[Broadcast]) -> int: ...
@@ -90,26 +90,36 @@ class LockStep:
     # -- plant ---------------------------------------------------------------------------------------
     def plant(self, p: PlantSide) -> Program:
         keys = p.bus.keys
+        hosts = len(p.hosts)
         for k in range(p.n_samples):
             p.sense(k)
-            got: dict[tuple[str, bool], Actuate] = {}  # (host, final) -> its input
-            while len(got) < len(p.hosts):  # provisional inputs (a final one needs the round below)
-                if (yield from self._plant_take(k, got)) is not None:
+            provisional: dict[str, Actuate] = {}
+            final: dict[str, Actuate] = {}
+            while len(provisional) < hosts:  # (a final input needs the round below)
+                msg = self._plant_take(k, (yield None), provisional, final)
+                if msg is not None:
                     raise Stopped(f"plant: netem's marker of sample {k} before its round")
-            counts = {h: sum(got[(h, False)].counts.values()) for h in p.hosts}
             corrected: set[str] = set()
-            if any(counts.values()) or k in p.due:
+            if k in p.due or any(m.counts for m in provisional.values()):
                 p.rounds += 1
-                p.bus.put(keys.round(), Round(k, counts), "barrier")
+                p.bus.put(keys.round(), Round(k, {h: sum(m.counts.values()) for h, m in provisional.items()}), "barrier")
                 marker = None
                 while marker is None:
-                    marker = yield from self._plant_take(k, got)
+                    marker = self._plant_take(k, (yield None), provisional, final)
                 p.due.update(marker.due)
                 corrected = {p.host_of[i] for i, c in marker.counts.items() if c > 0 and i in p.host_of}
-                while any((h, True) not in got for h in corrected):
-                    yield from self._plant_take(k, got)
+                while not corrected <= final.keys():
+                    self._plant_take(k, (yield None), provisional, final)
             p.due.discard(k)
-            p.step({i: u for h in p.hosts for i, u in got[(h, h in corrected)].inputs.items()})
+            if hosts == 1 and not corrected:
+                inputs = next(iter(provisional.values())).inputs
+            else:
+                inputs = {}
+                for h, m in provisional.items():
+                    inputs.update(m.inputs)
+                    if h in corrected:
+                        inputs.update(final[h].inputs)
+            p.step(inputs)
         end = Sense(p.n_samples, {}, {})
         for host in p.hosts:
             p.bus.put(keys.sense(host), end, "barrier")
@@ -117,9 +127,9 @@ class LockStep:
         p.telemetry(p.n_samples)
 
     @staticmethod
-    def _plant_take(k: int, got: dict[tuple[str, bool], Actuate]) -> Generator[Wait, Event, Routed | None]:
-        """One message of sample k: an input goes into `got`; netem's marker is returned."""
-        topic, msg = yield None
+    def _plant_take(k: int, event: Event, provisional: dict[str, Actuate], final: dict[str, Actuate]) -> Routed | None:
+        """One message of sample k: an input goes into `provisional` or `final`; netem's marker is returned."""
+        topic, msg = event
         if topic not in ("actuate", "routed"):
             raise Stopped(f"plant: unexpected {topic!r} at sample {k}")
         if msg.sample != k:
@@ -127,7 +137,7 @@ class LockStep:
             raise Stopped(f"plant: {topic} message of sample {msg.sample}{who} while at sample {k}")
         if topic == "routed":
             return msg  # type: ignore[no-any-return]
-        got[(msg.host, msg.final)] = msg
+        (final if msg.final else provisional)[msg.host] = msg
         return None
 
     # -- agent host ----------------------------------------------------------------------------------
@@ -166,9 +176,9 @@ class LockStep:
             due = early.pop(k, [])
             if due and ahead is not None:
                 raise Stopped(f"host {name}: the plant went on to sample {k + 1} before the deliveries of sample {k} were applied")
-            if due:
+            if due:  # the final input of the agents whose estimates changed; the others' provisional one stands
                 h.apply(due)
-                h.actuate(k, sent, True)
+                h.actuate(k, sent, True, {d.receiver for d in due})
             k += 1
 
     @staticmethod

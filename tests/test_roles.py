@@ -77,7 +77,7 @@ def test_host_sends_a_provisional_input_then_a_final_one_after_its_deliveries() 
     out = host.send("inbox", Delivery(1, 0, other))
     (final,) = [m for _, m, _ in out]
     assert final.final and final.sample == 0 and not np.array_equal(final.inputs[1], provisional.inputs[1])
-    np.testing.assert_array_equal(final.inputs[2], provisional.inputs[2])
+    assert set(final.inputs) == {1}  # agent 2's provisional input stands: its estimates did not change
 
 
 def test_host_goes_on_when_the_plant_senses_the_next_sample_first() -> None:
