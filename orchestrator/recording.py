@@ -17,7 +17,6 @@ Entities:
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -25,6 +24,7 @@ import rerun.blueprint as rrb
 from etswarm.contracts.scenario import Scenario
 from etswarm.netem.links import Link
 from etswarm.orchestrator.record import Recorder
+from etswarm.orchestrator.results import Results
 
 TIMELINE = "sim_time"
 
@@ -78,7 +78,7 @@ def link_states(s: Scenario) -> dict[str, list[tuple[int, str]]]:
     return out
 
 
-def write_recording(path: Path, s: Scenario, rec: Recorder, results: dict[str, Any], run_id: str) -> None:
+def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, run_id: str) -> None:
     stream = rr.RecordingStream("etswarm", recording_id=run_id)
     stream.set_log_time_enabled(False)
     tmp = path.with_name(f".{path.name}.tmp")

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 from etswarm.contracts.errors import Problem, ScenarioError
+from etswarm.orchestrator.results import Results
 
 
 def _load(run_dir: Path) -> tuple[dict[str, Any], list[str], np.ndarray, list[list[str]]]:
@@ -32,6 +33,7 @@ def _load(run_dir: Path) -> tuple[dict[str, Any], list[str], np.ndarray, list[li
         results = json.loads((run_dir / name).read_text(encoding="utf-8"))
         if not isinstance(results, dict) or "scenario" not in results:
             raise ValueError("no scenario key: not a results.json of etswarm run")
+        Results.from_json(results)  # every key there
         name = "trace.csv"
         with open(run_dir / name, newline="", encoding="utf-8") as fh:
             rows = list(csv.reader(fh))
@@ -154,7 +156,7 @@ def write_report(run_dir: Path) -> list[Path]:
         lines.append(f"| {i} | {results['broadcasts'][i]} | {results['switch_broadcasts'][i]} | "
                      f"{'-' if mean is None else f'{1000 * mean:.1f}'} | {'-' if low is None else f'{1000 * low:.1f}'} | "
                      f"{_error((results['initial_error'] or {}).get(i))} | {_error((results['final_error'] or {}).get(i))} |")
-    total = sum(results["broadcasts"].values()) + sum(results["switch_broadcasts"].values())
+    total = Results.from_json(results).total_messages()
     lines += ["", f"Inter-agent broadcasts: {total}; continuous broadcast would send {results['continuous_broadcasts'] * len(followers)}.",
               "", *[f"![{p.stem}]({p.name})" for p in written]]
     summary = out / "summary.md"

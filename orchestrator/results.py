@@ -74,3 +74,13 @@ class Results:
             if out[key] is None:
                 del out[key]
         return out
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Results:
+        """A results.json read back; ValueError naming the keys an older or edited file lacks."""
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        missing = sorted(name for name, f in fields.items() if name not in data
+                         and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING)
+        if missing:
+            raise ValueError(f"results.json without {', '.join(missing)} (written by another version of etswarm?)")
+        return cls(**{k: v for k, v in data.items() if k in fields})

@@ -3,55 +3,49 @@ from __future__ import annotations
 
 from typing import Any
 
+from etswarm.orchestrator.results import Results
+
 
 def _ms(v: float | None) -> str:
     return "-" if v is None else f"{1000 * v:.1f}"
 
 
-def summary(results: dict[str, Any]) -> str:
-    ids = list(results["broadcasts"])
-    state = "complete" if results["complete"] else f"INCOMPLETE ({results.get('error') or 'stopped'})"
-    thr = results["threshold"]
-    head = (f"{results['scenario']}: {results['engine']} engine, {results['clock']} clock, "
-            f"{results['samples']}/{results['samples_planned']} samples, {state}")
-    if thr["mode"]:
-        head += f"; threshold {thr['mode']}"
-    err_name = results.get("objective") or "final"
-    lines = [head,
-             f"  agent  broadcasts  switch  mean ms  min ms  {err_name} error: initial -> final",]
-    total = 0
-    heartbeats = results.get("heartbeat_broadcasts", {})
+def summary(r: Results) -> str:
+    ids = list(r.broadcasts)
+    state = "complete" if r.complete else f"INCOMPLETE ({r.error or 'stopped'})"
+    head = f"{r.scenario}: {r.engine} engine, {r.clock} clock, {r.samples}/{r.samples_planned} samples, {state}"
+    if r.threshold.get("mode"):
+        head += f"; threshold {r.threshold['mode']}"
+    lines = [head, f"  agent  broadcasts  switch  mean ms  min ms  {r.objective or 'final'} error: initial -> final"]
     for i in ids:
-        b, sw = results["broadcasts"][i], results["switch_broadcasts"][i]
-        total += b + sw + heartbeats.get(i, 0)
-        e0 = (results["initial_error"] or {}).get(i)
-        e1 = (results["final_error"] or {}).get(i)
+        e0 = (r.initial_error or {}).get(i)
+        e1 = (r.final_error or {}).get(i)
         err = f"{e0:.4g} -> {e1:.4g}" if e0 is not None and e1 is not None else "-"
-        lines.append(f"  {i:<6} {b:<11} {sw:<7} {_ms(results['mean_interval_s'][i]):<8} "
-                     f"{_ms(results['min_interval_s'][i]):<7} {err}")
-    continuous = results["continuous_broadcasts"] * len(ids)
+        lines.append(f"  {i:<6} {r.broadcasts[i]:<11} {r.switch_broadcasts.get(i, 0):<7} {_ms(r.mean_interval_s[i]):<8} "
+                     f"{_ms(r.min_interval_s[i]):<7} {err}")
+    total = r.total_messages()
+    continuous = r.continuous_broadcasts * len(ids)
     share = f"{100 * total / continuous:.2f}%" if continuous else "-"
     lines.append(f"  total  {total} inter-agent broadcasts; continuous broadcast would send {continuous} ({share})")
-    if sum(heartbeats.values()):
-        lines.append(f"  of which heartbeat re-broadcasts {sum(heartbeats.values())}")
-    messages = results.get("messages")
-    if messages:
-        links = messages["per_link"].values()
+    heartbeats = sum(r.heartbeat_broadcasts.values())
+    if heartbeats:
+        lines.append(f"  of which heartbeat re-broadcasts {heartbeats}")
+    if r.messages:
+        links = r.messages["per_link"].values()
         dropped = sum(int(c.get("dropped", 0)) for c in links)
-        line = f"  deliveries {messages['delivered']} over {len(messages['per_link'])} links"
+        line = f"  deliveries {r.messages['delivered']} over {len(r.messages['per_link'])} links"
         if dropped:
             line += f", {dropped} dropped"
-        if "plumbing" in results:
-            line += f"; plumbing messages {sum(results['plumbing'].values())} (counted apart)"
+        if r.plumbing:
+            line += f"; plumbing messages {sum(r.plumbing.values())} (counted apart)"
         lines.append(line)
-    if results.get("processes"):
-        line = f"  {len(results['processes'])} processes besides the orchestrator, {results.get('data_path', '?')} data path"
-        if results.get("netem_rounds") is not None:
-            line += f"; netem routed {results['netem_rounds']} of {results['samples']} samples (the others: plant -> hosts -> plant)"
+    if r.processes:
+        line = f"  {len(r.processes)} processes besides the orchestrator, {r.data_path or '?'} data path"
+        if r.netem_rounds is not None:
+            line += f"; netem routed {r.netem_rounds} of {r.samples} samples (the others: plant -> hosts -> plant)"
         lines.append(line)
-    wall = results.get("wall")
-    if wall and wall.get("missing_inputs") is not None:
-        lines += _wall(wall, results["samples"] * len(ids))
+    if r.wall and r.wall.get("missing_inputs") is not None:
+        lines += _wall(r.wall, r.samples * len(ids))
     return "\n".join(lines)
 
 

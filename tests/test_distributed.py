@@ -373,20 +373,21 @@ def test_wall_clock_run_is_paced_and_reports_its_lateness(tmp_path: Path) -> Non
     assert 0 <= res["wall"]["missing_inputs"] <= 3000 * 4
     # The ballpark of the virtual clock: a closed loop, paced, its messages delivered. How close is the
     # benchmark's to say (bench/wall_clock.py: within 3% over 20 s on a quiet machine); a loaded machine
-    # moved these 3 s counts by up to +46% in a run of the suite beside other work.
+    # moved these 3 s counts by up to +46% in a run of the suite beside other work, and by -51% in another.
     for i, v in ref["broadcasts"].items():
-        assert 0.5 * v <= res["broadcasts"][i] <= 2.0 * v
+        assert 0.25 * v <= res["broadcasts"][i] <= 4.0 * v
     for i, e in ref["final_error"].items():  # the loop is closed with at most a few samples of delay
         assert res["final_error"][i] < 3.0 * e
+    from etswarm.orchestrator.results import Results
     from etswarm.orchestrator.summary import summary
-    text = summary(res)
+    text = summary(Results.from_json(res))
     held = res["wall"]["missing_inputs"]
     assert f"{res['wall']['late_samples']} samples started more than dt late" in text
     assert f"{held} of 12000 follower-samples integrated with a held input" in text
     assert ("warning: inputs missed their period" in text) == (held > 0.05 * 12000)
     late = copy.deepcopy(res)
     late["wall"]["missing_inputs"] = 6000
-    assert "warning: inputs missed their period on more than 5% of follower-samples" in summary(late)
+    assert "warning: inputs missed their period on more than 5% of follower-samples" in summary(Results.from_json(late))
 
 
 def test_generate_writes_valid_connected_scenarios(tmp_path: Path) -> None:

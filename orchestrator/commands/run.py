@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     if opts.json:
         print(json.dumps(finite(results.to_json()), indent=2, allow_nan=False))
     elif not opts.quiet:
-        print(summary(results.to_json()))
+        print(summary(results))
         print(f"  results in {out}/results.json, recording in {out}/run.rrd")
     if results.error:
         print(f"etswarm: run failed: {results.error}", file=sys.stderr)
@@ -170,5 +170,5 @@ def _execute(opts: RunOptions, s: Scenario, out: Path, listener: Any) -> tuple[R
     results = build_results(s, d, rec, engine=opts.engine, clock=opts.clock, run_id=run_id, complete=complete, error=error,
                             wall_time_s=round(time.monotonic() - started, 3), **counted)
     write_run(out, results, rec)
-    write_recording(out / "run.rrd", s, rec, results.to_json(), run_id)
+    write_recording(out / "run.rrd", s, rec, results, run_id)
     return results, status
