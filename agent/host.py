@@ -12,7 +12,7 @@ from typing import Any
 
 from etswarm.contracts.messages import Actuate, Broadcast, Delivery, Sense
 from etswarm.contracts.model import Agent
-from etswarm.contracts.scenario import parse
+from etswarm.contracts.scenario import scenario_of
 from etswarm.runtime.bus import Bus, Crashed, Program
 from etswarm.runtime.protocol import clock_named
 
@@ -20,7 +20,7 @@ from etswarm.runtime.protocol import clock_named
 class AgentHost:
     def __init__(self, bus: Bus, config: dict[str, Any]) -> None:
         self.bus = bus
-        self.s = parse(config["scenario"], "<from orchestrator>", check=False, base_dir=config.get("base_dir"))
+        self.s = scenario_of(config)
         self.clock = clock_named(config.get("clock"))
         self.n_samples = self.s.n_samples
         self.dt = self.s.dt

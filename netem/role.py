@@ -11,7 +11,7 @@ import time
 from typing import Any
 
 from etswarm.contracts.messages import Broadcast, Delivery
-from etswarm.contracts.scenario import parse
+from etswarm.contracts.scenario import scenario_of
 from etswarm.netem.network import Network
 from etswarm.runtime.bus import Bus, Program
 from etswarm.runtime.protocol import clock_named
@@ -20,7 +20,7 @@ from etswarm.runtime.protocol import clock_named
 class NetemRole:
     def __init__(self, bus: Bus, config: dict[str, Any]) -> None:
         self.bus = bus
-        self.s = parse(config["scenario"], "<from orchestrator>", check=False, base_dir=config.get("base_dir"))
+        self.s = scenario_of(config)
         self.clock = clock_named(config.get("clock"))
         self.n_samples = self.s.n_samples
         self.network = Network(self.s.topology, self.s.netem, self.clock.delays_in)

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 from etswarm.contracts.messages import Sense, Telemetry
-from etswarm.contracts.scenario import Scenario, parse
+from etswarm.contracts.scenario import Scenario, scenario_of
 from etswarm.runtime.bus import Bus, Program
 from etswarm.runtime.protocol import clock_named
 
@@ -20,7 +20,7 @@ from etswarm.runtime.protocol import clock_named
 class PlantRole:
     def __init__(self, bus: Bus, config: dict[str, Any]) -> None:
         self.bus = bus
-        self.s: Scenario = parse(config["scenario"], "<from orchestrator>", check=False, base_dir=config.get("base_dir"))
+        self.s: Scenario = scenario_of(config)
         self.clock = clock_named(config.get("clock"))
         self.hosts: dict[str, list[int]] = {h: list(ids) for h, ids in config["hosts"].items()}
         self.host_of = {i: h for h, ids in self.hosts.items() for i in ids}

@@ -45,6 +45,8 @@ def zenoh_config(mode: str, *, listen: list[str] | None = None, connect: list[st
     transport.setdefault("link", {}).setdefault("tx", {}).setdefault("lease", LEASE_MS)
     if listen:
         conf["listen"] = {"endpoints": list(listen)}
+    elif "listen" not in conf:  # Zenoh's peer default listens on tcp/[::]:<random>, every interface: never
+        conf["listen"] = {"endpoints": []}
     if connect:
         conf["connect"] = {"endpoints": list(connect)}
         if mode == "peer":  # a peer opens at once and keeps trying: a process started at the same time may listen a moment later
