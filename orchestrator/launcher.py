@@ -25,6 +25,7 @@ from etswarm.contracts.errors import RunError
 from etswarm.contracts.keys import Keys, new_run_id, process_of
 from etswarm.contracts.messages import Control, Refusal
 from etswarm.contracts.scenario import Scenario
+from etswarm.orchestrator.auth import RunAuth
 from etswarm.orchestrator.collector import Collector
 from etswarm.orchestrator.configs import NETEM, hosts_of, role_configs
 from etswarm.orchestrator.joining import announce, choose_data_path, not_ready
@@ -71,6 +72,10 @@ class Launcher:
                                      lambda: not_ready(self.processes.values(), self.listen, self.keys.run))
         self.control_sent = 0
         self.stop_sent = False
+        # a local run authenticates every session with secrets of its own; remote joiners cannot know
+        # them, so a run with remote processes authenticates only with the user's --zenoh-config
+        self.authenticated = zenoh_file is None and not any(p.remote for p in self.processes.values())
+        self.auth: RunAuth | None = None
 
     def _reserve(self) -> str:
         sock = reserve_port()
@@ -110,8 +115,10 @@ class Launcher:
         old = {sig: signal.signal(sig, lambda signum, _f: self.events.put(("signal", signum))) for sig in SIGNALS}
         started = time.monotonic()
         try:
+            if self.authenticated:
+                self.auth = RunAuth.create(self.out / ".auth", list(self.processes))
             try:
-                hub = zenoh.open(zenoh_config("peer", listen=[self.listen], file=self.zenoh_file))
+                hub = zenoh.open(zenoh_config("peer", listen=[self.listen], file=self._zenoh_file("orchestrator", "main")))
             except zenoh.ZError as exc:  # the port is taken, or a --zenoh-config names files that are not there
                 short = listen_problem(str(exc))
                 raise RunError(f"the hub could not listen on {short}" if short != str(exc) else
@@ -154,6 +161,8 @@ class Launcher:
                 signal.signal(sig, handler)
             for sock in self._reserved:
                 sock.close()
+            if self.auth is not None:
+                self.auth.remove()
             self.collector.settle_events()
         return {"startup_s": round(ready_s, 3)}
 
@@ -167,7 +176,12 @@ class Launcher:
         for proc in self.processes.values():
             if not proc.remote:
                 args = [*self._links(proc.role), "--run", self.keys.run, "--name", proc.name, "--exit-with-parent"]
-                spawn(proc, args + (["--zenoh-config", self.zenoh_file] if self.zenoh_file else []), self.out / "logs")
+                file = self._zenoh_file(proc.role, proc.name)
+                spawn(proc, args + (["--zenoh-config", file] if file else []), self.out / "logs")
+
+    def _zenoh_file(self, role: str, name: str) -> str | None:
+        """The Zenoh settings of one process: the run's own secret, or the user's --zenoh-config."""
+        return self.auth.file(role, name) if self.auth is not None else self.zenoh_file
 
     # -- what the run reports ------------------------------------------------------------------------
     def accounting(self) -> dict[str, Any]:
@@ -178,4 +192,5 @@ class Launcher:
                             for p in self.processes.values()]
         out["hub"] = self.listen
         out["data_path"] = self.data_path
+        out["authenticated"] = "run secret" if self.authenticated else ("--zenoh-config" if self.zenoh_file else "none")
         return out

@@ -12,7 +12,7 @@ from typing import Any
 
 SCHEMA = 1
 PerAgent = dict[str, Any]  # agent id (a string, as in JSON) -> value
-OPTIONAL = ("processes", "hub", "startup_s", "data_path", "wall")  # left out of the file when None
+OPTIONAL = ("processes", "hub", "startup_s", "data_path", "authenticated", "wall")  # left out of the file when None
 
 
 @dataclass
@@ -55,6 +55,7 @@ class Results:
     hub: str | None = None
     startup_s: float | None = None
     data_path: str | None = None
+    authenticated: str | None = None  # distributed: "run secret" (local runs), "--zenoh-config", or "none"
     wall: dict[str, Any] | None = None
     files: dict[str, str] = field(default_factory=lambda: {"trace": "trace.csv", "events": "events.csv", "recording": "run.rrd"})
     schema: int = SCHEMA

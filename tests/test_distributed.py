@@ -172,7 +172,7 @@ def test_undecodable_payloads_are_counted_not_fatal(tmp_path: Path) -> None:
     endpoint, run_id = free_endpoint(), "garbage-test"
     proc = etswarm("run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--listen", endpoint, "--run-id", run_id)
     try:
-        with watch(endpoint, run_id) as w:
+        with watch(endpoint, run_id, tmp_path / "o") as w:
             w.wait_sample(500)
             keys = Keys(run_id)
             for key in (keys.broadcast(1), keys.sense("h0"), keys.round()):
@@ -191,7 +191,7 @@ def _start_and_reach(tmp_path: Path, sample: int, duration: float = 30.0, *extra
     path = write(tmp_path, small(duration))
     endpoint, run_id = free_endpoint(), f"fault-{tmp_path.name[-20:].replace('_', '-')}"
     proc = etswarm("run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--listen", endpoint, "--run-id", run_id, *extra)
-    ctx = watch(endpoint, run_id)
+    ctx = watch(endpoint, run_id, tmp_path / "o")
     w = ctx.__enter__()
     w.wait_sample(sample)
     return proc, run_id, ctx

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import struct
 from pathlib import Path
@@ -46,3 +47,45 @@ def test_no_process_of_a_local_run_listens_beyond_loopback(tmp_path: Path) -> No
         for address, port in sockets:
             assert address == "127.0.0.1", f"{who} listens on {address}:{port}"
     assert all(not found[who] for who in found if who.startswith("agent/")), found  # hosts only connect
+
+
+def _endpoints_of(pid: int) -> list[str]:
+    cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    return [cmd[k + 1].decode() for k, arg in enumerate(cmd) if arg == b"--listen"]
+
+
+def test_a_session_without_the_runs_secret_can_neither_connect_nor_read(tmp_path: Path) -> None:
+    import json
+
+    import pytest
+    import zenoh
+    from etswarm.runtime.zenoh_setup import zenoh_config
+
+    from tests.zenoh_helpers import monitor_file, processes_of_run
+
+    proc, run_id, ctx = _start_and_reach(tmp_path, 200)  # its watcher got in with the run's monitor credentials
+    try:
+        roles = _children_by_role(proc)
+        listeners = [*_endpoints_of(roles["plant/plant"]), *_endpoints_of(roles["netem/netem"])]
+        assert len(listeners) == 2
+        hub_endpoint = f"tcp/127.0.0.1:{listening(proc.pid)[0][1]}"
+        auth = monitor_file(tmp_path / "o")
+        assert auth.stat().st_mode & 0o077 == 0 and auth.parent.stat().st_mode & 0o077 == 0  # the secret: its user's only
+        wrong = tmp_path / "wrong.json"
+        conf = json.loads(auth.read_text())
+        conf["transport"]["auth"]["usrpwd"]["password"] = "guessed"
+        wrong.write_text(json.dumps(conf))
+        for endpoint in (hub_endpoint, *listeners):
+            for file in (None, wrong):  # no credentials, a wrong password
+                with pytest.raises(zenoh.ZError):
+                    zenoh.open(zenoh_config("client", connect=[endpoint], file=file)).close()
+        secret = conf["transport"]["auth"]["usrpwd"]["password"]
+        for pid in [proc.pid, *roles.values()]:
+            assert secret.encode() not in Path(f"/proc/{pid}/cmdline").read_bytes()  # never in ps
+    finally:
+        ctx.__exit__(None, None, None)
+        stop(proc, signal.SIGTERM)  # an orderly end (exit 130): the run removes its secrets
+    assert proc.returncode == 130
+    assert not (tmp_path / "o" / ".auth").exists(), "the run's secrets outlived it"
+    assert json.loads((tmp_path / "o" / "results.json").read_text())["authenticated"] == "run secret"
+    assert processes_of_run(run_id) == []

@@ -87,13 +87,22 @@ class Watcher:
             e.undeclare()
 
 
+def monitor_file(out: Path) -> Path:
+    """The credentials a local run makes for tools that watch it (orchestrator/auth.py)."""
+    return out / ".auth" / "monitor-main.json"
+
+
 @contextmanager
-def watch(endpoint: str, run_id: str, timeout: float = 30.0) -> Iterator[Watcher]:
-    """Connect to a run's hub as soon as it listens (a client fails at once when nothing listens)."""
+def watch(endpoint: str, run_id: str, out: Path | None = None, timeout: float = 30.0) -> Iterator[Watcher]:
+    """Connect to a run's hub as soon as it listens (a client fails at once when nothing listens),
+    with the run's monitor credentials when `out` (its output folder) is given."""
     deadline = time.monotonic() + timeout
     while True:
         try:
-            session = zenoh.open(zenoh_config("client", connect=[endpoint]))
+            file = monitor_file(out) if out is not None else None
+            if file is not None and not file.exists():
+                raise zenoh.ZError("no credentials yet")
+            session = zenoh.open(zenoh_config("client", connect=[endpoint], file=file))
             break
         except zenoh.ZError:
             if time.monotonic() > deadline:
@@ -113,4 +122,4 @@ def stop(proc: subprocess.Popen[str], sig: int = signal.SIGKILL) -> None:
     proc.communicate(timeout=30)
 
 
-__all__ = ["descendants", "etswarm", "free_endpoint", "processes_of_run", "stop", "watch"]
+__all__ = ["descendants", "etswarm", "free_endpoint", "monitor_file", "processes_of_run", "stop", "watch"]

@@ -97,6 +97,10 @@ def run(args: argparse.Namespace) -> int:
     opts = RunOptions.from_args(args).check()
     s = prepare(args.file, opts)
     remote_problems(opts, s)
+    if opts.has_remote and opts.zenoh_config is None:
+        print(f"etswarm: warning: remote processes join without authentication: anyone who reaches {opts.listen or 'the hub'} can "
+              "read this run, join it and disturb it; give every process a --zenoh-config with TLS or user/password "
+              "(docs/multi-machine.md)", file=sys.stderr)
     out: Path = args.out or Path("runs") / s.name
     live = LiveView(s, opts.run_id or new_run_id()) if opts.view else None
     if live is not None:
