@@ -14,6 +14,7 @@ from pathlib import Path
 
 from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EtswarmError, ScenarioError
 from etswarm.orchestrator.commands import design, generate, join, regress, report, run, sweep, validate
+from etswarm.orchestrator.signals import Interrupted, interruptible
 
 COMMANDS = (run, validate, design, generate, sweep, regress, report, join)
 
@@ -24,10 +25,20 @@ def parser() -> argparse.ArgumentParser:
         description="Event-triggered multi-agent control over Zenoh: run, validate and design scenarios.",
         epilog="exit codes: 0 ok, 1 failed run or regression, 2 bad input, 130 interrupted",
     )
+    p.add_argument("--version", action="version", version=f"etswarm {_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
         command.add_parser(sub)
     return p
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("etswarm")
+    except PackageNotFoundError:
+        return "(not installed)"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -38,7 +49,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         except (ValueError, OSError, AttributeError):  # no file descriptor behind stderr (embedded, captured)
             pass
     try:
-        return int(args.func(args))
+        with interruptible():  # from the start of the command: SIGTERM, or SIGINT even where it was ignored
+            return int(args.func(args))
     except ScenarioError as exc:
         for line in exc.lines():
             print(line, file=sys.stderr)
@@ -46,7 +58,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except EtswarmError as exc:
         print(f"etswarm: error: {exc}", file=sys.stderr)
         return exc.exit_code
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Interrupted):
         print("etswarm: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except BrokenPipeError:  # `etswarm design FILE | head`: the reader left, nothing is wrong

@@ -165,10 +165,13 @@ def test_a_signal_ends_an_in_process_run_with_its_partial_results(tmp_path: Path
     proc = subprocess.Popen([sys.executable, "-m", "etswarm.orchestrator", "run", str(path), "--engine", "inprocess", "--out",
                              str(tmp_path / "o"), "--quiet"], stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
-    time.sleep(4.0)  # started, and well inside its 300 000 samples (about 25 s)
+    deadline = time.monotonic() + 120
+    while not (tmp_path / "o").is_dir():  # the run makes its folder once its signal handlers are in place
+        assert proc.poll() is None and time.monotonic() < deadline, "the run never started"
+        time.sleep(0.01)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     res = json.loads((tmp_path / "o" / "results.json").read_text())
     assert res["complete"] is False and res["error"].startswith(f"interrupted ({signal.Signals(sig).name}) at sample ")
-    assert 0 < res["samples"] < 300000
+    assert 0 <= res["samples"] < 300000 and (tmp_path / "o" / "trace.csv").is_file()  # however early the signal came

@@ -3,11 +3,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib.image as mpimg
 import pytest
 from etswarm.orchestrator.cli import main
 
 from tests.helpers import small, write
+
+mpimg = pytest.importorskip("matplotlib.image", reason="etswarm report needs the report extra: pip install -e '.[report]'")
 
 
 @pytest.mark.parametrize("name", ["consensus_fixed", "containment"])

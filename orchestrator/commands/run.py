@@ -135,12 +135,17 @@ def _execute(opts: RunOptions, s: Scenario, out: Path, listener: Any) -> tuple[R
     clock = s.netem.clock_problems(opts.clock)
     if clock:
         raise ScenarioError(clock)
-    try:  # before anything runs: a run's results must have somewhere to go
+    d = s.model.design(s)
+    with interruptible():  # SIGTERM, or SIGINT even where it was ignored: partial results, exit 130
+        return _run(opts, s, d, out, listener)
+
+
+def _run(opts: RunOptions, s: Scenario, d: Any, out: Path, listener: Any) -> tuple[Results, int]:
+    try:  # before anything runs: a run's results must have somewhere to go (its folder: the run is under way)
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         why = "it is a file" if out.is_file() else f"{exc.strerror}: {exc.filename}"
         raise ScenarioError([Problem("--out", str(out), f"a folder for the run's files ({why})")]) from exc
-    d = s.model.design(s)
     rec = Recorder(s, listener=listener)
     bar = ProgressBar(s.n_samples, s.name, enabled=None if not (opts.quiet or opts.json) else False)
     started = time.monotonic()
@@ -157,8 +162,7 @@ def _execute(opts: RunOptions, s: Scenario, out: Path, listener: Any) -> tuple[R
                           join_timeout_s=opts.join_timeout, data_path=opts.data_path)
     try:
         if isinstance(engine, Collector):
-            with interruptible():  # SIGTERM, or SIGINT even where it was ignored: partial results, exit 130
-                inprocess.run(s, d, engine, run_id=run_id)
+            inprocess.run(s, d, engine, run_id=run_id)
         else:
             counted.update(engine.run())
     except (KeyboardInterrupt, Interrupted) as exc:
