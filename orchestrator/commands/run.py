@@ -125,6 +125,14 @@ def run(args: argparse.Namespace) -> int:
     return status
 
 
+def _output_folder(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        why = "it is a file" if out.is_file() else f"{exc.strerror}: {exc.filename}"
+        raise ScenarioError([Problem("--out", str(out), f"a folder for the run's files ({why})")]) from exc
+
+
 def execute(opts: RunOptions, s: Scenario, out: Path, listener: Any = None) -> tuple[Results, int]:
     """Run a valid scenario as `opts` say; write results, trace, events and run.rrd to `out`."""
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging run ends with Diverged, not with warnings
@@ -141,29 +149,23 @@ def _execute(opts: RunOptions, s: Scenario, out: Path, listener: Any) -> tuple[R
 
 
 def _run(opts: RunOptions, s: Scenario, d: Any, out: Path, listener: Any) -> tuple[Results, int]:
-    try:  # before anything runs: a run's results must have somewhere to go (its folder: the run is under way)
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        why = "it is a file" if out.is_file() else f"{exc.strerror}: {exc.filename}"
-        raise ScenarioError([Problem("--out", str(out), f"a folder for the run's files ({why})")]) from exc
     rec = Recorder(s, listener=listener)
     bar = ProgressBar(s.n_samples, s.name, enabled=None if not (opts.quiet or opts.json) else False)
     started = time.monotonic()
     complete, error, status = True, None, EXIT_OK
     run_id = opts.run_id or new_run_id()
     counted: dict[str, Any] = {}
-    engine: Launcher | Collector
-    if opts.engine == "inprocess":
-        engine = Collector(s, rec, bar)
-    else:
-        engine = Launcher(s, d, rec, out=out, agents_per_process=opts.agents_per_process, listen=opts.listen,
-                          clock=opts.clock, zenoh_file=opts.zenoh_config, watchdog_s=opts.watchdog, progress=bar,
-                          run_id=run_id, remote_agents=opts.remote_ids, remote_roles=opts.remote_roles,
-                          join_timeout_s=opts.join_timeout, data_path=opts.data_path)
-    try:
-        if isinstance(engine, Collector):
+    engine: Launcher | Collector | None = None
+    try:  # a signal at any point from here on ends the run with the results so far
+        _output_folder(out)  # before anything runs: a run's results must have somewhere to go
+        if opts.engine == "inprocess":
+            engine = Collector(s, rec, bar)
             inprocess.run(s, d, engine, run_id=run_id)
         else:
+            engine = Launcher(s, d, rec, out=out, agents_per_process=opts.agents_per_process, listen=opts.listen,
+                              clock=opts.clock, zenoh_file=opts.zenoh_config, watchdog_s=opts.watchdog, progress=bar,
+                              run_id=run_id, remote_agents=opts.remote_ids, remote_roles=opts.remote_roles,
+                              join_timeout_s=opts.join_timeout, data_path=opts.data_path)
             counted.update(engine.run())
     except (KeyboardInterrupt, Interrupted) as exc:
         name = exc.args[0] if isinstance(exc, Interrupted) else "SIGINT"
@@ -174,6 +176,8 @@ def _run(opts: RunOptions, s: Scenario, d: Any, out: Path, listener: Any) -> tup
             rec.events = [e for e in rec.events if e[0] < rec.samples_done]
     finally:
         bar.close()
+    if engine is None:
+        engine = Collector(s, rec)
     counted.update(engine.accounting() if isinstance(engine, Launcher) else engine.totals(control_sent=0, clock=opts.clock))
     results = build_results(s, d, rec, engine=opts.engine, clock=opts.clock, run_id=run_id, complete=complete, error=error,
                             wall_time_s=round(time.monotonic() - started, 3), **counted)
