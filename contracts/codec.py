@@ -104,7 +104,7 @@ def _body(message: Message) -> tuple[str, dict[str, Any]]:
     if isinstance(message, Routed):
         return "routed", {"n": message.sample, "c": message.counts, "due": list(message.due)}
     if isinstance(message, Telemetry):
-        return "telemetry", {"n": message.sample, "x": _vecs(message.states)}
+        return "telemetry", {"n": message.sample, "x": _vecs(message.states), "b": message.broadcasts_before}
     if isinstance(message, Control):
         return message.kind, {"why": message.why}
     if isinstance(message, Report):
@@ -153,7 +153,7 @@ DECODERS: dict[str, Callable[[dict[Any, Any]], Message]] = {
     "actuate": _actuate,
     "round": lambda m: Round(_int(m, "n"), _map(m, "c", _count, str)),
     "routed": _routed,
-    "telemetry": lambda m: Telemetry(_int(m, "n"), _map(m, "x", _vec)),
+    "telemetry": lambda m: Telemetry(_int(m, "n"), _map(m, "x", _vec), _int(m, "b")),
     **{kind: (lambda m, kind=kind: Control(kind, _str(m, "why"))) for kind in CONTROLS},  # type: ignore[misc]
     "report": _report,
     "config": _config,

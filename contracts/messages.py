@@ -84,10 +84,12 @@ class Routed:
 
 @dataclass(frozen=True, slots=True)
 class Telemetry:
-    """Plant -> orchestrator: the true states at a recorded sample."""
+    """Plant -> orchestrator: the true states at a recorded sample, and how many inter-agent broadcasts
+    the hosts said they sent before it (so that a run that ends here can wait for all of them)."""
 
     sample: int
     states: dict[AgentId, np.ndarray]
+    broadcasts_before: int = 0
 
 
 @dataclass(frozen=True, slots=True)

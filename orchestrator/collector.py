@@ -23,16 +23,22 @@ class Collector:
         self.metric = s.model.metric(s)
         self.reports: dict[tuple[str, str], dict[str, Any]] = {}
         self.sample = 0  # last sample whose true states arrived
+        self.broadcasts_before = 0  # broadcasts sent before that sample, as the plant counted them
         self.final_seen = False
         self.events_source = "tap"
 
     def telemetry(self, msg: Telemetry) -> None:
         k = msg.sample
+        self.broadcasts_before = msg.broadcasts_before
         self.rec.sample(k, self.metric.errors(msg.states, self.s.topology.graph_at(k)), msg.states)
         self.sample = self.rec.samples_done = k
         self.final_seen = self.final_seen or k == self.s.n_samples
         if self.progress is not None:
             self.progress(k)
+
+    def tapped_before(self, sample: int) -> int:
+        """Broadcasts of samples before `sample` that the tap has seen."""
+        return sum(1 for k, _i, _kind, _q in self.rec.events if k < sample)
 
     def broadcast(self, b: Broadcast) -> None:
         self.rec.broadcast(b.sample, b.sender, b.kind, b.seq)

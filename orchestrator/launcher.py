@@ -31,13 +31,14 @@ from etswarm.orchestrator.configs import NETEM, hosts_of, role_configs
 from etswarm.orchestrator.joining import announce, choose_data_path, not_ready
 from etswarm.orchestrator.ports import endpoint, reserve_port
 from etswarm.orchestrator.processes import Process, reap, spawn
-from etswarm.orchestrator.record import Recorder
+from etswarm.orchestrator.record import Diverged, Recorder
 from etswarm.orchestrator.signals import SIGNALS
 from etswarm.orchestrator.supervisor import Supervisor
 from etswarm.runtime.zenoh_setup import BLOCK, listen_problem, up_events, zenoh_config
 
 STARTUP_TIMEOUT_S = 60.0
 NETEM_REPORT_S = 10.0
+CATCH_UP_S = 5.0
 
 
 class Launcher:
@@ -142,7 +143,11 @@ class Launcher:
                     ready_s = time.monotonic() - started
                     self._control(control, "go")
                     waiting = [k for k in self.processes if k != NETEM or self.clock == "virtual"]
-                    self.supervisor.collect(waiting, self.watchdog_s)
+                    try:
+                        self.supervisor.collect(waiting, self.watchdog_s)
+                    except Diverged:  # its broadcasts up to there may still be on their way to the tap
+                        self.supervisor.catch_up(CATCH_UP_S)
+                        raise
                     if self.clock == "wall":  # netem routes until told the samples are over
                         self._control(control, "end")
                         self.supervisor.await_report(NETEM, NETEM_REPORT_S)

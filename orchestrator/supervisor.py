@@ -57,6 +57,21 @@ class Supervisor:
             if time.monotonic() > deadline:
                 raise RunError(f"{key[0]} did not report within {limit:g} s after the end of the run")
 
+    def catch_up(self, limit: float) -> None:
+        """A run that ends early (it diverged) keeps the broadcasts of the samples it completed: wait, at
+        most `limit` s, until the tap has every broadcast the plant said was sent before the last state."""
+        deadline = time.monotonic() + limit
+        while self.collector.tapped_before(self.collector.sample) < self.collector.broadcasts_before:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return
+            try:
+                topic, msg = self.events.get(timeout=left)
+            except queue.Empty:
+                return
+            if topic == "bcast" and isinstance(msg, Broadcast):
+                self.collector.broadcast(msg)
+
     def step(self, timeout: float, phase: str) -> None:
         try:
             topic, msg = self.events.get(timeout=timeout)

@@ -35,6 +35,7 @@ class PlantRole:
         self.max_lag_s = 0.0
         self.due: set[int] = set()  # samples at which netem holds delayed deliveries
         self.rounds = 0  # samples routed by netem
+        self.broadcasts = 0  # broadcasts the hosts said they sent, in the samples stepped so far
         self._by_graph: dict[str, list[tuple[str, list[int], list[int], int]]] = {}
 
     def subscriptions(self) -> dict[str, str]:
@@ -51,7 +52,7 @@ class PlantRole:
             self.leader_feed += fed
             self.bus.put(key, Sense(k, {i: states[i] for i in ids}, {j: states[j] for j in leaders}), "sensing")
         if k % self.s.record_every == 0:  # after the sensing: the hosts need it first
-            self.bus.put(self.bus.keys.telemetry(), Telemetry(k, states), "telemetry")
+            self.bus.put(self.bus.keys.telemetry(), Telemetry(k, states, self.broadcasts), "telemetry")
 
     def _feeds(self, k: int) -> list[tuple[str, list[int], list[int], int]]:
         """Per host, in the graph of sample k: its key, its agents, the leaders that feed them and how many
@@ -65,7 +66,7 @@ class PlantRole:
         return feeds
 
     def telemetry(self, k: int) -> None:
-        self.bus.put(self.bus.keys.telemetry(), Telemetry(k, self.plant.states()), "telemetry")
+        self.bus.put(self.bus.keys.telemetry(), Telemetry(k, self.plant.states(), self.broadcasts), "telemetry")
 
     def step(self, inputs: dict[int, np.ndarray]) -> None:
         self.plant.step(inputs)

@@ -48,6 +48,7 @@ class PlantSide(Protocol):
     input_size: int
     due: set[int]
     rounds: int
+    broadcasts: int
     late_samples: int
     missing_inputs: int
     max_lag_s: float
@@ -100,7 +101,9 @@ class LockStep:
                 if msg is not None:
                     raise Stopped(f"plant: netem's marker of sample {k} before its round")
             corrected: set[str] = set()
-            if k in p.due or any(m.counts for m in provisional.values()):
+            sent = sum(sum(m.counts.values()) for m in provisional.values())
+            p.broadcasts += sent
+            if sent or k in p.due:
                 p.rounds += 1
                 p.bus.put(keys.round(), Round(k, {h: sum(m.counts.values()) for h, m in provisional.items()}), "barrier")
                 marker = None

@@ -106,3 +106,21 @@ def test_a_signal_interrupts_the_run() -> None:
     events.put(("signal", signal.SIGTERM))
     with pytest.raises(Interrupted):
         sup.step(1.0, "run")
+
+
+def test_a_run_that_ends_early_waits_for_the_broadcasts_the_plant_counted() -> None:
+    """Broadcasts reach the orchestrator's tap on other links than the plant's telemetry: when a run
+    diverges at a sample, the broadcasts sent before it may still be on their way."""
+    from etswarm.contracts.messages import Broadcast
+
+    sup, events, _ = setup()
+    sup.collector.telemetry(Telemetry(2, {i: np.zeros(2) for i in range(5)}, broadcasts_before=2))
+    events.put(("bcast", Broadcast(1, 0, 0, "initial", np.zeros(2))))
+    events.put(("bcast", Broadcast(2, 1, 0, "initial", np.zeros(2))))
+    events.put(("bcast", Broadcast(3, 2, 0, "initial", np.zeros(2))))  # of sample 2 itself: not waited for
+    sup.catch_up(limit=60)
+    assert sup.collector.tapped_before(2) == 2
+    started = time.monotonic()
+    sup.collector.broadcasts_before = 5  # more than will ever come: it gives up at its limit
+    sup.catch_up(limit=0.2)
+    assert time.monotonic() - started < 30
