@@ -9,7 +9,7 @@ clock, driven the same way by the in-process engine and by the Zenoh processes.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from etswarm.contracts.messages import Broadcast, Delivery
@@ -56,7 +56,6 @@ class Metric(Protocol):
         ...
 
 
-@runtime_checkable
 class Model(Protocol):
     """What a model brings. `parse` and `problems` report Problems (never raise); the others are
     called only on a scenario that validated."""

@@ -47,7 +47,6 @@ class Launcher:
                  watchdog_s: float = 10.0, progress: Callable[[int], None] | None = None, run_id: str | None = None,
                  remote_agents: frozenset[int] = frozenset(), remote_roles: frozenset[str] = frozenset(),
                  join_timeout_s: float = 120.0, data_path: str = "auto") -> None:
-        self.s, self.rec = s, recorder
         self.out = out
         self.clock = clock
         self._reserved: list[socket.socket] = []  # ports chosen for this run's listeners, held until the run ends
@@ -112,7 +111,7 @@ class Launcher:
 
     # -- the run ---------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
-        """Run to the end; raises RunError (or Interrupted) with `self.rec` holding what was gathered."""
+        """Run to the end; raises RunError (or Interrupted) with the recorder holding what was gathered."""
         old = {sig: signal.signal(sig, lambda signum, _f: self.events.put(("signal", signum))) for sig in SIGNALS}
         started = time.monotonic()
         try:

@@ -23,7 +23,6 @@ from etswarm.contracts.keys import process_of
 
 LEASE_MS = 1000
 CONNECT_TIMEOUT_S = 30.0
-DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 MODES = ("client", "peer")
 
 
