@@ -116,7 +116,8 @@ class Launcher:
         started = time.monotonic()
         try:
             if self.authenticated:
-                self.auth = RunAuth.create(self.out / ".auth", list(self.processes))
+                listeners = {("plant", "plant"), NETEM} if self.data_path == "direct" else set()
+                self.auth = RunAuth.create(self.out / ".auth", self.keys, {k: p.agents for k, p in self.processes.items()}, listeners)
             try:
                 hub = zenoh.open(zenoh_config("peer", listen=[self.listen], file=self._zenoh_file("orchestrator", "main")))
             except zenoh.ZError as exc:  # the port is taken, or a --zenoh-config names files that are not there

@@ -6,6 +6,9 @@ import signal
 import socket
 import struct
 from pathlib import Path
+from typing import Any
+
+import pytest
 
 from tests.test_distributed import _children_by_role, _start_and_reach
 from tests.zenoh_helpers import stop
@@ -57,7 +60,6 @@ def _endpoints_of(pid: int) -> list[str]:
 def test_a_session_without_the_runs_secret_can_neither_connect_nor_read(tmp_path: Path) -> None:
     import json
 
-    import pytest
     import zenoh
     from etswarm.runtime.zenoh_setup import zenoh_config
 
@@ -89,3 +91,73 @@ def test_a_session_without_the_runs_secret_can_neither_connect_nor_read(tmp_path
     assert not (tmp_path / "o" / ".auth").exists(), "the run's secrets outlived it"
     assert json.loads((tmp_path / "o" / "results.json").read_text())["authenticated"] == "run secret"
     assert processes_of_run(run_id) == []
+
+
+def _forgeries(keys: Any) -> list[tuple[str, Any]]:
+    """A message of every kind on a key agent host h0 (agent 1) does not own, each one that would
+    change the run if it got through (docs/security.md)."""
+    import numpy as np
+    from etswarm.contracts.messages import Actuate, Broadcast, Control, Delivery, Report, Round, Routed, Sense, Telemetry
+
+    x = np.array([1e3, -1e3])
+    forged = Broadcast(2, 250, 0, "trigger", x)
+    return [*[(keys.broadcast(2), Broadcast(2, k, k, "trigger", x)) for k in range(240, 245)],
+            (keys.telemetry(), Telemetry(3000, {i: x for i in range(5)}, 1)),
+            (keys.report("plant", "plant"), Report("plant", "plant", {"broadcasts": 1})),
+            (keys.report("netem", "netem"), Report("netem", "netem", {})),
+            (keys.sense("h1"), Sense(251, {2: x}, {0: x})), (keys.actuate("h1"), Actuate(251, "h1", {2: x[:1]}, {}, True)),
+            (keys.round(), Round(251, {"h1": 3})), (keys.routed(), Routed(251, {2: 4})),
+            (keys.inbox(3), Delivery(3, 252, forged)), (keys.control(), Control("stop", "forged"))]
+
+
+@pytest.mark.parametrize("data_path", ["direct", "hub"])
+def test_a_process_with_the_runs_secret_cannot_put_on_keys_it_does_not_own(tmp_path: Path, data_path: str) -> None:
+    """Least privilege (Zenoh access control on every listener): agent host h0's credentials, on the
+    hub and on plant's and netem's listeners, put a forged message of every kind on keys of other
+    roles, declare a foreign liveliness token and ask for another process's configuration; the run
+    ends complete with the counts and states of an undisturbed one (the in-process engine, bit for bit)."""
+    import json
+
+    import zenoh
+    from etswarm.contracts import codec
+    from etswarm.contracts.keys import Keys
+    from etswarm.runtime.zenoh_setup import zenoh_config
+
+    from tests.helpers import small, write
+
+    proc, run_id, ctx = _start_and_reach(tmp_path, 200, 6.0, "--data-path", data_path)
+    replies: list[Any] = []
+    try:
+        roles = _children_by_role(proc)
+        endpoints = [f"tcp/127.0.0.1:{listening(proc.pid)[0][1]}", *_endpoints_of(roles["plant/plant"]), *_endpoints_of(roles["netem/netem"])]
+        assert len(endpoints) == (3 if data_path == "direct" else 1)
+        conf = json.loads((tmp_path / "o" / ".auth" / "agent-h0.json").read_text())
+        conf.pop("id")  # its own Zenoh id would be the real h0's
+        creds = tmp_path / "h0.json"
+        creds.write_text(json.dumps(conf))
+        keys = Keys(run_id)
+        for endpoint in endpoints:
+            with zenoh.open(zenoh_config("client", connect=[endpoint], file=creds)) as session:
+                token = session.liveliness().declare_token(keys.alive("plant", "plant"))
+                for key, message in _forgeries(keys):
+                    session.put(key, codec.encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
+                replies += [r for r in session.get(keys.config("agent", "h1"), timeout=1.0) if r.ok is not None]
+                token.undeclare()
+        _, err = proc.communicate(timeout=120)
+    finally:
+        ctx.__exit__(None, None, None)
+        stop(proc)
+    assert proc.returncode == 0, err
+    assert replies == [], "another process's configuration was served"
+    res = json.loads((tmp_path / "o" / "results.json").read_text())
+    from etswarm.orchestrator.cli import main
+
+    (tmp_path / "ref").mkdir()
+    ref_path = write(tmp_path / "ref", small(6.0))
+    assert main(["run", str(ref_path), "--engine", "inprocess", "--out", str(tmp_path / "ref" / "o"), "--quiet"]) == 0
+    ref = json.loads((tmp_path / "ref" / "o" / "results.json").read_text())
+    assert res["complete"] and res["samples"] == ref["samples"]
+    for key in ("broadcasts", "switch_broadcasts", "final_error"):
+        assert res[key] == ref[key], key
+    assert res["messages"]["per_link"] == ref["messages"]["per_link"]
+    assert (tmp_path / "o" / "trace.csv").read_bytes() == (tmp_path / "ref" / "o" / "trace.csv").read_bytes()
