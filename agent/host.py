@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from etswarm.contracts.admission import Facts
 from etswarm.contracts.messages import Actuate, Broadcast, Delivery, Sense
 from etswarm.contracts.model import Agent
 from etswarm.contracts.scenario import scenario_of
@@ -23,11 +24,16 @@ class AgentHost:
         self.s = scenario_of(config)
         self.clock = clock_named(config.get("clock"))
         self.n_samples = self.s.n_samples
+        self.hosts: dict[str, list[int]] = config["hosts"]
         self.dt = self.s.dt
         self.agents: dict[int, Agent] = dict(sorted(self.s.model.agents(self.s, list(config["agents"])).items()))
         self.applied = 0
         self.skipped = 0  # wall clock: sensings skipped because a newer one had arrived
         self._wiring: dict[str, dict[int, tuple[tuple[int, ...], frozenset[int]]]] = {}
+
+    @property
+    def facts(self) -> Facts:
+        return Facts.of(self.s, self.hosts)
 
     def subscriptions(self) -> dict[str, str]:
         keys = self.bus.keys
@@ -79,7 +85,7 @@ class AgentHost:
     def report(self) -> dict[str, Any]:
         return {"cpu_s": time.process_time(), "agents": list(self.agents), "published": dict(self.bus.published),
                 "applied": self.applied, "skipped_samples": self.skipped, "stale": {i: a.stale for i, a in self.agents.items()},
-                "decode_errors": self.bus.decode_errors}
+                "decode_errors": dict(self.bus.decode_errors)}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -29,7 +29,7 @@ from etswarm.contracts.messages import (
     Telemetry,
 )
 
-VERSION = 2
+VERSION = 3  # 3: Control and Report carry the run's capability token
 
 
 class DecodeError(ValueError):
@@ -106,9 +106,9 @@ def _body(message: Message) -> tuple[str, dict[str, Any]]:
     if isinstance(message, Telemetry):
         return "telemetry", {"n": message.sample, "x": _vecs(message.states), "b": message.broadcasts_before}
     if isinstance(message, Control):
-        return message.kind, {"why": message.why}
+        return message.kind, {"why": message.why, "t": message.token}
     if isinstance(message, Report):
-        return "report", {"role": message.role, "name": message.name, "body": message.body}
+        return "report", {"role": message.role, "name": message.name, "body": message.body, "t": message.token}
     if isinstance(message, Config):
         return "config", {"body": message.body, "await": [list(a) for a in message.awaits]}
     if isinstance(message, Refusal):
@@ -134,7 +134,7 @@ def _report(m: dict[Any, Any]) -> Report:
     body = m.get("body")
     if not isinstance(body, dict):
         raise DecodeError(f"field 'body': expected a map, found {body!r:.60}")
-    return Report(_str(m, "role"), _str(m, "name"), body)
+    return Report(_str(m, "role"), _str(m, "name"), body, _str(m, "t"))
 
 
 def _config(m: dict[Any, Any]) -> Config:
@@ -154,7 +154,7 @@ DECODERS: dict[str, Callable[[dict[Any, Any]], Message]] = {
     "round": lambda m: Round(_int(m, "n"), _map(m, "c", _count, str)),
     "routed": _routed,
     "telemetry": lambda m: Telemetry(_int(m, "n"), _map(m, "x", _vec), _int(m, "b")),
-    **{kind: (lambda m, kind=kind: Control(kind, _str(m, "why"))) for kind in CONTROLS},  # type: ignore[misc]
+    **{kind: (lambda m, kind=kind: Control(kind, _str(m, "why"), _str(m, "t"))) for kind in CONTROLS},  # type: ignore[misc]
     "report": _report,
     "config": _config,
     "error": lambda m: Refusal(_str(m, "why")),

@@ -98,6 +98,7 @@ class Control:
 
     kind: str
     why: str = ""
+    token: str = ""  # the run's capability (contracts/admission.py): a control without it is dropped
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,6 +108,7 @@ class Report:
     role: str
     name: str
     body: dict[str, Any] = field(default_factory=dict)
+    token: str = ""  # the run's capability, from the process's configuration
 
 
 @dataclass(frozen=True, slots=True)

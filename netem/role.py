@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from etswarm.contracts.admission import Facts
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.scenario import scenario_of
 from etswarm.netem.network import Network
@@ -23,8 +24,13 @@ class NetemRole:
         self.s = scenario_of(config)
         self.clock = clock_named(config.get("clock"))
         self.n_samples = self.s.n_samples
+        self.hosts: dict[str, list[int]] = config["hosts"]
         self.network = Network(self.s.topology, self.s.netem, self.clock.delays_in)
         self.seen: list[tuple[int, int, str, int]] = []  # every broadcast received: sample, sender, kind, seq
+
+    @property
+    def facts(self) -> Facts:
+        return Facts.of(self.s, self.hosts)
 
     def subscriptions(self) -> dict[str, str]:
         keys = self.bus.keys
@@ -46,7 +52,7 @@ class NetemRole:
     def report(self) -> dict[str, Any]:
         return {"cpu_s": time.process_time(), "published": dict(self.bus.published),
                 "links": {f"{a}->{b}": c.to_json() for (a, b), c in sorted(self.network.links.items())},
-                "decode_errors": self.bus.decode_errors, "events": sorted(self.seen)}
+                "decode_errors": dict(self.bus.decode_errors), "events": sorted(self.seen)}
 
 
 def main(argv: list[str] | None = None) -> int:

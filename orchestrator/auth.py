@@ -93,7 +93,8 @@ class RunAuth:
         zids = {key: new_zid() for key in everyone}
         acl = access_control(keys, everyone, zids)
         for key, (user, password) in users.items():
-            conf: dict[str, Any] = {"id": zids[key], "transport": {"auth": {"usrpwd": {"user": user, "password": password, "dictionary_file": str(dictionary)}}}}
+            usrpwd = {"user": user, "password": password, "dictionary_file": str(dictionary)}
+            conf: dict[str, Any] = {"id": zids[key], "transport": {"auth": {"usrpwd": usrpwd}}}
             if key in listeners or key == ORCHESTRATOR:
                 conf["access_control"] = acl
             _private(folder / f"{key[0]}-{key[1]}.json", json.dumps(conf))

@@ -5,6 +5,7 @@ totals of results.json, inter-agent messages apart from plumbing, computed here 
 """
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
@@ -26,6 +27,7 @@ class Collector:
         self.broadcasts_before = 0  # broadcasts sent before that sample, as the plant counted them
         self.final_seen = False
         self.events_source = "tap"
+        self.dropped: Counter[str] = Counter()  # payloads the orchestrator's own tap dropped, per key
 
     def telemetry(self, msg: Telemetry) -> None:
         k = msg.sample
@@ -78,8 +80,12 @@ class Collector:
             "plumbing": plumbing,
             "events_source": self.events_source,
             "netem_rounds": plant.get("rounds") if clock == "virtual" else None,  # samples netem routed (broadcasts sent or deliveries due)
-            "decode_errors": sum(int(r.get("decode_errors", 0)) for r in self.reports.values()),
         }
+        dropped = Counter(self.dropped)
+        for rep in self.reports.values():
+            dropped.update(rep.get("decode_errors") or {})
+        out["decode_errors"] = sum(dropped.values())
+        out["decode_errors_by_key"] = dict(sorted(dropped.items()))
         if clock == "wall":
             out["wall"] = {k: plant.get(k) for k in ("late_samples", "missing_inputs", "max_lag_s")}
         return out

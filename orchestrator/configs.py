@@ -23,9 +23,10 @@ def remote_host(agent: int) -> str:
     return f"a{agent}"
 
 
-def role_configs(s: Scenario, d: Any, hosts: dict[str, list[int]], clock: str) -> dict[ProcessKey, Config]:
-    """Each role's configuration, with the processes it publishes to (it awaits their "up" tokens)."""
-    base = {"scenario": s.raw, "base_dir": s.base_dir, "hosts": hosts, "clock": clock}
+def role_configs(s: Scenario, d: Any, hosts: dict[str, list[int]], clock: str, token: str = "") -> dict[ProcessKey, Config]:
+    """Each role's configuration, with the processes it publishes to (it awaits their "up" tokens) and
+    the run's capability `token` (contracts/admission.py)."""
+    base = {"scenario": s.raw, "base_dir": s.base_dir, "hosts": hosts, "clock": clock, "token": token}
     host_keys = tuple(("agent", h) for h in hosts)
     configs = {PLANT: Config(base, host_keys), NETEM: Config(base, (*host_keys, PLANT))}
     agents = s.model.agent_configs(s, d)

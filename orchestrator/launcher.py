@@ -11,6 +11,7 @@ process that dies or stops answering (its token goes away: lease 1 s), on no pro
 from __future__ import annotations
 
 import queue
+import secrets
 import signal
 import socket
 import sys
@@ -21,6 +22,7 @@ from typing import Any
 
 import zenoh
 from etswarm.contracts import codec
+from etswarm.contracts.admission import Facts, problem
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.keys import Keys, new_run_id, process_of
 from etswarm.contracts.messages import Control, Refusal
@@ -65,7 +67,9 @@ class Launcher:
         self.data_path = choose_data_path(data_path, self.processes.values(), zenoh_file)
         # direct path: the endpoints plant and netem listen on, for the processes that talk to them
         self.endpoints = {"plant": self._reserve(), "netem": self._reserve()} if self.data_path == "direct" else {}
-        self.configs = {key: codec.encode(config) for key, config in role_configs(s, d, self.hosts, clock).items()}
+        self.token = secrets.token_hex(16)  # the run's capability: in every configuration, on every control and report
+        self.facts = Facts.of(s, self.hosts, token=self.token)
+        self.configs = {key: codec.encode(config) for key, config in role_configs(s, d, self.hosts, clock, self.token).items()}
         self.events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.collector = Collector(s, recorder, progress)
         self.supervisor = Supervisor(self.processes, self.collector, self.events,
@@ -103,10 +107,19 @@ class Launcher:
 
     def _tap(self, topic: str) -> Callable[[zenoh.Sample], None]:
         def on_sample(sample: zenoh.Sample) -> None:
+            at = str(sample.key_expr)
             try:
-                self.events.put((topic, codec.decode(sample.payload.to_bytes())))
+                msg = codec.decode(sample.payload.to_bytes())
+                why = problem(topic, at, msg, self.facts)
             except codec.DecodeError as exc:
-                print(f"orchestrator: dropped undecodable payload on {sample.key_expr}: {exc}", file=sys.stderr)
+                why = str(exc)
+            if why is None:
+                self.events.put((topic, msg))
+                return
+            where = at.removeprefix(self.keys.root + "/")
+            self.collector.dropped[where] += 1
+            if self.collector.dropped[where] == 1:
+                print(f"orchestrator: dropped a payload on {where} ({why}); later ones on this key are only counted", file=sys.stderr)
         return on_sample
 
     # -- the run ---------------------------------------------------------------------------------
@@ -172,7 +185,7 @@ class Launcher:
         return {"startup_s": round(ready_s, 3)}
 
     def _control(self, publisher: zenoh.Publisher, kind: str, why: str = "") -> None:
-        publisher.put(codec.encode(Control(kind, why)))
+        publisher.put(codec.encode(Control(kind, why, self.token)))
         self.control_sent += 1
         self.stop_sent = self.stop_sent or kind == "stop"
 

@@ -50,6 +50,7 @@ class Results:
     events_source: str = "tap"
     netem_rounds: int | None = None
     decode_errors: int = 0
+    decode_errors_by_key: dict[str, int] = field(default_factory=dict)  # key below the run root -> payloads dropped there
     wall_time_s: float = 0.0
     processes: list[dict[str, Any]] | None = None
     hub: str | None = None

@@ -11,6 +11,7 @@ import time
 from typing import Any
 
 import numpy as np
+from etswarm.contracts.admission import Facts
 from etswarm.contracts.messages import Sense, Telemetry
 from etswarm.contracts.scenario import Scenario, scenario_of
 from etswarm.runtime.bus import Bus, Program
@@ -37,6 +38,10 @@ class PlantRole:
         self.rounds = 0  # samples routed by netem
         self.broadcasts = 0  # broadcasts the hosts said they sent, in the samples stepped so far
         self._by_graph: dict[str, list[tuple[str, list[int], list[int], int]]] = {}
+
+    @property
+    def facts(self) -> Facts:
+        return Facts.of(self.s, self.hosts, self.input_size)
 
     def subscriptions(self) -> dict[str, str]:
         keys = self.bus.keys
@@ -73,7 +78,7 @@ class PlantRole:
 
     def report(self) -> dict[str, Any]:
         return {"cpu_s": time.process_time(), "published": dict(self.bus.published), "leader_feed": self.leader_feed,
-                "rounds": self.rounds, "decode_errors": self.bus.decode_errors, "late_samples": self.late_samples,
+                "rounds": self.rounds, "decode_errors": dict(self.bus.decode_errors), "late_samples": self.late_samples,
                 "missing_inputs": self.missing_inputs, "max_lag_s": self.max_lag_s}
 
 

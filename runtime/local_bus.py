@@ -43,7 +43,7 @@ class LocalEndpoint:
         self.keys = bus.keys
         self.inbox: deque[Event] = deque()
         self.published: Counter[str] = Counter()
-        self.decode_errors = 0  # nothing is decoded here
+        self.decode_errors: Counter[str] = Counter()  # nothing is decoded here
 
     def put(self, key: str, message: Message, category: str) -> None:
         self.published[category] += 1

@@ -24,7 +24,7 @@ class ScriptedBus:
         self.name = name
         self.keys = Keys(run)
         self.published: Counter[str] = Counter()
-        self.decode_errors = 0
+        self.decode_errors: Counter[str] = Counter()
         self.puts: list[tuple[str, Message, str]] = []
         self.pushed: deque[Event] = deque()
 

@@ -4,8 +4,10 @@ Readiness is two-stage on either data path: a process declares its "up" token on
 for the "up" tokens of the processes it publishes to (their subscriptions travel on the same link,
 ahead of the token), and only then declares its "alive" token, which the orchestrator waits for.
 
-Every subscription's callback decodes its payload into a typed message (contracts/codec.py) and
-queues (topic, message); a payload that fails to decode is counted and logged, never raised. With
+Every subscription's callback decodes its payload into a typed message (contracts/codec.py), checks
+it against its key and the run (contracts/admission.py) and queues (topic, message); a payload that
+fails either is dropped, counted per key and logged once per key with a sample of it, never raised.
+A second go is ignored. With
 ETSWARM_TIMING=DIR in its environment a process also writes DIR/<role>-<name>.json at the end: when
 each sensing, actuation and round message was put and taken (bench/sample_phases.py). The program
 ends on an explicit stop: the orchestrator's stop, the orchestrator's liveliness token going away,
@@ -13,6 +15,7 @@ SIGTERM/SIGINT, or (for processes it started) the orchestrator's death.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import queue
@@ -25,8 +28,9 @@ from typing import Any
 
 import zenoh
 from etswarm.contracts import codec
+from etswarm.contracts.admission import Facts, problem
 from etswarm.contracts.keys import Keys
-from etswarm.contracts.messages import Actuate, Config, Control, Message, Refusal, Report, Round, Sense
+from etswarm.contracts.messages import Actuate, Config, Message, Refusal, Report, Round, Sense
 from etswarm.runtime.bus import TIMEOUT, Event, Role, Stopped, Wait
 from etswarm.runtime.zenoh_setup import BLOCK, CONNECT_TIMEOUT_S, listen_problem, unreachable_because, up_events, zenoh_config
 
@@ -48,7 +52,9 @@ class ZenohBus:
         self.keys = Keys(run)
         self.events: queue.SimpleQueue[tuple[str, Any, float]] = queue.SimpleQueue()  # (topic, message, arrival)
         self.held: deque[Event] = deque()  # events taken ahead of their turn, served first
-        self.decode_errors = 0
+        self.decode_errors: Counter[str] = Counter()  # payloads dropped, per key (below the run's root)
+        self.facts = Facts.bare()  # what admission knows: the token once configured, the run once the role is built
+        self.went = False  # the first go was taken: later ones are ignored
         self.published: Counter[str] = Counter()
         self.awaited: set[tuple[str, str]] = set()  # processes whose "up" token must be seen before this one is alive
         self._config = zenoh_config(mode, connect=connect, listen=listen, file=zenoh_file)
@@ -129,20 +135,29 @@ class ZenohBus:
                     raise Stopped(f"orchestrator refused configuration: {msg.why}")
                 if isinstance(msg, Config):
                     self.awaited = set(msg.awaits)
+                    token = msg.body.get("token")
+                    self.facts = dataclasses.replace(self.facts, token=token if isinstance(token, str) else None)
                     return msg.body
             self._raise_if_stopped(0.2)
         raise Stopped(f"no configuration for {self.role}/{self.name} at {key} within {timeout:.0f} s")
 
     def subscribe(self, key: str, topic: str) -> None:
         def on_sample(sample: zenoh.Sample) -> None:
+            payload = sample.payload.to_bytes()
+            at = str(sample.key_expr)
             try:
-                msg = codec.decode(sample.payload.to_bytes())
+                msg = codec.decode(payload)
+                why = problem(topic, at, msg, self.facts)
             except codec.DecodeError as exc:
-                self.decode_errors += 1
-                if self.decode_errors <= 10:
-                    print(f"{self.role}/{self.name}: dropped undecodable payload on {sample.key_expr}: {exc}", file=sys.stderr)
+                why = str(exc)
+            if why is None:
+                self.events.put((topic, msg, time.perf_counter()))
                 return
-            self.events.put((topic, msg, time.perf_counter()))
+            where = at.removeprefix(self.keys.root + "/")
+            self.decode_errors[where] += 1
+            if self.decode_errors[where] == 1:
+                print(f"{self.role}/{self.name}: dropped a payload on {where} ({why}; first bytes {payload[:32].hex()}); "
+                      "later ones on this key are only counted", file=sys.stderr)
 
         self._keep.append(self.session.declare_subscriber(key, on_sample))
 
@@ -207,7 +222,9 @@ class ZenohBus:
                 continue
             if self._timing_file is not None and topic in TIMED:
                 self.timing["take"].append([topic, msg.sample, getattr(msg, "final", None), arrived, time.perf_counter()])
-            return self._unless_stop(topic, msg)
+            event = self._unless_stop(topic, msg)
+            if event is not None:
+                return event
 
     def _poll(self, timeout: float) -> tuple[str, Any, float]:
         """A SimpleQueue.get with a timeout of microseconds was seen never to return: look every POLL_S
@@ -222,14 +239,16 @@ class ZenohBus:
                     raise
                 time.sleep(min(left, POLL_S))
 
-    @staticmethod
-    def _unless_stop(topic: str, msg: Any) -> Event:
-        """The event as (topic, message), control messages by their kind; Stopped for a stop."""
+    def _unless_stop(self, topic: str, msg: Any) -> Event | None:
+        """The event as (topic, message), control messages by their kind (None: a second go, ignored);
+        Stopped for a stop."""
         if topic == "control":
-            if not isinstance(msg, Control):
-                return "ignored", msg
             if msg.kind == "stop":
                 raise Stopped(f"stop from orchestrator ({msg.why or 'run ended'})")
+            if msg.kind == "go":
+                if self.went:
+                    return None
+                self.went = True
             return msg.kind, msg
         if topic == "signal":
             raise Stopped(f"signal {signal.Signals(msg).name}")
@@ -243,7 +262,9 @@ class ZenohBus:
             topic, msg, _ = self.events.get(timeout=wait)
         except queue.Empty:
             return
-        self.held.append(self._unless_stop(topic, msg))
+        event = self._unless_stop(topic, msg)
+        if event is not None:
+            self.held.append(event)
 
     def wait_for(self, topic: str) -> Any:
         """Block until `topic` arrives, keeping every other event, in order, for next_event.
@@ -261,6 +282,7 @@ class ZenohBus:
     def serve(self, role: Role) -> int:
         """The life of every role process: subscribe, declare the liveliness token, wait for the
         orchestrator's go, drive the role's program, publish its report, then linger until the stop."""
+        self.facts = dataclasses.replace(role.facts, token=self.facts.token)
         for key, topic in role.subscriptions().items():
             self.subscribe(key, topic)
         self.ready()
@@ -272,7 +294,8 @@ class ZenohBus:
                 wait = program.send(self.next_event(timeout=wait))
         except StopIteration:
             pass
-        self.put(self.keys.report(self.role, self.name), Report(self.role, self.name, role.report()), "telemetry")
+        report = Report(self.role, self.name, role.report(), self.facts.token or "")
+        self.put(self.keys.report(self.role, self.name), report, "telemetry")
         self.linger()
         return 0
 

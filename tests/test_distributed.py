@@ -16,9 +16,6 @@ from typing import Any
 
 import pytest
 import zenoh
-from etswarm.contracts import codec
-from etswarm.contracts.keys import Keys
-from etswarm.contracts.messages import Control
 from etswarm.orchestrator.cli import main
 from etswarm.orchestrator.ports import LOWEST, ephemeral_range, free_port, reserve_port
 from etswarm.runtime.zenoh_setup import zenoh_config
@@ -165,27 +162,6 @@ def test_two_runs_at_once_do_not_mix(tmp_path: Path) -> None:
         assert res["broadcasts"] == ref["broadcasts"] and res["final_error"] == ref["final_error"]
     a, b = (json.loads((tmp_path / f"r{i}" / "results.json").read_text())["run_id"] for i in range(2))
     assert a != b
-
-
-def test_undecodable_payloads_are_counted_not_fatal(tmp_path: Path) -> None:
-    path = write(tmp_path, small(3.0))
-    ref = run(path, tmp_path / "ref", engine="inprocess")
-    endpoint, run_id = free_endpoint(), "garbage-test"
-    proc = etswarm("run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--listen", endpoint, "--run-id", run_id)
-    try:
-        with watch(endpoint, run_id, tmp_path / "o") as w:
-            w.wait_sample(500)
-            keys = Keys(run_id)
-            for key in (keys.broadcast(1), keys.sense("h0"), keys.round()):
-                w.session.put(key, b"\xc1 not msgpack")
-            w.session.put(keys.inbox(2), codec.encode(Control("go")).replace(b"\x02", b"\x07", 1))
-        _, err = proc.communicate(timeout=60)
-    finally:
-        stop(proc)
-    assert proc.returncode == 0, err
-    res = json.loads((tmp_path / "o" / "results.json").read_text())
-    assert res["decode_errors"] >= 3 and res["complete"]
-    assert res["broadcasts"] == ref["broadcasts"]
 
 
 def _start_and_reach(tmp_path: Path, sample: int, duration: float = 30.0, *extra: str) -> tuple[subprocess.Popen[str], str, Any]:

@@ -68,8 +68,14 @@ class Watcher:
         self.sample = -1
         self._keep = [
             session.liveliness().declare_subscriber(keys.alive_all(), lambda s: self.events.put(("alive", str(s.key_expr))), history=True),
-            session.declare_subscriber(keys.telemetry(), lambda s: self.events.put(("telemetry", codec.decode(s.payload.to_bytes())))),
+            session.declare_subscriber(keys.telemetry(), self._on_telemetry),
         ]
+
+    def _on_telemetry(self, sample: zenoh.Sample) -> None:
+        try:  # a fuzzing test puts garbage on this key too
+            self.events.put(("telemetry", codec.decode(sample.payload.to_bytes())))
+        except codec.DecodeError:
+            pass
 
     def wait_sample(self, at_least: int, timeout: float = 60.0) -> int:
         deadline = time.monotonic() + timeout

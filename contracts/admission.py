@@ -1,0 +1,154 @@
+"""What a process admits off the wire: a decoded message checked against the key it came on and the
+facts of its run, before any role sees it (docs/security.md). Pure: no I/O, no clock.
+
+The codec (contracts/codec.py) checks each field's type; this checks meaning:
+- the message is of the kind its key carries (a Sense on a sense/ key, ...);
+- its sender is the key's owner (a Broadcast on msg/3 comes from agent 3, an Actuate on actuate/h1
+  from host h1 and only for h1's agents, a Report on report/plant/plant from the plant, a Delivery on
+  inbox/3 for agent 3);
+- every agent id is one of the run's, every state has the run's state size and every input the
+  plant's input size, every sample number is in the run's range [0, n_samples];
+- a Control or a Report carries the run's capability (a random token the orchestrator puts in every
+  process's configuration): a stop, a go or an end-of-run report comes from the run or is dropped.
+A message of the right kind, owner and shape whose content is made up cannot be told from a real one
+here: authentication and access control (orchestrator/auth.py) keep such senders out.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from etswarm.contracts.messages import Actuate, Broadcast, Control, Delivery, Report, Round, Routed, Sense, Telemetry
+
+KIND_OF_TOPIC: dict[str, type] = {"bcast": Broadcast, "inbox": Delivery, "sense": Sense, "actuate": Actuate, "round": Round,
+                                  "routed": Routed, "telemetry": Telemetry, "report": Report, "control": Control}
+
+
+@dataclass(frozen=True)
+class Facts:
+    """What a receiver knows of its run before the first message: enough to judge every message."""
+
+    hosts: dict[str, frozenset[int]]
+    followers: frozenset[int]
+    agents: frozenset[int]  # leaders and followers
+    n_samples: int
+    state_size: int
+    input_size: int | None = None  # known to the plant, the only receiver of inputs
+    token: str | None = None  # the run's capability; None: not known yet (a stop is then honoured)
+
+    @classmethod
+    def bare(cls) -> Facts:
+        """Before a process is configured: nothing known (only control messages arrive then)."""
+        return cls({}, frozenset(), frozenset(), 0, 0)
+
+    @classmethod
+    def of(cls, s: Any, hosts: Mapping[str, Iterable[int]], input_size: int | None = None, token: str | None = None) -> Facts:
+        return cls({h: frozenset(ids) for h, ids in hosts.items()}, frozenset(s.followers), frozenset(a.id for a in s.agents),
+                   s.n_samples, s.state_size, input_size, token)
+
+
+def problem(topic: str, key: str, msg: Any, facts: Facts) -> str | None:
+    """Why `msg`, decoded off `key` for the subscription `topic`, is not admitted (None: it is)."""
+    expected = KIND_OF_TOPIC.get(topic)
+    if expected is not None and not isinstance(msg, expected):
+        return f"a {type(msg).__name__} where a {expected.__name__} belongs"
+    tail = key.split("/")
+    check = CHECKS.get(topic)
+    return check(msg, tail, facts) if check is not None else None
+
+
+def _sample(n: int, facts: Facts, end_allowed: bool = False) -> str | None:
+    top = facts.n_samples if end_allowed else facts.n_samples - 1
+    return None if 0 <= n <= top else f"sample {n} outside the run's samples 0..{top}"
+
+
+def _states(states: dict[int, Any], ids: Iterable[int], size: int | None, what: str) -> str | None:
+    allowed = set(ids)
+    for i, x in states.items():
+        if i not in allowed:
+            return f"{what} of agent {i}, not one of {sorted(allowed)[:8]}"
+        if size is not None and x.shape != (size,):
+            return f"{what} of agent {i} of size {x.shape[0]}, expected {size}"
+    return None
+
+
+def _broadcast(b: Broadcast, facts: Facts) -> str | None:
+    if b.sender not in facts.followers:
+        return f"sender {b.sender} is not a follower of the run"
+    return _sample(b.sample, facts) or _states({b.sender: b.state}, facts.followers, facts.state_size, "state")
+
+
+def _owner(tail: list[str], value: Any, what: str) -> str | None:
+    return None if tail[-1] == str(value) else f"{what} {value!r} on the key of {tail[-1]!r}"
+
+
+def _bcast(msg: Broadcast, tail: list[str], facts: Facts) -> str | None:
+    return _owner(tail, msg.sender, "sender") or _broadcast(msg, facts)
+
+
+def _inbox(msg: Delivery, tail: list[str], facts: Facts) -> str | None:
+    if msg.due < msg.broadcast.sample:
+        return f"due at sample {msg.due}, before its broadcast's sample {msg.broadcast.sample}"
+    return _owner(tail, msg.receiver, "receiver") or _broadcast(msg.broadcast, facts)
+
+
+def _sense(msg: Sense, tail: list[str], facts: Facts) -> str | None:
+    ids = facts.hosts.get(tail[-1])
+    if ids is None:
+        return f"sensing for host {tail[-1]!r}, not a host of the run"
+    if msg.sample == facts.n_samples:
+        return None if not msg.states and not msg.leaders else "an end marker with states in it"
+    if set(msg.states) != ids:
+        return f"states of agents {sorted(msg.states)[:8]}, expected host {tail[-1]}'s {sorted(ids)[:8]}"
+    return (_sample(msg.sample, facts) or _states(msg.states, ids, facts.state_size, "state")
+            or _states(msg.leaders, facts.agents - facts.followers, facts.state_size, "leader state"))
+
+
+def _actuate(msg: Actuate, tail: list[str], facts: Facts) -> str | None:
+    wrong = _owner(tail, msg.host, "host") or _sample(msg.sample, facts)
+    if wrong:
+        return wrong
+    ids = facts.hosts.get(msg.host)
+    if ids is None:
+        return f"host {msg.host!r} is not a host of the run"
+    extra = set(msg.counts) - ids
+    return f"counts of agents {sorted(extra)[:8]}, not host {msg.host}'s" if extra else _states(msg.inputs, ids, facts.input_size, "input")
+
+
+def _round(msg: Round, _tail: list[str], facts: Facts) -> str | None:
+    extra = set(msg.counts) - set(facts.hosts)
+    return f"counts of hosts {sorted(extra)[:8]}, not of the run" if extra else _sample(msg.sample, facts, end_allowed=True)
+
+
+def _routed(msg: Routed, _tail: list[str], facts: Facts) -> str | None:
+    extra = set(msg.counts) - facts.followers
+    if extra:
+        return f"counts of agents {sorted(extra)[:8]}, not followers of the run"
+    if any(k <= msg.sample for k in msg.due):
+        return f"deliveries due at {sorted(msg.due)[:8]}, not after its sample {msg.sample}"
+    return _sample(msg.sample, facts)
+
+
+def _telemetry(msg: Telemetry, _tail: list[str], facts: Facts) -> str | None:
+    if set(msg.states) != facts.agents:
+        return f"states of agents {sorted(msg.states)[:8]}, expected every agent of the run"
+    return _sample(msg.sample, facts, end_allowed=True) or _states(msg.states, facts.agents, facts.state_size, "state")
+
+
+def _token(token: str, facts: Facts) -> str | None:
+    return None if facts.token is None or token == facts.token else "without the run's capability"
+
+
+def _report(msg: Report, tail: list[str], facts: Facts) -> str | None:
+    if tail[-2:] != [msg.role, msg.name]:
+        return f"a report of {msg.role}/{msg.name} on the key of {'/'.join(tail[-2:])}"
+    return _token(msg.token, facts)
+
+
+def _control(msg: Control, _tail: list[str], facts: Facts) -> str | None:
+    return _token(msg.token, facts)
+
+
+CHECKS: dict[str, Any] = {"bcast": _bcast, "inbox": _inbox, "sense": _sense, "actuate": _actuate, "round": _round,
+                          "routed": _routed, "telemetry": _telemetry, "report": _report, "control": _control}

@@ -1,0 +1,68 @@
+"""Admission of a decoded message on its key (contracts/admission.py): each check on a hand-made case."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from etswarm.contracts.admission import Facts, problem
+from etswarm.contracts.keys import Keys
+from etswarm.contracts.messages import Actuate, Broadcast, Control, Delivery, Report, Round, Routed, Sense, Telemetry
+
+K = Keys("r1")
+FACTS = Facts({"h0": frozenset({1, 2}), "h1": frozenset({3})}, frozenset({1, 2, 3}), frozenset({0, 1, 2, 3}), 100, 2, 1, "tok")
+X = np.zeros(2)
+U = np.zeros(1)
+B = Broadcast(2, 10, 0, "trigger", X)
+
+ADMITTED = [
+    ("bcast", K.broadcast(2), B),
+    ("inbox", K.inbox(3), Delivery(3, 11, B)),
+    ("sense", K.sense("h0"), Sense(10, {1: X, 2: X}, {0: X})),
+    ("sense", K.sense("h1"), Sense(100, {}, {})),  # the end marker
+    ("actuate", K.actuate("h0"), Actuate(10, "h0", {1: U}, {1: 1}, False)),
+    ("round", K.round(), Round(100, {"h0": 0})),
+    ("routed", K.routed(), Routed(10, {3: 1}, (12,))),
+    ("telemetry", K.telemetry(), Telemetry(100, {i: X for i in range(4)}, 7)),
+    ("report", K.report("agent", "h1"), Report("agent", "h1", {}, "tok")),
+    ("control", K.control(), Control("stop", "", "tok")),
+]
+
+REFUSED = [  # (topic, key, message, words of the reason)
+    ("bcast", K.broadcast(2), Sense(10, {}, {}), "a Sense where a Broadcast belongs"),
+    ("bcast", K.broadcast(3), B, "sender 2 on the key of '3'"),
+    ("bcast", K.broadcast(0), Broadcast(0, 10, 0, "trigger", X), "not a follower"),
+    ("bcast", K.broadcast(2), Broadcast(2, 100, 0, "trigger", X), "sample 100 outside the run's samples 0..99"),
+    ("bcast", K.broadcast(2), Broadcast(2, 10, 0, "trigger", np.zeros(3)), "of size 3, expected 2"),
+    ("inbox", K.inbox(1), Delivery(3, 11, B), "receiver 3 on the key of '1'"),
+    ("inbox", K.inbox(3), Delivery(3, 9, B), "before its broadcast's sample"),
+    ("sense", K.sense("h9"), Sense(10, {1: X}, {}), "not a host of the run"),
+    ("sense", K.sense("h0"), Sense(10, {3: X}, {}), "expected host h0's [1, 2]"),
+    ("sense", K.sense("h0"), Sense(10, {1: X, 2: X}, {3: X}), "leader state of agent 3"),
+    ("sense", K.sense("h1"), Sense(100, {3: X}, {}), "an end marker with states"),
+    ("actuate", K.actuate("h1"), Actuate(10, "h0", {1: U}, {}, False), "host 'h0' on the key of 'h1'"),
+    ("actuate", K.actuate("h0"), Actuate(10, "h0", {3: U}, {}, False), "input of agent 3"),
+    ("actuate", K.actuate("h0"), Actuate(10, "h0", {1: X}, {}, False), "of size 2, expected 1"),
+    ("actuate", K.actuate("h0"), Actuate(10, "h0", {1: U}, {3: 1}, False), "counts of agents [3]"),
+    ("round", K.round(), Round(10, {"h7": 1}), "counts of hosts ['h7']"),
+    ("round", K.round(), Round(101, {}), "sample 101 outside the run's samples 0..100"),
+    ("routed", K.routed(), Routed(10, {0: 1}), "not followers"),
+    ("routed", K.routed(), Routed(10, {}, (10,)), "not after its sample 10"),
+    ("telemetry", K.telemetry(), Telemetry(5, {0: X}), "expected every agent"),
+    ("report", K.report("agent", "h1"), Report("plant", "plant", {}, "tok"), "a report of plant/plant on the key of agent/h1"),
+    ("report", K.report("agent", "h1"), Report("agent", "h1", {}, "guess"), "without the run's capability"),
+    ("control", K.control(), Control("stop"), "without the run's capability"),
+]
+
+
+@pytest.mark.parametrize("topic, key, msg", ADMITTED)
+def test_messages_of_the_run_are_admitted(topic: str, key: str, msg: object) -> None:
+    assert problem(topic, key, msg, FACTS) is None
+
+
+@pytest.mark.parametrize("topic, key, msg, words", REFUSED)
+def test_a_message_that_disagrees_with_its_key_or_the_run_is_refused_with_the_reason(topic: str, key: str, msg: object, words: str) -> None:
+    why = problem(topic, key, msg, FACTS)
+    assert why is not None and words in why, why
+
+
+def test_before_its_configuration_a_process_honours_any_stop() -> None:
+    assert problem("control", K.control(), Control("stop"), Facts.bare()) is None
