@@ -11,6 +11,7 @@ import time
 from typing import Any
 
 from etswarm.contracts.admission import Facts
+from etswarm.contracts.events import EventLog
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.scenario import scenario_of
 from etswarm.netem.network import Network
@@ -26,7 +27,7 @@ class NetemRole:
         self.n_samples = self.s.n_samples
         self.hosts: dict[str, list[int]] = config["hosts"]
         self.network = Network(self.s.topology, self.s.netem, self.clock.delays_in)
-        self.seen: list[tuple[int, int, str, int]] = []  # every broadcast received: sample, sender, kind, seq
+        self.seen = EventLog()  # every broadcast received: sample, sender, kind, seq
 
     @property
     def facts(self) -> Facts:
@@ -41,7 +42,7 @@ class NetemRole:
 
     def received(self, b: Broadcast) -> Broadcast:
         """A broadcast off the bus, noted for the record of events."""
-        self.seen.append((b.sample, b.sender, b.kind, b.seq))
+        self.seen.append(b.sample, b.sender, b.kind, b.seq)
         return b
 
     def publish(self, deliveries: list[Delivery]) -> None:
@@ -52,7 +53,7 @@ class NetemRole:
     def report(self) -> dict[str, Any]:
         return {"cpu_s": time.process_time(), "published": dict(self.bus.published),
                 "links": {f"{a}->{b}": c.to_json() for (a, b), c in sorted(self.network.links.items())},
-                "decode_errors": dict(self.bus.decode_errors), "events": sorted(self.seen)}
+                "decode_errors": dict(self.bus.decode_errors), "events": self.seen.sorted().packed()}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,10 +5,12 @@ totals of results.json, inter-agent messages apart from plumbing, computed here 
 """
 from __future__ import annotations
 
+import sys
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
+from etswarm.contracts.events import EventLog
 from etswarm.contracts.messages import Broadcast, Report, Telemetry
 from etswarm.contracts.scenario import Scenario
 from etswarm.orchestrator.record import Recorder
@@ -40,7 +42,7 @@ class Collector:
 
     def tapped_before(self, sample: int) -> int:
         """Broadcasts of samples before `sample` that the tap has seen."""
-        return sum(1 for k, _i, _kind, _q in self.rec.events if k < sample)
+        return self.rec.events.count_before(sample)
 
     def broadcast(self, b: Broadcast) -> None:
         self.rec.broadcast(b.sample, b.sender, b.kind, b.seq)
@@ -54,10 +56,14 @@ class Collector:
         """Broadcast events from netem's report (it receives every one by protocol); the tap only stands
         in when netem never reported, and then may miss messages still in flight."""
         netem = self.reports.get(("netem", "netem"))
+        self.events_source = "tap"
         if netem is not None and "events" in netem:
-            self.rec.events = [(int(k), int(i), str(kind), int(q)) for k, i, kind, q in netem["events"]]
-        self.rec.events.sort()
-        self.events_source = "netem" if netem is not None else "tap"
+            try:
+                self.rec.events = EventLog.unpacked(netem["events"])
+                self.events_source = "netem"
+            except ValueError as exc:
+                print(f"orchestrator: netem's record of events is unreadable ({exc}); the tap's stands in", file=sys.stderr)
+        self.rec.events = self.rec.events.sorted()
 
     def totals(self, control_sent: int, clock: str) -> dict[str, Any]:
         """messages (inter-agent: per sender, per link, deliveries) and plumbing, from the reports."""

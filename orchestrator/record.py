@@ -11,28 +11,91 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from etswarm.contracts.errors import RunError
+from etswarm.contracts.events import EventLog
 from etswarm.contracts.scenario import Scenario
 from etswarm.contracts.topology import AgentId
 from etswarm.orchestrator.results import Results
 
 
+class Trace:
+    """The recorded samples, compact: one row of float64 per sample (the errors, then every agent's
+    state), in chunks, instead of dicts of arrays (a quarter of the memory; bench/memory.py)."""
+
+    CHUNK = 1024
+
+    def __init__(self, agents: list[AgentId], state_size: int) -> None:
+        self.agents = agents
+        self.n = state_size
+        self.error_ids: list[AgentId] | None = None  # the metric's, from the first sample
+        self.samples: list[int] = []
+        self._chunks: list[np.ndarray] = []
+        self._rows: np.ndarray | None = None  # rows(), until the next append
+
+    def append(self, sample: int, errors: Mapping[AgentId, float], states: Mapping[AgentId, np.ndarray]) -> None:
+        if self.error_ids is None:
+            self.error_ids = list(errors)
+        at = len(self.samples) % self.CHUNK
+        if at == 0:
+            self._chunks.append(np.empty((self.CHUNK, len(self.error_ids) + len(self.agents) * self.n)))
+        row = self._chunks[-1][at]
+        e = len(self.error_ids)
+        row[:e] = [errors[i] for i in self.error_ids]
+        for k, a in enumerate(self.agents):
+            row[e + k * self.n:e + (k + 1) * self.n] = states[a]
+        self.samples.append(sample)
+        self._rows = None
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def rows(self) -> np.ndarray:
+        """Every recorded row, one array (samples x columns)."""
+        if self._rows is None:
+            self._rows = np.concatenate(self._chunks)[:len(self.samples)] if self._chunks else np.zeros((0, 0))
+        return self._rows
+
+    def row(self, index: int) -> tuple[int, dict[AgentId, float], dict[AgentId, np.ndarray]]:
+        """(sample, errors, states) of one recorded sample (negative indices count from the end)."""
+        index = range(len(self.samples))[index]
+        values = self._chunks[index // self.CHUNK][index % self.CHUNK]
+        ids = self.error_ids or []
+        e = len(ids)
+        return (self.samples[index], {i: float(values[k]) for k, i in enumerate(ids)},
+                {a: values[e + k * self.n:e + (k + 1) * self.n].copy() for k, a in enumerate(self.agents)})
+
+    def __iter__(self) -> Iterator[tuple[int, dict[AgentId, float], dict[AgentId, np.ndarray]]]:
+        for index in range(len(self.samples)):
+            yield self.row(index)
+
+    def errors_of(self, agent: AgentId) -> np.ndarray:
+        return self.rows()[:, (self.error_ids or []).index(agent)]
+
+    def states_of(self, agent: AgentId) -> np.ndarray:
+        e = len(self.error_ids or [])
+        k = self.agents.index(agent)
+        return self.rows()[:, e + k * self.n:e + (k + 1) * self.n]
+
+
 @dataclass
 class Recorder:
     scenario: Scenario
-    events: list[tuple[int, AgentId, str, int]] = field(default_factory=list)  # sample, sender, kind, seq
-    trace: list[tuple[int, dict[AgentId, float], dict[AgentId, np.ndarray]]] = field(default_factory=list)
+    events: EventLog = field(default_factory=EventLog)  # sample, sender, kind, seq: 13 bytes a broadcast
+    trace: Trace = field(init=False)
     samples_done: int = 0
     listener: Any = None  # an object with sample() and broadcast() fed as the run goes (the live view)
 
+    def __post_init__(self) -> None:
+        self.trace = Trace([a.id for a in self.scenario.agents], self.scenario.state_size)
+
     def broadcast(self, sample: int, sender: AgentId, kind: str, seq: int) -> None:
-        self.events.append((sample, sender, kind, seq))
+        self.events.append(sample, sender, kind, seq)
         if self.listener is not None:
             self.listener.broadcast(sample, sender, kind, seq)
 
@@ -42,7 +105,7 @@ class Recorder:
     def sample(self, sample: int, errors: dict[AgentId, float], states: Mapping[AgentId, np.ndarray]) -> None:
         """Record the true errors and states of a sample; raises Diverged (after recording it) when an
         error is no longer a finite number, in either engine at the same recorded sample."""
-        self.trace.append((sample, dict(errors), {i: np.array(x) for i, x in states.items()}))
+        self.trace.append(sample, errors, states)
         if self.listener is not None:
             self.listener.sample(sample, errors, states)
         lost = [i for i, e in errors.items() if not math.isfinite(e)]
@@ -81,8 +144,8 @@ def build_results(s: Scenario, d: Any, rec: Recorder, *, engine: str, clock: str
         by_kind[kind if kind in ("switch", "heartbeat") else "broadcast"][str(sender)] += 1
     counts, switch_counts = by_kind["broadcast"], by_kind["switch"]
     mean, low = intervals(rec)
-    first = rec.trace[0] if rec.trace else None
-    last = rec.trace[-1] if rec.trace else None
+    first = rec.trace.row(0) if len(rec.trace) else None
+    last = rec.trace.row(-1) if len(rec.trace) else None
     return Results(
         scenario=s.name, source=s.source, engine=engine, clock=clock, seed=s.seed, complete=complete, error=error,
         dt=s.dt, duration=s.duration, samples=rec.samples_done, samples_planned=s.n_samples, model=s.model.name,

@@ -84,24 +84,24 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
     tmp = path.with_name(f".{path.name}.tmp")
     stream.save(str(tmp), default_blueprint=blueprint(s))
     dt = s.dt
-    times = np.array([k * dt for k, _, _ in rec.trace])
+    times = np.array(rec.trace.samples) * dt
     if len(times):
         time_col = rr.TimeColumn(TIMELINE, duration=times)
         for i in s.followers:
             stream.send_columns(f"/error/{i}", indexes=[time_col],
-                                columns=rr.Scalars.columns(scalars=np.array([e[i] for _, e, _ in rec.trace])))
+                                columns=rr.Scalars.columns(scalars=rec.trace.errors_of(i)))
         for a in s.agents:
-            xs = np.stack([x[a.id] for _, _, x in rec.trace])
+            xs = rec.trace.states_of(a.id)
             stream.send_columns(f"/state/{a.id}", indexes=[time_col], columns=rr.Scalars.columns(scalars=xs))
             if xs.shape[1] == 2:
                 stream.log(f"/trajectory/{a.id}", rr.LineStrips2D([xs], labels=[f"{a.role} {a.id}"]), static=True)
-    events = sorted(rec.events)
-    if events:
-        ev_times = np.array([k * dt for k, _, _, _ in events])
+    events = rec.events.sorted().columns()
+    if len(events["sample"]):
+        ev_times = events["sample"] * dt
         stream.send_columns("/messages/cumulative", indexes=[rr.TimeColumn(TIMELINE, duration=ev_times)],
-                            columns=rr.Scalars.columns(scalars=np.arange(1, len(events) + 1, dtype=float)))
+                            columns=rr.Scalars.columns(scalars=np.arange(1, len(ev_times) + 1, dtype=float)))
         for row, i in enumerate(s.followers, start=1):
-            ks = np.array([k for k, sender, _, _ in events if sender == i])
+            ks = events["sample"][events["sender"] == i]
             stream.log(f"/events/{i}", rr.SeriesPoints(names=[f"agent {i}"], marker_sizes=[2.0]), static=True)
             if ks.size:
                 stream.send_columns(f"/events/{i}", indexes=[rr.TimeColumn(TIMELINE, duration=ks * dt)],

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from etswarm.agent.host import AgentHost
 from etswarm.contracts.design import design
+from etswarm.contracts.events import EventLog
 from etswarm.contracts.messages import Actuate, Broadcast, Delivery, Round, Routed, Sense, Telemetry
 from etswarm.contracts.scenario import parse
 from etswarm.netem.role import NetemRole
@@ -103,4 +104,4 @@ def test_netem_routes_a_round_once_its_broadcasts_are_in_whatever_their_order() 
     assert deliveries == [("1", 1, 2), ("2", 2, 1), ("4", 4, 1)]  # edges 1-2, 1-4 of 4.4.1
     assert out[-1][1] == Routed(0, {1: 1, 2: 1, 4: 1}, ())
     netem.send("round", Round(10, {}))  # the end marker
-    assert netem.done and netem.role.report()["events"] == [(0, 1, "initial", 0), (0, 2, "initial", 0)]
+    assert netem.done and list(EventLog.unpacked(netem.role.report()["events"])) == [(0, 1, "initial", 0), (0, 2, "initial", 0)]

@@ -173,7 +173,7 @@ def _run(opts: RunOptions, s: Scenario, d: Any, out: Path, listener: Any) -> tup
     except RunError as exc:
         complete, error, status = False, str(exc), EXIT_FAILED
         if isinstance(exc, Diverged):  # both engines end at the same sample; processes may have run ahead of it
-            rec.events = [e for e in rec.events if e[0] < rec.samples_done]
+            rec.events = rec.events.before(rec.samples_done)
     finally:
         bar.close()
     if engine is None:
