@@ -40,7 +40,7 @@ def main() -> int:
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         scenario = Path(tmp) / "ring.toml"
-        subprocess.run([*ETSWARM, "generate", "--followers", str(args.followers), "--duration", str(args.duration),
+        subprocess.run([*ETSWARM, "generate", "--followers", str(args.followers), "--duration", str(args.duration), "--c", "0.05",
                         "--out", str(scenario)], check=True, capture_output=True, cwd=ROOT)
         out = Path(tmp) / "out"
         proc = subprocess.Popen([*ETSWARM, "run", str(scenario), "--out", str(out), "--quiet",

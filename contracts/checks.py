@@ -31,6 +31,9 @@ def semantic_problems(s: Scenario) -> list[Problem]:
             out.append(Problem("gains.P", s.params.gains.P.tolist(), why + " (Riccati inequality (4-5)/(4-50)/(5-7))"))
     if out:
         return out
+    out += sampling_problems(s, delta_min)
+    if out:
+        return out
     if s.params.trigger.rule == "estimate" and s.params.trigger.estimate.threshold == "certified":
         if len(s.leaders) > 1 and len(s.graphs) > 1:
             out.append(Problem("trigger.threshold", "certified",
@@ -42,6 +45,26 @@ def semantic_problems(s: Scenario) -> list[Problem]:
                                f"a feasible certified threshold; with delta1 = {d.delta1:.6g}, beta = {d.beta:.6g} and "
                                f"k = {_fmt(d.k)} no c > 0 exists ({'; '.join(d.notes) or 'see etswarm design'})"))
     return out
+
+
+def sampling_problems(s: Scenario, delta_min: float) -> list[Problem]:
+    """The sampled closed loop under continuous broadcast must be stable at dt (contracts/sampling.py):
+    else the run diverges whatever the trigger does."""
+    from etswarm.contracts.sampling import sampled_loop, stable_dt
+
+    p = s.params
+    P = p.gains.P if p.gains.P is not None else design.design_p(p.A, p.B, delta_min, p.gains.margin)
+    K = p.B.T @ P
+    hs = design.follower_matrices(s)
+    loop = sampled_loop(p.A, p.B, K, s.dt, hs)
+    if loop.stable:
+        return []
+    smaller = stable_dt(p.A, p.B, K, s.dt, hs)
+    fix = (f"a dt of {smaller:.3g} s or less would do, or more leader edges (a larger lambda_min of H gives smaller gains)"
+           if smaller else "no smaller dt helps: check the gains")
+    return [Problem("dt", s.dt, f"a sampling period at which the sampled closed loop is stable even with a broadcast at every "
+                                f"sample; with K = B^T P its spectral radius at dt = {s.dt:g} s is {loop.radius:.6g} >= 1 "
+                                f"(graph {loop.graph}, eigenvalue {loop.eigenvalue:.4g} of H): the run would diverge; {fix}")]
 
 
 def _fmt(k: dict[str, float]) -> str:

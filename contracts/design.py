@@ -11,7 +11,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.linalg import solve_continuous_are, svdvals
 
 if TYPE_CHECKING:
     from etswarm.contracts.scenario import Scenario
@@ -22,10 +21,14 @@ DEFAULT_SIGMA = 0.5  # sigma_i of (4-20) where the scenario gives none
 
 
 def smax(m: np.ndarray) -> float:
+    from scipy.linalg import svdvals  # SciPy only where a design is computed: `etswarm --help` starts without it
+
     return float(svdvals(m)[0])
 
 
 def smin(m: np.ndarray) -> float:
+    from scipy.linalg import svdvals
+
     return float(svdvals(m)[-1])
 
 
@@ -51,6 +54,8 @@ def p_problems(P: np.ndarray, A: np.ndarray, B: np.ndarray, delta: float) -> lis
 
 def design_p(A: np.ndarray, B: np.ndarray, delta: float, margin: float) -> np.ndarray:
     """Solve the ARE with Q = (delta + margin) I, R = I / (2 delta): its P meets (4-5) with residual -margin I."""
+    from scipy.linalg import solve_continuous_are
+
     n, m = B.shape
     P = solve_continuous_are(A, B, (delta + margin) * np.eye(n), np.eye(m) / (2.0 * delta))
     return (P + P.T) / 2

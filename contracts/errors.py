@@ -39,12 +39,15 @@ class ScenarioError(EtswarmError, ValueError):
     exit_code = EXIT_BAD_INPUT
 
     def __init__(self, problems: list[Problem], source: str = "") -> None:
-        self.problems = list(problems)
+        """`problems` found in `source`; with none, `source` is the whole message ("FILE: not found")."""
+        self.problems = list({str(p): p for p in reversed(problems)}.values())[::-1]  # each problem once, in the order found
         self.source = source
-        head = f"{source}: " if source else ""
+        head = f"{source}: " if source and self.problems else source
         super().__init__(head + "; ".join(str(p) for p in self.problems))
 
     def lines(self) -> list[str]:
+        if not self.problems:
+            return [self.source]
         prefix = f"{self.source}: " if self.source else ""
         return [prefix + str(p) for p in self.problems]
 

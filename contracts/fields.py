@@ -5,6 +5,7 @@ and returns the converted value or None when it is missing or wrong.
 """
 from __future__ import annotations
 
+import difflib
 import math
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -26,7 +27,9 @@ def check_keys(table: Table, path: str, allowed: set[str], required: set[str], o
     """Unknown keys and missing required keys of one table."""
     for key in table:
         if key not in allowed:
-            out.append(Problem(join(path, key), table[key], f"unknown key; allowed keys here: {', '.join(sorted(allowed))}"))
+            close = difflib.get_close_matches(str(key), sorted(allowed), n=1, cutoff=0.6)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            out.append(Problem(join(path, key), table[key], f"unknown key; {hint}allowed keys here: {', '.join(sorted(allowed))}"))
     for key in sorted(required):
         if key not in table:
             out.append(Problem(join(path, key), "<missing>", "required key is missing"))
@@ -97,7 +100,7 @@ def vector(value: Any, path: str, out: list[Problem], *, length: int | None, nam
 def table(raw: Table, key: str, path: str, out: list[Problem], *, required: bool) -> Table | None:
     value = raw.get(key, _MISSING)
     if value is _MISSING:
-        if required:
+        if required and not any(p.path == join(path, key) and p.value == "<missing>" for p in out):  # said once
             out.append(Problem(join(path, key), "<missing>", "required table is missing"))
         return None
     if not isinstance(value, dict):

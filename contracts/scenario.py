@@ -101,10 +101,18 @@ def _builtin(path: str) -> Any:
     return getattr(importlib.import_module(module), attribute)()
 
 
-def load(path: str | Path) -> Scenario:
+MAX_SAMPLES = 2_000_000  # more only with allow_long (--allow-long): 2.5 min in-process at 13,000 samples/s, hours distributed
+SAMPLES_PER_S = 13_000  # the in-process engine on the 4-follower scenarios (README), for the estimate in the refusal
+
+
+def load(path: str | Path, *, allow_long: bool = False) -> Scenario:
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise ScenarioError([], f"{path}: not found") from exc
+    except IsADirectoryError as exc:
+        raise ScenarioError([], f"{path}: a folder, not a scenario file") from exc
     except OSError as exc:
         raise ScenarioError([Problem("file", str(path), f"a readable scenario file ({exc.strerror})")]) from exc
     except UnicodeDecodeError as exc:
@@ -113,14 +121,18 @@ def load(path: str | Path) -> Scenario:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError([Problem("file", str(path), f"valid TOML ({exc})")], str(path)) from exc
-    return parse(raw, str(path), base_dir=str(path.resolve().parent))
+    except RecursionError:
+        raise ScenarioError([Problem("file", str(path), "TOML nested less deeply (arrays or tables inside each other "
+                                                        "hundreds of levels deep; tomllib gave up)")], str(path)) from None
+    return parse(raw, str(path), base_dir=str(path.resolve().parent), allow_long=allow_long)
 
 
 NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9 ._-]{0,63}")
 COMMON_KEYS = {"name", "description", "model", "dt", "duration", "seed", "agents", "graphs", "topology", "record", "netem"}
 
 
-def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True, base_dir: str | None = None) -> Scenario:
+def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True, base_dir: str | None = None,
+          allow_long: bool = False) -> Scenario:
     """The Scenario of a raw TOML dict; `check=False` skips the semantic checks (for processes handed
     a scenario that their orchestrator has already validated)."""
     out: list[Problem] = []
@@ -143,14 +155,23 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
         if abs(n_samples * dt - duration) > 1e-9 * max(1.0, duration) or n_samples < 1:
             out.append(Problem("duration", duration, f"a whole, positive number of samples of dt = {dt}"))
             n_samples = None
+        elif check and n_samples > MAX_SAMPLES and not allow_long:
+            hours = n_samples / SAMPLES_PER_S / 3600
+            count = f"{n_samples:,}" if n_samples < 10**15 else f"{n_samples:.3g}"
+            out.append(Problem("duration", duration, f"at most {MAX_SAMPLES:,} samples, or --allow-long: duration / dt = "
+                                                     f"{count} samples, about {hours:,.3g} h in-process for 4 followers "
+                                                     "and longer distributed"))
+            n_samples = None
 
     ids: dict[int, str] = {}
     agents_table = raw.get("agents")
-    followers_hint = tuple(sorted(a["id"] for a in agents_table if isinstance(a, dict) and a.get("role") == "follower"
-                                  and isinstance(a.get("id"), int))) if isinstance(agents_table, list) else ()
+    followers_hint = tuple(sorted({a["id"] for a in agents_table if isinstance(a, dict) and a.get("role") == "follower"
+                                  and isinstance(a.get("id"), int)})) if isinstance(agents_table, list) else ()
     params = _model_params(model, raw, followers_hint, out)
     n = model.state_size(params) if params is not None else None
     agents = _agents(raw, n, out, ids, model.needs_leader)
+    if any(p.expected.startswith("a unique agent id") for p in out):  # what refers to agents would only echo it
+        raise ScenarioError([p for p in out if not p.path.startswith(tuple(model.tables))], source)
     followers = sorted(i for i, role in ids.items() if role == "follower")
     graphs = _graphs(raw, ids, out)
     topology, topo_spec = _topology(raw, graphs, dt, n_samples, seed or 0, out)

@@ -1,7 +1,15 @@
 """Write the TOML subset scenarios use (tables, arrays of tables, lists, numbers, strings)."""
 from __future__ import annotations
 
+import re
 from typing import Any
+
+BARE = re.compile(r"[A-Za-z0-9_-]+")  # a TOML bare key: written without quotes
+
+
+def _key(k: Any) -> str:
+    text = str(k)
+    return text if BARE.fullmatch(text) else _value(text)
 
 
 def _value(v: Any) -> str:
@@ -12,7 +20,7 @@ def _value(v: Any) -> str:
     if isinstance(v, list):
         return "[" + ", ".join(_value(x) for x in v) + "]"
     if isinstance(v, dict):
-        return "{ " + ", ".join(f'"{k}" = {_value(x)}' for k, x in v.items()) + " }"
+        return "{ " + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + " }"
     if isinstance(v, float):
         return repr(v)
     return str(v)
@@ -28,9 +36,9 @@ def dumps(data: dict[str, Any], header: str = "") -> str:
     def emit(prefix: str, table: dict[str, Any]) -> None:
         for k, v in table.items():
             if not isinstance(v, dict) and not (prefix == "" and _is_table_array(v)):
-                lines.append(f'"{k}" = {_value(v)}')
+                lines.append(f"{_key(k)} = {_value(v)}")
         for k, v in table.items():
-            name = f'{prefix}."{k}"' if prefix else f'"{k}"'
+            name = f"{prefix}.{_key(k)}" if prefix else _key(k)
             if isinstance(v, dict):
                 lines.append(f"\n[{name}]")
                 emit(name, v)
@@ -38,7 +46,7 @@ def dumps(data: dict[str, Any], header: str = "") -> str:
                 for item in v:
                     lines.append(f"\n[[{name}]]")
                     for ik, iv in item.items():
-                        lines.append(f'"{ik}" = {_value(iv)}')
+                        lines.append(f"{_key(ik)} = {_value(iv)}")
 
     emit("", data)
     return "\n".join(lines) + "\n"

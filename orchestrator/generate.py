@@ -49,6 +49,14 @@ def edges_for(kind: str, n: int, rng: random.Random) -> list[list[int]]:
     raise ValueError(f"graph {kind!r}: expected one of {', '.join(GRAPHS)}")
 
 
+def _every(m: int) -> str:
+    """"every follower", "every 2nd follower", "every 11th follower", ..."""
+    if m == 1:
+        return "every follower"
+    suffix = "th" if 10 <= m % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(m % 10, "th")
+    return f"every {m}{suffix} follower"
+
+
 def scenario(n: int, kind: str, seed: int, *, duration: float = 2.0, dt: float = 0.001, c: float = 0.05,
              leader_every: int | None = None) -> dict[str, Any]:
     rng = random.Random(seed)
@@ -58,7 +66,7 @@ def scenario(n: int, kind: str, seed: int, *, duration: float = 2.0, dt: float =
         agents.append({"id": i, "role": "follower", "x0": [round(rng.uniform(-10, 10), 3), round(rng.uniform(-10, 10), 3)]})
     return {
         "name": f"generated_{kind}_{n}",
-        "description": f"{n} followers on a {kind} graph, leader 0 feeding every {every}th follower, seed {seed}",
+        "description": f"{n} followers on a {kind} graph, leader 0 feeding {_every(every)}, seed {seed}",
         "dt": dt,
         "duration": duration,
         "seed": seed,

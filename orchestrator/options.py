@@ -39,6 +39,7 @@ class RunOptions:
     view: bool = False
     json: bool = False
     quiet: bool = False
+    allow_long: bool = False  # more than contracts/scenario.py MAX_SAMPLES samples
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> RunOptions:
@@ -74,6 +75,9 @@ class RunOptions:
             problems.append(Problem("--join-timeout", self.join_timeout, "a positive number of seconds"))
         if self.engine == "inprocess" and self.clock != "virtual":
             problems.append(Problem("--clock", self.clock, "'virtual' with --engine inprocess (the wall clock needs processes)"))
+        if self.engine == "inprocess" and self.agents_per_process != 1:
+            problems.append(Problem("--agents-per-process", self.agents_per_process,
+                                    "no value with --engine inprocess (one process holds every agent)"))
         if self.listen is not None:
             proto, _, port = endpoint_parts(self.listen)
             if proto not in ("tcp", "tls", "quic", "udp") or not port.isdigit() or not 0 < int(port) < 65536:

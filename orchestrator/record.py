@@ -156,9 +156,24 @@ def build_results(s: Scenario, d: Any, rec: Recorder, *, engine: str, clock: str
         initial_error={str(i): v for i, v in first[1].items()} if first else None,
         final_error={str(i): v for i, v in last[1].items()} if last else None,
         final_error_time_s=last[0] * s.dt if last else None,
+        time_to_10pct_s=_time_to(rec.trace, 0.1, s.dt),
         continuous_broadcasts=rec.samples_done,
         switches=[{"sample": w.sample, "t": w.sample * s.dt, "graph": w.graph} for w in s.topology.switches if w.sample < s.n_samples],
         run_id=run_id, **engine_keys)
+
+
+def _time_to(trace: Trace, fraction: float, dt: float) -> float | None:
+    """The recorded time from which every follower's error stays within `fraction` of the largest
+    initial error (None: never, or nothing recorded)."""
+    if len(trace) == 0 or not trace.error_ids:
+        return None
+    worst = np.max(np.abs(trace.rows()[:, :len(trace.error_ids)]), axis=1)
+    above = np.flatnonzero(~(worst <= fraction * worst[0]))  # nan counts as above
+    if above.size == 0:
+        return 0.0
+    if above[-1] == len(worst) - 1:
+        return None
+    return trace.samples[above[-1] + 1] * dt
 
 
 def _described(s: Scenario, d: Any) -> dict[str, Any]:

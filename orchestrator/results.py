@@ -42,6 +42,7 @@ class Results:
     initial_error: PerAgent | None
     final_error: PerAgent | None
     final_error_time_s: float | None
+    time_to_10pct_s: float | None  # from when on every recorded error stays within 10% of the largest initial one
     continuous_broadcasts: int  # what one follower broadcasting at every sample would have sent
     switches: list[dict[str, Any]]
     run_id: str

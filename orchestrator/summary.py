@@ -1,4 +1,4 @@
-"""The per-agent summary table printed at the end of a run."""
+"""The per-agent summary table printed at the end of a run: what a user asks first, in their words."""
 from __future__ import annotations
 
 from typing import Any
@@ -10,19 +10,25 @@ def _ms(v: float | None) -> str:
     return "-" if v is None else f"{1000 * v:.1f}"
 
 
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
 def summary(r: Results) -> str:
     ids = list(r.broadcasts)
     state = "complete" if r.complete else f"INCOMPLETE ({r.error or 'stopped'})"
     head = f"{r.scenario}: {r.engine} engine, {r.clock} clock, {r.samples}/{r.samples_planned} samples, {state}"
     if r.threshold.get("mode"):
         head += f"; threshold {r.threshold['mode']}"
-    lines = [head, f"  agent  broadcasts  switch  mean ms  min ms  {r.objective or 'final'} error: initial -> final"]
+    switching = len({w["graph"] for w in r.switches}) > 1 or any(r.switch_broadcasts.values())
+    error = f"{r.objective or 'final'} error: initial -> final"
+    lines = [head, f"  agent  broadcasts  {'switch  ' if switching else ''}mean ms  min ms  {error}"]
     for i in ids:
         e0 = (r.initial_error or {}).get(i)
         e1 = (r.final_error or {}).get(i)
         err = f"{e0:.4g} -> {e1:.4g}" if e0 is not None and e1 is not None else "-"
-        lines.append(f"  {i:<6} {r.broadcasts[i]:<11} {r.switch_broadcasts.get(i, 0):<7} {_ms(r.mean_interval_s[i]):<8} "
-                     f"{_ms(r.min_interval_s[i]):<7} {err}")
+        switch = f"{r.switch_broadcasts.get(i, 0):<7} " if switching else ""
+        lines.append(f"  {i:<6} {r.broadcasts[i]:<11} {switch}{_ms(r.mean_interval_s[i]):<8} {_ms(r.min_interval_s[i]):<7} {err}")
     total = r.total_messages()
     continuous = r.continuous_broadcasts * len(ids)
     share = f"{100 * total / continuous:.2f}%" if continuous else "-"
@@ -30,23 +36,50 @@ def summary(r: Results) -> str:
     heartbeats = sum(r.heartbeat_broadcasts.values())
     if heartbeats:
         lines.append(f"  of which heartbeat re-broadcasts {heartbeats}")
-    if r.messages:
+    if r.messages and r.messages.get("per_link") and (r.complete or r.messages["delivered"]):
         links = r.messages["per_link"].values()
         dropped = sum(int(c.get("dropped", 0)) for c in links)
-        line = f"  deliveries {r.messages['delivered']} over {len(r.messages['per_link'])} links"
+        line = f"  {_plural(int(r.messages['delivered']), 'delivery').replace('deliverys', 'deliveries')} over {_plural(len(links), 'link')}"
         if dropped:
             line += f", {dropped} dropped"
-        if r.plumbing:
-            line += f"; plumbing messages {sum(r.plumbing.values())} (counted apart)"
         lines.append(line)
-    if r.processes:
-        line = f"  {len(r.processes)} processes besides the orchestrator, {r.data_path or '?'} data path"
-        if r.netem_rounds is not None:
-            line += f"; netem routed {r.netem_rounds} of {r.samples} samples (the others: plant -> hosts -> plant)"
-        lines.append(line)
+    lines += _convergence(r)
+    lines.append(_timing(r))
     if r.wall and r.wall.get("missing_inputs") is not None:
         lines += _wall(r.wall, r.samples * len(ids))
     return "\n".join(lines)
+
+
+GREW = 2.0  # the largest final error above this many times the largest initial one: the summary warns
+
+
+def _convergence(r: Results) -> list[str]:
+    """How fast the error fell, and a warning when it grew or the threshold is past the certified one."""
+    out = []
+    if r.time_to_10pct_s is not None:
+        out.append(f"  every error within 10% of the largest initial one from t = {r.time_to_10pct_s:.3g} s")
+    e0 = max((v for v in (r.initial_error or {}).values() if v is not None), default=None)
+    e1 = max((v for v in (r.final_error or {}).values() if v is not None), default=None)
+    if e0 is not None and e1 is not None and e1 > GREW * e0:  # a transient overshoot of consensus stays below
+        out.append(f"  warning: the error grew ({e0:.4g} -> {e1:.4g}, the largest of any follower): the run did not converge")
+    certified = (r.design or {}).get("c_certified") or {}
+    given = r.threshold.get("c") or {}
+    if r.threshold.get("mode") == "given" and certified:
+        ratios = [given[i] / certified[i] for i in given if certified.get(i)]
+        if ratios and max(ratios) > 1:
+            out.append(f"  note: the given c is up to {max(ratios):.3g}x the certified c of (4-20): convergence is not "
+                       "guaranteed (--threshold certified uses the certified one)")
+    return out
+
+
+def _timing(r: Results) -> str:
+    line = f"  wall time {r.wall_time_s:.1f} s"
+    run_s = r.wall_time_s - (r.startup_s or 0.0)
+    if r.samples and run_s > 0:
+        line += f", {r.samples / run_s:,.0f} samples/s"
+    if r.processes:
+        line += f"; {_plural(len(r.processes), 'process')} besides the orchestrator, {r.data_path or '?'} data path"
+    return line.replace("processs", "processes")
 
 
 HELD_WARN = 0.05  # share of follower-samples integrated with a held input above which the summary warns

@@ -10,18 +10,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 
 import numpy as np
+from etswarm.contracts.sampling import zoh
 from etswarm.contracts.topology import AgentId
-from scipy.linalg import expm
-
-
-def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation: Ad = expm(A dt), Bd = int_0^dt expm(A s) ds B."""
-    n, m = B.shape
-    block = np.zeros((n + m, n + m))
-    block[:n, :n] = A
-    block[:n, n:] = B
-    phi = expm(block * dt)
-    return phi[:n, :n].copy(), phi[:n, n:].copy()
 
 
 class LinearPlant:

@@ -331,7 +331,7 @@ def test_listening_ports_are_chosen_outside_the_ephemeral_range() -> None:
 @pytest.mark.parametrize("graph, n, per_process", [("random", 11, 4), ("grid", 12, 5)])
 def test_generated_scenarios_match_inprocess_with_uneven_hosting(tmp_path: Path, graph: str, n: int, per_process: int) -> None:
     path = tmp_path / "g.toml"
-    assert main(["generate", "--followers", str(n), "--graph", graph, "--seed", "5", "--duration", "1.5", "--out", str(path)]) == 0
+    assert main(["generate", "--followers", str(n), "--graph", graph, "--seed", "5", "--duration", "1.5", "--c", "0.05", "--out", str(path)]) == 0
     ref = run(path, tmp_path / "ref", engine="inprocess")
     dist = run(path, tmp_path / "dist", "--agents-per-process", str(per_process))
     assert dist["broadcasts"] == ref["broadcasts"] and dist["final_error"] == ref["final_error"]

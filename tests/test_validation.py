@@ -183,7 +183,7 @@ def test_bad_toml_and_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture
     assert main(["validate", str(bad)]) == 2
     assert "valid TOML" in capsys.readouterr().err
     assert main(["validate", str(tmp_path / "nope.toml")]) == 2
-    assert "a readable scenario file" in capsys.readouterr().err
+    assert capsys.readouterr().err.strip() == f"{tmp_path / 'nope.toml'}: not found"
     binary = tmp_path / "binary.toml"
     binary.write_bytes(b'name = "x"\n\xd0\x00\xff')
     assert main(["validate", str(binary)]) == 2
@@ -205,3 +205,118 @@ def test_given_threshold_needs_c(tmp_path: Path, capsys: pytest.CaptureFixture[s
     del data["trigger"]["agents"]
     (line,) = problems(tmp_path, data, capsys)
     assert line.startswith("trigger.c: '<missing>' -- a positive c for threshold = 'given'")
+
+
+# -- what a new user meets (issue: first contact) ------------------------------------------------------
+def test_a_missing_file_an_empty_file_and_deep_toml_get_one_clear_line_each(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["validate", str(tmp_path / "nope.toml")]) == 2
+    assert capsys.readouterr().err.strip() == f"{tmp_path / 'nope.toml'}: not found"
+    empty = tmp_path / "empty.toml"
+    empty.write_text("")
+    assert main(["validate", str(empty)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    keys = [line.split(": ")[1] for line in lines]
+    assert len(keys) == len(set(keys)), lines  # each problem once
+    assert {"agents", "dt", "duration", "graphs", "name"} <= set(keys)
+    deep = tmp_path / "deep.toml"
+    deep.write_text("a = " + "[" * 3000 + "]" * 3000 + "\n")
+    assert main(["validate", str(deep)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "nested less deeply" in err and "Traceback" not in err
+
+
+def test_a_mistyped_key_gets_did_you_mean_and_a_duplicate_id_does_not_cascade(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = raw()
+    data["durtion"] = data.pop("duration")
+    found = problems(tmp_path, data, capsys)
+    assert any(line.startswith("durtion: 20.0 -- unknown key; did you mean 'duration'?") for line in found), found
+    data = raw()
+    data["agents"][2]["id"] = 1
+    assert problems(tmp_path, data, capsys) == ["agents[2].id: 1 -- a unique agent id; 1 is already used by agents[1]"]
+
+
+def test_more_samples_than_the_bound_need_allow_long(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for key, value in (("duration", 1e9), ("dt", 1e-300)):
+        data = raw()
+        data[key] = value
+        [line] = problems(tmp_path, data, capsys)
+        assert line.startswith("duration: ") and "at most 2,000,000 samples, or --allow-long" in line and " h in-process" in line
+    data = raw()
+    data["duration"] = 1e9
+    assert main(["validate", str(write(tmp_path, data)), "--allow-long"]) == 0
+    assert "1,000,000,000,000 samples" in capsys.readouterr().out
+
+
+def test_a_scenario_whose_sampled_loop_is_unstable_is_refused_with_its_spectral_radius(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A 1024-follower ring fed by the leader every 128th follower: lambda_min(H) is tiny, so the
+    Riccati gain is large and at dt = 1 ms the loop diverges even with a broadcast at every sample
+    (it did, at sample 134, before validation knew)."""
+    from etswarm.orchestrator.generate import scenario
+
+    [line] = problems(tmp_path, scenario(1024, "ring", 0, leader_every=128), capsys)
+    assert line.startswith("dt: 0.001 -- a sampling period at which the sampled closed loop is stable") and "spectral radius" in line
+    assert "a dt of" in line and "s or less would do" in line
+
+
+@pytest.mark.parametrize("n, graph", [(1024, "ring"), (512, "ring"), (32, "random")])
+def test_generate_makes_a_stable_loop_and_a_certified_c_whatever_n(tmp_path: Path, n: int, graph: str,
+                                                                 capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    from etswarm.contracts.design import design, follower_matrices
+    from etswarm.contracts.sampling import sampled_loop
+    from etswarm.contracts.scenario import load
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["generate", "--followers", str(n), "--graph", graph]) == 0
+    written = tmp_path / f"generated_{graph}_{n}.toml"  # in the current folder, not in scenarios/
+    assert written.exists() and "the certified c" in capsys.readouterr().out
+    s = load(written)
+    d = design(s)
+    assert sampled_loop(s.params.A, s.params.B, d.K, s.dt, follower_matrices(s)).stable
+    assert all(c <= d.c_certified[i] for i, c in s.params.trigger.estimate.c.items())
+    assert '"' not in written.read_text().split("\n[[agents]]")[0].split("\n", 2)[2].split(" = ")[0]  # bare keys
+
+
+def test_a_generated_random_graph_converges_and_a_large_given_c_is_flagged(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The 32-follower random graph with c = 0.05 (23 000x the certified c) grew 12 -> 116 over 20 s;
+    generate's own c (certified: a broadcast at nearly every sample) does not grow, and the summary
+    says which is which."""
+    import json
+
+    ok, loose = tmp_path / "ok.toml", tmp_path / "loose.toml"
+    assert main(["generate", "--followers", "32", "--graph", "random", "--duration", "4", "-o", str(ok)]) == 0
+    assert main(["generate", "--followers", "32", "--graph", "random", "--duration", "4", "--c", "0.05", "-o", str(loose)]) == 0
+    assert "convergence is not guaranteed" in capsys.readouterr().out
+    assert main(["run", str(ok), "--engine", "inprocess", "--out", str(tmp_path / "ok")]) == 0
+    text = capsys.readouterr().out
+    res = json.loads((tmp_path / "ok" / "results.json").read_text())
+    assert max(res["final_error"].values()) < 2 * max(res["initial_error"].values())
+    assert "warning: the error grew" not in text and "x the certified c" not in text
+    assert main(["run", str(loose), "--engine", "inprocess", "--out", str(tmp_path / "loose")]) == 0
+    text = capsys.readouterr().out
+    assert "x the certified c of (4-20): convergence is not guaranteed" in text
+
+
+def test_the_in_process_engine_refuses_options_it_would_ignore(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = SCENARIOS / "consensus_fixed.toml"
+    assert main(["run", str(path), "--engine", "inprocess", "--agents-per-process", "2", "--out", str(tmp_path)]) == 2
+    assert "--agents-per-process: 2 -- no value with --engine inprocess" in capsys.readouterr().err
+
+
+def test_the_summary_speaks_the_users_words(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from etswarm.orchestrator.results import Results
+    from etswarm.orchestrator.summary import summary
+
+    assert main(["run", str(SCENARIOS / "consensus_fixed.toml"), "--engine", "inprocess", "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    header = text.splitlines()[1]
+    assert "switch" not in header  # a fixed topology has no switch broadcasts to show
+    assert "plumbing" not in text and "netem routed" not in text
+    assert "samples/s" in text and "wall time" in text and "within 10% of the largest initial one from t = " in text
+    res = json.loads((tmp_path / "results.json").read_text())
+    grown = dict(res, final_error={i: 100 * v for i, v in res["final_error"].items()})
+    assert "warning: the error grew" in summary(Results.from_json(grown))
+    interrupted = dict(res, complete=False, error="interrupted (SIGINT) at sample 0", samples=0,
+                       messages={"per_link": {}, "delivered": 0, "per_sender": {}, "broadcasts": 0})
+    assert "deliveries" not in summary(Results.from_json(interrupted))

@@ -43,6 +43,15 @@ def _m(a: np.ndarray) -> str:
     return "[" + "; ".join(", ".join(f"{v:.6g}" for v in row) for row in np.atleast_2d(a)) + "]"
 
 
+def _radius(s: Scenario, d: Design) -> str:
+    """The spectral radius of the sampled closed loop under continuous broadcast (contracts/sampling.py)."""
+    from etswarm.contracts.design import follower_matrices
+    from etswarm.contracts.sampling import sampled_loop
+
+    loop = sampled_loop(s.params.A, s.params.B, d.K, s.dt, follower_matrices(s))
+    return f"{loop.radius:.9g} at dt = {s.dt:g} s (< 1 required: the loop with a broadcast at every sample)"
+
+
 def table(s: Scenario, d: Design) -> str:
     theory = "chapter 4, (4-20)/(4-57)" if d.theory == "chapter4" else "chapter 5, (5-22)"
     label = "H" if d.theory == "chapter4" else "L_F"
@@ -59,13 +68,19 @@ def table(s: Scenario, d: Design) -> str:
     lines += [f"  {name:<24} {value:.6g}" for name, value in d.k.items()]
     lines += [f"  beta                     {d.beta:.6g}",
               f"  c_bar = max(c0, c1)      {d.c_bar:.6g}",
-              "  agent  sigma   certified c     bound on interval (s)   c that runs"]
+              f"  sampled loop radius      {_radius(s, d)}",
+              "  agent  sigma   certified c     bound on interval (s)   c that runs      x certified"]
     threshold = s.model.describe(s, d)["threshold"]
     run_c = threshold["c"] or {}
     trigger = s.params.trigger
     for i in s.followers:
         ran = f"{run_c[str(i)]:.6g} ({threshold['mode']})" if str(i) in run_c else f"- (rule {trigger.rule})"
+        ratio = f"{run_c[str(i)] / d.c_certified[i]:.3g}" if str(i) in run_c and d.c_certified[i] > 0 else "-"
         sigma = trigger.estimate.sigma.get(i, DEFAULT_SIGMA)
-        lines.append(f"  {i:<6} {sigma:<7.3g} {d.c_certified[i]:<15.6g} {d.tau_bound_s[i]:<23.6g} {ran}")
+        lines.append(f"  {i:<6} {sigma:<7.3g} {d.c_certified[i]:<15.6g} {d.tau_bound_s[i]:<23.6g} {ran:<16} {ratio}")
+    ratios = [run_c[str(i)] / d.c_certified[i] for i in s.followers if str(i) in run_c and d.c_certified[i] > 0]
+    if ratios and max(ratios) > 1:
+        lines.append(f"  note: the c that runs is up to {max(ratios):.3g}x the certified c: (4-20) then guarantees nothing; "
+                     "the run may still converge (its summary says whether the error fell)")
     lines += [f"  note: {n}" for n in d.notes]
     return "\n".join(lines)

@@ -8,23 +8,18 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from etswarm.agent.triggers import THRESHOLDS
 from etswarm.contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, RunError, ScenarioError
 from etswarm.contracts.keys import new_run_id
-from etswarm.contracts.scenario import Scenario, load
-from etswarm.orchestrator import inprocess
-from etswarm.orchestrator.collector import Collector
+from etswarm.contracts.scenario import MAX_SAMPLES, Scenario, load
 from etswarm.orchestrator.joining import DATA_PATHS, hub_only_because
-from etswarm.orchestrator.launcher import Launcher
-from etswarm.orchestrator.live import LiveView
 from etswarm.orchestrator.options import CLOCKS, DEFAULTS, ENGINES, RunOptions
 from etswarm.orchestrator.progress import ProgressBar
-from etswarm.orchestrator.record import Diverged, Recorder, build_results, finite, write_run
-from etswarm.orchestrator.recording import write_recording
 from etswarm.orchestrator.results import Results
 from etswarm.orchestrator.signals import Interrupted, interruptible
-from etswarm.orchestrator.summary import summary
+
+# the engines, Zenoh, Rerun and SciPy are imported by the functions that use them: `etswarm --help`
+# and `etswarm validate` start without them
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -61,6 +56,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                    help="serve Rerun's web viewer on 127.0.0.1, fed live during the run, and keep it up until Ctrl-C")
     p.add_argument("--json", action="store_true", help="print results.json to stdout instead of the summary")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument("--allow-long", action="store_true",
+                   help=f"run more than {MAX_SAMPLES:,} samples (refused otherwise, with the expected time)")
     p.set_defaults(func=run)
 
 
@@ -73,7 +70,7 @@ def run_options(**overrides: Any) -> RunOptions:
 
 
 def prepare(file: str, opts: RunOptions) -> Scenario:
-    s = load(file)
+    s = load(file, allow_long=opts.allow_long)
     if opts.threshold is not None:
         if not hasattr(s.model, "with_threshold"):
             raise ScenarioError([Problem("--threshold", opts.threshold, f"a model with a threshold to switch; {s.model.name} has none")])
@@ -94,6 +91,10 @@ def remote_problems(opts: RunOptions, s: Scenario) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from etswarm.orchestrator.live import LiveView
+    from etswarm.orchestrator.record import finite
+    from etswarm.orchestrator.summary import summary
+
     opts = RunOptions.from_args(args).check()
     s = prepare(args.file, opts)
     remote_problems(opts, s)
@@ -135,6 +136,8 @@ def _output_folder(out: Path) -> None:
 
 def execute(opts: RunOptions, s: Scenario, out: Path, listener: Any = None) -> tuple[Results, int]:
     """Run a valid scenario as `opts` say; write results, trace, events and run.rrd to `out`."""
+    import numpy as np
+
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging run ends with Diverged, not with warnings
         return _execute(opts, s, out, listener)
 
@@ -149,6 +152,12 @@ def _execute(opts: RunOptions, s: Scenario, out: Path, listener: Any) -> tuple[R
 
 
 def _run(opts: RunOptions, s: Scenario, d: Any, out: Path, listener: Any) -> tuple[Results, int]:
+    from etswarm.orchestrator import inprocess
+    from etswarm.orchestrator.collector import Collector
+    from etswarm.orchestrator.launcher import Launcher
+    from etswarm.orchestrator.record import Diverged, Recorder, build_results, write_run
+    from etswarm.orchestrator.recording import write_recording
+
     rec = Recorder(s, listener=listener)
     bar = ProgressBar(s.n_samples, s.name, enabled=None if not (opts.quiet or opts.json) else False)
     started = time.monotonic()

@@ -5,7 +5,7 @@ import argparse
 import sys
 
 from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_OK, ScenarioError
-from etswarm.contracts.scenario import load
+from etswarm.contracts.scenario import MAX_SAMPLES, load
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -13,19 +13,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                        description="Check scenario files: every key, shape, assumption and given gain. "
                                    "Prints one line per problem (key path: value -- what is expected).")
     p.add_argument("files", nargs="+", metavar="FILE", help="scenario TOML files")
+    p.add_argument("--allow-long", action="store_true", help=f"accept more than {MAX_SAMPLES:,} samples")
     p.set_defaults(func=run)
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
 
 
 def run(args: argparse.Namespace) -> int:
     status = EXIT_OK
     for path in args.files:
         try:
-            s = load(path)
+            s = load(path, allow_long=args.allow_long)
         except ScenarioError as exc:
             for line in exc.lines():
                 print(line, file=sys.stderr)
             status = EXIT_BAD_INPUT
             continue
-        print(f"{path}: ok ({len(s.followers)} followers, {len(s.leaders)} leaders, {len(s.graphs)} graphs, "
-              f"{s.n_samples} samples of {s.dt} s)")
+        print(f"{path}: ok ({_plural(len(s.followers), 'follower')}, {_plural(len(s.leaders), 'leader')}, "
+              f"{_plural(len(s.graphs), 'graph')}, {s.n_samples:,} samples of {s.dt:g} s)")
     return status

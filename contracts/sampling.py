@@ -1,0 +1,57 @@
+"""The sampled closed loop: zero-order-hold discretisation, and whether a scenario's loop is stable at
+its dt even when every follower broadcasts at every sample (docs/semantics.md). Pure.
+
+Under continuous broadcast every estimate is the true state at each sample, so with e the stacked
+errors to the leader (chapter 4) or to the containment target (chapter 5) and H = L + D (or L_F),
+u = K z gives e(k+1) = (I (x) Ad - H (x) Bd K) e(k). H is symmetric, H = U diag(lambda) U^T, so the
+spectral radius is the largest of rho(Ad - lambda Bd K) over the eigenvalues lambda of every graph's H.
+Event triggering only adds the estimate errors to this loop: if it is unstable here, no trigger helps.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation: Ad = expm(A dt), Bd = int_0^dt expm(A s) ds B."""
+    from scipy.linalg import expm  # scipy.signal.cont2discrete gives the same (tests/test_plant.py) at 0.66 s of import
+
+    n, m = B.shape
+    block = np.zeros((n + m, n + m))
+    block[:n, :n] = A
+    block[:n, n:] = B
+    phi = expm(block * dt)
+    return phi[:n, :n].copy(), phi[:n, n:].copy()
+
+
+@dataclass(frozen=True)
+class SampledLoop:
+    radius: float  # spectral radius of the sampled closed loop under continuous broadcast
+    graph: str  # the graph where it is largest
+    eigenvalue: float  # the eigenvalue lambda of that graph's H where it is largest
+
+    @property
+    def stable(self) -> bool:
+        return self.radius < 1.0
+
+
+def sampled_loop(A: np.ndarray, B: np.ndarray, K: np.ndarray, dt: float, hs: dict[str, np.ndarray]) -> SampledLoop:
+    Ad, Bd = zoh(A, B, dt)
+    BK = Bd @ K
+    worst = SampledLoop(-1.0, "", 0.0)
+    for name, h in hs.items():
+        for lam in np.linalg.eigvalsh(h):
+            rho = float(np.abs(np.linalg.eigvals(Ad - lam * BK)).max())
+            if rho > worst.radius:
+                worst = SampledLoop(rho, name, float(lam))
+    return worst
+
+
+def stable_dt(A: np.ndarray, B: np.ndarray, K: np.ndarray, dt: float, hs: dict[str, np.ndarray]) -> float | None:
+    """The largest dt / 2^j (j <= 30) at which the sampled loop is stable; None when none is."""
+    for j in range(1, 31):
+        if sampled_loop(A, B, K, dt / 2**j, hs).stable:
+            return dt / 2**j
+    return None
