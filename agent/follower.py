@@ -1,6 +1,6 @@
 """The follower agent of chapters 4 and 5: a bank of model-based estimates, a trigger, a controller.
 
-One sample (SPEC 2) is driven from outside in three calls, so that the in-process engine and a Zenoh
+One sample (docs/semantics.md) is driven from outside in three calls, so that the in-process engine and a Zenoh
 process shell run the same object:
 
     out = agent.sense(k, x_i, leader_states, neighbours)   # steps 2-4: propagate, switch, trigger
@@ -64,7 +64,7 @@ class FollowerAgent:
               neighbours: frozenset[AgentId], *, allow_gap: bool = False) -> list[Broadcast]:
         """Sense x_i(t_k) and the leaders it is fed; return the broadcasts it sends at t_k.
 
-        Samples are consecutive (SPEC 2). `allow_gap` (wall clock only) lets an agent that fell behind
+        Samples are consecutive (docs/semantics.md). `allow_gap` (wall clock only) lets an agent that fell behind
         jump to the newest sample, propagating its estimates over the samples it skipped."""
         gap = sample - self.sample
         if gap != 1 and not (allow_gap and gap > 1):

@@ -1,7 +1,7 @@
-"""Gain design and the certified trigger threshold (SPEC section 3).
+"""Gain design and the certified trigger threshold (docs/scenarios.md, "How the certified threshold is chosen").
 
 Chapter 4 (one leader, fixed or switching topology): Riccati inequality (4-5)/(4-50), K = B^T P (4-6),
-k1..k3 of 4.3.5 (with S_max, as SPEC 3 corrects 4.2), c_i of (4-20)/(4-57), bound (4-32).
+k1..k3 of 4.3.5 (with S_max, correcting 4.2's S_min, docs/scenarios.md), c_i of (4-20)/(4-57), bound (4-32).
 Chapter 5 (several leaders, fixed topology): (5-7), k1 (5-24), k2 (5-25), c_i of (5-22), bound (5-39).
 """
 from __future__ import annotations
@@ -108,7 +108,7 @@ def lambda_mins(s: Scenario) -> dict[str, float]:
 
 
 def _constants(theory: str, hs: list[np.ndarray], M: np.ndarray, n: int, d1: float) -> dict[str, float]:
-    """k1..k3 (4.3.5, S_max per SPEC 3) or k1, k2 of (5-24)/(5-25); M = 2 P B B^T P.
+    """k1..k3 (4.3.5, S_max, docs/scenarios.md) or k1, k2 of (5-24)/(5-25); M = 2 P B B^T P.
 
     H (or L_F) and M are symmetric, so every Kronecker sum below is diagonalised by U (x) V (H = U L U^T,
     M = V D V^T) and its singular values are |f(lambda_i, mu_j)| over all pairs: the same numbers as an

@@ -1,7 +1,7 @@
 """Routing of broadcasts over the topology of the current sample, through the link model.
 
 `route(k, broadcasts)` takes every broadcast sent at sample k and returns the deliveries due at k
-(SPEC 2, step 5), including delayed ones sent earlier. A broadcast goes to the sender's follower
+(docs/semantics.md, step 5), including delayed ones sent earlier. A broadcast goes to the sender's follower
 neighbours in the graph that holds at k; each copy then meets its link (netem/links.py): a scripted
 fault, the up/down process, loss, duplication, delay. Deliveries come out in a fixed order (receiver,
 sender, sequence) so that both engines agree.

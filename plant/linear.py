@@ -1,7 +1,7 @@
 """Linear agents x' = A x + B u (4-1), (4-2), (5-1), (5-2), integrated exactly under zero-order hold.
 
 The plant is pure: `step(inputs)` advances every agent from t_k to t_{k+1} with u_i held constant
-(SPEC 2, step 1); leaders have u = 0. The discretisation is expm([[A, B], [0, 0]] dt), which is what
+(docs/semantics.md, step 1); leaders have u = 0. The discretisation is expm([[A, B], [0, 0]] dt), which is what
 scipy.signal.cont2discrete(method="zoh") computes (tests/test_plant.py checks they agree); importing
 scipy.signal costs 0.66 s of start-up in every plant process, scipy.linalg.expm does not.
 """

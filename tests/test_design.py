@@ -1,4 +1,4 @@
-"""Gain design against the dissertation's printed numbers and closed forms (SPEC 1, 3)."""
+"""Gain design against the dissertation's printed numbers and closed forms (docs/scenarios.md)."""
 from __future__ import annotations
 
 import math
@@ -32,7 +32,7 @@ def test_fixed_graph_is_h1_of_442_and_lambda_is_2_minus_sqrt3() -> None:
 
 @pytest.mark.parametrize("P, delta", [
     ([[24.82, 10.58], [10.58, 9.13]], 0.2679),  # 4.4.1
-    ([[38.7868, 17.5485], [17.5485, 15.708]], 0.1392),  # 4.4.2, corrected (SPEC 1b)
+    ([[38.7868, 17.5485], [17.5485, 15.708]], 0.1392),  # 4.4.2, corrected (docs/scenarios.md)
     ([[15.897, 5.969], [5.969, 5.266]], 0.4915),  # 5.5
 ])
 def test_printed_p_satisfy_their_riccati_inequality(P: list[list[float]], delta: float) -> None:
@@ -80,7 +80,7 @@ def test_certified_threshold_of_1a_is_of_order_1e5_with_a_positive_bound() -> No
     d = dz.design(s)
     for i in s.followers:
         assert 1e-5 < d.c_certified[i] < 1e-4
-        assert d.c_certified[i] == pytest.approx(2.3e-5, rel=0.05)  # SPEC 3
+        assert d.c_certified[i] == pytest.approx(2.3e-5, rel=0.05)  # docs/scenarios.md
         assert 0 < d.tau_bound_s[i] == pytest.approx(5.5e-8, rel=0.05)
     assert d.k["k2"] > 0 and d.k["k3"] > 0 and d.beta > d.k["k3"] / d.k["k1"]  # (4-21)
 

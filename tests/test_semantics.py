@@ -1,4 +1,4 @@
-"""The reference semantics of one sample (SPEC 2) on the pure core, without any engine."""
+"""The reference semantics of one sample (docs/semantics.md) on the pure core, without any engine."""
 from __future__ import annotations
 
 import numpy as np

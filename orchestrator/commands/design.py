@@ -1,4 +1,4 @@
-"""etswarm design FILE: the gain design table (SPEC 3) of a scenario."""
+"""etswarm design FILE: the gain design table of a scenario (docs/scenarios.md, "How the certified threshold is chosen")."""
 from __future__ import annotations
 
 import argparse
@@ -13,7 +13,8 @@ from etswarm.contracts.scenario import Scenario, load
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("design", help="print lambda_min, P, K, k1..k3, beta, certified c_i and the inter-event bound",
-                       description="Design (or verify) the gains of a scenario and print the table of SPEC 3.")
+                       description="Design (or verify) the gains of a scenario and print its table: P, K, the constants of "
+                                   "4.3.5, the certified c of (4-20) and the sampled loop's spectral radius.")
     p.add_argument("file", metavar="FILE", help="scenario TOML file")
     p.add_argument("--json", action="store_true", help="print the table as JSON")
     p.set_defaults(func=run)

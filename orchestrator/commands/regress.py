@@ -20,12 +20,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                        description="Run each scenario and compare every follower's inter-agent messages and final error with "
                                    "BASELINE.json. Exit 0 when within tolerance, 1 on a regression (with a readable diff), "
                                    "2 on bad input. --update rewrites the baseline from these runs.")
-    p.add_argument("baseline", type=Path, metavar="BASELINE.json")
+    p.add_argument("baseline", type=Path, metavar="BASELINE.json",
+                   help="the baseline file (written by --update; commit it)")
     p.add_argument("files", nargs="+", metavar="FILE", help="scenario TOML files")
     p.add_argument("--update", action="store_true", help="write this run's numbers as the new baseline")
-    p.add_argument("--engine", choices=("distributed", "inprocess"), default="distributed")
-    p.add_argument("--clock", choices=("virtual", "wall"), default="virtual")
-    p.add_argument("--agents-per-process", type=int, default=1, metavar="K")
+    p.add_argument("--engine", choices=("distributed", "inprocess"), default="distributed",
+                   help="distributed (default) or inprocess: the counts are the same on the virtual clock")
+    p.add_argument("--clock", choices=("virtual", "wall"), default="virtual",
+                   help="virtual (default, exact counts) or wall (tolerances default to 5%% and 0.25)")
+    p.add_argument("--agents-per-process", type=int, default=1, metavar="K",
+                   help="distributed engine: host K agents per OS process")
     p.add_argument("--tolerance", type=int, default=None, metavar="N",
                    help="messages an agent may exceed its baseline by (default 0 on the virtual clock)")
     p.add_argument("--tolerance-pct", type=float, default=None, metavar="P",
@@ -73,8 +77,9 @@ def run(args: argparse.Namespace) -> int:
     run_args = run_options(engine=args.engine, clock=args.clock, agents_per_process=args.agents_per_process, quiet=True)
     status = EXIT_OK
     with tempfile.TemporaryDirectory() as tmp:
-        for s, file in zip(scenarios, args.files, strict=True):
+        for k, (s, file) in enumerate(zip(scenarios, args.files, strict=True), start=1):
             out = (args.out or Path(tmp)) / s.name
+            print(f"regress: {k}/{len(scenarios)} {s.name} ({file})...", file=sys.stderr, flush=True)
             results, _ = execute(run_args, s, out)
             if args.update and not results.complete:  # a failed run is no baseline: keep what was there
                 print(f"{s.name}: NOT updated, the run did not complete: {results.error}")

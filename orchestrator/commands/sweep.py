@@ -21,7 +21,7 @@ from etswarm.orchestrator.sweep import grid, outcome, parse_set, table
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("sweep", help="run a grid of settings (--set KEY=V1,V2) and write one table",
                        description="Run a scenario once per combination of --set values and write DIR/sweep.md and sweep.json: "
-                                   "final error, time to 10%% and 1%% of the initial error, inter-agent messages. Every "
+                                   "final error, time to 10% and 1% of the initial error, inter-agent messages. Every "
                                    "combination is validated before any runs.")
     p.add_argument("file", metavar="FILE", help="scenario TOML file")
     p.add_argument("--set", dest="sets", action="append", required=True, metavar="KEY=V1,V2",
@@ -37,6 +37,13 @@ def _run_one(raw: dict[str, Any], source: str, out: str, engine: str, base_dir: 
     """One setting, through the same execute() as `etswarm run` (results, trace, events, run.rrd)."""
     results, _ = execute(run_options(engine=engine, quiet=True), parse(raw, source, base_dir=base_dir), Path(out))
     return results
+
+
+def _progress(done: int, total: int, setting: dict[str, Any], res: Results) -> None:
+    """One line on stderr per finished setting: a long sweep shows that it moves."""
+    state = "complete" if res.complete else f"INCOMPLETE ({res.error})"
+    what = ", ".join(f"{k}={v}" for k, v in setting.items())
+    print(f"sweep: {done}/{total} {what}: {state}, {res.wall_time_s:.1f} s", file=sys.stderr, flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -55,11 +62,16 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     folders = [args.out / "-".join(f"{k}={v}" for k, v in setting.items()).replace("/", "_") for setting, _ in combos]
     jobs = [(raw, f"{args.file} with {setting}", str(folder), args.engine, base.base_dir) for (setting, raw), folder in zip(combos, folders, strict=True)]
+    results = []
     if args.engine == "inprocess":
         with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-            results = list(pool.map(_run_one, *zip(*jobs, strict=True)))
+            for k, res in enumerate(pool.map(_run_one, *zip(*jobs, strict=True)), start=1):
+                results.append(res)
+                _progress(k, len(jobs), combos[k - 1][0], res)
     else:  # distributed runs share the machine's cores already: one at a time
-        results = [_run_one(*job) for job in jobs]
+        for k, job in enumerate(jobs, start=1):
+            results.append(_run_one(*job))
+            _progress(k, len(jobs), combos[k - 1][0], results[-1])
     rows = []
     for (setting, _), folder, res in zip(combos, folders, results, strict=True):
         with open(folder / "trace.csv", newline="") as fh:
