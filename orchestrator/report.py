@@ -1,13 +1,18 @@
-"""Static report of a run folder: PNG figures in the manner of the dissertation and a markdown summary.
+"""Static report of a run folder: figures a control engineer would put in a paper, and a markdown summary.
 
-Figures (DIR/report/):
-  errors.png        error norm per follower over time, log scale (cf. Fig. 4-6, 4-12, 5-5)
-  components.png    consensus error components e_i1, e_i2 per follower (Fig. 4-3/4-4, 4-9/4-10), or for
-                    containment the states x_i1, x_i2 of leaders and followers, symlog (Fig. 5-2/5-3)
-  events.png        event raster, one row per follower, a mark at each broadcast (Fig. 4-5, 4-11, 5-4)
-  messages.png      cumulative inter-agent messages per follower against continuous broadcast
-  trajectories.png  paths in the state plane, when the state is 2-D
+Figures (DIR/report/, PNG by default, or SVG or PDF with --format):
+  errors.png        error norm per follower over time, log scale (cf. Fig. 4-6, 4-12, 5-5); on a
+                    switching topology the switching signal above it and the switch times marked
+  components.png    error components relative to the leader, e_ic = x_ic - x_0c (Fig. 4-3/4-4, 4-9/4-10),
+                    or for containment each state component relative to the leaders' mean (Fig. 5-2/5-3)
+  events.png        inter-event intervals tau_k against t per follower, log scale, as event-triggered
+                    papers plot them, above a thin event raster (Fig. 4-5, 4-11, 5-4)
+  messages.png      cumulative inter-agent broadcasts of all followers against continuous broadcast (a
+                    ramp), linear axes, with the share reached at the end; one line per follower
+  trajectories.png  paths in the state plane relative to the leader (or the leaders' mean), when the
+                    state is 2-D: with A = [[1, 1], [0, 1]] absolute states grow like e^t and collapse
 summary.md lists the per-agent numbers and the figures.
+One colour per agent in every figure; legends sit beside the axes and fold into columns for 32+ agents.
 """
 from __future__ import annotations
 
@@ -50,7 +55,30 @@ def _load(run_dir: Path) -> tuple[dict[str, Any], list[str], np.ndarray, list[li
     return results, header, data, events
 
 
-def write_report(run_dir: Path) -> list[Path]:
+FORMATS = ("png", "svg", "pdf")
+
+
+def _colours(agents: list[str]) -> dict[str, Any]:
+    """One colour per agent, the same in every figure: tab10 up to 10 agents, tab20 up to 20, then hues
+    spread evenly round the hsv circle."""
+    from matplotlib import colormaps
+
+    if len(agents) <= 20:
+        cmap = colormaps["tab10" if len(agents) <= 10 else "tab20"]
+        return {a: cmap(k) for k, a in enumerate(agents)}  # a listed map: an integer picks its k-th colour
+    cmap = colormaps["hsv"]
+    return {a: cmap(k / len(agents)) for k, a in enumerate(agents)}
+
+
+def _legend(ax: Any, count: int) -> None:
+    """Beside the axes, never over the data; columns of 16 entries, small type past 12."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8 if count <= 12 else 6,
+              ncol=max(1, -(-count // 16)), frameon=False)
+
+
+def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
+    if fmt not in FORMATS:
+        raise ScenarioError([Problem("--format", fmt, f"one of {', '.join(FORMATS)}")])
     try:
         import matplotlib
 
@@ -67,83 +95,130 @@ def write_report(run_dir: Path) -> list[Path]:
     agents = sorted({name.split("_")[1] for name in header if name.startswith("x_")}, key=int)
     n = len([name for name in header if name.startswith(f"x_{agents[0]}_")]) if agents else 0
     leaders = [a for a in agents if a not in followers]
+    colour = _colours(agents)
     title = f"{results['scenario']} ({results['engine']}, {results['clock']} clock)"
     written: list[Path] = []
+    width = 9.0 if len(followers) <= 12 else 10.5  # room for the legend beside the axes
+    switches = [(float(w["t"]), str(w["graph"])) for w in results.get("switches", [])]
+    switching = len({g for _, g in switches}) > 1
+    consensus = results["objective"] == "consensus" and len(leaders) == 1
 
     def save(fig: Any, name: str) -> None:
         fig.tight_layout()
-        path = out / name
+        path = out / f"{name}.{fmt}"
         fig.savefig(path, dpi=110)
         plt.close(fig)
         written.append(path)
 
-    err_label = {"consensus": "consensus error ||x_i - x_0||", "containment": "containment error (5-3)"}.get(
-        results["objective"], f"{results['objective']} error")
-    fig, ax = plt.subplots(figsize=(8, 4.2))
-    for i in followers:
-        ax.semilogy(t, np.maximum(data[:, col[f"error_{i}"]], 1e-16), label=f"follower {i}")
-    ax.set(xlabel="time (s)", ylabel=err_label, title=title)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    save(fig, "errors.png")
+    def mark_switches(ax: Any) -> None:
+        for k, (when, _graph) in enumerate(switches[1:]):
+            ax.axvline(when, color="0.5", linestyle=":", linewidth=0.8, label="topology switch" if k == 0 else None)
 
-    fig, axes = plt.subplots(n, 1, figsize=(8, 2.6 * n), sharex=True, squeeze=False)
+    targets = _containment_targets(results, data, col, followers, leaders, n) if not consensus else None
+
+    def relative(c: int, agent: str | None = None) -> tuple[np.ndarray, str]:
+        """The reference agent's component c is plotted against: the leader; for containment the
+        follower's own target in the leaders' hull, -L_F^-1 L_L x_L of (5-3), when the scenario file can
+        be read, else (and for leaders) the leaders' mean."""
+        if consensus:
+            return data[:, col[f"x_{leaders[0]}_{c}"]], f"x_0{c + 1}"
+        if targets is not None:
+            if agent in targets:
+                return targets[agent][:, c], f"target_{c + 1}"
+            return np.mean([targets[i][:, c] for i in targets], axis=0), f"target_{c + 1}"
+        if leaders:
+            return np.mean([data[:, col[f"x_{a}_{c}"]] for a in leaders], axis=0), f"mean of the leaders' x_{c + 1}"
+        return np.zeros_like(t), "0"
+
+    err_label = {"consensus": "consensus error ||x_i - x_0||", "containment": "containment error ||e_i|| (5-3)"}.get(
+        results["objective"], f"{results['objective']} error")
+    if switching:
+        fig, (top, ax) = plt.subplots(2, 1, figsize=(width, 5.4), sharex=True, gridspec_kw={"height_ratios": [1, 4]})
+        graphs = sorted({g for _, g in switches})
+        times = [w for w, _ in switches] + [results["duration"]]
+        levels = [graphs.index(g) for _, g in switches]
+        top.step(times, levels + levels[-1:], where="post", color="k", linewidth=1.0)
+        top.set_yticks(range(len(graphs)), graphs)
+        top.set(ylabel="graph", title=f"{title}: switching signal and errors")
+        top.grid(True, alpha=0.3)
+    else:
+        fig, ax = plt.subplots(figsize=(width, 4.4))
+        ax.set_title(title)
+    for i in followers:
+        ax.semilogy(t, np.maximum(data[:, col[f"error_{i}"]], 1e-16), color=colour[i], linewidth=1.0, label=f"follower {i}")
+    mark_switches(ax)
+    ax.set(xlabel="time (s)", ylabel=err_label)
+    ax.grid(True, which="both", alpha=0.3)
+    _legend(ax, len(followers) + switching)
+    save(fig, "errors")
+
+    fig, axes = plt.subplots(n, 1, figsize=(width, 2.7 * n), sharex=True, squeeze=False)
     for c in range(n):
         ax = axes[c, 0]
-        if results["objective"] == "consensus" and len(leaders) == 1:
-            x0 = data[:, col[f"x_{leaders[0]}_{c}"]]
-            for i in followers:
-                ax.plot(t, data[:, col[f"x_{i}_{c}"]] - x0, label=f"follower {i}")
-            ax.set_ylabel(f"e_i{c + 1} = x_i{c + 1} - x_0{c + 1}")
-        else:
-            for a in agents:
-                style = "--" if a in leaders else "-"
-                ax.plot(t, data[:, col[f"x_{a}_{c}"]], style, label=f"{'leader' if a in leaders else 'follower'} {a}")
-            ax.set_yscale("symlog", linthresh=1.0)
-            ax.set_ylabel(f"x_i{c + 1} (symlog)")
+        ref_name = relative(c)[1]
+        for a in (followers if consensus or targets is not None else agents):
+            dashed = a in leaders
+            ax.plot(t, data[:, col[f"x_{a}_{c}"]] - relative(c, a)[0], "--" if dashed else "-", color=colour[a], linewidth=1.0,
+                    label=f"{'leader' if dashed else 'follower'} {a}")
+        mark_switches(ax)
+        ax.set_ylabel(f"x_i{c + 1} - {ref_name}" if not consensus else f"e_i{c + 1} = x_i{c + 1} - x_0{c + 1}")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, ncol=3)
-    axes[0, 0].set_title(title)
+    _legend(axes[0, 0], len(followers if consensus or targets is not None else agents))
+    what = "error components" if consensus else "components relative to each follower's target" if targets is not None else "states relative to the leaders"
+    axes[0, 0].set_title(f"{title}: {what}")
     axes[-1, 0].set_xlabel("time (s)")
-    save(fig, "components.png")
+    save(fig, "components")
 
-    fig, ax = plt.subplots(figsize=(8, 0.6 + 0.55 * len(followers)))
-    kinds = {"initial": "tab:green", "trigger": "tab:blue", "switch": "tab:orange", "heartbeat": "tab:red"}
+    fig, (ax, raster) = plt.subplots(2, 1, figsize=(width, 5.0 + 0.12 * len(followers)), sharex=True,
+                                     gridspec_kw={"height_ratios": [3, 1 + 0.05 * len(followers)]})
     for row, i in enumerate(followers):
-        for kind, color in kinds.items():
-            times = [float(e[1]) for e in events if e[2] == i and e[3] == kind]
-            if times:
-                ax.vlines(times, row + 0.6, row + 1.4, colors=color, linewidth=0.6, label=kind)
-    handles, labels = ax.get_legend_handles_labels()
-    unique = dict(zip(labels, handles, strict=True))
-    ax.legend(unique.values(), unique.keys(), loc="upper right", fontsize=7)
-    ax.set_yticks(range(1, len(followers) + 1), [f"E{i}" for i in followers])
-    ax.set(xlabel="time (s)", title=f"events: {title}", xlim=(0, results["duration"]))
-    save(fig, "events.png")
+        times = np.array(sorted(float(e[1]) for e in events if e[2] == i))
+        if times.size > 1:
+            ax.plot(times[1:], np.diff(times), ".", markersize=2.5, color=colour[i], label=f"follower {i}")
+        raster.vlines(times, row + 0.65, row + 1.35, colors=[colour[i]], linewidth=0.3)
+    mark_switches(ax)
+    ax.set_yscale("log")
+    ax.set(ylabel="inter-event interval tau_k (s)", title=f"{title}: inter-event intervals and events")
+    ax.grid(True, which="both", alpha=0.3)
+    _legend(ax, len(followers) + switching)
+    every = max(1, len(followers) // 16)
+    raster.set_yticks([k + 1 for k in range(0, len(followers), every)], [f"follower {followers[k]}" for k in range(0, len(followers), every)],
+                      fontsize=7)
+    raster.set_ylim(0.4, len(followers) + 0.6)
+    raster.set(xlabel="time (s)", xlim=(0, results["duration"]))
+    save(fig, "events")
 
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(width, 4.4))
+    all_times = np.array(sorted(float(e[1]) for e in events))
+    continuous = results["continuous_broadcasts"] * len(followers)
+    ax.plot([0, results["samples"] * results["dt"]], [0, continuous], "k:", label="continuous broadcast (every follower, every sample)")
+    ax.step(all_times, np.arange(1, all_times.size + 1), where="post", color="k", linewidth=1.6,
+            label=f"all followers: {all_times.size} ({100 * all_times.size / continuous:.2f}% of continuous)" if continuous else "all followers")
     for i in followers:
         times = sorted(float(e[1]) for e in events if e[2] == i)
-        ax.step(times, np.arange(1, len(times) + 1), where="post", label=f"follower {i} ({len(times)})")
-    ax.plot([0, results["duration"]], [0, results["continuous_broadcasts"]], "k:", label="continuous broadcast (one agent)")
-    ax.set_yscale("log")
-    ax.set(xlabel="time (s)", ylabel="inter-agent broadcasts so far", title=title)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    save(fig, "messages.png")
+        ax.step(times, np.arange(1, len(times) + 1), where="post", color=colour[i], linewidth=0.9, label=f"follower {i} ({len(times)})")
+    mark_switches(ax)
+    ax.set_ylim(0, max(1.05 * max(all_times.size, 1), 0.12 * continuous) if continuous else None)  # the ramp leaves the frame: the events stay readable
+    ax.set(xlabel="time (s)", ylabel="inter-agent broadcasts so far", title=f"{title}: messages")
+    ax.grid(True, alpha=0.3)
+    _legend(ax, len(followers) + 2)
+    save(fig, "messages")
 
     if n == 2:
-        fig, ax = plt.subplots(figsize=(6, 5))
-        for a in agents:
-            style = "--" if a in leaders else "-"
-            ax.plot(data[:, col[f"x_{a}_0"]], data[:, col[f"x_{a}_1"]], style, label=f"{'leader' if a in leaders else 'follower'} {a}")
-            ax.plot(data[0, col[f"x_{a}_0"]], data[0, col[f"x_{a}_1"]], "o", color=ax.lines[-1].get_color())
-        ax.set_xscale("symlog", linthresh=10.0)
-        ax.set_yscale("symlog", linthresh=10.0)
-        ax.set(xlabel="x_1 (symlog)", ylabel="x_2 (symlog)", title=f"trajectories: {results['scenario']}")
+        fig, ax = plt.subplots(figsize=(width * 0.8, 5.6))
+        name0, name1 = relative(0)[1], relative(1)[1]
+        for a in (followers if consensus or targets is not None else agents):
+            dashed = a in leaders
+            xs, ys = data[:, col[f"x_{a}_0"]] - relative(0, a)[0], data[:, col[f"x_{a}_1"]] - relative(1, a)[0]
+            ax.plot(xs, ys, "--" if dashed else "-", color=colour[a], linewidth=1.0, label=f"{'leader' if dashed else 'follower'} {a}")
+            ax.plot(xs[:1], ys[:1], "o", color=colour[a], markersize=4)
+        reference = "the leader" if consensus else "each follower's target" if targets is not None else "the leaders' mean"
+        ax.plot([0], [0], "k+", markersize=10, label=reference)
+        ax.set(xlabel=f"x_1 - {name0}", ylabel=f"x_2 - {name1}", title=f"trajectories relative to {reference}: "
+               f"{results['scenario']} (o: start)")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
-        save(fig, "trajectories.png")
+        _legend(ax, len(agents) + 1)
+        save(fig, "trajectories")
 
     lines = [f"# {results['scenario']}", "",
              f"{results['engine']} engine, {results['clock']} clock, {results['samples']}/{results['samples_planned']} samples of "
@@ -162,6 +237,25 @@ def write_report(run_dir: Path) -> list[Path]:
     summary = out / "summary.md"
     summary.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return [*written, summary]
+
+
+def _containment_targets(results: dict[str, Any], data: np.ndarray, col: dict[str, int], followers: list[str],
+                         leaders: list[str], n: int) -> dict[str, np.ndarray] | None:
+    """Each follower's point in the leaders' hull over time, x_F* = -L_F^-1 L_L x_L (5-3), on the run's
+    first graph; None when the scenario file (results.json's source) cannot be read or does not match."""
+    from etswarm.contracts.scenario import load
+
+    try:
+        s = load(results["source"], allow_long=True)
+    except Exception:  # moved, edited, or a model of someone else's: the figures fall back to the leaders' mean
+        return None
+    if [str(i) for i in s.followers] != followers or [str(a) for a in s.leaders] != leaders or not data.size:
+        return None
+    graph = next(iter(s.graphs.values()))
+    lf, ll = graph.follower_matrix(s.followers), graph.leader_matrix(s.followers, s.leaders)
+    mix = -np.linalg.solve(lf, ll)  # F x L, rows summing to 1
+    xl = np.stack([data[:, [col[f"x_{a}_{c}"] for c in range(n)]] for a in leaders], axis=1)  # samples x L x n
+    return {i: np.einsum("l,sln->sn", mix[k], xl) for k, i in enumerate(followers)}
 
 
 def _error(value: float | None) -> str:

@@ -34,3 +34,16 @@ def write(tmp_path: Path, data: dict[str, Any], name: str = "s.toml") -> Path:
     path = tmp_path / name
     path.write_text(to_toml(data), encoding="utf-8")
     return path
+
+
+def diverging(duration: float = 8.0) -> dict[str, Any]:
+    """A scenario that validates (its sampled loop is stable under continuous broadcast) and still
+    diverges: A = 100 I grows like e^(100 t) and B = I, and c = 1e9 means no follower broadcasts after
+    t = 0, so every estimate is an open-loop prediction and u_i = K z_hat_i grows with it; the states
+    leave the floating-point range after about 7 s."""
+    data = small(duration)
+    data["dynamics"]["A"] = [[100.0, 0.0], [0.0, 100.0]]
+    data["dynamics"]["B"] = [[1.0, 0.0], [0.0, 1.0]]
+    data.pop("gains", None)
+    data["trigger"]["c"] = 1e9
+    return data

@@ -20,7 +20,7 @@ from etswarm.orchestrator.cli import main
 from etswarm.orchestrator.ports import LOWEST, ephemeral_range, free_port, reserve_port
 from etswarm.runtime.zenoh_setup import zenoh_config
 
-from tests.helpers import SCENARIOS, raw, small, write
+from tests.helpers import SCENARIOS, diverging, raw, small, write
 from tests.zenoh_helpers import descendants, etswarm, free_endpoint, processes_of_run, stop, watch
 
 
@@ -69,10 +69,10 @@ def test_distributed_equals_inprocess_bit_for_bit(tmp_path: Path, name: str, dur
 
 
 def test_a_diverging_run_ends_at_the_same_sample_in_both_engines_and_keeps_its_record(tmp_path: Path) -> None:
-    """dt = 1 s is far too long for the gains of 4.4.1: the states grow by orders of magnitude each
-    sample. Both engines stop where an error is first not finite, name it, write every file (JSON
+    """tests/helpers.py diverging(): the states grow like e^(100 t) with no broadcast to correct the
+    estimates. Both engines stop where an error is first not finite, name it, write every file (JSON
     null for what is not finite) and agree on everything up to there; the report reads the run."""
-    path = write(tmp_path, small(2000.0, dt=1.0))
+    path = write(tmp_path, diverging())
     outs = {}
     for engine in ("inprocess", "distributed"):
         out = tmp_path / engine
@@ -80,7 +80,7 @@ def test_a_diverging_run_ends_at_the_same_sample_in_both_engines_and_keeps_its_r
         outs[engine] = json.loads((out / "results.json").read_text())  # strict JSON: parses without inf/nan
         res = outs[engine]
         assert res["complete"] is False and res["error"].startswith("the run diverged: the error of follower")
-        assert 10 < res["samples"] < 2000 and f"by sample {res['samples']} " in res["error"]
+        assert 10 < res["samples"] < 8000 and f"by sample {res['samples']} " in res["error"]
         assert None in res["final_error"].values() and all(v is not None and v < 10 for v in res["initial_error"].values())
         assert (out / "run.rrd").stat().st_size > 0
     ref, dist = outs["inprocess"], outs["distributed"]

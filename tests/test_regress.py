@@ -9,6 +9,7 @@ import pytest
 from etswarm.orchestrator.cli import main
 
 from tests.helpers import ROOT, SCENARIOS, small, write
+from tests.helpers import diverging as diverging_scenario
 
 
 def test_shipped_baselines_hold_on_the_distributed_engine(capsys: pytest.CaptureFixture[str]) -> None:
@@ -74,7 +75,7 @@ def test_two_files_of_one_name_are_refused_and_a_failed_run_is_no_baseline(tmp_p
     assert not baseline.exists()
     assert main(["regress", str(baseline), str(one), "--update", "--engine", "inprocess"]) == 0
     kept = json.loads(baseline.read_text())
-    diverging = write(tmp_path, small(2000.0, dt=1.0), "one.toml")  # dt far too long for the gains: the run diverges
+    diverging = write(tmp_path, diverging_scenario(), "one.toml")  # no broadcast corrects e^(100 t): the run diverges
     capsys.readouterr()
     assert main(["regress", str(baseline), str(diverging), "--update", "--engine", "inprocess"]) == 1
     assert "consensus_fixed: NOT updated, the run did not complete: the run diverged" in capsys.readouterr().out

@@ -11,12 +11,14 @@ from tests.helpers import small, write
 mpimg = pytest.importorskip("matplotlib.image", reason="etswarm report needs the report extra: pip install -e '.[report]'")
 
 
-@pytest.mark.parametrize("name", ["consensus_fixed", "containment"])
+@pytest.mark.parametrize("name", ["consensus_fixed", "consensus_switching", "containment"])
 def test_report_writes_figures_and_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str) -> None:
     from tests.helpers import raw
 
     data = raw(name)
     data["duration"] = 2.0
+    if "topology" in data:
+        data["topology"]["schedule"] = [e for e in data["topology"]["schedule"] if e["t"] < 2.0]
     path = write(tmp_path, data)
     assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "o"), "--quiet"]) == 0
     assert main(["report", str(tmp_path / "o")]) == 0
@@ -26,6 +28,9 @@ def test_report_writes_figures_and_summary(tmp_path: Path, capsys: pytest.Captur
         assert image.shape[0] > 300 and image.shape[1] > 500 and image.std() > 0.01  # a real picture, not blank
     summary = (out / "summary.md").read_text()
     assert summary.startswith(f"# {name}") and "| follower | broadcasts |" in summary and "![events](events.png)" in summary
+    assert main(["report", str(tmp_path / "o"), "--format", "svg"]) == 0  # for a paper
+    svg = (out / "messages.svg").read_text()
+    assert svg.lstrip().startswith("<?xml") and "continuous broadcast" in svg and "follower 1" in svg
 
 
 def test_report_on_a_folder_without_a_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
