@@ -7,8 +7,11 @@ the `sim_time` timeline; sparse things (topology switches, link state changes) a
 Entities:
   /error/<id>                consensus (4-4) or containment (5-3) error of each follower (Scalars)
   /state/<id>                the components of x_i over time (Scalars, one series per component)
-  /trajectory/<id>           the 2-D state path (LineStrips2D, static), for n = 2
+  /trajectory/<id>           the 2-D path of each follower relative to the leader (chapter 4) or to its
+                             containment target -L_F^-1 L_L x_L (chapter 5), for n = 2 (LineStrips2D, static):
+                             absolute states of A = [[1, 1], [0, 1]] grow like e^t and collapse onto a line
   /events/<id>               one point at the agent's index each time it broadcasts (SeriesPoints)
+  /intervals/<id>            the inter-event interval tau_k at each broadcast after the first (SeriesPoints)
   /messages/cumulative       inter-agent broadcasts so far (Scalars)
   /topology                  the follower graph and its leaders as it switches (GraphNodes, GraphEdges)
   /links/<i>-<j>             up / down / absent for every pair of possible neighbours (StateChange)
@@ -41,7 +44,8 @@ def blueprint(s: Scenario) -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(rrb.TimeSeriesView(origin="/error", name=f"{err} per follower"), *spatial),
-            rrb.Horizontal(rrb.TimeSeriesView(origin="/events", name="event raster (one row per agent)"),
+            rrb.Horizontal(rrb.TimeSeriesView(origin="/intervals", name="inter-event intervals (s)"),
+                           rrb.TimeSeriesView(origin="/events", name="event raster (one row per agent)"),
                            rrb.GraphView(origin="/topology", name="topology")),
             rrb.Horizontal(rrb.TimeSeriesView(origin="/messages", name="cumulative inter-agent messages"),
                            rrb.StateTimelineView(origin="/links", name="link states"),
@@ -78,6 +82,22 @@ def link_states(s: Scenario) -> dict[str, list[tuple[int, str]]]:
     return out
 
 
+def _relative_paths(s: Scenario, rec: Recorder) -> dict[int, np.ndarray]:
+    """Each follower's recorded states minus its reference: the leader's (one leader) or its point
+    -L_F^-1 L_L x_L in the leaders' hull on the first graph (several); absolute when there is no leader."""
+    leaders = list(s.leaders)
+    paths = {i: rec.trace.states_of(i) for i in s.followers}
+    if len(leaders) == 1:
+        x0 = rec.trace.states_of(leaders[0])
+        return {i: x - x0 for i, x in paths.items()}
+    if leaders:
+        graph = next(iter(s.graphs.values()))
+        mix = -np.linalg.solve(graph.follower_matrix(s.followers), graph.leader_matrix(s.followers, leaders))
+        xl = np.stack([rec.trace.states_of(a) for a in leaders], axis=1)  # samples x leaders x n
+        return {i: x - np.einsum("l,sln->sn", mix[k], xl) for k, (i, x) in enumerate(paths.items())}
+    return paths
+
+
 def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, run_id: str) -> None:
     stream = rr.RecordingStream("etswarm", recording_id=run_id)
     stream.set_log_time_enabled(False)
@@ -93,8 +113,9 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
         for a in s.agents:
             xs = rec.trace.states_of(a.id)
             stream.send_columns(f"/state/{a.id}", indexes=[time_col], columns=rr.Scalars.columns(scalars=xs))
-            if xs.shape[1] == 2:
-                stream.log(f"/trajectory/{a.id}", rr.LineStrips2D([xs], labels=[f"{a.role} {a.id}"]), static=True)
+        if s.state_size == 2:
+            for i, path_i in _relative_paths(s, rec).items():
+                stream.log(f"/trajectory/{i}", rr.LineStrips2D([path_i], labels=[f"follower {i}"]), static=True)
     events = rec.events.sorted().columns()
     if len(events["sample"]):
         ev_times = events["sample"] * dt
@@ -106,6 +127,10 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
             if ks.size:
                 stream.send_columns(f"/events/{i}", indexes=[rr.TimeColumn(TIMELINE, duration=ks * dt)],
                                     columns=rr.Scalars.columns(scalars=np.full(ks.size, float(row))))
+            if ks.size > 1:
+                stream.log(f"/intervals/{i}", rr.SeriesPoints(names=[f"agent {i}"], marker_sizes=[1.5]), static=True)
+                stream.send_columns(f"/intervals/{i}", indexes=[rr.TimeColumn(TIMELINE, duration=ks[1:] * dt)],
+                                    columns=rr.Scalars.columns(scalars=np.diff(ks) * dt))
     nodes = [str(a.id) for a in s.agents]
     labels = [f"{'L' if a.role == 'leader' else 'F'}{a.id}" for a in s.agents]
     for switch in s.topology.switches:
@@ -122,6 +147,6 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
             stream.log(f"/links/{pair}", rr.StateChange(state=state))
     from etswarm.orchestrator.summary import summary
 
-    stream.log("/summary", rr.TextLog(summary(results)), static=True)
+    stream.log("/summary", rr.TextLog(summary(results, timing=False)), static=True)
     stream.disconnect()
     tmp.replace(path)

@@ -14,7 +14,8 @@ def _plural(n: int, word: str) -> str:
     return f"{n} {word}{'' if n == 1 else 's'}"
 
 
-def summary(r: Results) -> str:
+def summary(r: Results, timing: bool = True) -> str:
+    """The table; `timing` False leaves out the wall time (a recording must not depend on the machine)."""
     ids = list(r.broadcasts)
     state = "complete" if r.complete else f"INCOMPLETE ({r.error or 'stopped'})"
     head = f"{r.scenario}: {r.engine} engine, {r.clock} clock, {r.samples}/{r.samples_planned} samples, {state}"
@@ -44,7 +45,8 @@ def summary(r: Results) -> str:
             line += f", {dropped} dropped"
         lines.append(line)
     lines += _convergence(r)
-    lines.append(_timing(r))
+    if timing:
+        lines.append(_timing(r))
     if r.wall and r.wall.get("missing_inputs") is not None:
         lines += _wall(r.wall, r.samples * len(ids))
     return "\n".join(lines)
