@@ -6,7 +6,6 @@ counted, never crash a process. Floats travel as IEEE doubles, so a state decode
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -52,9 +51,11 @@ def _str(msg: dict[Any, Any], key: str, choices: tuple[str, ...] | None = None) 
 
 
 def _vec(value: Any, where: str) -> np.ndarray:
-    if (not isinstance(value, list) or not value
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
-        raise DecodeError(f"{where}: expected a non-empty list of finite numbers, found {value!r:.60}")
+    """A state or input: a non-empty list of numbers. inf and nan pass: a diverging run's true states
+    leave the floating-point range, and the plant's telemetry must carry them for the orchestrator to
+    end the run as diverged (a broadcast dropped here would leave netem waiting for it)."""
+    if not isinstance(value, list) or not value or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise DecodeError(f"{where}: expected a non-empty list of numbers, found {value!r:.60}")
     return np.array(value, dtype=float)
 
 

@@ -172,10 +172,10 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
     fig, (ax, raster) = plt.subplots(2, 1, figsize=(width, 5.0 + 0.12 * len(followers)), sharex=True,
                                      gridspec_kw={"height_ratios": [3, 1 + 0.05 * len(followers)]})
     for row, i in enumerate(followers):
-        times = np.array(sorted(float(e[1]) for e in events if e[2] == i))
-        if times.size > 1:
-            ax.plot(times[1:], np.diff(times), ".", markersize=2.5, color=colour[i], label=f"follower {i}")
-        raster.vlines(times, row + 0.65, row + 1.35, colors=[colour[i]], linewidth=0.3)
+        stamps = np.array(sorted(float(e[1]) for e in events if e[2] == i))
+        if stamps.size > 1:
+            ax.plot(stamps[1:], np.diff(stamps), ".", markersize=2.5, color=colour[i], label=f"follower {i}")
+        raster.vlines(stamps, row + 0.65, row + 1.35, colors=[colour[i]], linewidth=0.3)
     mark_switches(ax)
     ax.set_yscale("log")
     ax.set(ylabel="inter-event interval tau_k (s)", title=f"{title}: inter-event intervals and events")

@@ -1,0 +1,72 @@
+"""Chapter 3's navigation function and Stop-Go controller (models/navigation.py) on hand-made cases."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from etswarm.models.navigation import (
+    DESIRED_3_5,
+    PAIRS_3_5,
+    B,
+    NavigationGains,
+    b,
+    formation_problems,
+    navigation,
+    offsets,
+    stop_go,
+)
+
+G = NavigationGains()
+
+
+def test_b_and_B_have_the_values_of_3_8_at_their_ends() -> None:
+    assert b(0.0, G) == b(19.999, G) == 1.0 and b(25.0, G) == pytest.approx(0.0) and b(30.0, G) == 0.0
+    assert b(20.0, G) == pytest.approx(1.0)  # continuous where the band starts
+    assert B(0.0, G) == 0.0 and B(5.0, G) == pytest.approx(1.0) and B(6.0, G) == 1.0
+    assert 0 < b(22.5, G) < 1 and 0 < B(2.5, G) < 1
+
+
+def test_the_goal_is_the_minimum_and_a_constraint_the_maximum() -> None:
+    c = offsets(DESIRED_3_5, PAIRS_3_5)
+    q = {i: np.array(p) for i, p in DESIRED_3_5.items()}
+    at_goal = navigation(q[2], {5: (q[5], c[2, 5]), 3: (q[3], c[2, 3])}, [q[j] for j in q if j != 2], G)
+    assert at_goal.value == pytest.approx(0.0) and np.allclose(at_goal.gradient, 0.0)
+    touching = navigation(q[3] + np.array([0.0, 1e-9]), {2: (q[2], c[3, 2])}, [q[3]], G)  # in contact with an obstacle at q_3
+    assert touching.beta == pytest.approx(0.0, abs=1e-8) and touching.value == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_the_gradient_of_3_10_matches_finite_differences(seed: int) -> None:
+    """Random positions with every factor active somewhere: neighbours in the b band (20 < d < 25) and
+    obstacles inside delta_1."""
+    rng = np.random.default_rng(seed)
+    q_i = rng.uniform(-3, 3, 2)
+    formation = {j: (q_i + v, rng.uniform(-12, 12, 2)) for j, v in
+                 enumerate([np.array([21.0 + rng.uniform(0, 3), 0.0]), rng.uniform(-10, 10, 2)])}
+    others = [q_i + rng.uniform(-4, 4, 2), q_i + np.array([rng.uniform(6, 9), 0.0]), *[p for p, _ in formation.values()]]
+    nav = navigation(q_i, formation, others, G)
+    h = 1e-6
+    fd = np.array([(navigation(q_i + h * e, formation, others, G).value - navigation(q_i - h * e, formation, others, G).value) / (2 * h)
+                   for e in np.eye(2)])
+    assert np.allclose(nav.gradient, fd, rtol=1e-5, atol=1e-9), (nav.gradient, fd)
+
+
+def test_stop_go_moves_only_an_agent_that_senses_every_formation_neighbour() -> None:
+    c = offsets(DESIRED_3_5, PAIRS_3_5)
+    q1, q4 = np.array([-14.0, 14.0]), np.array([-5.0, 10.0])
+    formation = {4: (q4, c[1, 4])}
+    go = stop_go(q1, formation, [q4], True, G)
+    assert np.linalg.norm(go) > 0 and go @ (np.array(DESIRED_3_5[1]) - q1) > 0  # towards its place
+    assert np.array_equal(stop_go(q1, formation, [q4], False, G), np.zeros(2))
+
+
+def test_the_chosen_formation_satisfies_assumptions_3_3_and_3_4() -> None:
+    c = offsets(DESIRED_3_5, PAIRS_3_5)
+    norms = {p: float(np.linalg.norm(c[p])) for p in PAIRS_3_5}
+    assert norms == pytest.approx({(1, 4): 5 * math.sqrt(5), (2, 5): 5 * math.sqrt(5), (4, 6): 5 * math.sqrt(5),
+                                   (5, 6): 5 * math.sqrt(5), (2, 3): 10.0})
+    assert all(np.array_equal(c[j, i], -c[i, j]) for i, j in PAIRS_3_5)
+    assert formation_problems(DESIRED_3_5, PAIRS_3_5, G) == []
+    squeezed = {**DESIRED_3_5, 3: (18.0, 15.0)}  # |c23| = 3 < delta_1
+    assert any("|c_23| = 3" in p for p in formation_problems(squeezed, PAIRS_3_5, G))
