@@ -149,7 +149,14 @@ class PeriodicRule:
         return PeriodicTrigger(int(params["period"]))
 
 
-RULES: dict[str, Callable[[], RuleType]] = {"estimate": EstimateRule, "continuous": ContinuousRule, "periodic": PeriodicRule}
+def _literature() -> dict[str, Callable[[], RuleType]]:
+    from etswarm.agent.literature_rules import DynamicRule, MixedRule, PeriodicEventRule, TimeDecayRule
+
+    return {"time_decay": TimeDecayRule, "mixed": MixedRule, "periodic_event": PeriodicEventRule, "dynamic": DynamicRule}
+
+
+RULES: dict[str, Callable[[], RuleType]] = {"estimate": EstimateRule, "continuous": ContinuousRule, "periodic": PeriodicRule,
+                                            **_literature()}
 RULE_CALLS = ("parse", "params", "build", "keys", "agent_keys")
 
 

@@ -1,0 +1,165 @@
+"""Trigger rules of the event-triggered consensus literature, each one class with its own keys in
+[trigger] (agent/triggers.py describes the three parts of a rule type).
+
+The formulas are those the project's issue on peer trigger rules states; the papers themselves could
+not be read here, so each docstring names the paper and the equation form, not an equation number.
+All take the estimate error e_i = x_hat_i - x_i and z_hat_i of (4-8) at the sample, as the
+dissertation's rule does, and all are evaluated on samples (t = k dt).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from etswarm.contracts import fields as f
+from etswarm.contracts.errors import Problem
+from etswarm.contracts.topology import AgentId
+
+Table = Mapping[str, Any]
+POSITIVE = {"check": lambda v: v > 0, "expected": "a positive number"}
+NON_NEGATIVE = {"check": lambda v: v >= 0, "expected": "a number >= 0"}
+UNIT = {"check": lambda v: 0 < v < 1, "expected": "a number strictly between 0 and 1"}
+
+
+def _required(table: Table, key: str, rule: str, out: list[Problem], checks: dict[str, Any], default: Any = None) -> float | None:
+    value = f.number(table, key, "trigger", out, default=default, **checks)
+    if value is None and key not in table and default is None:
+        out.append(Problem(f"trigger.{key}", "<missing>", f"{checks['expected']}, for rule = {rule!r}"))
+    return value
+
+
+class _Rule:
+    """The three parts every rule here shares: one spec for all followers, the same params for each."""
+
+    name = ""
+    keys: frozenset[str] = frozenset()
+    agent_keys: frozenset[str] = frozenset()
+
+    def params(self, spec: dict[str, Any], agent: AgentId, design: Any) -> dict[str, Any]:
+        return dict(spec)
+
+
+# -- time_decay -----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TimeDecayTrigger:
+    """Seyboth, Dimarogonas and Johansson 2013 (and Zhu, Jiang, Feng 2014): fire when
+    ||e_i|| > c0 + c1 exp(-alpha t); the threshold does not depend on the state."""
+
+    c0: float
+    c1: float
+    alpha: float
+
+    def fires(self, sample: int, t: float, error_norm: float, z_norm: float) -> bool:
+        return error_norm > self.c0 + self.c1 * math.exp(-self.alpha * t)
+
+
+class TimeDecayRule(_Rule):
+    name = "time_decay"
+    keys = frozenset({"c0", "c1", "alpha"})
+
+    def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> dict[str, Any]:
+        c0 = _required(table, "c0", self.name, out, NON_NEGATIVE)
+        c1 = _required(table, "c1", self.name, out, NON_NEGATIVE)
+        alpha = _required(table, "alpha", self.name, out, POSITIVE)
+        if c0 is not None and c1 is not None and c0 + c1 <= 0:
+            out.append(Problem("trigger.c1", c1, "c0 + c1 > 0 (a zero threshold fires at every sample: rule = 'continuous')"))
+        return {"c0": c0, "c1": c1, "alpha": alpha}
+
+    def build(self, params: dict[str, Any]) -> TimeDecayTrigger:
+        return TimeDecayTrigger(float(params["c0"]), float(params["c1"]), float(params["alpha"]))
+
+
+# -- mixed ----------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MixedTrigger:
+    """Garcia, Cao and Casbeer 2014: fire when ||e_i|| > c ||z_hat_i|| + c0; the offset c0 > 0 keeps
+    the inter-event times away from zero (no Zeno behaviour) near consensus."""
+
+    c: float
+    c0: float
+
+    def fires(self, sample: int, t: float, error_norm: float, z_norm: float) -> bool:
+        return error_norm > self.c * z_norm + self.c0
+
+
+class MixedRule(_Rule):
+    name = "mixed"
+    keys = frozenset({"c", "c0"})
+
+    def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> dict[str, Any]:
+        return {"c": _required(table, "c", self.name, out, NON_NEGATIVE), "c0": _required(table, "c0", self.name, out, POSITIVE)}
+
+    def build(self, params: dict[str, Any]) -> MixedTrigger:
+        return MixedTrigger(float(params["c"]), float(params["c0"]))
+
+
+# -- periodic_event -------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PeriodicEventTrigger:
+    """Heemels, Donkers and Teel 2013 (periodic event-triggered control): the estimate rule
+    ||e_i|| > c ||z_hat_i|| evaluated only at every h-th sample."""
+
+    c: float
+    h: int
+
+    def fires(self, sample: int, t: float, error_norm: float, z_norm: float) -> bool:
+        return sample % self.h == 0 and error_norm > self.c * z_norm
+
+
+class PeriodicEventRule(_Rule):
+    name = "periodic_event"
+    keys = frozenset({"c", "h"})
+
+    def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> dict[str, Any]:
+        c = _required(table, "c", self.name, out, POSITIVE)
+        h = f.integer(table, "h", "trigger", out, default=None, minimum=1)
+        if h is None and "h" not in table:
+            out.append(Problem("trigger.h", "<missing>", f"the evaluation period in samples (an integer >= 1), for rule = {self.name!r}"))
+        return {"c": c, "h": h}
+
+    def build(self, params: dict[str, Any]) -> PeriodicEventTrigger:
+        return PeriodicEventTrigger(float(params["c"]), int(params["h"]))
+
+
+# -- dynamic --------------------------------------------------------------------------------------------
+@dataclass
+class DynamicTrigger:
+    """Girard 2015, in the multi-agent form of Yi, Liu, Dimarogonas and Johansson 2019: an internal
+    variable eta_i' = -beta eta_i + delta (sigma ||z_hat_i||^2 - ||e_i||^2); fire when
+    theta (||e_i||^2 - sigma ||z_hat_i||^2) >= eta_i. On samples: the decision at t_k uses eta_i(t_k),
+    then eta_i is stepped by explicit Euler over dt with the values after the decision (e_i = 0 after a
+    broadcast). Stateful, and the same arithmetic in every engine."""
+
+    sigma: float
+    beta: float
+    delta: float
+    theta: float
+    eta: float
+    _last: tuple[int, float] | None = field(default=None, repr=False)  # (sample, t) of the previous call
+
+    def fires(self, sample: int, t: float, error_norm: float, z_norm: float) -> bool:
+        e2, z2 = error_norm * error_norm, z_norm * z_norm
+        fire = self.theta * (e2 - self.sigma * z2) >= self.eta
+        dt = t / sample if self._last is None else (t - self._last[1]) / (sample - self._last[0])
+        after = 0.0 if fire else e2
+        self.eta = self.eta + dt * (-self.beta * self.eta + self.delta * (self.sigma * z2 - after))
+        self._last = (sample, t)
+        return fire
+
+
+class DynamicRule(_Rule):
+    name = "dynamic"
+    keys = frozenset({"sigma", "beta", "delta", "theta", "eta0"})
+
+    def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> dict[str, Any]:
+        return {"sigma": _required(table, "sigma", self.name, out, UNIT),
+                "beta": _required(table, "beta", self.name, out, POSITIVE),
+                "delta": f.number(table, "delta", "trigger", out, default=1.0, **POSITIVE),  # type: ignore[arg-type]
+                "theta": f.number(table, "theta", "trigger", out, default=1.0, **POSITIVE),  # type: ignore[arg-type]
+                "eta0": _required(table, "eta0", self.name, out, POSITIVE)}
+
+    def build(self, params: dict[str, Any]) -> DynamicTrigger:
+        return DynamicTrigger(float(params["sigma"]), float(params["beta"]), float(params["delta"]), float(params["theta"]),
+                              float(params["eta0"]))

@@ -1,0 +1,78 @@
+"""Trigger rules of the literature (agent/literature_rules.py): each on a hand-computed case, its
+validation, and a run with it in both engines."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+from etswarm.agent.literature_rules import DynamicTrigger, MixedTrigger, PeriodicEventTrigger, TimeDecayTrigger
+from etswarm.orchestrator.cli import main
+
+from tests.helpers import small, write
+
+
+def test_time_decay_fires_above_c0_plus_a_decaying_term() -> None:
+    rule = TimeDecayTrigger(c0=0.01, c1=0.5, alpha=2.0)
+    threshold = 0.01 + 0.5 * math.exp(-2.0 * 1.0)  # 0.07767 at t = 1 s
+    assert not rule.fires(1000, 1.0, threshold, 123.0) and rule.fires(1000, 1.0, threshold + 1e-9, 0.0)
+    assert not rule.fires(10, 0.01, 0.4, 0.0)  # early the threshold is near c0 + c1 = 0.51
+
+
+def test_mixed_adds_an_offset_to_the_relative_threshold() -> None:
+    rule = MixedTrigger(c=0.1, c0=0.02)
+    assert not rule.fires(5, 0.005, 0.1 * 2.0 + 0.02, 2.0) and rule.fires(5, 0.005, 0.2201, 2.0)
+    assert not rule.fires(5, 0.005, 0.019, 0.0)  # at consensus (z = 0) only the offset counts: no Zeno
+
+
+def test_periodic_event_looks_only_every_h_samples() -> None:
+    rule = PeriodicEventTrigger(c=0.1, h=5)
+    assert rule.fires(10, 0.01, 1.0, 1.0) and not rule.fires(11, 0.011, 1.0, 1.0) and not rule.fires(15, 0.015, 0.05, 1.0)
+
+
+def test_dynamic_rule_integrates_its_internal_variable_by_the_sample() -> None:
+    rule = DynamicTrigger(sigma=0.5, beta=1.0, delta=1.0, theta=2.0, eta=0.1)
+    # sample 1 (dt = 1 ms): theta (e^2 - sigma z^2) = 2 (0.04 - 0.5) < eta = 0.1: no fire;
+    # eta <- 0.1 + 1e-3 (-0.1 + 1 (0.5 * 1 - 0.04)) = 0.10036
+    assert not rule.fires(1, 0.001, 0.2, 1.0)
+    assert rule.eta == pytest.approx(0.10036, rel=1e-12)
+    # sample 2: e grew, 2 (1.0 - 0.5) = 1.0 >= 0.10036: fire; eta steps with e = 0 after the broadcast
+    assert rule.fires(2, 0.002, 1.0, 1.0)
+    assert rule.eta == pytest.approx(0.10036 + 1e-3 * (-0.10036 + 0.5), rel=1e-12)
+
+
+@pytest.mark.parametrize("table, words", [
+    ({"rule": "time_decay", "c0": 0.01, "alpha": 1.0}, "trigger.c1: '<missing>' -- a number >= 0, for rule = 'time_decay'"),
+    ({"rule": "time_decay", "c0": 0.0, "c1": 0.0, "alpha": 1.0}, "c0 + c1 > 0"),
+    ({"rule": "mixed", "c": 0.1, "c0": 0.0}, "trigger.c0: 0.0 -- a positive number"),
+    ({"rule": "periodic_event", "c": 0.1}, "trigger.h: '<missing>' -- the evaluation period in samples"),
+    ({"rule": "dynamic", "sigma": 1.5, "beta": 1.0, "eta0": 0.1}, "trigger.sigma: 1.5 -- a number strictly between 0 and 1"),
+])
+def test_each_rule_checks_its_keys(tmp_path: Path, capsys: pytest.CaptureFixture[str], table: dict[str, Any], words: str) -> None:
+    data = small(1.0)
+    data["trigger"] = table
+    assert main(["validate", str(write(tmp_path, data))]) == 2
+    assert words in capsys.readouterr().err
+
+
+RUNS = {"time_decay": {"c0": 0.02, "c1": 1.0, "alpha": 0.5}, "mixed": {"c": 0.02, "c0": 0.01},
+        "periodic_event": {"c": 0.02, "h": 5}, "dynamic": {"sigma": 0.5, "beta": 1.0, "eta0": 0.5, "theta": 1.0}}
+
+
+@pytest.mark.parametrize("rule", sorted(RUNS))
+def test_a_run_with_each_rule_is_the_same_in_both_engines(tmp_path: Path, rule: str) -> None:
+    data = small(1.0)
+    data["trigger"] = {"rule": rule, **RUNS[rule]}
+    path = write(tmp_path, data)
+    outs = {}
+    for engine in ("inprocess", "distributed"):
+        assert main(["run", str(path), "--engine", engine, "--out", str(tmp_path / engine), "--quiet", "--agents-per-process", "4"]
+                    if engine == "distributed" else ["run", str(path), "--engine", engine, "--out", str(tmp_path / engine), "--quiet"]) == 0
+        outs[engine] = json.loads((tmp_path / engine / "results.json").read_text())
+    ref, dist = outs["inprocess"], outs["distributed"]
+    assert ref["trigger"]["rule"] == rule and ref["complete"]
+    assert 4 < sum(ref["broadcasts"].values()) < 4 * 1000  # it triggers, and less than continuous broadcast
+    assert dist["broadcasts"] == ref["broadcasts"] and dist["final_error"] == ref["final_error"]
+    assert (tmp_path / "distributed" / "events.csv").read_bytes() == (tmp_path / "inprocess" / "events.csv").read_bytes()
