@@ -163,3 +163,32 @@ class DynamicRule(_Rule):
     def build(self, params: dict[str, Any]) -> DynamicTrigger:
         return DynamicTrigger(float(params["sigma"]), float(params["beta"]), float(params["delta"]), float(params["theta"]),
                               float(params["eta0"]))
+
+
+# -- zoh: the ablation of the model-based estimate ------------------------------------------------------
+class ZohRule(_Rule):
+    """The dissertation's rule ||e_i|| > c ||z_hat_i|| with zero-order-hold estimates: x_hat_j held
+    constant between broadcasts instead of propagated by expm(A dt) (4-9). Comparing it with
+    rule = "estimate" at the same c shows what the model-based estimate buys. `holds_estimates` tells
+    the model to build its agents with held estimates."""
+
+    name = "zoh"
+    keys = frozenset({"c"})
+    agent_keys = frozenset({"c"})
+    holds_estimates = True
+
+    def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> dict[str, Any]:
+        c = _required(table, "c", self.name, out, POSITIVE)
+        cs = {i: c for i in followers}
+        for i, body in agents.items():
+            if "c" in body:
+                cs[i] = f.number(body, "c", f"trigger.agents.{i}", out, default=None, **POSITIVE)  # type: ignore[arg-type]
+        return {"c": cs}
+
+    def params(self, spec: dict[str, Any], agent: AgentId, design: Any) -> dict[str, Any]:
+        return {"c": spec["c"][agent]}
+
+    def build(self, params: dict[str, Any]) -> Any:
+        from etswarm.agent.triggers import EstimateTrigger
+
+        return EstimateTrigger(float(params["c"]))

@@ -91,7 +91,8 @@ class LinearConsensus:
 
     def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, FollowerAgent]:
         p: LinearParams = s.params
-        phi = Propagator(p.A, s.dt)  # shared by the agents of one host: expm once per delay
+        held = getattr(p.trigger.kind, "holds_estimates", False)  # rule "zoh": x_hat_j constant between broadcasts
+        phi = Propagator(np.zeros_like(p.A) if held else p.A, s.dt)  # shared by the agents of one host: expm once per delay
         return {int(c["id"]): FollowerAgent(int(c["id"]), np.array(c["K"]), p.trigger.kind.build(c["trigger"]), phi, c["heartbeat"])
                 for c in sorted(configs, key=lambda c: int(c["id"]))}
 

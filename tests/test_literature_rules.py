@@ -76,3 +76,21 @@ def test_a_run_with_each_rule_is_the_same_in_both_engines(tmp_path: Path, rule: 
     assert 4 < sum(ref["broadcasts"].values()) < 4 * 1000  # it triggers, and less than continuous broadcast
     assert dist["broadcasts"] == ref["broadcasts"] and dist["final_error"] == ref["final_error"]
     assert (tmp_path / "distributed" / "events.csv").read_bytes() == (tmp_path / "inprocess" / "events.csv").read_bytes()
+
+
+def test_zoh_holds_estimates_and_needs_more_messages_than_the_model_based_estimate(tmp_path: Path) -> None:
+    """The ablation: the same rule and c, estimates held instead of propagated by expm(A dt). With
+    A = [[1, 1], [0, 1]] a held copy drifts from the truth at once, so the rule fires more often (125
+    against 93 broadcasts in this 1 s run, c = 0.05); both engines agree on the zoh run."""
+    counts = {}
+    for rule in ("estimate", "zoh"):
+        data = small(1.0)
+        data["trigger"] = {"rule": rule, "c": 0.05}
+        path = write(tmp_path, data, f"{rule}.toml")
+        assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / rule), "--quiet"]) == 0
+        counts[rule] = json.loads((tmp_path / rule / "results.json").read_text())["broadcasts"]
+    assert sum(counts["zoh"].values()) > 1.2 * sum(counts["estimate"].values())
+    path = tmp_path / "zoh.toml"
+    assert main(["run", str(path), "--out", str(tmp_path / "zoh-dist"), "--quiet", "--agents-per-process", "4"]) == 0
+    assert json.loads((tmp_path / "zoh-dist" / "results.json").read_text())["broadcasts"] == counts["zoh"]
+    assert (tmp_path / "zoh-dist" / "trace.csv").read_bytes() == (tmp_path / "zoh" / "trace.csv").read_bytes()
