@@ -192,3 +192,36 @@ class ZohRule(_Rule):
         from etswarm.agent.triggers import EstimateTrigger
 
         return EstimateTrigger(float(params["c"]))
+
+
+# -- dfj: single integrators ----------------------------------------------------------------------------
+class DfjRule(_Rule):
+    """Dimarogonas, Frazzoli and Johansson 2012, the decentralized rule for single integrators x' = u,
+    u_i = -sum_j (x_hat_i - x_hat_j): fire when e_i^2 >= sigma_i a (1 - a d_i) / d_i z_i^2, with
+    0 < a < 1 / d_max and 0 < sigma_i < 1, d_i agent i's degree. On samples it is the estimate rule with
+    c_i = sqrt(sigma_i a (1 - a d_i) / d_i), strict (> instead of >=) so that an agent at rest with
+    e_i = z_i = 0 does not fire at every sample. `needs_degrees`: only a model whose design gives the
+    degrees takes it (model = "average_consensus")."""
+
+    name = "dfj"
+    keys = frozenset({"sigma", "a"})
+    agent_keys = frozenset({"sigma"})
+    needs_degrees = True
+
+    def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> dict[str, Any]:
+        sigma = _required(table, "sigma", self.name, out, UNIT)
+        a = _required(table, "a", self.name, out, POSITIVE)
+        sigmas = {i: sigma for i in followers}
+        for i, body in agents.items():
+            if "sigma" in body:
+                sigmas[i] = f.number(body, "sigma", f"trigger.agents.{i}", out, default=None, **UNIT)  # type: ignore[arg-type]
+        return {"sigma": sigmas, "a": a}
+
+    def params(self, spec: dict[str, Any], agent: AgentId, design: Any) -> dict[str, Any]:
+        d = design.degrees[agent]
+        return {"c": math.sqrt(spec["sigma"][agent] * spec["a"] * (1.0 - spec["a"] * d) / d)}
+
+    def build(self, params: dict[str, Any]) -> Any:
+        from etswarm.agent.triggers import EstimateTrigger
+
+        return EstimateTrigger(float(params["c"]))

@@ -26,7 +26,8 @@ from etswarm.contracts.plugins import load as load_plugin
 from etswarm.contracts.topology import AgentId, Graph, Switch, Topology, random_switches
 
 DEFAULT_MODEL = "linear_consensus"
-MODELS = {"linear_consensus": "etswarm.models.linear_consensus:LinearConsensus"}  # names etswarm ships -> import path
+MODELS = {"linear_consensus": "etswarm.models.linear_consensus:LinearConsensus",
+          "average_consensus": "etswarm.models.average_consensus:AverageConsensus"}  # names etswarm ships -> import path
 
 
 @dataclass(frozen=True)

@@ -64,7 +64,7 @@ class LinearConsensus:
     def parse(self, raw: dict[str, Any], followers: tuple[AgentId, ...], out: list[Problem]) -> LinearParams | None:
         before = len(out)
         A, B = _dynamics(raw, out)
-        trigger = _trigger(raw, followers, out)
+        trigger = parse_trigger(raw, followers, out)
         gains = _gains(raw, A.shape[0] if A is not None else None, out)
         if len(out) > before or A is None or B is None or trigger is None:
             return None
@@ -76,6 +76,10 @@ class LinearConsensus:
     def problems(self, s: Scenario) -> list[Problem]:
         from etswarm.contracts.checks import semantic_problems
 
+        p: LinearParams = s.params
+        if getattr(p.trigger.kind, "needs_degrees", False):
+            return [Problem("trigger.rule", p.trigger.rule, "a rule for linear agents; this one is for single integrators "
+                                                             "(model = \"average_consensus\")")]
         return semantic_problems(s)
 
     def design(self, s: Scenario) -> Design:
@@ -150,7 +154,7 @@ def _dynamics(raw: dict[str, Any], out: list[Problem]) -> tuple[np.ndarray | Non
     return A, B
 
 
-def _trigger(raw: dict[str, Any], followers: tuple[AgentId, ...], out: list[Problem]) -> TriggerSpec | None:
+def parse_trigger(raw: dict[str, Any], followers: tuple[AgentId, ...], out: list[Problem]) -> TriggerSpec | None:
     """[trigger]: the rule by name, its own keys (the rule checks them), heartbeat and per-agent tables.
     Keys of etswarm's other rules are accepted and ignored, so that a sweep can switch the rule."""
     table = f.table(raw, "trigger", "", out, required=True) or {}

@@ -1,0 +1,50 @@
+"""Leaderless average consensus with the DFJ 2012 rule (models/average_consensus.py, rule "dfj")."""
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import pytest
+from etswarm.orchestrator.cli import main
+
+from tests.helpers import small, to_toml
+
+HERE = Path(__file__).resolve().parent
+SCENARIO = HERE / "dfj_4agents.toml"
+
+
+def test_the_four_agents_reach_the_average_with_few_broadcasts_in_both_engines(tmp_path: Path) -> None:
+    outs = {}
+    for engine in ("inprocess", "distributed"):
+        assert main(["run", str(SCENARIO), "--engine", engine, "--out", str(tmp_path / engine), "--quiet"]) == 0
+        outs[engine] = json.loads((tmp_path / engine / "results.json").read_text())
+    ref, dist = outs["inprocess"], outs["distributed"]
+    assert ref["objective"] == "average consensus" and ref["complete"]
+    assert max(ref["final_error"].values()) < 1e-3 and ref["initial_error"]["1"] == pytest.approx(0.15)
+    assert sum(ref["broadcasts"].values()) < 0.01 * 4 * ref["samples"]
+    # c_i = sqrt(sigma a (1 - a d_i) / d_i): the ends of the path have d = 1, the middle d = 2
+    assert ref["threshold"]["c"]["1"] == pytest.approx(math.sqrt(0.9 * 0.4 * 0.6)) and ref["threshold"]["c"]["2"] == pytest.approx(math.sqrt(0.036))
+    with open(tmp_path / "inprocess" / "trace.csv") as fh:
+        last = list(csv.DictReader(fh))[-1]
+    assert sum(float(last[f"x_{i}_0"]) for i in range(1, 5)) / 4 == pytest.approx(0.25, abs=1e-12)  # the average is kept
+    assert dist["broadcasts"] == ref["broadcasts"] and dist["final_error"] == ref["final_error"]
+    assert (tmp_path / "distributed" / "events.csv").read_bytes() == (tmp_path / "inprocess" / "events.csv").read_bytes()
+
+
+def test_a_too_large_a_and_dfj_on_linear_agents_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with open(SCENARIO, "rb") as fh:
+        data = tomllib.load(fh)
+    data["trigger"]["a"] = 0.5
+    bad = tmp_path / "bad.toml"
+    bad.write_text(to_toml(data))
+    assert main(["validate", str(bad)]) == 2
+    assert "trigger.a: 0.5 -- 0 < a < 1 / d_max = 0.5 (d_max = 2)" in capsys.readouterr().err
+    linear = copy.deepcopy(small(1.0))
+    linear["trigger"] = {"rule": "dfj", "sigma": 0.9, "a": 0.4}
+    (tmp_path / "linear.toml").write_text(to_toml(linear))
+    assert main(["validate", str(tmp_path / "linear.toml")]) == 2
+    assert "this one is for single integrators" in capsys.readouterr().err
