@@ -30,6 +30,16 @@ def _required(table: Table, key: str, rule: str, out: list[Problem], checks: dic
     return value
 
 
+def _per_agent(value: float | None, key: str, agents: dict[AgentId, Table], followers: tuple[AgentId, ...],
+               out: list[Problem], checks: dict[str, Any]) -> dict[AgentId, float | None]:
+    """`value` for every follower, overridden by [trigger.agents.ID] `key` where given."""
+    values = {i: value for i in followers}
+    for i, body in agents.items():
+        if key in body:
+            values[i] = f.number(body, key, f"trigger.agents.{i}", out, default=None, **checks)
+    return values
+
+
 class _Rule:
     """The three parts every rule here shares: one spec for all followers, the same params for each."""
 
@@ -178,12 +188,7 @@ class ZohRule(_Rule):
     holds_estimates = True
 
     def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> dict[str, Any]:
-        c = _required(table, "c", self.name, out, POSITIVE)
-        cs = {i: c for i in followers}
-        for i, body in agents.items():
-            if "c" in body:
-                cs[i] = f.number(body, "c", f"trigger.agents.{i}", out, default=None, **POSITIVE)  # type: ignore[arg-type]
-        return {"c": cs}
+        return {"c": _per_agent(_required(table, "c", self.name, out, POSITIVE), "c", agents, followers, out, POSITIVE)}
 
     def params(self, spec: dict[str, Any], agent: AgentId, design: Any) -> dict[str, Any]:
         return {"c": spec["c"][agent]}
@@ -210,12 +215,7 @@ class DfjRule(_Rule):
 
     def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> dict[str, Any]:
         sigma = _required(table, "sigma", self.name, out, UNIT)
-        a = _required(table, "a", self.name, out, POSITIVE)
-        sigmas = {i: sigma for i in followers}
-        for i, body in agents.items():
-            if "sigma" in body:
-                sigmas[i] = f.number(body, "sigma", f"trigger.agents.{i}", out, default=None, **UNIT)  # type: ignore[arg-type]
-        return {"sigma": sigmas, "a": a}
+        return {"sigma": _per_agent(sigma, "sigma", agents, followers, out, UNIT), "a": _required(table, "a", self.name, out, POSITIVE)}
 
     def params(self, spec: dict[str, Any], agent: AgentId, design: Any) -> dict[str, Any]:
         d = design.degrees[agent]

@@ -15,11 +15,13 @@ here: authentication and access control (orchestrator/auth.py) keep such senders
 """
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from etswarm.contracts.messages import Actuate, Broadcast, Control, Delivery, Report, Round, Routed, Sense, Telemetry
+from etswarm.contracts import codec
+from etswarm.contracts.messages import Actuate, Broadcast, Control, Delivery, Message, Report, Round, Routed, Sense, Telemetry
 
 KIND_OF_TOPIC: dict[str, type] = {"bcast": Broadcast, "inbox": Delivery, "sense": Sense, "actuate": Actuate, "round": Round,
                                   "routed": Routed, "telemetry": Telemetry, "report": Report, "control": Control}
@@ -46,6 +48,27 @@ class Facts:
     def of(cls, s: Any, hosts: Mapping[str, Iterable[int]], input_size: int | None = None, token: str | None = None) -> Facts:
         return cls({h: frozenset(ids) for h, ids in hosts.items()}, frozenset(s.followers), frozenset(a.id for a in s.agents),
                    s.n_samples, s.state_size, input_size, token)
+
+
+def admit(topic: str, key: str, payload: bytes, facts: Facts) -> tuple[Message | None, str | None]:
+    """A payload off `key` for the subscription `topic`: (its message, None) when it decodes and is
+    admitted, else (None, why)."""
+    try:
+        msg = codec.decode(payload)
+    except codec.DecodeError as exc:
+        return None, str(exc)
+    why = problem(topic, key, msg, facts)
+    return (msg, None) if why is None else (None, why)
+
+
+class Dropped(Counter[str]):
+    """Payloads dropped, per key below the run's root."""
+
+    def note(self, key: str, root: str) -> tuple[str, bool]:
+        """Count one on `key`; (the key below the root, whether it is the first there: log it then)."""
+        where = key.removeprefix(root + "/")
+        self[where] += 1
+        return where, self[where] == 1
 
 
 def problem(topic: str, key: str, msg: Any, facts: Facts) -> str | None:

@@ -60,8 +60,9 @@ class EventLog:
 
     def taken(self, rows: np.ndarray) -> EventLog:
         out = EventLog()
+        columns = self.columns()
         for name, code in COLUMNS:
-            setattr(out, name, array(code, np.ascontiguousarray(self.columns()[name][rows]).tobytes()))
+            setattr(out, name, array(code, np.ascontiguousarray(columns[name][rows]).tobytes()))
         return out
 
     # -- in a report: packed columns (msgpack bin), not a list of lists --------------------------------

@@ -18,8 +18,7 @@ class ErrorMetric:
         self.leaders = scenario.leaders
         self._weights: dict[str, np.ndarray] = {}
         for name, g in scenario.graphs.items():
-            lf = g.follower_matrix(self.followers)
-            self._weights[name] = -np.linalg.solve(lf, g.leader_matrix(self.followers, self.leaders))
+            self._weights[name] = g.containment_weights(self.followers, self.leaders)
 
     def errors(self, states: Mapping[AgentId, np.ndarray], graph: Graph) -> dict[AgentId, float]:
         if len(self.leaders) == 1:

@@ -72,6 +72,10 @@ class Graph:
             ll[fi[follower], li[leader]] -= 1.0
         return ll
 
+    def containment_weights(self, followers: Sequence[AgentId], leaders: Sequence[AgentId]) -> np.ndarray:
+        """-L_F^-1 L_L of (5-3), F x L: each follower's fixed convex combination of the leaders."""
+        return -np.linalg.solve(self.follower_matrix(followers), self.leader_matrix(followers, leaders))
+
     def unreached_followers(self, followers: Sequence[AgentId]) -> list[AgentId]:
         """Followers with no path from any leader (Assumptions 4.2, 4.4, 5.2)."""
         reached = {f for _, f in self.leader_edges}

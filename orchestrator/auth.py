@@ -64,11 +64,11 @@ def access_control(keys: Keys, processes: dict[tuple[str, str], list[int]], zids
     for (role, name), agents in processes.items():
         user = user_of(role, name)
         subjects += [{"id": user, "usernames": [user]}, {"id": f"{user}@zid", "zids": [zids[role, name]]}]
-        own = [f"{user}/{message}" for message in owned_keys(keys, role, name, agents)]
-        rules += [{"id": f"{user}/{message}", "permission": "allow", "flows": ["ingress"], "messages": [message], "key_exprs": exprs}
-                  for message, exprs in owned_keys(keys, role, name, agents).items()]
+        own = [{"id": f"{user}/{message}", "permission": "allow", "flows": ["ingress"], "messages": [message], "key_exprs": exprs}
+               for message, exprs in owned_keys(keys, role, name, agents).items()]
+        rules += own
         if own:
-            policies.append({"rules": own, "subjects": [user, f"{user}@zid"]})
+            policies.append({"rules": [rule["id"] for rule in own], "subjects": [user, f"{user}@zid"]})
     policies.append({"rules": ["observe", "forward"], "subjects": [s["id"] for s in subjects]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 

@@ -10,6 +10,7 @@ from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
+from etswarm.contracts.admission import Dropped
 from etswarm.contracts.events import EventLog
 from etswarm.contracts.messages import Broadcast, Report, Telemetry
 from etswarm.contracts.scenario import Scenario
@@ -29,7 +30,7 @@ class Collector:
         self.broadcasts_before = 0  # broadcasts sent before that sample, as the plant counted them
         self.final_seen = False
         self.events_source = "tap"
-        self.dropped: Counter[str] = Counter()  # payloads the orchestrator's own tap dropped, per key
+        self.dropped = Dropped()  # payloads the orchestrator's own tap dropped, per key
 
     def telemetry(self, msg: Telemetry) -> None:
         k = msg.sample

@@ -22,7 +22,7 @@ from typing import Any
 
 import zenoh
 from etswarm.contracts import codec
-from etswarm.contracts.admission import Facts, problem
+from etswarm.contracts.admission import Facts, admit
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.keys import Keys, new_run_id, process_of
 from etswarm.contracts.messages import Control, Refusal
@@ -107,18 +107,12 @@ class Launcher:
 
     def _tap(self, topic: str) -> Callable[[zenoh.Sample], None]:
         def on_sample(sample: zenoh.Sample) -> None:
-            at = str(sample.key_expr)
-            try:
-                msg = codec.decode(sample.payload.to_bytes())
-                why = problem(topic, at, msg, self.facts)
-            except codec.DecodeError as exc:
-                why = str(exc)
+            msg, why = admit(topic, str(sample.key_expr), sample.payload.to_bytes(), self.facts)
             if why is None:
                 self.events.put((topic, msg))
                 return
-            where = at.removeprefix(self.keys.root + "/")
-            self.collector.dropped[where] += 1
-            if self.collector.dropped[where] == 1:
+            where, first = self.collector.dropped.note(str(sample.key_expr), self.keys.root)
+            if first:
                 print(f"orchestrator: dropped a payload on {where} ({why}); later ones on this key are only counted", file=sys.stderr)
         return on_sample
 

@@ -91,8 +91,7 @@ def _relative_paths(s: Scenario, rec: Recorder) -> dict[int, np.ndarray]:
         x0 = rec.trace.states_of(leaders[0])
         return {i: x - x0 for i, x in paths.items()}
     if leaders:
-        graph = next(iter(s.graphs.values()))
-        mix = -np.linalg.solve(graph.follower_matrix(s.followers), graph.leader_matrix(s.followers, leaders))
+        mix = next(iter(s.graphs.values())).containment_weights(s.followers, leaders)
         xl = np.stack([rec.trace.states_of(a) for a in leaders], axis=1)  # samples x leaders x n
         return {i: x - np.einsum("l,sln->sn", mix[k], xl) for k, (i, x) in enumerate(paths.items())}
     return paths

@@ -251,9 +251,7 @@ def _containment_targets(results: dict[str, Any], data: np.ndarray, col: dict[st
         return None
     if [str(i) for i in s.followers] != followers or [str(a) for a in s.leaders] != leaders or not data.size:
         return None
-    graph = next(iter(s.graphs.values()))
-    lf, ll = graph.follower_matrix(s.followers), graph.leader_matrix(s.followers, s.leaders)
-    mix = -np.linalg.solve(lf, ll)  # F x L, rows summing to 1
+    mix = next(iter(s.graphs.values())).containment_weights(s.followers, s.leaders)  # F x L, rows summing to 1
     xl = np.stack([data[:, [col[f"x_{a}_{c}"] for c in range(n)]] for a in leaders], axis=1)  # samples x L x n
     return {i: np.einsum("l,sln->sn", mix[k], xl) for k, i in enumerate(followers)}
 

@@ -10,8 +10,12 @@ def _ms(v: float | None) -> str:
     return "-" if v is None else f"{1000 * v:.1f}"
 
 
-def _plural(n: int, word: str) -> str:
-    return f"{n} {word}{'' if n == 1 else 's'}"
+IRREGULAR = {"delivery": "deliveries", "process": "processes"}
+
+
+def plural(n: int, word: str) -> str:
+    """"1 graph", "3 graphs", "2 deliveries"."""
+    return f"{n} {word if n == 1 else IRREGULAR.get(word, word + 's')}"
 
 
 def summary(r: Results, timing: bool = True) -> str:
@@ -40,7 +44,7 @@ def summary(r: Results, timing: bool = True) -> str:
     if r.messages and r.messages.get("per_link") and (r.complete or r.messages["delivered"]):
         links = r.messages["per_link"].values()
         dropped = sum(int(c.get("dropped", 0)) for c in links)
-        line = f"  {_plural(int(r.messages['delivered']), 'delivery').replace('deliverys', 'deliveries')} over {_plural(len(links), 'link')}"
+        line = f"  {plural(int(r.messages['delivered']), 'delivery')} over {plural(len(links), 'link')}"
         if dropped:
             line += f", {dropped} dropped"
         lines.append(line)
@@ -80,8 +84,8 @@ def _timing(r: Results) -> str:
     if r.samples and run_s > 0:
         line += f", {r.samples / run_s:,.0f} samples/s"
     if r.processes:
-        line += f"; {_plural(len(r.processes), 'process')} besides the orchestrator, {r.data_path or '?'} data path"
-    return line.replace("processs", "processes")
+        line += f"; {plural(len(r.processes), 'process')} besides the orchestrator, {r.data_path or '?'} data path"
+    return line
 
 
 HELD_WARN = 0.05  # share of follower-samples integrated with a held input above which the summary warns

@@ -18,7 +18,7 @@ from collections.abc import Generator
 from pathlib import Path
 from typing import Any, Protocol
 
-from etswarm.contracts.admission import Facts
+from etswarm.contracts.admission import Dropped, Facts
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Message
 
@@ -65,7 +65,7 @@ class Bus(Protocol):
     name: str
     keys: Keys
     published: Counter[str]  # messages this role sent, per category (inter_agent, sensing, actuation, barrier, telemetry)
-    decode_errors: Counter[str]  # payloads dropped off the wire, per key below the run root
+    decode_errors: Dropped  # payloads dropped off the wire, per key below the run root
 
     def put(self, key: str, message: Message, category: str) -> None:
         """Publish `message` on `key`; never blocks for a reply."""

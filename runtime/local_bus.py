@@ -13,6 +13,7 @@ from collections import Counter, deque
 from collections.abc import Callable
 from typing import Any
 
+from etswarm.contracts.admission import Dropped
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Message, Report
 from etswarm.runtime.bus import Crashed, Event, Program, Role, RoleFailed, Stopped
@@ -43,7 +44,7 @@ class LocalEndpoint:
         self.keys = bus.keys
         self.inbox: deque[Event] = deque()
         self.published: Counter[str] = Counter()
-        self.decode_errors: Counter[str] = Counter()  # nothing is decoded here
+        self.decode_errors = Dropped()  # nothing is decoded here
 
     def put(self, key: str, message: Message, category: str) -> None:
         self.published[category] += 1

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections import Counter, deque
 from typing import Any
 
+from etswarm.contracts.admission import Dropped
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Message
 from etswarm.runtime.bus import Event, Role, Wait
@@ -24,7 +25,7 @@ class ScriptedBus:
         self.name = name
         self.keys = Keys(run)
         self.published: Counter[str] = Counter()
-        self.decode_errors: Counter[str] = Counter()
+        self.decode_errors = Dropped()
         self.puts: list[tuple[str, Message, str]] = []
         self.pushed: deque[Event] = deque()
 

@@ -28,7 +28,7 @@ from typing import Any
 
 import zenoh
 from etswarm.contracts import codec
-from etswarm.contracts.admission import Facts, problem
+from etswarm.contracts.admission import Dropped, Facts, admit
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Actuate, Config, Message, Refusal, Report, Round, Sense
 from etswarm.runtime.bus import TIMEOUT, Event, Role, Stopped, Wait
@@ -52,7 +52,7 @@ class ZenohBus:
         self.keys = Keys(run)
         self.events: queue.SimpleQueue[tuple[str, Any, float]] = queue.SimpleQueue()  # (topic, message, arrival)
         self.held: deque[Event] = deque()  # events taken ahead of their turn, served first
-        self.decode_errors: Counter[str] = Counter()  # payloads dropped, per key (below the run's root)
+        self.decode_errors = Dropped()  # payloads dropped, per key (below the run's root)
         self.facts = Facts.bare()  # what admission knows: the token once configured, the run once the role is built
         self.went = False  # the first go was taken: later ones are ignored
         self.published: Counter[str] = Counter()
@@ -144,18 +144,12 @@ class ZenohBus:
     def subscribe(self, key: str, topic: str) -> None:
         def on_sample(sample: zenoh.Sample) -> None:
             payload = sample.payload.to_bytes()
-            at = str(sample.key_expr)
-            try:
-                msg = codec.decode(payload)
-                why = problem(topic, at, msg, self.facts)
-            except codec.DecodeError as exc:
-                why = str(exc)
+            msg, why = admit(topic, str(sample.key_expr), payload, self.facts)
             if why is None:
                 self.events.put((topic, msg, time.perf_counter()))
                 return
-            where = at.removeprefix(self.keys.root + "/")
-            self.decode_errors[where] += 1
-            if self.decode_errors[where] == 1:
+            where, first = self.decode_errors.note(str(sample.key_expr), self.keys.root)
+            if first:
                 print(f"{self.role}/{self.name}: dropped a payload on {where} ({why}; first bytes {payload[:32].hex()}); "
                       "later ones on this key are only counted", file=sys.stderr)
 

@@ -5,6 +5,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 from pathlib import Path
@@ -17,6 +18,29 @@ from tests.helpers import small, write
 def viewers() -> list[str]:
     out = subprocess.run(["pgrep", "-fa", "rerun_cli/rerun --serve-web"], capture_output=True, text=True)
     return out.stdout.strip().splitlines()
+
+
+def stacks_then_kill(proc: subprocess.Popen[str]) -> str:
+    """etswarm dumps every thread's stack on SIGUSR1 (faulthandler): read its stderr until a stack has
+    come (at most 10 s), then kill it and return what it wrote."""
+    lines: list[str] = []
+    dumped = threading.Event()
+
+    def read() -> None:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            lines.append(line)
+            if "most recent call first" in line:
+                dumped.set()
+        dumped.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    proc.send_signal(signal.SIGUSR1)
+    dumped.wait(timeout=10)
+    proc.kill()
+    reader.join(timeout=10)
+    return "".join(lines)
 
 
 def ignore_sigint() -> None:
@@ -44,11 +68,8 @@ def test_view_serves_on_loopback_and_leaves_nothing_behind(tmp_path: Path, sig: 
         proc.send_signal(sig)
         try:
             code = proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:  # say where it hangs: etswarm dumps its threads' stacks on SIGUSR1
-            proc.send_signal(signal.SIGUSR1)
-            time.sleep(1.0)
-            proc.kill()
-            raise AssertionError(f"etswarm run --view did not end within 30 s of {signal.Signals(sig).name}:\n{proc.stderr.read()}") from None
+        except subprocess.TimeoutExpired:  # say where it hangs
+            raise AssertionError(f"etswarm run --view did not end within 30 s of {signal.Signals(sig).name}:\n{stacks_then_kill(proc)}") from None
         assert code == 0, proc.stderr.read()
     finally:
         if proc.poll() is None:

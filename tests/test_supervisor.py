@@ -79,7 +79,7 @@ def test_a_process_that_exited_is_named_with_its_exit_code_and_the_tail_of_its_l
 
 
 def test_a_killed_process_is_named_with_its_signal(tmp_path: Path) -> None:
-    proc = child(tmp_path, "import time; time.sleep(120)")
+    proc = child(tmp_path, "import signal; signal.pause()")
     sup, events, _ = setup(proc)
     assert proc.popen is not None
     proc.popen.send_signal(signal.SIGKILL)
@@ -89,7 +89,7 @@ def test_a_killed_process_is_named_with_its_signal(tmp_path: Path) -> None:
 
 
 def test_a_hung_process_is_said_to_have_stopped_answering_and_is_killed_at_once(tmp_path: Path) -> None:
-    proc = child(tmp_path, "import time; time.sleep(120)")
+    proc = child(tmp_path, "import signal; signal.pause()")
     sup, events, procs = setup(proc)
     assert proc.popen is not None
     proc.popen.send_signal(signal.SIGSTOP)

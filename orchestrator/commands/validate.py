@@ -6,6 +6,7 @@ import sys
 
 from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_OK, ScenarioError
 from etswarm.contracts.scenario import MAX_SAMPLES, load
+from etswarm.orchestrator.summary import plural
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -15,10 +16,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("files", nargs="+", metavar="FILE", help="scenario TOML files")
     p.add_argument("--allow-long", action="store_true", help=f"accept more than {MAX_SAMPLES:,} samples")
     p.set_defaults(func=run)
-
-
-def _plural(n: int, word: str) -> str:
-    return f"{n} {word}{'' if n == 1 else 's'}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -31,6 +28,6 @@ def run(args: argparse.Namespace) -> int:
                 print(line, file=sys.stderr)
             status = EXIT_BAD_INPUT
             continue
-        print(f"{path}: ok ({_plural(len(s.followers), 'follower')}, {_plural(len(s.leaders), 'leader')}, "
-              f"{_plural(len(s.graphs), 'graph')}, {s.n_samples:,} samples of {s.dt:g} s)")
+        print(f"{path}: ok ({plural(len(s.followers), 'follower')}, {plural(len(s.leaders), 'leader')}, "
+              f"{plural(len(s.graphs), 'graph')}, {s.n_samples:,} samples of {s.dt:g} s)")
     return status
