@@ -12,7 +12,7 @@ from typing import Any
 
 from etswarm.contracts.admission import Facts
 from etswarm.contracts.messages import Actuate, Broadcast, Delivery, Sense
-from etswarm.contracts.model import Agent
+from etswarm.contracts.model import Agent, fed
 from etswarm.contracts.scenario import scenario_of
 from etswarm.runtime.bus import Bus, Crashed, Program
 from etswarm.runtime.protocol import clock_named
@@ -47,7 +47,7 @@ class AgentHost:
         graph = self.s.topology.graph_at(k)
         wiring = self._wiring.get(graph.name)
         if wiring is None:  # once per graph: who feeds and who neighbours each hosted agent
-            wiring = self._wiring[graph.name] = {i: (tuple(sorted(graph.leaders_of(i))), graph.neighbours(i)) for i in self.agents}
+            wiring = self._wiring[graph.name] = {i: (tuple(sorted(fed(self.s, graph, i))), graph.neighbours(i)) for i in self.agents}
         key = self.bus.keys.broadcast
         sent: list[Broadcast] = []
         for i, agent in self.agents.items():
@@ -85,7 +85,16 @@ class AgentHost:
     def report(self) -> dict[str, Any]:
         return {"cpu_s": time.process_time(), "agents": list(self.agents), "published": dict(self.bus.published),
                 "applied": self.applied, "skipped_samples": self.skipped, "stale": {i: a.stale for i, a in self.agents.items()},
-                "decode_errors": dict(self.bus.decode_errors)}
+                "decode_errors": dict(self.bus.decode_errors), "link_drops": self.link_drops()}
+
+    def link_drops(self) -> dict[str, dict[str, int]]:
+        """Messages the hosted agents refused for a reason of their link ("j->i" -> cause -> count)."""
+        out: dict[str, dict[str, int]] = {}
+        for i, agent in self.agents.items():
+            drops = getattr(agent, "link_drops", None)
+            for sender, causes in (drops() if drops is not None else {}).items():
+                out[f"{sender}->{i}"] = {cause: int(n) for cause, n in causes.items()}
+        return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -38,6 +38,7 @@ class Facts:
     state_size: int
     input_size: int | None = None  # known to the plant, the only receiver of inputs
     token: str | None = None  # the run's capability; None: not known yet (a stop is then honoured)
+    fed: frozenset[int] | None = None  # whose states a Sense may carry beside the host's own (None: the leaders)
 
     @classmethod
     def bare(cls) -> Facts:
@@ -46,8 +47,10 @@ class Facts:
 
     @classmethod
     def of(cls, s: Any, hosts: Mapping[str, Iterable[int]], input_size: int | None = None, token: str | None = None) -> Facts:
+        from etswarm.contracts.model import fed_any
+
         return cls({h: frozenset(ids) for h, ids in hosts.items()}, frozenset(s.followers), frozenset(a.id for a in s.agents),
-                   s.n_samples, s.state_size, input_size, token)
+                   s.n_samples, s.state_size, input_size, token, fed_any(s))
 
 
 def admit(topic: str, key: str, payload: bytes, facts: Facts) -> tuple[Message | None, str | None]:
@@ -125,7 +128,12 @@ def _sense(msg: Sense, tail: list[str], facts: Facts) -> str | None:
     if set(msg.states) != ids:
         return f"states of agents {sorted(msg.states)[:8]}, expected host {tail[-1]}'s {sorted(ids)[:8]}"
     return (_sample(msg.sample, facts) or _states(msg.states, ids, facts.state_size, "state")
-            or _states(msg.leaders, facts.agents - facts.followers, facts.state_size, "leader state"))
+            or _states(msg.leaders, _fed(facts), facts.state_size,
+                       "leader state" if _fed(facts) == facts.agents - facts.followers else "sensed state"))
+
+
+def _fed(facts: Facts) -> frozenset[int]:
+    return facts.fed if facts.fed is not None else facts.agents - facts.followers
 
 
 def _actuate(msg: Actuate, tail: list[str], facts: Facts) -> str | None:

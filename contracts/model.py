@@ -37,6 +37,9 @@ class Agent(Protocol):
 
     def control(self) -> np.ndarray: ...
 
+    # Optional: `link_drops() -> {sender: {cause: n}}`, messages it received and refused for a reason of
+    # the link (formation_stopgo: "range", the sender beyond R_s); they count as drops of link sender->i.
+
 
 class Plant(Protocol):
     """The true dynamics of every agent (leaders included), stepped over one sample with inputs held."""
@@ -48,6 +51,9 @@ class Plant(Protocol):
     def step(self, inputs: Mapping[AgentId, np.ndarray]) -> None:
         """From t_k to t_k + dt with every follower's u_i(t_k) held (zero-order hold)."""
         ...
+
+    # Optional: `checks() -> dict` with what the plant checked at every sample (formation_stopgo: the
+    # smallest distances, connectivity); a "violations" list in it flags the run (results.json "checks").
 
 
 class Metric(Protocol):
@@ -96,6 +102,20 @@ class Model(Protocol):
     def describe(self, s: Scenario, design: Any) -> dict[str, Any]:
         """What results.json says of this model's set-up: at least "trigger", "threshold", "design"."""
         ...
+
+
+def fed(s: Scenario, graph: Graph, agent: AgentId) -> frozenset[AgentId]:
+    """Whose true states the plant sends agent `agent` at a sample of `graph` (onboard sensing, apart
+    from the inter-agent messages): the leaders that feed it, unless the model says otherwise with an
+    optional `sensed(s, graph, agent)` (formation_stopgo: every other agent, for collision avoidance)."""
+    sensed = getattr(s.model, "sensed", None)
+    return frozenset(sensed(s, graph, agent)) if sensed is not None else graph.leaders_of(agent)
+
+
+def fed_any(s: Scenario) -> frozenset[AgentId]:
+    """Every agent whose state the plant may send to an agent host (what admission accepts)."""
+    every = frozenset(a.id for a in s.agents)
+    return every if getattr(s.model, "sensed", None) is not None else every - frozenset(s.followers)
 
 
 MODEL_CALLS = ("parse", "state_size", "problems", "design", "agent_configs", "agents", "plant", "metric", "describe")

@@ -27,7 +27,8 @@ from etswarm.contracts.topology import AgentId, Graph, Switch, Topology, random_
 
 DEFAULT_MODEL = "linear_consensus"
 MODELS = {"linear_consensus": "etswarm.models.linear_consensus:LinearConsensus",
-          "average_consensus": "etswarm.models.average_consensus:AverageConsensus"}  # names etswarm ships -> import path
+          "average_consensus": "etswarm.models.average_consensus:AverageConsensus",
+          "formation_stopgo": "etswarm.models.formation_stopgo:FormationStopGo"}  # names etswarm ships -> import path
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,7 @@ class Link:
         self.pair = (min(sender, receiver), max(sender, receiver))
         self.rng = random.Random(f"{seed}:{sender}->{receiver}")
         self.bad = False
+        self._epoch = (-1, True)  # (epoch, up) last drawn: the draw is pure, so it is kept for the epoch
 
     def up(self, sample: int) -> bool:
         """The Bernoulli up/down state of the pair at this sample (pure in seed, pair and epoch)."""
@@ -57,7 +58,9 @@ class Link:
         if ud is None:
             return True
         epoch = sample // ud.period_samples
-        return random.Random(f"{self.seed}:updown:{self.pair[0]}-{self.pair[1]}:{epoch}").random() < ud.p_up
+        if self._epoch[0] != epoch:
+            self._epoch = (epoch, random.Random(f"{self.seed}:updown:{self.pair[0]}-{self.pair[1]}:{epoch}").random() < ud.p_up)
+        return self._epoch[1]
 
     def transmit(self, sample: int) -> tuple[str | None, int]:
         """(drop cause or None, number of copies delivered) for one packet sent at `sample`."""

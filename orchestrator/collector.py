@@ -71,7 +71,8 @@ class Collector:
         per_sender: dict[str, int] = {str(i): 0 for i in self.s.followers}
         for _k, sender, _kind, _seq in self.rec.events:
             per_sender[str(sender)] += 1
-        links = self.reports.get(("netem", "netem"), {}).get("links", {})
+        links = _with_receiver_drops(self.reports.get(("netem", "netem"), {}).get("links", {}),
+                                     [rep.get("link_drops") or {} for (role, _n), rep in self.reports.items() if role == "agent"])
         plumbing = dict.fromkeys(PLUMBING, 0)
         plumbing["barrier"] = control_sent
         for rep in self.reports.values():
@@ -88,6 +89,7 @@ class Collector:
             "events_source": self.events_source,
             "netem_rounds": plant.get("rounds") if clock == "virtual" else None,  # samples netem routed (broadcasts sent or deliveries due)
         }
+        out["checks"] = plant.get("checks")
         dropped = Counter(self.dropped)
         for rep in self.reports.values():
             dropped.update(rep.get("decode_errors") or {})
@@ -96,3 +98,19 @@ class Collector:
         if clock == "wall":
             out["wall"] = {k: plant.get(k) for k in ("late_samples", "missing_inputs", "max_lag_s")}
         return out
+
+
+def _with_receiver_drops(links: dict[str, Any], drops: list[dict[str, dict[str, int]]]) -> dict[str, Any]:
+    """netem's per-link counts with the messages receivers refused for a reason of the link (the
+    sender beyond the sensing range): those are drops of that link, not deliveries."""
+    if not any(drops):
+        return links
+    out = {key: {**c, "dropped_by": dict(c.get("dropped_by", {}))} for key, c in links.items()}
+    for host in drops:
+        for key, causes in host.items():
+            c = out.setdefault(key, {"sent": 0, "delivered": 0, "dropped": 0, "delayed": 0, "duplicated": 0, "dropped_by": {}})
+            for cause, n in causes.items():
+                c["dropped_by"][cause] = c["dropped_by"].get(cause, 0) + n
+                c["dropped"] += n
+                c["delivered"] -= n
+    return out

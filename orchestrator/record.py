@@ -159,7 +159,12 @@ def build_results(s: Scenario, d: Any, rec: Recorder, *, engine: str, clock: str
         time_to_10pct_s=_time_to(rec.trace, 0.1, s.dt),
         continuous_broadcasts=rec.samples_done,
         switches=[{"sample": w.sample, "t": w.sample * s.dt, "graph": w.graph} for w in s.topology.switches if w.sample < s.n_samples],
-        run_id=run_id, **engine_keys)
+        run_id=run_id, source_path=_absolute(s.source), **engine_keys)
+
+
+def _absolute(source: str) -> str | None:
+    path = Path(source)
+    return str(path.resolve()) if path.is_file() else None
 
 
 def _time_to(trace: Trace, fraction: float, dt: float) -> float | None:

@@ -16,6 +16,8 @@ Entities:
   /topology                  the follower graph and its leaders as it switches (GraphNodes, GraphEdges)
   /links/<i>-<j>             up / down / absent for every pair of possible neighbours (StateChange)
   /summary                   the per-agent summary (TextLog, static)
+A model may add its own entities with an optional `record(s, rec, stream)` (formation_stopgo: the
+animated scene under /trajectory/scene, models/formation_scene.py).
 """
 from __future__ import annotations
 
@@ -25,7 +27,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 from etswarm.contracts.scenario import Scenario
-from etswarm.netem.links import Link
+from etswarm.netem.timeline import link_states
 from etswarm.orchestrator.record import Recorder
 from etswarm.orchestrator.results import Results
 
@@ -54,32 +56,6 @@ def blueprint(s: Scenario) -> rrb.Blueprint:
         rrb.TimePanel(timeline=TIMELINE),
         collapse_panels=True,
     )
-
-
-def link_states(s: Scenario) -> dict[str, list[tuple[int, str]]]:
-    """For every pair that is neighbours in some graph: (sample, state) at each change."""
-    pairs = sorted({e for g in s.graphs.values() for e in g.edges})
-    spec = s.netem
-    points = {0} | {w.sample for w in s.topology.switches} | {w.start for w in spec.windows} | {w.stop for w in spec.windows}
-    for (i, j) in pairs:
-        ud = spec.spec(i, j).updown
-        if ud is not None:
-            points |= set(range(0, s.n_samples, ud.period_samples))
-    out: dict[str, list[tuple[int, str]]] = {}
-    for i, j in pairs:
-        link = Link(i, j, spec.spec(i, j), spec.seed)
-        changes: list[tuple[int, str]] = []
-        for k in sorted(p for p in points if p < s.n_samples):
-            if j not in s.topology.graph_at(k).neighbours(i):
-                state = "absent"
-            elif any(w.cuts(i, j, k) for w in spec.windows) or not link.up(k):
-                state = "down"
-            else:
-                state = "up"
-            if not changes or changes[-1][1] != state:
-                changes.append((k, state))
-        out[f"{i}-{j}"] = changes
-    return out
 
 
 def _relative_paths(s: Scenario, rec: Recorder) -> dict[int, np.ndarray]:
@@ -144,6 +120,9 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
         for k, state in changes:
             stream.set_time(TIMELINE, duration=k * dt)
             stream.log(f"/links/{pair}", rr.StateChange(state=state))
+    own = getattr(s.model, "record", None)
+    if own is not None:  # the model's own entities (formation_stopgo: the animated scene)
+        own(s, rec, stream)
     from etswarm.orchestrator.summary import summary
 
     stream.log("/summary", rr.TextLog(summary(results, timing=False)), static=True)

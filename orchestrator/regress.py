@@ -48,6 +48,8 @@ def compare(name: str, base: dict[str, Any], results: Results, tol: Tolerance) -
     ok = True
     if not results.complete or results.final_error is None:
         return False, [f"  the run did not complete: {results.error}"]
+    if results.violations:
+        return False, [f"  the run broke the model's checks: {why}" for why in results.violations]
     now = results.messages_per_agent()
     if set(now) != set(base["messages"]):
         return False, [f"  followers differ: baseline has {sorted(base['messages'])}, the run has {sorted(now)}"]

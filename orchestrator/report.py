@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -114,7 +116,7 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
         for k, (when, _graph) in enumerate(switches[1:]):
             ax.axvline(when, color="0.5", linestyle=":", linewidth=0.8, label="topology switch" if k == 0 else None)
 
-    targets = _containment_targets(results, data, col, followers, leaders, n) if not consensus else None
+    targets = _containment_targets(results, data, col, followers, leaders, n) if not consensus and leaders else None
 
     def relative(c: int, agent: str | None = None) -> tuple[np.ndarray, str]:
         """The reference agent's component c is plotted against: the leader; for containment the
@@ -220,6 +222,11 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
         _legend(ax, len(agents) + 1)
         save(fig, "trajectories")
 
+    s = _scenario(results)
+    own = getattr(s.model, "figures", None) if s is not None else None
+    if own is not None:  # the model's own figures (formation_stopgo: the plane, pair distances, link states)
+        own(s, Figures(results, header, col, t, data, events, colour, title, width, plt, save))
+
     lines = [f"# {results['scenario']}", "",
              f"{results['engine']} engine, {results['clock']} clock, {results['samples']}/{results['samples_planned']} samples of "
              f"{results['dt']} s, {'complete' if results['complete'] else 'INCOMPLETE: ' + str(results['error'])}; "
@@ -239,15 +246,44 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
     return [*written, summary]
 
 
+@dataclass(frozen=True)
+class Figures:
+    """What a model's optional `figures(s, fig)` gets to draw its own figures beside the generic ones:
+    the run's files read (trace columns by name in `col`, events rows), one colour per agent, the
+    title, and `save(figure, name)`, which writes DIR/report/<name>.<format>."""
+
+    results: dict[str, Any]
+    header: list[str]
+    col: dict[str, int]
+    t: np.ndarray
+    data: np.ndarray
+    events: list[list[str]]
+    colour: dict[str, Any]
+    title: str
+    width: float
+    plt: Any
+    save: Callable[[Any, str], None]
+
+
+def _scenario(results: dict[str, Any]) -> Any:
+    """The run's scenario from results.json's source, or None when it cannot be read (moved, edited)."""
+    from etswarm.contracts.scenario import load
+
+    for source in (results.get("source_path"), results["source"]):
+        if source:
+            try:
+                return load(source, allow_long=True)
+            except Exception:
+                continue
+    return None
+
+
 def _containment_targets(results: dict[str, Any], data: np.ndarray, col: dict[str, int], followers: list[str],
                          leaders: list[str], n: int) -> dict[str, np.ndarray] | None:
     """Each follower's point in the leaders' hull over time, x_F* = -L_F^-1 L_L x_L (5-3), on the run's
     first graph; None when the scenario file (results.json's source) cannot be read or does not match."""
-    from etswarm.contracts.scenario import load
-
-    try:
-        s = load(results["source"], allow_long=True)
-    except Exception:  # moved, edited, or a model of someone else's: the figures fall back to the leaders' mean
+    s = _scenario(results)  # None: moved, edited, or a model of someone else's: the figures fall back to the leaders' mean
+    if s is None:
         return None
     if [str(i) for i in s.followers] != followers or [str(a) for a in s.leaders] != leaders or not data.size:
         return None

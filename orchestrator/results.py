@@ -12,7 +12,7 @@ from typing import Any
 
 SCHEMA = 1
 PerAgent = dict[str, Any]  # agent id (a string, as in JSON) -> value
-OPTIONAL = ("processes", "hub", "startup_s", "data_path", "authenticated", "wall")  # left out of the file when None
+OPTIONAL = ("processes", "hub", "startup_s", "data_path", "authenticated", "wall", "checks", "source_path")  # left out of the file when None
 
 
 @dataclass
@@ -59,6 +59,13 @@ class Results:
     data_path: str | None = None
     authenticated: str | None = None  # distributed: "run secret" (local runs), "--zenoh-config", or "none"
     wall: dict[str, Any] | None = None
+    source_path: str | None = None  # the scenario file's absolute path when the run started (report reads it)
+    checks: dict[str, Any] | None = None  # what the model's plant checked at every sample; "violations" flag the run
+
+    @property
+    def violations(self) -> list[str]:
+        """What the model's per-sample checks found broken (a lost connection, a collision)."""
+        return list((self.checks or {}).get("violations") or [])
     files: dict[str, str] = field(default_factory=lambda: {"trace": "trace.csv", "events": "events.csv", "recording": "run.rrd"})
     schema: int = SCHEMA
 

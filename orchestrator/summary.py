@@ -49,6 +49,8 @@ def summary(r: Results, timing: bool = True) -> str:
             line += f", {dropped} dropped"
         lines.append(line)
     lines += _convergence(r)
+    lines += [f"  {line}" for line in (r.checks or {}).get("summary", [])]
+    lines += [f"  VIOLATED: {why}" for why in r.violations]
     if timing:
         lines.append(_timing(r))
     if r.wall and r.wall.get("missing_inputs") is not None:

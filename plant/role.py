@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from etswarm.contracts.admission import Facts
 from etswarm.contracts.messages import Sense, Telemetry
+from etswarm.contracts.model import fed
 from etswarm.contracts.scenario import Scenario, scenario_of
 from etswarm.runtime.bus import Bus, Program
 from etswarm.runtime.protocol import clock_named
@@ -53,8 +54,8 @@ class PlantRole:
     def sense(self, k: int) -> None:
         """x(t_k) to every host (its agents and the leaders they are fed); telemetry at recorded samples."""
         states = self.plant.states()
-        for key, ids, leaders, fed in self._feeds(k):
-            self.leader_feed += fed
+        for key, ids, leaders, count in self._feeds(k):
+            self.leader_feed += count
             self.bus.put(key, Sense(k, {i: states[i] for i in ids}, {j: states[j] for j in leaders}), "sensing")
         if k % self.s.record_every == 0:  # after the sensing: the hosts need it first
             self.bus.put(self.bus.keys.telemetry(), Telemetry(k, states, self.broadcasts), "telemetry")
@@ -66,8 +67,8 @@ class PlantRole:
         feeds = self._by_graph.get(graph.name)
         if feeds is None:
             feeds = self._by_graph[graph.name] = [
-                (self.bus.keys.sense(host), ids, sorted({leader for i in ids for leader in graph.leaders_of(i)}),
-                 sum(len(graph.leaders_of(i)) for i in ids)) for host, ids in self.hosts.items()]
+                (self.bus.keys.sense(host), ids, sorted({j for i in ids for j in fed(self.s, graph, i)}),
+                 sum(len(fed(self.s, graph, i)) for i in ids)) for host, ids in self.hosts.items()]
         return feeds
 
     def telemetry(self, k: int) -> None:
@@ -79,7 +80,12 @@ class PlantRole:
     def report(self) -> dict[str, Any]:
         return {"cpu_s": time.process_time(), "published": dict(self.bus.published), "leader_feed": self.leader_feed,
                 "rounds": self.rounds, "decode_errors": dict(self.bus.decode_errors), "late_samples": self.late_samples,
-                "missing_inputs": self.missing_inputs, "max_lag_s": self.max_lag_s}
+                "missing_inputs": self.missing_inputs, "max_lag_s": self.max_lag_s, "checks": self.checks()}
+
+    def checks(self) -> dict[str, Any] | None:
+        """What the model's plant checked at every sample (None: it checks nothing)."""
+        checks = getattr(self.plant, "checks", None)
+        return checks() if checks is not None else None
 
 
 def main(argv: list[str] | None = None) -> int:
