@@ -61,6 +61,9 @@ class Metric(Protocol):
         """Each follower's error from the true states (the quantity the model drives to zero)."""
         ...
 
+    # Optional: `errors_at(sample, states, graph)`, for an error that needs the time (a tracking error);
+    # the orchestrator calls it instead of errors() when the metric has it.
+
 
 class Model(Protocol):
     """What a model brings. `parse` and `problems` report Problems (never raise); the others are

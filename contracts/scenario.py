@@ -28,7 +28,8 @@ from etswarm.contracts.topology import AgentId, Graph, Switch, Topology, random_
 DEFAULT_MODEL = "linear_consensus"
 MODELS = {"linear_consensus": "etswarm.models.linear_consensus:LinearConsensus",
           "average_consensus": "etswarm.models.average_consensus:AverageConsensus",
-          "formation_stopgo": "etswarm.models.formation_stopgo:FormationStopGo"}  # names etswarm ships -> import path
+          "formation_stopgo": "etswarm.models.formation_stopgo:FormationStopGo",
+          "arm_switched": "etswarm.models.arm_switched:ArmSwitched"}  # names etswarm ships -> import path
 
 
 @dataclass(frozen=True)

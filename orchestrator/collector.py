@@ -35,7 +35,9 @@ class Collector:
     def telemetry(self, msg: Telemetry) -> None:
         k = msg.sample
         self.broadcasts_before = msg.broadcasts_before
-        self.rec.sample(k, self.metric.errors(msg.states, self.s.topology.graph_at(k)), msg.states)
+        at = getattr(self.metric, "errors_at", None)  # a metric that needs the time (the arm's tracking error)
+        graph = self.s.topology.graph_at(k)
+        self.rec.sample(k, at(k, msg.states, graph) if at is not None else self.metric.errors(msg.states, graph), msg.states)
         self.sample = self.rec.samples_done = k
         self.final_seen = self.final_seen or k == self.s.n_samples
         if self.progress is not None:

@@ -88,7 +88,7 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
         for a in s.agents:
             xs = rec.trace.states_of(a.id)
             stream.send_columns(f"/state/{a.id}", indexes=[time_col], columns=rr.Scalars.columns(scalars=xs))
-        if s.state_size == 2:
+        if s.state_size == 2 and getattr(s.model, "paths_in_plane", True):  # a model whose states are no points says so
             for i, path_i in _relative_paths(s, rec).items():
                 stream.log(f"/trajectory/{i}", rr.LineStrips2D([path_i], labels=[f"follower {i}"]), static=True)
     events = rec.events.sorted().columns()

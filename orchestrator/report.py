@@ -206,7 +206,8 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
     _legend(ax, len(followers) + 2)
     save(fig, "messages")
 
-    if n == 2:
+    s = _scenario(results)
+    if n == 2 and getattr(s.model if s is not None else None, "paths_in_plane", True):
         fig, ax = plt.subplots(figsize=(width * 0.8, 5.6))
         name0, name1 = relative(0)[1], relative(1)[1]
         for a in (followers if consensus or targets is not None else agents):
@@ -222,7 +223,6 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
         _legend(ax, len(agents) + 1)
         save(fig, "trajectories")
 
-    s = _scenario(results)
     own = getattr(s.model, "figures", None) if s is not None else None
     if own is not None:  # the model's own figures (formation_stopgo: the plane, pair distances, link states)
         own(s, Figures(results, header, col, t, data, events, colour, title, width, plt, save))

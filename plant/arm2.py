@@ -8,14 +8,16 @@ M(q) q'' + V_m(q, q') q' + F q' = tau + tau_d, in the horizontal plane (no gravi
 The state is x = (q1, q2, q1', q2'); `dynamics(theta)` is the f(t, x, tau) that plant/integrators.py
 steps with tau held over a sample. The parameter vector switches between THETA_1 and THETA_2 with the
 switching signal; the controller's best guesses are THETA_1_HAT and THETA_2_HAT (section 2.6).
-This module is the arm's core; the controller, the switching signals and the scenarios of the
-chapter-2 experiment are not built yet.
+`ArmPlant` is the model's Plant (models/arm_switched.py): the arm integrated by RK4 at a sub-step
+of dt with the torque held, the parameters of the active subsystem over each sample, and at every
+sample the tracking error and the Lyapunov function (2-33) checked (its `checks()`).
 """
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -84,3 +86,87 @@ def inertia_ratio(th_i: Theta, th_j: Theta, points: int = 3601) -> float:
     for q2 in np.linspace(0.0, 2 * math.pi, points):
         best = max(best, float(np.max(np.linalg.eigvals(np.linalg.solve(inertia(q2, th_i), inertia(q2, th_j))).real)))
     return best
+
+
+def lyapunov(e: np.ndarray, edot: np.ndarray, y: np.ndarray, a: float, th: Theta, q2: float) -> float:
+    """V_i of (2-33): sum ln cosh e_j + 1/2 eta^T M_i eta + 1/2 sum y_j^2 / (a - y_j^2), with
+    eta = e' + Tanh(e) + a y (2-22)."""
+    eta = edot + np.tanh(e) + a * y
+    return float(np.sum(np.log(np.cosh(e))) + 0.5 * eta @ inertia(q2, th) @ eta + 0.5 * np.sum(y * y / (a - y * y)))
+
+
+class ArmPlant:
+    """The switched arm as the run's plant. Agent 1 (the arm's node) gives the torque; agent 2's input
+    is ignored. states(): agent 1 -> q (what the sensor reads), agent 2 -> the torque applied over the
+    last sample. At every sample it measures e = q_d - q and V of (2-33), the latter with a shadow of
+    the controller's filter run on the true q (the controller's own filter under a perfect network)."""
+
+    def __init__(self, dt: float, q0: np.ndarray, qdot0: np.ndarray, thetas: tuple[Theta, ...], sigma: Callable[[int], int],
+                 substeps: int, desired: Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]], shadow: Any, a: float,
+                 transient_s: float, every: int, n_samples: int) -> None:
+        from etswarm.plant.integrators import rk4_step
+
+        self._desired, self._rk4 = desired, rk4_step
+        self.dt, self.thetas, self.sigma, self.substeps = dt, thetas, sigma, substeps
+        self.f = [dynamics(th) for th in thetas]
+        self.x = np.concatenate([np.asarray(q0, dtype=float), np.asarray(qdot0, dtype=float)])
+        self.tau = np.zeros(2)
+        self.input_size = 2
+        self.followers = frozenset({1, 2})
+        self.shadow, self.a = shadow, a
+        self.transient = round(transient_s / dt)
+        self.every, self.n_samples = every, n_samples
+        self.sample = 0
+        self.max_abs = np.zeros(2)  # max |e_j| after the transient
+        self.sq, self.counted = 0.0, 0
+        self.V: list[tuple[float, float]] = []  # (t, V) at every `every` samples
+        self.jumps: list[dict[str, float]] = []
+        self._measure()
+
+    def states(self) -> dict[int, np.ndarray]:
+        return {1: self.x[:2].copy(), 2: self.tau.copy()}
+
+    def _v(self, th: Theta) -> float:
+        t = self.sample * self.dt
+        qd, vd, _ = self._desired(t)
+        e, edot = qd - self.x[:2], vd - self.x[2:]
+        return lyapunov(e, edot, self.shadow.y(e), self.a, th, float(self.x[1]))
+
+    def _measure(self) -> None:
+        k = self.sample
+        e = self._desired(k * self.dt)[0] - self.x[:2]
+        if k >= self.transient:
+            self.max_abs = np.maximum(self.max_abs, np.abs(e))
+            self.sq += float(e @ e)
+            self.counted += 1
+        if k % self.every == 0 or k == self.n_samples:
+            self.V.append((k * self.dt, self._v(self.thetas[self.sigma(k)])))
+        if k > 0 and self.sigma(k) != self.sigma(k - 1):
+            before, after = self._v(self.thetas[self.sigma(k - 1)]), self._v(self.thetas[self.sigma(k)])
+            self.jumps.append({"t": k * self.dt, "before": before, "after": after, "ratio": after / before if before > 0 else 1.0})
+
+    def step(self, inputs: Mapping[int, np.ndarray]) -> None:
+        if 1 not in inputs:
+            raise ValueError(f"plant at sample {self.sample}: no torque from the arm's node (agent 1)")
+        self.tau = np.asarray(inputs[1], dtype=float).reshape(2)
+        t = self.sample * self.dt
+        e = self._desired(t)[0] - self.x[:2]
+        self.x = self._rk4(self.f[self.sigma(self.sample)], t, self.x, self.tau, self.dt, self.substeps)
+        self.shadow.step(t, e, self.dt)
+        self.sample += 1
+        if not np.all(np.isfinite(self.x)):
+            raise ValueError(f"the arm's state left the floating-point range at t = {self.sample * self.dt:g} s")
+        self._measure()
+
+    def checks(self) -> dict[str, Any]:
+        rms = math.sqrt(self.sq / self.counted) if self.counted else None
+        worst = max((j["ratio"] for j in self.jumps), default=None)
+        after = self.transient * self.dt
+        summary = [f"after t = {after:g} s: max |e1| {self.max_abs[0]:.4g}, max |e2| {self.max_abs[1]:.4g} rad, "
+                   f"RMS ||e|| {rms:.4g} rad" if rms is not None else f"the run ended before t = {after:g} s (no ultimate bound)"]
+        if worst is not None:
+            summary.append(f"{len(self.jumps)} switches; V jumps by at most {worst:.4g}x (bounded by mu = lambda_max(M_i^-1 M_j) <= 2.05)")
+        return {"transient_s": after, "max_abs_error": self.max_abs.tolist() if self.counted else None,
+                "ultimate_bound": float(np.max(self.max_abs)) if self.counted else None, "rms_error": rms,
+                "lyapunov": {"t": [t for t, _ in self.V], "V": [v for _, v in self.V]}, "jumps": self.jumps,
+                "violations": [], "summary": summary}

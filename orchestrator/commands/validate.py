@@ -28,6 +28,9 @@ def run(args: argparse.Namespace) -> int:
                 print(line, file=sys.stderr)
             status = EXIT_BAD_INPUT
             continue
+        warn = getattr(s.model, "warnings", None)
+        for line in (warn(s) if warn is not None else []):
+            print(f"{path}: warning: {line}", file=sys.stderr)
         print(f"{path}: ok ({plural(len(s.followers), 'follower')}, {plural(len(s.leaders), 'leader')}, "
               f"{plural(len(s.graphs), 'graph')}, {s.n_samples:,} samples of {s.dt:g} s)")
     return status
