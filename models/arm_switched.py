@@ -11,7 +11,7 @@ Lyapunov function (2-33).
 
 Its tables:
   [arm]        qdot0 (q'(0)), substeps (RK4 steps per sample), transient (seconds before the ultimate
-               bound is measured)
+               bound is measured), disturbance = { amplitude, frequency } (tau_d, off by default)
   [controller] a (>= 1), k (> 0, constant), p0 (optional; default k e(0), so y(0) = 0), kn = [k_n1..k_n4]
   [switching]  signal = "periodic" (period, first) or "random" (min_dwell, max_dwell, seed, first);
                require_dwell (refuse a dwell below tau* of (2-48) instead of warning)
@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import random
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -63,6 +63,7 @@ class ArmParams:
     switching: Switching
     threshold: float
     heartbeat: int
+    disturbance: tuple[np.ndarray, float] | None = None  # tau_d = amplitude * sin(frequency t), bounded (2-7)
 
 
 class SwitchingSignal:
@@ -112,7 +113,8 @@ class ArmSwitched:
     def parse(self, raw: dict[str, Any], followers: tuple[AgentId, ...], out: list[Problem]) -> ArmParams | None:
         before = len(out)
         arm = f.table(raw, "arm", "", out, required=False) or {}
-        f.check_keys(arm, "arm", {"qdot0", "substeps", "transient"}, set(), out)
+        f.check_keys(arm, "arm", {"qdot0", "substeps", "transient", "disturbance"}, set(), out)
+        disturbance = _disturbance(arm.get("disturbance"), out)
         qdot0 = f.vector(arm["qdot0"], "arm.qdot0", out, length=2, name="q'(0)") if "qdot0" in arm else np.zeros(2)
         substeps = f.integer(arm, "substeps", "arm", out, default=4, minimum=1)
         transient = f.number(arm, "transient", "arm", out, default=10.0, check=lambda v: v >= 0, expected="a time >= 0 in seconds")
@@ -141,7 +143,8 @@ class ArmSwitched:
         if len(out) > before or any(v is None for v in (qdot0, substeps, transient, a, k, threshold, heartbeat, kn, sw)):
             return None
         return ArmParams(np.asarray(qdot0), int(substeps), float(transient), Gains(float(a), float(k)),  # type: ignore[arg-type]
-                         None if p0 is None else np.asarray(p0), kn, sw, float(threshold), int(heartbeat))  # type: ignore[arg-type]
+                         None if p0 is None else np.asarray(p0), kn, sw, float(threshold), int(heartbeat),  # type: ignore[arg-type]
+                         disturbance)
 
     def state_size(self, params: Any) -> int:
         return 2
@@ -220,7 +223,7 @@ class ArmSwitched:
         q0 = s.initial_states()[ARM]
         shadow = FilterState(p.gains, desired(0.0)[0] - q0, p.p0)
         plant = ArmPlant(s.dt, q0, p.qdot0, THETAS, self.signal(s), p.substeps, desired, shadow, p.gains.a, p.transient,
-                         s.record_every, s.n_samples)
+                         s.record_every, s.n_samples, _tau_d(p.disturbance))
         plant.tau = np.array(s.initial_states()[CONTROLLER], dtype=float)
         return plant
 
@@ -260,6 +263,26 @@ class ArmMetric:
 
     def errors(self, states: Mapping[AgentId, np.ndarray], graph: Graph) -> dict[AgentId, float]:
         raise TypeError("the arm's error needs the time: call errors_at(sample, states, graph)")
+
+
+def _disturbance(value: Any, out: list[Problem]) -> tuple[np.ndarray, float] | None:
+    """[arm] disturbance = { amplitude = [d1, d2], frequency = w }: tau_d(t) = amplitude * sin(w t) (off by default)."""
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        out.append(Problem("arm.disturbance", value, "a table { amplitude = [d1, d2] (N m), frequency = rad/s }"))
+        return None
+    f.check_keys(value, "arm.disturbance", {"amplitude", "frequency"}, {"amplitude", "frequency"}, out)
+    amp = f.vector(value["amplitude"], "arm.disturbance.amplitude", out, length=2, name="amplitude") if "amplitude" in value else None
+    w = f.number(value, "frequency", "arm.disturbance", out, default=None, check=lambda v: v >= 0, expected="a frequency >= 0 in rad/s")
+    return (np.asarray(amp), float(w)) if amp is not None and w is not None else None
+
+
+def _tau_d(d: tuple[np.ndarray, float] | None) -> Callable[[float], np.ndarray] | None:
+    if d is None:
+        return None
+    amp, w = d
+    return lambda t: amp * math.sin(w * t)
 
 
 def _linkage(q: np.ndarray) -> np.ndarray:

@@ -103,12 +103,13 @@ class ArmPlant:
 
     def __init__(self, dt: float, q0: np.ndarray, qdot0: np.ndarray, thetas: tuple[Theta, ...], sigma: Callable[[int], int],
                  substeps: int, desired: Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]], shadow: Any, a: float,
-                 transient_s: float, every: int, n_samples: int) -> None:
+                 transient_s: float, every: int, n_samples: int,
+                 disturbance: Callable[[float], np.ndarray] | None = None) -> None:
         from etswarm.plant.integrators import rk4_step
 
         self._desired, self._rk4 = desired, rk4_step
         self.dt, self.thetas, self.sigma, self.substeps = dt, thetas, sigma, substeps
-        self.f = [dynamics(th) for th in thetas]
+        self.f = [dynamics(th, disturbance) for th in thetas]  # tau_d enters every subsystem alike
         self.x = np.concatenate([np.asarray(q0, dtype=float), np.asarray(qdot0, dtype=float)])
         self.tau = np.zeros(2)
         self.input_size = 2

@@ -159,3 +159,16 @@ def test_sensing_loss_and_delay_pass_through_netem_and_the_loop_holds(tmp_path: 
     assert links["1->2"]["dropped_by"]["loss"] > 0.15 * 4000 and links["1->2"]["delayed"] > 0
     assert r["broadcasts"]["2"] < r["broadcasts"]["1"]  # a lost q: no torque is sent, the arm holds the last one
     assert r["complete"] and max(r["final_error"].values()) < 0.2
+
+
+def test_a_bounded_disturbance_is_applied_and_tracking_stays_bounded(tmp_path: Path) -> None:
+    base = shipped(1, 6.0, arm={"qdot0": [0.0, 0.0], "substeps": 4, "transient": 4.0})
+    pushed = copy.deepcopy(base)
+    pushed["arm"]["disturbance"] = {"amplitude": [2.0, 0.5], "frequency": 3.0}
+    out = {}
+    for name, data in (("clean", base), ("pushed", pushed)):
+        path = tmp_path / f"{name}.toml"
+        path.write_text(to_toml(data))
+        assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / name), "--quiet"]) == 0
+        out[name] = json.loads((tmp_path / name / "results.json").read_text())["checks"]
+    assert out["pushed"]["rms_error"] != out["clean"]["rms_error"] and out["pushed"]["ultimate_bound"] < 0.1

@@ -94,3 +94,11 @@ def test_each_clock_keeps_its_own_tolerance() -> None:
     assert tolerances(both, "wall") == Tolerance(3, 10.0, 0.5)
     assert tolerances(both, "wall", messages_pct=1.0) == Tolerance(3, 1.0, 0.5)  # the command line wins
     assert tolerances({}, "virtual") == Tolerance(0, 0.0, 1e-9)
+
+
+def test_shipped_arm_baselines_hold_in_process(capsys: pytest.CaptureFixture[str]) -> None:
+    """The chapter-2 loops' messages (q and tau) and final errors, exactly; the formation's baseline
+    (250 000 samples, a minute in-process) is left to `etswarm regress` outside the suite."""
+    files = [str(SCENARIOS / f"arm_switch_{p}s.toml") for p in (1, 3)]
+    assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--engine", "inprocess"]) == 0
+    assert capsys.readouterr().out.count(": ok") == 2
