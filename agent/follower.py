@@ -91,11 +91,17 @@ class FollowerAgent:
         self.last_error_norm = math.sqrt(float(error @ error))
         z = self._z = self.z_hat()
         self.last_z_norm = math.sqrt(float(z @ z))
-        if not out and self.rule.fires(sample, sample * self.phi.dt, self.last_error_norm, self.last_z_norm):  # step 4
+        if not out and self._fires(sample, error, z):  # step 4
             out.append(self._broadcast("trigger"))
         if not out and self.heartbeat and sample - self.last_broadcast >= self.heartbeat:
             out.append(self._broadcast("heartbeat"))  # refreshes neighbours whose copy a lost message left stale
         return out
+
+    def _fires(self, sample: int, error: np.ndarray, z: np.ndarray) -> bool:
+        vec = getattr(self.rule, "fires_vec", None)  # a rule that works on the vectors (self_triggered)
+        if vec is not None:
+            return bool(vec(sample, error, z, self.state))
+        return self.rule.fires(sample, sample * self.phi.dt, self.last_error_norm, self.last_z_norm)
 
     def _broadcast(self, kind: str) -> Broadcast:
         assert self.state is not None

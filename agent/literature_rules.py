@@ -225,3 +225,62 @@ class DfjRule(_Rule):
         from etswarm.agent.triggers import EstimateTrigger
 
         return EstimateTrigger(float(params["c"]))
+
+
+# -- self_triggered ----------------------------------------------------------------------------------
+class SelfTriggered:
+    """Agent i's next broadcast, computed (not monitored) from what it holds: between changes of z_i
+    (its own broadcast, a neighbour's arriving) the single integrator moves with u_i = z_i held, so
+    e_i(t_n + s) = e_i(t_n) - s z_i exactly, and the first s with ||e_i|| > c ||z_i|| is the larger root
+    of ||z||^2 s^2 - 2 (e.z) s + ||e||^2 - c^2 ||z||^2 = 0. The agent is silent until that sample unless
+    z_i changes first, when it computes again. `recomputed` counts the computations."""
+
+    def __init__(self, c: float, dt: float) -> None:
+        self.c, self.dt = c, dt
+        self.next: float = 0.0  # the sample of the next broadcast
+        self._z: Any = None
+        self.recomputed = 0
+
+    def fires(self, sample: int, t: float, error_norm: float, z_norm: float) -> bool:
+        raise TypeError("self_triggered schedules from vectors: the agent calls fires_vec")
+
+    def fires_vec(self, sample: int, error: Any, z: Any, state: Any) -> bool:
+        import numpy as np
+
+        if self._z is None or not np.array_equal(z, self._z):
+            self._z = np.array(z, dtype=float)
+            self.next = sample + self.wait(np.asarray(error, dtype=float), self._z, float(np.max(np.abs(state), initial=0.0)))
+            self.recomputed += 1
+        if sample >= self.next:
+            self._z = None  # it broadcasts: e_i is reset, the next time is computed at the next sample
+            return True
+        return False
+
+    def wait(self, e: Any, z: Any, scale: float = 0.0) -> float:
+        """Samples from now to the first one that breaks ||e|| <= c ||z|| (inf: never while z holds).
+        A z whose step dt ||z|| is lost in the rounding of the state (below 4 ulp of its size) moves
+        nothing: the error then stays as it is."""
+        zz, ez, ee = float(z @ z), float(e @ z), float(e @ e)
+        gap = ee - self.c**2 * zz
+        if gap > 0:
+            return 0
+        if self.dt * math.sqrt(zz) <= 4.0 * 2.220446049250313e-16 * scale or zz == 0.0:
+            return math.inf
+        s = (ez + math.sqrt(max(ez * ez - zz * gap, 0.0))) / zz
+        return math.floor(s / self.dt) + 1
+
+
+class SelfTriggeredRule(DfjRule):
+    """The self-triggered variant of Dimarogonas, Frazzoli and Johansson 2012 for single integrators:
+    the threshold of rule "dfj", c_i = sqrt(sigma_i a (1 - a d_i) / d_i), but each agent computes its
+    next broadcast time when its z_i changes and does not watch its error in between (SelfTriggered).
+    On samples it fires at the sample the event-triggered rule would, up to rounding at ties."""
+
+    name = "self_triggered"
+    needs_dt = True
+
+    def params(self, spec: dict[str, Any], agent: AgentId, design: Any) -> dict[str, Any]:
+        return {**super().params(spec, agent, design), "dt": design.dt}
+
+    def build(self, params: dict[str, Any]) -> Any:
+        return SelfTriggered(float(params["c"]), float(params["dt"]))

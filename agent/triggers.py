@@ -150,9 +150,10 @@ class PeriodicRule:
 
 
 def _literature() -> dict[str, Callable[[], RuleType]]:
-    from etswarm.agent.literature_rules import DfjRule, DynamicRule, MixedRule, PeriodicEventRule, TimeDecayRule, ZohRule
+    from etswarm.agent.literature_rules import DfjRule, DynamicRule, MixedRule, PeriodicEventRule, SelfTriggeredRule, TimeDecayRule, ZohRule
 
-    return {"zoh": ZohRule, "dfj": DfjRule, "time_decay": TimeDecayRule, "mixed": MixedRule, "periodic_event": PeriodicEventRule, "dynamic": DynamicRule}
+    return {"zoh": ZohRule, "dfj": DfjRule, "time_decay": TimeDecayRule, "mixed": MixedRule, "periodic_event": PeriodicEventRule,
+            "dynamic": DynamicRule, "self_triggered": SelfTriggeredRule}
 
 
 RULES: dict[str, Callable[[], RuleType]] = {"estimate": EstimateRule, "continuous": ContinuousRule, "periodic": PeriodicRule,

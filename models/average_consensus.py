@@ -29,6 +29,7 @@ class AverageDesign:
     """What the rules need of the graph: every follower's degree d_i (on the first graph)."""
 
     degrees: dict[AgentId, int]
+    dt: float = 0.0  # the sample period, for rules that schedule in samples (self_triggered)
 
     def to_json(self) -> dict[str, Any]:
         return {"degrees": {str(i): d for i, d in self.degrees.items()}, "d_max": max(self.degrees.values(), default=0)}
@@ -78,7 +79,7 @@ class AverageConsensus:
 
     def design(self, s: Scenario) -> AverageDesign:
         g = next(iter(s.graphs.values()))
-        return AverageDesign({i: len(g.neighbours(i)) for i in s.followers})
+        return AverageDesign({i: len(g.neighbours(i)) for i in s.followers}, s.dt)
 
     def agent_configs(self, s: Scenario, design: AverageDesign) -> dict[AgentId, dict[str, Any]]:
         trigger: TriggerSpec = s.params

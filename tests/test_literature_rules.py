@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from etswarm.agent.literature_rules import DynamicTrigger, MixedTrigger, PeriodicEventTrigger, TimeDecayTrigger
 from etswarm.orchestrator.cli import main
@@ -94,3 +95,30 @@ def test_zoh_holds_estimates_and_needs_more_messages_than_the_model_based_estima
     assert main(["run", str(path), "--out", str(tmp_path / "zoh-dist"), "--quiet", "--agents-per-process", "4"]) == 0
     assert json.loads((tmp_path / "zoh-dist" / "results.json").read_text())["broadcasts"] == counts["zoh"]
     assert (tmp_path / "zoh-dist" / "trace.csv").read_bytes() == (tmp_path / "zoh" / "trace.csv").read_bytes()
+
+
+def test_self_triggered_computes_its_next_broadcast_and_is_silent_until_then() -> None:
+    """c = 0.5, dt = 1/8: with e = 0 and z = (1, 0) held, ||e(s)|| = s > 0.5 first at s = 5/8 (sample 5);
+    with e = (0.25, 0), ||0.25 - s|| > 0.5 first at s = 7/8 (sample 7); z = 0 and e = 0: never."""
+    from etswarm.agent.literature_rules import SelfTriggered
+
+    rule = SelfTriggered(0.5, 0.125)
+    z = np.array([1.0, 0.0])
+    assert rule.wait(np.zeros(2), z) == 5 and rule.wait(np.array([0.25, 0.0]), z) == 7
+    assert rule.wait(np.zeros(2), np.zeros(2)) == math.inf and rule.wait(np.array([0.6, 0.0]), z) == 0
+    fired = [k for k in range(12) if rule.fires_vec(k, np.zeros(2) if k == 0 else -(k - 0) * 0.125 * z, z, np.ones(2))]
+    assert fired[0] == 5 and rule.recomputed >= 1  # silent for samples 1-4, whatever the error does meanwhile
+
+
+def test_self_triggered_gives_the_event_triggered_dfj_broadcasts_on_the_4_agent_example(tmp_path: Path) -> None:
+    import tomllib
+
+    from tests.helpers import to_toml
+
+    with open(Path(__file__).resolve().parents[1] / "examples" / "dfj" / "dfj_4agents.toml", "rb") as fh:
+        data = tomllib.load(fh)
+    for rule in ("dfj", "self_triggered"):
+        data["trigger"]["rule"] = rule
+        (tmp_path / f"{rule}.toml").write_text(to_toml(data))
+        assert main(["run", str(tmp_path / f"{rule}.toml"), "--engine", "inprocess", "--out", str(tmp_path / rule), "--quiet"]) == 0
+    assert (tmp_path / "dfj" / "events.csv").read_bytes() == (tmp_path / "self_triggered" / "events.csv").read_bytes()

@@ -48,3 +48,20 @@ def test_a_too_large_a_and_dfj_on_linear_agents_are_refused(tmp_path: Path, caps
     (tmp_path / "linear.toml").write_text(to_toml(linear))
     assert main(["validate", str(tmp_path / "linear.toml")]) == 2
     assert "this one is for single integrators" in capsys.readouterr().err
+
+
+def test_ten_agents_on_a_random_graph_self_triggered_reach_the_average_the_same_in_both_engines(tmp_path: Path) -> None:
+    with open(HERE / "random10.toml", "rb") as fh:
+        data = tomllib.load(fh)
+    data["trigger"]["rule"] = "self_triggered"
+    path = tmp_path / "r10.toml"
+    path.write_text(to_toml(data))
+    outs = {}
+    for engine, extra in (("inprocess", []), ("distributed", ["--agents-per-process", "5"])):
+        assert main(["run", str(path), "--engine", engine, "--out", str(tmp_path / engine), "--quiet", *extra]) == 0
+        outs[engine] = json.loads((tmp_path / engine / "results.json").read_text())
+    ref = outs["inprocess"]
+    assert max(ref["final_error"].values()) < 0.01 * max(ref["initial_error"].values())
+    assert sum(ref["broadcasts"].values()) < 0.01 * 10 * ref["samples"]
+    assert outs["distributed"]["broadcasts"] == ref["broadcasts"]
+    assert (tmp_path / "distributed" / "events.csv").read_bytes() == (tmp_path / "inprocess" / "events.csv").read_bytes()
