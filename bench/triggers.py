@@ -1,27 +1,36 @@
-"""Trigger rules compared at equal control performance: how many messages does each need?
+"""Trigger rules of the literature against the dissertation's, on every scenario they apply to: a grid
+of each rule's parameter, the Pareto front of messages against error, and the messages each rule needs
+at the error of continuous broadcast.
 
-    .venv/bin/python bench/triggers.py [--duration 20] [--iterations 10]
+    .venv/bin/python bench/triggers.py [--jobs 2] [--points 7] [--plots docs/img] [--distributed]
 
-For consensus_fixed (chapter 4, in-process engine) the reference is the dissertation's estimate rule
-with the scenario's given c. Equal performance is, with 2% slack, an integrated error no larger than
-the reference's (IAE = the integral over the run of the sum of the followers' errors, from trace.csv:
-the transient, which the gains dominate) and a mean error over the last quarter of the run no larger
-than the reference's (the accuracy the trigger leaves; the error at one instant is no measure: with
-these gains it oscillates, and continuous broadcast ends higher than the reference at t = 20 s). Every other rule has one tuned parameter (the others fixed,
-below); a geometric bisection finds the loosest value whose run performs as well, and the table gives
-its broadcasts. The tuned parameter, the fixed ones and the search range are in RULES below; the
-bisection assumes a looser parameter never lowers the IAE (checked on the grid it visits: a violation
-is printed).
+Scenarios: consensus_fixed, consensus_switching, containment (linear agents, chapters 4-5, 20 s) and
+the single-integrator examples dfj_4agents and random10 (examples/dfj, 10 s). Per run, from trace.csv
+and results.json (in-process engine):
+- messages: every inter-agent broadcast (trigger, switch, heartbeat);
+- final error: the mean over the last 10% of the run of the sum of the followers' errors (the error at
+  one instant says little where it oscillates, as consensus_fixed's does);
+- deviation: the RMS over the run of ||x(t) - x_cont(t)||, the distance of the followers' states from
+  the run with the same gains and continuous broadcast, over the RMS of the latter's summed error: the
+  trigger's own effect, apart from what the gains do;
+- time to 10% (from results.json) and the minimum inter-event interval.
+A rule "matches" continuous broadcast when its final error is within 10% of continuous broadcast's;
+the tables give, per rule, the fewest messages among its matching grid points, relative to continuous
+broadcast, and the same at a deviation of at most 5%. With --distributed every point in the tables is
+run once more over Zenoh and its broadcasts compared with the in-process ones. With --plots DIR a
+log-log Pareto plot per scenario is written there (DIR/pareto_<scenario>.png).
 """
 from __future__ import annotations
 
 import argparse
 import copy
 import csv
+import json
 import math
 import sys
 import tempfile
 import tomllib
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -33,73 +42,182 @@ sys.path.insert(0, str(ROOT))
 from etswarm.contracts.scenario import parse  # noqa: E402
 from etswarm.orchestrator.commands.run import execute, run_options  # noqa: E402
 
-# rule -> (tuned key, fixed keys, search range of the tuned key)
-RULES: dict[str, tuple[str, dict[str, Any], tuple[float, float]]] = {
-    "zoh": ("c", {}, (1e-4, 1.0)),
-    "time_decay": ("c0", {"c1": 1.0, "alpha": 0.5}, (1e-5, 1.0)),
-    "mixed": ("c0", {"c": 0.02}, (1e-5, 1.0)),
-    "periodic_event": ("c", {"h": 10}, (1e-4, 1.0)),
-    "dynamic": ("theta", {"sigma": 0.5, "beta": 1.0, "eta0": 0.5}, (1e-3, 1e3)),
-    "periodic": ("period", {}, (1, 2000)),
+LINEAR = {"consensus_fixed": ROOT / "scenarios" / "consensus_fixed.toml", "consensus_switching": ROOT / "scenarios" / "consensus_switching.toml",
+          "containment": ROOT / "scenarios" / "containment.toml"}
+SINGLE = {"dfj_4agents": ROOT / "examples" / "dfj" / "dfj_4agents.toml", "random10": ROOT / "examples" / "dfj" / "random10.toml"}
+# rule -> (the swept key, the fixed keys, the grid's range, log spaced); continuous is the reference
+GRID: dict[str, tuple[str, dict[str, Any], tuple[float, float]]] = {
+    "estimate": ("c", {}, (1e-3, 1.0)),
+    "zoh": ("c", {}, (1e-3, 1.0)),
+    "time_decay": ("c0", {"c1": 1.0, "alpha": 0.5}, (1e-4, 1.0)),
+    "mixed": ("c0", {"c": 0.02}, (1e-4, 1.0)),
+    "periodic_event": ("c", {"h": 10}, (1e-3, 1.0)),
+    "dynamic": ("theta", {"sigma": 0.5, "beta": 1.0, "eta0": 0.5}, (1e-2, 1e3)),
+    "periodic": ("period", {}, (2, 500)),
+}
+SINGLE_GRID: dict[str, tuple[str, dict[str, Any], tuple[float, float]]] = {
+    "dfj": ("sigma", {}, (0.05, 0.95)),
+    "self_triggered": ("sigma", {}, (0.05, 0.95)),
+    **{k: v for k, v in GRID.items() if k != "zoh"},  # A = 0: zoh is the estimate rule there
 }
 
 
-def run(raw: dict[str, Any], trigger: dict[str, Any], out: Path) -> tuple[Any, float, float]:
-    """The run's Results, its IAE (trapezoid over trace.csv's recorded samples) and its mean summed
-    error over the last quarter of the run."""
+def load(path: Path) -> dict[str, Any]:
+    with open(path, "rb") as fh:
+        return tomllib.load(fh)
+
+
+def one(job: tuple[str, str, dict[str, Any], str | None, float | None]) -> dict[str, Any]:
+    name, rule, trigger, key, value = job
+    raw = load(LINEAR.get(name) or SINGLE[name])
     data = copy.deepcopy(raw)
-    data["trigger"] = trigger
-    results, _ = execute(run_options(engine="inprocess", quiet=True), parse(data, "bench"), out)
-    with open(out / "trace.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    t = np.array([float(r["t"]) for r in rows])
-    total = np.array([sum(float(v) for k, v in r.items() if k.startswith("error_")) for r in rows])
-    tail = t >= 0.75 * t[-1]
-    return results, float(np.trapezoid(total, t)), float(total[tail].mean())
+    if rule == "estimate" and key is None:  # the scenario's own trigger (the dissertation's given c)
+        pass
+    else:
+        table = {"rule": rule, **trigger}
+        if rule in ("dfj", "self_triggered"):
+            table["a"] = raw["trigger"]["a"]
+        data["trigger"] = table
+    with tempfile.TemporaryDirectory() as tmp:
+        r, _ = execute(run_options(engine="inprocess", quiet=True), parse(data, name), Path(tmp))
+        with open(Path(tmp) / "trace.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    followers = list(r.broadcasts)
+    t = np.array([float(x["t"]) for x in rows])
+    errors = np.array([sum(float(x[f"error_{i}"]) for i in followers) for x in rows])
+    states = np.array([[float(v) for k, v in x.items() if k.startswith("x_") and k.split("_")[1] in followers] for x in rows])
+    tail = t >= 0.9 * t[-1]
+    low = [v for v in r.min_interval_s.values() if v is not None]
+    return {"scenario": name, "rule": rule, "key": key, "value": value, "messages": r.total_messages(),
+            "continuous": r.continuous_broadcasts * len(followers), "final_error": float(errors[tail].mean()),
+            "t10": r.time_to_10pct_s, "min_interval_s": min(low) if low else None, "states": states.tolist(),
+            "errors": errors.tolist(), "broadcasts": r.broadcasts, "complete": r.complete}
+
+
+def grid(lo: float, hi: float, points: int, integer: bool) -> list[float]:
+    values = np.geomspace(lo, hi, points)
+    return sorted({int(round(v)) for v in values}) if integer else [float(f"{v:.3g}") for v in values]
+
+
+def pareto(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The points no other point beats in both messages and final error."""
+    front, best = [], math.inf
+    for r in sorted(rows, key=lambda r: (r["messages"], r["final_error"])):
+        if r["final_error"] < best:
+            front.append(r)
+            best = r["final_error"]
+    return front
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--duration", type=float, default=20.0)
-    p.add_argument("--iterations", type=int, default=10)
-    args = p.parse_args()
-    with open(ROOT / "scenarios" / "consensus_fixed.toml", "rb") as fh:
-        raw = tomllib.load(fh)
-    raw["duration"] = args.duration
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp)
-        ref, target, late = run(raw, raw["trigger"], out / "ref")
-        print(f"consensus_fixed, {args.duration:g} s, in-process; reference: rule estimate (given c), "
-              f"IAE {target:.4g}, late error {late:.4g}, with {ref.total_messages()} broadcasts\n")
-        print("| rule | tuned | value | IAE | late error | broadcasts | vs the estimate rule |")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--points", type=int, default=7)
+    ap.add_argument("--plots", type=Path, default=None)
+    ap.add_argument("--distributed", action="store_true")
+    ap.add_argument("--scenarios", default=",".join([*LINEAR, *SINGLE]))
+    args = ap.parse_args()
+    names = args.scenarios.split(",")
+    jobs: list[tuple[str, str, dict[str, Any], str | None, float | None]] = []
+    for name in names:
+        rules = GRID if name in LINEAR else SINGLE_GRID
+        jobs.append((name, "continuous", {}, None, None))
+        if name in LINEAR:
+            jobs.append((name, "estimate", {}, None, None))  # the dissertation's given c
+        for rule, (key, fixed, (lo, hi)) in rules.items():
+            for v in grid(lo, hi, args.points, key == "period"):
+                jobs.append((name, rule, {key: v, **fixed}, key, v))
+    with ProcessPoolExecutor(args.jobs) as pool:
+        done = list(pool.map(one, jobs))
+    out: dict[str, Any] = {}
+    for name in names:
+        rows = [d for d in done if d["scenario"] == name]
+        cont = next(d for d in rows if d["rule"] == "continuous")
+        ref_x, ref_rms = np.array(cont["states"]), math.sqrt(float(np.mean(np.square(cont["errors"]))))
+        for d in rows:
+            x = np.array(d["states"])
+            d["deviation"] = math.sqrt(float(np.mean(np.sum((x - ref_x) ** 2, axis=1)))) / ref_rms if ref_rms > 0 else 0.0
+        print(f"\n### {name}\n")
+        print(f"continuous broadcast: {cont['messages']} messages, final error {cont['final_error']:.4g}\n")
+        print("| rule | at final error within 10% of continuous: messages (share) | parameter | time to 10% s | min interval ms "
+              "| at deviation <= 5%: messages (share) | parameter |")
         print("|---|---|---|---|---|---|---|")
-        print(f"| estimate | c | given (4.4.1) | {target:.4g} | {late:.4g} | {ref.total_messages()} | 1.00x |")
-        for rule, (key, fixed, (low, high)) in RULES.items():
-            best, seen, lo, hi = None, [], low, high
-            for _ in range(args.iterations):
-                mid = math.sqrt(lo * hi)
-                value: float | int = max(1, round(mid)) if key == "period" else mid
-                res, iae, tail = run(raw, {"rule": rule, key: value, **fixed}, out / rule)
-                fast = iae <= 1.02 * target and tail <= 1.02 * late
-                seen.append((value, fast))
-                if fast:
-                    best, lo = (value, res, iae, tail), mid
-                else:
-                    hi = mid
-            bad = [v for v, f in seen if f and any(w < v and not g for w, g in seen)]
-            if bad:
-                print(f"  ({rule}: not monotone on the visited grid at {bad[:3]})", file=sys.stderr)
-            if best is None:
-                print(f"| {rule} | {key} | none in {low:g}..{high:g} | - | - | - | - |")
-                continue
-            value, res, iae, tail = best
-            shown = f"{value}" if key == "period" else f"{value:.3g}"
-            print(f"| {rule} | {key} | {shown} | {iae:.4g} | {tail:.4g} | {res.total_messages()} | "
-                  f"{res.total_messages() / ref.total_messages():.2f}x |")
-        cont, iae, tail = run(raw, {"rule": "continuous"}, out / "continuous")
-        print(f"| continuous | - | - | {iae:.4g} | {tail:.4g} | {cont.total_messages()} | "
-              f"{cont.total_messages() / ref.total_messages():.2f}x |")
+        table = []
+        for rule in (GRID if name in LINEAR else SINGLE_GRID):
+            mine = [d for d in rows if d["rule"] == rule and d["complete"]]
+            if rule == "estimate" and name in LINEAR:
+                given = next(d for d in mine if d["key"] is None)
+                mine = [d for d in mine if d["key"] is not None]
+            match = [d for d in mine if d["final_error"] <= 1.1 * cont["final_error"]]
+            close = [d for d in mine if d["deviation"] <= 0.05]
+            a = min(match, key=lambda d: d["messages"]) if match else None
+            b = min(close, key=lambda d: d["messages"]) if close else None
+
+            def cell(d: dict[str, Any] | None) -> tuple[str, str]:
+                if d is None:
+                    return "none on the grid", "-"
+                return f"{d['messages']} ({100 * d['messages'] / cont['continuous']:.2f}%)", f"{d['key']} = {d['value']:g}"
+
+            ca, pa = cell(a)
+            cb, pb = cell(b)
+            t10 = "-" if a is None or a["t10"] is None else f"{a['t10']:.3g}"
+            mi = "-" if a is None or a["min_interval_s"] is None else f"{1000 * a['min_interval_s']:.3g}"
+            print(f"| {rule} | {ca} | {pa} | {t10} | {mi} | {cb} | {pb} |")
+            table += [d for d in (a, b) if d is not None]
+        if name in LINEAR:
+            print(f"\n(the dissertation's given c: {given['messages']} messages, final error {given['final_error']:.4g}, "
+                  f"deviation {given['deviation']:.3f})")
+        out[name] = {"continuous": {k: cont[k] for k in ("messages", "final_error")},
+                     "points": [{k: d[k] for k in ("rule", "key", "value", "messages", "final_error", "deviation", "t10", "min_interval_s")}
+                                for d in rows],
+                     "pareto": {rule: [(d["messages"], d["final_error"]) for d in pareto([d for d in rows if d["rule"] == rule])]
+                                for rule in {d["rule"] for d in rows}}}
+        if args.plots:
+            plot(name, rows, cont, args.plots)
+        if args.distributed:
+            check_distributed(name, table)
+    (ROOT / "bench" / "triggers.json").write_text(json.dumps(out, indent=1) + "\n")
     return 0
+
+
+def plot(name: str, rows: list[dict[str, Any]], cont: dict[str, Any], folder: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    for k, rule in enumerate(sorted({d["rule"] for d in rows} - {"continuous"})):
+        mine = [d for d in rows if d["rule"] == rule and d["complete"] and d["messages"] > 0]
+        front = pareto(mine)
+        ax.loglog([d["messages"] for d in mine], [max(d["final_error"], 1e-12) for d in mine], ".", color=f"C{k % 10}", alpha=0.35)
+        ax.loglog([d["messages"] for d in front], [max(d["final_error"], 1e-12) for d in front], "-o", color=f"C{k % 10}",
+                  markersize=3, linewidth=1.0, label=rule)
+    ax.loglog([cont["messages"]], [cont["final_error"]], "k*", markersize=10, label="continuous broadcast")
+    ax.axhline(1.1 * cont["final_error"], color="0.5", linestyle=":", linewidth=0.8, label="1.1 x continuous's error")
+    ax.set(xlabel="inter-agent messages", ylabel="final error (mean of the last 10%)", title=f"{name}: messages against error")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    fig.tight_layout()
+    fig.savefig(folder / f"pareto_{name}.png", dpi=100)
+    plt.close(fig)
+
+
+def check_distributed(name: str, points: list[dict[str, Any]]) -> None:
+    raw = load(LINEAR.get(name) or SINGLE[name])
+    for d in points:
+        data = copy.deepcopy(raw)
+        if d["key"] is not None or d["rule"] != "estimate":
+            fixed = (GRID.get(d["rule"]) or SINGLE_GRID[d["rule"]])[1]
+            data["trigger"] = {"rule": d["rule"], d["key"]: d["value"], **fixed}
+            if d["rule"] in ("dfj", "self_triggered"):
+                data["trigger"]["a"] = raw["trigger"]["a"]
+        with tempfile.TemporaryDirectory() as tmp:
+            r, _ = execute(run_options(engine="distributed", quiet=True, agents_per_process=4), parse(data, name), Path(tmp))
+        same = r.broadcasts == d["broadcasts"]
+        print(f"  distributed {name} {d['rule']} {d['key']} = {d['value']}: {r.total_messages()} messages, "
+              f"{'the same per agent' if same else 'DIFFERENT: ' + str(r.broadcasts)}")
 
 
 if __name__ == "__main__":

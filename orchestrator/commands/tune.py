@@ -1,0 +1,94 @@
+"""etswarm tune FILE --target-error E: per-agent thresholds c_i that minimise messages at a given error."""
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_OK, Problem, ScenarioError
+from etswarm.contracts.scenario import load, parse
+from etswarm.contracts.toml_writer import dumps
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("tune", help="find per-agent thresholds c_i that minimise messages at a target error",
+                       description="Find the per-follower c_i of the estimate trigger (4-20) that minimise the run's inter-agent "
+                                   "messages while the final error (the largest follower error averaged over the last 10%% of "
+                                   "the run) stays at or below --target-error, and optionally the time to 10%% at or below "
+                                   "--target-t10: first the best single c by bisection, then SciPy's COBYLA on the "
+                                   "per-agent c_i, every point an in-process run. Prints the saving against the best single c "
+                                   "and writes the tuned scenario.")
+    p.add_argument("file", metavar="FILE", help="scenario TOML file (trigger.rule = \"estimate\")")
+    p.add_argument("--target-error", type=float, required=True, metavar="E", help="the largest final error allowed")
+    p.add_argument("--target-t10", type=float, default=None, metavar="SECONDS", help="the largest time to 10%% allowed")
+    p.add_argument("--max-runs", type=int, default=80, metavar="N", help="runs of the per-agent search (default 80)")
+    p.add_argument("-o", "--output", type=Path, default=None, metavar="FILE",
+                   help="where the tuned scenario goes (default ./<name>_tuned.toml)")
+    p.set_defaults(func=run)
+
+
+def _evaluate(raw: dict[str, Any], source: str, base_dir: str | None) -> Any:
+    from etswarm.orchestrator.commands.run import execute, run_options
+
+    def evaluate(c: dict[int, float]) -> tuple[int, float, float | None]:
+        data = with_c(raw, c)
+        with tempfile.TemporaryDirectory() as tmp:
+            r, _ = execute(run_options(engine="inprocess", quiet=True), parse(data, source, base_dir=base_dir), Path(tmp))
+            with open(Path(tmp) / "trace.csv", newline="") as fh:
+                rows = list(csv.DictReader(fh))
+        t_end = float(rows[-1]["t"])
+        tail = [x for x in rows if float(x["t"]) >= 0.9 * t_end]
+        err = max(sum(float(x[f"error_{i}"]) for x in tail) / len(tail) for i in r.broadcasts)
+        return r.total_messages(), err, r.time_to_10pct_s
+
+    return evaluate
+
+
+def with_c(raw: dict[str, Any], c: dict[int, float]) -> dict[str, Any]:
+    data = copy.deepcopy(raw)
+    trigger = data.setdefault("trigger", {})
+    trigger["threshold"] = "given"
+    trigger.pop("c", None)
+    agents = trigger.setdefault("agents", {})
+    for i, v in c.items():
+        agents.setdefault(str(i), {})["c"] = float(v)
+    return data
+
+
+def run(args: argparse.Namespace) -> int:
+    from etswarm.orchestrator.tune import Tuner
+
+    s = load(args.file)
+    rule = getattr(s.params, "trigger", s.params)
+    if getattr(rule, "rule", None) != "estimate":
+        raise ScenarioError([Problem("trigger.rule", getattr(rule, "rule", None), "\"estimate\": tune sets its per-agent c_i")], s.source)
+    if not args.target_error > 0:
+        raise ScenarioError([Problem("--target-error", args.target_error, "a positive error")])
+    given = s.model.describe(s, s.model.design(s)).get("threshold", {}).get("c") or {}
+    values = [float(v) for v in given.values() if v]
+    c0 = float(sum(values) / len(values)) if values else 0.01
+    tuner = Tuner(_evaluate(s.raw, s.source, s.base_dir), list(s.followers), args.target_error, args.target_t10)
+    print(f"tune: {s.name}, target final error {args.target_error:g}"
+          + (f", time to 10% {args.target_t10:g} s" if args.target_t10 else "") + f"; single c around {c0:.3g}", file=sys.stderr)
+    try:
+        c_single, single = tuner.single(c0)
+    except ValueError as exc:
+        print(f"etswarm tune: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f"tune: best single c = {c_single:.4g}: {single[0]} messages, final error {single[1]:.4g} ({len(tuner.seen)} runs)", file=sys.stderr)
+    c_best, best = tuner.per_agent(c_single, args.max_runs)
+    saving = 100.0 * (single[0] - best[0]) / single[0] if single[0] else 0.0
+    out = args.output or Path.cwd() / f"{s.name}_tuned.toml"
+    header = (f"{s.name} with per-agent c_i from `etswarm tune --target-error {args.target_error:g}`: {best[0]} messages at final "
+              f"error {best[1]:.6g}\n(best single c = {c_single:.6g}: {single[0]} messages; {saving:.1f}% fewer)")
+    out.write_text(dumps(with_c(s.raw, c_best), header))
+    print(f"{s.name}: per-agent c_i: {best[0]} messages, final error {best[1]:.4g}"
+          + (f", time to 10% {best[2]:.3g} s" if best[2] is not None else ""))
+    print(f"  best single c = {c_single:.4g}: {single[0]} messages, final error {single[1]:.4g}; saving {saving:.1f}%")
+    print("  c_i: " + ", ".join(f"{i}: {v:.4g}" for i, v in c_best.items()))
+    print(f"  {len(tuner.seen)} runs; tuned scenario in {out}")
+    return EXIT_OK
