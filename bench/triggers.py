@@ -153,10 +153,10 @@ def main() -> int:
             a = min(match, key=lambda d: d["messages"]) if match else None
             b = min(close, key=lambda d: d["messages"]) if close else None
 
-            def cell(d: dict[str, Any] | None) -> tuple[str, str]:
+            def cell(d: dict[str, Any] | None, total: int = cont["continuous"]) -> tuple[str, str]:
                 if d is None:
                     return "none on the grid", "-"
-                return f"{d['messages']} ({100 * d['messages'] / cont['continuous']:.2f}%)", f"{d['key']} = {d['value']:g}"
+                return f"{d['messages']} ({100 * d['messages'] / total:.2f}%)", f"{d['key']} = {d['value']:g}"
 
             ca, pa = cell(a)
             cb, pb = cell(b)
