@@ -25,6 +25,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from etswarm.agent.publishing import Publisher, consecutive, due_now
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.topology import AgentId
 from etswarm.plant.arm2 import Theta, coriolis, friction, inertia
@@ -90,43 +91,24 @@ class ArmNode:
 
     def __init__(self, threshold: float = 0.0, heartbeat: int = 0) -> None:
         self.id = ARM
-        self.threshold, self.heartbeat = threshold, heartbeat
+        self.publisher = Publisher(ARM, threshold, heartbeat, lambda a, b: float(np.max(np.abs(a - b))), every=threshold == 0.0)
         self.sample = -1
         self.q = np.zeros(2)
-        self.last_sent: np.ndarray | None = None
-        self.last_broadcast = 0
         self.tau = np.zeros(2)  # held until a torque arrives
-        self._seq = 0
         self._last_seen = -1
         self.stale = 0
         self.torques = 0  # torque messages applied
 
     def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
               neighbours: frozenset[AgentId], *, allow_gap: bool = False) -> list[Broadcast]:
-        gap = sample - self.sample
-        if gap != 1 and not (allow_gap and gap > 1):
-            raise ValueError(f"agent {self.id}: sample {sample} after sample {self.sample}; samples must be consecutive")
+        consecutive(self.id, sample, self.sample, allow_gap)
         self.sample = sample
         self.q = np.array(state, dtype=float)
-        if self.last_sent is None:
-            return [self._send("initial")]
-        if self.threshold == 0.0 or float(np.max(np.abs(self.q - self.last_sent))) > self.threshold:
-            return [self._send("trigger")]
-        if self.heartbeat and sample - self.last_broadcast >= self.heartbeat:
-            return [self._send("heartbeat")]
-        return []
-
-    def _send(self, kind: str) -> Broadcast:
-        self.last_sent = self.q.copy()
-        self.last_broadcast = self.sample
-        b = Broadcast(self.id, self.sample, self._seq, kind, self.q.copy())
-        self._seq += 1
-        return b
+        return self.publisher.publish(sample, self.q)
 
     def receive(self, delivery: Delivery) -> bool:
         b = delivery.broadcast
-        if delivery.due != self.sample:
-            raise ValueError(f"agent {self.id}: delivery due at sample {delivery.due} applied at sample {self.sample}")
+        due_now(self.id, delivery, self.sample)
         if b.sender != CONTROLLER or b.seq <= self._last_seen:
             self.stale += 1
             return False
@@ -159,9 +141,7 @@ class ControllerAgent:
 
     def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
               neighbours: frozenset[AgentId], *, allow_gap: bool = False) -> list[Broadcast]:
-        gap = sample - self.sample
-        if gap != 1 and not (allow_gap and gap > 1):
-            raise ValueError(f"agent {self.id}: sample {sample} after sample {self.sample}; samples must be consecutive")
+        gap = consecutive(self.id, sample, self.sample, allow_gap)
         if self.sample >= 0:  # the filter over the sample that ended, with the error it used
             t_prev = self.sample * self.dt
             self.filter.step(t_prev, desired(t_prev)[0] - self.q, self.dt * gap)
@@ -176,8 +156,7 @@ class ControllerAgent:
 
     def receive(self, delivery: Delivery) -> bool:
         b = delivery.broadcast
-        if delivery.due != self.sample:
-            raise ValueError(f"agent {self.id}: delivery due at sample {delivery.due} applied at sample {self.sample}")
+        due_now(self.id, delivery, self.sample)
         if b.sender != ARM or b.seq <= self._last_seen:
             self.stale += 1
             return False

@@ -15,6 +15,7 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
+from etswarm.agent.publishing import consecutive, due_now
 from etswarm.agent.triggers import TriggerRule
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.topology import AgentId
@@ -66,9 +67,7 @@ class FollowerAgent:
 
         Samples are consecutive (docs/semantics.md). `allow_gap` (wall clock only) lets an agent that fell behind
         jump to the newest sample, propagating its estimates over the samples it skipped."""
-        gap = sample - self.sample
-        if gap != 1 and not (allow_gap and gap > 1):
-            raise ValueError(f"agent {self.id}: sample {sample} after sample {self.sample}; samples must be consecutive")
+        gap = consecutive(self.id, sample, self.sample, allow_gap)
         self.sample = sample
         self.state = np.array(state, dtype=float)
         self.leader_states = {leader: np.asarray(x, dtype=float) for leader, x in leader_states.items()}
@@ -116,8 +115,7 @@ class FollowerAgent:
     def receive(self, delivery: Delivery) -> bool:
         """Apply a neighbour's broadcast: x_hat_j = expm(A d dt) x_j(t_s) (4-10). False when stale."""
         b = delivery.broadcast
-        if delivery.due != self.sample:
-            raise ValueError(f"agent {self.id}: delivery due at sample {delivery.due} applied at sample {self.sample}")
+        due_now(self.id, delivery, self.sample)
         if self.neighbours is None or b.sender not in self.neighbours or self._last_seen.get(b.sender, -1) >= b.seq:
             self.stale += 1
             return False

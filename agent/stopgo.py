@@ -20,6 +20,7 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from etswarm.agent.publishing import Publisher, consecutive, due_now
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.topology import AgentId
 from etswarm.models.navigation import NavigationGains, navigation
@@ -45,9 +46,8 @@ class StopGoAgent:
         self.close: dict[AgentId, np.ndarray] = {}  # formation neighbours within delta_1: always sensed
         self.heard: dict[AgentId, tuple[np.ndarray, int]] = {}  # neighbour -> (position, sample it arrived)
         self.neighbours: frozenset[AgentId] = frozenset()
-        self.last_published: np.ndarray | None = None
-        self.last_broadcast = 0
-        self._seq = 0
+        self.publisher = Publisher(agent_id, threshold, heartbeat, lambda a, b: math.hypot(*(a - b).tolist()),
+                                   every=publish == "every_sample")
         self._last_seen: dict[AgentId, int] = {}
         self.stale = 0
         self.out_of_range: dict[AgentId, int] = {}
@@ -57,9 +57,7 @@ class StopGoAgent:
 
     def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
               neighbours: frozenset[AgentId], *, allow_gap: bool = False) -> list[Broadcast]:
-        gap = sample - self.sample
-        if gap != 1 and not (allow_gap and gap > 1):
-            raise ValueError(f"agent {self.id}: sample {sample} after sample {self.sample}; samples must be consecutive")
+        consecutive(self.id, sample, self.sample, allow_gap)
         self.sample = sample
         self.q = np.array(state, dtype=float)
         self.neighbours = neighbours
@@ -73,25 +71,11 @@ class StopGoAgent:
         self.near = [*close.values(), *(p for p, (px, py) in zip(self.obstacles, self._obstacle_xy, strict=True)
                                         if math.hypot(qx - px, qy - py) <= r)]
         self.close = {j: x for j, x in close.items() if j in self.offsets}  # neighbours sensed onboard (Assumption 3.5)
-        if self.last_published is None:
-            return [self._broadcast("initial")]
-        if self.publish == "every_sample" or math.hypot(*(self.q - self.last_published).tolist()) > self.threshold:
-            return [self._broadcast("trigger")]
-        if self.heartbeat and sample - self.last_broadcast >= self.heartbeat:
-            return [self._broadcast("heartbeat")]
-        return []
-
-    def _broadcast(self, kind: str) -> Broadcast:
-        self.last_published = self.q.copy()
-        self.last_broadcast = self.sample
-        message = Broadcast(self.id, self.sample, self._seq, kind, self.q.copy())
-        self._seq += 1
-        return message
+        return self.publisher.publish(sample, self.q)
 
     def receive(self, delivery: Delivery) -> bool:
         b = delivery.broadcast
-        if delivery.due != self.sample:
-            raise ValueError(f"agent {self.id}: delivery due at sample {delivery.due} applied at sample {self.sample}")
+        due_now(self.id, delivery, self.sample)
         if b.sender not in self.offsets or self._last_seen.get(b.sender, -1) >= b.seq:
             self.stale += 1
             return False
