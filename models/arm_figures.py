@@ -35,30 +35,20 @@ def draw(s: Scenario, fig: Any) -> None:
     fig.save(f, "arm_switching")
 
     qd = np.array([desired(float(x))[0] for x in t])
-    q = data[:, [col["x_1_0"], col["x_1_1"]]]
-    e = qd - q
-    f, axes = plt.subplots(2, 1, figsize=(fig.width, 5.2), sharex=True)
-    for j, ax in enumerate(axes):
-        ax.plot(t, e[:, j], color=f"C{j}", linewidth=1.0, label=f"e{j + 1} = q_d{j + 1} - q{j + 1}")
-        mark(ax)
-        ax.set(ylabel=f"e{j + 1} (rad)")
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8, frameon=False)
-    axes[0].set_title(f"{fig.title}: tracking errors")
-    axes[-1].set_xlabel("time (s)")
-    fig.save(f, "arm_errors")
-
+    e = qd - data[:, [col["x_1_0"], col["x_1_1"]]]
     tau = data[:, [col["x_2_0"], col["x_2_1"]]]
-    f, axes = plt.subplots(2, 1, figsize=(fig.width, 5.2), sharex=True)
-    for j, ax in enumerate(axes):
-        ax.plot(t, tau[:, j], color=f"C{j}", linewidth=0.9, label=f"tau{j + 1} applied")
-        mark(ax)
-        ax.set(ylabel=f"tau{j + 1} (N m)")
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8, frameon=False)
-    axes[0].set_title(f"{fig.title}: control inputs")
-    axes[-1].set_xlabel("time (s)")
-    fig.save(f, "arm_torques")
+    for name, values, label, unit, what in (("arm_errors", e, "e{j} = q_d{j} - q{j}", "e{j} (rad)", "tracking errors"),
+                                            ("arm_torques", tau, "tau{j} applied", "tau{j} (N m)", "control inputs")):
+        f, axes = plt.subplots(2, 1, figsize=(fig.width, 5.2), sharex=True)
+        for j, ax in enumerate(axes):
+            ax.plot(t, values[:, j], color=f"C{j}", linewidth=1.0, label=label.format(j=j + 1))
+            mark(ax)
+            ax.set(ylabel=unit.format(j=j + 1))
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="upper right", fontsize=8, frameon=False)
+        axes[0].set_title(f"{fig.title}: {what}")
+        axes[-1].set_xlabel("time (s)")
+        fig.save(f, name)
 
     lyap = (fig.results.get("checks") or {}).get("lyapunov") or {}
     if lyap.get("t"):
