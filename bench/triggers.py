@@ -49,10 +49,10 @@ SINGLE = {"dfj_4agents": ROOT / "examples" / "dfj" / "dfj_4agents.toml", "random
 GRID: dict[str, tuple[str, dict[str, Any], tuple[float, float]]] = {
     "estimate": ("c", {}, (1e-3, 1.0)),
     "zoh": ("c", {}, (1e-3, 1.0)),
-    "time_decay": ("c0", {"c1": 1.0, "alpha": 0.5}, (1e-4, 1.0)),
+    "time_decay": ("c0", {"c1": 0.1, "alpha": 0.5}, (1e-4, 1.0)),
     "mixed": ("c0", {"c": 0.02}, (1e-4, 1.0)),
     "periodic_event": ("c", {"h": 10}, (1e-3, 1.0)),
-    "dynamic": ("theta", {"sigma": 0.5, "beta": 1.0, "eta0": 0.5}, (1e-2, 1e3)),
+    "dynamic": ("sigma", {"theta": 1.0, "beta": 1.0, "eta0": 0.01}, (1e-6, 0.5)),
     "periodic": ("period", {}, (2, 500)),
 }
 SINGLE_GRID: dict[str, tuple[str, dict[str, Any], tuple[float, float]]] = {

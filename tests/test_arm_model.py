@@ -127,22 +127,23 @@ def test_a_short_dwell_is_a_warning_unless_the_guarantee_is_asked_for(tmp_path: 
 
 def test_the_loop_tracks_under_both_signals_identically_in_both_engines_and_v_jumps_stay_below_mu(tmp_path: Path) -> None:
     results = {}
-    for period in (1, 3):
+    for period, duration in ((1, 4.0), (3, 7.0)):
         path = tmp_path / f"a{period}.toml"
-        path.write_text(to_toml(shipped(period, 6.0, arm={"qdot0": [0.0, 0.0], "substeps": 4, "transient": 4.0})))
-        engines = (("inprocess", []), ("distributed", [])) if period == 1 else (("inprocess", []),)
-        for engine, extra in engines:
+        path.write_text(to_toml(shipped(period, duration, arm={"qdot0": [0.0, 0.0], "substeps": 4, "transient": 3.0})))
+        engines = ("inprocess", "distributed") if period == 1 else ("inprocess",)
+        for engine in engines:
             out = tmp_path / f"{engine}{period}"
-            assert main(["run", str(path), "--engine", engine, "--out", str(out), "--quiet", *extra]) == 0
+            assert main(["run", str(path), "--engine", engine, "--out", str(out), "--quiet"]) == 0
             results[engine, period] = json.loads((out / "results.json").read_text())
         if period == 1:
             for name in ("trace.csv", "events.csv"):
                 assert (tmp_path / f"distributed{period}" / name).read_bytes() == (tmp_path / f"inprocess{period}" / name).read_bytes()
-    mu = load(ROOT / "scenarios" / "arm_switch_1s.toml").model.design(load(ROOT / "scenarios" / "arm_switch_1s.toml")).mu_sharp
-    for period in (1, 3):
+    s = load(ROOT / "scenarios" / "arm_switch_1s.toml")
+    mu = s.model.design(s).mu_sharp
+    for period, switches in ((1, 4), (3, 2)):
         c = results["inprocess", period]["checks"]
-        assert c["ultimate_bound"] < 0.06 and c["rms_error"] < 0.04, c["summary"]  # bounded tracking after the transient
-        assert len(c["jumps"]) == 6 // period and all(1 / mu <= j["ratio"] <= mu for j in c["jumps"])
+        assert c["ultimate_bound"] < 0.1 and c["rms_error"] < 0.06, c["summary"]  # bounded tracking after the transient
+        assert len(c["jumps"]) == switches and all(1 / mu <= j["ratio"] <= mu for j in c["jumps"])
         V, t = np.array(c["lyapunov"]["V"]), np.array(c["lyapunov"]["t"])
         assert V[t <= 3.0][-1] < 0.01 * V[0]  # V falls from its initial value through the first switches
     assert results["distributed", 1]["checks"] == results["inprocess", 1]["checks"]

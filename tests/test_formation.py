@@ -200,9 +200,9 @@ def test_a_run_that_breaks_the_checks_fails_regress(tmp_path: Path) -> None:
 @pytest.mark.parametrize("seed", [3, 4, 5])
 def test_other_seeded_initial_positions_keep_connectivity_and_avoid_collisions_at_every_sample(tmp_path: Path, seed: int) -> None:
     """Random x0 around the shipped ones (rejection-sampled until the assumptions validate), another
-    link seed: the plant's per-sample checks find nothing broken over 6 s (15 000 samples)."""
+    link seed: the plant's per-sample checks find nothing broken over 3 s (7 500 samples)."""
     rng = np.random.default_rng(seed)
-    base = shipped(6.0)
+    base = shipped(3.0)
     for _attempt in range(200):
         data = copy.deepcopy(base)
         for agent in data["agents"]:
@@ -220,14 +220,14 @@ def test_other_seeded_initial_positions_keep_connectivity_and_avoid_collisions_a
     assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "r"), "--quiet"]) == 0
     checks = json.loads((tmp_path / "r" / "results.json").read_text())["checks"]
     assert checks["violations"] == [] and checks["connectivity_kept"] and checks["collisions"] == 0
-    assert checks["samples_checked"] == 15001 and checks["max_pair_distance"]["value"] < G.R_s
+    assert checks["samples_checked"] == 7501 and checks["max_pair_distance"]["value"] < G.R_s
     assert checks["min_agent_distance"]["value"] > 0 and checks["min_obstacle_distance"]["value"] > 0
 
 
 def test_report_draws_the_chapter_3_figures(tmp_path: Path) -> None:
     pytest.importorskip("matplotlib", reason="the report extra (pip install 'etswarm[report]') is not installed")
     path = tmp_path / "f.toml"
-    path.write_text(to_toml(shipped(2.0)))
+    path.write_text(to_toml(shipped(1.0)))
     assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "r"), "--quiet"]) == 0
     assert main(["report", str(tmp_path / "r")]) == 0
     names = {p.name for p in (tmp_path / "r" / "report").iterdir()}

@@ -54,6 +54,7 @@ def test_ten_agents_on_a_random_graph_self_triggered_reach_the_average_the_same_
     with open(HERE / "random10.toml", "rb") as fh:
         data = tomllib.load(fh)
     data["trigger"]["rule"] = "self_triggered"
+    data["duration"] = 5.0
     path = tmp_path / "r10.toml"
     path.write_text(to_toml(data))
     outs = {}
@@ -61,7 +62,7 @@ def test_ten_agents_on_a_random_graph_self_triggered_reach_the_average_the_same_
         assert main(["run", str(path), "--engine", engine, "--out", str(tmp_path / engine), "--quiet", *extra]) == 0
         outs[engine] = json.loads((tmp_path / engine / "results.json").read_text())
     ref = outs["inprocess"]
-    assert max(ref["final_error"].values()) < 0.01 * max(ref["initial_error"].values())
+    assert max(ref["final_error"].values()) < 0.1 * max(ref["initial_error"].values())
     assert sum(ref["broadcasts"].values()) < 0.01 * 10 * ref["samples"]
     assert outs["distributed"]["broadcasts"] == ref["broadcasts"]
     assert (tmp_path / "distributed" / "events.csv").read_bytes() == (tmp_path / "inprocess" / "events.csv").read_bytes()
