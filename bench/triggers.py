@@ -16,8 +16,9 @@ and results.json (in-process engine):
 - time to 10% (from results.json) and the minimum inter-event interval.
 A rule "matches" continuous broadcast when its final error is within 10% of continuous broadcast's;
 the tables give, per rule, the fewest messages among its matching grid points, relative to continuous
-broadcast, and the same at a deviation of at most 5%. With --distributed every point in the tables is
-run once more over Zenoh and its broadcasts compared with the in-process ones. With --plots DIR a
+broadcast, and the same at a deviation of at most 5%. With --distributed (after a grid run) every
+point of the first tables is run in both engines, distributed over Zenoh with 4 agents a process, and
+the broadcasts per agent and events.csv compared. With --plots DIR a
 log-log Pareto plot per scenario is written there (DIR/pareto_<scenario>.png).
 """
 from __future__ import annotations
@@ -114,10 +115,16 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--points", type=int, default=7)
     ap.add_argument("--plots", type=Path, default=None)
-    ap.add_argument("--distributed", action="store_true")
+    ap.add_argument("--distributed", action="store_true",
+                    help="instead of the grid: run each table point of bench/triggers.json in both engines and compare")
+    ap.add_argument("--replot", action="store_true", help="redraw the plots from bench/triggers.json without running")
     ap.add_argument("--scenarios", default=",".join([*LINEAR, *SINGLE]))
     args = ap.parse_args()
     names = args.scenarios.split(",")
+    if args.distributed:
+        return check_distributed(names)
+    if args.replot:
+        return replot(names, args.plots or ROOT / "docs" / "img")
     jobs: list[tuple[str, str, dict[str, Any], str | None, float | None]] = []
     for name in names:
         rules = GRID if name in LINEAR else SINGLE_GRID
@@ -142,7 +149,6 @@ def main() -> int:
         print("| rule | at final error within 10% of continuous: messages (share) | parameter | time to 10% s | min interval ms "
               "| at deviation <= 5%: messages (share) | parameter |")
         print("|---|---|---|---|---|---|---|")
-        table = []
         for rule in (GRID if name in LINEAR else SINGLE_GRID):
             mine = [d for d in rows if d["rule"] == rule and d["complete"]]
             if rule == "estimate" and name in LINEAR:
@@ -163,7 +169,6 @@ def main() -> int:
             t10 = "-" if a is None or a["t10"] is None else f"{a['t10']:.3g}"
             mi = "-" if a is None or a["min_interval_s"] is None else f"{1000 * a['min_interval_s']:.3g}"
             print(f"| {rule} | {ca} | {pa} | {t10} | {mi} | {cb} | {pb} |")
-            table += [d for d in (a, b) if d is not None]
         if name in LINEAR:
             print(f"\n(the dissertation's given c: {given['messages']} messages, final error {given['final_error']:.4g}, "
                   f"deviation {given['deviation']:.3f})")
@@ -174,29 +179,37 @@ def main() -> int:
                                 for rule in {d["rule"] for d in rows}}}
         if args.plots:
             plot(name, rows, cont, args.plots)
-        if args.distributed:
-            check_distributed(name, table)
     (ROOT / "bench" / "triggers.json").write_text(json.dumps(out, indent=1) + "\n")
     return 0
 
 
 def plot(name: str, rows: list[dict[str, Any]], cont: dict[str, Any], folder: Path) -> None:
+    """Log-log messages against final error, one Pareto front per rule; errors beyond 100x continuous
+    broadcast's (runs that diverged) are drawn at the top edge as triangles."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     folder.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    top = 100.0 * cont["final_error"]
+    fig, ax = plt.subplots(figsize=(8.0, 4.8))
     for k, rule in enumerate(sorted({d["rule"] for d in rows} - {"continuous"})):
-        mine = [d for d in rows if d["rule"] == rule and d["complete"] and d["messages"] > 0]
-        front = pareto(mine)
-        ax.loglog([d["messages"] for d in mine], [max(d["final_error"], 1e-12) for d in mine], ".", color=f"C{k % 10}", alpha=0.35)
-        ax.loglog([d["messages"] for d in front], [max(d["final_error"], 1e-12) for d in front], "-o", color=f"C{k % 10}",
-                  markersize=3, linewidth=1.0, label=rule)
+        mine = [d for d in rows if d["rule"] == rule and d["messages"] > 0 and d["final_error"] is not None]
+        inside = [d for d in mine if d["final_error"] <= top]
+        front = pareto(inside)
+        colour = f"C{k % 10}"
+        ax.loglog([d["messages"] for d in inside], [d["final_error"] for d in inside], ".", color=colour, alpha=0.35)
+        ax.loglog([d["messages"] for d in front], [d["final_error"] for d in front], "-o", color=colour, markersize=3,
+                  linewidth=1.0, label=rule)
+        out = [d for d in mine if d["final_error"] > top]
+        if out:
+            ax.loglog([d["messages"] for d in out], [top] * len(out), "^", color=colour, markersize=5, alpha=0.6)
     ax.loglog([cont["messages"]], [cont["final_error"]], "k*", markersize=10, label="continuous broadcast")
     ax.axhline(1.1 * cont["final_error"], color="0.5", linestyle=":", linewidth=0.8, label="1.1 x continuous's error")
-    ax.set(xlabel="inter-agent messages", ylabel="final error (mean of the last 10%)", title=f"{name}: messages against error")
+    ax.set_ylim(top=top * 1.5)
+    ax.set(xlabel="inter-agent messages", ylabel="final error (mean of the last 10%)",
+           title=f"{name}: messages against error (triangles: error beyond 100x, diverged)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     fig.tight_layout()
@@ -204,20 +217,51 @@ def plot(name: str, rows: list[dict[str, Any]], cont: dict[str, Any], folder: Pa
     plt.close(fig)
 
 
-def check_distributed(name: str, points: list[dict[str, Any]]) -> None:
+def replot(names: list[str], folder: Path) -> int:
+    stored = json.loads((ROOT / "bench" / "triggers.json").read_text())
+    for name in names:
+        rows = stored[name]["points"]
+        cont = next(p for p in rows if p["rule"] == "continuous")
+        plot(name, rows, cont, folder)
+    return 0
+
+
+def trigger_of(name: str, point: dict[str, Any]) -> dict[str, Any]:
     raw = load(LINEAR.get(name) or SINGLE[name])
-    for d in points:
-        data = copy.deepcopy(raw)
-        if d["key"] is not None or d["rule"] != "estimate":
-            fixed = (GRID.get(d["rule"]) or SINGLE_GRID[d["rule"]])[1]
-            data["trigger"] = {"rule": d["rule"], d["key"]: d["value"], **fixed}
-            if d["rule"] in ("dfj", "self_triggered"):
-                data["trigger"]["a"] = raw["trigger"]["a"]
-        with tempfile.TemporaryDirectory() as tmp:
-            r, _ = execute(run_options(engine="distributed", quiet=True, agents_per_process=4), parse(data, name), Path(tmp))
-        same = r.broadcasts == d["broadcasts"]
-        print(f"  distributed {name} {d['rule']} {d['key']} = {d['value']}: {r.total_messages()} messages, "
-              f"{'the same per agent' if same else 'DIFFERENT: ' + str(r.broadcasts)}")
+    fixed = (GRID if name in LINEAR else SINGLE_GRID)[point["rule"]][1]
+    table = {"rule": point["rule"], point["key"]: point["value"], **fixed}
+    if point["rule"] in ("dfj", "self_triggered"):
+        table["a"] = raw["trigger"]["a"]
+    return table
+
+
+def check_distributed(names: list[str]) -> int:
+    """Every point of the tables (bench/triggers.json), once in each engine: the same broadcasts per agent?"""
+    from etswarm.orchestrator.commands.run import execute, run_options
+
+    stored = json.loads((ROOT / "bench" / "triggers.json").read_text())
+    bad = 0
+    for name in names:
+        cont = stored[name]["continuous"]
+        points = [p for p in stored[name]["points"] if p["key"] is not None]
+        chosen = {}
+        for p in points:
+            if p["final_error"] <= 1.1 * cont["final_error"] and (p["rule"] not in chosen or p["messages"] < chosen[p["rule"]]["messages"]):
+                chosen[p["rule"]] = p
+        for rule, p in sorted(chosen.items()):
+            data = copy.deepcopy(load(LINEAR.get(name) or SINGLE[name]))
+            data["trigger"] = trigger_of(name, p)
+            counts = {}
+            for engine in ("inprocess", "distributed"):
+                with tempfile.TemporaryDirectory() as tmp:
+                    opts = run_options(engine=engine, quiet=True, **({"agents_per_process": 4} if engine == "distributed" else {}))
+                    r, _ = execute(opts, parse(data, name), Path(tmp))
+                    counts[engine] = (r.broadcasts, (Path(tmp) / "events.csv").read_bytes())
+            same = counts["inprocess"] == counts["distributed"]
+            bad += not same
+            print(f"| {name} | {rule} {p['key']} = {p['value']:g} | {sum(counts['distributed'][0].values())} | "
+                  f"{'same broadcasts and events.csv' if same else 'DIFFERENT'} |", flush=True)
+    return 1 if bad else 0
 
 
 if __name__ == "__main__":
