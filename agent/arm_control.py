@@ -25,7 +25,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from etswarm.agent.publishing import Publisher, consecutive, due_now
+from etswarm.agent.publishing import Newest, Publisher, consecutive, due_now
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.topology import AgentId
 from etswarm.plant.arm2 import Theta, coriolis, friction, inertia
@@ -95,9 +95,8 @@ class ArmNode:
         self.sample = -1
         self.q = np.zeros(2)
         self.tau = np.zeros(2)  # held until a torque arrives
-        self._last_seen = -1
+        self._newest = Newest()
         self.stale = 0
-        self.torques = 0  # torque messages applied
 
     def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
               neighbours: frozenset[AgentId], *, allow_gap: bool = False) -> list[Broadcast]:
@@ -109,12 +108,10 @@ class ArmNode:
     def receive(self, delivery: Delivery) -> bool:
         b = delivery.broadcast
         due_now(self.id, delivery, self.sample)
-        if b.sender != CONTROLLER or b.seq <= self._last_seen:
+        if b.sender != CONTROLLER or not self._newest.admit(b.sender, b.seq):
             self.stale += 1
             return False
-        self._last_seen = b.seq
         self.tau = b.state.copy()
-        self.torques += 1
         return True
 
     def control(self) -> np.ndarray:
@@ -135,9 +132,8 @@ class ControllerAgent:
         self.fresh = False  # a new q arrived at this sample
         self.pending: np.ndarray | None = None  # the torque to publish at the next sample
         self._seq = 0
-        self._last_seen = -1
+        self._newest = Newest()
         self.stale = 0
-        self.measurements = 0
 
     def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
               neighbours: frozenset[AgentId], *, allow_gap: bool = False) -> list[Broadcast]:
@@ -157,13 +153,11 @@ class ControllerAgent:
     def receive(self, delivery: Delivery) -> bool:
         b = delivery.broadcast
         due_now(self.id, delivery, self.sample)
-        if b.sender != ARM or b.seq <= self._last_seen:
+        if b.sender != ARM or not self._newest.admit(b.sender, b.seq):
             self.stale += 1
             return False
-        self._last_seen = b.seq
         self.q = b.state.copy()
         self.fresh = True
-        self.measurements += 1
         return True
 
     def control(self) -> np.ndarray:

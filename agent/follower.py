@@ -15,7 +15,7 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
-from etswarm.agent.publishing import consecutive, due_now
+from etswarm.agent.publishing import Newest, consecutive, due_now
 from etswarm.agent.triggers import TriggerRule
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.topology import AgentId
@@ -45,6 +45,7 @@ class FollowerAgent:
         self.id = agent_id
         self.K = np.asarray(K, dtype=float)
         self.rule = rule
+        self._fires_vec = getattr(rule, "fires_vec", None)
         self.phi = propagator
         self.estimates: dict[AgentId, np.ndarray] = {}
         self.neighbours: frozenset[AgentId] | None = None  # None until sample 0
@@ -52,7 +53,7 @@ class FollowerAgent:
         self.state: np.ndarray | None = None
         self.sample = -1
         self._seq = 0
-        self._last_seen: dict[AgentId, int] = {}  # newest applied seq per sender
+        self._newest = Newest()  # newest applied seq per sender
         self.stale = 0  # deliveries ignored: from a non-neighbour, or older than one already applied
         self.heartbeat = heartbeat  # samples without a broadcast before a heartbeat re-broadcast (None: off)
         self.last_broadcast = 0
@@ -82,7 +83,7 @@ class FollowerAgent:
             gained = neighbours - self.neighbours
             for lost in self.neighbours - neighbours:
                 self.estimates.pop(lost, None)
-                self._last_seen.pop(lost, None)
+                self._newest.forget(lost)
             self.neighbours = neighbours
             if gained:
                 out.append(self._broadcast("switch"))
@@ -97,9 +98,8 @@ class FollowerAgent:
         return out
 
     def _fires(self, sample: int, error: np.ndarray, z: np.ndarray) -> bool:
-        vec = getattr(self.rule, "fires_vec", None)  # a rule that works on the vectors (self_triggered)
-        if vec is not None:
-            return bool(vec(sample, error, z, self.state))
+        if self._fires_vec is not None:  # a rule that works on the vectors (self_triggered)
+            return bool(self._fires_vec(sample, error, z, self.state))
         return self.rule.fires(sample, sample * self.phi.dt, self.last_error_norm, self.last_z_norm)
 
     def _broadcast(self, kind: str) -> Broadcast:
@@ -116,10 +116,9 @@ class FollowerAgent:
         """Apply a neighbour's broadcast: x_hat_j = expm(A d dt) x_j(t_s) (4-10). False when stale."""
         b = delivery.broadcast
         due_now(self.id, delivery, self.sample)
-        if self.neighbours is None or b.sender not in self.neighbours or self._last_seen.get(b.sender, -1) >= b.seq:
+        if self.neighbours is None or b.sender not in self.neighbours or not self._newest.admit(b.sender, b.seq):
             self.stale += 1
             return False
-        self._last_seen[b.sender] = b.seq
         self._z = None
         self.estimates[b.sender] = b.state.copy() if delivery.delay == 0 else self.phi(delivery.delay) @ b.state
         return True

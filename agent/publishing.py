@@ -23,6 +23,23 @@ def due_now(agent: AgentId, delivery: Delivery, sample: int) -> None:
         raise ValueError(f"agent {agent}: delivery due at sample {delivery.due} applied at sample {sample}")
 
 
+class Newest:
+    """The newest sequence number applied per sender: a copy (netem's duplicate) or an older message
+    that overtook nothing is refused."""
+
+    def __init__(self) -> None:
+        self._seen: dict[AgentId, int] = {}
+
+    def admit(self, sender: AgentId, seq: int) -> bool:
+        if self._seen.get(sender, -1) >= seq:
+            return False
+        self._seen[sender] = seq
+        return True
+
+    def forget(self, sender: AgentId) -> None:
+        self._seen.pop(sender, None)
+
+
 class Publisher:
     """Sends `value` as a Broadcast: "initial" the first time, "trigger" when distance(value, last sent)
     exceeds `threshold` (always when `every` is set), "heartbeat" after `heartbeat` silent samples."""

@@ -20,7 +20,7 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from etswarm.agent.publishing import Publisher, consecutive, due_now
+from etswarm.agent.publishing import Newest, Publisher, consecutive, due_now
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.topology import AgentId
 from etswarm.models.navigation import NavigationGains, navigation
@@ -39,7 +39,7 @@ class StopGoAgent:
         self.obstacles = [np.asarray(o, dtype=float) for o in obstacles]
         self._obstacle_xy = [tuple(o.tolist()) for o in self.obstacles]
         self.g = gains
-        self.publish, self.threshold, self.heartbeat, self.hold = publish, threshold, heartbeat, hold
+        self.hold = hold
         self.sample = -1
         self.q = np.zeros(2)
         self.near: list[np.ndarray] = []  # agents and obstacles within delta_1 at this sample
@@ -48,7 +48,7 @@ class StopGoAgent:
         self.neighbours: frozenset[AgentId] = frozenset()
         self.publisher = Publisher(agent_id, threshold, heartbeat, lambda a, b: math.hypot(*(a - b).tolist()),
                                    every=publish == "every_sample")
-        self._last_seen: dict[AgentId, int] = {}
+        self._newest = Newest()
         self.stale = 0
         self.out_of_range: dict[AgentId, int] = {}
         self.moving = False  # in V_f (3-9) at this sample
@@ -76,10 +76,9 @@ class StopGoAgent:
     def receive(self, delivery: Delivery) -> bool:
         b = delivery.broadcast
         due_now(self.id, delivery, self.sample)
-        if b.sender not in self.offsets or self._last_seen.get(b.sender, -1) >= b.seq:
+        if b.sender not in self.offsets or not self._newest.admit(b.sender, b.seq):
             self.stale += 1
             return False
-        self._last_seen[b.sender] = b.seq
         if math.hypot(*(self.q - b.state).tolist()) >= self.g.R_s:  # the link fails while d_ij >= R_s
             self.out_of_range[b.sender] = self.out_of_range.get(b.sender, 0) + 1
             return False

@@ -9,7 +9,7 @@ Every run is scenarios/formation_stopgo.toml on the in-process engine with netem
 changed (p_up, period = 1 / rate) and its seed (netem.seed) varied; the initial positions and the
 obstacles stay the shipped ones. The table (markdown, on stdout) gives per setting the median over the
 seeds of the time until the formation error stays within 10% of its initial value ("> T" when a seed
-never got there), the inter-agent messages, and the share of samples the agents moved (V_f of (3-9)).
+never got there), the inter-agent messages against every-sample sensing, and the runs' violations.
 """
 from __future__ import annotations
 

@@ -70,15 +70,9 @@ def load(path: Path) -> dict[str, Any]:
 
 def one(job: tuple[str, str, dict[str, Any], str | None, float | None]) -> dict[str, Any]:
     name, rule, trigger, key, value = job
-    raw = load(LINEAR.get(name) or SINGLE[name])
-    data = copy.deepcopy(raw)
-    if rule == "estimate" and key is None:  # the scenario's own trigger (the dissertation's given c)
-        pass
-    else:
-        table = {"rule": rule, **trigger}
-        if rule in ("dfj", "self_triggered"):
-            table["a"] = raw["trigger"]["a"]
-        data["trigger"] = table
+    data = copy.deepcopy(load(LINEAR.get(name) or SINGLE[name]))
+    if key is not None or rule != "estimate":  # else the scenario's own trigger (the dissertation's given c)
+        data["trigger"] = trigger_table(name, rule, trigger)
     with tempfile.TemporaryDirectory() as tmp:
         r, _ = execute(run_options(engine="inprocess", quiet=True), parse(data, name), Path(tmp))
         with open(Path(tmp) / "trace.csv", newline="") as fh:
@@ -226,12 +220,11 @@ def replot(names: list[str], folder: Path) -> int:
     return 0
 
 
-def trigger_of(name: str, point: dict[str, Any]) -> dict[str, Any]:
-    raw = load(LINEAR.get(name) or SINGLE[name])
-    fixed = (GRID if name in LINEAR else SINGLE_GRID)[point["rule"]][1]
-    table = {"rule": point["rule"], point["key"]: point["value"], **fixed}
-    if point["rule"] in ("dfj", "self_triggered"):
-        table["a"] = raw["trigger"]["a"]
+def trigger_table(name: str, rule: str, keys: dict[str, Any]) -> dict[str, Any]:
+    """[trigger] of one point: the rule and its keys; the DFJ rules keep the scenario's a."""
+    table = {"rule": rule, **keys}
+    if rule in ("dfj", "self_triggered"):
+        table["a"] = load(LINEAR.get(name) or SINGLE[name])["trigger"]["a"]
     return table
 
 
@@ -250,7 +243,8 @@ def check_distributed(names: list[str]) -> int:
                 chosen[p["rule"]] = p
         for rule, p in sorted(chosen.items()):
             data = copy.deepcopy(load(LINEAR.get(name) or SINGLE[name]))
-            data["trigger"] = trigger_of(name, p)
+            fixed = (GRID if name in LINEAR else SINGLE_GRID)[p["rule"]][1]
+            data["trigger"] = trigger_table(name, p["rule"], {p["key"]: p["value"], **fixed})
             counts = {}
             for engine in ("inprocess", "distributed"):
                 with tempfile.TemporaryDirectory() as tmp:

@@ -76,9 +76,9 @@ class Graph:
         """-L_F^-1 L_L of (5-3), F x L: each follower's fixed convex combination of the leaders."""
         return -np.linalg.solve(self.follower_matrix(followers), self.leader_matrix(followers, leaders))
 
-    def unreached_followers(self, followers: Sequence[AgentId]) -> list[AgentId]:
-        """Followers with no path from any leader (Assumptions 4.2, 4.4, 5.2)."""
-        reached = {f for _, f in self.leader_edges}
+    def reachable(self, starts: Iterable[AgentId]) -> frozenset[AgentId]:
+        """Every agent with a path of follower edges from one of `starts` (themselves included)."""
+        reached = set(starts)
         frontier = list(reached)
         while frontier:
             node = frontier.pop()
@@ -86,6 +86,11 @@ class Graph:
                 if other not in reached:
                     reached.add(other)
                     frontier.append(other)
+        return frozenset(reached)
+
+    def unreached_followers(self, followers: Sequence[AgentId]) -> list[AgentId]:
+        """Followers with no path from any leader (Assumptions 4.2, 4.4, 5.2)."""
+        reached = self.reachable(f for _, f in self.leader_edges)
         return [f for f in followers if f not in reached]
 
 

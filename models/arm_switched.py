@@ -20,6 +20,7 @@ Its tables:
 """
 from __future__ import annotations
 
+import bisect
 import math
 import random
 from collections.abc import Callable, Mapping
@@ -84,8 +85,6 @@ class SwitchingSignal:
         self.first = sw.first - 1
 
     def __call__(self, sample: int) -> int:
-        import bisect
-
         return (self.first + bisect.bisect_right(self.starts, sample) - 1) % 2
 
     def switch_times(self, dt: float, n_samples: int) -> list[float]:

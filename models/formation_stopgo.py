@@ -155,9 +155,10 @@ class FormationStopGo:
                                f"graph (a formation exists); the best fit misses one by {design.residual:.6g}"))
         ids = sorted(design.desired)
         for a, i in enumerate(ids):
+            linked = graph.reachable([i])  # a formation fixes relative positions only within a component
             for j in ids[a + 1:]:
                 dq = float(np.hypot(*(design.desired[i] - design.desired[j])))
-                if _connected(graph, i, j) and dq <= g.delta_1:
+                if j in linked and dq <= g.delta_1:
                     out.append(Problem("formation.offsets", f"{i},{j}", f"agents more than delta_1 = {g.delta_1:g} apart in the "
                                        f"desired formation (Assumption 3.4: the goal outside every collision disk); {i} and {j} are {dq:.6g} apart"))
         x0 = s.initial_states()
@@ -250,16 +251,6 @@ class FormationStopGo:
         from etswarm.models.formation_scene import log_scene
 
         log_scene(s, rec, stream)
-
-
-def _connected(graph: Graph, a: AgentId, b: AgentId) -> bool:
-    seen, todo = {a}, [a]
-    while todo:
-        for j in graph.neighbours(todo.pop()):
-            if j not in seen:
-                seen.add(j)
-                todo.append(j)
-    return b in seen
 
 
 def _obstacles(value: Any, out: list[Problem]) -> tuple[tuple[float, float], ...]:

@@ -25,6 +25,7 @@ class Collector:
         self.rec = recorder
         self.progress = progress
         self.metric = s.model.metric(s)
+        self._errors_at = getattr(self.metric, "errors_at", None)  # a metric that needs the time (the arm's tracking error)
         self.reports: dict[tuple[str, str], dict[str, Any]] = {}
         self.sample = 0  # last sample whose true states arrived
         self.broadcasts_before = 0  # broadcasts sent before that sample, as the plant counted them
@@ -35,8 +36,8 @@ class Collector:
     def telemetry(self, msg: Telemetry) -> None:
         k = msg.sample
         self.broadcasts_before = msg.broadcasts_before
-        at = getattr(self.metric, "errors_at", None)  # a metric that needs the time (the arm's tracking error)
         graph = self.s.topology.graph_at(k)
+        at = self._errors_at
         self.rec.sample(k, at(k, msg.states, graph) if at is not None else self.metric.errors(msg.states, graph), msg.states)
         self.sample = self.rec.samples_done = k
         self.final_seen = self.final_seen or k == self.s.n_samples

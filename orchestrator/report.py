@@ -116,7 +116,8 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
         for k, (when, _graph) in enumerate(switches[1:]):
             ax.axvline(when, color="0.5", linestyle=":", linewidth=0.8, label="topology switch" if k == 0 else None)
 
-    targets = _containment_targets(results, data, col, followers, leaders, n) if not consensus and leaders else None
+    s = _scenario(results)  # None: moved, edited, or a model of someone else's: the figures fall back to the leaders' mean
+    targets = _containment_targets(s, data, col, followers, leaders, n) if not consensus and leaders else None
 
     def relative(c: int, agent: str | None = None) -> tuple[np.ndarray, str]:
         """The reference agent's component c is plotted against: the leader; for containment the
@@ -206,7 +207,6 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
     _legend(ax, len(followers) + 2)
     save(fig, "messages")
 
-    s = _scenario(results)
     if n == 2 and getattr(s.model if s is not None else None, "paths_in_plane", True):
         fig, ax = plt.subplots(figsize=(width * 0.8, 5.6))
         name0, name1 = relative(0)[1], relative(1)[1]
@@ -278,11 +278,10 @@ def _scenario(results: dict[str, Any]) -> Any:
     return None
 
 
-def _containment_targets(results: dict[str, Any], data: np.ndarray, col: dict[str, int], followers: list[str],
+def _containment_targets(s: Any, data: np.ndarray, col: dict[str, int], followers: list[str],
                          leaders: list[str], n: int) -> dict[str, np.ndarray] | None:
     """Each follower's point in the leaders' hull over time, x_F* = -L_F^-1 L_L x_L (5-3), on the run's
-    first graph; None when the scenario file (results.json's source) cannot be read or does not match."""
-    s = _scenario(results)  # None: moved, edited, or a model of someone else's: the figures fall back to the leaders' mean
+    first graph; None when the scenario (read from results.json's source) is missing or does not match."""
     if s is None:
         return None
     if [str(i) for i in s.followers] != followers or [str(a) for a in s.leaders] != leaders or not data.size:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from etswarm.plant.integrators import rk4_step
 
 
 @dataclass(frozen=True)
@@ -105,9 +106,7 @@ class ArmPlant:
                  substeps: int, desired: Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]], shadow: Any, a: float,
                  transient_s: float, every: int, n_samples: int,
                  disturbance: Callable[[float], np.ndarray] | None = None) -> None:
-        from etswarm.plant.integrators import rk4_step
-
-        self._desired, self._rk4 = desired, rk4_step
+        self._desired = desired
         self.dt, self.thetas, self.sigma, self.substeps = dt, thetas, sigma, substeps
         self.f = [dynamics(th, disturbance) for th in thetas]  # tau_d enters every subsystem alike
         self.x = np.concatenate([np.asarray(q0, dtype=float), np.asarray(qdot0, dtype=float)])
@@ -152,7 +151,7 @@ class ArmPlant:
         self.tau = np.asarray(inputs[1], dtype=float).reshape(2)
         t = self.sample * self.dt
         e = self._desired(t)[0] - self.x[:2]
-        self.x = self._rk4(self.f[self.sigma(self.sample)], t, self.x, self.tau, self.dt, self.substeps)
+        self.x = rk4_step(self.f[self.sigma(self.sample)], t, self.x, self.tau, self.dt, self.substeps)
         self.shadow.step(t, e, self.dt)
         self.sample += 1
         if not np.all(np.isfinite(self.x)):

@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterable, Mapping
 
 import numpy as np
 from etswarm.contracts.topology import AgentId
+from etswarm.plant.inputs import require_inputs
 
 Dynamics = Callable[[float, np.ndarray, np.ndarray], np.ndarray]  # f(t, x, u) -> x'
 
@@ -61,9 +62,7 @@ class NonlinearPlant:
         return {i: x.copy() for i, x in self._states.items()}
 
     def step(self, inputs: Mapping[AgentId, np.ndarray]) -> None:
-        missing = self.followers - inputs.keys()
-        if missing:
-            raise ValueError(f"plant at sample {self.sample}: no input from followers {sorted(missing)}")
+        require_inputs(self.followers, inputs, self.sample)
         t = self.sample * self.dt
         zero = np.zeros(self.input_size)
         for i, x in self._states.items():

@@ -12,6 +12,7 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 from etswarm.contracts.topology import AgentId
+from etswarm.plant.inputs import require_inputs
 
 
 class KinematicPlant:
@@ -43,9 +44,7 @@ class KinematicPlant:
         return {i: x.copy() for i, x in self._states.items()}
 
     def step(self, inputs: Mapping[AgentId, np.ndarray]) -> None:
-        missing = self.followers - inputs.keys()
-        if missing:
-            raise ValueError(f"plant at sample {self.sample}: no input from followers {sorted(missing)}")
+        require_inputs(self.followers, inputs, self.sample)
         for i in self.followers:
             self._states[i] = self._states[i] + self.dt * np.asarray(inputs[i], dtype=float).reshape(2)
         self.sample += 1

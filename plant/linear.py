@@ -12,6 +12,7 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 from etswarm.contracts.sampling import zoh
 from etswarm.contracts.topology import AgentId
+from etswarm.plant.inputs import require_inputs
 
 
 class LinearPlant:
@@ -34,9 +35,7 @@ class LinearPlant:
 
     def step(self, inputs: Mapping[AgentId, np.ndarray]) -> None:
         """Hold every follower's u_i(t_k) over [t_k, t_k + dt) and integrate exactly."""
-        missing = self.followers - inputs.keys()
-        if missing:
-            raise ValueError(f"plant at sample {self.sample}: no input from followers {sorted(missing)}")
+        require_inputs(self.followers, inputs, self.sample)
         for i, x in self._states.items():
             if i in self.followers:
                 u = np.asarray(inputs[i], dtype=float).reshape(self.m)
