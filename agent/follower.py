@@ -40,6 +40,8 @@ class Propagator:
 class FollowerAgent:
     """Follower i: estimates x_hat_j of itself and its neighbours, reset only by broadcasts."""
 
+    immutable_arrays = True  # it replaces its arrays, never writes into one: a snapshot may share them (agent/lookahead.py)
+
     def __init__(self, agent_id: AgentId, K: np.ndarray, rule: TriggerRule, propagator: Propagator,
                  heartbeat: int | None = None) -> None:
         self.id = agent_id

@@ -10,9 +10,11 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import numpy as np
+from etswarm.agent.lookahead import AgentAhead, Wiring
 from etswarm.contracts.admission import Facts
-from etswarm.contracts.messages import Actuate, Broadcast, Delivery, Sense
-from etswarm.contracts.model import Agent, fed
+from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Delivery, Inputs, Sense
+from etswarm.contracts.model import Agent, fed, fed_ever
 from etswarm.contracts.scenario import scenario_of
 from etswarm.runtime.bus import Bus, Crashed, Program
 from etswarm.runtime.protocol import clock_named
@@ -30,6 +32,7 @@ class AgentHost:
         self.applied = 0
         self.skipped = 0  # wall clock: sensings skipped because a newer one had arrived
         self._wiring: dict[str, dict[int, tuple[tuple[int, ...], frozenset[int]]]] = {}
+        self.ahead: dict[int, AgentAhead] = {}  # the event clock's: each agent run ahead on its replica
 
     @property
     def facts(self) -> Facts:
@@ -37,17 +40,23 @@ class AgentHost:
 
     def subscriptions(self) -> dict[str, str]:
         keys = self.bus.keys
-        return {keys.sense(self.bus.name): "sense", keys.routed(): "routed", **{keys.inbox(i): "inbox" for i in self.agents}}
+        routed = keys.routed_to(self.bus.name) if self.clock.name == "event" else keys.routed()  # (event clock: its own)
+        return {keys.sense(self.bus.name): "sense", routed: "routed", **{keys.inbox(i): "inbox" for i in self.agents}}
 
     def run(self) -> Program:
         return self.clock.host(self)
 
-    def sense(self, k: int, msg: Sense, allow_gap: bool) -> list[Broadcast]:
-        """Steps 2-4 of every hosted agent; publishes and returns their broadcasts of sample k."""
+    def wiring(self, k: int) -> dict[int, tuple[tuple[int, ...], frozenset[int]]]:
+        """Who feeds and who neighbours each hosted agent at sample k (computed once per graph)."""
         graph = self.s.topology.graph_at(k)
         wiring = self._wiring.get(graph.name)
-        if wiring is None:  # once per graph: who feeds and who neighbours each hosted agent
+        if wiring is None:
             wiring = self._wiring[graph.name] = {i: (tuple(sorted(fed(self.s, graph, i))), graph.neighbours(i)) for i in self.agents}
+        return wiring
+
+    def sense(self, k: int, msg: Sense, allow_gap: bool) -> list[Broadcast]:
+        """Steps 2-4 of every hosted agent; publishes and returns their broadcasts of sample k."""
+        wiring = self.wiring(k)
         key = self.bus.keys.broadcast
         sent: list[Broadcast] = []
         for i, agent in self.agents.items():
@@ -71,6 +80,50 @@ class AgentHost:
         for d in sorted(deliveries, key=lambda d: (d.receiver, d.broadcast.sender, d.broadcast.seq)):
             self.applied += self.agents[d.receiver].receive(d)
 
+    # -- the event clock (runtime/event_clock.py) ------------------------------------------------------
+    def start_ahead(self, msg: Sense) -> None:
+        """Sample 0 on the plant's true states: each agent with a replica of its own dynamics and of every
+        leader that feeds it in any graph (the model's local_plant), sensed at 0."""
+        states = {**msg.leaders, **msg.states}
+        local_plant = self.s.model.local_plant  # type: ignore[attr-defined]
+        for i, agent in self.agents.items():
+            ids = [i, *sorted(fed_ever(self.s, i))]
+            replica = local_plant(self.s, {j: states[j] for j in ids}, i)
+            self.ahead[i] = AgentAhead(agent, replica, i, self._wiring_of(i))
+            self.ahead[i].start()
+
+    def _wiring_of(self, i: int) -> Wiring:
+        def wiring(k: int) -> tuple[tuple[int, ...], frozenset[int]]:
+            return self.wiring(k)[i]
+        return wiring
+
+    def settle(self, k: int, deliveries: list[Delivery]) -> set[int]:
+        """The end of round k: the receivers that ran past k come back to it, the deliveries are applied
+        (step 5), and every agent that broadcast or received computes u(k) and runs ahead again."""
+        receivers = {d.receiver for d in deliveries}
+        for i in receivers:
+            a = self.ahead[i]
+            if a.at > k:
+                a.rewind(k)
+                self.agents[i] = a.agent
+        self.apply(deliveries)
+        moved = receivers | {i for i, a in self.ahead.items() if a.at == k}
+        for i in sorted(moved):
+            self.ahead[i].commit()
+            self.ahead[i].run_ahead(self.n_samples)
+        return moved
+
+    def report_ahead(self, after: int, moved: set[int]) -> None:
+        """Where the agents stand: to netem their earliest next event with its broadcasts, to the plant
+        the inputs of those that moved up to their next event and their states there."""
+        ahead, n, keys, name = self.ahead, self.n_samples, self.bus.keys, self.bus.name
+        nxt = min(a.at for a in ahead.values())
+        broadcasts = tuple(b for a in ahead.values() if a.at == nxt for b in a.out)
+        self.bus.put(keys.ahead(name), Ahead(after, name, nxt, broadcasts), "barrier")
+        inputs = {i: (ahead[i].committed, np.array(ahead[i].inputs, dtype=float)) for i in sorted(moved) if ahead[i].committed >= 0}
+        predicted = {i: (ahead[i].at, ahead[i].state()) for i in sorted(moved) if 0 < ahead[i].at < n}
+        self.bus.put(keys.actuate(name), Inputs(after, name, inputs, predicted), "actuation")
+
     def cohosted(self, k: int, sent: list[Broadcast]) -> int:
         """Wall clock: deliveries due now from this host's own broadcasts of sample k to its own agents."""
         graph = self.s.topology.graph_at(k)
@@ -84,7 +137,9 @@ class AgentHost:
 
     def report(self) -> dict[str, Any]:
         return {"cpu_s": time.process_time(), "agents": list(self.agents), "published": dict(self.bus.published),
-                "applied": self.applied, "skipped_samples": self.skipped, "stale": {i: a.stale for i, a in self.agents.items()},
+                "applied": self.applied, "skipped_samples": self.skipped,
+                "samples_run_ahead": sum(a.samples_run for a in self.ahead.values()) if self.ahead else None,
+                "stale": {i: a.stale for i, a in self.agents.items()},
                 "decode_errors": dict(self.bus.decode_errors), "link_drops": self.link_drops()}
 
     def link_drops(self) -> dict[str, dict[str, int]]:

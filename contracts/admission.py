@@ -21,10 +21,26 @@ from dataclasses import dataclass
 from typing import Any
 
 from etswarm.contracts import codec
-from etswarm.contracts.messages import Actuate, Broadcast, Control, Delivery, Message, Report, Round, Routed, Sense, Telemetry
+from etswarm.contracts.messages import (
+    Actuate,
+    Advance,
+    Ahead,
+    Broadcast,
+    Control,
+    Delivery,
+    Inputs,
+    Message,
+    Report,
+    Round,
+    Routed,
+    Sense,
+    Telemetries,
+    Telemetry,
+)
 
-KIND_OF_TOPIC: dict[str, type] = {"bcast": Broadcast, "inbox": Delivery, "sense": Sense, "actuate": Actuate, "round": Round,
-                                  "routed": Routed, "telemetry": Telemetry, "report": Report, "control": Control}
+KIND_OF_TOPIC: dict[str, type | tuple[type, ...]] = {
+    "bcast": Broadcast, "inbox": Delivery, "sense": Sense, "actuate": (Actuate, Inputs), "round": Round, "routed": Routed, "ahead": Ahead,
+    "advance": Advance, "telemetry": (Telemetry, Telemetries), "report": Report, "control": Control}
 
 
 @dataclass(frozen=True)
@@ -78,7 +94,8 @@ def problem(topic: str, key: str, msg: Any, facts: Facts) -> str | None:
     """Why `msg`, decoded off `key` for the subscription `topic`, is not admitted (None: it is)."""
     expected = KIND_OF_TOPIC.get(topic)
     if expected is not None and not isinstance(msg, expected):
-        return f"a {type(msg).__name__} where a {expected.__name__} belongs"
+        names = " or ".join(t.__name__ for t in (expected if isinstance(expected, tuple) else (expected,)))
+        return f"a {type(msg).__name__} where a {names} belongs"
     tail = key.split("/")
     check = CHECKS.get(topic)
     return check(msg, tail, facts) if check is not None else None
@@ -136,7 +153,9 @@ def _fed(facts: Facts) -> frozenset[int]:
     return facts.fed if facts.fed is not None else facts.agents - facts.followers
 
 
-def _actuate(msg: Actuate, tail: list[str], facts: Facts) -> str | None:
+def _actuate(msg: Actuate | Inputs, tail: list[str], facts: Facts) -> str | None:
+    if isinstance(msg, Inputs):
+        return _inputs(msg, tail, facts)
     wrong = _owner(tail, msg.host, "host") or _sample(msg.sample, facts)
     if wrong:
         return wrong
@@ -158,10 +177,54 @@ def _routed(msg: Routed, _tail: list[str], facts: Facts) -> str | None:
         return f"counts of agents {sorted(extra)[:8]}, not followers of the run"
     if any(k <= msg.sample for k in msg.due):
         return f"deliveries due at {sorted(msg.due)[:8]}, not after its sample {msg.sample}"
-    return _sample(msg.sample, facts)
+    return _sample(msg.sample, facts, end_allowed=True)  # (the event clock's end marker is of the sample count)
 
 
-def _telemetry(msg: Telemetry, _tail: list[str], facts: Facts) -> str | None:
+def _ahead(msg: Ahead, tail: list[str], facts: Facts) -> str | None:
+    wrong = _owner(tail, msg.host, "host") or _sample(msg.after, facts, end_allowed=True) or _sample(msg.next, facts, end_allowed=True)
+    if wrong:
+        return wrong
+    ids = facts.hosts.get(msg.host, frozenset())
+    for b in msg.broadcasts:
+        if b.sender not in ids:
+            return f"a broadcast of agent {b.sender}, not host {msg.host}'s"
+        if b.sample != msg.next:
+            return f"a broadcast of sample {b.sample} in a report of sample {msg.next}"
+        wrong = _broadcast(b, facts)
+        if wrong:
+            return wrong
+    return None
+
+
+def _inputs(msg: Inputs, tail: list[str], facts: Facts) -> str | None:
+    wrong = _owner(tail, msg.host, "host") or _sample(msg.after, facts, end_allowed=True)
+    if wrong:
+        return wrong
+    ids = facts.hosts.get(msg.host, frozenset())
+    for what, agents in (("inputs", msg.inputs), ("predictions", msg.predicted)):
+        extra = set(agents) - ids
+        if extra:
+            return f"{what} of agents {sorted(extra)[:8]}, not host {msg.host}'s"
+    for i, (since, rows) in msg.inputs.items():
+        if since + len(rows) > facts.n_samples:
+            return f"inputs of agent {i} over samples {since}..{since + len(rows) - 1}, past the run's {facts.n_samples - 1}"
+        if facts.input_size is not None and len(rows) and rows.shape[1] != facts.input_size:
+            return f"inputs of agent {i} of size {rows.shape[1]}, expected {facts.input_size}"
+    for i, (k, x) in msg.predicted.items():
+        wrong = _sample(k, facts) or _states({i: x}, ids, facts.state_size, "predicted state")
+        if wrong:
+            return wrong
+    return None
+
+
+def _advance(msg: Advance, _tail: list[str], facts: Facts) -> str | None:
+    extra = (set(msg.counts) | set(msg.reports)) - set(facts.hosts)
+    return f"hosts {sorted(extra)[:8]}, not of the run" if extra else _sample(msg.sample, facts, end_allowed=True)
+
+
+def _telemetry(msg: Telemetry | Telemetries, tail: list[str], facts: Facts) -> str | None:
+    if isinstance(msg, Telemetries):
+        return next((why for t in msg.items if (why := _telemetry(t, tail, facts)) is not None), None)
     if set(msg.states) != facts.agents:
         return f"states of agents {sorted(msg.states)[:8]}, expected every agent of the run"
     return _sample(msg.sample, facts, end_allowed=True) or _states(msg.states, facts.agents, facts.state_size, "state")
@@ -182,4 +245,5 @@ def _control(msg: Control, _tail: list[str], facts: Facts) -> str | None:
 
 
 CHECKS: dict[str, Any] = {"bcast": _bcast, "inbox": _inbox, "sense": _sense, "actuate": _actuate, "round": _round,
-                          "routed": _routed, "telemetry": _telemetry, "report": _report, "control": _control}
+                          "routed": _routed, "ahead": _ahead, "advance": _advance, "telemetry": _telemetry, "report": _report,
+                          "control": _control}

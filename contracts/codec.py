@@ -15,16 +15,20 @@ from etswarm.contracts.messages import (
     CONTROLS,
     KINDS,
     Actuate,
+    Advance,
+    Ahead,
     Broadcast,
     Config,
     Control,
     Delivery,
+    Inputs,
     Message,
     Refusal,
     Report,
     Round,
     Routed,
     Sense,
+    Telemetries,
     Telemetry,
 )
 
@@ -105,7 +109,16 @@ def _body(message: Message) -> tuple[str, dict[str, Any]]:
     if isinstance(message, Routed):
         return "routed", {"n": message.sample, "c": message.counts, "due": list(message.due)}
     if isinstance(message, Telemetry):
-        return "telemetry", {"n": message.sample, "x": _vecs(message.states), "b": message.broadcasts_before}
+        return "telemetry", _telemetry_body(message)
+    if isinstance(message, Telemetries):
+        return "telemetries", {"items": [_telemetry_body(t) for t in message.items]}
+    if isinstance(message, Ahead):
+        return "ahead", {"a": message.after, "h": message.host, "next": message.next, "b": [_broadcast_body(b) for b in message.broadcasts]}
+    if isinstance(message, Inputs):
+        return "inputs", {"a": message.after, "h": message.host, "u": {i: [since, u.tolist()] for i, (since, u) in message.inputs.items()},
+                         "p": {i: [k, x.tolist()] for i, (k, x) in message.predicted.items()}}
+    if isinstance(message, Advance):
+        return "advance", {"n": message.sample, "c": message.counts, "r": list(message.reports)}
     if isinstance(message, Control):
         return message.kind, {"why": message.why, "t": message.token}
     if isinstance(message, Report):
@@ -115,6 +128,56 @@ def _body(message: Message) -> tuple[str, dict[str, Any]]:
     if isinstance(message, Refusal):
         return "error", {"why": message.why}
     raise TypeError(f"not an etswarm message: {type(message).__name__}")
+
+
+def _telemetry_body(t: Telemetry) -> dict[str, Any]:
+    return {"n": t.sample, "x": _vecs(t.states), "b": t.broadcasts_before}
+
+
+def _telemetry(m: dict[Any, Any]) -> Telemetry:
+    return Telemetry(_int(m, "n"), _map(m, "x", _vec), _int(m, "b"))
+
+
+def _telemetries(m: dict[Any, Any]) -> Telemetries:
+    items = m.get("items")
+    if not isinstance(items, list) or not all(isinstance(t, dict) for t in items):
+        raise DecodeError(f"field 'items': expected a list of telemetry maps, found {items!r:.60}")
+    return Telemetries(tuple(_telemetry(t) for t in items))
+
+
+def _rows(value: Any, where: str) -> tuple[int, np.ndarray]:
+    """[since, rows]: inputs over samples since, since + 1, ... (one non-empty row of numbers each)."""
+    if not isinstance(value, list) or len(value) != 2 or not isinstance(value[1], list):
+        raise DecodeError(f"{where}: expected [sample, rows], found {value!r:.60}")
+    since = _count(value[0], f"{where}[0]")
+    rows = [_vec(row, f"{where}[1]") for row in value[1]]
+    if rows and any(r.shape != rows[0].shape for r in rows):
+        raise DecodeError(f"{where}: rows of different lengths")
+    return since, np.array(rows, dtype=float).reshape(len(rows), rows[0].shape[0] if rows else 0)
+
+
+def _at(value: Any, where: str) -> tuple[int, np.ndarray]:
+    if not isinstance(value, list) or len(value) != 2:
+        raise DecodeError(f"{where}: expected [sample, state], found {value!r:.60}")
+    return _count(value[0], f"{where}[0]"), _vec(value[1], f"{where}[1]")
+
+
+def _ahead(m: dict[Any, Any]) -> Ahead:
+    broadcasts = m.get("b")
+    if not isinstance(broadcasts, list) or not all(isinstance(b, dict) for b in broadcasts):
+        raise DecodeError(f"field 'b': expected a list of broadcasts, found {broadcasts!r:.60}")
+    return Ahead(_int(m, "a"), _str(m, "h"), _int(m, "next"), tuple(_broadcast(b) for b in broadcasts))
+
+
+def _inputs(m: dict[Any, Any]) -> Inputs:
+    return Inputs(_int(m, "a"), _str(m, "h"), _map(m, "u", _rows), _map(m, "p", _at))
+
+
+def _advance(m: dict[Any, Any]) -> Advance:
+    reports = m.get("r")
+    if not isinstance(reports, list) or not all(isinstance(h, str) for h in reports):
+        raise DecodeError(f"field 'r': expected a list of host names, found {reports!r:.60}")
+    return Advance(_int(m, "n"), _map(m, "c", _count, str), tuple(reports))
 
 
 def _actuate(m: dict[Any, Any]) -> Actuate:
@@ -154,7 +217,11 @@ DECODERS: dict[str, Callable[[dict[Any, Any]], Message]] = {
     "actuate": _actuate,
     "round": lambda m: Round(_int(m, "n"), _map(m, "c", _count, str)),
     "routed": _routed,
-    "telemetry": lambda m: Telemetry(_int(m, "n"), _map(m, "x", _vec), _int(m, "b")),
+    "telemetry": _telemetry,
+    "telemetries": _telemetries,
+    "ahead": _ahead,
+    "inputs": _inputs,
+    "advance": _advance,
     **{kind: (lambda m, kind=kind: Control(kind, _str(m, "why"), _str(m, "t"))) for kind in CONTROLS},  # type: ignore[misc]
     "report": _report,
     "config": _config,

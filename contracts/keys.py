@@ -84,6 +84,21 @@ class Keys:
         """Netem -> every host and the plant barrier: how many deliveries each receiver gets at sample k."""
         return f"{self.root}/routed"
 
+    def ahead(self, host: str) -> str:
+        """Agent host -> netem (event clock): its agents' next event and the broadcasts they send there."""
+        return f"{self.root}/ahead/{host}"
+
+    def ahead_all(self) -> str:
+        return f"{self.root}/ahead/*"
+
+    def routed_to(self, host: str) -> str:
+        """Netem -> one agent host (event clock): the round it broadcast or got deliveries in, or the end."""
+        return f"{self.root}/routed/{host}"
+
+    def advance(self) -> str:
+        """Netem -> plant (event clock): the sample the run has got to."""
+        return f"{self.root}/advance"
+
     def telemetry(self) -> str:
         """Plant -> orchestrator: true states at the recorded samples."""
         return f"{self.root}/telemetry"

@@ -2,7 +2,8 @@
 
 Inter-agent messages (the figure of merit): Broadcast (agent -> netem) and Delivery (netem -> agent).
 Plumbing (counted apart): Sense (plant -> host), Actuate (host -> plant), Round and Routed (the
-lock-step markers between plant, netem and hosts), Telemetry (plant -> orchestrator), Control
+lock-step markers between plant, netem and hosts), Ahead, Inputs and Advance (the event clock's), Telemetry
+and Telemetries (plant -> orchestrator), Control
 (orchestrator -> everyone) and Report (every process -> orchestrator, once, at its end).
 On the in-process bus these objects pass as they are; receivers never modify them.
 """
@@ -83,6 +84,43 @@ class Routed:
 
 
 @dataclass(frozen=True, slots=True)
+class Ahead:
+    """Host -> netem (event clock, runtime/event_clock.py), after round `after` - 1 (0: before the
+    first): `next` is the earliest sample at which one of its agents broadcasts if nothing reaches it
+    (the run's sample count: none before the end) and `broadcasts` what they send there. Netem hands
+    them to the network only if the run gets to `next` with no delivery for them before; a later
+    report replaces them (they are counted only when routed)."""
+
+    after: int
+    host: str
+    next: int
+    broadcasts: tuple[Broadcast, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class Inputs:
+    """Host -> plant (event clock), after round `after` - 1: for each agent that moved in that round,
+    u_i over samples [since, since + len) as rows, and its own state as predicted at its next event,
+    which the plant checks bit for bit."""
+
+    after: int
+    host: str
+    inputs: dict[AgentId, tuple[int, np.ndarray]]
+    predicted: dict[AgentId, tuple[int, np.ndarray]]
+
+
+@dataclass(frozen=True, slots=True)
+class Advance:
+    """Netem -> plant (event clock): the run is at `sample` (it routed there, or it is the run's sample
+    count: the end), computed from the reports of `reports` (the hosts of the round before); the hosts
+    in `counts` broadcast there, that many each."""
+
+    sample: int
+    counts: dict[str, int]
+    reports: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
 class Telemetry:
     """Plant -> orchestrator: the true states at a recorded sample, and how many inter-agent broadcasts
     the hosts said they sent before it (so that a run that ends here can wait for all of them)."""
@@ -90,6 +128,13 @@ class Telemetry:
     sample: int
     states: dict[AgentId, np.ndarray]
     broadcasts_before: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Telemetries:
+    """Plant -> orchestrator (event clock): the telemetry of several recorded samples in one message."""
+
+    items: tuple[Telemetry, ...]
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,4 +172,5 @@ class Refusal:
     why: str
 
 
-Message = Broadcast | Delivery | Sense | Actuate | Round | Routed | Telemetry | Control | Report | Config | Refusal
+Message = (Broadcast | Delivery | Sense | Actuate | Round | Routed | Ahead | Inputs | Advance | Telemetry | Telemetries | Control | Report | Config
+           | Refusal)

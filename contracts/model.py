@@ -52,6 +52,8 @@ class Plant(Protocol):
         """From t_k to t_k + dt with every follower's u_i(t_k) held (zero-order hold)."""
         ...
 
+    # Optional (the event clock, runtime/event_clock.py): the model's `local_plant(s, states, agent)` is
+    # a plant of this kind over agent `agent` and the agents it is fed, with the same arithmetic per agent.
     # Optional: `checks() -> dict` with what the plant checked at every sample (formation_stopgo: the
     # smallest distances, connectivity); a "violations" list in it flags the run (results.json "checks").
 
@@ -119,6 +121,32 @@ def fed_any(s: Scenario) -> frozenset[AgentId]:
     """Every agent whose state the plant may send to an agent host (what admission accepts)."""
     every = frozenset(a.id for a in s.agents)
     return every if getattr(s.model, "sensed", None) is not None else every - frozenset(s.followers)
+
+
+def fed_ever(s: Scenario, agent: AgentId) -> frozenset[AgentId]:
+    """Every agent whose true state the plant sends `agent` at some sample (in any graph of the run)."""
+    return frozenset().union(*(fed(s, graph, agent) for graph in s.topology.graphs.values()))
+
+
+def event_clock_problem(s: Scenario) -> str | None:
+    """Why the event clock (runtime/event_clock.py) cannot run this scenario exactly, or None.
+
+    It needs the model's optional `local_plant(s, states, agent)`, a plant over agent `agent` and the
+    agents it is fed whose arithmetic per agent is the full plant's (so that an agent run ahead on it
+    computes the true state bit for bit), and its `event_clock(s)` (a reason, or None) for what else it
+    needs; agents whose `control()` has no side effect; and no scripted crash, which the lock-step clock
+    places at a sample no host reaches on this one."""
+    model = s.model
+    if getattr(model, "local_plant", None) is None:
+        return (f"model {model.name!r} has no local_plant(): its agents cannot be run ahead of the plant exactly "
+                f"(its dynamics are nonlinear, disturbed or shared between agents); use --clock virtual")
+    hook = getattr(model, "event_clock", None)
+    why = hook(s) if hook is not None else None
+    if why:
+        return str(why)
+    if s.netem.crashes:
+        return "netem.faults has a scripted crash: the event clock does not visit every sample, so it cannot crash at one; use --clock virtual"
+    return None
 
 
 MODEL_CALLS = ("parse", "state_size", "problems", "design", "agent_configs", "agents", "plant", "metric", "describe")

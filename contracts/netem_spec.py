@@ -77,7 +77,7 @@ class NetemSpec:
         milliseconds (`delay_ms`, `jitter_ms`) only the wall clock; ignoring one silently would mislead.
         A link is named only where it sets its own value (links inherit the [netem] defaults)."""
         keys: tuple[str, ...]
-        if clock == "virtual":
+        if clock in ("virtual", "event"):  # the event clock runs the virtual clock's samples
             keys, expected = ("delay_ms", "jitter_ms"), ("0 on the virtual clock, which delays in samples (netem.delay); "
                                                          "milliseconds apply with --clock wall")
         else:

@@ -104,6 +104,11 @@ class LinearConsensus:
         p: LinearParams = s.params
         return LinearPlant(p.A, p.B, s.dt, s.initial_states(), s.followers)
 
+    def local_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agent: AgentId) -> LinearPlant:
+        """The event clock's replica of agent `agent` and the leaders it is fed: each agent of a LinearPlant
+        is stepped on its own by the same arithmetic, so this one computes the plant's values bit for bit."""
+        return LinearPlant(s.params.A, s.params.B, s.dt, states, [agent])
+
     def metric(self, s: Scenario) -> ErrorMetric:
         from etswarm.contracts.metrics import ErrorMetric
 

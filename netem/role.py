@@ -35,6 +35,8 @@ class NetemRole:
 
     def subscriptions(self) -> dict[str, str]:
         keys = self.bus.keys
+        if self.clock.name == "event":  # netem coordinates the rounds (runtime/event_clock.py)
+            return {keys.broadcast_all(): "bcast", keys.ahead_all(): "ahead"}
         return {keys.broadcast_all(): "bcast", keys.round(): "round"}
 
     def run(self) -> Program:

@@ -12,7 +12,7 @@ from typing import Any
 
 from etswarm.contracts.admission import Dropped
 from etswarm.contracts.events import EventLog
-from etswarm.contracts.messages import Broadcast, Report, Telemetry
+from etswarm.contracts.messages import Broadcast, Report, Telemetries, Telemetry
 from etswarm.contracts.scenario import Scenario
 from etswarm.orchestrator.record import Recorder
 
@@ -33,7 +33,11 @@ class Collector:
         self.events_source = "tap"
         self.dropped = Dropped()  # payloads the orchestrator's own tap dropped, per key
 
-    def telemetry(self, msg: Telemetry) -> None:
+    def telemetry(self, msg: Telemetry | Telemetries) -> None:
+        if isinstance(msg, Telemetries):  # the event clock's: several recorded samples at once
+            for item in msg.items:
+                self.telemetry(item)
+            return
         k = msg.sample
         self.broadcasts_before = msg.broadcasts_before
         graph = self.s.topology.graph_at(k)
@@ -90,7 +94,7 @@ class Collector:
                          "broadcasts": sum(per_sender.values())},
             "plumbing": plumbing,
             "events_source": self.events_source,
-            "netem_rounds": plant.get("rounds") if clock == "virtual" else None,  # samples netem routed (broadcasts sent or deliveries due)
+            "netem_rounds": plant.get("rounds") if clock in ("virtual", "event") else None,  # samples netem routed (broadcasts sent or deliveries due)
         }
         out["checks"] = plant.get("checks")
         dropped = Counter(self.dropped)

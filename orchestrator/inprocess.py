@@ -21,7 +21,7 @@ from etswarm.runtime.bus import Crashed, Role, Stopped
 from etswarm.runtime.local_bus import LocalBus, LocalEndpoint
 
 
-def run(s: Scenario, d: Any, collector: Collector, run_id: str = "inprocess") -> None:
+def run(s: Scenario, d: Any, collector: Collector, run_id: str = "inprocess", clock: str = "virtual") -> None:
     """Run every sample; `collector` gathers the record and every role's report. An exception from its
     progress callback (Ctrl-C) or its recorder (Diverged) ends the run with the record intact."""
     keys = Keys(run_id)
@@ -30,7 +30,7 @@ def run(s: Scenario, d: Any, collector: Collector, run_id: str = "inprocess") ->
     bus.tap(keys.broadcast_all(), lambda _key, msg: collector.broadcast(msg))  # type: ignore[arg-type]
     bus.tap(keys.report_all(), lambda _key, msg: collector.report(msg))  # type: ignore[arg-type]
     hosts = hosts_of(s, max(1, len(s.followers)))
-    configs = role_configs(s, d, hosts, "virtual")
+    configs = role_configs(s, d, hosts, clock)
     roles: list[tuple[LocalEndpoint, Role]] = []
     builders: list[tuple[tuple[str, str], Callable[[LocalEndpoint, dict[str, Any]], Role]]] = [
         (PLANT, PlantRole), (NETEM, NetemRole), *((("agent", h), AgentHost) for h in hosts)]

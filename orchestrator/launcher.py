@@ -149,7 +149,7 @@ class Launcher:
                     self.supervisor.await_ready(started + limit, limit)
                     ready_s = time.monotonic() - started
                     self._control(control, "go")
-                    waiting = [k for k in self.processes if k != NETEM or self.clock == "virtual"]
+                    waiting = [k for k in self.processes if k != NETEM or self.clock != "wall"]
                     try:
                         self.supervisor.collect(waiting, self.watchdog_s)
                     except Diverged:  # its broadcasts up to there may still be on their way to the tap

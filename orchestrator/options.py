@@ -18,13 +18,13 @@ from etswarm.contracts.keys import check_name
 from etswarm.runtime.zenoh_setup import endpoint_parts, zenoh_file_problem
 
 ENGINES = ("distributed", "inprocess")
-CLOCKS = ("virtual", "wall")
+CLOCKS = ("virtual", "wall", "event")
 
 
 @dataclass(frozen=True)
 class RunOptions:
     engine: str = "distributed"  # distributed: one OS process per role over Zenoh; inprocess: the same roles in one process
-    clock: str = "virtual"  # virtual: lock-step, deterministic; wall: paced at 1/dt
+    clock: str = "virtual"  # virtual: lock-step, deterministic; event: the same samples, messages only at events; wall: paced at 1/dt
     agents_per_process: int = 1
     listen: str | None = None  # the hub's Zenoh endpoint (None: loopback, a free port)
     data_path: str = "auto"
@@ -73,8 +73,8 @@ class RunOptions:
             problems.append(Problem("--watchdog", self.watchdog, "a positive number of seconds"))
         if not self.join_timeout > 0:
             problems.append(Problem("--join-timeout", self.join_timeout, "a positive number of seconds"))
-        if self.engine == "inprocess" and self.clock != "virtual":
-            problems.append(Problem("--clock", self.clock, "'virtual' with --engine inprocess (the wall clock needs processes)"))
+        if self.engine == "inprocess" and self.clock == "wall":
+            problems.append(Problem("--clock", self.clock, "'virtual' or 'event' with --engine inprocess (the wall clock needs processes)"))
         if self.engine == "inprocess" and self.agents_per_process != 1:
             problems.append(Problem("--agents-per-process", self.agents_per_process,
                                     "no value with --engine inprocess (one process holds every agent)"))

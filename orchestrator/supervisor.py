@@ -15,7 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 from etswarm.contracts.errors import RunError
-from etswarm.contracts.messages import Broadcast, Report, Telemetry
+from etswarm.contracts.messages import Broadcast, Report, Telemetries, Telemetry
 from etswarm.orchestrator.collector import Collector
 from etswarm.orchestrator.processes import EXIT_WAIT_S, Process
 from etswarm.orchestrator.signals import Interrupted
@@ -78,7 +78,7 @@ class Supervisor:
         except queue.Empty:
             self.check_exits(phase)
             return
-        if topic == "telemetry" and isinstance(msg, Telemetry):
+        if topic == "telemetry" and isinstance(msg, (Telemetry, Telemetries)):
             self.collector.telemetry(msg)
         elif topic == "bcast" and isinstance(msg, Broadcast):
             self.collector.broadcast(msg)

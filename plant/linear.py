@@ -16,6 +16,8 @@ from etswarm.plant.inputs import require_inputs
 
 
 class LinearPlant:
+    immutable_arrays = True  # every step replaces the states: a snapshot may share them (agent/lookahead.py)
+
     def __init__(self, A: np.ndarray, B: np.ndarray, dt: float, initial: Mapping[AgentId, np.ndarray],
                  followers: Iterable[AgentId]) -> None:
         self.Ad, self.Bd = zoh(A, B, dt)

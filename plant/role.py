@@ -8,14 +8,16 @@ in-process.
 from __future__ import annotations
 
 import time
+from collections import deque
 from typing import Any
 
 import numpy as np
 from etswarm.contracts.admission import Facts
-from etswarm.contracts.messages import Sense, Telemetry
-from etswarm.contracts.model import fed
+from etswarm.contracts.messages import Advance, Inputs, Sense, Telemetries, Telemetry
+from etswarm.contracts.model import fed, fed_ever
 from etswarm.contracts.scenario import Scenario, scenario_of
-from etswarm.runtime.bus import Bus, Program
+from etswarm.plant.tapes import InputTape
+from etswarm.runtime.bus import Bus, Program, Stopped
 from etswarm.runtime.protocol import clock_named
 
 
@@ -39,6 +41,13 @@ class PlantRole:
         self.rounds = 0  # samples routed by netem
         self.broadcasts = 0  # broadcasts the hosts said they sent, in the samples stepped so far
         self._by_graph: dict[str, list[tuple[str, list[int], list[int], int]]] = {}
+        # the event clock's (runtime/event_clock.py): inputs reported ahead, predictions to check, rounds
+        self.sample = 0  # the sample of the plant's states
+        self.tapes = {i: InputTape(i) for i in self.followers}
+        self.predicted: dict[int, dict[int, np.ndarray]] = {}  # sample -> agent -> its own state as predicted
+        self._predicted_at: dict[int, int] = {}
+        self._round_counts: deque[tuple[int, int]] = deque()  # (sample, broadcasts) not yet counted in telemetry
+        self.predictions_checked = 0
 
     @property
     def facts(self) -> Facts:
@@ -46,6 +55,8 @@ class PlantRole:
 
     def subscriptions(self) -> dict[str, str]:
         keys = self.bus.keys
+        if self.clock.name == "event":
+            return {keys.actuate_all(): "actuate", keys.advance(): "advance"}
         return {keys.actuate_all(): "actuate", keys.routed(): "routed"}
 
     def run(self) -> Program:
@@ -77,9 +88,62 @@ class PlantRole:
     def step(self, inputs: dict[int, np.ndarray]) -> None:
         self.plant.step(inputs)
 
+    # -- the event clock (runtime/event_clock.py) ------------------------------------------------------
+    def sense_all(self) -> None:
+        """x(0) to every host, with every leader that feeds its agents in any graph (their replicas start there)."""
+        states = self.plant.states()
+        for host, ids in self.hosts.items():
+            leaders = sorted(set().union(*(fed_ever(self.s, i) for i in ids)))
+            self.leader_feed += len(leaders)
+            self.bus.put(self.bus.keys.sense(host), Sense(0, {i: states[i] for i in ids}, {j: states[j] for j in leaders}), "sensing")
+
+    def take_inputs(self, msg: Inputs) -> None:
+        """A host's report: its agents' inputs from where they moved, and their predicted states."""
+        for i, (since, rows) in msg.inputs.items():
+            self.tapes[i].write(since, rows)
+            old = self._predicted_at.pop(i, None)
+            if old is not None and old > since:  # the agent came back before that event: void
+                self.predicted.get(old, {}).pop(i, None)
+        for i, (k, x) in msg.predicted.items():
+            self.predicted.setdefault(k, {})[i] = x
+            self._predicted_at[i] = k
+
+    def advance(self, msg: Advance) -> None:
+        """Step the true states up to the round's sample (every input before it is final), with the telemetry
+        of the recorded samples on the way in one message; check the predictions of that sample."""
+        k = min(msg.sample, self.n_samples)
+        every, items = self.s.record_every, []
+        while self.sample < k:
+            s = self.sample
+            while self._round_counts and self._round_counts[0][0] < s:
+                self.broadcasts += self._round_counts.popleft()[1]
+            if s % every == 0:
+                items.append(Telemetry(s, self.plant.states(), self.broadcasts))
+            self.plant.step({i: tape.read(s) for i, tape in self.tapes.items()})
+            self.sample += 1
+        checks = self.predicted.pop(k, {})
+        states = self.plant.states() if checks else {}
+        for i, x in checks.items():
+            if self._predicted_at.get(i) == k:  # (a report that arrived before this round may point further already)
+                del self._predicted_at[i]
+            true = states[i]
+            if not np.array_equal(true, x):
+                raise Stopped(f"plant: agent {i} predicted its state at sample {k} as {x.tolist()}, the plant has {true.tolist()} "
+                              f"(largest difference {float(np.max(np.abs(true - x))):.3g}): the event clock is not exact here")
+            self.predictions_checked += 1
+        if msg.sample >= self.n_samples:
+            self.broadcasts += sum(c for _, c in self._round_counts)
+            self._round_counts.clear()
+            items.append(Telemetry(self.n_samples, self.plant.states(), self.broadcasts))
+        else:
+            self._round_counts.append((k, sum(msg.counts.values())))
+        if items:
+            self.bus.put(self.bus.keys.telemetry(), Telemetries(tuple(items)), "telemetry")
+
     def report(self) -> dict[str, Any]:
         return {"cpu_s": time.process_time(), "published": dict(self.bus.published), "leader_feed": self.leader_feed,
-                "rounds": self.rounds, "decode_errors": dict(self.bus.decode_errors), "late_samples": self.late_samples,
+                "rounds": self.rounds, "predictions_checked": self.predictions_checked, "decode_errors": dict(self.bus.decode_errors),
+                "late_samples": self.late_samples,
                 "missing_inputs": self.missing_inputs, "max_lag_s": self.max_lag_s, "checks": self.checks()}
 
     def checks(self) -> dict[str, Any] | None:

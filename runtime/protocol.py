@@ -1,4 +1,5 @@
-"""The sample protocol, once, for each clock: how plant, netem and agent hosts move through a sample.
+"""The sample protocol, once, for each clock: how plant, netem and agent hosts move through a sample
+(the event clock, the lock-step samples paid for per event, is runtime/event_clock.py).
 
 A clock is the protocol its roles follow; roles never ask which clock they run on, they hand
 themselves to `clock.plant(...)`, `clock.host(...)` or `clock.netem(...)` and get their program.
@@ -341,8 +342,10 @@ class Paced:
                         heapq.heappush(held, (now + seconds, count, d))
 
 
-Clock = LockStep | Paced
-CLOCKS: dict[str, type[LockStep] | type[Paced]] = {"virtual": LockStep, "wall": Paced}
+from etswarm.runtime.event_clock import EventDriven  # noqa: E402  (it needs nothing of this module)
+
+Clock = LockStep | Paced | EventDriven
+CLOCKS: dict[str, type[LockStep] | type[Paced] | type[EventDriven]] = {"virtual": LockStep, "wall": Paced, "event": EventDriven}
 
 
 def clock_named(name: str | None) -> Clock:

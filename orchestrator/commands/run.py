@@ -11,6 +11,7 @@ from typing import Any
 from etswarm.agent.triggers import THRESHOLDS
 from etswarm.contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, RunError, ScenarioError
 from etswarm.contracts.keys import new_run_id
+from etswarm.contracts.model import event_clock_problem
 from etswarm.contracts.scenario import MAX_SAMPLES, Scenario, load
 from etswarm.orchestrator.joining import DATA_PATHS, hub_only_because
 from etswarm.orchestrator.options import CLOCKS, DEFAULTS, ENGINES, RunOptions
@@ -29,7 +30,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--engine", choices=ENGINES, default=DEFAULTS.engine,
                    help="distributed (default): one OS process per role over Zenoh; inprocess: one process, the reference loop")
     p.add_argument("--clock", choices=CLOCKS, default=DEFAULTS.clock,
-                   help="distributed engine: virtual (lock-step, deterministic) or wall (paced at 1/dt, no barrier)")
+                   help="virtual (lock-step, deterministic), event (the virtual clock's samples, bit for bit, with messages only "
+                        "where something happens: docs/distributed.md) or wall (distributed engine: paced at 1/dt, no barrier)")
     p.add_argument("--agents-per-process", type=int, default=DEFAULTS.agents_per_process, metavar="K",
                    help="distributed engine: host K agents per OS process (each keeps its own keys)")
     p.add_argument("--listen", metavar="ENDPOINT", default=None,
@@ -146,6 +148,8 @@ def _execute(opts: RunOptions, s: Scenario, out: Path, listener: Any) -> tuple[R
     clock = s.netem.clock_problems(opts.clock)
     if clock:
         raise ScenarioError(clock)
+    if opts.clock == "event" and (why := event_clock_problem(s)) is not None:
+        raise ScenarioError([Problem("--clock", "event", f"a scenario the event clock runs exactly: {why}")])
     d = s.model.design(s)
     with interruptible():  # SIGTERM, or SIGINT even where it was ignored: partial results, exit 130
         return _run(opts, s, d, out, listener)
@@ -169,7 +173,7 @@ def _run(opts: RunOptions, s: Scenario, d: Any, out: Path, listener: Any) -> tup
         _output_folder(out)  # before anything runs: a run's results must have somewhere to go
         if opts.engine == "inprocess":
             engine = Collector(s, rec, bar)
-            inprocess.run(s, d, engine, run_id=run_id)
+            inprocess.run(s, d, engine, run_id=run_id, clock=opts.clock)
         else:
             engine = Launcher(s, d, rec, out=out, agents_per_process=opts.agents_per_process, listen=opts.listen,
                               clock=opts.clock, zenoh_file=opts.zenoh_config, watchdog_s=opts.watchdog, progress=bar,

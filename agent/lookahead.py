@@ -1,0 +1,138 @@
+"""One agent run ahead of the plant between events, for the event clock (runtime/event_clock.py).
+
+Between two deliveries an agent of a model that allows the event clock (docs/distributed.md) depends
+on nothing outside itself: its true state follows the plant's recursion under its own inputs, its
+estimates and the leaders' states follow theirs. So an agent host can run the very sample of
+docs/semantics.md (the agent's `sense` and `control`) on a replica of the agent's own dynamics and of
+the leaders that may feed it, built by the model (`local_plant`) with the plant's arithmetic, and find
+the first sample at which it broadcasts if nothing reaches it. Nothing here is a second copy of the
+math: the agent is the agent, the replica is the model's plant over fewer agents.
+
+    ahead = AgentAhead(agent, replica, i, wiring)
+    ahead.start(0) -> broadcasts at 0         # sample 0, on the plant's true states
+    ahead.commit()                            # step 5 done at `at`: u(at) is final
+    ahead.run_ahead(n_samples)                # to the first broadcast (or the end); `at`, `out`, `inputs`
+    ahead.rewind(k)                           # a delivery is due at k < at: back to k, sensed, not fired
+
+The object does no I/O and reads no clock.
+"""
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from etswarm.contracts.messages import Broadcast
+from etswarm.contracts.topology import AgentId
+
+Wiring = Callable[[int], tuple[tuple[AgentId, ...], frozenset[AgentId]]]  # sample -> (leaders fed, neighbours)
+SHARED = ("K", "phi", "Ad", "Bd")  # attributes that never change: shared by the saved copies, not copied
+CHECKPOINT_EVERY = 8  # samples run ahead between two saved copies: a rewind re-runs fewer than this many
+
+
+def snapshot(obj: Any, memo: dict[int, Any]) -> Any:
+    """A copy of an agent or a replica that later calls cannot change. An object that declares
+    `immutable_arrays = True` (it replaces its arrays, never writes into them) is copied one level of
+    containers deep, sharing the arrays (microseconds); any other is deep-copied."""
+    if not getattr(obj, "immutable_arrays", False):
+        return copy.deepcopy(obj, dict(memo))
+    return _light(obj, memo)
+
+
+def _light(obj: Any, memo: dict[int, Any]) -> Any:
+    new = copy.copy(obj)
+    for name, value in vars(obj).items():
+        if id(value) in memo or isinstance(value, (np.ndarray, int, float, str, tuple, frozenset, type(None))):
+            continue
+        if isinstance(value, (dict, list, set)):
+            setattr(new, name, copy.copy(value))
+        elif hasattr(value, "__dict__"):
+            setattr(new, name, _light(value, memo))
+    return new
+
+
+class AgentAhead:
+    """Agent `agent_id` and the replica of its dynamics, committed at `committed`, sensed up to `at`."""
+
+    def __init__(self, agent: Any, replica: Any, agent_id: AgentId, wiring: Wiring) -> None:
+        self.agent = agent
+        self.replica = replica
+        self.id = agent_id
+        self.wiring = wiring
+        self.committed = -1  # the last sample whose final input u(committed) is known
+        self.at = -1  # the sample it has sensed, steps 2-4 (>= committed)
+        self.out: list[Broadcast] = []  # its broadcasts at `at`
+        self.inputs: list[np.ndarray] = []  # u(committed) .. u(at - 1)
+        self.samples_run = 0  # samples sensed ahead (rewinds included): the work of the event clock
+        self.rewound = 0  # samples sensed again by rewinds
+        self._memo = {id(v): v for obj in (agent, replica) for name in SHARED if (v := getattr(obj, name, None)) is not None}
+        self._saved: list[tuple[int, Any, Any]] = []  # (sample s, agent, replica) after u(s), from `committed` on
+
+    def _sense(self, k: int) -> list[Broadcast]:
+        leaders, neighbours = self.wiring(k)
+        replica = self.replica
+        out: list[Broadcast] = self.agent.sense(k, replica.state(self.id), {j: replica.state(j) for j in leaders}, neighbours)
+        self.samples_run += 1
+        return out
+
+    def _save(self) -> None:
+        self._saved.append((self.at, snapshot(self.agent, self._memo), snapshot(self.replica, self._memo)))
+
+    def start(self) -> list[Broadcast]:
+        """Sample 0 (every follower broadcasts its initial state)."""
+        self.at, self.out = 0, self._sense(0)
+        return self.out
+
+    def commit(self) -> np.ndarray:
+        """Step 6 at `at`, after its deliveries: u(at) is final and the agent is committed there."""
+        u = np.asarray(self.agent.control(), dtype=float)
+        self.committed = self.at
+        self.inputs = [u]
+        self._saved.clear()
+        self._save()
+        return u
+
+    def run_ahead(self, end: int) -> None:
+        """Sense the samples after `committed` until the agent broadcasts, or up to `end` (not sensed:
+        nothing happens before it). Leaves `at` there, its broadcasts in `out` and u(committed) ..
+        u(at - 1) in `inputs`: what the plant needs to step up to `at`."""
+        self.out = self._advance(self.at + 1, end, stop=True)
+
+    def rewind(self, k: int) -> None:
+        """A delivery is due at k, committed < k < at: back to the last copy saved before k and sensed up
+        to k again (the same arithmetic in the same order gives the same values: no broadcast before `at`)."""
+        if not self.committed < k < self.at:
+            raise ValueError(f"agent {self.id}: rewind to sample {k} outside ({self.committed}, {self.at})")
+        while self._saved[-1][0] >= k:
+            self._saved.pop()
+        s, self.agent, self.replica = self._saved.pop()
+        self.at, self.inputs = s, self.inputs[: s - self.committed + 1]
+        before = self.samples_run
+        if self._advance(s + 1, k + 1, stop=False):
+            raise RuntimeError(f"agent {self.id}: broadcast at sample {k} on the rewind but at {self.at} ahead: not deterministic")
+        self.rewound += self.samples_run - before
+        self.inputs.pop()  # u(k) waits for the deliveries of k
+        self.out = []
+
+    def _advance(self, first: int, end: int, stop: bool) -> list[Broadcast]:
+        """Samples first .. end - 1, each a plant step with the last input and the agent's sample; stops
+        at a broadcast; without one, `at` = end when `stop` (else end - 1). Saves a copy every
+        CHECKPOINT_EVERY samples when `stop`."""
+        step, i, inputs = self.replica.step, self.id, self.inputs
+        for k in range(first, end):
+            step({i: inputs[-1]})
+            out = self._sense(k)
+            self.at = k
+            if out:
+                return out
+            inputs.append(np.asarray(self.agent.control(), dtype=float))
+            if stop and (k - self.committed) % CHECKPOINT_EVERY == 0:
+                self._save()
+        if stop:
+            self.at = end
+        return []
+
+    def state(self) -> np.ndarray:
+        """Its own true state at `at`, as the replica has it (the plant checks it)."""
+        return np.asarray(self.replica.state(self.id))

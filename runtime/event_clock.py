@@ -1,0 +1,169 @@
+"""The event clock: the lock-step clock's samples, paid for per event instead of per sample.
+
+The samples are docs/semantics.md's, exactly; what changes is who computes the quiet ones. Between two
+deliveries an agent of a model that allows it (contracts/model.py `event_clock_problem`) depends on
+nothing but itself, so its host runs it ahead on a replica of its own dynamics (agent/lookahead.py)
+to the first sample at which it broadcasts, and the run only meets at those samples: a conservative
+discrete-event loop with netem as its coordinator (docs/distributed.md, "The event clock").
+
+Per round (two hops: host -> netem -> host):
+- every host that took part in the round before (one of its agents broadcast or got a delivery)
+  reports to netem (`Ahead`): the earliest sample at which one of its agents broadcasts if nothing
+  reaches it, with those broadcasts; and to the plant (`Inputs`): for each agent that moved, its inputs
+  up to its next event and its own state there as it predicts it;
+- netem, with the reports of all those hosts, takes k* = the smallest such sample, or the next sample
+  with delayed deliveries due, or the end; it hands the broadcasts of sample k* to the network, routes
+  them as on the lock-step clock (other hosts' broadcasts of later samples wait, and are replaced if
+  their agents get a delivery first), publishes the deliveries, tells each host that broadcast or got
+  deliveries so (`Routed` on its own key, with the count for its agents) and the plant where the run is
+  (`Advance`);
+- a host whose agent gets a delivery at k* before its own next event rewinds that agent to k*
+  (agent/lookahead.py), applies the deliveries (step 5), and every agent that moved computes its final
+  u(k*) and runs ahead again: the host's next report;
+- the plant, off the critical path, steps its true states up to k* with the inputs it was sent (every
+  input before k* is final: nobody got anything in between), sends the telemetry of the recorded
+  samples among them in one message, and checks each agent's prediction of its own state at its event,
+  bit for bit.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any, Protocol
+
+from etswarm.contracts.messages import Advance, Ahead, Broadcast, Delivery, Inputs, Routed, Sense
+from etswarm.runtime.bus import Bus, Program, Stopped
+
+
+class EventPlantSide(Protocol):
+    bus: Bus
+    n_samples: int
+    rounds: int
+
+    def sense_all(self) -> None: ...
+    def take_inputs(self, msg: Inputs) -> None: ...
+    def advance(self, msg: Advance) -> None: ...
+
+
+class EventHostSide(Protocol):
+    bus: Bus
+    n_samples: int
+    agents: dict[int, Any]
+
+    def start_ahead(self, msg: Sense) -> None: ...
+    def settle(self, k: int, deliveries: list[Delivery]) -> set[int]: ...
+    def report_ahead(self, after: int, moved: set[int]) -> None: ...
+
+
+class EventNetemSide(Protocol):
+    bus: Bus
+    n_samples: int
+    network: Any
+    hosts: dict[str, list[int]]
+
+    def received(self, b: Broadcast) -> Broadcast: ...
+    def publish(self, deliveries: list[Delivery]) -> None: ...
+
+
+class EventDriven:
+    """The virtual clock's samples, with messages only at the samples where something happens."""
+
+    name = "event"
+    allows_gaps = False
+    delays_in = "samples"
+
+    # -- plant ---------------------------------------------------------------------------------------
+    def plant(self, p: EventPlantSide) -> Program:
+        p.sense_all()
+        reported: dict[int, set[str]] = {}  # after -> hosts whose inputs arrived
+        pending: dict[int, Advance] = {}
+        after = 0  # the reports the next Advance was computed from
+        while True:
+            topic, msg = yield None
+            if topic == "actuate":
+                p.take_inputs(msg)
+                reported.setdefault(msg.after, set()).add(msg.host)
+            elif topic == "advance":
+                pending[msg.sample] = msg
+            else:
+                raise Stopped(f"plant: unexpected {topic!r} on the event clock")
+            while pending:
+                k = min(pending)
+                if not set(pending[k].reports) <= reported.get(after, set()):
+                    break  # their inputs are still on their way
+                reported.pop(after, None)
+                p.advance(pending.pop(k))
+                if k >= p.n_samples:
+                    return
+                p.rounds += 1
+                after = k + 1
+
+    # -- agent host ----------------------------------------------------------------------------------
+    def host(self, h: EventHostSide) -> Program:
+        name = h.bus.name
+        routed: dict[int, Routed] = {}
+        early: dict[int, list[Delivery]] = {}
+        while True:
+            topic, msg = yield None
+            if topic == "sense":
+                break
+            self._host_take(h, topic, msg, routed, early)
+        if msg.sample != 0:
+            raise Stopped(f"host {name}: first sensing of sample {msg.sample}, expected 0")
+        h.start_ahead(msg)
+        h.report_ahead(0, set(h.agents))
+        while True:
+            while not routed:
+                self._host_take(h, *(yield None), routed, early)
+            k = min(routed)
+            while len(early.get(k, ())) < sum(routed[k].counts.values()):
+                self._host_take(h, *(yield None), routed, early)
+            del routed[k]
+            if k >= h.n_samples:
+                return
+            h.report_ahead(k + 1, h.settle(k, early.pop(k, [])))
+
+    @staticmethod
+    def _host_take(h: EventHostSide, topic: str, msg: Any, routed: dict[int, Routed], early: dict[int, list[Delivery]]) -> None:
+        if topic == "routed":
+            routed[msg.sample] = msg
+        elif topic == "inbox":
+            early.setdefault(msg.due, []).append(msg)
+        else:
+            raise Stopped(f"host {h.bus.name}: unexpected {topic!r} on the event clock")
+
+    # -- network emulation ---------------------------------------------------------------------------
+    def netem(self, t: EventNetemSide) -> Program:
+        keys = t.bus.keys
+        host_of = {i: h for h, ids in t.hosts.items() for i in ids}
+        nexts: dict[str, Ahead] = {}
+        waiting = set(t.hosts)
+        after = 0
+        while True:
+            reports = tuple(sorted(waiting))
+            while waiting:
+                topic, msg = yield None
+                if topic != "ahead":
+                    raise Stopped(f"netem: unexpected {topic!r} on the event clock")
+                if msg.after != after or msg.host not in waiting:
+                    raise Stopped(f"netem: report of host {msg.host} after round {msg.after}, expected {after} from {sorted(waiting)}")
+                nexts[msg.host] = msg
+                waiting.discard(msg.host)
+            due = t.network.due_samples()
+            k = min([a.next for a in nexts.values()] + due[:1] + [t.n_samples])
+            if k >= t.n_samples:
+                for host in t.hosts:
+                    t.bus.put(keys.routed_to(host), Routed(k, {}), "barrier")
+                t.bus.put(keys.advance(), Advance(k, {}, reports), "barrier")
+                return
+            firing = {h: a.broadcasts for h, a in nexts.items() if a.next == k}
+            deliveries = t.network.route(k, [t.received(b) for h in sorted(firing) for b in firing[h]])
+            t.publish(deliveries)
+            per_host: dict[str, Counter[int]] = {h: Counter() for h in firing}
+            for d in deliveries:
+                per_host.setdefault(host_of[d.receiver], Counter())[d.receiver] += 1
+            due_after = tuple(t.network.due_samples())
+            for host in sorted(per_host):
+                t.bus.put(keys.routed_to(host), Routed(k, dict(per_host[host]), due_after), "barrier")
+            t.bus.put(keys.advance(), Advance(k, {h: len(b) for h, b in firing.items()}, reports), "barrier")
+            waiting = set(per_host)
+            after = k + 1
