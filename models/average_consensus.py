@@ -97,6 +97,11 @@ class AverageConsensus:
         n = s.state_size
         return LinearPlant(np.zeros((n, n)), np.eye(n), s.dt, s.initial_states(), s.followers)
 
+    def local_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agent: AgentId) -> LinearPlant:
+        """The event clock's replica of agent `agent` (runtime/event_clock.py): the plant's arithmetic, one agent."""
+        n = s.state_size
+        return LinearPlant(np.zeros((n, n)), np.eye(n), s.dt, states, [agent])
+
     def metric(self, s: Scenario) -> AverageMetric:
         return AverageMetric(s)
 

@@ -21,15 +21,17 @@ from etswarm.runtime.bus import Crashed, Role, Stopped
 from etswarm.runtime.local_bus import LocalBus, LocalEndpoint
 
 
-def run(s: Scenario, d: Any, collector: Collector, run_id: str = "inprocess", clock: str = "virtual") -> None:
+def run(s: Scenario, d: Any, collector: Collector, run_id: str = "inprocess", clock: str = "virtual", *,
+        per_host: int | None = None, bus_type: type[LocalBus] = LocalBus) -> None:
     """Run every sample; `collector` gathers the record and every role's report. An exception from its
-    progress callback (Ctrl-C) or its recorder (Diverged) ends the run with the record intact."""
+    progress callback (Ctrl-C) or its recorder (Diverged) ends the run with the record intact.
+    `per_host` and `bus_type` are for tests of the protocol: several hosts, a bus that reorders."""
     keys = Keys(run_id)
-    bus = LocalBus(keys)
+    bus = bus_type(keys)
     bus.tap(keys.telemetry(), lambda _key, msg: collector.telemetry(msg))  # type: ignore[arg-type]
     bus.tap(keys.broadcast_all(), lambda _key, msg: collector.broadcast(msg))  # type: ignore[arg-type]
     bus.tap(keys.report_all(), lambda _key, msg: collector.report(msg))  # type: ignore[arg-type]
-    hosts = hosts_of(s, max(1, len(s.followers)))
+    hosts = hosts_of(s, per_host or max(1, len(s.followers)))
     configs = role_configs(s, d, hosts, clock)
     roles: list[tuple[LocalEndpoint, Role]] = []
     builders: list[tuple[tuple[str, str], Callable[[LocalEndpoint, dict[str, Any]], Role]]] = [

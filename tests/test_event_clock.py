@@ -1,0 +1,221 @@
+"""The event clock (runtime/event_clock.py): the lock-step clock's run, byte for byte, at the cost of
+its events. Each case runs the same scenario on both clocks and compares trace.csv, events.csv and
+the counts; the shuffled bus (tests/shuffled_bus.py) delivers the protocol's messages out of turn,
+several hosts at once; the distributed cases run it over Zenoh."""
+from __future__ import annotations
+
+import copy
+import csv
+import functools
+import json
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from etswarm.agent.lookahead import AgentAhead
+from etswarm.contracts.scenario import load
+from etswarm.orchestrator import inprocess
+from etswarm.orchestrator.cli import main
+from etswarm.plant.tapes import InputTape
+
+from tests.helpers import ROOT, raw, write
+from tests.shuffled_bus import ShuffledBus
+
+COMPARED = ("broadcasts", "switch_broadcasts", "final_error", "initial_error", "mean_interval_s", "min_interval_s", "samples", "complete")
+
+
+def short(name: str, duration: float, **changes: Any) -> dict[str, Any]:
+    data = copy.deepcopy(raw(name))
+    data["duration"] = duration
+    if "topology" in data and "schedule" in data["topology"]:
+        data["topology"]["schedule"] = [e for e in data["topology"]["schedule"] if e["t"] < duration]
+    for table, values in changes.items():
+        if isinstance(values, dict) and "rule" not in values:  # (a [trigger] with its rule replaces the scenario's)
+            data.setdefault(table, {}).update(values)
+        else:
+            data[table] = values
+    return data
+
+
+def run(path: Path, out: Path, *extra: str, engine: str = "inprocess") -> dict[str, Any]:
+    assert main(["run", str(path), "--engine", engine, "--out", str(out), "--quiet", *extra]) == 0
+    return json.loads((out / "results.json").read_text())
+
+
+def assert_same(a: Path, b: Path) -> None:
+    ra, rb = (json.loads((d / "results.json").read_text()) for d in (a, b))
+    for key in COMPARED:
+        assert ra[key] == rb[key], key
+    assert ra["messages"]["per_link"] == rb["messages"]["per_link"]
+    assert ra["messages"]["per_sender"] == rb["messages"]["per_sender"]
+    assert (a / "trace.csv").read_bytes() == (b / "trace.csv").read_bytes()
+    assert (a / "events.csv").read_bytes() == (b / "events.csv").read_bytes()
+
+
+def rule(name: str, **keys: Any) -> dict[str, Any]:
+    return {"trigger": {"rule": name, **keys}}
+
+
+CASES: dict[str, dict[str, Any]] = {
+    "fixed": short("consensus_fixed", 4.0),
+    "switching": short("consensus_switching", 6.0),
+    "containment": short("containment", 4.0),
+    "loss": short("consensus_switching", 4.0, netem={"loss": 0.2, "seed": 3}),
+    "burst loss": short("consensus_fixed", 3.0, netem={"gemodel": [0.05, 0.3, 0.8, 0.0]}),
+    "delay": short("consensus_switching", 4.0, netem={"delay": 7}),
+    "delay and loss": short("containment", 3.0, netem={"delay": 2, "loss": 0.1}),
+    "duplication": short("consensus_fixed", 3.0, netem={"duplicate": 0.3}),
+    "up/down links": short("consensus_fixed", 3.0, netem={"updown": {"p_up": 0.6, "period": 0.05}}),
+    "link fault": short("consensus_fixed", 3.0, netem={"faults": [{"kind": "link_down", "link": "1-2", "t": [0.5, 1.5]}]}),
+    "heartbeat": short("consensus_fixed", 3.0, netem={"loss": 0.3}, trigger={"heartbeat": 40}),
+    "time_decay": short("consensus_fixed", 3.0, **rule("time_decay", c0=0.01, c1=0.1, alpha=0.5)),
+    "mixed": short("containment", 3.0, **rule("mixed", c=0.02, c0=0.01)),
+    "dynamic": short("consensus_switching", 3.0, **rule("dynamic", sigma=0.01, theta=1.0, beta=1.0, eta0=0.01)),
+    "periodic_event": short("consensus_fixed", 3.0, **rule("periodic_event", c=0.05, h=10)),
+    "periodic": short("consensus_fixed", 2.0, **rule("periodic", period=25)),
+    "zoh": short("consensus_fixed", 2.0, **rule("zoh", c=0.05)),
+    "continuous": short("consensus_fixed", 0.5, **rule("continuous")),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_the_event_clock_is_the_lock_step_clock_byte_for_byte(tmp_path: Path, case: str) -> None:
+    path = write(tmp_path, CASES[case])
+    lock = run(path, tmp_path / "lock")
+    event = run(path, tmp_path / "event", "--clock", "event")
+    assert event["clock"] == "event" and event["complete"]
+    assert_same(tmp_path / "lock", tmp_path / "event")
+    assert lock["messages"]["broadcasts"] > 0
+
+
+def _generated(tmp_path: Path, graph: str, n: int, c: float, seed: int = 4) -> Path:
+    path = tmp_path / f"{graph}{n}.toml"
+    assert main(["generate", "--followers", str(n), "--graph", graph, "--duration", "1.5", "--c", str(c), "--seed", str(seed),
+                 "--out", str(path), "--force"]) == 0
+    return path
+
+
+@pytest.mark.parametrize("graph, n, c", [("ring", 12, 0.05), ("grid", 16, 0.1), ("random", 20, 0.05)])
+def test_generated_scenarios_on_the_event_clock(tmp_path: Path, graph: str, n: int, c: float) -> None:
+    path = _generated(tmp_path, graph, n, c)
+    run(path, tmp_path / "lock")
+    run(path, tmp_path / "event", "--clock", "event")
+    assert_same(tmp_path / "lock", tmp_path / "event")
+
+
+def test_dfj_and_self_triggered_rules_on_the_event_clock(tmp_path: Path) -> None:
+    with open(ROOT / "examples" / "dfj" / "random10.toml", "rb") as fh:
+        data = tomllib.load(fh)
+    data["duration"] = 2.0
+    for name, keys in (("dfj", {}), ("self_triggered", {})):
+        data["trigger"] = {"rule": name, "sigma": 0.5, "a": data["trigger"].get("a", 1.0), **keys}
+        path = write(tmp_path, data, f"{name}.toml")
+        run(path, tmp_path / f"{name}-lock")
+        run(path, tmp_path / f"{name}-event", "--clock", "event")
+        assert_same(tmp_path / f"{name}-lock", tmp_path / f"{name}-event")
+
+
+@pytest.mark.parametrize("case, seed", [("switching", 1), ("delay and loss", 2), ("duplication", 3), ("heartbeat", 4), ("delay", 5)])
+def test_the_protocol_does_not_depend_on_who_is_quicker(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, case: str, seed: int) -> None:
+    """One agent per host, every message of the protocol delivered late and out of turn at random
+    (order kept per publisher and key, as Zenoh keeps it): still the lock-step run."""
+    path = write(tmp_path, CASES[case])
+    run(path, tmp_path / "lock")
+    monkeypatch.setattr(ShuffledBus, "seed", seed)
+    monkeypatch.setattr(inprocess, "run", functools.partial(inprocess.run, per_host=1, bus_type=ShuffledBus))
+    run(path, tmp_path / "event", "--clock", "event")
+    assert_same(tmp_path / "lock", tmp_path / "event")
+
+
+@pytest.mark.parametrize("name, per_process, netem", [
+    ("consensus_switching", 1, {}), ("containment", 2, {"delay": 3, "loss": 0.1}), ("consensus_fixed", 3, {"duplicate": 0.2})])
+def test_distributed_event_clock_equals_the_lock_step_run(tmp_path: Path, name: str, per_process: int, netem: dict[str, Any]) -> None:
+    path = write(tmp_path, short(name, 3.0, netem=netem) if netem else short(name, 3.0))
+    run(path, tmp_path / "lock")
+    dist = run(path, tmp_path / "event", "--clock", "event", "--agents-per-process", str(per_process), engine="distributed")
+    assert dist["engine"] == "distributed" and dist["clock"] == "event" and dist["decode_errors"] == 0
+    assert_same(tmp_path / "lock", tmp_path / "event")
+    assert all(p["exit_code"] == 0 for p in dist["processes"])
+    # what the run's messages cost: per round at most a report, the inputs and a marker per host, one
+    # telemetry message and the plant's round; nothing per quiet sample
+    rounds, hosts = dist["netem_rounds"], len(dist["processes"]) - 2
+    assert dist["plumbing"]["sensing"] == hosts
+    assert dist["plumbing"]["actuation"] <= hosts * (rounds + 1)
+    assert dist["plumbing"]["barrier"] <= (2 * hosts + 1) * (rounds + 1) + 3
+    assert dist["plumbing"]["telemetry"] <= rounds + 2 + hosts + 2  # one batch per round, the reports
+    # a round is a sample with broadcasts or with delayed deliveries due: nothing else
+    with open(tmp_path / "event" / "events.csv") as fh:
+        sent = {int(row["sample"]) for row in csv.DictReader(fh)}
+    delay = netem.get("delay", 0)
+    assert len(sent) <= rounds <= len(sent | {k + delay for k in sent if k + delay < dist["samples"]})
+
+
+def test_models_and_faults_the_event_clock_cannot_run_exactly_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for name in ("formation_stopgo", "arm_switch_1s"):
+        assert main(["run", str(ROOT / "scenarios" / f"{name}.toml"), "--engine", "inprocess", "--clock", "event",
+                     "--out", str(tmp_path / name), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert "--clock" in err and "local_plant" in err and "--clock virtual" in err
+    crash = write(tmp_path, short("consensus_fixed", 2.0, netem={"faults": [{"kind": "crash", "agent": 2, "t": 1.0}]}))
+    assert main(["run", str(crash), "--engine", "inprocess", "--clock", "event", "--out", str(tmp_path / "c"), "--quiet"]) == 2
+    assert "scripted crash" in capsys.readouterr().err
+
+
+# -- the pure parts -------------------------------------------------------------------------------------
+def test_an_input_tape_is_cut_where_a_later_report_starts() -> None:
+    tape = InputTape(1)
+    tape.write(0, np.arange(10.0).reshape(10, 1))
+    tape.write(4, 100 + np.arange(3.0).reshape(3, 1))  # the agent came back to sample 4
+    assert [float(tape.read(s)[0]) for s in range(7)] == [0, 1, 2, 3, 100, 101, 102]
+    with pytest.raises(ValueError, match="no input for sample 7"):
+        tape.read(7)
+
+
+def test_an_agent_run_ahead_and_rewound_is_the_agent_run_sample_by_sample() -> None:
+    """Run ahead to its broadcast, rewound to any earlier sample: the same state, estimates and inputs
+    as the agent driven one sample at a time on the full plant."""
+    s = load(ROOT / "scenarios" / "consensus_fixed.toml")
+    model, d = s.model, s.model.design(s)
+    configs = model.agent_configs(s, d)
+    graph = s.topology.graph_at(0)
+    i = 1
+    leaders = tuple(sorted(graph.leaders_of(i)))
+
+    def wiring(k: int) -> tuple[tuple[int, ...], frozenset[int]]:
+        return leaders, graph.neighbours(i)
+
+    def fresh() -> AgentAhead:
+        agent = model.agents(s, [configs[i]])[i]
+        states = s.initial_states()
+        replica = model.local_plant(s, {j: states[j] for j in (i, *leaders)}, i)
+        a = AgentAhead(agent, replica, i, wiring)
+        a.start()
+        a.commit()
+        return a
+
+    ahead = fresh()
+    ahead.run_ahead(s.n_samples)
+    f = ahead.at
+    assert 1 < f < s.n_samples and ahead.out and ahead.out[0].kind == "trigger"
+    for k in (1, 7, 8, 9, f - 1):
+        if not 0 < k < f:
+            continue
+        probe = fresh()
+        probe.run_ahead(s.n_samples)
+        probe.rewind(k)
+        step = fresh()  # sample by sample, never ahead: the reference
+        for _ in range(k):
+            step.replica.step({i: step.inputs[-1]})
+            step.at += 1
+            assert not step._sense(step.at)
+            if step.at < k:
+                step.inputs.append(step.agent.control())
+        assert probe.at == k and len(probe.inputs) == len(step.inputs) == k
+        assert all(np.array_equal(a, b) for a, b in zip(probe.inputs, step.inputs))
+        assert np.array_equal(probe.state(), step.state())
+        assert probe.agent.estimates.keys() == step.agent.estimates.keys()
+        assert all(np.array_equal(probe.agent.estimates[j], step.agent.estimates[j]) for j in step.agent.estimates)
+    with pytest.raises(ValueError, match="outside"):
+        ahead.rewind(f)
