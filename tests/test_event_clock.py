@@ -213,7 +213,7 @@ def test_an_agent_run_ahead_and_rewound_is_the_agent_run_sample_by_sample() -> N
             if step.at < k:
                 step.inputs.append(step.agent.control())
         assert probe.at == k and len(probe.inputs) == len(step.inputs) == k
-        assert all(np.array_equal(a, b) for a, b in zip(probe.inputs, step.inputs))
+        assert all(np.array_equal(a, b) for a, b in zip(probe.inputs, step.inputs, strict=True))
         assert np.array_equal(probe.state(), step.state())
         assert probe.agent.estimates.keys() == step.agent.estimates.keys()
         assert all(np.array_equal(probe.agent.estimates[j], step.agent.estimates[j]) for j in step.agent.estimates)
