@@ -219,3 +219,58 @@ def test_an_agent_run_ahead_and_rewound_is_the_agent_run_sample_by_sample() -> N
         assert all(np.array_equal(probe.agent.estimates[j], step.agent.estimates[j]) for j in step.agent.estimates)
     with pytest.raises(ValueError, match="outside"):
         ahead.rewind(f)
+
+
+# -- continuous time ------------------------------------------------------------------------------------
+def _continuous(s: Any, grid_s: float, certified: bool = False) -> Any:
+    from etswarm.models.continuous_time import ContinuousTime
+
+    d = s.model.design(s)
+    c = d.c_certified if certified else {i: float(s.model.agent_configs(s, d)[i]["trigger"]["c"]) for i in s.followers}
+    return ContinuousTime(s, d.K, c, grid_s=grid_s).run(), d
+
+
+def test_continuous_time_events_do_not_depend_on_the_grid_that_brackets_them(tmp_path: Path) -> None:
+    """The grid only brackets the roots: a tenth of the step finds the same events at the same instants."""
+    for name, duration in (("consensus_fixed", 1.0), ("consensus_switching", 1.5), ("containment", 0.6)):
+        s = load(write(tmp_path, short(name, duration), f"{name}.toml"))
+        coarse, _ = _continuous(s, 1e-4)
+        fine, _ = _continuous(s, 1e-5)
+        assert [(i, kind) for _, i, kind in coarse.events] == [(i, kind) for _, i, kind in fine.events], name
+        assert max(abs(a[0] - b[0]) for a, b in zip(coarse.events, fine.events, strict=True)) < 1e-12, name
+        assert any(kind == "switch" for _, _, kind in coarse.events) == (name == "consensus_switching")
+
+
+def test_continuous_time_intervals_beside_the_sampled_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """With the given c the sampled run (dt = 1 ms) is close to the continuous-time scheme: the same
+    broadcasts and mean intervals within 15% (sampling at 1 ms loses a few events of agent 4, whose
+    intervals are shortest), and the instants are not on the samples."""
+    path = write(tmp_path, short("consensus_fixed", 2.0))
+    assert main(["run", str(path), "--time", "continuous", "--out", str(tmp_path / "o")]) == 0
+    body = json.loads((tmp_path / "o" / "continuous.json").read_text())
+    assert "certified bound" in capsys.readouterr().out
+    for i, r in body["agents"].items():
+        assert abs(r["broadcasts"] - r["sampled"]["broadcasts"]) <= 0.15 * r["sampled"]["broadcasts"] + 1, i
+        assert abs(r["mean_interval_s"] - r["sampled"]["mean_interval_s"]) <= 0.15 * r["sampled"]["mean_interval_s"], i
+    with open(tmp_path / "o" / "continuous_events.csv") as fh:
+        times = [float(row["t"]) for row in csv.DictReader(fh)]
+    assert len(times) == sum(r["broadcasts"] for r in body["agents"].values())
+    assert any(t * 1000 != round(t * 1000) for t in times)  # instants, not samples
+
+
+def test_with_the_certified_threshold_no_interval_is_below_the_certified_bound(tmp_path: Path) -> None:
+    """(4-32): with c_i of (4-20) the inter-event intervals are bounded below; the run's smallest."""
+    s = load(write(tmp_path, short("consensus_fixed", 0.002)))
+    run_, d = _continuous(s, 1e-4, certified=True)
+    for i in s.followers:
+        iv = run_.intervals(i)
+        assert len(iv) > 20 and min(iv) >= d.tau_bound_s[i], i
+
+
+def test_continuous_time_refuses_what_it_does_not_model(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    lossy = write(tmp_path, short("consensus_fixed", 1.0, netem={"loss": 0.1}), "lossy.toml")
+    assert main(["run", str(lossy), "--time", "continuous", "--out", str(tmp_path / "a")]) == 2
+    assert "--time" in capsys.readouterr().err
+    other = write(tmp_path, short("consensus_fixed", 1.0, **rule("periodic", period=10)), "periodic.toml")
+    assert main(["run", str(other), "--time", "continuous", "--out", str(tmp_path / "b")]) == 2
+    assert "estimate trigger" in capsys.readouterr().err

@@ -58,6 +58,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                    help="serve Rerun's web viewer on 127.0.0.1, fed live during the run, and keep it up until Ctrl-C")
     p.add_argument("--json", action="store_true", help="print results.json to stdout instead of the summary")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument("--time", choices=("sampled", "continuous"), default="sampled",
+                   help="continuous: the dissertation's continuous-time scheme with exact event instants (root finding), "
+                        "beside the sampled run; writes DIR/continuous.json (chapters 4 and 5, estimate trigger, no [netem])")
+    p.add_argument("--grid", type=float, default=1e-4, metavar="SECONDS",
+                   help="--time continuous: the step of the grid that brackets every event before brentq refines it (default 1e-4)")
     p.add_argument("--allow-long", action="store_true",
                    help=f"run more than {MAX_SAMPLES:,} samples (refused otherwise, with the expected time)")
     p.set_defaults(func=run)
@@ -99,6 +104,12 @@ def run(args: argparse.Namespace) -> int:
 
     opts = RunOptions.from_args(args).check()
     s = prepare(args.file, opts)
+    if getattr(args, "time", "sampled") == "continuous":
+        from etswarm.orchestrator.commands.continuous import main_from_run
+
+        if not args.grid > 0:
+            raise ScenarioError([Problem("--grid", args.grid, "a positive number of seconds")])
+        return main_from_run(s, args.out or Path("runs") / s.name, args.grid, opts.quiet, opts.json)
     remote_problems(opts, s)
     if opts.has_remote and opts.zenoh_config is None:
         print(f"etswarm: warning: remote processes join without authentication: anyone who reaches {opts.listen or 'the hub'} can "
