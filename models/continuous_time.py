@@ -158,11 +158,19 @@ class ContinuousTime:
                 for a in fired:
                     def g(t: float, a: int = int(a), base: np.ndarray = prev_xi, t0: float = prev_tau) -> float:
                         return float(self._f(_expm_times(M, t - t0, base), E, Z)[a])
-                    roots.append((_just_after(g, brentq(g, prev_tau, tau, xtol=self.xtol, rtol=4 * np.finfo(float).eps), tau),
-                                  self.F[int(a)]))
+                    roots.append((self._root(g, prev_tau, tau), self.F[int(a)]))
                 return min(roots)
             prev_tau, prev_xi = tau, cur
         return None
+
+    def _root(self, g: Callable[[float], float], lo: float, hi: float) -> float:
+        """The first instant in (lo, hi] with g > 0, g(lo) <= 0 < g(hi) on the grid. Where f only grazes
+        zero, the bracket's ends evaluated again may round to the same sign: the grid's instant stands."""
+        if g(hi) <= 0:
+            return hi
+        if g(lo) > 0:
+            return lo
+        return _just_after(g, brentq(g, lo, hi, xtol=self.xtol, rtol=4 * np.finfo(float).eps), hi)
 
     def _phi(self, M: np.ndarray, name: str, tau: float) -> np.ndarray:
         """expm(M tau), kept for the grid's steps (the ladder's and grid_s), computed for any other."""
