@@ -62,6 +62,7 @@ class FollowerAgent:
         self.last_error_norm = 0.0
         self.last_z_norm = 0.0
         self._z: np.ndarray | None = None  # z_hat of this sample while no estimate changed since sense computed it
+        self._order: tuple[frozenset[AgentId] | None, tuple[AgentId, ...]] = (None, ())  # (neighbours, sorted)
 
     # -- steps 2 to 4 --------------------------------------------------------------------------
     def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
@@ -81,7 +82,7 @@ class FollowerAgent:
         for j, x_hat in self.estimates.items():  # step 2
             self.estimates[j] = phi @ x_hat
         out: list[Broadcast] = []
-        if neighbours != self.neighbours:  # step 3: the topology switched for this agent
+        if neighbours is not self.neighbours and neighbours != self.neighbours:  # step 3: the topology switched for this agent
             gained = neighbours - self.neighbours
             for lost in self.neighbours - neighbours:
                 self.estimates.pop(lost, None)
@@ -134,7 +135,9 @@ class FollowerAgent:
         own = self.estimates[self.id]
         z = np.zeros_like(own)
         assert self.neighbours is not None
-        for j in sorted(self.neighbours):
+        if self._order[0] is not self.neighbours:  # sorted once per neighbour set, not per sample
+            self._order = (self.neighbours, tuple(sorted(self.neighbours)))
+        for j in self._order[1]:
             x_hat = self.estimates.get(j)
             if x_hat is not None:
                 z = z + (x_hat - own)

@@ -41,6 +41,8 @@ class AgentHost:
     def subscriptions(self) -> dict[str, str]:
         keys = self.bus.keys
         routed = keys.routed_to(self.bus.name) if self.clock.name == "event" else keys.routed()  # (event clock: its own)
+        if self.clock.name == "event":  # deliveries come with the round's marker
+            return {keys.sense(self.bus.name): "sense", routed: "routed"}
         return {keys.sense(self.bus.name): "sense", routed: "routed", **{keys.inbox(i): "inbox" for i in self.agents}}
 
     def run(self) -> Program:

@@ -28,7 +28,8 @@ from etswarm.contracts.topology import AgentId
 
 Wiring = Callable[[int], tuple[tuple[AgentId, ...], frozenset[AgentId]]]  # sample -> (leaders fed, neighbours)
 SHARED = ("K", "phi", "Ad", "Bd")  # attributes that never change: shared by the saved copies, not copied
-CHECKPOINT_EVERY = 8  # samples run ahead between two saved copies: a rewind re-runs fewer than this many
+CHECKPOINT_EVERY = 16  # samples run ahead between two saved copies: a rewind re-runs fewer than this many
+WINDOW_MIN, WINDOW_MAX = 32, 1 << 16  # how far an agent runs ahead without broadcasting before it reports anyway
 
 
 def snapshot(obj: Any, memo: dict[int, Any]) -> Any:
@@ -66,6 +67,7 @@ class AgentAhead:
         self.inputs: list[np.ndarray] = []  # u(committed) .. u(at - 1)
         self.samples_run = 0  # samples sensed ahead (rewinds included): the work of the event clock
         self.rewound = 0  # samples sensed again by rewinds
+        self.window = WINDOW_MIN  # samples it runs ahead at most: twice the distance at which it moved last
         self._memo = {id(v): v for obj in (agent, replica) for name in SHARED if (v := getattr(obj, name, None)) is not None}
         self._saved: list[tuple[int, Any, Any]] = []  # (sample s, agent, replica) after u(s), from `committed` on
 
@@ -86,6 +88,8 @@ class AgentAhead:
 
     def commit(self) -> np.ndarray:
         """Step 6 at `at`, after its deliveries: u(at) is final and the agent is committed there."""
+        if self.committed >= 0:  # how far it got this time sets how far it looks next time
+            self.window = min(WINDOW_MAX, max(WINDOW_MIN, 8 * (self.at - self.committed)))
         u = np.asarray(self.agent.control(), dtype=float)
         self.committed = self.at
         self.inputs = [u]
@@ -94,10 +98,12 @@ class AgentAhead:
         return u
 
     def run_ahead(self, end: int) -> None:
-        """Sense the samples after `committed` until the agent broadcasts, or up to `end` (not sensed:
-        nothing happens before it). Leaves `at` there, its broadcasts in `out` and u(committed) ..
-        u(at - 1) in `inputs`: what the plant needs to step up to `at`."""
-        self.out = self._advance(self.at + 1, end, stop=True)
+        """Sense the samples after `committed` until the agent broadcasts, or to its window's last sample
+        (sensed, no broadcast: it reports that nothing happens before, and goes on when the run gets
+        there), or up to `end` (not sensed: nothing happens before it). Leaves `at` there, its
+        broadcasts in `out` and u(committed) .. u(at - 1) in `inputs`: what the plant needs to step up
+        to `at`. Where it stops changes no value, only how much a rewind can waste."""
+        self.out = self._advance(self.at + 1, end, stop=True, horizon=self.committed + self.window)
 
     def rewind(self, k: int) -> None:
         """A delivery is due at k, committed < k < at: back to the last copy saved before k and sensed up
@@ -115,16 +121,16 @@ class AgentAhead:
         self.inputs.pop()  # u(k) waits for the deliveries of k
         self.out = []
 
-    def _advance(self, first: int, end: int, stop: bool) -> list[Broadcast]:
+    def _advance(self, first: int, end: int, stop: bool, horizon: int | None = None) -> list[Broadcast]:
         """Samples first .. end - 1, each a plant step with the last input and the agent's sample; stops
-        at a broadcast; without one, `at` = end when `stop` (else end - 1). Saves a copy every
-        CHECKPOINT_EVERY samples when `stop`."""
+        at a broadcast, or sensed at `horizon`; without either, `at` = end when `stop` (else end - 1).
+        Saves a copy every CHECKPOINT_EVERY samples when `stop`."""
         step, i, inputs = self.replica.step, self.id, self.inputs
         for k in range(first, end):
             step({i: inputs[-1]})
             out = self._sense(k)
             self.at = k
-            if out:
+            if out or k == horizon:
                 return out
             inputs.append(np.asarray(self.agent.control(), dtype=float))
             if stop and (k - self.committed) % CHECKPOINT_EVERY == 0:

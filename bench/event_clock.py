@@ -6,8 +6,9 @@ engine, direct data path, this machine).
 1. consensus_fixed, 20 s, one process per agent: run time (wall time less start-up, which is reported
    apart), median of --repeat runs of each clock, interleaved; trace.csv and events.csv compared.
 2. Generated rings with a given c = 0.02 (the certified c broadcasts at every sample, where no clock
-   can skip anything), 16 agents per process: N = 16, 64, 256 for 2 s on both clocks; N = 256 for
-   20 s and N = 1024 (64 per process) for 2 s on the event clock.
+   can skip anything), 16 agents per process: N = 16 and 64 for 2 s and N = 256 for 1 s on both clocks,
+   N = 1024 (64 per process) for 0.5 s on the event clock. A ring needs broadcasts at about a quarter
+   of its follower-samples to converge, so nearly every sample is a round: the case against the event clock.
 3. consensus_fixed with its thresholds scaled by 0.25 .. 4 on the event clock: cost against the
    broadcast rate.
 For every run: Zenoh messages of the run (every put of every process: inter-agent and plumbing) per
@@ -101,18 +102,16 @@ def main() -> int:
         out["cases"].append({"case": "consensus_fixed 20 s, 1 agent per process", "lock": lock, "event": event, "identical": identical,
                              "speedup": round(lock["run_s"] / event["run_s"], 2)})
         # 2. rings
-        for n in (16, 64) if args.quick else (16, 64, 256):
-            path = ring(tmp, n, 2.0)
+        for n, seconds in ((16, 2.0), (64, 2.0)) if args.quick else ((16, 2.0), (64, 2.0), (256, 1.0)):
+            path = ring(tmp, n, seconds)
             lock = run(path, tmp / f"ring{n}-virtual", "virtual", 16)
             event = run(path, tmp / f"ring{n}-event", "event", 16)
-            out["cases"].append({"case": f"ring N = {n}, 2 s, 16 per process", "n": n, "lock": lock, "event": event,
+            out["cases"].append({"case": f"ring N = {n}, {seconds:g} s, 16 per process", "n": n, "lock": lock, "event": event,
                                  "identical": same_files(tmp / f"ring{n}-virtual", tmp / f"ring{n}-event"),
                                  "speedup": round(lock["run_s"] / event["run_s"], 2)})
         if not args.quick:
-            event = run(ring(tmp, 256, 20.0), tmp / "ring256-20-event", "event", 16)
-            out["cases"].append({"case": "ring N = 256, 20 s, 16 per process (event clock only)", "n": 256, "event": event})
-            event = run(ring(tmp, 1024, 2.0), tmp / "ring1024-event", "event", 64)
-            out["cases"].append({"case": "ring N = 1024, 2 s, 64 per process (event clock only)", "n": 1024, "event": event})
+            event = run(ring(tmp, 1024, 0.5), tmp / "ring1024-event", "event", 64)
+            out["cases"].append({"case": "ring N = 1024, 0.5 s, 64 per process (event clock only)", "n": 1024, "event": event})
         # 3. broadcast rate
         for factor in (0.25, 0.5, 1.0, 2.0, 4.0):
             event = run(scaled(tmp, factor), tmp / f"rate-{factor}", "event", 1)
@@ -145,7 +144,7 @@ def plot(out: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
-    rings = [c for c in out["cases"] if c["case"].startswith("ring") and "2 s" in c["case"]]
+    rings = [c for c in out["cases"] if c["case"].startswith("ring")]
     for side, label in (("lock", "lock-step clock"), ("event", "event clock")):
         pts = sorted((c["n"], c[side]["run_s"] / c[side]["samples"] * 1e3) for c in rings if side in c)
         a.loglog([p[0] for p in pts], [p[1] for p in pts], "o-", label=label)

@@ -171,10 +171,18 @@ def _round(msg: Round, _tail: list[str], facts: Facts) -> str | None:
     return f"counts of hosts {sorted(extra)[:8]}, not of the run" if extra else _sample(msg.sample, facts, end_allowed=True)
 
 
-def _routed(msg: Routed, _tail: list[str], facts: Facts) -> str | None:
+def _routed(msg: Routed, tail: list[str], facts: Facts) -> str | None:
     extra = set(msg.counts) - facts.followers
     if extra:
         return f"counts of agents {sorted(extra)[:8]}, not followers of the run"
+    if msg.deliveries:  # the event clock's, on routed/<host>: for that host's agents, of that sample
+        ids = facts.hosts.get(tail[-1], frozenset())
+        for d in msg.deliveries:
+            if d.receiver not in ids or d.due != msg.sample:
+                return f"a delivery for agent {d.receiver} due at {d.due} in host {tail[-1]}'s marker of sample {msg.sample}"
+            wrong = _broadcast(d.broadcast, facts) or (None if d.due >= d.broadcast.sample else "due before its broadcast")
+            if wrong:
+                return wrong
     if any(k <= msg.sample for k in msg.due):
         return f"deliveries due at {sorted(msg.due)[:8]}, not after its sample {msg.sample}"
     return _sample(msg.sample, facts, end_allowed=True)  # (the event clock's end marker is of the sample count)

@@ -107,7 +107,10 @@ def _body(message: Message) -> tuple[str, dict[str, Any]]:
     if isinstance(message, Round):
         return "round", {"n": message.sample, "c": message.counts}
     if isinstance(message, Routed):
-        return "routed", {"n": message.sample, "c": message.counts, "due": list(message.due)}
+        body = {"n": message.sample, "c": message.counts, "due": list(message.due)}
+        if message.deliveries:
+            body["d"] = [{"r": d.receiver, "due": d.due, **_broadcast_body(d.broadcast)} for d in message.deliveries]
+        return "routed", body
     if isinstance(message, Telemetry):
         return "telemetry", _telemetry_body(message)
     if isinstance(message, Telemetries):
@@ -191,7 +194,14 @@ def _routed(m: dict[Any, Any]) -> Routed:
     due = m.get("due")
     if not isinstance(due, list) or not all(isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in due):
         raise DecodeError(f"field 'due': expected a list of sample numbers, found {due!r:.60}")
-    return Routed(_int(m, "n"), _map(m, "c", _count), tuple(due))
+    deliveries = m.get("d", [])
+    if not isinstance(deliveries, list) or not all(isinstance(d, dict) for d in deliveries):
+        raise DecodeError(f"field 'd': expected a list of deliveries, found {deliveries!r:.60}")
+    return Routed(_int(m, "n"), _map(m, "c", _count), tuple(due), tuple(_delivery(d) for d in deliveries))
+
+
+def _delivery(m: dict[Any, Any]) -> Delivery:
+    return Delivery(_int(m, "r"), _int(m, "due"), _broadcast(m))
 
 
 def _report(m: dict[Any, Any]) -> Report:
@@ -212,7 +222,7 @@ def _config(m: dict[Any, Any]) -> Config:
 
 DECODERS: dict[str, Callable[[dict[Any, Any]], Message]] = {
     "bcast": _broadcast,
-    "dlv": lambda m: Delivery(_int(m, "r"), _int(m, "due"), _broadcast(m)),
+    "dlv": _delivery,
     "sense": lambda m: Sense(_int(m, "n"), _map(m, "x", _vec), _map(m, "L", _vec)),
     "actuate": _actuate,
     "round": lambda m: Round(_int(m, "n"), _map(m, "c", _count, str)),

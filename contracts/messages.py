@@ -81,6 +81,7 @@ class Routed:
     sample: int
     counts: dict[AgentId, int]
     due: tuple[int, ...] = ()
+    deliveries: tuple[Delivery, ...] = ()  # the event clock's: one host's deliveries of the round, in one message
 
 
 @dataclass(frozen=True, slots=True)

@@ -14,9 +14,8 @@ Per round (two hops: host -> netem -> host):
 - netem, with the reports of all those hosts, takes k* = the smallest such sample, or the next sample
   with delayed deliveries due, or the end; it hands the broadcasts of sample k* to the network, routes
   them as on the lock-step clock (other hosts' broadcasts of later samples wait, and are replaced if
-  their agents get a delivery first), publishes the deliveries, tells each host that broadcast or got
-  deliveries so (`Routed` on its own key, with the count for its agents) and the plant where the run is
-  (`Advance`);
+  their agents get a delivery first), sends each host that broadcast or got deliveries one `Routed`
+  on its own key with its deliveries, and tells the plant where the run is (`Advance`);
 - a host whose agent gets a delivery at k* before its own next event rewinds that agent to k*
   (agent/lookahead.py), applies the deliveries (step 5), and every agent that moved computes its final
   u(k*) and runs ahead again: the host's next report;
@@ -101,33 +100,28 @@ class EventDriven:
     def host(self, h: EventHostSide) -> Program:
         name = h.bus.name
         routed: dict[int, Routed] = {}
-        early: dict[int, list[Delivery]] = {}
         while True:
             topic, msg = yield None
             if topic == "sense":
                 break
-            self._host_take(h, topic, msg, routed, early)
+            self._host_take(h, topic, msg, routed)
         if msg.sample != 0:
             raise Stopped(f"host {name}: first sensing of sample {msg.sample}, expected 0")
         h.start_ahead(msg)
         h.report_ahead(0, set(h.agents))
         while True:
             while not routed:
-                self._host_take(h, *(yield None), routed, early)
+                self._host_take(h, *(yield None), routed)
             k = min(routed)
-            while len(early.get(k, ())) < sum(routed[k].counts.values()):
-                self._host_take(h, *(yield None), routed, early)
-            del routed[k]
+            marker = routed.pop(k)
             if k >= h.n_samples:
                 return
-            h.report_ahead(k + 1, h.settle(k, early.pop(k, [])))
+            h.report_ahead(k + 1, h.settle(k, list(marker.deliveries)))
 
     @staticmethod
-    def _host_take(h: EventHostSide, topic: str, msg: Any, routed: dict[int, Routed], early: dict[int, list[Delivery]]) -> None:
+    def _host_take(h: EventHostSide, topic: str, msg: Any, routed: dict[int, Routed]) -> None:
         if topic == "routed":
             routed[msg.sample] = msg
-        elif topic == "inbox":
-            early.setdefault(msg.due, []).append(msg)
         else:
             raise Stopped(f"host {h.bus.name}: unexpected {topic!r} on the event clock")
 
@@ -157,13 +151,13 @@ class EventDriven:
                 return
             firing = {h: a.broadcasts for h, a in nexts.items() if a.next == k}
             deliveries = t.network.route(k, [t.received(b) for h in sorted(firing) for b in firing[h]])
-            t.publish(deliveries)
-            per_host: dict[str, Counter[int]] = {h: Counter() for h in firing}
+            per_host: dict[str, list[Delivery]] = {h: [] for h in firing}
             for d in deliveries:
-                per_host.setdefault(host_of[d.receiver], Counter())[d.receiver] += 1
+                per_host.setdefault(host_of[d.receiver], []).append(d)
             due_after = tuple(t.network.due_samples())
-            for host in sorted(per_host):
-                t.bus.put(keys.routed_to(host), Routed(k, dict(per_host[host]), due_after), "barrier")
+            for host in sorted(per_host):  # its deliveries with the marker: one message per host and round
+                mine = per_host[host]
+                t.bus.put(keys.routed_to(host), Routed(k, dict(Counter(d.receiver for d in mine)), due_after, tuple(mine)), "inter_agent")
             t.bus.put(keys.advance(), Advance(k, {h: len(b) for h, b in firing.items()}, reports), "barrier")
             waiting = set(per_host)
             after = k + 1

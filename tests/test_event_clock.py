@@ -145,11 +145,12 @@ def test_distributed_event_clock_equals_the_lock_step_run(tmp_path: Path, name: 
     assert dist["plumbing"]["actuation"] <= hosts * (rounds + 1)
     assert dist["plumbing"]["barrier"] <= (2 * hosts + 1) * (rounds + 1) + 3
     assert dist["plumbing"]["telemetry"] <= rounds + 2 + hosts + 2  # one batch per round, the reports
-    # a round is a sample with broadcasts or with delayed deliveries due: nothing else
+    # a round is a sample with broadcasts or with delayed deliveries due, or where an agent's look-ahead
+    # window ran out before either (agent/lookahead.py: it reports anyway, so a rewind wastes little)
     with open(tmp_path / "event" / "events.csv") as fh:
         sent = {int(row["sample"]) for row in csv.DictReader(fh)}
     delay = netem.get("delay", 0)
-    assert len(sent) <= rounds <= len(sent | {k + delay for k in sent if k + delay < dist["samples"]})
+    assert len(sent) <= rounds <= 1.5 * len(sent | {k + delay for k in sent if k + delay < dist["samples"]})
 
 
 def test_models_and_faults_the_event_clock_cannot_run_exactly_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -274,3 +275,20 @@ def test_continuous_time_refuses_what_it_does_not_model(tmp_path: Path, capsys: 
     other = write(tmp_path, short("consensus_fixed", 1.0, **rule("periodic", period=10)), "periodic.toml")
     assert main(["run", str(other), "--time", "continuous", "--out", str(tmp_path / "b")]) == 2
     assert "estimate trigger" in capsys.readouterr().err
+
+
+def test_a_round_marker_with_deliveries_for_another_hosts_agent_is_refused() -> None:
+    from etswarm.contracts.admission import Facts, problem
+    from etswarm.contracts.keys import Keys
+    from etswarm.contracts.messages import Ahead, Broadcast, Delivery, Routed
+
+    keys = Keys("r1")
+    facts = Facts({"h0": frozenset({1, 2}), "h1": frozenset({3})}, frozenset({1, 2, 3}), frozenset({0, 1, 2, 3}), 100, 2)
+    b = Broadcast(3, 10, 0, "trigger", np.zeros(2))
+    assert problem("routed", keys.routed_to("h0"), Routed(10, {1: 1}, (), (Delivery(1, 10, b),)), facts) is None
+    assert "host h0's marker" in str(problem("routed", keys.routed_to("h0"), Routed(10, {3: 1}, (), (Delivery(3, 10, b),)), facts))
+    assert "of sample 12" in str(problem("routed", keys.routed_to("h0"), Routed(12, {1: 1}, (), (Delivery(1, 10, b),)), facts))
+    # a host's report carries only its own agents' broadcasts, of the sample it names
+    assert problem("ahead", keys.ahead("h1"), Ahead(11, "h1", 10, (b,)), facts) is None
+    assert "not host h0's" in str(problem("ahead", keys.ahead("h0"), Ahead(11, "h0", 10, (b,)), facts))
+    assert "sample 10 in a report of sample 12" in str(problem("ahead", keys.ahead("h1"), Ahead(11, "h1", 12, (b,)), facts))
