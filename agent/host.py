@@ -13,10 +13,11 @@ from typing import Any
 import numpy as np
 from etswarm.agent.lookahead import AgentAhead, Wiring
 from etswarm.contracts.admission import Facts
-from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Delivery, Inputs, Sense
+from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Delivery, Inputs, InputsBatch, Sense
 from etswarm.contracts.model import Agent, fed, fed_ever
 from etswarm.contracts.scenario import scenario_of
 from etswarm.runtime.bus import Bus, Crashed, Program
+from etswarm.runtime.event_clock import BATCH_ROUNDS
 from etswarm.runtime.protocol import clock_named
 
 
@@ -33,6 +34,7 @@ class AgentHost:
         self.skipped = 0  # wall clock: sensings skipped because a newer one had arrived
         self._wiring: dict[str, dict[int, tuple[tuple[int, ...], frozenset[int]]]] = {}
         self.ahead: dict[int, AgentAhead] = {}  # the event clock's: each agent run ahead on its replica
+        self._inputs: list[Inputs] = []  # the event clock's: reports to the plant not sent yet
 
     @property
     def facts(self) -> Facts:
@@ -124,7 +126,15 @@ class AgentHost:
         self.bus.put(keys.ahead(name), Ahead(after, name, nxt, broadcasts), "barrier")
         inputs = {i: (ahead[i].committed, np.array(ahead[i].inputs, dtype=float)) for i in sorted(moved) if ahead[i].committed >= 0}
         predicted = {i: (ahead[i].at, ahead[i].state()) for i in sorted(moved) if 0 < ahead[i].at < n}
-        self.bus.put(keys.actuate(name), Inputs(after, name, inputs, predicted), "actuation")
+        self._inputs.append(Inputs(after, name, inputs, predicted))
+        if len(self._inputs) >= BATCH_ROUNDS:
+            self.flush_inputs()
+
+    def flush_inputs(self) -> None:
+        """The reports to the plant gathered so far, in one message (the plant is off the critical path)."""
+        if self._inputs:
+            self.bus.put(self.bus.keys.actuate(self.bus.name), InputsBatch(self.bus.name, tuple(self._inputs)), "actuation")
+            self._inputs.clear()
 
     def cohosted(self, k: int, sent: list[Broadcast]) -> int:
         """Wall clock: deliveries due now from this host's own broadcasts of sample k to its own agents."""

@@ -30,6 +30,7 @@ Wiring = Callable[[int], tuple[tuple[AgentId, ...], frozenset[AgentId]]]  # samp
 SHARED = ("K", "phi", "Ad", "Bd")  # attributes that never change: shared by the saved copies, not copied
 CHECKPOINT_EVERY = 16  # samples run ahead between two saved copies: a rewind re-runs fewer than this many
 WINDOW_MIN, WINDOW_MAX = 32, 1 << 16  # how far an agent runs ahead without broadcasting before it reports anyway
+WINDOW_GROWTH = 8  # (2x and 4x cost more rounds than they save work: bench/event_clock.py, consensus_fixed)
 
 
 def snapshot(obj: Any, memo: dict[int, Any]) -> Any:
@@ -67,7 +68,7 @@ class AgentAhead:
         self.inputs: list[np.ndarray] = []  # u(committed) .. u(at - 1)
         self.samples_run = 0  # samples sensed ahead (rewinds included): the work of the event clock
         self.rewound = 0  # samples sensed again by rewinds
-        self.window = WINDOW_MIN  # samples it runs ahead at most: twice the distance at which it moved last
+        self.window = WINDOW_MIN  # samples it runs ahead at most: WINDOW_GROWTH times the distance at which it moved last
         self._memo = {id(v): v for obj in (agent, replica) for name in SHARED if (v := getattr(obj, name, None)) is not None}
         self._saved: list[tuple[int, Any, Any]] = []  # (sample s, agent, replica) after u(s), from `committed` on
 
@@ -89,7 +90,7 @@ class AgentAhead:
     def commit(self) -> np.ndarray:
         """Step 6 at `at`, after its deliveries: u(at) is final and the agent is committed there."""
         if self.committed >= 0:  # how far it got this time sets how far it looks next time
-            self.window = min(WINDOW_MAX, max(WINDOW_MIN, 8 * (self.at - self.committed)))
+            self.window = min(WINDOW_MAX, max(WINDOW_MIN, WINDOW_GROWTH * (self.at - self.committed)))
         u = np.asarray(self.agent.control(), dtype=float)
         self.committed = self.at
         self.inputs = [u]

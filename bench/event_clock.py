@@ -148,7 +148,7 @@ def plot(out: dict[str, Any], path: Path) -> None:
     for side, label in (("lock", "lock-step clock"), ("event", "event clock")):
         pts = sorted((c["n"], c[side]["run_s"] / c[side]["samples"] * 1e3) for c in rings if side in c)
         a.loglog([p[0] for p in pts], [p[1] for p in pts], "o-", label=label)
-    a.set_xlabel("followers N (ring, c = 0.02, 16 per process)")
+    a.set_xlabel("followers N (ring, c = 0.02, 16 per process; 64 at N = 1024)")
     a.set_ylabel("run time per sample, ms")
     a.grid(True, which="both", alpha=0.3)
     a.legend()

@@ -24,11 +24,13 @@ from etswarm.contracts import codec
 from etswarm.contracts.messages import (
     Actuate,
     Advance,
+    Advances,
     Ahead,
     Broadcast,
     Control,
     Delivery,
     Inputs,
+    InputsBatch,
     Message,
     Report,
     Round,
@@ -39,8 +41,8 @@ from etswarm.contracts.messages import (
 )
 
 KIND_OF_TOPIC: dict[str, type | tuple[type, ...]] = {
-    "bcast": Broadcast, "inbox": Delivery, "sense": Sense, "actuate": (Actuate, Inputs), "round": Round, "routed": Routed, "ahead": Ahead,
-    "advance": Advance, "telemetry": (Telemetry, Telemetries), "report": Report, "control": Control}
+    "bcast": Broadcast, "inbox": Delivery, "sense": Sense, "actuate": (Actuate, Inputs, InputsBatch), "round": Round, "routed": Routed, "ahead": Ahead,
+    "advance": (Advance, Advances), "telemetry": (Telemetry, Telemetries), "report": Report, "control": Control}
 
 
 @dataclass(frozen=True)
@@ -153,7 +155,9 @@ def _fed(facts: Facts) -> frozenset[int]:
     return facts.fed if facts.fed is not None else facts.agents - facts.followers
 
 
-def _actuate(msg: Actuate | Inputs, tail: list[str], facts: Facts) -> str | None:
+def _actuate(msg: Actuate | Inputs | InputsBatch, tail: list[str], facts: Facts) -> str | None:
+    if isinstance(msg, InputsBatch):
+        return _owner(tail, msg.host, "host") or next((why for m in msg.items if (why := _inputs(m, tail, facts)) is not None), None)
     if isinstance(msg, Inputs):
         return _inputs(msg, tail, facts)
     wrong = _owner(tail, msg.host, "host") or _sample(msg.sample, facts)
@@ -225,7 +229,9 @@ def _inputs(msg: Inputs, tail: list[str], facts: Facts) -> str | None:
     return None
 
 
-def _advance(msg: Advance, _tail: list[str], facts: Facts) -> str | None:
+def _advance(msg: Advance | Advances, _tail: list[str], facts: Facts) -> str | None:
+    if isinstance(msg, Advances):
+        return next((why for m in msg.items if (why := _advance(m, _tail, facts)) is not None), None)
     extra = (set(msg.counts) | set(msg.reports)) - set(facts.hosts)
     return f"hosts {sorted(extra)[:8]}, not of the run" if extra else _sample(msg.sample, facts, end_allowed=True)
 

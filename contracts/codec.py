@@ -16,12 +16,14 @@ from etswarm.contracts.messages import (
     KINDS,
     Actuate,
     Advance,
+    Advances,
     Ahead,
     Broadcast,
     Config,
     Control,
     Delivery,
     Inputs,
+    InputsBatch,
     Message,
     Refusal,
     Report,
@@ -118,10 +120,13 @@ def _body(message: Message) -> tuple[str, dict[str, Any]]:
     if isinstance(message, Ahead):
         return "ahead", {"a": message.after, "h": message.host, "next": message.next, "b": [_broadcast_body(b) for b in message.broadcasts]}
     if isinstance(message, Inputs):
-        return "inputs", {"a": message.after, "h": message.host, "u": {i: [since, u.tolist()] for i, (since, u) in message.inputs.items()},
-                         "p": {i: [k, x.tolist()] for i, (k, x) in message.predicted.items()}}
+        return "inputs", _inputs_body(message)
+    if isinstance(message, InputsBatch):
+        return "inputs_batch", {"h": message.host, "items": [_inputs_body(m) for m in message.items]}
+    if isinstance(message, Advances):
+        return "advances", {"items": [_advance_body(m) for m in message.items]}
     if isinstance(message, Advance):
-        return "advance", {"n": message.sample, "c": message.counts, "r": list(message.reports)}
+        return "advance", _advance_body(message)
     if isinstance(message, Control):
         return message.kind, {"why": message.why, "t": message.token}
     if isinstance(message, Report):
@@ -131,6 +136,22 @@ def _body(message: Message) -> tuple[str, dict[str, Any]]:
     if isinstance(message, Refusal):
         return "error", {"why": message.why}
     raise TypeError(f"not an etswarm message: {type(message).__name__}")
+
+
+def _inputs_body(m: Inputs) -> dict[str, Any]:
+    return {"a": m.after, "h": m.host, "u": {i: [since, u.tolist()] for i, (since, u) in m.inputs.items()},
+            "p": {i: [k, x.tolist()] for i, (k, x) in m.predicted.items()}}
+
+
+def _advance_body(m: Advance) -> dict[str, Any]:
+    return {"n": m.sample, "c": m.counts, "r": list(m.reports)}
+
+
+def _items(m: dict[Any, Any]) -> list[dict[Any, Any]]:
+    items = m.get("items")
+    if not isinstance(items, list) or not all(isinstance(t, dict) for t in items):
+        raise DecodeError(f"field 'items': expected a list of maps, found {items!r:.60}")
+    return items
 
 
 def _telemetry_body(t: Telemetry) -> dict[str, Any]:
@@ -231,6 +252,8 @@ DECODERS: dict[str, Callable[[dict[Any, Any]], Message]] = {
     "telemetries": _telemetries,
     "ahead": _ahead,
     "inputs": _inputs,
+    "inputs_batch": lambda m: InputsBatch(_str(m, "h"), tuple(_inputs(t) for t in _items(m))),
+    "advances": lambda m: Advances(tuple(_advance(t) for t in _items(m))),
     "advance": _advance,
     **{kind: (lambda m, kind=kind: Control(kind, _str(m, "why"), _str(m, "t"))) for kind in CONTROLS},  # type: ignore[misc]
     "report": _report,

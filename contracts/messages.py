@@ -111,6 +111,15 @@ class Inputs:
 
 
 @dataclass(frozen=True, slots=True)
+class InputsBatch:
+    """Host -> plant (event clock): several rounds' Inputs in one message (the plant is off the critical
+    path, so a host sends them every few rounds and at the end)."""
+
+    host: str
+    items: tuple[Inputs, ...]
+
+
+@dataclass(frozen=True, slots=True)
 class Advance:
     """Netem -> plant (event clock): the run is at `sample` (it routed there, or it is the run's sample
     count: the end), computed from the reports of `reports` (the hosts of the round before); the hosts
@@ -119,6 +128,13 @@ class Advance:
     sample: int
     counts: dict[str, int]
     reports: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Advances:
+    """Netem -> plant (event clock): several rounds' Advance in one message."""
+
+    items: tuple[Advance, ...]
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,5 +189,5 @@ class Refusal:
     why: str
 
 
-Message = (Broadcast | Delivery | Sense | Actuate | Round | Routed | Ahead | Inputs | Advance | Telemetry | Telemetries | Control | Report | Config
-           | Refusal)
+Message = (Broadcast | Delivery | Sense | Actuate | Round | Routed | Ahead | Inputs | InputsBatch | Advance | Advances | Telemetry
+           | Telemetries | Control | Report | Config | Refusal)

@@ -29,8 +29,10 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any, Protocol
 
-from etswarm.contracts.messages import Advance, Ahead, Broadcast, Delivery, Inputs, Routed, Sense
+from etswarm.contracts.messages import Advance, Advances, Ahead, Broadcast, Delivery, Inputs, InputsBatch, Routed, Sense
 from etswarm.runtime.bus import Bus, Program, Stopped
+
+BATCH_ROUNDS = 32  # the plant is off the critical path: what it needs goes to it every this many rounds
 
 
 class EventPlantSide(Protocol):
@@ -51,6 +53,7 @@ class EventHostSide(Protocol):
     def start_ahead(self, msg: Sense) -> None: ...
     def settle(self, k: int, deliveries: list[Delivery]) -> set[int]: ...
     def report_ahead(self, after: int, moved: set[int]) -> None: ...
+    def flush_inputs(self) -> None: ...
 
 
 class EventNetemSide(Protocol):
@@ -79,10 +82,12 @@ class EventDriven:
         while True:
             topic, msg = yield None
             if topic == "actuate":
-                p.take_inputs(msg)
-                reported.setdefault(msg.after, set()).add(msg.host)
+                for item in msg.items if isinstance(msg, InputsBatch) else (msg,):
+                    p.take_inputs(item)
+                    reported.setdefault(item.after, set()).add(item.host)
             elif topic == "advance":
-                pending[msg.sample] = msg
+                for item in msg.items if isinstance(msg, Advances) else (msg,):
+                    pending[item.sample] = item
             else:
                 raise Stopped(f"plant: unexpected {topic!r} on the event clock")
             while pending:
@@ -115,6 +120,7 @@ class EventDriven:
             k = min(routed)
             marker = routed.pop(k)
             if k >= h.n_samples:
+                h.flush_inputs()
                 return
             h.report_ahead(k + 1, h.settle(k, list(marker.deliveries)))
 
@@ -130,6 +136,7 @@ class EventDriven:
         keys = t.bus.keys
         host_of = {i: h for h, ids in t.hosts.items() for i in ids}
         nexts: dict[str, Ahead] = {}
+        advances: list[Advance] = []  # to the plant, every BATCH_ROUNDS rounds
         waiting = set(t.hosts)
         after = 0
         while True:
@@ -147,7 +154,7 @@ class EventDriven:
             if k >= t.n_samples:
                 for host in t.hosts:
                     t.bus.put(keys.routed_to(host), Routed(k, {}), "barrier")
-                t.bus.put(keys.advance(), Advance(k, {}, reports), "barrier")
+                t.bus.put(keys.advance(), Advances((*advances, Advance(k, {}, reports))), "barrier")
                 return
             firing = {h: a.broadcasts for h, a in nexts.items() if a.next == k}
             deliveries = t.network.route(k, [t.received(b) for h in sorted(firing) for b in firing[h]])
@@ -158,6 +165,9 @@ class EventDriven:
             for host in sorted(per_host):  # its deliveries with the marker: one message per host and round
                 mine = per_host[host]
                 t.bus.put(keys.routed_to(host), Routed(k, dict(Counter(d.receiver for d in mine)), due_after, tuple(mine)), "inter_agent")
-            t.bus.put(keys.advance(), Advance(k, {h: len(b) for h, b in firing.items()}, reports), "barrier")
+            advances.append(Advance(k, {h: len(b) for h, b in firing.items()}, reports))
+            if len(advances) >= BATCH_ROUNDS:
+                t.bus.put(keys.advance(), Advances(tuple(advances)), "barrier")
+                advances.clear()
             waiting = set(per_host)
             after = k + 1
