@@ -26,8 +26,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--update", action="store_true", help="write this run's numbers as the new baseline")
     p.add_argument("--engine", choices=("distributed", "inprocess"), default="distributed",
                    help="distributed (default) or inprocess: the counts are the same on the virtual clock")
-    p.add_argument("--clock", choices=("virtual", "wall"), default="virtual",
-                   help="virtual (default, exact counts) or wall (tolerances default to 5%% and 0.25)")
+    p.add_argument("--clock", choices=("virtual", "event", "wall"), default="virtual",
+                   help="virtual (default, exact counts), event (the virtual clock's counts, exactly, paid per event: the "
+                        "virtual clock's baseline and tolerance apply) or wall (tolerances default to 5%% and 0.25)")
     p.add_argument("--agents-per-process", type=int, default=1, metavar="K",
                    help="distributed engine: host K agents per OS process")
     p.add_argument("--tolerance", type=int, default=None, metavar="N",
@@ -73,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     if missing and not args.update:
         raise ScenarioError([Problem("BASELINE.json", str(args.baseline), f"an entry for {name} (add it with --update)") for name in missing])
     stored = baseline.get("tolerance", {})
-    tol = tolerances(stored, args.clock, messages=args.tolerance, messages_pct=args.tolerance_pct, error_rel=args.error_tolerance)
+    counts_of = "virtual" if args.clock == "event" else args.clock  # the event clock's counts are the virtual clock's
+    tol = tolerances(stored, counts_of, messages=args.tolerance, messages_pct=args.tolerance_pct, error_rel=args.error_tolerance)
     run_args = run_options(engine=args.engine, clock=args.clock, agents_per_process=args.agents_per_process, quiet=True)
     status = EXIT_OK
     with tempfile.TemporaryDirectory() as tmp:
@@ -96,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
             if not ok:
                 status = EXIT_FAILED
     if args.update:
-        baseline["tolerance"] = {**per_clock(stored), args.clock: {"messages": tol.messages, "messages_pct": tol.messages_pct,
+        baseline["tolerance"] = {**per_clock(stored), counts_of: {"messages": tol.messages, "messages_pct": tol.messages_pct,
                                                                    "error_rel": tol.error_rel}}
         write_atomic(args.baseline, json.dumps(baseline, indent=2, sort_keys=True) + "\n")
         print(f"wrote {args.baseline}")
