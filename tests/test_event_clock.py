@@ -70,6 +70,12 @@ CASES: dict[str, dict[str, Any]] = {
     "up/down links": short("consensus_fixed", 3.0, netem={"updown": {"p_up": 0.6, "period": 0.05}}),
     "link fault": short("consensus_fixed", 3.0, netem={"faults": [{"kind": "link_down", "link": "1-2", "t": [0.5, 1.5]}]}),
     "heartbeat": short("consensus_fixed", 3.0, netem={"loss": 0.3}, trigger={"heartbeat": 40}),
+    "partition": short("containment", 3.0, netem={"faults": [{"kind": "partition", "agents": [1, 2], "t": [0.4, 1.2]}]}),
+    "asymmetric links": short("consensus_switching", 3.0, netem={"links": {"1->2": {"loss": 0.5}, "2-4": {"delay": 4, "duplicate": 0.5}}}),
+    "random switching": short("consensus_switching", 4.0, topology={"mode": "random", "dwell_min": 0.2, "dwell_max": 0.6, "seed": 5}),
+    "certified threshold": short("consensus_fixed", 0.2, trigger={"threshold": "certified"}),
+    "heartbeat, delay, duplicates": short("consensus_fixed", 3.0, netem={"delay": 5, "duplicate": 0.4, "loss": 0.2},
+                                          trigger={"heartbeat": 25}),
     "time_decay": short("consensus_fixed", 3.0, **rule("time_decay", c0=0.01, c1=0.1, alpha=0.5)),
     "mixed": short("containment", 3.0, **rule("mixed", c=0.02, c0=0.01)),
     "dynamic": short("consensus_switching", 3.0, **rule("dynamic", sigma=0.01, theta=1.0, beta=1.0, eta0=0.01)),
@@ -129,13 +135,18 @@ def test_the_protocol_does_not_depend_on_who_is_quicker(tmp_path: Path, monkeypa
     assert_same(tmp_path / "lock", tmp_path / "event")
 
 
-@pytest.mark.parametrize("name, per_process, netem", [
-    ("consensus_switching", 1, {}), ("containment", 2, {"delay": 3, "loss": 0.1}), ("consensus_fixed", 3, {"duplicate": 0.2})])
-def test_distributed_event_clock_equals_the_lock_step_run(tmp_path: Path, name: str, per_process: int, netem: dict[str, Any]) -> None:
+@pytest.mark.parametrize("name, per_process, netem, data_path", [
+    ("consensus_switching", 1, {}, "direct"), ("containment", 2, {"delay": 3, "loss": 0.1}, "direct"),
+    ("consensus_fixed", 3, {"duplicate": 0.2}, "direct"), ("consensus_switching", 2, {"loss": 0.2}, "hub")])
+def test_distributed_event_clock_equals_the_lock_step_run(tmp_path: Path, name: str, per_process: int, netem: dict[str, Any],
+                                                          data_path: str) -> None:
+    """Over Zenoh, on both data paths, with the run's secret and access control (orchestrator/auth.py)."""
     path = write(tmp_path, short(name, 3.0, netem=netem) if netem else short(name, 3.0))
     run(path, tmp_path / "lock")
-    dist = run(path, tmp_path / "event", "--clock", "event", "--agents-per-process", str(per_process), engine="distributed")
+    dist = run(path, tmp_path / "event", "--clock", "event", "--agents-per-process", str(per_process), "--data-path", data_path,
+               engine="distributed")
     assert dist["engine"] == "distributed" and dist["clock"] == "event" and dist["decode_errors"] == 0
+    assert dist["data_path"] == data_path and dist["authenticated"] == "run secret"
     assert_same(tmp_path / "lock", tmp_path / "event")
     assert all(p["exit_code"] == 0 for p in dist["processes"])
     # what the run's messages cost: per round at most a report, the inputs and a marker per host, one
