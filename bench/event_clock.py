@@ -44,10 +44,7 @@ def run(path: Path, out: Path, clock: str, per_process: int) -> dict[str, Any]:
         raise SystemExit(f"{path.name} on the {clock} clock failed: {results.get('error') or proc.stderr[-400:]}")
     wall, startup = results["wall_time_s"], results.get("startup_s") or 0.0
     broadcasts = results["messages"]["broadcasts"]
-    # every put of every process: plumbing (as results.json counts it) and inter-agent messages (the
-    # deliveries; on the lock-step clock each broadcast is a put of its own, on the event clock it
-    # travels in its host's report)
-    puts = sum(results["plumbing"].values()) + results["messages"]["delivered"] + (broadcasts if clock == "virtual" else 0)
+    puts = results["puts"]  # every put of every process, inter-agent and plumbing
     return {"clock": clock, "run_s": round(wall - startup, 3), "startup_s": startup, "wall_s": wall, "broadcasts": broadcasts,
             "samples": results["samples"], "rounds": results.get("netem_rounds"), "messages_per_broadcast": round(puts / broadcasts, 2),
             "cpu_s": round(sum(p["cpu_s"] or 0 for p in results["processes"]), 2),

@@ -97,6 +97,7 @@ class Collector:
             "netem_rounds": plant.get("rounds") if clock in ("virtual", "event") else None,  # samples netem routed (broadcasts sent or deliveries due)
         }
         out["checks"] = plant.get("checks")
+        out["puts"] = control_sent + sum(int(n) for rep in self.reports.values() for n in (rep.get("published") or {}).values())
         dropped = Counter(self.dropped)
         for rep in self.reports.values():
             dropped.update(rep.get("decode_errors") or {})

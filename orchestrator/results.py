@@ -12,7 +12,7 @@ from typing import Any
 
 SCHEMA = 1
 PerAgent = dict[str, Any]  # agent id (a string, as in JSON) -> value
-OPTIONAL = ("processes", "hub", "startup_s", "data_path", "authenticated", "wall", "checks", "source_path")  # left out of the file when None
+OPTIONAL = ("processes", "hub", "startup_s", "data_path", "authenticated", "wall", "checks", "source_path", "puts")  # left out of the file when None
 
 
 @dataclass
@@ -61,6 +61,7 @@ class Results:
     wall: dict[str, Any] | None = None
     source_path: str | None = None  # the scenario file's absolute path when the run started (report reads it)
     checks: dict[str, Any] | None = None  # what the model's plant checked at every sample; "violations" flag the run
+    puts: int | None = None  # every message every role published, inter-agent and plumbing, the orchestrator's controls too
 
     @property
     def violations(self) -> list[str]:
