@@ -9,7 +9,7 @@ the first sample at which it broadcasts if nothing reaches it. Nothing here is a
 math: the agent is the agent, the replica is the model's plant over fewer agents.
 
     ahead = AgentAhead(agent, replica, i, wiring)
-    ahead.start(0) -> broadcasts at 0         # sample 0, on the plant's true states
+    ahead.start() -> broadcasts at 0          # sample 0, on the plant's true states
     ahead.commit()                            # step 5 done at `at`: u(at) is final
     ahead.run_ahead(n_samples)                # to the first broadcast (or the end); `at`, `out`, `inputs`
     ahead.rewind(k)                           # a delivery is due at k < at: back to k, sensed, not fired
