@@ -42,10 +42,9 @@ class AgentHost:
 
     def subscriptions(self) -> dict[str, str]:
         keys = self.bus.keys
-        routed = keys.routed_to(self.bus.name) if self.clock.name == "event" else keys.routed()  # (event clock: its own)
-        if self.clock.name == "event":  # deliveries come with the round's marker
-            return {keys.sense(self.bus.name): "sense", routed: "routed"}
-        return {keys.sense(self.bus.name): "sense", routed: "routed", **{keys.inbox(i): "inbox" for i in self.agents}}
+        if self.clock.name == "event":  # its own round markers, which bring its deliveries
+            return {keys.sense(self.bus.name): "sense", keys.routed_to(self.bus.name): "routed"}
+        return {keys.sense(self.bus.name): "sense", keys.routed(): "routed", **{keys.inbox(i): "inbox" for i in self.agents}}
 
     def run(self) -> Program:
         return self.clock.host(self)
@@ -151,6 +150,7 @@ class AgentHost:
         return {"cpu_s": time.process_time(), "agents": list(self.agents), "published": dict(self.bus.published),
                 "applied": self.applied, "skipped_samples": self.skipped,
                 "samples_run_ahead": sum(a.samples_run for a in self.ahead.values()) if self.ahead else None,
+                "samples_rewound": sum(a.rewound for a in self.ahead.values()) if self.ahead else None,
                 "stale": {i: a.stale for i, a in self.agents.items()},
                 "decode_errors": dict(self.bus.decode_errors), "link_drops": self.link_drops()}
 

@@ -41,8 +41,8 @@ from etswarm.contracts.messages import (
 )
 
 KIND_OF_TOPIC: dict[str, type | tuple[type, ...]] = {
-    "bcast": Broadcast, "inbox": Delivery, "sense": Sense, "actuate": (Actuate, Inputs, InputsBatch), "round": Round, "routed": Routed, "ahead": Ahead,
-    "advance": (Advance, Advances), "telemetry": (Telemetry, Telemetries), "report": Report, "control": Control}
+    "bcast": Broadcast, "inbox": Delivery, "sense": Sense, "actuate": (Actuate, InputsBatch), "round": Round, "routed": Routed, "ahead": Ahead,
+    "advance": Advances, "telemetry": (Telemetry, Telemetries), "report": Report, "control": Control}
 
 
 @dataclass(frozen=True)
@@ -132,10 +132,12 @@ def _bcast(msg: Broadcast, tail: list[str], facts: Facts) -> str | None:
     return _owner(tail, msg.sender, "sender") or _broadcast(msg, facts)
 
 
+def _due(d: Delivery) -> str | None:
+    return f"due at sample {d.due}, before its broadcast's sample {d.broadcast.sample}" if d.due < d.broadcast.sample else None
+
+
 def _inbox(msg: Delivery, tail: list[str], facts: Facts) -> str | None:
-    if msg.due < msg.broadcast.sample:
-        return f"due at sample {msg.due}, before its broadcast's sample {msg.broadcast.sample}"
-    return _owner(tail, msg.receiver, "receiver") or _broadcast(msg.broadcast, facts)
+    return _due(msg) or _owner(tail, msg.receiver, "receiver") or _broadcast(msg.broadcast, facts)
 
 
 def _sense(msg: Sense, tail: list[str], facts: Facts) -> str | None:
@@ -155,11 +157,9 @@ def _fed(facts: Facts) -> frozenset[int]:
     return facts.fed if facts.fed is not None else facts.agents - facts.followers
 
 
-def _actuate(msg: Actuate | Inputs | InputsBatch, tail: list[str], facts: Facts) -> str | None:
+def _actuate(msg: Actuate | InputsBatch, tail: list[str], facts: Facts) -> str | None:
     if isinstance(msg, InputsBatch):
         return _owner(tail, msg.host, "host") or next((why for m in msg.items if (why := _inputs(m, tail, facts)) is not None), None)
-    if isinstance(msg, Inputs):
-        return _inputs(msg, tail, facts)
     wrong = _owner(tail, msg.host, "host") or _sample(msg.sample, facts)
     if wrong:
         return wrong
@@ -184,7 +184,7 @@ def _routed(msg: Routed, tail: list[str], facts: Facts) -> str | None:
         for d in msg.deliveries:
             if d.receiver not in ids or d.due != msg.sample:
                 return f"a delivery for agent {d.receiver} due at {d.due} in host {tail[-1]}'s marker of sample {msg.sample}"
-            wrong = _broadcast(d.broadcast, facts) or (None if d.due >= d.broadcast.sample else "due before its broadcast")
+            wrong = _due(d) or _broadcast(d.broadcast, facts)
             if wrong:
                 return wrong
     if any(k <= msg.sample for k in msg.due):
@@ -229,9 +229,11 @@ def _inputs(msg: Inputs, tail: list[str], facts: Facts) -> str | None:
     return None
 
 
-def _advance(msg: Advance | Advances, _tail: list[str], facts: Facts) -> str | None:
-    if isinstance(msg, Advances):
-        return next((why for m in msg.items if (why := _advance(m, _tail, facts)) is not None), None)
+def _advances(msg: Advances, _tail: list[str], facts: Facts) -> str | None:
+    return next((why for m in msg.items if (why := _advance(m, facts)) is not None), None)
+
+
+def _advance(msg: Advance, facts: Facts) -> str | None:
     extra = (set(msg.counts) | set(msg.reports)) - set(facts.hosts)
     return f"hosts {sorted(extra)[:8]}, not of the run" if extra else _sample(msg.sample, facts, end_allowed=True)
 
@@ -259,5 +261,5 @@ def _control(msg: Control, _tail: list[str], facts: Facts) -> str | None:
 
 
 CHECKS: dict[str, Any] = {"bcast": _bcast, "inbox": _inbox, "sense": _sense, "actuate": _actuate, "round": _round,
-                          "routed": _routed, "ahead": _ahead, "advance": _advance, "telemetry": _telemetry, "report": _report,
+                          "routed": _routed, "ahead": _ahead, "advance": _advances, "telemetry": _telemetry, "report": _report,
                           "control": _control}

@@ -119,14 +119,10 @@ def _body(message: Message) -> tuple[str, dict[str, Any]]:
         return "telemetries", {"items": [_telemetry_body(t) for t in message.items]}
     if isinstance(message, Ahead):
         return "ahead", {"a": message.after, "h": message.host, "next": message.next, "b": [_broadcast_body(b) for b in message.broadcasts]}
-    if isinstance(message, Inputs):
-        return "inputs", _inputs_body(message)
     if isinstance(message, InputsBatch):
         return "inputs_batch", {"h": message.host, "items": [_inputs_body(m) for m in message.items]}
     if isinstance(message, Advances):
         return "advances", {"items": [_advance_body(m) for m in message.items]}
-    if isinstance(message, Advance):
-        return "advance", _advance_body(message)
     if isinstance(message, Control):
         return message.kind, {"why": message.why, "t": message.token}
     if isinstance(message, Report):
@@ -251,10 +247,8 @@ DECODERS: dict[str, Callable[[dict[Any, Any]], Message]] = {
     "telemetry": _telemetry,
     "telemetries": _telemetries,
     "ahead": _ahead,
-    "inputs": _inputs,
     "inputs_batch": lambda m: InputsBatch(_str(m, "h"), tuple(_inputs(t) for t in _items(m))),
     "advances": lambda m: Advances(tuple(_advance(t) for t in _items(m))),
-    "advance": _advance,
     **{kind: (lambda m, kind=kind: Control(kind, _str(m, "why"), _str(m, "t"))) for kind in CONTROLS},  # type: ignore[misc]
     "report": _report,
     "config": _config,

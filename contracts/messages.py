@@ -100,7 +100,8 @@ class Ahead:
 
 @dataclass(frozen=True, slots=True)
 class Inputs:
-    """Host -> plant (event clock), after round `after` - 1: for each agent that moved in that round,
+    """One host's report to the plant (event clock), after round `after` - 1 (it travels in an InputsBatch):
+    for each agent that moved in that round,
     u_i over samples [since, since + len) as rows, and its own state as predicted at its next event,
     which the plant checks bit for bit."""
 
@@ -121,7 +122,7 @@ class InputsBatch:
 
 @dataclass(frozen=True, slots=True)
 class Advance:
-    """Netem -> plant (event clock): the run is at `sample` (it routed there, or it is the run's sample
+    """One round, netem -> plant (event clock; it travels in Advances): the run is at `sample` (it routed there, or it is the run's sample
     count: the end), computed from the reports of `reports` (the hosts of the round before); the hosts
     in `counts` broadcast there, that many each."""
 
@@ -189,5 +190,5 @@ class Refusal:
     why: str
 
 
-Message = (Broadcast | Delivery | Sense | Actuate | Round | Routed | Ahead | Inputs | InputsBatch | Advance | Advances | Telemetry
+Message = (Broadcast | Delivery | Sense | Actuate | Round | Routed | Ahead | InputsBatch | Advances | Telemetry
            | Telemetries | Control | Report | Config | Refusal)

@@ -55,6 +55,7 @@ class ContinuousTime:
         self.c = c
         self.grid_s, self.first_s, self.xtol = grid_s, first_s, xtol
         self.F = list(s.followers)
+        self._c = np.array([c[i] for i in self.F], dtype=float)
         self.L = list(s.leaders)
         self.n = s.state_size
         self._M: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -99,7 +100,7 @@ class ContinuousTime:
         n = self.n
         e = (E @ xi).reshape(-1, n)
         z = (Z @ xi).reshape(-1, n)
-        return np.sqrt((e * e).sum(axis=1)) - np.array([self.c[i] for i in self.F]) * np.sqrt((z * z).sum(axis=1))
+        return np.sqrt((e * e).sum(axis=1)) - self._c * np.sqrt((z * z).sum(axis=1))
 
     # -- the run -----------------------------------------------------------------------------------
     def run(self) -> ContinuousRun:

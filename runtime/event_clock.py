@@ -29,7 +29,7 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any, Protocol
 
-from etswarm.contracts.messages import Advance, Advances, Ahead, Broadcast, Delivery, Inputs, InputsBatch, Routed, Sense
+from etswarm.contracts.messages import Advance, Advances, Ahead, Broadcast, Delivery, Inputs, Routed, Sense
 from etswarm.runtime.bus import Bus, Program, Stopped
 
 BATCH_ROUNDS = 32  # the plant is off the critical path: what it needs goes to it every this many rounds
@@ -63,7 +63,6 @@ class EventNetemSide(Protocol):
     hosts: dict[str, list[int]]
 
     def received(self, b: Broadcast) -> Broadcast: ...
-    def publish(self, deliveries: list[Delivery]) -> None: ...
 
 
 class EventDriven:
@@ -82,11 +81,11 @@ class EventDriven:
         while True:
             topic, msg = yield None
             if topic == "actuate":
-                for item in msg.items if isinstance(msg, InputsBatch) else (msg,):
+                for item in msg.items:
                     p.take_inputs(item)
                     reported.setdefault(item.after, set()).add(item.host)
             elif topic == "advance":
-                for item in msg.items if isinstance(msg, Advances) else (msg,):
+                for item in msg.items:
                     pending[item.sample] = item
             else:
                 raise Stopped(f"plant: unexpected {topic!r} on the event clock")
