@@ -21,6 +21,7 @@ from etswarm.contracts import fields as f
 from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.contracts.model import MODEL_CALLS, Model
 from etswarm.contracts.netem_spec import NetemSpec, parse_netem
+from etswarm.contracts.placement import PlacementTable, parse_table
 from etswarm.contracts.plugins import PluginError, search_in
 from etswarm.contracts.plugins import load as load_plugin
 from etswarm.contracts.topology import AgentId, Graph, Switch, Topology, random_switches
@@ -65,6 +66,7 @@ class Scenario:
     params: Any  # the model's own tables, as its parse() returned them
     netem: NetemSpec = dataclasses.field(default_factory=NetemSpec)
     base_dir: str | None = None  # where the scenario file is: user plug-ins are imported from there too
+    placement: PlacementTable | None = None  # [placement]: where processes go on daemons (contracts/placement.py)
 
     @property
     def followers(self) -> tuple[AgentId, ...]:
@@ -131,7 +133,7 @@ def load(path: str | Path, *, allow_long: bool = False) -> Scenario:
 
 
 NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9 ._-]{0,63}")
-COMMON_KEYS = {"name", "description", "model", "dt", "duration", "seed", "agents", "graphs", "topology", "record", "netem"}
+COMMON_KEYS = {"name", "description", "model", "dt", "duration", "seed", "agents", "graphs", "topology", "record", "netem", "placement"}
 
 
 def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True, base_dir: str | None = None,
@@ -183,6 +185,7 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
     default_every = max(1, (n_samples or 1) // 2000)
     record_every = f.integer(record, "every", "record", out, default=default_every, minimum=1)
     netem = parse_netem(raw, followers, graphs, dt, n_samples, seed or 0, out) if dt and n_samples else NetemSpec()
+    placement = parse_table(raw["placement"], tuple(followers), out) if "placement" in raw else None
 
     if out:
         raise ScenarioError(out, source)
@@ -190,7 +193,7 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
     scenario = Scenario(name=name or Path(source).stem, description=description or "", agents=tuple(agents), graphs=graphs,
                         topology=topology, topology_spec=topo_spec, dt=dt, duration=duration, seed=seed or 0,
                         record_every=record_every or 1, source=source, raw=raw, model=model, params=params, netem=netem,
-                        base_dir=base_dir)
+                        base_dir=base_dir, placement=placement)
     if not check:
         return scenario
     problems = _model_problems(model, scenario)

@@ -20,6 +20,7 @@ import json
 import os
 import secrets
 import shutil
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -53,58 +54,113 @@ def owned_keys(keys: Keys, role: str, name: str, agents: list[int]) -> dict[str,
     return {message: exprs for message, exprs in own.items() if exprs}
 
 
-def access_control(keys: Keys, processes: dict[tuple[str, str], list[int]], zids: dict[tuple[str, str], str]) -> dict[str, Any]:
-    """Zenoh's access_control block of a run's listeners: deny by default, `owned_keys` per user."""
-    root = [f"{keys.root}/**"]
-    rules: list[dict[str, Any]] = [
-        {"id": "observe", "permission": "allow", "flows": ["ingress", "egress"], "messages": OBSERVE, "key_exprs": root},
-        {"id": "forward", "permission": "allow", "flows": ["egress"], "messages": FORWARD, "key_exprs": root}]
-    subjects: list[dict[str, Any]] = []
-    policies: list[dict[str, Any]] = []
+@dataclass(frozen=True)
+class Subject:
+    """Who Zenoh's access control recognises on a link (`match`: usernames or zids) and what it may put."""
+
+    id: str
+    match: dict[str, list[str]]
+    owned: dict[str, list[str]]
+
+
+def process_subjects(keys: Keys, processes: dict[tuple[str, str], list[int]], zids: dict[tuple[str, str], str]) -> list[Subject]:
+    """Each process by its user name and, for links it opens to another listener, by its Zenoh id."""
+    out = []
     for (role, name), agents in processes.items():
-        user = user_of(role, name)
-        subjects += [{"id": user, "usernames": [user]}, {"id": f"{user}@zid", "zids": [zids[role, name]]}]
-        own = [{"id": f"{user}/{message}", "permission": "allow", "flows": ["ingress"], "messages": [message], "key_exprs": exprs}
-               for message, exprs in owned_keys(keys, role, name, agents).items()]
+        user, own = user_of(role, name), owned_keys(keys, role, name, agents)
+        out.append(Subject(user, {"usernames": [user]}, own))
+        if (role, name) in zids:
+            out.append(Subject(f"{user}@zid", {"zids": [zids[role, name]]}, own))
+    return out
+
+
+def union(keys: Keys, processes: dict[tuple[str, str], list[int]]) -> dict[str, list[str]]:
+    """What a link that carries the messages of all `processes` may bring in: a router's link to
+    another site (the processes behind it were checked one by one at their own first hop)."""
+    out: dict[str, list[str]] = {}
+    for (role, name), agents in processes.items():
+        for message, exprs in owned_keys(keys, role, name, agents).items():
+            out.setdefault(message, [])
+            out[message] += [e for e in exprs if e not in out[message]]
+    return out
+
+
+def any_agent(keys: Keys) -> dict[str, list[str]]:
+    """What any agent host may bring in (a site router's link, whose hosts are not known when the hub opens)."""
+    own = owned_keys(keys, "agent", "*", [])
+    own["put"] = [*own["put"], keys.broadcast_all()]
+    return own
+
+
+def access_control(roots: list[str], subjects: list[Subject]) -> dict[str, Any]:
+    """Zenoh's access_control block: deny by default; every subject may watch and be forwarded to
+    under `roots`, and bring in only what its `owned` says."""
+    keyed = [f"{root}/**" for root in roots]
+    rules: list[dict[str, Any]] = [
+        {"id": "observe", "permission": "allow", "flows": ["ingress", "egress"], "messages": OBSERVE, "key_exprs": keyed},
+        {"id": "forward", "permission": "allow", "flows": ["egress"], "messages": FORWARD, "key_exprs": keyed}]
+    policies: list[dict[str, Any]] = []
+    for subject in subjects:
+        own = [{"id": f"{subject.id}/{message}", "permission": "allow", "flows": ["ingress"], "messages": [message], "key_exprs": exprs}
+               for message, exprs in subject.owned.items()]
         rules += own
         if own:
-            policies.append({"rules": [rule["id"] for rule in own], "subjects": [user, f"{user}@zid"]})
-    policies.append({"rules": ["observe", "forward"], "subjects": [s["id"] for s in subjects]})
-    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
+            policies.append({"rules": [rule["id"] for rule in own], "subjects": [subject.id]})
+    policies.append({"rules": ["observe", "forward"], "subjects": [s.id for s in subjects]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
+            "subjects": [{"id": s.id, **s.match} for s in subjects], "policies": policies}
 
 
 @dataclass
 class RunAuth:
     folder: Path
+    zid: str = ""  # the orchestrator's Zenoh id (a daemon's site router names its link to the hub by it)
 
     @classmethod
     def create(cls, folder: Path, keys: Keys, processes: dict[tuple[str, str], list[int]],
-               listeners: set[tuple[str, str]]) -> RunAuth:
+               listeners: set[tuple[str, str]], *, password: Callable[[str], str] | None = None,
+               extra_users: dict[str, str] | None = None, extra_subjects: list[Subject] | None = None,
+               roots: list[str] | None = None, merge: dict[str, Any] | None = None) -> RunAuth:
         """`processes`: (role, name) -> its agents, for every process started for the run; `listeners`:
-        those whose sessions listen (they carry the access control)."""
+        those whose sessions listen (they carry the access control). A run across daemons gives the
+        lab's `password` (user -> password, the same on every machine), the users of the other sites'
+        routers (`extra_users`: user -> password) with what their links may bring in
+        (`extra_subjects`), the lab's keys in `roots`, and the user's TLS settings to `merge`."""
         if folder.exists():
             shutil.rmtree(folder)
         folder.mkdir(mode=0o700, parents=True)
         os.chmod(folder, 0o700)  # whatever the umask
         everyone = {ORCHESTRATOR: [], MONITOR: [], **processes}
-        users = {key: (user_of(*key), secrets.token_urlsafe(24)) for key in everyone}
+        make = password or (lambda _user: secrets.token_urlsafe(24))
+        users = {key: (user_of(*key), make(user_of(*key))) for key in everyone}
         dictionary = folder / "users.txt"
-        _private(dictionary, "".join(f"{user}:{password}\n" for user, password in users.values()))
+        lines = [*users.values(), *(extra_users or {}).items()]
+        _private(dictionary, "".join(f"{user}:{pw}\n" for user, pw in lines))
         zids = {key: new_zid() for key in everyone}
-        acl = access_control(keys, everyone, zids)
-        for key, (user, password) in users.items():
-            usrpwd = {"user": user, "password": password, "dictionary_file": str(dictionary)}
+        acl = access_control(roots or [keys.root], [*process_subjects(keys, everyone, zids), *(extra_subjects or [])])
+        for key, (user, pw) in users.items():
+            usrpwd = {"user": user, "password": pw, "dictionary_file": str(dictionary)}
             conf: dict[str, Any] = {"id": zids[key], "transport": {"auth": {"usrpwd": usrpwd}}}
             if key in listeners or key == ORCHESTRATOR:
                 conf["access_control"] = acl
+            if key == ORCHESTRATOR and merge:
+                conf = merged(merge, conf)
             _private(folder / f"{key[0]}-{key[1]}.json", json.dumps(conf))
-        return cls(folder)
+        return cls(folder, zids[ORCHESTRATOR])
 
     def file(self, role: str, name: str) -> str:
         return str(self.folder / f"{role}-{name}.json")
 
     def remove(self) -> None:
         shutil.rmtree(self.folder, ignore_errors=True)
+
+
+def merged(base: dict[str, Any], ours: dict[str, Any]) -> dict[str, Any]:
+    """`ours` over a user's Zenoh settings, table by table (a user's TLS beside the run's auth)."""
+    out = dict(base)
+    for key, value in ours.items():
+        out[key] = merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
 
 
 def new_zid() -> str:

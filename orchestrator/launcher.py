@@ -10,6 +10,7 @@ process that dies or stops answering (its token goes away: lease 1 s), on no pro
 """
 from __future__ import annotations
 
+import json
 import queue
 import secrets
 import signal
@@ -26,13 +27,17 @@ from etswarm.contracts.admission import Facts, admit
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.keys import Keys, new_run_id, process_of
 from etswarm.contracts.messages import Control, Refusal
+from etswarm.contracts.placement import LOCAL, PlacementTable, place
 from etswarm.contracts.scenario import Scenario
-from etswarm.orchestrator.auth import RunAuth
+from etswarm.orchestrator.auth import RunAuth, Subject, any_agent, owned_keys
 from etswarm.orchestrator.collector import Collector
 from etswarm.orchestrator.configs import NETEM, hosts_of, role_configs
+from etswarm.orchestrator.daemon import SITE_USER
+from etswarm.orchestrator.fleet import Fleet
 from etswarm.orchestrator.joining import announce, choose_data_path, not_ready
+from etswarm.orchestrator.lab import LAB_ROOT, LAB_RUN, LAB_USER, Secret, daemon_tokens
 from etswarm.orchestrator.ports import endpoint, reserve_port
-from etswarm.orchestrator.processes import Process, reap, spawn
+from etswarm.orchestrator.processes import EXIT_WAIT_S, Process, reap, spawn
 from etswarm.orchestrator.record import Diverged, Recorder
 from etswarm.orchestrator.signals import SIGNALS
 from etswarm.orchestrator.supervisor import Supervisor
@@ -41,6 +46,7 @@ from etswarm.runtime.zenoh_setup import BLOCK, listen_problem, up_events, zenoh_
 STARTUP_TIMEOUT_S = 60.0
 NETEM_REPORT_S = 10.0
 CATCH_UP_S = 5.0
+END_S = 15.0  # a daemon's reap: the stop's grace, SIGTERM, SIGKILL
 
 
 class Launcher:
@@ -48,38 +54,59 @@ class Launcher:
                  listen: str | None = None, clock: str = "virtual", zenoh_file: str | None = None,
                  watchdog_s: float = 10.0, progress: Callable[[int], None] | None = None, run_id: str | None = None,
                  remote_agents: frozenset[int] = frozenset(), remote_roles: frozenset[str] = frozenset(),
-                 join_timeout_s: float = 120.0, data_path: str = "auto") -> None:
+                 join_timeout_s: float = 120.0, data_path: str = "auto", daemons: list[str] | None = None,
+                 secret: Secret | None = None) -> None:
+        self.s, self.d = s, d
         self.out = out
         self.clock = clock
+        self.per_process = agents_per_process
         self._reserved: list[socket.socket] = []  # ports chosen for this run's listeners, held until the run ends
         self.listen = listen or self._reserve()
         self.connect = self.listen.replace("0.0.0.0", "127.0.0.1")
         self.zenoh_file = zenoh_file
         self.watchdog_s = watchdog_s
         self.keys = Keys(run_id or new_run_id())
-        self.hosts = hosts_of(s, agents_per_process, remote_agents)
+        self.join_timeout_s = join_timeout_s
+        self.token = secrets.token_hex(16)  # the run's capability: in every configuration, on every control and report
+        self.events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self.collector = Collector(s, recorder, progress)
+        self.control_sent = 0
+        self.stop_sent = False
+        self.auth: RunAuth | None = None
+        # on daemons (--daemons: [] for all of them) the agents' hosts are known once the daemons are
+        self.daemons, self.secret = daemons, secret
+        self.fleet: Fleet | None = None
+        self.table = s.placement or PlacementTable()
+        if daemons is not None:
+            assert secret is not None, "--daemons needs the lab's secret"
+            self.data_path = "routers"
+            self.local = self._reserve()  # the hub's loopback endpoint, for the processes started here
+            self._plan({}, {("plant", "plant"): self.table.plant, NETEM: self.table.netem})
+            self.authenticated = True
+            return
+        self._plan(hosts_of(s, agents_per_process, remote_agents), {}, remote_agents, remote_roles)
+        self.data_path = choose_data_path(data_path, self.processes.values(), zenoh_file)
+        # direct path: the endpoints plant and netem listen on, for the processes that talk to them
+        self.endpoints = {"plant": self._reserve(), "netem": self._reserve()} if self.data_path == "direct" else {}
+        # a local run authenticates every session with secrets of its own; remote joiners cannot know
+        # them, so a run with remote processes authenticates only with the user's --zenoh-config
+        self.authenticated = zenoh_file is None and not any(p.remote for p in self.processes.values())
+
+    def _plan(self, hosts: dict[str, list[int]], machine: dict[tuple[str, str], str],
+              remote_agents: frozenset[int] = frozenset(), remote_roles: frozenset[str] = frozenset()) -> None:
+        """The run's processes, what each is told, and the watch over them."""
+        self.hosts = hosts
         self.processes: dict[tuple[str, str], Process] = {
             ("plant", "plant"): Process("plant", "plant", remote="plant" in remote_roles),
             NETEM: Process("netem", "netem", remote="netem" in remote_roles)}
         for host, ids in self.hosts.items():
             self.processes[("agent", host)] = Process("agent", host, ids, remote=any(i in remote_agents for i in ids))
-        self.join_timeout_s = join_timeout_s
-        self.data_path = choose_data_path(data_path, self.processes.values(), zenoh_file)
-        # direct path: the endpoints plant and netem listen on, for the processes that talk to them
-        self.endpoints = {"plant": self._reserve(), "netem": self._reserve()} if self.data_path == "direct" else {}
-        self.token = secrets.token_hex(16)  # the run's capability: in every configuration, on every control and report
-        self.facts = Facts.of(s, self.hosts, token=self.token)
-        self.configs = {key: codec.encode(config) for key, config in role_configs(s, d, self.hosts, clock, self.token).items()}
-        self.events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
-        self.collector = Collector(s, recorder, progress)
+        for key, where in machine.items():
+            self.processes[key].machine = "" if where == LOCAL else where
+        self.facts = Facts.of(self.s, self.hosts, token=self.token)
+        self.configs = {key: codec.encode(config) for key, config in role_configs(self.s, self.d, self.hosts, self.clock, self.token).items()}
         self.supervisor = Supervisor(self.processes, self.collector, self.events,
-                                     lambda: not_ready(self.processes.values(), self.listen, self.keys.run))
-        self.control_sent = 0
-        self.stop_sent = False
-        # a local run authenticates every session with secrets of its own; remote joiners cannot know
-        # them, so a run with remote processes authenticates only with the user's --zenoh-config
-        self.authenticated = zenoh_file is None and not any(p.remote for p in self.processes.values())
-        self.auth: RunAuth | None = None
+                                     lambda: not_ready(self.processes.values(), self.listen, self.keys.run), self._explain)
 
     def _reserve(self) -> str:
         sock = reserve_port()
@@ -89,6 +116,8 @@ class Launcher:
     # -- configuration ---------------------------------------------------------------------------
     def _links(self, role: str) -> list[str]:
         """The command-line arguments that give a local process its Zenoh links."""
+        if self.data_path == "routers":
+            return ["--connect", self.local]
         if self.data_path == "hub":
             return ["--connect", self.connect]
         listen = ["--listen", self.endpoints[role]] if role in self.endpoints else []
@@ -122,11 +151,14 @@ class Launcher:
         old = {sig: signal.signal(sig, lambda signum, _f: self.events.put(("signal", signum))) for sig in SIGNALS}
         started = time.monotonic()
         try:
-            if self.authenticated:
+            if self.daemons is not None:
+                self.auth = self._lab_auth()
+            elif self.authenticated:
                 listeners = {("plant", "plant"), NETEM} if self.data_path == "direct" else set()
                 self.auth = RunAuth.create(self.out / ".auth", self.keys, {k: p.agents for k, p in self.processes.items()}, listeners)
+            mode, listen = ("router", [self.listen, self.local]) if self.daemons is not None else ("peer", [self.listen])
             try:
-                hub = zenoh.open(zenoh_config("peer", listen=[self.listen], file=self._zenoh_file("orchestrator", "main")))
+                hub = zenoh.open(zenoh_config(mode, listen=listen, file=self._zenoh_file("orchestrator", "main")))
             except zenoh.ZError as exc:  # the port is taken, or a --zenoh-config names files that are not there
                 short = listen_problem(str(exc))
                 raise RunError(f"the hub could not listen on {short}" if short != str(exc) else
@@ -143,8 +175,10 @@ class Launcher:
                 control = session.declare_publisher(self.keys.control(), congestion_control=BLOCK)
                 keep.append(session.liveliness().declare_token(self.keys.alive("orchestrator", "main")))
                 try:
+                    if self.daemons is not None:
+                        self._place(session, started)
                     self._spawn()
-                    remote = any(p.remote for p in self.processes.values())
+                    remote = any(p.remote or p.machine for p in self.processes.values())
                     limit = self.join_timeout_s if remote else STARTUP_TIMEOUT_S
                     self.supervisor.await_ready(started + limit, limit)
                     ready_s = time.monotonic() - started
@@ -166,6 +200,8 @@ class Launcher:
                         except Exception:  # the session may be failing too; reap still ends every process
                             pass
                     reap(list(self.processes.values()))
+                    if self.fleet is not None:
+                        self._end_on_daemons()
                     for entity in reversed(keep):
                         entity.undeclare()
         finally:
@@ -186,10 +222,80 @@ class Launcher:
     def _spawn(self) -> None:
         announce(self.processes.values(), self.listen, self.keys.run)
         for proc in self.processes.values():
-            if not proc.remote:
+            if not proc.remote and not proc.machine:
                 args = [*self._links(proc.role), "--run", self.keys.run, "--name", proc.name, "--exit-with-parent"]
                 file = self._zenoh_file(proc.role, proc.name)
                 spawn(proc, args + (["--zenoh-config", file] if file else []), self.out / "logs")
+
+    # -- on daemons -----------------------------------------------------------------------------------
+    def _lab_auth(self) -> RunAuth:
+        """The hub's users and access control on daemons: every password derived from the lab's secret
+        (orchestrator/lab.py), the site routers as one user that may bring in what any agent host (and
+        plant or netem, where placed on a daemon) owns, the daemons' own sessions on the lab's keys."""
+        assert self.secret is not None
+        secret, run = self.secret, self.keys.run
+        local = {k: p.agents for k, p in self.processes.items() if not p.machine}
+        site = any_agent(self.keys)
+        for key, proc in self.processes.items():
+            if proc.machine:
+                for message, exprs in owned_keys(self.keys, *key, []).items():
+                    site[message] = [*site.get(message, []), *exprs]
+        lab = {"liveliness_token": [daemon_tokens()], "declare_queryable": [f"{LAB_ROOT}/daemons/**"], "reply": [f"{LAB_ROOT}/daemons/**"]}
+        user_conf = json.loads(Path(self.zenoh_file).read_text(encoding="utf-8")) if self.zenoh_file else None
+        return RunAuth.create(self.out / ".auth", self.keys, local, set(), password=lambda user: secret.password(run, user),
+                              extra_users={SITE_USER: secret.password(run, SITE_USER), LAB_USER: secret.password(LAB_RUN, LAB_USER)},
+                              extra_subjects=[Subject("site", {"usernames": [SITE_USER]}, site), Subject("lab", {"usernames": [LAB_USER]}, lab)],
+                              roots=[self.keys.root, LAB_ROOT], merge=user_conf)
+
+    def _place(self, session: zenoh.Session, started: float) -> None:
+        """Find the daemons, place the agents' hosts on them, and have each start its share."""
+        assert self.secret is not None and self.auth is not None and self.daemons is not None
+        fleet = self.fleet = Fleet(session, self.secret, self.keys.run, lambda name: self.events.put(("daemon", name)))
+        names = fleet.discover(self.daemons or None, max(1.0, started + self.join_timeout_s - time.monotonic()), self.listen)
+        free = {n: fleet.info[n].free for n in names}
+        placement, why = place(self.s.followers, self.table, names, free, self.per_process)
+        if placement is None:
+            raise RunError(f"placement: {why}")
+        self._plan(placement.hosts, placement.machine)
+        everyone = [[role, name, p.agents] for (role, name), p in self.processes.items()]
+        for daemon, keys in placement.by_machine().items():
+            if daemon == LOCAL:
+                continue
+            answer = fleet.ask(daemon, "spawn", processes=[[r, n, self.processes[r, n].agents] for r, n in keys],
+                                    everyone=everyone, hub_zid=self.auth.zid)
+            pids = answer.get("pids") if isinstance(answer.get("pids"), dict) else {}
+            for key in keys:
+                pid = pids.get(key[1])
+                self.processes[key].pid = pid if isinstance(pid, int) else None
+
+    def _explain(self, proc: Process) -> tuple[str, str]:
+        """What became of a process on a daemon whose token went away: its daemon went away (seen
+        within a lease), or the daemon's word on its exit."""
+        if self.fleet is None or not proc.machine:
+            return proc.gone(EXIT_WAIT_S)
+        deadline = time.monotonic() + 1.5
+        while proc.machine not in self.fleet.gone and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if proc.machine in self.fleet.gone:
+            return f"ended with its daemon {proc.machine}, which went away", ""
+        try:
+            status = self.fleet.ask(proc.machine, "status", timeout=5.0, name=proc.name)
+        except RunError as exc:
+            return f"stopped answering ({exc})", ""
+        log = status.get("log") if isinstance(status.get("log"), list) else []
+        return str(status.get("how", "stopped answering")), (f": {' | '.join(map(str, log[-3:]))}" if log else "")
+
+    def _end_on_daemons(self) -> None:
+        """Every daemon of the run reaps its processes; their exit codes go into the results."""
+        assert self.fleet is not None
+        for daemon, answer in self.fleet.end_all(END_S).items():
+            codes = answer.get("exit_codes") if isinstance(answer.get("exit_codes"), dict) else {}
+            for proc in self.processes.values():
+                if proc.machine == daemon and isinstance(codes.get(proc.name), int):
+                    proc.exit_code = codes[proc.name]
+            if "error" in answer and answer["error"] != "gone":
+                print(f"orchestrator: {answer['error']}", file=sys.stderr)
+        self.fleet.close()
 
     def _zenoh_file(self, role: str, name: str) -> str | None:
         """The Zenoh settings of one process: the run's own secret, or the user's --zenoh-config."""
@@ -199,10 +305,18 @@ class Launcher:
     def accounting(self) -> dict[str, Any]:
         out = self.collector.totals(self.control_sent, self.clock)
         reports = self.collector.reports
-        out["processes"] = [{"role": p.role, "name": p.name, "agents": p.agents, "pid": p.popen.pid if p.popen else None,
-                             "remote": p.remote, "exit_code": p.exit_code, "cpu_s": reports.get((p.role, p.name), {}).get("cpu_s")}
+        out["processes"] = [{"role": p.role, "name": p.name, "agents": p.agents, "pid": p.popen.pid if p.popen else p.pid,
+                             "remote": p.remote, "machine": p.machine or LOCAL, "exit_code": p.exit_code,
+                             "cpu_s": reports.get((p.role, p.name), {}).get("cpu_s"),
+                             "max_rss_mb": reports.get((p.role, p.name), {}).get("max_rss_mb")}
                             for p in self.processes.values()]
+        if self.fleet is not None:
+            out["daemons"] = {name: {"host": info.host, "cores": info.cores, "slots": info.slots,
+                                     "processes": [p.name for p in self.processes.values() if p.machine == name],
+                                     "agents": sorted(i for p in self.processes.values() if p.machine == name for i in p.agents)}
+                              for name, info in self.fleet.info.items() if name in self.fleet.used}
         out["hub"] = self.listen
         out["data_path"] = self.data_path
-        out["authenticated"] = "run secret" if self.authenticated else ("--zenoh-config" if self.zenoh_file else "none")
+        out["authenticated"] = ("lab secret" if self.daemons is not None else "run secret" if self.authenticated
+                                else "--zenoh-config" if self.zenoh_file else "none")
         return out

@@ -40,6 +40,15 @@ class RunOptions:
     json: bool = False
     quiet: bool = False
     allow_long: bool = False  # more than contracts/scenario.py MAX_SAMPLES samples
+    daemons: str | None = None  # "all" or comma-separated daemon names: the agents run on those daemons
+    secret: str | None = None  # the lab's secret file, shared with the daemons
+
+    @property
+    def daemon_names(self) -> list[str] | None:
+        """None: no daemons; []: every daemon that connects; else the names asked for, in order."""
+        if self.daemons is None:
+            return None
+        return [] if self.daemons.strip() == "all" else [n.strip() for n in self.daemons.split(",") if n.strip()]
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> RunOptions:
@@ -98,9 +107,36 @@ class RunOptions:
                 self.remote_ids  # noqa: B018 - it parses
             except ValueError:
                 problems.append(Problem("--remote", self.remote, "comma-separated follower ids such as 3,4"))
+        if self.daemons is not None:
+            problems += self._daemon_problems()
         if problems:
             raise ScenarioError(problems)
         return self
+
+    def _daemon_problems(self) -> list[Problem]:
+        out = []
+        names = self.daemon_names or []
+        for name in names:
+            try:
+                check_name("--daemons", name)
+            except ValueError:
+                out.append(Problem("--daemons", self.daemons, "all, or comma-separated daemon names (letters, digits, '_', '-')"))
+                break
+        if self.daemons is not None and self.daemons.strip() != "all" and not names:
+            out.append(Problem("--daemons", self.daemons, "all, or comma-separated daemon names"))
+        if len(set(names)) != len(names):
+            out.append(Problem("--daemons", self.daemons, "each daemon once"))
+        if self.secret is None:
+            out.append(Problem("--secret", None, "the lab's secret file (the daemons' --secret), with --daemons"))
+        if self.listen is None:
+            out.append(Problem("--listen", None, "the endpoint the daemons connect to (their --connect), with --daemons"))
+        if self.engine != "distributed":
+            out.append(Problem("--engine", self.engine, "distributed, with --daemons"))
+        if self.has_remote:
+            out.append(Problem("--daemons", self.daemons, "no --remote, --remote-plant or --remote-netem beside it (daemons start every process)"))
+        if self.data_path != "auto":
+            out.append(Problem("--data-path", self.data_path, "auto with --daemons (a run on daemons flows router to router)"))
+        return out
 
 
 DEFAULTS = RunOptions()

@@ -31,6 +31,8 @@ class Process:
     hung: bool = False  # its liveliness lease ran out while it still runs
     exit_code: int | None = None
     remote: bool = False  # joins from elsewhere (etswarm agent|plant|netem --connect ...); not started here
+    machine: str = ""  # the daemon that runs it (etswarm run --daemons); "" when started here or joining by hand
+    pid: int | None = None  # its pid on its daemon's machine
 
     @property
     def key(self) -> tuple[str, str]:
@@ -42,6 +44,8 @@ class Process:
             who += f" (agent{'s' if len(self.agents) > 1 else ''} {', '.join(map(str, self.agents))})"
         if self.popen is not None:
             who += f", pid {self.popen.pid}"
+        if self.machine:
+            who += f", on daemon {self.machine}" + (f" pid {self.pid}" if self.pid else "")
         if self.remote:
             who += ", remote"
         return who

@@ -12,7 +12,7 @@ from typing import Any
 
 SCHEMA = 1
 PerAgent = dict[str, Any]  # agent id (a string, as in JSON) -> value
-OPTIONAL = ("processes", "hub", "startup_s", "data_path", "authenticated", "wall", "checks", "source_path", "puts")  # left out of the file when None
+OPTIONAL = ("processes", "hub", "startup_s", "data_path", "authenticated", "wall", "checks", "source_path", "puts", "daemons")  # left out of the file when None
 
 
 @dataclass
@@ -57,11 +57,12 @@ class Results:
     hub: str | None = None
     startup_s: float | None = None
     data_path: str | None = None
-    authenticated: str | None = None  # distributed: "run secret" (local runs), "--zenoh-config", or "none"
+    authenticated: str | None = None  # distributed: "run secret" (local runs), "lab secret" (on daemons), "--zenoh-config", or "none"
     wall: dict[str, Any] | None = None
     source_path: str | None = None  # the scenario file's absolute path when the run started (report reads it)
     checks: dict[str, Any] | None = None  # what the model's plant checked at every sample; "violations" flag the run
     puts: int | None = None  # every message every role published, inter-agent and plumbing, the orchestrator's controls too
+    daemons: dict[str, Any] | None = None  # --daemons: name -> host, cores, slots, the processes and agents it ran
 
     @property
     def violations(self) -> list[str]:

@@ -87,7 +87,24 @@ def _timing(r: Results) -> str:
         line += f", {r.samples / run_s:,.0f} samples/s"
     if r.processes:
         line += f"; {plural(len(r.processes), 'process')} besides the orchestrator, {r.data_path or '?'} data path"
+    for name, where in (r.daemons or {}).items():
+        line += (f"\n  daemon {name} ({where['host']}): {plural(len(where['processes']), 'process')}, "
+                 f"agents {_ranges(where['agents']) or 'none'}")
+    local = [p["name"] for p in r.processes or [] if p.get("machine") == "local"] if r.daemons else []
+    if local:
+        line += f"\n  on the orchestrator's machine: {', '.join(local)}"
     return line
+
+
+def _ranges(ids: list[int]) -> str:
+    """1-32, 40, 45-47"""
+    out: list[str] = []
+    for i in sorted(ids):
+        if out and out[-1].split("-")[-1] == str(i - 1):
+            out[-1] = f"{out[-1].split('-')[0]}-{i}"
+        else:
+            out.append(str(i))
+    return ", ".join(out)
 
 
 HELD_WARN = 0.05  # share of follower-samples integrated with a held input above which the summary warns

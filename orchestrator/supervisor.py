@@ -25,8 +25,10 @@ POLL_S = 0.2
 
 class Supervisor:
     def __init__(self, processes: dict[tuple[str, str], Process], collector: Collector,
-                 events: queue.SimpleQueue[tuple[str, Any]], not_ready: Callable[[], list[str]]) -> None:
+                 events: queue.SimpleQueue[tuple[str, Any]], not_ready: Callable[[], list[str]],
+                 explain: Callable[[Process], tuple[str, str]] | None = None) -> None:
         self.processes = processes
+        self.explain = explain or (lambda proc: proc.gone(EXIT_WAIT_S))  # what became of a process whose token went away
         self.collector = collector
         self.events = events
         self.not_ready = not_ready  # who start-up still waits for, the cause first
@@ -94,12 +96,18 @@ class Supervisor:
             if present:
                 proc.ready = True
             elif not proc.reported:
-                how, tail = proc.gone(EXIT_WAIT_S)
+                how, tail = self.explain(proc)
                 raise RunError(f"{proc.describe()} {how} at sample {self.collector.sample} during {phase}{tail}")
         elif topic == "up":
             proc = self.processes.get(msg)
             if proc is not None:
                 proc.up = True
+        elif topic == "daemon":  # a daemon's token went away: the processes it ran ended with it
+            lost = [p for p in self.processes.values() if p.machine == msg and not p.reported]
+            if lost:
+                names = ", ".join(f"{p.role} {p.name}" for p in lost)
+                raise RunError(f"daemon {msg} went away at sample {self.collector.sample} during {phase}: "
+                               f"{len(lost)} process(es) ran there ({names})")
         elif topic == "signal":
             raise Interrupted(msg)
 

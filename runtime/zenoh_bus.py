@@ -19,6 +19,7 @@ import dataclasses
 import json
 import os
 import queue
+import resource
 import signal
 import sys
 import time
@@ -288,7 +289,8 @@ class ZenohBus:
                 wait = program.send(self.next_event(timeout=wait))
         except StopIteration:
             pass
-        report = Report(self.role, self.name, role.report(), self.facts.token or "")
+        usage = {"max_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}  # Linux: ru_maxrss in KiB
+        report = Report(self.role, self.name, {**role.report(), **usage}, self.facts.token or "")
         self.put(self.keys.report(self.role, self.name), report, "telemetry")
         self.linger()
         return 0

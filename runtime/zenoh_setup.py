@@ -48,7 +48,7 @@ def zenoh_config(mode: str, *, listen: list[str] | None = None, connect: list[st
         conf["listen"] = {"endpoints": []}
     if connect:
         conf["connect"] = {"endpoints": list(connect)}
-        if mode == "peer":  # a peer opens at once and keeps trying: a process started at the same time may listen a moment later
+        if mode in ("peer", "router"):  # opens at once and keeps trying: the other end may listen a moment later (or next run)
             conf["connect"]["retry"] = {"period_init_ms": 20, "period_max_ms": 500, "period_increase_factor": 2}
     return zenoh.Config.from_json5(json.dumps(conf))
 

@@ -45,8 +45,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                    help="distributed engine: comma-separated follower ids that join from elsewhere (etswarm agent --id I)")
     p.add_argument("--remote-plant", action="store_true", help="the plant joins from elsewhere (etswarm plant ...)")
     p.add_argument("--remote-netem", action="store_true", help="the network emulation joins from elsewhere (etswarm netem ...)")
+    p.add_argument("--daemons", default=None, metavar="NAMES",
+                   help="distributed engine: run the agents on these daemons (etswarm daemon), comma-separated, or 'all'; "
+                        "with --listen (where they connect) and --secret; [placement] in the scenario says who goes where")
+    p.add_argument("--secret", default=None, metavar="FILE", help="with --daemons: the lab's secret file, the daemons' --secret")
     p.add_argument("--join-timeout", type=float, default=DEFAULTS.join_timeout, metavar="SECONDS",
-                   help="how long to wait for remote processes to join (default 120)")
+                   help="how long to wait for remote processes or daemons to join (default 120)")
     p.add_argument("--run-id", default=None, metavar="ID",
                    help="distributed engine: the run id that namespaces every key (default: random)")
     p.add_argument("--watchdog", type=float, default=DEFAULTS.watchdog, metavar="SECONDS",
@@ -169,6 +173,7 @@ def _execute(opts: RunOptions, s: Scenario, out: Path, listener: Any) -> tuple[R
 def _run(opts: RunOptions, s: Scenario, d: Any, out: Path, listener: Any) -> tuple[Results, int]:
     from etswarm.orchestrator import inprocess
     from etswarm.orchestrator.collector import Collector
+    from etswarm.orchestrator.lab import Secret
     from etswarm.orchestrator.launcher import Launcher
     from etswarm.orchestrator.record import Diverged, Recorder, build_results, write_run
     from etswarm.orchestrator.recording import write_recording
@@ -186,10 +191,11 @@ def _run(opts: RunOptions, s: Scenario, d: Any, out: Path, listener: Any) -> tup
             engine = Collector(s, rec, bar)
             inprocess.run(s, d, engine, run_id=run_id, clock=opts.clock)
         else:
+            secret = Secret.load(opts.secret) if opts.secret is not None and opts.daemons is not None else None
             engine = Launcher(s, d, rec, out=out, agents_per_process=opts.agents_per_process, listen=opts.listen,
                               clock=opts.clock, zenoh_file=opts.zenoh_config, watchdog_s=opts.watchdog, progress=bar,
                               run_id=run_id, remote_agents=opts.remote_ids, remote_roles=opts.remote_roles,
-                              join_timeout_s=opts.join_timeout, data_path=opts.data_path)
+                              join_timeout_s=opts.join_timeout, data_path=opts.data_path, daemons=opts.daemon_names, secret=secret)
             counted.update(engine.run())
     except (KeyboardInterrupt, Interrupted) as exc:
         name = exc.args[0] if isinstance(exc, Interrupted) else "SIGINT"

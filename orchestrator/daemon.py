@@ -1,0 +1,318 @@
+"""`etswarm daemon`: one per machine; it routes the machine's traffic and runs the processes placed on it.
+
+The daemon keeps one Zenoh session in router mode for as long as it runs (its *lab router*): it
+listens on loopback and on the endpoints the user names, connects to the orchestrators' endpoint
+(`--connect`, retried for ever, so that it is there for every run that comes), declares its liveliness
+token (etswarm-lab/daemons/<name>) and answers signed requests on a queryable (orchestrator/lab.py):
+
+- `info`: its name, host, cores, slots and free slots, the runs it holds;
+- `spawn`: a run's processes placed here. For each run it opens a *site router* (router mode,
+  loopback only) with the run's users and access control, connected to the run's hub, and starts the
+  processes as clients of it: each authenticates as its own user and may put only on its own keys
+  (checked at this first hop); the site router's link to the hub may bring in only what the other
+  machines' processes own. Cross-machine traffic flows site router to hub router;
+- `status`: what became of one of its processes (exit code, the tail of its log);
+- `end`: every process of the run gone, the site router closed, the exit codes in the reply.
+
+A run's processes are also reaped when the run's orchestrator goes away (its liveliness token in the
+run ends, or never appears) or when all of them have exited; each child gets SIGTERM from the kernel
+if the daemon itself dies (the same exit-with-parent as local runs), so a killed daemon leaves nothing
+running on its machine. The daemon obeys no request whose signature does not verify with the lab's
+secret, which is how it refuses an orchestrator that does not authenticate.
+"""
+from __future__ import annotations
+
+import json
+import os
+import queue
+import shutil
+import signal
+import socket
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import zenoh
+from etswarm.contracts.keys import Keys, check_name
+from etswarm.orchestrator.auth import Subject, access_control, merged, new_zid, owned_keys, union, user_of
+from etswarm.orchestrator.lab import LAB_RUN, LAB_USER, LabError, Nonces, Secret, daemon_query, daemon_token, reply, write_private
+from etswarm.orchestrator.ports import endpoint, reserve_port
+from etswarm.orchestrator.processes import Process, reap, spawn
+from etswarm.runtime.zenoh_setup import zenoh_config
+
+ROLES = ("agent", "plant", "netem")
+ORCHESTRATOR_WAIT_S = 60.0  # a run whose orchestrator never shows up in it is ended after this long
+ANSWER_S = 60.0  # a request's answer waits at most this long for the main thread
+POLL_S = 0.2
+
+
+SITE_USER = "site"  # the user every daemon's site router presents to a run's hub (its password is the run's)
+
+
+def refusal(why: str) -> bytes:
+    """An unsigned refusal: the asker could not verify a signature made with a secret it lacks."""
+    return bytes(msgpack.packb({"refused": why}, use_bin_type=True))
+
+
+@dataclass
+class Site:
+    """One run's share of this machine: its site router and its processes."""
+
+    run: str
+    folder: Path
+    endpoint: str
+    session: Any
+    processes: list[Process]
+    started: float = field(default_factory=time.monotonic)
+    orchestrator_seen: bool = False
+    orchestrator_gone: bool = False
+    entities: list[Any] = field(default_factory=list)
+
+    def on_orchestrator(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.orchestrator_seen = True
+        else:
+            self.orchestrator_gone = True
+
+    def why_over(self) -> str | None:
+        if self.orchestrator_gone:
+            return "its orchestrator went away"
+        if not self.orchestrator_seen and time.monotonic() - self.started > ORCHESTRATOR_WAIT_S:
+            return f"its orchestrator did not appear within {ORCHESTRATOR_WAIT_S:g} s"
+        if all(p.popen is not None and p.popen.poll() is not None for p in self.processes):
+            return "all its processes exited"
+        return None
+
+
+class Daemon:
+    def __init__(self, name: str, connect: list[str], secret: Secret, *, listen: list[str] | None = None, slots: int | None = None,
+                 zenoh_file: str | None = None, state: Path | None = None) -> None:
+        self.name = check_name("--name", name)
+        self.connect = connect
+        self.secret = secret
+        self.slots = slots if slots is not None else default_slots()
+        self.zenoh_file = zenoh_file
+        self.user_conf: dict[str, Any] = json.loads(Path(zenoh_file).read_text(encoding="utf-8")) if zenoh_file else {}
+        self.state = state or default_state(name)
+        self.extra_listen = list(listen or [])
+        self.sites: dict[str, Site] = {}
+        self.requests: queue.SimpleQueue[tuple[str, bytes, threading.Event, list[bytes]]] = queue.SimpleQueue()
+        self.nonces = Nonces()
+        self.stopping: str | None = None
+        self.zid = new_zid()
+
+    @property
+    def free(self) -> int:
+        return self.slots - sum(len(site.processes) for site in self.sites.values())
+
+    def log(self, text: str) -> None:
+        print(f"etswarm daemon {self.name}: {text}", file=sys.stderr, flush=True)
+
+    # -- the lab router ----------------------------------------------------------------------------
+    def _lab_config(self, listen: list[str]) -> zenoh.Config:
+        self.state.mkdir(parents=True, exist_ok=True, mode=0o700)
+        os.chmod(self.state, 0o700)
+        dictionary = self.state / "lab-users.txt"
+        write_private(dictionary, f"{LAB_USER}:{self.secret.password(LAB_RUN, LAB_USER)}\n")
+        ours = {"id": self.zid, "transport": {"auth": {"usrpwd": {"user": LAB_USER, "password": self.secret.password(LAB_RUN, LAB_USER),
+                                                                 "dictionary_file": str(dictionary)}}}}
+        file = self.state / "lab.json"
+        write_private(file, json.dumps(merged(self.user_conf, ours)))
+        return zenoh_config("router", listen=listen, connect=self.connect, file=file)
+
+    def serve(self) -> int:
+        """Serve until SIGTERM or SIGINT; every process of every run is gone when it returns."""
+        loopback = reserve_port()
+        listen = [endpoint(loopback), *self.extra_listen]
+        old = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            try:
+                session = zenoh.open(self._lab_config(listen))
+            finally:
+                loopback.close()
+            with session:
+                keep: list[Any] = [session.declare_queryable(daemon_query(self.name, "*"), self._on_query),
+                        session.liveliness().declare_token(daemon_token(self.name))]
+                self.log(f"up: router on {', '.join(listen)}, connecting to {', '.join(self.connect)}; {self.slots} slots, "
+                         f"{os.cpu_count()} cores; state in {self.state}")
+                try:
+                    while self.stopping is None:
+                        try:
+                            kind, payload, done, out = self.requests.get(timeout=POLL_S)
+                        except queue.Empty:
+                            pass
+                        else:
+                            out.append(self._answer(kind, payload))
+                            done.set()
+                        self._tend()
+                finally:
+                    for run in list(self.sites):
+                        self._end(run, f"the daemon is stopping ({self.stopping or 'error'})")
+                    for entity in reversed(keep):
+                        entity.undeclare()
+        finally:
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
+        self.log(f"stopped ({self.stopping})")
+        return 0
+
+    def _on_signal(self, signum: int, _frame: Any) -> None:
+        self.stopping = signal.Signals(signum).name
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        """Zenoh's thread: hand the request to the main thread (processes are started there only, so
+        that the kernel's exit-with-parent is tied to the thread that lives as long as the daemon)."""
+        kind = str(query.key_expr).rsplit("/", 1)[-1]
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        done, out = threading.Event(), []  # type: ignore[var-annotated]
+        self.requests.put((kind, payload, done, out))
+        if done.wait(ANSWER_S) and out:
+            query.reply(query.key_expr, out[0])
+
+    # -- requests (main thread) --------------------------------------------------------------------
+    def _answer(self, kind: str, payload: bytes) -> bytes:
+        try:
+            body = self.secret.open_signed(payload)
+            asked, run = self.nonces.check(body, self.name)
+            if asked != kind:
+                raise LabError(f"a {asked!r} request sent to the {kind!r} queryable")
+        except LabError as exc:
+            self.log(f"refused a {kind!r} request: {exc}")
+            return refusal(f"daemon {self.name} refused the request: {exc}")
+        nonce = body["nonce"]
+        try:
+            if kind == "info":
+                return reply(self.secret, nonce, **self.info())
+            if kind == "spawn":
+                return reply(self.secret, nonce, **self._spawn(run, body))
+            if kind == "status":
+                return reply(self.secret, nonce, **self._status(run, body.get("name")))
+            if kind == "end":
+                return reply(self.secret, nonce, **self._end(run, "ended by its orchestrator"))
+            raise LabError(f"an unknown request {kind!r}; expected info, spawn, status or end")
+        except LabError as exc:
+            self.log(f"refused {kind} for run {run}: {exc}")
+            return reply(self.secret, nonce, refused=f"daemon {self.name}: {exc}")
+
+    def info(self) -> dict[str, Any]:
+        return {"name": self.name, "host": socket.gethostname(), "cores": os.cpu_count() or 1, "slots": self.slots,
+                "free": self.free, "zid": self.zid, "runs": sorted(self.sites), "pid": os.getpid()}
+
+    def _spawn(self, run: str, body: dict[str, Any]) -> dict[str, Any]:
+        here = _process_list(body.get("processes"), "processes")
+        everyone = _process_list(body.get("everyone"), "everyone")
+        hub_zid = body.get("hub_zid")
+        if not isinstance(hub_zid, str) or not 1 <= len(hub_zid) <= 32 or any(c not in "0123456789abcdef" for c in hub_zid):
+            raise LabError(f"hub_zid {hub_zid!r}: expected the hub's Zenoh id in hex")
+        if run in self.sites:
+            raise LabError(f"run {run} already has processes here")
+        if not here or not set(here) <= set(everyone):
+            raise LabError("processes: expected a non-empty part of everyone")
+        if len(here) > self.free:
+            raise LabError(f"{len(here)} processes placed here, {self.free} of {self.slots} slots free (--slots)")
+        site = self._open_site(run, here, everyone, hub_zid)
+        self.sites[run] = site
+        self.log(f"run {run}: started {len(site.processes)} processes ({', '.join(f'{p.role} {p.name}' for p in site.processes)})")
+        return {"host": socket.gethostname(), "pids": {p.name: p.popen.pid for p in site.processes if p.popen is not None}}
+
+    def _open_site(self, run: str, here: dict[tuple[str, str], list[int]], everyone: dict[tuple[str, str], list[int]],
+                   hub_zid: str) -> Site:
+        keys = Keys(run)
+        folder = self.state / "runs" / run
+        auth = folder / ".auth"
+        if auth.exists():
+            shutil.rmtree(auth)
+        auth.mkdir(parents=True, mode=0o700)
+        os.chmod(auth, 0o700)
+        users = {key: (user_of(*key), self.secret.password(run, user_of(*key))) for key in here}
+        dictionary = auth / "users.txt"
+        write_private(dictionary, "".join(f"{u}:{pw}\n" for u, pw in users.values()))
+        others = {key: agents for key, agents in everyone.items() if key not in here}
+        subjects = [Subject(user_of(*key), {"usernames": [user_of(*key)]}, owned_keys(keys, key[0], key[1], agents))
+                    for key, agents in here.items()]
+        subjects.append(Subject("hub", {"zids": [hub_zid]}, union(keys, {("orchestrator", "main"): [], **others})))
+        me = SITE_USER
+        ours = {"id": new_zid(), "access_control": access_control([keys.root], subjects),
+                "transport": {"auth": {"usrpwd": {"user": me, "password": self.secret.password(run, me), "dictionary_file": str(dictionary)}}}}
+        write_private(auth / "router.json", json.dumps(merged(self.user_conf, ours)))
+        port = reserve_port()
+        ep = endpoint(port)
+        try:
+            session = zenoh.open(zenoh_config("router", listen=[ep], connect=self.connect, file=auth / "router.json"))
+        except zenoh.ZError as exc:
+            raise LabError(f"the site router for run {run} could not open: {exc}") from None
+        finally:
+            port.close()
+        site = Site(run, folder, ep, session, [])
+        site.entities.append(session.liveliness().declare_subscriber(keys.alive("orchestrator", "main"), site.on_orchestrator, history=True))
+        for (role, name), agents in here.items():
+            file = auth / f"{role}-{name}.json"
+            user, pw = users[role, name]
+            write_private(file, json.dumps({"transport": {"auth": {"usrpwd": {"user": user, "password": pw}}}}))
+            proc = Process(role, name, agents)
+            spawn(proc, ["--connect", ep, "--run", run, "--name", name, "--zenoh-config", str(file), "--exit-with-parent"], folder / "logs")
+            site.processes.append(proc)
+        return site
+
+    def _status(self, run: str, name: Any) -> dict[str, Any]:
+        site = self.sites.get(run)
+        proc = next((p for p in site.processes if p.name == name), None) if site else None
+        if proc is None or proc.popen is None:
+            raise LabError(f"no process {name!r} of run {run} here")
+        code = proc.popen.poll()
+        return {"exit_code": code, "how": proc.exit_description(code)[0] if code is not None else "still running",
+                "log": proc.log_tail(5)}
+
+    def _end(self, run: str, why: str) -> dict[str, Any]:
+        site = self.sites.pop(run, None)
+        if site is None:
+            return {"exit_codes": {}, "logs": {}}
+        reap(site.processes)
+        for entity in reversed(site.entities):
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass
+        site.session.close()
+        shutil.rmtree(site.folder / ".auth", ignore_errors=True)
+        codes = {p.name: p.exit_code for p in site.processes}
+        self.log(f"run {run} ended ({why}): exit codes {codes}")
+        return {"exit_codes": codes, "logs": {p.name: p.log_tail(5) for p in site.processes if p.exit_code}}
+
+    def _tend(self) -> None:
+        for run, site in list(self.sites.items()):
+            if (why := site.why_over()) is not None:
+                self._end(run, why)
+
+
+def _process_list(value: Any, what: str) -> dict[tuple[str, str], list[int]]:
+    """[[role, name, [agent ids]], ...] from the wire, checked."""
+    if not isinstance(value, list) or len(value) > 100_000:
+        raise LabError(f"{what}: expected a list of [role, name, agents]")
+    out: dict[tuple[str, str], list[int]] = {}
+    for item in value:
+        if not (isinstance(item, list) and len(item) == 3 and item[0] in ROLES and isinstance(item[1], str)
+                and isinstance(item[2], list) and all(type(i) is int for i in item[2])):
+            raise LabError(f"{what}: {str(item)[:80]} is not [role, name, agents]")
+        try:
+            check_name("process name", item[1])
+        except ValueError as exc:
+            raise LabError(str(exc)) from None
+        out[item[0], item[1]] = item[2]
+    return out
+
+
+def default_slots() -> int:
+    """Processes a daemon runs at once unless told (--slots): 8 per core; a process hosts --agents-per-process agents."""
+    return 8 * (os.cpu_count() or 1)
+
+
+def default_state(name: str) -> Path:
+    base = os.environ.get("XDG_STATE_HOME") or str(Path.home() / ".local" / "state")
+    return Path(base) / "etswarm" / f"daemon-{name}"
+
+

@@ -1,0 +1,133 @@
+"""The orchestrator's side of the daemons a run uses: who is there, signed requests, who went away.
+
+Daemons connect to the hub (a router) and declare etswarm-lab/daemons/<name>; the fleet watches those
+tokens (a daemon that dies is seen gone within its 1 s lease, at once when its process is killed),
+and asks each daemon by its queryable with requests signed with the lab's secret (orchestrator/lab.py).
+A reply that does not verify, or a daemon that refuses, ends the run with the daemon's own words.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import msgpack
+import zenoh
+from etswarm.contracts.errors import RunError
+from etswarm.orchestrator.lab import LabError, Secret, daemon_name_of, daemon_query, daemon_tokens, open_reply, request
+
+SETTLE_S = 1.5  # --daemons all: every daemon seen is taken once no new one has come for this long
+ASK_S = 30.0
+
+
+@dataclass(frozen=True)
+class DaemonInfo:
+    name: str
+    host: str
+    cores: int
+    slots: int
+    free: int
+    pid: int
+
+    @classmethod
+    def of(cls, body: dict[str, Any]) -> DaemonInfo:
+        try:
+            return cls(str(body["name"]), str(body["host"]), int(body["cores"]), int(body["slots"]), int(body["free"]), int(body["pid"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise LabError(f"an info reply without {exc}") from None
+
+
+class Fleet:
+    def __init__(self, session: zenoh.Session, secret: Secret, run: str, on_gone: Callable[[str], None]) -> None:
+        self.session = session
+        self.secret = secret
+        self.run = run
+        self.on_gone = on_gone  # called (Zenoh's thread) with the name of a daemon whose token went away
+        self.present: dict[str, float] = {}  # name -> when it was first seen
+        self.gone: set[str] = set()
+        self.changed = threading.Condition()
+        self.info: dict[str, DaemonInfo] = {}
+        self.used: list[str] = []
+        self.subscriber = session.liveliness().declare_subscriber(daemon_tokens(), self._on_token, history=True)
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        name = daemon_name_of(sample.key_expr)
+        with self.changed:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.present.setdefault(name, time.monotonic())
+                self.gone.discard(name)
+            else:
+                self.present.pop(name, None)
+                self.gone.add(name)
+            self.changed.notify_all()
+        if sample.kind != zenoh.SampleKind.PUT:
+            self.on_gone(name)
+
+    def discover(self, wanted: list[str] | None, limit: float, endpoint: str) -> list[str]:
+        """The daemons of the run: each of `wanted` (in that order), or with None every daemon that is
+        there once no new one has come for SETTLE_S; RunError naming who is missing after `limit` s."""
+        deadline = time.monotonic() + limit
+        with self.changed:
+            while True:
+                now = time.monotonic()
+                if wanted is not None and all(w in self.present for w in wanted):
+                    found = list(wanted)
+                    break
+                if wanted is None and self.present and now - max(self.present.values()) >= SETTLE_S:
+                    found = sorted(self.present)
+                    break
+                if now > deadline:
+                    missing = [w for w in wanted if w not in self.present] if wanted is not None else []
+                    who = (f"daemon(s) {', '.join(missing)} did not connect" if wanted is not None else "no daemon connected")
+                    seen = f" (connected: {', '.join(sorted(self.present))})" if self.present else ""
+                    raise RunError(f"start-up: {who} to {endpoint} within {limit:g} s{seen}; start one on each machine with "
+                                   f"`etswarm daemon --connect {endpoint} --secret FILE --name NAME` (the same secret file; a daemon "
+                                   "with another secret is refused by this hub and refuses this orchestrator)")
+                self.changed.wait(timeout=0.1)
+        for name in found:
+            self.info[name] = DaemonInfo.of(self.ask(name, "info"))
+        self.used = found
+        return found
+
+    def ask(self, name: str, kind: str, timeout: float = ASK_S, **fields: Any) -> dict[str, Any]:
+        """A signed request to one daemon and its verified reply (RunError when it refuses or does not answer)."""
+        payload, nonce = request(self.secret, kind, name, self.run, **fields)
+        for reply in self.session.get(daemon_query(name, kind), payload=payload, timeout=timeout):
+            if reply.ok is None:
+                continue
+            data = reply.ok.payload.to_bytes()
+            try:
+                body = open_reply(self.secret, data, nonce)
+            except LabError as exc:
+                raise RunError(f"daemon {name}: {_refusal(data) or f'its reply to {kind} is refused: {exc}'}") from None
+            if "refused" in body:
+                raise RunError(str(body["refused"]))
+            return body
+        raise RunError(f"daemon {name} did not answer its {kind} request within {timeout:g} s")
+
+    def end_all(self, timeout: float) -> dict[str, dict[str, Any]]:
+        """Ask every daemon of the run to end it (each reaps its processes); what each said, or why not."""
+        out: dict[str, dict[str, Any]] = {}
+        for name in self.used:
+            if name in self.gone:
+                out[name] = {"error": "gone"}
+                continue
+            try:
+                out[name] = self.ask(name, "end", timeout=timeout)
+            except RunError as exc:
+                out[name] = {"error": str(exc)}
+        return out
+
+    def close(self) -> None:
+        self.subscriber.undeclare()
+
+
+def _refusal(data: bytes) -> str | None:
+    """The words of an unsigned refusal (a daemon that could not verify us cannot sign for us)."""
+    try:
+        body = msgpack.unpackb(data, raw=False)
+    except Exception:  # noqa: BLE001 - anything from the wire
+        return None
+    return str(body["refused"]) if isinstance(body, dict) and isinstance(body.get("refused"), str) else None
