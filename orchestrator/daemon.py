@@ -302,6 +302,8 @@ def _process_list(value: Any, what: str) -> dict[tuple[str, str], list[int]]:
             check_name("process name", item[1])
         except ValueError as exc:
             raise LabError(str(exc)) from None
+        if (item[0], item[1]) in out:
+            raise LabError(f"{what}: {item[0]} {item[1]} twice")
         out[item[0], item[1]] = item[2]
     return out
 

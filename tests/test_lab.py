@@ -1,0 +1,165 @@
+"""The daemons' security and placement without machines: signed requests (forged, replayed, stale,
+misdirected), the lab secret file, the [placement] table and the placement, and what `run --daemons`
+refuses. One test opens real Zenoh sessions: a router without the lab's credentials gets no daemon."""
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import msgpack
+import pytest
+from etswarm.contracts.errors import Problem, ScenarioError
+from etswarm.contracts.placement import LOCAL, PlacementTable, parse_table, place
+from etswarm.orchestrator.commands.run import run_options
+from etswarm.orchestrator.daemon import Daemon
+from etswarm.orchestrator.lab import FRESH_S, LabError, Secret, open_reply, request
+
+from tests.test_daemons import secret_file
+
+
+@pytest.fixture
+def secret(tmp_path: Path) -> Secret:
+    return Secret.load(secret_file(tmp_path / "lab.key"))
+
+
+@pytest.fixture
+def daemons() -> Iterator[list[Daemon]]:
+    """Daemons made by a test: any run one of them was wrongly made to start is ended."""
+    made: list[Daemon] = []
+    yield made
+    for d in made:
+        for run in list(d.sites):
+            d._end(run, "test over")
+    assert all(not d.sites for d in made)
+
+
+def daemon(tmp_path: Path, secret: Secret, made: list[Daemon], name: str = "m1") -> Daemon:
+    d = Daemon(name, ["tcp/127.0.0.1:1"], secret, slots=4, state=tmp_path / "state")
+    made.append(d)
+    return d
+
+
+def refused(payload: bytes) -> str:
+    return str(msgpack.unpackb(payload)["refused"])
+
+
+def test_a_request_signed_with_another_secret_is_refused_and_a_signed_one_answered(tmp_path: Path, secret: Secret,
+                                                                                    daemons: list[Daemon]) -> None:
+    d = daemon(tmp_path, secret, daemons)
+    other = Secret.load(secret_file(tmp_path / "other.key"))
+    forged, _ = request(other, "spawn", "m1", "r1", processes=[["agent", "h0", [1]]], everyone=[["agent", "h0", [1]]], hub_zid="ab")
+    assert "does not verify with this lab's secret" in refused(d._answer("spawn", forged))
+    assert d.sites == {}
+    for junk in (b"", b"\xc1", msgpack.packb([1, 2]), msgpack.packb({"a": 1}), b"x" * (2 << 20)):
+        assert "refused the request" in refused(d._answer("spawn", junk))
+    good, nonce = request(secret, "info", "m1", "r1")
+    info = open_reply(secret, d._answer("info", good), nonce)
+    assert info["name"] == "m1" and info["slots"] == 4 and info["free"] == 4
+    with pytest.raises(LabError, match="another request"):
+        open_reply(secret, d._answer("info", request(secret, "info", "m1", "r1")[0]), nonce)
+
+
+def test_replayed_stale_misdirected_and_malformed_requests_are_refused(tmp_path: Path, secret: Secret, daemons: list[Daemon]) -> None:
+    d = daemon(tmp_path, secret, daemons)
+    good, _ = request(secret, "info", "m1", "r1")
+    d._answer("info", good)
+    assert "a replay" in refused(d._answer("info", good))
+    assert "not for 'm1'" in refused(d._answer("info", request(secret, "info", "m2", "r1")[0]))
+    assert "sent to the 'end' queryable" in refused(d._answer("end", request(secret, "info", "m1", "r1")[0]))
+    stale = secret.sign({"kind": "info", "daemon": "m1", "run": "r1", "nonce": "n1", "time": time.time() - 2 * FRESH_S})
+    assert "more than" in refused(d._answer("info", stale))
+    assert "run id" in refused(d._answer("info", request(secret, "info", "m1", "../x")[0]))
+    for fields in ({"processes": "h0", "everyone": [], "hub_zid": "ab"},
+                   {"processes": [["shell", "h0", []]], "everyone": [["shell", "h0", []]], "hub_zid": "ab"},
+                   {"processes": [["agent", "h 0", [1]]], "everyone": [["agent", "h 0", [1]]], "hub_zid": "ab"},
+                   {"processes": [["agent", "h0", [1]]], "everyone": [["agent", "h0", [1]]], "hub_zid": "not hex"},
+                   {"processes": [["agent", "h0", [1]]] * 5, "everyone": [["agent", "h0", [1]]], "hub_zid": "ab"}):
+        payload, nonce = request(secret, "spawn", "m1", "r1", **fields)
+        assert "refused" in open_reply(secret, d._answer("spawn", payload), nonce)
+    payload, nonce = request(secret, "spawn", "m1", "r1", processes=[[r, f"h{k}", []] for k, r in enumerate(["agent"] * 5)],
+                             everyone=[[r, f"h{k}", []] for k, r in enumerate(["agent"] * 5)], hub_zid="ab")
+    assert "4 of 4 slots free" in open_reply(secret, d._answer("spawn", payload), nonce)["refused"]
+    assert d.sites == {}
+
+
+def test_the_secret_file_must_be_private_and_long(tmp_path: Path) -> None:
+    short = secret_file(tmp_path / "short", "abc")
+    with pytest.raises(ScenarioError, match="at least 32 characters"):
+        Secret.load(short)
+    loose = secret_file(tmp_path / "loose")
+    loose.chmod(0o644)
+    with pytest.raises(ScenarioError, match="only its owner may read"):
+        Secret.load(loose)
+    with pytest.raises(ScenarioError, match="--secret"):
+        Secret.load(tmp_path / "missing")
+    a, b = Secret.load(secret_file(tmp_path / "a")), Secret.load(secret_file(tmp_path / "b"))
+    assert a.password("r1", "agent-h0") != a.password("r2", "agent-h0") != b.password("r1", "agent-h0")
+    assert a.password("r1", "agent-h0") == Secret.load(a.path).password("r1", "agent-h0")
+
+
+def table(raw: dict, followers: tuple[int, ...] = tuple(range(1, 11))) -> tuple[PlacementTable | None, list[Problem]]:
+    out: list[Problem] = []
+    return parse_table(raw, followers, out), out
+
+
+def test_the_placement_table_is_checked_field_by_field() -> None:
+    t, out = table({"plant": "m1", "agents": {"m1": "1-4", "m2": [5, "6-7"]}})
+    assert out == [] and t == PlacementTable({"m1": (1, 2, 3, 4), "m2": (5, 6, 7)}, "m1", LOCAL)
+    for raw, path in (({"agents": {"m1": "4-1"}}, "placement.agents.m1"), ({"agents": {"m1": [99]}}, "placement.agents.m1[0]"),
+                      ({"agents": {"m1": 1.5}}, "placement.agents.m1"), ({"plant": 3}, "placement.plant"),
+                      ({"where": 1}, "placement.where"), ({"agents": {"m1": [1], "m2": [1]}}, "placement.agents.m2"),
+                      ({"agents": {"local": [1]}}, "placement.agents.local"), ({"agents": [1]}, "placement.agents")):
+        _, out = table(raw)
+        assert [p.path for p in out] == [path], (raw, out)
+
+
+def test_placement_deals_hosts_round_robin_and_honours_the_table_and_the_slots() -> None:
+    followers = tuple(range(1, 11))
+    got, why = place(followers, PlacementTable(), ["m1", "m2"], {"m1": 9, "m2": 9}, 2)
+    assert why is None and got is not None
+    assert got.hosts == {f"h{k}": [2 * k + 1, 2 * k + 2] for k in range(5)}
+    assert [got.machine["agent", f"h{k}"] for k in range(5)] == ["m1", "m2", "m1", "m2", "m1"]
+    got, _ = place(followers, PlacementTable({"m2": (1, 2, 3)}, netem="m1"), ["m1", "m2"], {"m1": 9, "m2": 9}, 2)
+    assert got is not None and got.hosts["h0"] == [1, 2] and got.hosts["h1"] == [3] and got.machine["netem", "netem"] == "m1"
+    assert got.machine["agent", "h0"] == got.machine["agent", "h1"] == "m2"
+    got, _ = place(followers, PlacementTable(), ["m1", "m2"], {"m1": 1, "m2": 9}, 2)  # m1 full after one host
+    assert got is not None and [got.machine["agent", h] for h in got.hosts] == ["m1", "m2", "m2", "m2", "m2"]
+    assert place(followers, PlacementTable(), ["m1"], {"m1": 4}, 2) == (None, place(followers, PlacementTable(), ["m1"], {"m1": 4}, 2)[1])
+    assert "do not fit the free slots" in (place(followers, PlacementTable(), ["m1"], {"m1": 4}, 2)[1] or "")
+    assert "does not use" in (place(followers, PlacementTable(plant="m9"), ["m1"], {"m1": 99}, 2)[1] or "")
+
+
+def test_run_daemons_refuses_what_no_run_on_daemons_can_use() -> None:
+    with pytest.raises(ScenarioError) as info:
+        run_options(daemons="m1,m1", engine="inprocess", remote="3")
+    paths = {p.path for p in info.value.problems}
+    assert {"--daemons", "--secret", "--listen", "--engine"} <= paths
+    assert run_options(daemons="all", secret="s", listen="tcp/127.0.0.1:7447").daemon_names == []
+    assert run_options(daemons="a, b", secret="s", listen="tcp/127.0.0.1:7447").daemon_names == ["a", "b"]
+
+
+def test_a_router_without_the_lab_credentials_gets_no_daemon(tmp_path: Path) -> None:
+    """A listener that does not authenticate as the lab: the daemon's router never connects to it, so
+    it sees no daemon token and its request reaches nobody."""
+    import zenoh
+    from etswarm.orchestrator.ports import free_endpoint
+    from etswarm.runtime.zenoh_setup import zenoh_config
+
+    from tests.zenoh_helpers import etswarm
+
+    ep = free_endpoint()
+    proc = etswarm("daemon", "--connect", ep, "--secret", str(secret_file(tmp_path / "lab.key")), "--name", "m1",
+                   "--state", str(tmp_path / "state"))
+    try:
+        with zenoh.open(zenoh_config("router", listen=[ep])) as session:
+            seen: list[str] = []
+            session.liveliness().declare_subscriber("etswarm-lab/daemons/*", lambda s: seen.append(str(s.key_expr)), history=True)
+            deadline = time.monotonic() + 3.0  # the daemon retries every 0.5 s at most: six tries
+            while time.monotonic() < deadline:
+                replies = list(session.get("etswarm-lab/daemons/m1/spawn", payload=b"x", timeout=0.5))
+                assert [r for r in replies if r.ok is not None] == [] and seen == []
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0 and "started" not in err and "up: router" in err
