@@ -190,7 +190,7 @@ class Daemon:
             if kind == "spawn":
                 return reply(self.secret, nonce, **self._spawn(run, body))
             if kind == "status":
-                return reply(self.secret, nonce, **self._status(run, body.get("name")))
+                return reply(self.secret, nonce, **self._status(run, body.get("process")))
             if kind == "end":
                 return reply(self.secret, nonce, **self._end(run, "ended by its orchestrator"))
             raise LabError(f"an unknown request {kind!r}; expected info, spawn, status or end")

@@ -91,8 +91,9 @@ class Fleet:
         self.used = found
         return found
 
-    def ask(self, name: str, kind: str, timeout: float = ASK_S, **fields: Any) -> dict[str, Any]:
+    def ask(self, daemon: str, kind: str, timeout: float = ASK_S, **fields: Any) -> dict[str, Any]:
         """A signed request to one daemon and its verified reply (RunError when it refuses or does not answer)."""
+        name = daemon
         payload, nonce = request(self.secret, kind, name, self.run, **fields)
         for reply in self.session.get(daemon_query(name, kind), payload=payload, timeout=timeout):
             if reply.ok is None:

@@ -263,7 +263,7 @@ class Launcher:
                 continue
             answer = fleet.ask(daemon, "spawn", processes=[[r, n, self.processes[r, n].agents] for r, n in keys],
                                     everyone=everyone, hub_zid=self.auth.zid)
-            pids = answer.get("pids") if isinstance(answer.get("pids"), dict) else {}
+            pids: dict[str, Any] = answer["pids"] if isinstance(answer.get("pids"), dict) else {}
             for key in keys:
                 pid = pids.get(key[1])
                 self.processes[key].pid = pid if isinstance(pid, int) else None
@@ -279,7 +279,7 @@ class Launcher:
         if proc.machine in self.fleet.gone:
             return f"ended with its daemon {proc.machine}, which went away", ""
         try:
-            status = self.fleet.ask(proc.machine, "status", timeout=5.0, name=proc.name)
+            status = self.fleet.ask(proc.machine, "status", timeout=5.0, process=proc.name)
         except RunError as exc:
             return f"stopped answering ({exc})", ""
         log = status.get("log") if isinstance(status.get("log"), list) else []
@@ -289,7 +289,7 @@ class Launcher:
         """Every daemon of the run reaps its processes; their exit codes go into the results."""
         assert self.fleet is not None
         for daemon, answer in self.fleet.end_all(END_S).items():
-            codes = answer.get("exit_codes") if isinstance(answer.get("exit_codes"), dict) else {}
+            codes: dict[str, Any] = answer["exit_codes"] if isinstance(answer.get("exit_codes"), dict) else {}
             for proc in self.processes.values():
                 if proc.machine == daemon and isinstance(codes.get(proc.name), int):
                     proc.exit_code = codes[proc.name]

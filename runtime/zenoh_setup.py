@@ -22,6 +22,7 @@ import zenoh
 from etswarm.contracts.keys import process_of
 
 LEASE_MS = 1000
+ROUTER_LEASE_MS = 4000  # routers (a daemon's, a hub on daemons): a link between machines under load; a killed daemon still shows at once
 CONNECT_TIMEOUT_S = 30.0
 MODES = ("client", "peer")
 
@@ -41,7 +42,7 @@ def zenoh_config(mode: str, *, listen: list[str] | None = None, connect: list[st
     conf["scouting"]["gossip"] = {"enabled": False}
     conf["scouting"].setdefault("delay", 0)  # peers otherwise spend 500 ms scouting at open, with nothing to scout
     transport = conf.setdefault("transport", {})
-    transport.setdefault("link", {}).setdefault("tx", {}).setdefault("lease", LEASE_MS)
+    transport.setdefault("link", {}).setdefault("tx", {}).setdefault("lease", ROUTER_LEASE_MS if mode == "router" else LEASE_MS)
     if listen:
         conf["listen"] = {"endpoints": list(listen)}
     elif "listen" not in conf:  # Zenoh's peer default listens on tcp/[::]:<random>, every interface: never

@@ -81,6 +81,10 @@ def test_replayed_stale_misdirected_and_malformed_requests_are_refused(tmp_path:
                              everyone=[[r, f"h{k}", []] for k, r in enumerate(["agent"] * 5)], hub_zid="ab")
     assert "4 of 4 slots free" in open_reply(secret, d._answer("spawn", payload), nonce)["refused"]
     assert d.sites == {}
+    payload, nonce = request(secret, "status", "m1", "r1", process="h0")
+    assert "no process 'h0' of run r1" in open_reply(secret, d._answer("status", payload), nonce)["refused"]
+    payload, nonce = request(secret, "end", "m1", "r1")
+    assert open_reply(secret, d._answer("end", payload), nonce)["exit_codes"] == {}
 
 
 def test_the_secret_file_must_be_private_and_long(tmp_path: Path) -> None:
