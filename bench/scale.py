@@ -109,16 +109,19 @@ def ring_row(res: dict[str, Any], clock: str) -> dict[str, Any]:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="N = 256 and 50, 100 processes: a check that the script works")
+    p.add_argument("--sizes", default=None, metavar="N,N", help="start-up sizes (followers, one per process; default 100,200,400)")
     args = p.parse_args()
     why = Machines.unavailable()
     if why:
         raise SystemExit(f"bench/scale.py {why}")
     ring_n, duration = (256, 0.1) if args.quick else (1024, 0.25)
     sizes = [50, 100] if args.quick else [100, 200, 400]
+    if args.sizes is not None:
+        sizes = [int(v) for v in args.sizes.split(",") if v.strip()]
     out: dict[str, Any] = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version()}, "ring": [], "startup": []}
     with tempfile.TemporaryDirectory(prefix="etswarm-scale-") as tmp_name:
         tmp = Path(tmp_name)
-        lab = Lab(tmp, slots=max(sizes) // 2 + 8)
+        lab = Lab(tmp, slots=max(sizes, default=0) // 2 + 8)
         try:
             ring = generate(tmp, ring_n, duration)
             for clock in ("virtual", "event"):
