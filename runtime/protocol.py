@@ -224,7 +224,10 @@ class LockStep:
             b = t.received(msg)
             broadcasts.setdefault(b.sample, []).append(b)
         elif topic == "round":
-            rounds[msg.sample] = sum(msg.counts.values())
+            if msg.sample <= t.network.sample or msg.sample in rounds:  # the plant calls each round once, in order: a copy
+                t.bus.decode_errors.note(t.bus.keys.round(), t.bus.keys.root)  # put by someone else, dropped and counted
+            else:
+                rounds[msg.sample] = sum(msg.counts.values())
         else:
             raise Stopped(f"netem: unexpected {topic!r}")
 

@@ -103,5 +103,6 @@ def test_netem_routes_a_round_once_its_broadcasts_are_in_whatever_their_order() 
     deliveries = [(key.rsplit("/", 1)[-1], m.receiver, m.broadcast.sender) for key, m, _ in out if isinstance(m, Delivery)]
     assert deliveries == [("1", 1, 2), ("2", 2, 1), ("4", 4, 1)]  # edges 1-2, 1-4 of 4.4.1
     assert out[-1][1] == Routed(0, {1: 1, 2: 1, 4: 1}, ())
+    assert netem.send("round", Round(0, {})) == [] and bus.decode_errors == {"round": 1}  # a copy of a routed round: dropped, counted
     netem.send("round", Round(10, {}))  # the end marker
     assert netem.done and list(EventLog.unpacked(netem.role.report()["events"])) == [(0, 1, "initial", 0), (0, 2, "initial", 0)]
