@@ -46,6 +46,14 @@ from etswarm.runtime.zenoh_setup import zenoh_config
 
 ROLES = ("agent", "plant", "netem")
 ORCHESTRATOR_WAIT_S = 60.0  # a run whose orchestrator never shows up in it is ended after this long
+# The site router is a listening *peer*: Zenoh's router for the clients attached to it, connected to the
+# hub (a router) as a peer. Measured with eclipse-zenoh 1.10 across namespaces: with access control on
+# either end of a router-to-router link, runs of 50-100 processes lose liveliness tokens and puts (5 of
+# 6 runs); with the site a peer, runs of 100 processes start every time. The hub does not route between
+# two site peers here, so plant and netem, which talk to every host, are clients of the hub itself.
+SITE_MODE = "peer"
+HUB_CLIENTS = ("plant", "netem")
+LINK_WAIT_S = 20.0  # a site router's link to the hub, before its processes start
 ANSWER_S = 60.0  # a request's answer waits at most this long for the main thread
 POLL_S = 0.2
 
@@ -231,9 +239,10 @@ class Daemon:
         users = {key: (user_of(*key), self.secret.password(run, user_of(*key))) for key in here}
         dictionary = auth / "users.txt"
         write_private(dictionary, "".join(f"{u}:{pw}\n" for u, pw in users.values()))
-        others = {key: agents for key, agents in everyone.items() if key not in here}
+        attached = {key: agents for key, agents in here.items() if key[0] not in HUB_CLIENTS}  # the site router's own clients
+        others = {key: agents for key, agents in everyone.items() if key not in attached}  # behind the hub's link
         subjects = [Subject(user_of(*key), {"usernames": [user_of(*key)]}, owned_keys(keys, key[0], key[1], agents))
-                    for key, agents in here.items()]
+                    for key, agents in attached.items()]
         subjects.append(Subject("hub", {"zids": [hub_zid]}, union(keys, {("orchestrator", "main"): [], **others})))
         me = SITE_USER
         ours = {"id": new_zid(), "access_control": access_control([keys.root], subjects),
@@ -242,19 +251,32 @@ class Daemon:
         port = reserve_port()
         ep = endpoint(port)
         try:
-            session = zenoh.open(zenoh_config("router", listen=[ep], connect=self.connect, file=auth / "router.json"))
+            session = zenoh.open(zenoh_config(SITE_MODE, listen=[ep], connect=self.connect, file=auth / "router.json"))
         except zenoh.ZError as exc:
             raise LabError(f"the site router for run {run} could not open: {exc}") from None
         finally:
             port.close()
         site = Site(run, folder, ep, session, [])
         site.entities.append(session.liveliness().declare_subscriber(keys.alive("orchestrator", "main"), site.on_orchestrator, history=True))
+        deadline = time.monotonic() + LINK_WAIT_S  # the processes start once the site router has the hub's declarations: seen
+        while not site.orchestrator_seen and time.monotonic() < deadline:  # the orchestrator's token through it
+            time.sleep(0.01)
+        if not site.orchestrator_seen:
+            for entity in reversed(site.entities):
+                entity.undeclare()
+            session.close()
+            raise LabError(f"the site router for run {run} did not reach the run's hub at {', '.join(self.connect)} within {LINK_WAIT_S:g} s")
         for (role, name), agents in here.items():
             file = auth / f"{role}-{name}.json"
             user, pw = users[role, name]
-            write_private(file, json.dumps({"transport": {"auth": {"usrpwd": {"user": user, "password": pw}}}}))
+            usrpwd = {"transport": {"auth": {"usrpwd": {"user": user, "password": pw}}}}
+            # plant and netem talk to every host of every machine: clients of the hub itself (the hub does
+            # not route between two site routers here, see SITE_MODE), with the lab's TLS settings
+            via_hub = role in HUB_CLIENTS
+            write_private(file, json.dumps(merged(self.user_conf, usrpwd) if via_hub else usrpwd))
+            connect = [arg for e in (self.connect if via_hub else [ep]) for arg in ("--connect", e)]
             proc = Process(role, name, agents)
-            spawn(proc, ["--connect", ep, "--run", run, "--name", name, "--zenoh-config", str(file), "--exit-with-parent"], folder / "logs")
+            spawn(proc, [*connect, "--run", run, "--name", name, "--zenoh-config", str(file), "--exit-with-parent"], folder / "logs")
             site.processes.append(proc)
         return site
 

@@ -20,6 +20,8 @@ from etswarm.orchestrator.lab import LabError, Secret, daemon_name_of, daemon_qu
 
 SETTLE_S = 1.5  # --daemons all: every daemon seen is taken once no new one has come for this long
 ASK_S = 30.0
+UNROUTED_S = 0.5  # a query that came back empty sooner than this reached no queryable
+RETRY_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -94,19 +96,26 @@ class Fleet:
     def ask(self, daemon: str, kind: str, timeout: float = ASK_S, **fields: Any) -> dict[str, Any]:
         """A signed request to one daemon and its verified reply (RunError when it refuses or does not answer)."""
         name = daemon
-        payload, nonce = request(self.secret, kind, name, self.run, **fields)
-        for reply in self.session.get(daemon_query(name, kind), payload=payload, timeout=timeout):
-            if reply.ok is None:
-                continue
-            data = reply.ok.payload.to_bytes()
-            try:
-                body = open_reply(self.secret, data, nonce)
-            except LabError as exc:
-                raise RunError(f"daemon {name}: {_refusal(data) or f'its reply to {kind} is refused: {exc}'}") from None
-            if "refused" in body:
-                raise RunError(str(body["refused"]))
-            return body
-        raise RunError(f"daemon {name} did not answer its {kind} request within {timeout:g} s")
+        deadline = time.monotonic() + timeout
+        while True:
+            payload, nonce = request(self.secret, kind, name, self.run, **fields)
+            sent = time.monotonic()
+            for reply in self.session.get(daemon_query(name, kind), payload=payload, timeout=max(0.1, deadline - sent)):
+                if reply.ok is None:
+                    continue
+                data = reply.ok.payload.to_bytes()
+                try:
+                    body = open_reply(self.secret, data, nonce)
+                except LabError as exc:
+                    raise RunError(f"daemon {name}: {_refusal(data) or f'its reply to {kind} is refused: {exc}'}") from None
+                if "refused" in body:
+                    raise RunError(str(body["refused"]))
+                return body
+            # no reply at once: the hub did not know the daemon's queryable yet (its token can arrive
+            # first); a request that waited its time out was delivered, or lost, and is not sent twice
+            if time.monotonic() - sent > UNROUTED_S or time.monotonic() + RETRY_S > deadline or name in self.gone:
+                raise RunError(f"daemon {name} did not answer its {kind} request within {timeout:g} s")
+            time.sleep(RETRY_S)
 
     def end_all(self, timeout: float) -> dict[str, dict[str, Any]]:
         """Ask every daemon of the run to end it (each reaps its processes); what each said, or why not."""

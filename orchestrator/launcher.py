@@ -29,7 +29,7 @@ from etswarm.contracts.keys import Keys, new_run_id, process_of
 from etswarm.contracts.messages import Control, Refusal
 from etswarm.contracts.placement import LOCAL, PlacementTable, place
 from etswarm.contracts.scenario import Scenario
-from etswarm.orchestrator.auth import RunAuth, Subject, any_agent, owned_keys
+from etswarm.orchestrator.auth import RunAuth, Subject, any_agent
 from etswarm.orchestrator.collector import Collector
 from etswarm.orchestrator.configs import NETEM, hosts_of, role_configs
 from etswarm.orchestrator.daemon import SITE_USER
@@ -230,19 +230,16 @@ class Launcher:
     # -- on daemons -----------------------------------------------------------------------------------
     def _lab_auth(self) -> RunAuth:
         """The hub's users and access control on daemons: every password derived from the lab's secret
-        (orchestrator/lab.py), the site routers as one user that may bring in what any agent host (and
-        plant or netem, where placed on a daemon) owns, the daemons' own sessions on the lab's keys."""
+        (orchestrator/lab.py), plant and netem as its own clients wherever they run (each with its
+        keys), the site routers as one user that may bring in what any agent host owns, the daemons'
+        own sessions on the lab's keys."""
         assert self.secret is not None
         secret, run = self.secret, self.keys.run
-        local = {k: p.agents for k, p in self.processes.items() if not p.machine}
+        hub_clients = {k: p.agents for k, p in self.processes.items() if not p.machine or k[0] != "agent"}  # plant, netem wherever they run
         site = any_agent(self.keys)
-        for key, proc in self.processes.items():
-            if proc.machine:
-                for message, exprs in owned_keys(self.keys, *key, []).items():
-                    site[message] = [*site.get(message, []), *exprs]
         lab = {"liveliness_token": [daemon_tokens()], "declare_queryable": [f"{LAB_ROOT}/daemons/**"], "reply": [f"{LAB_ROOT}/daemons/**"]}
         user_conf = json.loads(Path(self.zenoh_file).read_text(encoding="utf-8")) if self.zenoh_file else None
-        return RunAuth.create(self.out / ".auth", self.keys, local, set(), password=lambda user: secret.password(run, user),
+        return RunAuth.create(self.out / ".auth", self.keys, hub_clients, set(), password=lambda user: secret.password(run, user),
                               extra_users={SITE_USER: secret.password(run, SITE_USER), LAB_USER: secret.password(LAB_RUN, LAB_USER)},
                               extra_subjects=[Subject("site", {"usernames": [SITE_USER]}, site), Subject("lab", {"usernames": [LAB_USER]}, lab)],
                               roots=[self.keys.root, LAB_ROOT], merge=user_conf)

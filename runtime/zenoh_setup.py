@@ -12,6 +12,7 @@ run's hub. Two data paths (docs/distributed.md):
 from __future__ import annotations
 
 import json
+import os
 import re
 import socket
 from collections.abc import Callable
@@ -27,16 +28,26 @@ CONNECT_TIMEOUT_S = 30.0
 MODES = ("client", "peer")
 
 
+def zenoh_logs() -> None:
+    """ETSWARM_ZENOH_LOG=warn (or debug, zenoh=trace, ...): Zenoh's own log on the process's stderr (its log file)."""
+    level = os.environ.get("ETSWARM_ZENOH_LOG")
+    if level:
+        zenoh.init_log_from_env_or(level)
+
+
 def zenoh_config(mode: str, *, listen: list[str] | None = None, connect: list[str] | None = None,
                  file: str | Path | None = None) -> zenoh.Config:
     """A full config dict (notes/zenoh.md: insert_json5 refuses some keys, so build it whole).
 
     `file` is a user's JSON config (TLS, authentication, ...) merged under ours: its own listen and
     connect endpoints win over the command line's only when the command line gives none."""
+    zenoh_logs()
     conf: dict[str, Any] = {}
     if file is not None:
         conf = json.loads(Path(file).read_text(encoding="utf-8"))
     conf["mode"] = mode
+    if mode == "router":  # a hub on daemons: it routes between the site routers (peers) attached to it
+        conf.setdefault("routing", {}).setdefault("router", {}).setdefault("peers_failover_brokering", True)
     conf.setdefault("scouting", {})
     conf["scouting"]["multicast"] = {"enabled": False}
     conf["scouting"]["gossip"] = {"enabled": False}
