@@ -318,6 +318,7 @@ def test_listening_ports_are_chosen_outside_the_ephemeral_range() -> None:
     ports = [free_port() for _ in range(200)]
     assert all(not low <= p <= high and p >= 1024 for p in ports) and len(set(ports)) > 100
     with socket.socket() as held:  # a port something is bound to is never handed out
+        held.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # an earlier test's connection on it may be in TIME_WAIT
         held.bind(("127.0.0.1", 65534))
         assert {free_port(ephemeral=(LOWEST, 65533)) for _ in range(20)} == {65535}
     assert LOWEST <= free_port(ephemeral=(LOWEST, 65535)) <= 65535  # no room outside: the kernel's choice
