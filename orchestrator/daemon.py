@@ -154,8 +154,13 @@ class Daemon:
                         except queue.Empty:
                             pass
                         else:
-                            out.append(self._answer(kind, payload))
-                            done.set()
+                            try:
+                                out.append(self._answer(kind, payload))
+                            except Exception as exc:  # noqa: BLE001 - a failure here (a disk full, a spawn) must not end the daemon
+                                self.log(f"{kind} failed: {type(exc).__name__}: {exc}")
+                                out.append(refusal(f"daemon {self.name}: {kind} failed: {type(exc).__name__}: {exc}"))
+                            finally:
+                                done.set()
                         self._tend()
                 finally:
                     for run in list(self.sites):
@@ -196,7 +201,13 @@ class Daemon:
             if kind == "info":
                 return reply(self.secret, nonce, **self.info())
             if kind == "spawn":
-                return reply(self.secret, nonce, **self._spawn(run, body))
+                existed = run in self.sites
+                try:
+                    return reply(self.secret, nonce, **self._spawn(run, body))
+                except Exception:
+                    if not existed and run in self.sites:  # this request's own site, part started: none of it stays
+                        self._end(run, "its processes could not all be started")
+                    raise
             if kind == "status":
                 return reply(self.secret, nonce, **self._status(run, body.get("process")))
             if kind == "end":
@@ -223,7 +234,6 @@ class Daemon:
         if len(here) > self.free:
             raise LabError(f"{len(here)} processes placed here, {self.free} of {self.slots} slots free (--slots)")
         site = self._open_site(run, here, everyone, hub_zid)
-        self.sites[run] = site
         self.log(f"run {run}: started {len(site.processes)} processes ({', '.join(f'{p.role} {p.name}' for p in site.processes)})")
         return {"host": socket.gethostname(), "pids": {p.name: p.popen.pid for p in site.processes if p.popen is not None}}
 
@@ -266,6 +276,7 @@ class Daemon:
                 entity.undeclare()
             session.close()
             raise LabError(f"the site router for run {run} did not reach the run's hub at {', '.join(self.connect)} within {LINK_WAIT_S:g} s")
+        self.sites[run] = site  # from here on, whatever fails, _end reaps what was started
         for (role, name), agents in here.items():
             file = auth / f"{role}-{name}.json"
             user, pw = users[role, name]

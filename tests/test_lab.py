@@ -167,3 +167,4 @@ def test_a_router_without_the_lab_credentials_gets_no_daemon(tmp_path: Path) -> 
         proc.terminate()
         _, err = proc.communicate(timeout=30)
     assert proc.returncode == 0 and "started" not in err and "up: router" in err
+
