@@ -56,6 +56,7 @@ HUB_CLIENTS = ("plant", "netem")
 LINK_WAIT_S = 20.0  # a site router's link to the hub, before its processes start
 ANSWER_S = 60.0  # a request's answer waits at most this long for the main thread
 POLL_S = 0.2
+ENDED_KEPT = 100
 
 
 SITE_USER = "site"  # the user every daemon's site router presents to a run's hub (its password is the run's)
@@ -108,6 +109,7 @@ class Daemon:
         self.state = state or default_state(name)
         self.extra_listen = list(listen or [])
         self.sites: dict[str, Site] = {}
+        self.ended: dict[str, dict[str, Any]] = {}  # the last runs' exit codes, for an end asked after they ended
         self.requests: queue.SimpleQueue[tuple[str, bytes, threading.Event, list[bytes]]] = queue.SimpleQueue()
         self.nonces = Nonces()
         self.stopping: str | None = None
@@ -302,8 +304,8 @@ class Daemon:
 
     def _end(self, run: str, why: str) -> dict[str, Any]:
         site = self.sites.pop(run, None)
-        if site is None:
-            return {"exit_codes": {}, "logs": {}}
+        if site is None:  # ended already (its processes all exited after the stop): what they ended with
+            return self.ended.get(run, {"exit_codes": {}, "logs": {}})
         reap(site.processes)
         for entity in reversed(site.entities):
             try:
@@ -314,7 +316,10 @@ class Daemon:
         shutil.rmtree(site.folder / ".auth", ignore_errors=True)
         codes = {p.name: p.exit_code for p in site.processes}
         self.log(f"run {run} ended ({why}): exit codes {codes}")
-        return {"exit_codes": codes, "logs": {p.name: p.log_tail(5) for p in site.processes if p.exit_code}}
+        self.ended[run] = {"exit_codes": codes, "logs": {p.name: p.log_tail(5) for p in site.processes if p.exit_code}}
+        while len(self.ended) > ENDED_KEPT:
+            self.ended.pop(next(iter(self.ended)))
+        return self.ended[run]
 
     def _tend(self) -> None:
         for run, site in list(self.sites.items()):
