@@ -126,26 +126,21 @@ class RunAuth:
         lab's `password` (user -> password, the same on every machine), the users of the other sites'
         routers (`extra_users`: user -> password) with what their links may bring in
         (`extra_subjects`), the lab's keys in `roots`, and the user's TLS settings to `merge`."""
-        if folder.exists():
-            shutil.rmtree(folder)
-        folder.mkdir(mode=0o700, parents=True)
-        os.chmod(folder, 0o700)  # whatever the umask
+        private_folder(folder, fresh=True)
         everyone = {ORCHESTRATOR: [], MONITOR: [], **processes}
         make = password or (lambda _user: secrets.token_urlsafe(24))
         users = {key: (user_of(*key), make(user_of(*key))) for key in everyone}
         dictionary = folder / "users.txt"
-        lines = [*users.values(), *(extra_users or {}).items()]
-        _private(dictionary, "".join(f"{user}:{pw}\n" for user, pw in lines))
+        write_dictionary(dictionary, [*users.values(), *(extra_users or {}).items()])
         zids = {key: new_zid() for key in everyone}
         acl = access_control(roots or [keys.root], [*process_subjects(keys, everyone, zids), *(extra_subjects or [])])
         for key, (user, pw) in users.items():
-            usrpwd = {"user": user, "password": pw, "dictionary_file": str(dictionary)}
-            conf: dict[str, Any] = {"id": zids[key], "transport": {"auth": {"usrpwd": usrpwd}}}
+            conf: dict[str, Any] = {"id": zids[key], **usrpwd(user, pw, dictionary)}
             if key in listeners or key == ORCHESTRATOR:
                 conf["access_control"] = acl
             if key == ORCHESTRATOR and merge:
                 conf = merged(merge, conf)
-            _private(folder / f"{key[0]}-{key[1]}.json", json.dumps(conf))
+            write_private(folder / f"{key[0]}-{key[1]}.json", json.dumps(conf))
         return cls(folder, zids[ORCHESTRATOR])
 
     def file(self, role: str, name: str) -> str:
@@ -168,7 +163,30 @@ def new_zid() -> str:
     return secrets.choice("123456789abcdef") + secrets.token_hex(16)[1:]
 
 
-def _private(path: Path, text: str) -> None:
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+def usrpwd(user: str, password: str, dictionary: Path | None = None) -> dict[str, Any]:
+    """Zenoh settings that authenticate as `user`; with a dictionary, the listener's users too."""
+    auth: dict[str, Any] = {"user": user, "password": password}
+    if dictionary is not None:
+        auth["dictionary_file"] = str(dictionary)
+    return {"transport": {"auth": {"usrpwd": auth}}}
+
+
+def private_folder(folder: Path, fresh: bool = False) -> None:
+    """A folder only its owner may enter (whatever the umask); `fresh`: emptied first."""
+    if fresh and folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    os.chmod(folder, 0o700)
+
+
+def write_private(path: Path, text: str) -> None:
+    """A file only its owner may read, written whole."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "w", encoding="utf-8") as fh:
         fh.write(text)
+    os.chmod(path, 0o600)
+
+
+def write_dictionary(path: Path, users: list[tuple[str, str]]) -> None:
+    """Zenoh's usrpwd dictionary file: one user:password a line."""
+    write_private(path, "".join(f"{user}:{pw}\n" for user, pw in users))

@@ -38,8 +38,20 @@ from typing import Any
 import msgpack
 import zenoh
 from etswarm.contracts.keys import Keys, check_name
-from etswarm.orchestrator.auth import Subject, access_control, merged, new_zid, owned_keys, union, user_of
-from etswarm.orchestrator.lab import LAB_RUN, LAB_USER, LabError, Nonces, Secret, daemon_query, daemon_token, reply, write_private
+from etswarm.orchestrator.auth import (
+    Subject,
+    access_control,
+    merged,
+    new_zid,
+    private_folder,
+    process_subjects,
+    union,
+    user_of,
+    usrpwd,
+    write_dictionary,
+    write_private,
+)
+from etswarm.orchestrator.lab import LAB_RUN, LAB_USER, LabError, Nonces, Secret, daemon_query, daemon_token, reply
 from etswarm.orchestrator.ports import endpoint, reserve_port
 from etswarm.orchestrator.processes import Process, reap, spawn
 from etswarm.runtime.zenoh_setup import zenoh_config
@@ -73,24 +85,23 @@ class Site:
 
     run: str
     folder: Path
-    endpoint: str
     session: Any
     processes: list[Process]
     started: float = field(default_factory=time.monotonic)
-    orchestrator_seen: bool = False
+    orchestrator_seen: threading.Event = field(default_factory=threading.Event)
     orchestrator_gone: bool = False
     entities: list[Any] = field(default_factory=list)
 
     def on_orchestrator(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
-            self.orchestrator_seen = True
+            self.orchestrator_seen.set()
         else:
             self.orchestrator_gone = True
 
     def why_over(self) -> str | None:
         if self.orchestrator_gone:
             return "its orchestrator went away"
-        if not self.orchestrator_seen and time.monotonic() - self.started > ORCHESTRATOR_WAIT_S:
+        if not self.orchestrator_seen.is_set() and time.monotonic() - self.started > ORCHESTRATOR_WAIT_S:
             return f"its orchestrator did not appear within {ORCHESTRATOR_WAIT_S:g} s"
         if all(p.popen is not None and p.popen.poll() is not None for p in self.processes):
             return "all its processes exited"
@@ -124,12 +135,11 @@ class Daemon:
 
     # -- the lab router ----------------------------------------------------------------------------
     def _lab_config(self, listen: list[str]) -> zenoh.Config:
-        self.state.mkdir(parents=True, exist_ok=True, mode=0o700)
-        os.chmod(self.state, 0o700)
+        private_folder(self.state)
         dictionary = self.state / "lab-users.txt"
-        write_private(dictionary, f"{LAB_USER}:{self.secret.password(LAB_RUN, LAB_USER)}\n")
-        ours = {"id": self.zid, "transport": {"auth": {"usrpwd": {"user": LAB_USER, "password": self.secret.password(LAB_RUN, LAB_USER),
-                                                                 "dictionary_file": str(dictionary)}}}}
+        password = self.secret.password(LAB_RUN, LAB_USER)
+        write_dictionary(dictionary, [(LAB_USER, password)])
+        ours = {"id": self.zid, **usrpwd(LAB_USER, password, dictionary)}
         file = self.state / "lab.json"
         write_private(file, json.dumps(merged(self.user_conf, ours)))
         return zenoh_config("router", listen=listen, connect=self.connect, file=file)
@@ -244,21 +254,16 @@ class Daemon:
         keys = Keys(run)
         folder = self.state / "runs" / run
         auth = folder / ".auth"
-        if auth.exists():
-            shutil.rmtree(auth)
-        auth.mkdir(parents=True, mode=0o700)
-        os.chmod(auth, 0o700)
+        private_folder(auth, fresh=True)
         users = {key: (user_of(*key), self.secret.password(run, user_of(*key))) for key in here}
         dictionary = auth / "users.txt"
-        write_private(dictionary, "".join(f"{u}:{pw}\n" for u, pw in users.values()))
+        write_dictionary(dictionary, list(users.values()))
         attached = {key: agents for key, agents in here.items() if key[0] not in HUB_CLIENTS}  # the site router's own clients
         others = {key: agents for key, agents in everyone.items() if key not in attached}  # behind the hub's link
-        subjects = [Subject(user_of(*key), {"usernames": [user_of(*key)]}, owned_keys(keys, key[0], key[1], agents))
-                    for key, agents in attached.items()]
-        subjects.append(Subject("hub", {"zids": [hub_zid]}, union(keys, {("orchestrator", "main"): [], **others})))
-        me = SITE_USER
+        subjects = [*process_subjects(keys, attached, {}),
+                    Subject("hub", {"zids": [hub_zid]}, union(keys, {("orchestrator", "main"): [], **others}))]
         ours = {"id": new_zid(), "access_control": access_control([keys.root], subjects),
-                "transport": {"auth": {"usrpwd": {"user": me, "password": self.secret.password(run, me), "dictionary_file": str(dictionary)}}}}
+                **usrpwd(SITE_USER, self.secret.password(run, SITE_USER), dictionary)}
         write_private(auth / "router.json", json.dumps(merged(self.user_conf, ours)))
         port = reserve_port()
         ep = endpoint(port)
@@ -268,12 +273,10 @@ class Daemon:
             raise LabError(f"the site router for run {run} could not open: {exc}") from None
         finally:
             port.close()
-        site = Site(run, folder, ep, session, [])
+        site = Site(run, folder, session, [])
         site.entities.append(session.liveliness().declare_subscriber(keys.alive("orchestrator", "main"), site.on_orchestrator, history=True))
-        deadline = time.monotonic() + LINK_WAIT_S  # the processes start once the site router has the hub's declarations: seen
-        while not site.orchestrator_seen and time.monotonic() < deadline:  # the orchestrator's token through it
-            time.sleep(0.01)
-        if not site.orchestrator_seen:
+        # the processes start once the site router has the hub's declarations: the orchestrator's token through it
+        if not site.orchestrator_seen.wait(LINK_WAIT_S):
             for entity in reversed(site.entities):
                 entity.undeclare()
             session.close()
@@ -281,12 +284,11 @@ class Daemon:
         self.sites[run] = site  # from here on, whatever fails, _end reaps what was started
         for (role, name), agents in here.items():
             file = auth / f"{role}-{name}.json"
-            user, pw = users[role, name]
-            usrpwd = {"transport": {"auth": {"usrpwd": {"user": user, "password": pw}}}}
+            credentials = usrpwd(*users[role, name])
             # plant and netem talk to every host of every machine: clients of the hub itself (the hub does
             # not route between two site routers here, see SITE_MODE), with the lab's TLS settings
             via_hub = role in HUB_CLIENTS
-            write_private(file, json.dumps(merged(self.user_conf, usrpwd) if via_hub else usrpwd))
+            write_private(file, json.dumps(merged(self.user_conf, credentials) if via_hub else credentials))
             connect = [arg for e in (self.connect if via_hub else [ep]) for arg in ("--connect", e)]
             proc = Process(role, name, agents)
             spawn(proc, [*connect, "--run", run, "--name", name, "--zenoh-config", str(file), "--exit-with-parent"], folder / "logs")

@@ -95,27 +95,31 @@ class Fleet:
 
     def ask(self, daemon: str, kind: str, timeout: float = ASK_S, **fields: Any) -> dict[str, Any]:
         """A signed request to one daemon and its verified reply (RunError when it refuses or does not answer)."""
-        name = daemon
         deadline = time.monotonic() + timeout
         while True:
-            payload, nonce = request(self.secret, kind, name, self.run, **fields)
+            payload, nonce = request(self.secret, kind, daemon, self.run, **fields)
             sent = time.monotonic()
-            for reply in self.session.get(daemon_query(name, kind), payload=payload, timeout=max(0.1, deadline - sent)):
+            for reply in self.session.get(daemon_query(daemon, kind), payload=payload, timeout=max(0.1, deadline - sent)):
                 if reply.ok is None:
                     continue
                 data = reply.ok.payload.to_bytes()
                 try:
                     body = open_reply(self.secret, data, nonce)
                 except LabError as exc:
-                    raise RunError(f"daemon {name}: {_refusal(data) or f'its reply to {kind} is refused: {exc}'}") from None
+                    raise RunError(f"daemon {daemon}: {_refusal(data) or f'its reply to {kind} is refused: {exc}'}") from None
                 if "refused" in body:
                     raise RunError(str(body["refused"]))
                 return body
             # no reply at once: the hub did not know the daemon's queryable yet (its token can arrive
             # first); a request that waited its time out was delivered, or lost, and is not sent twice
-            if time.monotonic() - sent > UNROUTED_S or time.monotonic() + RETRY_S > deadline or name in self.gone:
-                raise RunError(f"daemon {name} did not answer its {kind} request within {timeout:g} s")
+            if time.monotonic() - sent > UNROUTED_S or time.monotonic() + RETRY_S > deadline or daemon in self.gone:
+                raise RunError(f"daemon {daemon} did not answer its {kind} request within {timeout:g} s")
             time.sleep(RETRY_S)
+
+    def gone_within(self, name: str, timeout: float) -> bool:
+        """Whether daemon `name`'s token goes away (or went) within `timeout` seconds."""
+        with self.changed:
+            return self.changed.wait_for(lambda: name in self.gone, timeout)
 
     def end_all(self, timeout: float) -> dict[str, dict[str, Any]]:
         """Ask every daemon of the run to end it (each reaps its processes); what each said, or why not."""

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import hashlib
 import hmac
-import os
 import secrets
 import stat
 import time
@@ -162,10 +161,3 @@ class Nonces:
         self.seen[nonce] = now
         return kind, run
 
-
-def write_private(path: Path, text: str) -> None:
-    """A file only its owner may read, written whole."""
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        fh.write(text)
-    os.chmod(path, 0o600)

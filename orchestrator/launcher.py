@@ -47,6 +47,7 @@ STARTUP_TIMEOUT_S = 60.0
 NETEM_REPORT_S = 10.0
 CATCH_UP_S = 5.0
 END_S = 15.0  # a daemon's reap: the stop's grace, SIGTERM, SIGKILL
+DAEMON_GONE_S = 1.5  # a process gone with its daemon: the daemon's token follows within this
 
 
 class Launcher:
@@ -270,10 +271,7 @@ class Launcher:
         within a lease), or the daemon's word on its exit."""
         if self.fleet is None or not proc.machine:
             return proc.gone(EXIT_WAIT_S)
-        deadline = time.monotonic() + 1.5
-        while proc.machine not in self.fleet.gone and time.monotonic() < deadline:
-            time.sleep(0.05)
-        if proc.machine in self.fleet.gone:
+        if self.fleet.gone_within(proc.machine, DAEMON_GONE_S):
             return f"ended with its daemon {proc.machine}, which went away", ""
         try:
             status = self.fleet.ask(proc.machine, "status", timeout=5.0, process=proc.name)

@@ -11,6 +11,7 @@ run's hub. Two data paths (docs/distributed.md):
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import re
@@ -28,8 +29,10 @@ CONNECT_TIMEOUT_S = 30.0
 MODES = ("client", "peer")
 
 
+@functools.cache
 def zenoh_logs() -> None:
-    """ETSWARM_ZENOH_LOG=warn (or debug, zenoh=trace, ...): Zenoh's own log on the process's stderr (its log file)."""
+    """ETSWARM_ZENOH_LOG=warn (or debug, zenoh=trace, ...): Zenoh's own log on the process's stderr (its
+    log file); set up once per process, at its first session's configuration."""
     level = os.environ.get("ETSWARM_ZENOH_LOG")
     if level:
         zenoh.init_log_from_env_or(level)

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import copy
+import json
+import subprocess
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -47,3 +49,22 @@ def diverging(duration: float = 8.0) -> dict[str, Any]:
     data.pop("gains", None)
     data["trigger"]["c"] = 1e9
     return data
+
+
+def tls_files(folder: Path, cn: str, alt_names: str) -> Path:
+    """A test certificate authority and a hub certificate for `cn` (subjectAltName `alt_names`, e.g.
+    "IP:127.0.0.1"), made with openssl in `folder` (the caller skips where openssl is missing); returns
+    the hub's Zenoh TLS settings file (the CA beside its key and certificate)."""
+    def ssl(*args: str) -> None:
+        subprocess.run(["openssl", *args], check=True, capture_output=True, timeout=60, cwd=folder)
+
+    ssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "2", "-subj", "/CN=etswarm-test-ca")
+    ssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "hub.key", "-out", "hub.csr", "-subj", f"/CN={cn}")
+    (folder / "ext.cnf").write_text(f"subjectAltName={alt_names}\n")
+    ssl("x509", "-req", "-in", "hub.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out", "hub.pem", "-days", "2",
+        "-extfile", "ext.cnf")
+    conf = folder / "hub-tls.json"
+    conf.write_text(json.dumps({"transport": {"link": {"tls": {"root_ca_certificate": str(folder / "ca.pem"),
+                                                               "listen_private_key": str(folder / "hub.key"),
+                                                               "listen_certificate": str(folder / "hub.pem")}}}}))
+    return conf

@@ -17,7 +17,7 @@ import pytest
 from etswarm.orchestrator.cli import main
 from etswarm.orchestrator.ports import free_port
 
-from tests.helpers import small, write
+from tests.helpers import small, tls_files, write
 from tests.netns import ROOT, Machines
 from tests.zenoh_helpers import processes_of_run
 
@@ -146,18 +146,7 @@ def test_tls_between_the_routers(lab: Lab, tmp_path: Path) -> None:
         pytest.skip("needs openssl to make a test certificate authority")
     addr = lab.machines.addr["o"]
 
-    def ssl(*args: str) -> None:
-        subprocess.run(["openssl", *args], check=True, capture_output=True, timeout=60, cwd=tmp_path)
-
-    ssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "2", "-subj", "/CN=etswarm-lab-ca")
-    ssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "hub.key", "-out", "hub.csr", "-subj", f"/CN={addr}")
-    (tmp_path / "ext.cnf").write_text(f"subjectAltName=IP:{addr}\n")
-    ssl("x509", "-req", "-in", "hub.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out", "hub.pem", "-days", "2",
-        "-extfile", "ext.cnf")
-    hub_tls = tmp_path / "hub-tls.json"
-    hub_tls.write_text(json.dumps({"transport": {"link": {"tls": {"root_ca_certificate": str(tmp_path / "ca.pem"),
-                                                                  "listen_private_key": str(tmp_path / "hub.key"),
-                                                                  "listen_certificate": str(tmp_path / "hub.pem")}}}}))
+    hub_tls = tls_files(tmp_path, addr, f"IP:{addr}")
     daemon_tls = tmp_path / "daemon-tls.json"
     daemon_tls.write_text(json.dumps({"transport": {"link": {"tls": {"root_ca_certificate": str(tmp_path / "ca.pem")}}}}))
     endpoint = f"tls/{addr}:{free_port()}"

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from etswarm.orchestrator.cli import main
 
-from tests.helpers import small, write
+from tests.helpers import small, tls_files, write
 from tests.zenoh_helpers import processes_of_run
 
 
@@ -128,19 +128,7 @@ def test_tls_transport(tmp_path: Path) -> None:
     if shutil.which("openssl") is None:
         pytest.skip("needs openssl to make a test certificate authority")
     d = tmp_path
-
-    def ssl(*args: str) -> None:
-        subprocess.run(["openssl", *args], check=True, capture_output=True, timeout=60, cwd=d)
-
-    ssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "2", "-subj", "/CN=etswarm-test-ca")
-    ssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "hub.key", "-out", "hub.csr", "-subj", "/CN=localhost")
-    (d / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
-    ssl("x509", "-req", "-in", "hub.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out", "hub.pem", "-days", "2",
-        "-extfile", "ext.cnf")
-    conf = d / "tls.json"
-    conf.write_text(json.dumps({"transport": {"link": {"tls": {"root_ca_certificate": str(d / "ca.pem"),
-                                                               "listen_private_key": str(d / "hub.key"),
-                                                               "listen_certificate": str(d / "hub.pem")}}}}))
+    conf = tls_files(d, "localhost", "DNS:localhost,IP:127.0.0.1")
     from etswarm.orchestrator.ports import free_endpoint
 
     port = free_endpoint().rsplit(":", 1)[1]
