@@ -54,7 +54,7 @@ from etswarm.orchestrator.auth import (
 from etswarm.orchestrator.lab import LAB_RUN, LAB_USER, LabError, Nonces, Secret, daemon_query, daemon_token, reply
 from etswarm.orchestrator.ports import endpoint, reserve_port
 from etswarm.orchestrator.processes import Process, reap, spawn
-from etswarm.runtime.zenoh_setup import zenoh_config
+from etswarm.runtime.zenoh_setup import NETWORK_LEASE_S, lease_problem, zenoh_config
 
 ROLES = ("agent", "plant", "netem")
 ORCHESTRATOR_WAIT_S = 60.0  # a run whose orchestrator never shows up in it is ended after this long
@@ -110,8 +110,9 @@ class Site:
 
 class Daemon:
     def __init__(self, name: str, connect: list[str], secret: Secret, *, listen: list[str] | None = None, slots: int | None = None,
-                 zenoh_file: str | None = None, state: Path | None = None) -> None:
+                 zenoh_file: str | None = None, state: Path | None = None, lease_s: float = NETWORK_LEASE_S) -> None:
         self.name = check_name("--name", name)
+        self.lease_s = lease_s  # the lab router's; a run's site and processes use the run's lease
         self.connect = connect
         self.secret = secret
         self.slots = slots if slots is not None else default_slots()
@@ -142,7 +143,7 @@ class Daemon:
         ours = {"id": self.zid, **usrpwd(LAB_USER, password, dictionary)}
         file = self.state / "lab.json"
         write_private(file, json.dumps(merged(self.user_conf, ours)))
-        return zenoh_config("router", listen=listen, connect=self.connect, file=file)
+        return zenoh_config("router", listen=listen, connect=self.connect, file=file, lease_s=self.lease_s)
 
     def serve(self) -> int:
         """Serve until SIGTERM or SIGINT; every process of every run is gone when it returns."""
@@ -239,18 +240,21 @@ class Daemon:
         hub_zid = body.get("hub_zid")
         if not isinstance(hub_zid, str) or not 1 <= len(hub_zid) <= 32 or any(c not in "0123456789abcdef" for c in hub_zid):
             raise LabError(f"hub_zid {hub_zid!r}: expected the hub's Zenoh id in hex")
+        lease_s = body.get("lease_s")
+        if (problem := lease_problem(lease_s)) is not None:
+            raise LabError(f"lease_s {lease_s!r:.40}: expected the run's Zenoh lease, {problem}")
         if run in self.sites:
             raise LabError(f"run {run} already has processes here")
         if not here or not set(here) <= set(everyone):
             raise LabError("processes: expected a non-empty part of everyone")
         if len(here) > self.free:
             raise LabError(f"{len(here)} processes placed here, {self.free} of {self.slots} slots free (--slots)")
-        site = self._open_site(run, here, everyone, hub_zid)
+        site = self._open_site(run, here, everyone, hub_zid, float(lease_s))
         self.log(f"run {run}: started {len(site.processes)} processes ({', '.join(f'{p.role} {p.name}' for p in site.processes)})")
         return {"host": socket.gethostname(), "pids": {p.name: p.popen.pid for p in site.processes if p.popen is not None}}
 
     def _open_site(self, run: str, here: dict[tuple[str, str], list[int]], everyone: dict[tuple[str, str], list[int]],
-                   hub_zid: str) -> Site:
+                   hub_zid: str, lease_s: float) -> Site:
         keys = Keys(run)
         folder = self.state / "runs" / run
         auth = folder / ".auth"
@@ -268,7 +272,7 @@ class Daemon:
         port = reserve_port()
         ep = endpoint(port)
         try:
-            session = zenoh.open(zenoh_config(SITE_MODE, listen=[ep], connect=self.connect, file=auth / "router.json"))
+            session = zenoh.open(zenoh_config(SITE_MODE, listen=[ep], connect=self.connect, file=auth / "router.json", lease_s=lease_s))
         except zenoh.ZError as exc:
             raise LabError(f"the site router for run {run} could not open: {exc}") from None
         finally:
@@ -291,7 +295,8 @@ class Daemon:
             write_private(file, json.dumps(merged(self.user_conf, credentials) if via_hub else credentials))
             connect = [arg for e in (self.connect if via_hub else [ep]) for arg in ("--connect", e)]
             proc = Process(role, name, agents)
-            spawn(proc, [*connect, "--run", run, "--name", name, "--zenoh-config", str(file), "--exit-with-parent"], folder / "logs")
+            spawn(proc, [*connect, "--run", run, "--name", name, "--zenoh-config", str(file), "--lease", f"{lease_s:g}",
+                         "--exit-with-parent"], folder / "logs")
             site.processes.append(proc)
         return site
 

@@ -30,16 +30,16 @@ def choose_data_path(asked: str, processes: Iterable[Process], zenoh_file: str |
     return asked
 
 
-def announce(processes: Iterable[Process], endpoint: str, run_id: str) -> None:
+def announce(processes: Iterable[Process], endpoint: str, run_id: str, lease_s: float) -> None:
     """Tell the user which processes to start elsewhere, and how."""
     remote = [p for p in processes if p.remote]
     if remote:
         print(f"etswarm: run {run_id} on {endpoint}: waiting for {len(remote)} remote process(es) to join:", file=sys.stderr)
         for proc in remote:
-            print(f"  {proc.join_command(endpoint, run_id)}", file=sys.stderr)
+            print(f"  {proc.join_command(endpoint, run_id, lease_s)}", file=sys.stderr)
 
 
-def not_ready(processes: Iterable[Process], endpoint: str, run_id: str) -> list[str]:
+def not_ready(processes: Iterable[Process], endpoint: str, run_id: str, lease_s: float) -> list[str]:
     """Who the start-up is waiting for, the cause first: a process that is up only waits for another one."""
     why = []
     for p in processes:
@@ -48,7 +48,7 @@ def not_ready(processes: Iterable[Process], endpoint: str, run_id: str) -> list[
         if p.up:
             why.append(f"{p.describe()}: up, waiting for the processes it talks to")
         elif p.remote:
-            why.append(f"{p.describe()}: has not joined ({p.join_command(endpoint, run_id)})")
+            why.append(f"{p.describe()}: has not joined ({p.join_command(endpoint, run_id, lease_s)})")
         else:
             why.append(f"{p.describe()}: did not come up")
     return sorted(why, key=lambda line: ": up, waiting" in line)

@@ -41,7 +41,7 @@ from etswarm.orchestrator.processes import EXIT_WAIT_S, Process, reap, spawn
 from etswarm.orchestrator.record import Diverged, Recorder
 from etswarm.orchestrator.signals import SIGNALS
 from etswarm.orchestrator.supervisor import Supervisor
-from etswarm.runtime.zenoh_setup import BLOCK, listen_problem, up_events, zenoh_config
+from etswarm.runtime.zenoh_setup import BLOCK, LEASE_S, listen_problem, up_events, zenoh_config
 
 STARTUP_TIMEOUT_S = 60.0
 NETEM_REPORT_S = 10.0
@@ -56,8 +56,9 @@ class Launcher:
                  watchdog_s: float = 10.0, progress: Callable[[int], None] | None = None, run_id: str | None = None,
                  remote_agents: frozenset[int] = frozenset(), remote_roles: frozenset[str] = frozenset(),
                  join_timeout_s: float = 120.0, data_path: str = "auto", daemons: list[str] | None = None,
-                 secret: Secret | None = None) -> None:
+                 secret: Secret | None = None, lease_s: float = LEASE_S) -> None:
         self.s, self.d = s, d
+        self.lease_s = lease_s  # every session of the run, the hub's and its processes'; daemons are told it
         self.out = out
         self.clock = clock
         self.per_process = agents_per_process
@@ -107,7 +108,7 @@ class Launcher:
         self.facts = Facts.of(self.s, self.hosts, token=self.token)
         self.configs = {key: codec.encode(config) for key, config in role_configs(self.s, self.d, self.hosts, self.clock, self.token).items()}
         self.supervisor = Supervisor(self.processes, self.collector, self.events,
-                                     lambda: not_ready(self.processes.values(), self.listen, self.keys.run), self._explain)
+                                     lambda: not_ready(self.processes.values(), self.listen, self.keys.run, self.lease_s), self._explain)
 
     def _reserve(self) -> str:
         sock = reserve_port()
@@ -159,7 +160,7 @@ class Launcher:
                 self.auth = RunAuth.create(self.out / ".auth", self.keys, {k: p.agents for k, p in self.processes.items()}, listeners)
             mode, listen = ("router", [self.listen, self.local]) if self.daemons is not None else ("peer", [self.listen])
             try:
-                hub = zenoh.open(zenoh_config(mode, listen=listen, file=self._zenoh_file("orchestrator", "main")))
+                hub = zenoh.open(zenoh_config(mode, listen=listen, file=self._zenoh_file("orchestrator", "main"), lease_s=self.lease_s))
             except zenoh.ZError as exc:  # the port is taken, or a --zenoh-config names files that are not there
                 short = listen_problem(str(exc))
                 raise RunError(f"the hub could not listen on {short}" if short != str(exc) else
@@ -221,10 +222,11 @@ class Launcher:
         self.stop_sent = self.stop_sent or kind == "stop"
 
     def _spawn(self) -> None:
-        announce(self.processes.values(), self.listen, self.keys.run)
+        announce(self.processes.values(), self.listen, self.keys.run, self.lease_s)
         for proc in self.processes.values():
             if not proc.remote and not proc.machine:
-                args = [*self._links(proc.role), "--run", self.keys.run, "--name", proc.name, "--exit-with-parent"]
+                args = [*self._links(proc.role), "--run", self.keys.run, "--name", proc.name, "--lease", f"{self.lease_s:g}",
+                        "--exit-with-parent"]
                 file = self._zenoh_file(proc.role, proc.name)
                 spawn(proc, args + (["--zenoh-config", file] if file else []), self.out / "logs")
 
@@ -260,7 +262,7 @@ class Launcher:
             if daemon == LOCAL:
                 continue
             answer = fleet.ask(daemon, "spawn", processes=[[r, n, self.processes[r, n].agents] for r, n in keys],
-                                    everyone=everyone, hub_zid=self.auth.zid)
+                                    everyone=everyone, hub_zid=self.auth.zid, lease_s=self.lease_s)
             pids: dict[str, Any] = answer["pids"] if isinstance(answer.get("pids"), dict) else {}
             for key in keys:
                 pid = pids.get(key[1])
@@ -312,6 +314,7 @@ class Launcher:
                               for name, info in self.fleet.info.items() if name in self.fleet.used}
         out["hub"] = self.listen
         out["data_path"] = self.data_path
+        out["lease_s"] = self.lease_s
         out["authenticated"] = ("lab secret" if self.daemons is not None else "run secret" if self.authenticated
                                 else "--zenoh-config" if self.zenoh_file else "none")
         return out

@@ -15,7 +15,7 @@ from typing import Any
 
 from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.contracts.keys import check_name
-from etswarm.runtime.zenoh_setup import endpoint_parts, zenoh_file_problem
+from etswarm.runtime.zenoh_setup import LEASE_S, NETWORK_LEASE_S, endpoint_parts, lease_problem, zenoh_file_problem
 
 ENGINES = ("distributed", "inprocess")
 CLOCKS = ("virtual", "wall", "event")
@@ -42,6 +42,13 @@ class RunOptions:
     allow_long: bool = False  # more than contracts/scenario.py MAX_SAMPLES samples
     daemons: str | None = None  # "all" or comma-separated daemon names: the agents run on those daemons
     secret: str | None = None  # the lab's secret file, shared with the daemons
+    lease: float | None = None  # the Zenoh lease of every session of the run (None: LEASE_S, NETWORK_LEASE_S on daemons)
+
+    @property
+    def lease_s(self) -> float:
+        if self.lease is not None:
+            return self.lease
+        return NETWORK_LEASE_S if self.daemons is not None else LEASE_S
 
     @property
     def daemon_names(self) -> list[str] | None:
@@ -82,6 +89,10 @@ class RunOptions:
             problems.append(Problem("--watchdog", self.watchdog, "a positive number of seconds"))
         if not self.join_timeout > 0:
             problems.append(Problem("--join-timeout", self.join_timeout, "a positive number of seconds"))
+        if self.lease is not None and (problem := lease_problem(self.lease)) is not None:
+            problems.append(Problem("--lease", self.lease, problem))
+        if self.lease is not None and self.engine == "inprocess":
+            problems.append(Problem("--lease", self.lease, "no value with --engine inprocess (it opens no Zenoh session)"))
         if self.engine == "inprocess" and self.clock == "wall":
             problems.append(Problem("--clock", self.clock, "'virtual' or 'event' with --engine inprocess (the wall clock needs processes)"))
         if self.engine == "inprocess" and self.agents_per_process != 1:

@@ -50,9 +50,9 @@ class Process:
             who += ", remote"
         return who
 
-    def join_command(self, endpoint: str, run_id: str) -> str:
-        who = f"--id {self.agents[0]}" if self.role == "agent" else ""
-        return f"etswarm {self.role} --connect {endpoint} --run {run_id} {who}".strip()
+    def join_command(self, endpoint: str, run_id: str, lease_s: float) -> str:
+        who = f" --id {self.agents[0]}" if self.role == "agent" else ""
+        return f"etswarm {self.role} --connect {endpoint} --run {run_id}{who} --lease {lease_s:g}"
 
     def gone(self, wait: float = 0.0) -> tuple[str, str]:
         """What became of a process whose liveliness token went away: its exit (code or signal, and the

@@ -12,7 +12,7 @@ from typing import Any
 
 SCHEMA = 1
 PerAgent = dict[str, Any]  # agent id (a string, as in JSON) -> value
-OPTIONAL = ("processes", "hub", "startup_s", "data_path", "authenticated", "wall", "checks", "source_path", "puts", "daemons")  # left out of the file when None
+OPTIONAL = ("processes", "hub", "startup_s", "data_path", "lease_s", "authenticated", "wall", "checks", "source_path", "puts", "daemons")  # left out of the file when None
 
 
 @dataclass
@@ -57,6 +57,7 @@ class Results:
     hub: str | None = None
     startup_s: float | None = None
     data_path: str | None = None
+    lease_s: float | None = None  # the Zenoh lease of every session of the run (--lease)
     authenticated: str | None = None  # distributed: "run secret" (local runs), "lab secret" (on daemons), "--zenoh-config", or "none"
     wall: dict[str, Any] | None = None
     source_path: str | None = None  # the scenario file's absolute path when the run started (report reads it)

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from etswarm.runtime.bus import Crashed, Role, Stopped, describe_failure
 from etswarm.runtime.zenoh_bus import ZenohBus
-from etswarm.runtime.zenoh_setup import CONNECT_TIMEOUT_S, MODES, zenoh_file_problem
+from etswarm.runtime.zenoh_setup import CONNECT_TIMEOUT_S, LEASE_S, MODES, lease_problem, zenoh_file_problem
 
 
 def exit_with_parent() -> None:
@@ -37,6 +37,14 @@ def positive_seconds(text: str) -> float:
     return value
 
 
+def lease_seconds(text: str) -> float:
+    """argparse type of a Zenoh lease (--lease), zenoh_setup.lease_problem's range."""
+    value = positive_seconds(text)
+    if (problem := lease_problem(value)) is not None:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected {problem}")
+    return value
+
+
 def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, dict[str, Any]], Role]) -> int:
     """`python -m etswarm.<role>`: parse the common arguments, open the bus, fetch the configuration,
     build the role and serve it until the run ends."""
@@ -52,6 +60,8 @@ def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, dict[
                    help="peer mode: also listen here, for the processes that connect to this one directly")
     p.add_argument("--connect-timeout", type=positive_seconds, default=CONNECT_TIMEOUT_S, metavar="SECONDS",
                    help=f"how long to keep trying to reach the hub (default {CONNECT_TIMEOUT_S:g})")
+    p.add_argument("--lease", type=lease_seconds, default=LEASE_S, metavar="SECONDS",
+                   help=f"the Zenoh lease: a link silent this long is closed (default {LEASE_S:g}; use the run's, printed with the join command)")
     p.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.zenoh_config and (problem := zenoh_file_problem(args.zenoh_config)):
@@ -63,7 +73,8 @@ def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, dict[
     if args.exit_with_parent:
         exit_with_parent()
     try:
-        with ZenohBus(role, args.name, args.run, args.connect, args.zenoh_config, args.mode, args.listen, args.connect_timeout) as bus:
+        with ZenohBus(role, args.name, args.run, args.connect, args.zenoh_config, args.mode, args.listen, args.connect_timeout,
+                      lease_s=args.lease) as bus:
             config = bus.fetch_config()
             return bus.serve(build(bus, config))
     except Crashed as crash:  # a scripted fault: end as a crashed process does, at once

@@ -35,6 +35,9 @@ from etswarm.contracts.messages import Actuate, Config, Message, Refusal, Report
 from etswarm.runtime.bus import TIMEOUT, Event, Role, Stopped, Wait
 from etswarm.runtime.zenoh_setup import BLOCK, CONNECT_TIMEOUT_S, listen_problem, unreachable_because, up_events, zenoh_config
 
+CONFIG_WAIT_S = 60.0  # a machine starting a hundred processes answers late; a wrong run id is told after this
+UP_KEYS_MAX = 8  # awaiting more processes than this (netem awaits every host): one subscriber on all "up" tokens
+UP_TELL_S = 10.0  # a process still waiting for "up" tokens says which, this often
 MIN_WAIT_S = 1e-3  # shorter waits are polls every POLL_S (see ZenohBus.next_event)
 POLL_S = 50e-6
 TIMED = ("sense", "actuate", "round")  # the topics whose times ETSWARM_TIMING records
@@ -45,7 +48,8 @@ class ZenohBus:
     """Session, configuration, liveliness and the event queue of one role process."""
 
     def __init__(self, role: str, name: str, run: str, connect: list[str], zenoh_file: str | None = None,
-                 mode: str = "client", listen: list[str] | None = None, connect_timeout: float = CONNECT_TIMEOUT_S) -> None:
+                 mode: str = "client", listen: list[str] | None = None, connect_timeout: float = CONNECT_TIMEOUT_S,
+                 lease_s: float | None = None) -> None:
         self.role = role
         self.connect = list(connect)
         self.connect_timeout = connect_timeout
@@ -58,7 +62,7 @@ class ZenohBus:
         self.went = False  # the first go was taken: later ones are ignored
         self.published: Counter[str] = Counter()
         self.awaited: set[tuple[str, str]] = set()  # processes whose "up" token must be seen before this one is alive
-        self._config = zenoh_config(mode, connect=connect, listen=listen, file=zenoh_file)
+        self._config = zenoh_config(mode, connect=connect, listen=listen, file=zenoh_file, lease_s=lease_s)
         self._session: zenoh.Session | None = None
         self._keep: list[Any] = []  # declared entities, kept alive until close
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -120,7 +124,7 @@ class ZenohBus:
         return self._session
 
     # -- plumbing --------------------------------------------------------------------------------
-    def fetch_config(self, timeout: float = 20.0) -> dict[str, Any]:
+    def fetch_config(self, timeout: float = CONFIG_WAIT_S) -> dict[str, Any]:
         """Ask the orchestrator's queryable for this process's configuration."""
         deadline = time.monotonic() + timeout
         key = self.keys.config(self.role, self.name)
@@ -179,18 +183,24 @@ class ZenohBus:
         to, then declare "alive": from then on nothing this process sends can miss its subscriber."""
         liveliness = self.session.liveliness()
         missing = set(self.awaited)
-        watch = None
-        if missing:
-            watch = liveliness.declare_subscriber(self.keys.up_all(), up_events(self._queue), history=True)
+        # the awaited tokens only: an agent host awaits plant and netem, so a run of n processes moves
+        # O(n) tokens at start-up, not every process's to every process (O(n^2) through the routers)
+        keys = [self.keys.up(*key) for key in sorted(missing)] if len(missing) <= UP_KEYS_MAX else [self.keys.up_all()]
+        watches = [liveliness.declare_subscriber(key, up_events(self._queue), history=True) for key in keys]
         self._keep.append(liveliness.declare_token(self.keys.up(self.role, self.name)))
         early: list[Event] = []
+        told = time.monotonic() + UP_TELL_S
         while missing:
-            topic, msg = self.next_event(up=True)
+            topic, msg = self.next_event(timeout=UP_TELL_S, up=True)
             if topic == "up":
                 missing.discard(tuple(msg))
-            else:
+            elif topic != TIMEOUT[0]:
                 early.append((topic, msg))
-        if watch is not None:
+            if missing and time.monotonic() > told:
+                told = time.monotonic() + UP_TELL_S
+                print(f"{self.role}/{self.name}: still waiting for the \"up\" token of {', '.join('/'.join(m) for m in sorted(missing))}",
+                      file=sys.stderr, flush=True)
+        for watch in watches:
             watch.undeclare()
         self.held.extend(early)
         self._keep.append(liveliness.declare_token(self.keys.alive(self.role, self.name)))

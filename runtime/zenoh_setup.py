@@ -1,7 +1,7 @@
 """Zenoh session settings every etswarm process shares, and the diagnosis of a session that fails.
 
-Every session: multicast and gossip scouting off, explicit listen/connect endpoints, a 1 s lease (a
-hung process is seen gone in about a second). The orchestrator's session is a listening peer, the
+Every session: multicast and gossip scouting off, explicit listen/connect endpoints, and the run's
+lease (`--lease`: 1 s locally, a hung process is seen gone in about a second; 10 s on daemons). The orchestrator's session is a listening peer, the
 run's hub. Two data paths (docs/distributed.md):
 
 - hub: every other process is a client of the hub, which forwards every message (a listening peer
@@ -23,8 +23,20 @@ from typing import Any
 import zenoh
 from etswarm.contracts.keys import process_of
 
-LEASE_MS = 1000
-ROUTER_LEASE_MS = 4000  # routers (a daemon's, a hub on daemons): a link between machines under load; a killed daemon still shows at once
+LEASE_S = 1.0  # local runs: a hung process is seen gone in about a second
+# Daemons and runs on daemons (Zenoh's own default). Measured across namespaces on 2 cores: while a
+# daemon starts 50-100 processes, keep-alives starve for over a second, links with a 1 s lease expire,
+# their tokens vanish and the run cannot start (and a 4 s lease lost a daemon's link at 200 processes).
+# A killed process or daemon is still seen at once: its TCP connections close.
+NETWORK_LEASE_S = 10.0
+MIN_LEASE_S, MAX_LEASE_S = 0.1, 3600.0
+
+
+def lease_problem(value: object) -> str | None:
+    """What is wrong with a lease in seconds (None: nothing), worded as what is expected."""
+    if type(value) not in (int, float) or not MIN_LEASE_S <= value <= MAX_LEASE_S:  # type: ignore[operator]
+        return f"a lease of {MIN_LEASE_S:g} to {MAX_LEASE_S:g} seconds"
+    return None
 CONNECT_TIMEOUT_S = 30.0
 MODES = ("client", "peer")
 
@@ -39,24 +51,27 @@ def zenoh_logs() -> None:
 
 
 def zenoh_config(mode: str, *, listen: list[str] | None = None, connect: list[str] | None = None,
-                 file: str | Path | None = None) -> zenoh.Config:
+                 file: str | Path | None = None, lease_s: float | None = None) -> zenoh.Config:
     """A full config dict (notes/zenoh.md: insert_json5 refuses some keys, so build it whole).
 
     `file` is a user's JSON config (TLS, authentication, ...) merged under ours: its own listen and
-    connect endpoints win over the command line's only when the command line gives none."""
+    connect endpoints win over the command line's only when the command line gives none. `lease_s`
+    (the run's lease) wins over the file's lease, which wins over LEASE_S."""
     zenoh_logs()
     conf: dict[str, Any] = {}
     if file is not None:
         conf = json.loads(Path(file).read_text(encoding="utf-8"))
     conf["mode"] = mode
-    if mode == "router":  # a hub on daemons: it routes between the site routers (peers) attached to it
-        conf.setdefault("routing", {}).setdefault("router", {}).setdefault("peers_failover_brokering", True)
     conf.setdefault("scouting", {})
     conf["scouting"]["multicast"] = {"enabled": False}
     conf["scouting"]["gossip"] = {"enabled": False}
     conf["scouting"].setdefault("delay", 0)  # peers otherwise spend 500 ms scouting at open, with nothing to scout
     transport = conf.setdefault("transport", {})
-    transport.setdefault("link", {}).setdefault("tx", {}).setdefault("lease", ROUTER_LEASE_MS if mode == "router" else LEASE_MS)
+    tx = transport.setdefault("link", {}).setdefault("tx", {})
+    if lease_s is not None:
+        tx["lease"] = round(lease_s * 1000)
+    else:
+        tx.setdefault("lease", round(LEASE_S * 1000))
     if listen:
         conf["listen"] = {"endpoints": list(listen)}
     elif "listen" not in conf:  # Zenoh's peer default listens on tcp/[::]:<random>, every interface: never

@@ -96,6 +96,7 @@ def same_as_local(lab: Lab, scenario: Path, tmp: Path, *args: str) -> dict:
     assert code == 0, err + lab.log("m1") + lab.log("m2")
     res = json.loads((tmp / "o" / "results.json").read_text())
     assert res["complete"] and res["data_path"] == "routers" and res["authenticated"] == "lab secret"
+    assert res["lease_s"] == 10.0  # on daemons: machines starting many processes starve keep-alives for seconds
     assert res["broadcasts"] == ref["broadcasts"] and res["messages"] == ref["messages"]
     for name in ("events.csv", "trace.csv"):
         assert (tmp / "o" / name).read_bytes() == (tmp / "ref" / name).read_bytes(), name

@@ -46,6 +46,7 @@ def test_distributed_equals_inprocess_bit_for_bit(tmp_path: Path, name: str, dur
     dist = run(path, tmp_path / "dist", "--agents-per-process", str(per_process), *(["--data-path", "hub"] if data_path == "hub" else []))
     assert dist["engine"] == "distributed" and dist["clock"] == "virtual" and dist["complete"]
     assert dist["data_path"] == data_path  # auto picks direct for a local run
+    assert dist["lease_s"] == 1.0  # a hung process is seen gone in about a second
     for key in ("broadcasts", "switch_broadcasts", "final_error", "initial_error", "mean_interval_s", "min_interval_s"):
         assert dist[key] == ref[key], key
     assert (tmp_path / "dist" / "trace.csv").read_bytes() == (tmp_path / "ref" / "trace.csv").read_bytes()
@@ -212,6 +213,48 @@ def test_a_dead_or_hung_process_ends_the_run(tmp_path: Path, victim: str, sig: i
     assert 300 <= res["samples"] < 30000
     assert detected < 2.0 + 4.0  # detection within 2 s, teardown of a stopped process within 4 s more
     assert processes_of_run(run_id) == [], "a process of the run survived"
+
+
+def test_a_process_stalled_for_less_than_the_lease_does_not_end_the_run(tmp_path: Path) -> None:
+    """A machine starting a hundred processes starves some of them for seconds: with --lease 8 an agent
+    host stopped for 3 s (1 s would end the run, see above) resumes, and the run is the in-process one."""
+    duration = 10.0
+    proc, run_id, ctx = _start_and_reach(tmp_path, 300, duration, "--lease", "8")
+    try:
+        pid = _children_by_role(proc)["agent/h2"]
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            time.sleep(3.0)  # the stall itself, not a wait for a state
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        ctx.__exit__(None, None, None)
+        stop(proc)
+    assert proc.returncode == 0, err
+    res = json.loads((tmp_path / "o" / "results.json").read_text())
+    ref = run(tmp_path / "s.toml", tmp_path / "ref", engine="inprocess")  # the scenario _start_and_reach wrote
+    assert res["complete"] and res["lease_s"] == 8.0
+    assert res["broadcasts"] == ref["broadcasts"] and res["messages"]["per_link"] == ref["messages"]["per_link"]
+    assert (tmp_path / "o" / "events.csv").read_bytes() == (tmp_path / "ref" / "events.csv").read_bytes()
+    assert processes_of_run(run_id) == []
+
+
+@pytest.mark.parametrize("lease, words", [("0.01", "--lease: 0.01 -- a lease of 0.1 to 3600 seconds"),
+                                          ("nan", "--lease: nan -- a lease of 0.1 to 3600 seconds")])
+def test_a_lease_out_of_range_is_refused_before_anything_starts(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                                 lease: str, words: str) -> None:
+    path = write(tmp_path, small(1.0))
+    assert main(["run", str(path), "--lease", lease, "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert words in capsys.readouterr().err and not (tmp_path / "o").exists()
+    assert main(["run", str(path), "--engine", "inprocess", "--lease", "5", "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert "--lease: 5.0 -- no value with --engine inprocess (it opens no Zenoh session)" in capsys.readouterr().err
+    bad = subprocess.run([sys.executable, "-m", "etswarm.agent", "--connect", free_endpoint(), "--run", "x1", "--name", "h0", "--lease", "0"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "argument --lease: '0': expected a positive number of seconds" in bad.stderr
+    bad = subprocess.run([sys.executable, "-m", "etswarm.orchestrator", "daemon", "--connect", free_endpoint(), "--secret", "x",
+                          "--lease", "7200"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--lease: 7200.0 -- a lease of 0.1 to 3600 seconds" in bad.stderr
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

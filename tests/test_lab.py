@@ -75,10 +75,15 @@ def test_replayed_stale_misdirected_and_malformed_requests_are_refused(tmp_path:
                    {"processes": [["agent", "h 0", [1]]], "everyone": [["agent", "h 0", [1]]], "hub_zid": "ab"},
                    {"processes": [["agent", "h0", [1]]], "everyone": [["agent", "h0", [1]]], "hub_zid": "not hex"},
                    {"processes": [["agent", "h0", [1]]] * 5, "everyone": [["agent", "h0", [1]]], "hub_zid": "ab"}):
-        payload, nonce = request(secret, "spawn", "m1", "r1", **fields)
+        payload, nonce = request(secret, "spawn", "m1", "r1", **fields, lease_s=10.0)
         assert "refused" in open_reply(secret, d._answer("spawn", payload), nonce)
+    for lease in (None, "10", 0.0, float("nan"), True, 1e9):  # the run's lease: every session of its site uses it
+        payload, nonce = request(secret, "spawn", "m1", "r1", processes=[["agent", "h0", [1]]], everyone=[["agent", "h0", [1]]],
+                                 hub_zid="ab", **({} if lease is None else {"lease_s": lease}))
+        why = open_reply(secret, d._answer("spawn", payload), nonce)["refused"]
+        assert "lease_s" in why and "expected the run's Zenoh lease, a lease of 0.1 to 3600 seconds" in why, why
     payload, nonce = request(secret, "spawn", "m1", "r1", processes=[[r, f"h{k}", []] for k, r in enumerate(["agent"] * 5)],
-                             everyone=[[r, f"h{k}", []] for k, r in enumerate(["agent"] * 5)], hub_zid="ab")
+                             everyone=[[r, f"h{k}", []] for k, r in enumerate(["agent"] * 5)], hub_zid="ab", lease_s=10.0)
     assert "4 of 4 slots free" in open_reply(secret, d._answer("spawn", payload), nonce)["refused"]
     assert d.sites == {}
     payload, nonce = request(secret, "status", "m1", "r1", process="h0")

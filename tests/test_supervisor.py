@@ -29,7 +29,7 @@ def setup(*extra: Process) -> tuple[Supervisor, queue.SimpleQueue[tuple[str, Any
     s = parse(small(0.002))
     procs = {p.key: p for p in (Process("plant", "plant"), Process("netem", "netem"), Process("agent", "h0", [1, 2, 3, 4]), *extra)}
     events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
-    sup = Supervisor(procs, Collector(s, Recorder(s)), events, lambda: not_ready(procs.values(), "tcp/127.0.0.1:7447", "r1"))
+    sup = Supervisor(procs, Collector(s, Recorder(s)), events, lambda: not_ready(procs.values(), "tcp/127.0.0.1:7447", "r1", 1.0))
     return sup, events, procs
 
 

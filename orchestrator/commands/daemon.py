@@ -1,4 +1,4 @@
-"""etswarm daemon --connect ENDPOINT --secret FILE [--name NAME] [--slots N] [--listen ENDPOINT]."""
+"""etswarm daemon --connect ENDPOINT --secret FILE [--name NAME] [--slots N] [--listen ENDPOINT] [--lease S]."""
 from __future__ import annotations
 
 import argparse
@@ -7,7 +7,7 @@ from pathlib import Path
 
 from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.contracts.keys import check_name
-from etswarm.runtime.zenoh_setup import endpoint_parts, zenoh_file_problem
+from etswarm.runtime.zenoh_setup import NETWORK_LEASE_S, endpoint_parts, lease_problem, zenoh_file_problem
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -24,6 +24,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                    help="also route on this interface's endpoint (loopback always); e.g. tcp/10.0.0.2:7448")
     p.add_argument("--zenoh-config", default=None, metavar="FILE",
                    help="Zenoh JSON settings merged into its routers (TLS between routers: docs/multi-machine.md)")
+    p.add_argument("--lease", type=float, default=NETWORK_LEASE_S, metavar="SECONDS",
+                   help=f"the Zenoh lease of its lab router's link (default {NETWORK_LEASE_S:g}); a run's own sessions use the run's --lease")
     p.add_argument("--state", type=Path, default=None, metavar="DIR",
                    help="where run logs and the runs' secrets live (default ~/.local/state/etswarm/daemon-NAME)")
     p.set_defaults(func=run)
@@ -45,9 +47,12 @@ def run(args: argparse.Namespace) -> int:
         proto, _, port = endpoint_parts(ep)
         if proto not in ("tcp", "tls", "quic") or not port.isdigit():
             problems.append(Problem("--connect" if ep in args.connect else "--listen", ep, "a Zenoh endpoint such as tcp/10.0.0.1:7447"))
+    if (problem := lease_problem(args.lease)) is not None:
+        problems.append(Problem("--lease", args.lease, problem))
     if args.zenoh_config and (problem := zenoh_file_problem(args.zenoh_config)):
         problems.append(Problem("--zenoh-config", args.zenoh_config, problem))
     if problems:
         raise ScenarioError(problems)
     secret = Secret.load(args.secret)
-    return Daemon(name, args.connect, secret, listen=args.listen, slots=args.slots, zenoh_file=args.zenoh_config, state=args.state).serve()
+    return Daemon(name, args.connect, secret, listen=args.listen, slots=args.slots, zenoh_file=args.zenoh_config, state=args.state,
+                  lease_s=args.lease).serve()

@@ -5,8 +5,8 @@ import argparse
 
 from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.orchestrator.configs import remote_host
-from etswarm.runtime.process import positive_seconds
-from etswarm.runtime.zenoh_setup import CONNECT_TIMEOUT_S, zenoh_file_problem
+from etswarm.runtime.process import lease_seconds, positive_seconds
+from etswarm.runtime.zenoh_setup import CONNECT_TIMEOUT_S, LEASE_S, zenoh_file_problem
 
 ROLES = ("agent", "plant", "netem")
 
@@ -24,6 +24,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         p.add_argument("--zenoh-config", default=None, metavar="FILE", help="Zenoh JSON config (TLS, user/password)")
         p.add_argument("--connect-timeout", type=positive_seconds, default=CONNECT_TIMEOUT_S, metavar="SECONDS",
                        help=f"how long to keep trying to reach the hub, for a process started before the orchestrator (default {CONNECT_TIMEOUT_S:g})")
+        p.add_argument("--lease", type=lease_seconds, default=LEASE_S, metavar="SECONDS",
+                       help=f"the Zenoh lease, the run's --lease (default {LEASE_S:g}; the join command the orchestrator prints has it)")
         p.set_defaults(func=run, role=role)
 
 
@@ -32,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
         raise ScenarioError([Problem("--zenoh-config", args.zenoh_config, problem)])
     name = remote_host(args.id) if args.role == "agent" else args.role
     argv = [arg for ep in args.connect for arg in ("--connect", ep)] + ["--run", args.run, "--name", name,
-                                                                         "--connect-timeout", str(args.connect_timeout)]
+                                                                         "--connect-timeout", str(args.connect_timeout), "--lease", f"{args.lease:g}"]
     if args.zenoh_config:
         argv += ["--zenoh-config", args.zenoh_config]
     if args.role == "agent":

@@ -51,6 +51,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--secret", default=None, metavar="FILE", help="with --daemons: the lab's secret file, the daemons' --secret")
     p.add_argument("--join-timeout", type=float, default=DEFAULTS.join_timeout, metavar="SECONDS",
                    help="how long to wait for remote processes or daemons to join (default 120)")
+    p.add_argument("--lease", type=float, default=None, metavar="SECONDS",
+                   help="distributed engine: the Zenoh lease of every session, how long a silent link lives: a hung process is "
+                        "seen gone after it (default 1; 10 with --daemons, where machines starting many processes starve keep-alives)")
     p.add_argument("--run-id", default=None, metavar="ID",
                    help="distributed engine: the run id that namespaces every key (default: random)")
     p.add_argument("--watchdog", type=float, default=DEFAULTS.watchdog, metavar="SECONDS",
@@ -195,7 +198,8 @@ def _run(opts: RunOptions, s: Scenario, d: Any, out: Path, listener: Any) -> tup
             engine = Launcher(s, d, rec, out=out, agents_per_process=opts.agents_per_process, listen=opts.listen,
                               clock=opts.clock, zenoh_file=opts.zenoh_config, watchdog_s=opts.watchdog, progress=bar,
                               run_id=run_id, remote_agents=opts.remote_ids, remote_roles=opts.remote_roles,
-                              join_timeout_s=opts.join_timeout, data_path=opts.data_path, daemons=opts.daemon_names, secret=secret)
+                              join_timeout_s=opts.join_timeout, data_path=opts.data_path, daemons=opts.daemon_names, secret=secret,
+                              lease_s=opts.lease_s)
             counted.update(engine.run())
     except (KeyboardInterrupt, Interrupted) as exc:
         name = exc.args[0] if isinstance(exc, Interrupted) else "SIGINT"
