@@ -36,7 +36,9 @@ class RunFailed(Exception):
     pass
 
 
-MB_PER_PROCESS = 120  # refuse a start-up size when the machine's available memory is below this per process
+# refuse a start-up size when the machine's available memory is below this per process (measured: 200
+# processes on two daemons took 37 MB each off MemAvailable; their max RSS, shared pages included, 88 MB)
+MB_PER_PROCESS = 50
 
 
 def generate(tmp: Path, n: int, duration: float) -> Path:
@@ -69,12 +71,19 @@ class Lab:
         before = {m: self.machines.link_counters(m) for m in ("a", "b")}
         proc = self.machines.popen("o", "run", str(scenario), "--daemons", "da,db", "--listen", self.hub, "--secret", str(self.secret),
                                    "--out", str(out), "--quiet", "--watchdog", "120", *(args or ("--join-timeout", "300")))
-        _, err = proc.communicate()
+        idle, lowest = available_mb(), available_mb()
+        while True:  # the lowest MemAvailable while the run lasts: what its processes take, shared pages counted once
+            try:
+                _, err = proc.communicate(timeout=0.5)
+                break
+            except subprocess.TimeoutExpired:
+                lowest = min(lowest, available_mb())
         after = {m: self.machines.link_counters(m) for m in ("a", "b")}
         res = json.loads((out / "results.json").read_text())
         if proc.returncode != 0 or not res["complete"]:
             raise RunFailed(f"{scenario.name} {' '.join(args)}: {(res.get('error') or err[-600:])[:400]}")
         res["link"] = {m: {k: after[m][k] - before[m][k] for k in after[m]} for m in after}
+        res["memory_taken_mb"] = round(idle - lowest)
         return res
 
     def close(self) -> None:
@@ -137,7 +146,7 @@ def main() -> None:
                 scenario = generate(tmp, n, 0.01)
                 started = time.monotonic()
                 try:
-                    res = lab.run(scenario, tmp / f"start-{n}", "--join-timeout", "120")
+                    res = lab.run(scenario, tmp / f"start-{n}", "--join-timeout", str(max(120, n)))
                 except RunFailed as exc:
                     out["startup"].append({"processes": n + 2, "agents": n, "failed": str(exc), "wall_s": round(time.monotonic() - started, 1)})
                     print(f"start-up {n}: failed: {exc}", flush=True)
@@ -145,7 +154,9 @@ def main() -> None:
                 agents = [p["max_rss_mb"] for p in res["processes"] if p["role"] == "agent" and p.get("max_rss_mb")]
                 out["startup"].append({"processes": len(res["processes"]), "agents": n, "startup_s": res["startup_s"],
                                        "wall_s": round(time.monotonic() - started, 1),
-                                       "agent_rss_mb_median": round(statistics.median(agents), 1) if agents else None})
+                                       "agent_rss_mb_median": round(statistics.median(agents), 1) if agents else None,
+                                       "memory_taken_mb": res["memory_taken_mb"],
+                                       "memory_per_process_mb": round(res["memory_taken_mb"] / len(res["processes"]), 1)})
                 print(f"start-up {n}: {res['startup_s']} s", flush=True)
         finally:
             lab.close()
@@ -158,13 +169,14 @@ def main() -> None:
         print(f"| {r['clock']} | {r['followers']} | {r['processes']} | {r['samples_per_s']} | {r['run_s']} | {r['startup_s']} | "
               f"{r['puts_per_sample']} | {r['link_packets_per_sample']} | {r['link_kb_per_sample']} | {m['agent']}/{m['plant']}/{m['netem']} |")
     print(f"\ntrace.csv and events.csv identical on both clocks: {out['ring_identical']}")
-    print("\n| processes | start-up s | wall s | median agent max RSS MB |")
-    print("|---|---|---|---|")
+    print("\n| processes | start-up s | wall s | median agent max RSS MB | memory taken MB (per process) |")
+    print("|---|---|---|---|---|")
     for r in out["startup"]:
         if "skipped" in r or "failed" in r:
-            print(f"| {r['processes']} | {'skipped' if 'skipped' in r else 'failed'}: {r.get('skipped') or r['failed']} | {r.get('wall_s', '')} | |")
+            print(f"| {r['processes']} | {'skipped' if 'skipped' in r else 'failed'}: {r.get('skipped') or r['failed']} | {r.get('wall_s', '')} | | |")
         else:
-            print(f"| {r['processes']} | {r['startup_s']} | {r['wall_s']} | {r['agent_rss_mb_median']} |")
+            print(f"| {r['processes']} | {r['startup_s']} | {r['wall_s']} | {r['agent_rss_mb_median']} | "
+                  f"{r['memory_taken_mb']} ({r['memory_per_process_mb']}) |")
 
 
 if __name__ == "__main__":

@@ -74,15 +74,20 @@ def process_subjects(keys: Keys, processes: dict[tuple[str, str], list[int]], zi
     return out
 
 
+def merged_owned(*owned: dict[str, list[str]]) -> dict[str, list[str]]:
+    """Several `owned_keys` tables as one: each message's key expressions, each once, in order."""
+    out: dict[str, list[str]] = {}
+    for table in owned:
+        for message, exprs in table.items():
+            have = out.setdefault(message, [])
+            have += [e for e in exprs if e not in have]
+    return out
+
+
 def union(keys: Keys, processes: dict[tuple[str, str], list[int]]) -> dict[str, list[str]]:
     """What a link that carries the messages of all `processes` may bring in: a router's link to
     another site (the processes behind it were checked one by one at their own first hop)."""
-    out: dict[str, list[str]] = {}
-    for (role, name), agents in processes.items():
-        for message, exprs in owned_keys(keys, role, name, agents).items():
-            out.setdefault(message, [])
-            out[message] += [e for e in exprs if e not in out[message]]
-    return out
+    return merged_owned(*(owned_keys(keys, role, name, agents) for (role, name), agents in processes.items()))
 
 
 def any_agent(keys: Keys) -> dict[str, list[str]]:

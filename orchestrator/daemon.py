@@ -58,13 +58,10 @@ from etswarm.runtime.zenoh_setup import NETWORK_LEASE_S, lease_problem, zenoh_co
 
 ROLES = ("agent", "plant", "netem")
 ORCHESTRATOR_WAIT_S = 60.0  # a run whose orchestrator never shows up in it is ended after this long
-# The site router is a listening *peer*: Zenoh's router for the clients attached to it, connected to the
-# hub (a router) as a peer. Measured with eclipse-zenoh 1.10 across namespaces: with access control on
-# either end of a router-to-router link, runs of 50-100 processes lose liveliness tokens and puts (5 of
-# 6 runs); with the site a peer, runs of 100 processes start every time. The hub does not route between
-# two site peers here, so plant and netem, which talk to every host, are clients of the hub itself.
-SITE_MODE = "peer"
-HUB_CLIENTS = ("plant", "netem")
+# The site router is a Zenoh router: every process placed here is its client, and the hub (a router)
+# routes between the sites. (Runs of 100 processes once lost tokens here; the cause was the lease and
+# the O(n^2) "up" tokens, see zenoh_setup.NETWORK_LEASE_S and ZenohBus.ready, not router mode.)
+SITE_MODE = "router"
 LINK_WAIT_S = 20.0  # a site router's link to the hub, before its processes start
 ANSWER_S = 60.0  # a request's answer waits at most this long for the main thread
 POLL_S = 0.2
@@ -241,7 +238,7 @@ class Daemon:
         if not isinstance(hub_zid, str) or not 1 <= len(hub_zid) <= 32 or any(c not in "0123456789abcdef" for c in hub_zid):
             raise LabError(f"hub_zid {hub_zid!r}: expected the hub's Zenoh id in hex")
         lease_s = body.get("lease_s")
-        if (problem := lease_problem(lease_s)) is not None:
+        if (problem := lease_problem(lease_s)) is not None or not isinstance(lease_s, (int, float)):
             raise LabError(f"lease_s {lease_s!r:.40}: expected the run's Zenoh lease, {problem}")
         if run in self.sites:
             raise LabError(f"run {run} already has processes here")
@@ -262,9 +259,8 @@ class Daemon:
         users = {key: (user_of(*key), self.secret.password(run, user_of(*key))) for key in here}
         dictionary = auth / "users.txt"
         write_dictionary(dictionary, list(users.values()))
-        attached = {key: agents for key, agents in here.items() if key[0] not in HUB_CLIENTS}  # the site router's own clients
-        others = {key: agents for key, agents in everyone.items() if key not in attached}  # behind the hub's link
-        subjects = [*process_subjects(keys, attached, {}),
+        others = {key: agents for key, agents in everyone.items() if key not in here}  # behind the hub's link
+        subjects = [*process_subjects(keys, here, {}),
                     Subject("hub", {"zids": [hub_zid]}, union(keys, {("orchestrator", "main"): [], **others}))]
         ours = {"id": new_zid(), "access_control": access_control([keys.root], subjects),
                 **usrpwd(SITE_USER, self.secret.password(run, SITE_USER), dictionary)}
@@ -288,14 +284,9 @@ class Daemon:
         self.sites[run] = site  # from here on, whatever fails, _end reaps what was started
         for (role, name), agents in here.items():
             file = auth / f"{role}-{name}.json"
-            credentials = usrpwd(*users[role, name])
-            # plant and netem talk to every host of every machine: clients of the hub itself (the hub does
-            # not route between two site routers here, see SITE_MODE), with the lab's TLS settings
-            via_hub = role in HUB_CLIENTS
-            write_private(file, json.dumps(merged(self.user_conf, credentials) if via_hub else credentials))
-            connect = [arg for e in (self.connect if via_hub else [ep]) for arg in ("--connect", e)]
+            write_private(file, json.dumps(usrpwd(*users[role, name])))  # a client of the site router, on loopback
             proc = Process(role, name, agents)
-            spawn(proc, [*connect, "--run", run, "--name", name, "--zenoh-config", str(file), "--lease", f"{lease_s:g}",
+            spawn(proc, ["--connect", ep, "--run", run, "--name", name, "--zenoh-config", str(file), "--lease", f"{lease_s:g}",
                          "--exit-with-parent"], folder / "logs")
             site.processes.append(proc)
         return site

@@ -29,7 +29,7 @@ from etswarm.contracts.keys import Keys, new_run_id, process_of
 from etswarm.contracts.messages import Control, Refusal
 from etswarm.contracts.placement import LOCAL, PlacementTable, place
 from etswarm.contracts.scenario import Scenario
-from etswarm.orchestrator.auth import RunAuth, Subject, any_agent
+from etswarm.orchestrator.auth import RunAuth, Subject, any_agent, merged_owned, union
 from etswarm.orchestrator.collector import Collector
 from etswarm.orchestrator.configs import NETEM, hosts_of, role_configs
 from etswarm.orchestrator.daemon import SITE_USER
@@ -233,13 +233,13 @@ class Launcher:
     # -- on daemons -----------------------------------------------------------------------------------
     def _lab_auth(self) -> RunAuth:
         """The hub's users and access control on daemons: every password derived from the lab's secret
-        (orchestrator/lab.py), plant and netem as its own clients wherever they run (each with its
-        keys), the site routers as one user that may bring in what any agent host owns, the daemons'
-        own sessions on the lab's keys."""
+        (orchestrator/lab.py), plant and netem as its own clients when they run here (each with its
+        keys), the site routers as one user that may bring in what any agent host owns and what plant
+        and netem own when [placement] puts them on a daemon, the daemons' own sessions on the lab's keys."""
         assert self.secret is not None
         secret, run = self.secret, self.keys.run
-        hub_clients = {k: p.agents for k, p in self.processes.items() if not p.machine or k[0] != "agent"}  # plant, netem wherever they run
-        site = any_agent(self.keys)
+        hub_clients = {k: p.agents for k, p in self.processes.items() if not p.machine}  # plant and netem, unless placed on a daemon
+        site = merged_owned(any_agent(self.keys), union(self.keys, {k: p.agents for k, p in self.processes.items() if p.machine}))
         lab = {"liveliness_token": [daemon_tokens()], "declare_queryable": [f"{LAB_ROOT}/daemons/**"], "reply": [f"{LAB_ROOT}/daemons/**"]}
         user_conf = json.loads(Path(self.zenoh_file).read_text(encoding="utf-8")) if self.zenoh_file else None
         return RunAuth.create(self.out / ".auth", self.keys, hub_clients, set(), password=lambda user: secret.password(run, user),

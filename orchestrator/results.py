@@ -12,7 +12,8 @@ from typing import Any
 
 SCHEMA = 1
 PerAgent = dict[str, Any]  # agent id (a string, as in JSON) -> value
-OPTIONAL = ("processes", "hub", "startup_s", "data_path", "lease_s", "authenticated", "wall", "checks", "source_path", "puts", "daemons")  # left out of the file when None
+OPTIONAL = ("processes", "hub", "startup_s", "data_path", "lease_s", "authenticated", "wall", "checks", "source_path", "puts",
+            "daemons")  # left out of the file when None
 
 
 @dataclass
