@@ -37,7 +37,7 @@ from typing import Any
 
 import msgpack
 import zenoh
-from etswarm.contracts.keys import Keys, check_name
+from etswarm.contracts.keys import Keys, check_name, process_of
 from etswarm.orchestrator.auth import (
     Subject,
     access_control,
@@ -64,6 +64,10 @@ ORCHESTRATOR_WAIT_S = 60.0  # a run whose orchestrator never shows up in it is e
 SITE_MODE = "router"
 LINK_WAIT_S = 20.0  # a site router's link to the hub, before its processes start
 ANSWER_S = 60.0  # a request's answer waits at most this long for the main thread
+# Processes of a run still starting (started, not yet "up") at once, per core: a machine that starts a
+# hundred Python processes together spends its cores on their imports all at once, starves the keep-alives
+# of the links, and answers the spawn request late; the others wait their turn (Site.start_more).
+STARTING_PER_CORE = 4
 POLL_S = 0.2
 ENDED_KEPT = 100
 
@@ -83,11 +87,13 @@ class Site:
     run: str
     folder: Path
     session: Any
-    processes: list[Process]
+    processes: list[Process]  # every process placed here; the ones waiting their turn have no popen yet
     started: float = field(default_factory=time.monotonic)
     orchestrator_seen: threading.Event = field(default_factory=threading.Event)
     orchestrator_gone: bool = False
     entities: list[Any] = field(default_factory=list)
+    commands: dict[str, list[str]] = field(default_factory=dict)  # name -> its arguments, for its turn
+    up: set[str] = field(default_factory=set)  # names whose "up" token the site router has seen (Zenoh's thread adds)
 
     def on_orchestrator(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
@@ -95,12 +101,33 @@ class Site:
         else:
             self.orchestrator_gone = True
 
+    def on_up(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.up.add(process_of(sample.key_expr)[1])
+
+    def start_more(self, at_once: int) -> list[Process]:
+        """Start waiting processes while fewer than `at_once` are starting (started, neither up nor exited)."""
+        starting = sum(1 for p in self.processes if p.popen is not None and p.name not in self.up and p.popen.poll() is None)
+        out = []
+        for proc in self.processes:
+            if starting >= at_once:
+                break
+            if proc.popen is None:
+                spawn(proc, self.commands[proc.name], self.folder / "logs")
+                starting += 1
+                out.append(proc)
+        return out
+
+    @property
+    def waiting(self) -> list[Process]:
+        return [p for p in self.processes if p.popen is None]
+
     def why_over(self) -> str | None:
         if self.orchestrator_gone:
             return "its orchestrator went away"
         if not self.orchestrator_seen.is_set() and time.monotonic() - self.started > ORCHESTRATOR_WAIT_S:
             return f"its orchestrator did not appear within {ORCHESTRATOR_WAIT_S:g} s"
-        if all(p.popen is not None and p.popen.poll() is not None for p in self.processes):
+        if all(p.popen is not None and p.popen.poll() is not None for p in self.processes):  # (none waiting its turn)
             return "all its processes exited"
         return None
 
@@ -247,8 +274,10 @@ class Daemon:
         if len(here) > self.free:
             raise LabError(f"{len(here)} processes placed here, {self.free} of {self.slots} slots free (--slots)")
         site = self._open_site(run, here, everyone, hub_zid, float(lease_s))
-        self.log(f"run {run}: started {len(site.processes)} processes ({', '.join(f'{p.role} {p.name}' for p in site.processes)})")
-        return {"host": socket.gethostname(), "pids": {p.name: p.popen.pid for p in site.processes if p.popen is not None}}
+        started = site.start_more(self.starting_at_once)
+        waiting = f", {len(site.waiting)} waiting their turn" if site.waiting else ""
+        self.log(f"run {run}: started {len(started)} processes ({', '.join(f'{p.role} {p.name}' for p in started)}){waiting}")
+        return {"host": socket.gethostname(), "pids": pids(site)}
 
     def _open_site(self, run: str, here: dict[tuple[str, str], list[int]], everyone: dict[tuple[str, str], list[int]],
                    hub_zid: str, lease_s: float) -> Site:
@@ -275,6 +304,7 @@ class Daemon:
             port.close()
         site = Site(run, folder, session, [])
         site.entities.append(session.liveliness().declare_subscriber(keys.alive("orchestrator", "main"), site.on_orchestrator, history=True))
+        site.entities.append(session.liveliness().declare_subscriber(keys.up_all(), site.on_up, history=True))
         # the processes start once the site router has the hub's declarations: the orchestrator's token through it
         if not site.orchestrator_seen.wait(LINK_WAIT_S):
             for entity in reversed(site.entities):
@@ -282,23 +312,24 @@ class Daemon:
             session.close()
             raise LabError(f"the site router for run {run} did not reach the run's hub at {', '.join(self.connect)} within {LINK_WAIT_S:g} s")
         self.sites[run] = site  # from here on, whatever fails, _end reaps what was started
-        for (role, name), agents in here.items():
+        for (role, name), agents in here.items():  # each started in its turn (Site.start_more)
             file = auth / f"{role}-{name}.json"
             write_private(file, json.dumps(usrpwd(*users[role, name])))  # a client of the site router, on loopback
-            proc = Process(role, name, agents)
-            spawn(proc, ["--connect", ep, "--run", run, "--name", name, "--zenoh-config", str(file), "--lease", f"{lease_s:g}",
-                         "--exit-with-parent"], folder / "logs")
-            site.processes.append(proc)
+            site.commands[name] = ["--connect", ep, "--run", run, "--name", name, "--zenoh-config", str(file), "--lease", f"{lease_s:g}",
+                                   "--exit-with-parent"]
+            site.processes.append(Process(role, name, agents))
         return site
 
     def _status(self, run: str, name: Any) -> dict[str, Any]:
         site = self.sites.get(run)
         proc = next((p for p in site.processes if p.name == name), None) if site else None
-        if proc is None or proc.popen is None:
+        if proc is None:
             raise LabError(f"no process {name!r} of run {run} here")
+        if proc.popen is None:
+            return {"exit_code": None, "how": f"waiting its turn to start ({self.starting_at_once} start at once here)", "log": []}
         code = proc.popen.poll()
         return {"exit_code": code, "how": proc.exit_description(code)[0] if code is not None else "still running",
-                "log": proc.log_tail(5)}
+                "log": proc.log_tail(5), "pid": proc.popen.pid}
 
     def _end(self, run: str, why: str) -> dict[str, Any]:
         site = self.sites.pop(run, None)
@@ -313,8 +344,10 @@ class Daemon:
         site.session.close()
         shutil.rmtree(site.folder / ".auth", ignore_errors=True)
         codes = {p.name: p.exit_code for p in site.processes}
-        self.log(f"run {run} ended ({why}): exit codes {codes}")
-        self.ended[run] = {"exit_codes": codes, "logs": {p.name: p.log_tail(5) for p in site.processes if p.exit_code}}
+        never = f"; never started: {', '.join(p.name for p in site.waiting)}" if site.waiting else ""
+        self.log(f"run {run} ended ({why}): exit codes {codes}{never}")
+        self.ended[run] = {"exit_codes": codes, "logs": {p.name: p.log_tail(5) for p in site.processes if p.exit_code},
+                           "pids": pids(site)}
         while len(self.ended) > ENDED_KEPT:
             self.ended.pop(next(iter(self.ended)))
         return self.ended[run]
@@ -323,6 +356,17 @@ class Daemon:
         for run, site in list(self.sites.items()):
             if (why := site.why_over()) is not None:
                 self._end(run, why)
+            elif site.waiting:
+                site.start_more(self.starting_at_once)
+
+    @property
+    def starting_at_once(self) -> int:
+        return STARTING_PER_CORE * (os.cpu_count() or 1)
+
+
+def pids(site: Site) -> dict[str, int]:
+    """The process ids of a site's processes started so far."""
+    return {p.name: p.popen.pid for p in site.processes if p.popen is not None}
 
 
 def _process_list(value: Any, what: str) -> dict[tuple[str, str], list[int]]:

@@ -121,15 +121,16 @@ class Fleet:
         with self.changed:
             return self.changed.wait_for(lambda: name in self.gone, timeout)
 
-    def end_all(self, timeout: float) -> dict[str, dict[str, Any]]:
-        """Ask every daemon of the run to end it (each reaps its processes); what each said, or why not."""
+    def end_all(self, timeout: Callable[[str], float]) -> dict[str, dict[str, Any]]:
+        """Ask every daemon of the run to end it (each reaps its processes, within `timeout(name)` s);
+        what each said, or why not."""
         out: dict[str, dict[str, Any]] = {}
         for name in self.used:
             if name in self.gone:
                 out[name] = {"error": "gone"}
                 continue
             try:
-                out[name] = self.ask(name, "end", timeout=timeout)
+                out[name] = self.ask(name, "end", timeout=timeout(name))
             except RunError as exc:
                 out[name] = {"error": str(exc)}
         return out

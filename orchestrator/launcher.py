@@ -17,6 +17,7 @@ import signal
 import socket
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -47,6 +48,7 @@ STARTUP_TIMEOUT_S = 60.0
 NETEM_REPORT_S = 10.0
 CATCH_UP_S = 5.0
 END_S = 15.0  # a daemon's reap: the stop's grace, SIGTERM, SIGKILL
+END_PER_PROCESS_S = 0.25  # and the exits of its processes, which end together on the machine's cores (200 took over 15 s on 2)
 DAEMON_GONE_S = 1.5  # a process gone with its daemon: the daemon's token follows within this
 
 
@@ -285,11 +287,15 @@ class Launcher:
     def _end_on_daemons(self) -> None:
         """Every daemon of the run reaps its processes; their exit codes go into the results."""
         assert self.fleet is not None
-        for daemon, answer in self.fleet.end_all(END_S).items():
+        placed = Counter(p.machine for p in self.processes.values() if p.machine)
+        for daemon, answer in self.fleet.end_all(lambda name: END_S + END_PER_PROCESS_S * placed[name]).items():
             codes: dict[str, Any] = answer["exit_codes"] if isinstance(answer.get("exit_codes"), dict) else {}
+            pids: dict[str, Any] = answer["pids"] if isinstance(answer.get("pids"), dict) else {}  # those started after the spawn's answer too
             for proc in self.processes.values():
                 if proc.machine == daemon and isinstance(codes.get(proc.name), int):
                     proc.exit_code = codes[proc.name]
+                if proc.machine == daemon and proc.pid is None and isinstance(pids.get(proc.name), int):
+                    proc.pid = pids[proc.name]
             if "error" in answer and answer["error"] != "gone":
                 print(f"orchestrator: {answer['error']}", file=sys.stderr)
         self.fleet.close()
