@@ -84,6 +84,7 @@ class Lab:
             raise RunFailed(f"{scenario.name} {' '.join(args)}: {(res.get('error') or err[-600:])[:400]}")
         res["link"] = {m: {k: after[m][k] - before[m][k] for k in after[m]} for m in after}
         res["memory_taken_mb"] = round(idle - lowest)
+        res["daemon_rss_mb"] = {name: rss_of(d.pid) for name, d in zip(("da", "db"), self.daemons, strict=True)}  # must not grow run by run
         return res
 
     def close(self) -> None:
@@ -95,6 +96,14 @@ class Lab:
             except subprocess.TimeoutExpired:
                 d.kill()
         self.machines.close()
+
+
+def rss_of(pid: int) -> float:
+    """A live process's resident memory in MB (VmRSS)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return round(int(line.split()[1]) / 1024, 1)
+    return float("nan")
 
 
 def rss(res: dict[str, Any], role: str) -> float:
@@ -112,7 +121,7 @@ def ring_row(res: dict[str, Any], clock: str) -> dict[str, Any]:
             "puts_per_sample": round(res["puts"] / samples, 1),
             "link_packets_per_sample": round(packets / samples, 1), "link_kb_per_sample": round(bytes_ / samples / 1024, 2),
             "link_per_daemon": res["link"], "rss_mb": {r: rss(res, r) for r in ("agent", "plant", "netem")},
-            "processes": len(res["processes"])}
+            "processes": len(res["processes"]), "daemon_rss_mb": res["daemon_rss_mb"]}
 
 
 def main() -> None:
@@ -156,7 +165,8 @@ def main() -> None:
                                        "wall_s": round(time.monotonic() - started, 1),
                                        "agent_rss_mb_median": round(statistics.median(agents), 1) if agents else None,
                                        "memory_taken_mb": res["memory_taken_mb"],
-                                       "memory_per_process_mb": round(res["memory_taken_mb"] / len(res["processes"]), 1)})
+                                       "memory_per_process_mb": round(res["memory_taken_mb"] / len(res["processes"]), 1),
+                                       "daemon_rss_mb": res["daemon_rss_mb"]})
                 print(f"start-up {n}: {res['startup_s']} s", flush=True)
         finally:
             lab.close()
@@ -169,6 +179,8 @@ def main() -> None:
         print(f"| {r['clock']} | {r['followers']} | {r['processes']} | {r['samples_per_s']} | {r['run_s']} | {r['startup_s']} | "
               f"{r['puts_per_sample']} | {r['link_packets_per_sample']} | {r['link_kb_per_sample']} | {m['agent']}/{m['plant']}/{m['netem']} |")
     print(f"\ntrace.csv and events.csv identical on both clocks: {out['ring_identical']}")
+    print("\nthe daemons' resident memory after each run, MB: " +
+          ", ".join(f"{r['daemon_rss_mb']['da']}/{r['daemon_rss_mb']['db']}" for r in [*out["ring"], *out["startup"]] if "daemon_rss_mb" in r))
     print("\n| processes | start-up s | wall s | median agent max RSS MB | memory taken MB (per process) |")
     print("|---|---|---|---|---|")
     for r in out["startup"]:

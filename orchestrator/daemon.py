@@ -6,10 +6,11 @@ listens on loopback and on the endpoints the user names, connects to the orchest
 token (etswarm-lab/daemons/<name>) and answers signed requests on a queryable (orchestrator/lab.py):
 
 - `info`: its name, host, cores, slots and free slots, the runs it holds;
-- `spawn`: a run's processes placed here. For each run it opens a *site router* (router mode,
-  loopback only) with the run's users and access control, connected to the run's hub, and starts the
-  processes as clients of it: each authenticates as its own user and may put only on its own keys
-  (checked at this first hop); the site router's link to the hub may bring in only what the other
+- `spawn`: a run's processes placed here. For each run it starts a *site router* (a process of its
+  own, orchestrator/site_router.py: router mode, loopback only) with the run's users and access
+  control, connected to the run's hub, and starts the processes as clients of it, a few at a time:
+  each authenticates as its own user and may put only on its own keys (checked at this first hop);
+  the site router's link to the hub may bring in only what the other
   machines' processes own. Cross-machine traffic flows site router to hub router;
 - `status`: what became of one of its processes (exit code, the tail of its log);
 - `end`: every process of the run gone, the site router closed, the exit codes in the reply.
@@ -28,6 +29,7 @@ import queue
 import shutil
 import signal
 import socket
+import subprocess
 import sys
 import threading
 import time
@@ -37,7 +39,7 @@ from typing import Any
 
 import msgpack
 import zenoh
-from etswarm.contracts.keys import Keys, check_name, process_of
+from etswarm.contracts.keys import Keys, check_name
 from etswarm.orchestrator.auth import (
     Subject,
     access_control,
@@ -58,10 +60,6 @@ from etswarm.runtime.zenoh_setup import NETWORK_LEASE_S, lease_problem, zenoh_co
 
 ROLES = ("agent", "plant", "netem")
 ORCHESTRATOR_WAIT_S = 60.0  # a run whose orchestrator never shows up in it is ended after this long
-# The site router is a Zenoh router: every process placed here is its client, and the hub (a router)
-# routes between the sites. (Runs of 100 processes once lost tokens here; the cause was the lease and
-# the O(n^2) "up" tokens, see zenoh_setup.NETWORK_LEASE_S and ZenohBus.ready, not router mode.)
-SITE_MODE = "router"
 LINK_WAIT_S = 20.0  # a site router's link to the hub, before its processes start
 ANSWER_S = 60.0  # a request's answer waits at most this long for the main thread
 # Processes of a run still starting (started, not yet "up") at once, per core: a machine that starts a
@@ -69,6 +67,7 @@ ANSWER_S = 60.0  # a request's answer waits at most this long for the main threa
 # of the links, and answers the spawn request late; the others wait their turn (Site.start_more).
 STARTING_PER_CORE = 4
 POLL_S = 0.2
+ROUTER_EXIT_S = 5.0  # a site router closing its session (Zenoh's close can hang: notes/zenoh.md), then SIGKILL
 ENDED_KEPT = 100
 
 
@@ -82,28 +81,37 @@ def refusal(why: str) -> bytes:
 
 @dataclass
 class Site:
-    """One run's share of this machine: its site router and its processes."""
+    """One run's share of this machine: its site router (a process, orchestrator/site_router.py) and its processes."""
 
     run: str
     folder: Path
-    session: Any
+    router: subprocess.Popen[bytes]
     processes: list[Process]  # every process placed here; the ones waiting their turn have no popen yet
     started: float = field(default_factory=time.monotonic)
+    listening: threading.Event = field(default_factory=threading.Event)
     orchestrator_seen: threading.Event = field(default_factory=threading.Event)
     orchestrator_gone: bool = False
-    entities: list[Any] = field(default_factory=list)
+    failed: str = ""  # the router's own words when its session could not open
     commands: dict[str, list[str]] = field(default_factory=dict)  # name -> its arguments, for its turn
-    up: set[str] = field(default_factory=set)  # names whose "up" token the site router has seen (Zenoh's thread adds)
+    up: set[str] = field(default_factory=set)  # names whose "up" token the site router has seen (the reader thread adds)
 
-    def on_orchestrator(self, sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
-            self.orchestrator_seen.set()
-        else:
-            self.orchestrator_gone = True
-
-    def on_up(self, sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
-            self.up.add(process_of(sample.key_expr)[1])
+    def read(self) -> None:
+        """The router's lines (site_router.py's docstring), in a thread of their own until it ends."""
+        assert self.router.stdout is not None
+        for raw in self.router.stdout:
+            line = raw.decode(errors="replace").strip()
+            if line == "listening":
+                self.listening.set()
+            elif line == "orchestrator seen":
+                self.orchestrator_seen.set()
+            elif line == "orchestrator gone":
+                self.orchestrator_gone = True
+            elif line.startswith("up "):
+                self.up.add(line[3:])
+            elif line.startswith("failed "):
+                self.failed = line[7:]
+        self.listening.set()  # it ended: nobody waits for it any longer
+        self.orchestrator_seen.set()
 
     def start_more(self, at_once: int) -> list[Process]:
         """Start waiting processes while fewer than `at_once` are starting (started, neither up nor exited)."""
@@ -125,6 +133,8 @@ class Site:
     def why_over(self) -> str | None:
         if self.orchestrator_gone:
             return "its orchestrator went away"
+        if self.router.poll() is not None:
+            return f"its site router exited with code {self.router.returncode}"
         if not self.orchestrator_seen.is_set() and time.monotonic() - self.started > ORCHESTRATOR_WAIT_S:
             return f"its orchestrator did not appear within {ORCHESTRATOR_WAIT_S:g} s"
         if all(p.popen is not None and p.popen.poll() is not None for p in self.processes):  # (none waiting its turn)
@@ -296,21 +306,25 @@ class Daemon:
         write_private(auth / "router.json", json.dumps(merged(self.user_conf, ours)))
         port = reserve_port()
         ep = endpoint(port)
+        logs = folder / "logs"
+        logs.mkdir(parents=True, exist_ok=True)
         try:
-            session = zenoh.open(zenoh_config(SITE_MODE, listen=[ep], connect=self.connect, file=auth / "router.json", lease_s=lease_s))
-        except zenoh.ZError as exc:
-            raise LabError(f"the site router for run {run} could not open: {exc}") from None
+            with open(logs / "site-router.log", "wb") as log:
+                router = subprocess.Popen([sys.executable, "-P", "-m", "etswarm.orchestrator.site_router", "--config", str(auth / "router.json"),
+                                           "--listen", ep, *(a for e in self.connect for a in ("--connect", e)), "--run", run,
+                                           "--lease", f"{lease_s:g}"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log,
+                                          start_new_session=True)
+            site = Site(run, folder, router, [])
+            threading.Thread(target=site.read, name=f"site-{run}", daemon=True).start()
+            site.listening.wait(LINK_WAIT_S)  # the port is held until the router listens on it
         finally:
             port.close()
-        site = Site(run, folder, session, [])
-        site.entities.append(session.liveliness().declare_subscriber(keys.alive("orchestrator", "main"), site.on_orchestrator, history=True))
-        site.entities.append(session.liveliness().declare_subscriber(keys.up_all(), site.on_up, history=True))
         # the processes start once the site router has the hub's declarations: the orchestrator's token through it
-        if not site.orchestrator_seen.wait(LINK_WAIT_S):
-            for entity in reversed(site.entities):
-                entity.undeclare()
-            session.close()
-            raise LabError(f"the site router for run {run} did not reach the run's hub at {', '.join(self.connect)} within {LINK_WAIT_S:g} s")
+        if not site.orchestrator_seen.wait(LINK_WAIT_S) or site.router.poll() is not None:
+            _close_router(site)
+            why = (f"could not open: {site.failed}" if site.failed else
+                   f"did not reach the run's hub at {', '.join(self.connect)} within {LINK_WAIT_S:g} s")
+            raise LabError(f"the site router for run {run} {why}")
         self.sites[run] = site  # from here on, whatever fails, _end reaps what was started
         for (role, name), agents in here.items():  # each started in its turn (Site.start_more)
             file = auth / f"{role}-{name}.json"
@@ -336,12 +350,7 @@ class Daemon:
         if site is None:  # ended already (its processes all exited after the stop): what they ended with
             return self.ended.get(run, {"exit_codes": {}, "logs": {}})
         reap(site.processes)
-        for entity in reversed(site.entities):
-            try:
-                entity.undeclare()
-            except zenoh.ZError:
-                pass
-        site.session.close()
+        _close_router(site)
         shutil.rmtree(site.folder / ".auth", ignore_errors=True)
         codes = {p.name: p.exit_code for p in site.processes}
         never = f"; never started: {', '.join(p.name for p in site.waiting)}" if site.waiting else ""
@@ -362,6 +371,19 @@ class Daemon:
     @property
     def starting_at_once(self) -> int:
         return STARTING_PER_CORE * (os.cpu_count() or 1)
+
+
+def _close_router(site: Site) -> None:
+    """End a site's router: its stdin closes (it closes its session and exits), SIGKILL if it lingers."""
+    try:
+        if site.router.stdin is not None:
+            site.router.stdin.close()
+        site.router.wait(timeout=ROUTER_EXIT_S)
+    except subprocess.TimeoutExpired:
+        site.router.kill()
+        site.router.wait()
+    except OSError:
+        pass
 
 
 def pids(site: Site) -> dict[str, int]:

@@ -1,0 +1,93 @@
+"""A run's site router on a daemon's machine, in a process of its own:
+`python -P -m etswarm.orchestrator.site_router --config FILE --listen EP --connect EP --run RUN --lease S`.
+
+The daemon (orchestrator/daemon.py) starts one per run placed on it. It is a Zenoh router listening on
+loopback for the run's processes on this machine, connected to the run's hub. It tells the daemon,
+one line each on standard output, what the daemon needs to know of the run:
+
+    listening                    the session is open (the daemon may let go of the port it held)
+    orchestrator seen            the hub's declarations have arrived: the run's processes may start
+    orchestrator gone            the run's orchestrator went away
+    up NAME                      the "up" token of process NAME (the daemon starts the next in turn)
+    failed WHY                   the session could not open (the process then exits with 1)
+
+It ends when its standard input closes (the daemon ends the run, or the daemon died) or on SIGTERM.
+A process of its own because Zenoh keeps memory of a closed router session that has routed a run
+(about 1 MB per process of the run, measured): a daemon serving run after run would grow without end.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import threading
+
+import zenoh
+from etswarm.contracts.keys import Keys, process_of
+from etswarm.runtime.process import exit_with_parent, lease_seconds
+from etswarm.runtime.zenoh_setup import zenoh_config
+
+SITE_MODE = "router"
+
+
+class Lines:
+    """Standard output, one whole line at a time (Zenoh's threads and the main thread both write)."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+
+    def say(self, line: str) -> None:
+        with self.lock:
+            try:
+                sys.stdout.write(line + "\n")
+                sys.stdout.flush()
+            except (BrokenPipeError, ValueError):  # the daemon is gone: stdin closes too, and the main thread ends
+                pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m etswarm.orchestrator.site_router", description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", required=True, metavar="FILE", help="the run's Zenoh settings for this router (users, access control, TLS)")
+    p.add_argument("--listen", required=True, metavar="ENDPOINT", help="loopback, for the run's processes on this machine")
+    p.add_argument("--connect", required=True, action="append", metavar="ENDPOINT", help="the run's hub")
+    p.add_argument("--run", required=True, metavar="RUN_ID")
+    p.add_argument("--lease", type=lease_seconds, required=True, metavar="SECONDS")
+    args = p.parse_args(argv)
+    exit_with_parent()
+    out = Lines()
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    keys = Keys(args.run)
+    try:
+        session = zenoh.open(zenoh_config(SITE_MODE, listen=[args.listen], connect=args.connect, file=args.config, lease_s=args.lease))
+    except zenoh.ZError as exc:
+        out.say(f"failed {' '.join(str(exc).split())}")
+        return 1
+    out.say("listening")
+
+    def on_orchestrator(sample: zenoh.Sample) -> None:
+        out.say("orchestrator seen" if sample.kind == zenoh.SampleKind.PUT else "orchestrator gone")
+
+    def on_up(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            out.say(f"up {process_of(sample.key_expr)[1]}")
+
+    def watch_stdin() -> None:
+        while os.read(0, 4096):  # the daemon writes nothing: this returns b"" when the pipe closes
+            pass
+        stop.set()
+
+    with session:
+        keep = [session.liveliness().declare_subscriber(keys.alive("orchestrator", "main"), on_orchestrator, history=True),
+                session.liveliness().declare_subscriber(keys.up_all(), on_up, history=True)]
+        threading.Thread(target=watch_stdin, daemon=True).start()
+        stop.wait()
+        for entity in reversed(keep):
+            entity.undeclare()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
