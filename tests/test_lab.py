@@ -173,3 +173,35 @@ def test_a_router_without_the_lab_credentials_gets_no_daemon(tmp_path: Path) -> 
         _, err = proc.communicate(timeout=30)
     assert proc.returncode == 0 and "started" not in err and "up: router" in err
 
+
+
+def test_a_site_starts_its_processes_a_few_at_a_time_and_the_next_as_one_is_up(tmp_path: Path) -> None:
+    """Site.start_more: at most `at_once` started and neither up nor exited; a process that shows its
+    "up" token or exits makes room for the next. Real processes: `python -m etswarm.agent --help`
+    (exits at once) and a router stand-in that sleeps."""
+    import subprocess
+    import sys
+
+    from etswarm.orchestrator.daemon import Site, pids
+    from etswarm.orchestrator.processes import Process, reap
+
+    router = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    site = Site("r1", tmp_path, router, [Process("agent", f"h{k}", [k + 1]) for k in range(5)])
+    site.commands = {f"h{k}": ["--connect", "tcp/127.0.0.1:1", "--run", "r1", "--name", f"h{k}", "--help"] for k in range(5)}
+    site.commands["h0"] = site.commands["h1"] = ["--connect", "tcp/127.0.0.1:1", "--run", "r1", "--name", "h", "--connect-timeout", "120"]
+    try:
+        assert [p.name for p in site.start_more(2)] == ["h0", "h1"]  # both keep trying to connect: starting
+        assert site.start_more(2) == [] and [p.name for p in site.waiting] == ["h2", "h3", "h4"]
+        site.up.add("h0")  # h0's "up" token seen: room for one more
+        assert [p.name for p in site.start_more(2)] == ["h2"]
+        deadline = time.monotonic() + 60
+        while site.processes[2].popen is not None and site.processes[2].popen.poll() is None:  # --help exits
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        assert [p.name for p in site.start_more(2)] == ["h3"]  # an exited process starts no longer
+        assert set(pids(site)) == {"h0", "h1", "h2", "h3"} and site.why_over() is None
+    finally:
+        reap(site.processes)
+        router.kill()
+        router.wait()
+    assert site.processes[2].exit_code == 0 and site.processes[4].popen is None
