@@ -10,8 +10,8 @@ token (etswarm-lab/daemons/<name>) and answers signed requests on a queryable (o
   own, orchestrator/site_router.py: router mode, loopback only) with the run's users and access
   control, connected to the run's hub, and starts the processes as clients of it, a few at a time:
   each authenticates as its own user and may put only on its own keys (checked at this first hop);
-  the site router's link to the hub may bring in only what the other
-  machines' processes own. Cross-machine traffic flows site router to hub router;
+  the site router's link to the hub may bring in only what the other machines' processes own.
+  Cross-machine traffic flows site router to hub router;
 - `status`: what became of one of its processes (exit code, the tail of its log);
 - `end`: every process of the run gone, the site router closed, the exit codes in the reply.
 
@@ -320,7 +320,7 @@ class Daemon:
         finally:
             port.close()
         # the processes start once the site router has the hub's declarations: the orchestrator's token through it
-        if not site.orchestrator_seen.wait(LINK_WAIT_S) or site.router.poll() is not None:
+        if not site.orchestrator_seen.wait(LINK_WAIT_S) or site.failed or site.router.poll() is not None:
             _close_router(site)
             why = (f"could not open: {site.failed}" if site.failed else
                    f"did not reach the run's hub at {', '.join(self.connect)} within {LINK_WAIT_S:g} s")

@@ -205,3 +205,40 @@ def test_a_site_starts_its_processes_a_few_at_a_time_and_the_next_as_one_is_up(t
         router.kill()
         router.wait()
     assert site.processes[2].exit_code == 0 and site.processes[4].popen is None
+
+
+def test_a_site_router_says_listening_or_why_not_and_ends_when_its_stdin_closes(tmp_path: Path) -> None:
+    """orchestrator/site_router.py's lines to the daemon: "listening" once its session is open (the hub
+    it connects to may come later: routers retry), "failed WHY" and exit 1 when it cannot listen."""
+    import json
+    import socket
+    import subprocess
+    import sys
+
+    from etswarm.orchestrator.ports import free_port
+
+    config = tmp_path / "router.json"
+    config.write_text(json.dumps({}))
+
+    def router(port: int) -> subprocess.Popen[str]:
+        return subprocess.Popen([sys.executable, "-P", "-m", "etswarm.orchestrator.site_router", "--config", str(config),
+                                 "--listen", f"tcp/127.0.0.1:{port}", "--connect", f"tcp/127.0.0.1:{free_port()}", "--run", "r1",
+                                 "--lease", "10"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    ok = router(free_port())
+    try:
+        assert ok.stdout is not None and ok.stdout.readline().strip() == "listening"
+        assert ok.stdin is not None
+        ok.stdin.close()  # the daemon ends the run
+        assert ok.wait(timeout=60) == 0
+    finally:
+        if ok.poll() is None:
+            ok.kill()
+            ok.wait()
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        bad = router(port)
+        out, _ = bad.communicate(timeout=60)
+    assert bad.returncode == 1 and out.startswith("failed ") and str(port) in out, out
