@@ -6,7 +6,7 @@ For each fault (SIGKILL, SIGTERM and SIGSTOP of an agent host; SIGKILL of the pl
 starts `etswarm run` on consensus_fixed (30 s, so that the run is still going), waits until the run's
 telemetry passes sample 300, strikes, and measures the time until the orchestrator has exited (every
 process reaped). Prints the median and range per fault and the orchestrator's words for it. The
-liveliness lease is 1 s (runtime/zenoh_setup.py): a hung process can only be seen when it runs out.
+liveliness lease is 3 s (runtime/zenoh_setup.py, --lease): a hung process can only be seen when it runs out.
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """The orchestrator's side of the daemons a run uses: who is there, signed requests, who went away.
 
 Daemons connect to the hub (a router) and declare etswarm-lab/daemons/<name>; the fleet watches those
-tokens (a daemon that dies is seen gone within its 1 s lease, at once when its process is killed),
+tokens (a daemon that dies is seen gone within its lease, at once when its process is killed),
 and asks each daemon by its queryable with requests signed with the lab's secret (orchestrator/lab.py).
 A reply that does not verify, or a daemon that refuses, ends the run with the daemon's own words.
 """

@@ -5,7 +5,7 @@ data path (local runs) plant and netem listen on loopback too and every message 
 the hub path (remote processes, a --zenoh-config) the hub forwards every message. It serves each
 process its configuration from a queryable, waits for every liveliness token, says go, collects the
 plant's telemetry and a tap of the inter-agent broadcasts, and ends the run: on the last report, on a
-process that dies or stops answering (its token goes away: lease 1 s), on no progress for
+process that dies or stops answering (its token goes away: within the lease, 3 s), on no progress for
 `watchdog_s`, or on SIGINT/SIGTERM. Whatever happens, every process it started is gone when it returns.
 """
 from __future__ import annotations

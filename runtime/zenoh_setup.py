@@ -1,7 +1,7 @@
 """Zenoh session settings every etswarm process shares, and the diagnosis of a session that fails.
 
 Every session: multicast and gossip scouting off, explicit listen/connect endpoints, and the run's
-lease (`--lease`: 1 s locally, a hung process is seen gone in about a second; 10 s on daemons). The orchestrator's session is a listening peer, the
+lease (`--lease`: 3 s locally, a hung process is seen gone in about three seconds; 10 s on daemons). The orchestrator's session is a listening peer, the
 run's hub. Two data paths (docs/distributed.md):
 
 - hub: every other process is a client of the hub, which forwards every message (a listening peer
@@ -23,7 +23,9 @@ from typing import Any
 import zenoh
 from etswarm.contracts.keys import process_of
 
-LEASE_S = 1.0  # local runs: a hung process is seen gone in about a second
+# Local runs: a hung process is seen gone within about 3 s. (1 s was seen to expire beside two busy
+# loops: an agent host lost the orchestrator's token in the middle of a wall-clock run.)
+LEASE_S = 3.0
 # Daemons and runs on daemons (Zenoh's own default). Measured across namespaces on 2 cores: while a
 # daemon starts 50-100 processes, keep-alives starve for over a second, links with a 1 s lease expire,
 # their tokens vanish and the run cannot start (and a 4 s lease lost a daemon's link at 200 processes).

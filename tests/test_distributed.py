@@ -18,7 +18,7 @@ import pytest
 import zenoh
 from etswarm.orchestrator.cli import main
 from etswarm.orchestrator.ports import LOWEST, ephemeral_range, free_port, reserve_port
-from etswarm.runtime.zenoh_setup import zenoh_config
+from etswarm.runtime.zenoh_setup import LEASE_S, zenoh_config
 
 from tests.helpers import SCENARIOS, diverging, raw, small, write
 from tests.zenoh_helpers import descendants, etswarm, free_endpoint, processes_of_run, stop, watch
@@ -46,7 +46,7 @@ def test_distributed_equals_inprocess_bit_for_bit(tmp_path: Path, name: str, dur
     dist = run(path, tmp_path / "dist", "--agents-per-process", str(per_process), *(["--data-path", "hub"] if data_path == "hub" else []))
     assert dist["engine"] == "distributed" and dist["clock"] == "virtual" and dist["complete"]
     assert dist["data_path"] == data_path  # auto picks direct for a local run
-    assert dist["lease_s"] == 1.0  # a hung process is seen gone in about a second
+    assert dist["lease_s"] == 3.0  # a hung process is seen gone within about three seconds
     for key in ("broadcasts", "switch_broadcasts", "final_error", "initial_error", "mean_interval_s", "min_interval_s"):
         assert dist[key] == ref[key], key
     assert (tmp_path / "dist" / "trace.csv").read_bytes() == (tmp_path / "ref" / "trace.csv").read_bytes()
@@ -211,20 +211,21 @@ def test_a_dead_or_hung_process_ends_the_run(tmp_path: Path, victim: str, sig: i
     res = json.loads((tmp_path / "o" / "results.json").read_text())
     assert res["complete"] is False and words in res["error"]
     assert 300 <= res["samples"] < 30000
-    assert detected < 2.0 + 4.0  # detection within 2 s, teardown of a stopped process within 4 s more
+    assert detected < LEASE_S + 1.0 + 4.0  # detection within the lease and a second, teardown of a stopped process within 4 s more
     assert processes_of_run(run_id) == [], "a process of the run survived"
 
 
 def test_a_process_stalled_for_less_than_the_lease_does_not_end_the_run(tmp_path: Path) -> None:
     """A machine starting a hundred processes starves some of them for seconds: with --lease 8 an agent
-    host stopped for 3 s (1 s would end the run, see above) resumes, and the run is the in-process one."""
+    host stopped for 4 s (longer than the default lease, which would end the run: see above) resumes,
+    and the run is the in-process one."""
     duration = 10.0
     proc, run_id, ctx = _start_and_reach(tmp_path, 300, duration, "--lease", "8")
     try:
         pid = _children_by_role(proc)["agent/h2"]
         os.kill(pid, signal.SIGSTOP)
         try:
-            time.sleep(3.0)  # the stall itself, not a wait for a state
+            time.sleep(4.0)  # the stall itself, not a wait for a state
         finally:
             os.kill(pid, signal.SIGCONT)
         _, err = proc.communicate(timeout=120)

@@ -151,7 +151,7 @@ def test_a_remote_process_that_never_joins_is_named_as_the_cause(tmp_path: Path,
     error = json.loads((tmp_path / "o" / "results.json").read_text())["error"]
     assert error.startswith("start-up: not ready within 2 s: agent process a4 (agent 4), remote: has not joined "
                             "(etswarm agent --connect tcp/127.0.0.1:")
-    assert "--run nojoin --id 4 --lease 1); plant process plant" in error and ": up, waiting for the processes it talks to" in error
+    assert "--run nojoin --id 4 --lease 3); plant process plant" in error and ": up, waiting for the processes it talks to" in error
     assert "did not come up" not in error
     assert processes_of_run("nojoin") == []
 
