@@ -224,8 +224,9 @@ def test_a_process_stalled_for_less_than_the_lease_does_not_end_the_run(tmp_path
     try:
         pid = _children_by_role(proc)["agent/h2"]
         os.kill(pid, signal.SIGSTOP)
-        try:
-            time.sleep(4.0)  # the stall itself, not a wait for a state
+        try:  # the stall: 4 s in which the run must not end (a lease that ran out would end it at once)
+            with pytest.raises(subprocess.TimeoutExpired):
+                proc.wait(timeout=4.0)
         finally:
             os.kill(pid, signal.SIGCONT)
         _, err = proc.communicate(timeout=120)

@@ -178,14 +178,14 @@ def test_a_router_without_the_lab_credentials_gets_no_daemon(tmp_path: Path) -> 
 def test_a_site_starts_its_processes_a_few_at_a_time_and_the_next_as_one_is_up(tmp_path: Path) -> None:
     """Site.start_more: at most `at_once` started and neither up nor exited; a process that shows its
     "up" token or exits makes room for the next. Real processes: `python -m etswarm.agent --help`
-    (exits at once) and a router stand-in that sleeps."""
+    (exits at once) and a router stand-in that waits for its stdin to close."""
     import subprocess
     import sys
 
     from etswarm.orchestrator.daemon import Site, pids
     from etswarm.orchestrator.processes import Process, reap
 
-    router = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    router = subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()"], stdin=subprocess.PIPE, stdout=subprocess.PIPE)  # until its stdin closes
     site = Site("r1", tmp_path, router, [Process("agent", f"h{k}", [k + 1]) for k in range(5)])
     site.commands = {f"h{k}": ["--connect", "tcp/127.0.0.1:1", "--run", "r1", "--name", f"h{k}", "--help"] for k in range(5)}
     site.commands["h0"] = site.commands["h1"] = ["--connect", "tcp/127.0.0.1:1", "--run", "r1", "--name", "h", "--connect-timeout", "120"]
