@@ -1,23 +1,29 @@
-"""The follower agent of chapters 4 and 5: a bank of model-based estimates, a trigger, a controller.
+"""The followers of chapters 4 and 5 as a bank: model-based estimates, a trigger and a controller for
+every agent of a host, computed as arrays over its agents and their neighbours.
 
-One sample (docs/semantics.md) is driven from outside in three calls, so that the in-process engine and a Zenoh
-process shell run the same object:
+One sample (docs/semantics.md), for all the bank's agents at once:
 
-    out = agent.sense(k, x_i, leader_states, neighbours)   # steps 2-4: propagate, switch, trigger
-    agent.receive(delivery) for each delivery due at k     # step 5
-    u = agent.control()                                    # step 6: u_i = K z_hat_i
+    out = bank.sense(k, states, fed, wiring)   # steps 2-4: propagate (4-9), switch, trigger (4-20)
+    bank.receive(deliveries)                    # step 5: x_hat_j = expm(A d dt) x_j(t_s) (4-10)
+    u = bank.control()                          # step 6: u_i = K z_hat_i (4-7), (4-43), (5-4)
 
-The object does no I/O and reads no clock.
+Every product of a matrix with a row is written out column by column (contracts/sampling.py,
+`apply_rows`), and every sum is taken in a fixed order, so that each agent's values do not depend on
+which other agents share its bank: a host of one agent, of four, or the in-process engine's host of
+all of them compute the same bits. FollowerAgent is a bank of one, for the event clock and for tests.
+The objects do no I/O and read no clock.
 """
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping, Sequence
+from typing import Any
 
 import numpy as np
-from etswarm.agent.publishing import Newest, consecutive, due_now
-from etswarm.agent.triggers import TriggerRule
+from etswarm.agent.bank import BankAgent, Wiring
+from etswarm.agent.bank_rules import BankRule, stack, stateless
+from etswarm.agent.publishing import consecutive, due_now
 from etswarm.contracts.messages import Broadcast, Delivery
+from etswarm.contracts.sampling import apply_rows, row_norms
 from etswarm.contracts.topology import AgentId
 from scipy.linalg import expm
 
@@ -37,114 +43,238 @@ class Propagator:
         return phi
 
 
-class FollowerAgent:
-    """Follower i: estimates x_hat_j of itself and its neighbours, reset only by broadcasts."""
+class FollowerBank:
+    """Followers `ids`: each keeps estimates x_hat_j of itself and of its neighbours, reset only by
+    broadcasts. The estimates live in one array of slots: slot a is agent a's own (a in bank order),
+    further slots are (agent, neighbour) pairs, made the first time the pair is neighbours; `have`
+    says which slots hold an estimate (a neighbour's first broadcast may not have arrived yet).
 
-    immutable_arrays = True  # it replaces its arrays, never writes into one: a snapshot may share them (agent/lookahead.py)
+    The arrays are replaced, never written into, once a sample has used them (`immutable_arrays`):
+    a saved copy of the bank (agent/lookahead.py) may share them."""
 
-    def __init__(self, agent_id: AgentId, K: np.ndarray, rule: TriggerRule, propagator: Propagator,
+    def __init__(self, ids: Sequence[AgentId], K: np.ndarray, rules: Sequence[Any], propagator: Propagator,
                  heartbeat: int | None = None) -> None:
-        self.id = agent_id
+        if list(ids) != sorted(set(ids)) or not ids:
+            raise ValueError(f"FollowerBank: agent ids ascending and distinct, not {list(ids)}")
+        if len(rules) != len(ids):
+            raise ValueError(f"FollowerBank: one rule per agent ({len(ids)}), not {len(rules)}")
+        self.ids = tuple(ids)
+        self.index = {i: a for a, i in enumerate(self.ids)}
         self.K = np.asarray(K, dtype=float)
-        self.rule = rule
-        self._fires_vec = getattr(rule, "fires_vec", None)
+        self.rule: BankRule = stack(rules)
+        self.immutable_arrays = stateless(self.rule)
         self.phi = propagator
-        self.estimates: dict[AgentId, np.ndarray] = {}
-        self.neighbours: frozenset[AgentId] | None = None  # None until sample 0
-        self.leader_states: dict[AgentId, np.ndarray] = {}
-        self.state: np.ndarray | None = None
-        self.sample = -1
-        self._seq = 0
-        self._newest = Newest()  # newest applied seq per sender
-        self.stale = 0  # deliveries ignored: from a non-neighbour, or older than one already applied
         self.heartbeat = heartbeat  # samples without a broadcast before a heartbeat re-broadcast (None: off)
-        self.last_broadcast = 0
-        self.last_error_norm = 0.0
-        self.last_z_norm = 0.0
+        n = self.K.shape[1]
+        count = len(self.ids)
+        self.H = np.zeros((count, n))  # estimates, one row a slot
+        self.have = np.zeros(count, dtype=bool)
+        self.slot: dict[tuple[int, AgentId], int] = {}  # (agent index, neighbour id) -> slot
+        self.newest: dict[int, int] = {}  # slot -> the newest seq applied there
+        self.neighbours: list[frozenset[AgentId]] | None = None  # per agent; None until sample 0
+        self.sample = -1
+        self.seq = [0] * count
+        self.stale_counts = [0] * count
+        self.last_broadcast = np.zeros(count, dtype=np.int64)
+        self.states = np.zeros((count, n))  # x_i(t_k) as sensed
+        self.fed = np.zeros((0, n))  # the states the agents are fed at t_k, in `_fed_ids` order
+        self.error_norms = np.zeros(count)
+        self.z_norms = np.zeros(count)
         self._z: np.ndarray | None = None  # z_hat of this sample while no estimate changed since sense computed it
-        self._order: tuple[frozenset[AgentId] | None, tuple[AgentId, ...]] = (None, ())  # (neighbours, sorted)
+        self._wiring_key: Any = None
+        self._fed_ids: tuple[AgentId, ...] = ()
+        self._fed_columns: list[tuple[np.ndarray, np.ndarray]] = []  # per column d: (row in `fed`, agent has a d-th)
+        self._neighbour_columns: list[tuple[np.ndarray, np.ndarray]] = []  # per column d: (slot, agent has a d-th)
 
     # -- steps 2 to 4 --------------------------------------------------------------------------
-    def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
-              neighbours: frozenset[AgentId], *, allow_gap: bool = False) -> list[Broadcast]:
-        """Sense x_i(t_k) and the leaders it is fed; return the broadcasts it sends at t_k.
-
-        Samples are consecutive (docs/semantics.md). `allow_gap` (wall clock only) lets an agent that fell behind
-        jump to the newest sample, propagating its estimates over the samples it skipped."""
-        gap = consecutive(self.id, sample, self.sample, allow_gap)
+    def sense(self, sample: int, states: Mapping[AgentId, np.ndarray], fed: Mapping[AgentId, np.ndarray], wiring: Wiring,
+              *, allow_gap: bool = False) -> list[Broadcast]:
+        """Sense x_i(t_k) and the leaders each agent is fed; return the broadcasts they send at t_k."""
+        gap = consecutive(self.ids[0] if len(self.ids) == 1 else f"bank {self.ids[0]}..{self.ids[-1]}", sample, self.sample,  # type: ignore[arg-type]
+                          allow_gap)
         self.sample = sample
-        self.state = np.array(state, dtype=float)
-        self.leader_states = {leader: np.asarray(x, dtype=float) for leader, x in leader_states.items()}
+        self.states = np.array([states[i] for i in self.ids], dtype=float)
+        if wiring.key != self._wiring_key:
+            self._wire_fed(wiring)
+        self.fed = np.array([fed[j] for j in self._fed_ids], dtype=float).reshape(len(self._fed_ids), self.K.shape[1])
         if self.neighbours is None:  # t = 0: every follower broadcasts its initial state
-            self.neighbours = neighbours
-            return [self._broadcast("initial")]
-        phi = self.phi(gap)
-        for j, x_hat in self.estimates.items():  # step 2
-            self.estimates[j] = phi @ x_hat
-        out: list[Broadcast] = []
-        if neighbours is not self.neighbours and neighbours != self.neighbours:  # step 3: the topology switched for this agent
-            gained = neighbours - self.neighbours
-            for lost in self.neighbours - neighbours:
-                self.estimates.pop(lost, None)
-                self._newest.forget(lost)
-            self.neighbours = neighbours
-            if gained:
-                out.append(self._broadcast("switch"))
-        error = self.estimates[self.id] - self.state  # e_i = x_hat_i - x_i (4-11)
-        self.last_error_norm = math.sqrt(float(error @ error))
+            self.neighbours = list(wiring.neighbours)
+            self._wire_neighbours()
+            self._wiring_key = wiring.key
+            return self._broadcast(np.ones(len(self.ids), dtype=bool), np.array(["initial"] * len(self.ids), dtype=object))
+        self.H = apply_rows(self.H, self.phi(gap))  # step 2
+        switched = np.zeros(len(self.ids), dtype=bool)
+        if wiring.key != self._wiring_key:  # step 3: the topology may have switched for some agents
+            switched = self._switch(wiring)
+            self._wiring_key = wiring.key
+            if switched.any():  # x_hat_i = x_i(t_k) before the trigger, as the switch broadcast sets it
+                H = self.H.copy()
+                H[: len(self.ids)][switched] = self.states[switched]
+                self.H = H
+        errors = self.H[: len(self.ids)] - self.states  # e_i = x_hat_i - x_i (4-11)
+        self.error_norms = row_norms(errors)
         z = self._z = self.z_hat()
-        self.last_z_norm = math.sqrt(float(z @ z))
-        if not out and self._fires(sample, error, z):  # step 4
-            out.append(self._broadcast("trigger"))
-        if not out and self.heartbeat and sample - self.last_broadcast >= self.heartbeat:
-            out.append(self._broadcast("heartbeat"))  # refreshes neighbours whose copy a lost message left stale
+        self.z_norms = row_norms(z)
+        fired = self.rule.fires(sample, sample * self.phi.dt, self.error_norms, self.z_norms, errors, z, self.states, ~switched)  # step 4
+        beat = None
+        if self.heartbeat:  # refreshes neighbours whose copy a lost message left stale
+            beat = ~switched & ~fired & (sample - self.last_broadcast >= self.heartbeat)
+        who = switched | fired if beat is None else switched | fired | beat
+        if not who.any():
+            return []
+        kinds = np.where(switched, "switch", "trigger").astype(object)
+        if beat is not None:
+            kinds[beat] = "heartbeat"
+        return self._broadcast(who, kinds)
+
+    def _broadcast(self, who: np.ndarray, kinds: np.ndarray) -> list[Broadcast]:
+        H = self.H.copy()
+        H[: len(self.ids)][who] = self.states[who]
+        self.H = H
+        self._z = None
+        self.last_broadcast = np.where(who, self.sample, self.last_broadcast)
+        out: list[Broadcast] = []
+        for a in np.flatnonzero(who):
+            out.append(Broadcast(self.ids[a], self.sample, self.seq[a], str(kinds[a]), self.states[a].copy()))
+            self.seq[a] += 1
         return out
 
-    def _fires(self, sample: int, error: np.ndarray, z: np.ndarray) -> bool:
-        if self._fires_vec is not None:  # a rule that works on the vectors (self_triggered)
-            return bool(self._fires_vec(sample, error, z, self.state))
-        return self.rule.fires(sample, sample * self.phi.dt, self.last_error_norm, self.last_z_norm)
+    def _switch(self, wiring: Wiring) -> np.ndarray:
+        """Step 3: estimates of lost neighbours dropped; an agent that gained one sends a switch broadcast."""
+        assert self.neighbours is not None
+        switched = np.zeros(len(self.ids), dtype=bool)
+        changed = False
+        for a, now in enumerate(wiring.neighbours):
+            before = self.neighbours[a]
+            if now is before or now == before:
+                continue
+            changed = True
+            for lost in before - now:
+                slot = self.slot[a, lost]
+                self.have = self.have.copy()
+                self.have[slot] = False
+                H = self.H.copy()
+                H[slot] = 0.0
+                self.H = H
+                self.newest.pop(slot, None)
+            self.neighbours[a] = now
+            switched[a] = bool(now - before)
+        if changed:
+            self._wire_neighbours()
+        return switched
 
-    def _broadcast(self, kind: str) -> Broadcast:
-        assert self.state is not None
-        self.estimates[self.id] = self.state.copy()
-        self._z = None
-        self.last_broadcast = self.sample
-        message = Broadcast(self.id, self.sample, self._seq, kind, self.state.copy())
-        self._seq += 1
-        return message
+    def _wire_fed(self, wiring: Wiring) -> None:
+        """The rows of `fed` each agent sums over, column by column, for a new wiring."""
+        self._fed_ids = tuple(sorted({j for leaders in wiring.fed for j in leaders}))
+        row = {j: r for r, j in enumerate(self._fed_ids)}
+        self._fed_columns = _columns([[row[j] for j in leaders] for leaders in wiring.fed])
+
+    def _wire_neighbours(self) -> None:
+        """The slots each agent's z_hat sums over, column by column in ascending neighbour id, making
+        a slot for every neighbour an agent has for the first time."""
+        assert self.neighbours is not None
+        rows: list[list[int]] = []
+        for a, neighbours in enumerate(self.neighbours):
+            slots = []
+            for j in sorted(neighbours):
+                slot = self.slot.get((a, j))
+                if slot is None:
+                    slot = self.slot[a, j] = len(self.H)
+                    self.H = np.vstack([self.H, np.zeros((1, self.H.shape[1]))])
+                    self.have = np.append(self.have, False)
+                slots.append(slot)
+            rows.append(slots)
+        self._neighbour_columns = _columns(rows)
 
     # -- step 5 --------------------------------------------------------------------------------
-    def receive(self, delivery: Delivery) -> bool:
-        """Apply a neighbour's broadcast: x_hat_j = expm(A d dt) x_j(t_s) (4-10). False when stale."""
-        b = delivery.broadcast
-        due_now(self.id, delivery, self.sample)
-        if self.neighbours is None or b.sender not in self.neighbours or not self._newest.admit(b.sender, b.seq):
-            self.stale += 1
-            return False
-        self._z = None
-        self.estimates[b.sender] = b.state.copy() if delivery.delay == 0 else self.phi(delivery.delay) @ b.state
-        return True
+    def receive(self, deliveries: Sequence[Delivery]) -> int:
+        """Apply neighbours' broadcasts: x_hat_j = expm(A d dt) x_j(t_s) (4-10); stale ones are counted."""
+        applied = 0
+        H = have = None
+        for delivery in deliveries:
+            b = delivery.broadcast
+            due_now(delivery.receiver, delivery, self.sample)
+            a = self.index[delivery.receiver]
+            slot = self.slot.get((a, b.sender)) if self.neighbours is not None and b.sender in self.neighbours[a] else None
+            if slot is None or self.newest.get(slot, -1) >= b.seq:
+                self.stale_counts[a] += 1
+                continue
+            self.newest[slot] = b.seq
+            if H is None:
+                H, have = self.H.copy(), self.have.copy()
+            assert have is not None
+            H[slot] = b.state if delivery.delay == 0 else apply_rows(b.state.reshape(1, -1), self.phi(delivery.delay))[0]
+            have[slot] = True
+            applied += 1
+        if H is not None:
+            self.H, self.have = H, have  # type: ignore[assignment]
+            self._z = None
+        return applied
 
     # -- step 6 --------------------------------------------------------------------------------
     def z_hat(self) -> np.ndarray:
         """(4-8)/(4-44)/(5-5): sum_j (x_hat_j - x_hat_i) + sum_l (x_l - x_hat_i), ascending ids.
 
-        A neighbour whose first broadcast has not arrived yet (only under network delay) is left out.
-        """
-        own = self.estimates[self.id]
+        A neighbour whose first broadcast has not arrived yet (only under network delay) is left out."""
+        H, have = self.H, self.have
+        own = H[: len(self.ids)]
         z = np.zeros_like(own)
-        assert self.neighbours is not None
-        if self._order[0] is not self.neighbours:  # sorted once per neighbour set, not per sample
-            self._order = (self.neighbours, tuple(sorted(self.neighbours)))
-        for j in self._order[1]:
-            x_hat = self.estimates.get(j)
-            if x_hat is not None:
-                z = z + (x_hat - own)
-        for leader in sorted(self.leader_states):
-            z = z + (self.leader_states[leader] - own)
+        for slots, has in self._neighbour_columns:
+            z = np.where((has & have[slots])[:, None], z + (H[slots] - own), z)
+        for rows, has in self._fed_columns:
+            z = np.where(has[:, None], z + (self.fed[rows] - own), z)
         return z
 
-    def control(self) -> np.ndarray:
+    def control(self, only: Collection[AgentId] | None = None) -> dict[AgentId, np.ndarray]:
         """u_i = K z_hat_i (4-7), (4-43), (5-4); the z_hat of steps 2-4 when step 5 changed no estimate."""
-        return self.K @ (self._z if self._z is not None else self.z_hat())
+        z = self._z if self._z is not None else self.z_hat()
+        u = apply_rows(z, self.K)
+        return {i: u[a] for a, i in enumerate(self.ids) if only is None or i in only}
+
+    def stale(self) -> dict[AgentId, int]:
+        return {i: self.stale_counts[a] for a, i in enumerate(self.ids)}
+
+    def link_drops(self) -> dict[str, dict[str, int]]:
+        return {}
+
+    def estimates(self, agent: AgentId) -> dict[AgentId, np.ndarray]:
+        """What agent `agent` holds: its own estimate and those of its neighbours heard from."""
+        a = self.index[agent]
+        held = {agent: self.H[a]} if self.sample >= 0 else {}
+        held.update({j: self.H[slot] for (b, j), slot in self.slot.items() if b == a and self.have[slot]})
+        return held
+
+
+def _columns(rows: list[list[int]]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Ragged rows of indices as columns: column d holds each row's d-th index (0 where it has none)
+    and whether it has one."""
+    width = max((len(r) for r in rows), default=0)
+    return [(np.array([r[d] if d < len(r) else 0 for r in rows], dtype=np.intp), np.array([d < len(r) for r in rows], dtype=bool))
+            for d in range(width)]
+
+
+class FollowerAgent(BankAgent):
+    """Follower i on its own: a FollowerBank of one agent, with what it holds open to inspection."""
+
+    bank: FollowerBank
+
+    @classmethod
+    def single(cls, agent_id: AgentId, K: np.ndarray, rule: Any, propagator: Propagator, heartbeat: int | None = None) -> FollowerAgent:
+        return cls(FollowerBank([agent_id], K, [rule], propagator, heartbeat))
+
+    @property
+    def estimates(self) -> dict[AgentId, np.ndarray]:
+        return self.bank.estimates(self.id)
+
+    def z_hat(self) -> np.ndarray:
+        z: np.ndarray = self.bank.z_hat()[0]
+        return z
+
+    @property
+    def last_error_norm(self) -> float:
+        return float(self.bank.error_norms[0])
+
+    @property
+    def last_z_norm(self) -> float:
+        return float(self.bank.z_norms[0])
+

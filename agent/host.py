@@ -1,4 +1,5 @@
-"""The agent host role: K follower agents in one program, each keeping its own identity on the wire.
+"""The agent host role: K follower agents in one program, each keeping its own identity on the wire,
+computed together as the model's bank (agent/bank.py).
 
 What a sample asks of it (runtime/protocol.py says when): steps 2-4 of every hosted agent on the
 plant's sensing, each broadcast published on its sender's key (to netem), deliveries applied in
@@ -8,13 +9,15 @@ many broadcasts each sent. The same object runs in its own process over Zenoh or
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from etswarm.agent.lookahead import AgentAhead, Wiring
+from etswarm.agent.bank import AgentBank, ObjectBank, Wiring
+from etswarm.agent.lookahead import AgentAhead
 from etswarm.contracts.admission import Facts
 from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Delivery, Inputs, InputsBatch, Sense
-from etswarm.contracts.model import Agent, fed, fed_ever
+from etswarm.contracts.model import Agent, BankModel, fed, fed_ever
 from etswarm.contracts.scenario import scenario_of
 from etswarm.runtime.bus import Bus, Crashed, Program
 from etswarm.runtime.event_clock import BATCH_ROUNDS
@@ -29,10 +32,19 @@ class AgentHost:
         self.n_samples = self.s.n_samples
         self.hosts: dict[str, list[int]] = config["hosts"]
         self.dt = self.s.dt
-        self.agents: dict[int, Agent] = dict(sorted(self.s.model.agents(self.s, list(config["agents"])).items()))
+        model, configs = self.s.model, list(config["agents"])
+        self.ids: tuple[int, ...] = tuple(sorted(int(c["id"]) for c in configs))
+        self.agents: dict[int, Agent] = {}  # the event clock's: one object per agent, each run ahead on its own
+        if self.clock.runs_ahead or not isinstance(model, BankModel):
+            self.agents = dict(sorted(model.agents(self.s, configs).items()))
+            self.bank: AgentBank = ObjectBank(self.agents)
+        else:
+            self.bank = model.bank(self.s, configs)
+        if tuple(self.bank.ids) != self.ids:
+            raise ValueError(f"model {model.name!r}: its agents are {list(self.bank.ids)}, the host was given {list(self.ids)}")
         self.applied = 0
         self.skipped = 0  # wall clock: sensings skipped because a newer one had arrived
-        self._wiring: dict[str, dict[int, tuple[tuple[int, ...], frozenset[int]]]] = {}
+        self._wiring: dict[str, Wiring] = {}
         self.ahead: dict[int, AgentAhead] = {}  # the event clock's: each agent run ahead on its replica
         self._inputs: list[Inputs] = []  # the event clock's: reports to the plant not sent yet
 
@@ -44,30 +56,26 @@ class AgentHost:
         keys = self.bus.keys
         if self.clock.name == "event":  # its own round markers, which bring its deliveries
             return {keys.sense(self.bus.name): "sense", keys.routed_to(self.bus.name): "routed"}
-        return {keys.sense(self.bus.name): "sense", keys.routed(): "routed", **{keys.inbox(i): "inbox" for i in self.agents}}
+        return {keys.sense(self.bus.name): "sense", keys.routed(): "routed", **{keys.inbox(i): "inbox" for i in self.ids}}
 
     def run(self) -> Program:
         return self.clock.host(self)
 
-    def wiring(self, k: int) -> dict[int, tuple[tuple[int, ...], frozenset[int]]]:
+    def wiring(self, k: int) -> Wiring:
         """Who feeds and who neighbours each hosted agent at sample k (computed once per graph)."""
         graph = self.s.topology.graph_at(k)
         wiring = self._wiring.get(graph.name)
         if wiring is None:
-            wiring = self._wiring[graph.name] = {i: (tuple(sorted(fed(self.s, graph, i))), graph.neighbours(i)) for i in self.agents}
+            wiring = self._wiring[graph.name] = Wiring(graph.name, tuple(tuple(sorted(fed(self.s, graph, i))) for i in self.ids),
+                                                       tuple(graph.neighbours(i) for i in self.ids))
         return wiring
 
     def sense(self, k: int, msg: Sense, allow_gap: bool) -> list[Broadcast]:
         """Steps 2-4 of every hosted agent; publishes and returns their broadcasts of sample k."""
-        wiring = self.wiring(k)
-        key = self.bus.keys.broadcast
-        sent: list[Broadcast] = []
-        for i, agent in self.agents.items():
-            leaders, neighbours = wiring[i]
-            out = agent.sense(k, msg.states[i], {leader: msg.leaders[leader] for leader in leaders}, neighbours, allow_gap=allow_gap)
-            for b in out:
-                self.bus.put(key(b.sender), b, "inter_agent")
-            sent += out
+        sent = self.bank.sense(k, msg.states, msg.leaders, self.wiring(k), allow_gap=allow_gap)
+        key, put = self.bus.keys.broadcast, self.bus.put
+        for b in sent:
+            put(key(b.sender), b, "inter_agent")
         return sent
 
     def actuate(self, k: int, sent: list[Broadcast], final: bool, only: set[int] | None = None) -> None:
@@ -76,12 +84,10 @@ class AgentHost:
         counts: dict[int, int] = {}
         for b in sent:
             counts[b.sender] = counts.get(b.sender, 0) + 1
-        inputs = {i: agent.control() for i, agent in self.agents.items() if only is None or i in only}
-        self.bus.put(self.bus.keys.actuate(self.bus.name), Actuate(k, self.bus.name, inputs, counts, final), "actuation")
+        self.bus.put(self.bus.keys.actuate(self.bus.name), Actuate(k, self.bus.name, self.bank.control(only), counts, final), "actuation")
 
     def apply(self, deliveries: list[Delivery]) -> None:
-        for d in sorted(deliveries, key=lambda d: (d.receiver, d.broadcast.sender, d.broadcast.seq)):
-            self.applied += self.agents[d.receiver].receive(d)
+        self.applied += self.bank.receive(sorted(deliveries, key=lambda d: (d.receiver, d.broadcast.sender, d.broadcast.seq)))
 
     # -- the event clock (runtime/event_clock.py) ------------------------------------------------------
     def start_ahead(self, msg: Sense) -> None:
@@ -95,9 +101,12 @@ class AgentHost:
             self.ahead[i] = AgentAhead(agent, replica, i, self._wiring_of(i))
             self.ahead[i].start()
 
-    def _wiring_of(self, i: int) -> Wiring:
+    def _wiring_of(self, i: int) -> Callable[[int], tuple[tuple[int, ...], frozenset[int]]]:
+        a = self.ids.index(i)
+
         def wiring(k: int) -> tuple[tuple[int, ...], frozenset[int]]:
-            return self.wiring(k)[i]
+            w = self.wiring(k)
+            return w.fed[a], w.neighbours[a]
         return wiring
 
     def settle(self, k: int, deliveries: list[Delivery]) -> set[int]:
@@ -138,30 +147,21 @@ class AgentHost:
     def cohosted(self, k: int, sent: list[Broadcast]) -> int:
         """Wall clock: deliveries due now from this host's own broadcasts of sample k to its own agents."""
         graph = self.s.topology.graph_at(k)
-        return sum(1 for b in sent for j in graph.neighbours(b.sender) if j in self.agents)
+        ids = set(self.ids)
+        return sum(1 for b in sent for j in graph.neighbours(b.sender) if j in ids)
 
     def crash_if_scripted(self, k: int) -> None:
         """netem.faults kind = "crash": the agent crashes (its process really exits)."""
         for agent_id, at in self.s.netem.crashes.items():
-            if agent_id in self.agents and k >= at:
+            if agent_id in self.ids and k >= at:
                 raise Crashed(f"agent {agent_id} crashed at sample {k} (scripted fault netem.faults)")
 
     def report(self) -> dict[str, Any]:
-        return {"cpu_s": time.process_time(), "agents": list(self.agents), "published": dict(self.bus.published),
+        return {"cpu_s": time.process_time(), "agents": list(self.ids), "published": dict(self.bus.published),
                 "applied": self.applied, "skipped_samples": self.skipped,
                 "samples_run_ahead": sum(a.samples_run for a in self.ahead.values()) if self.ahead else None,
                 "samples_rewound": sum(a.rewound for a in self.ahead.values()) if self.ahead else None,
-                "stale": {i: a.stale for i, a in self.agents.items()},
-                "decode_errors": dict(self.bus.decode_errors), "link_drops": self.link_drops()}
-
-    def link_drops(self) -> dict[str, dict[str, int]]:
-        """Messages the hosted agents refused for a reason of their link ("j->i" -> cause -> count)."""
-        out: dict[str, dict[str, int]] = {}
-        for i, agent in self.agents.items():
-            drops = getattr(agent, "link_drops", None)
-            for sender, causes in (drops() if drops is not None else {}).items():
-                out[f"{sender}->{i}"] = {cause: int(n) for cause, n in causes.items()}
-        return out
+                "stale": self.bank.stale(), "decode_errors": dict(self.bus.decode_errors), "link_drops": self.bank.link_drops()}
 
 
 def main(argv: list[str] | None = None) -> int:

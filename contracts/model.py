@@ -9,7 +9,7 @@ clock, driven the same way by the in-process engine and by the Zenoh processes.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 from etswarm.contracts.messages import Broadcast, Delivery
@@ -39,6 +39,14 @@ class Agent(Protocol):
 
     # Optional: `link_drops() -> {sender: {cause: n}}`, messages it received and refused for a reason of
     # the link (formation_stopgo: "range", the sender beyond R_s); they count as drops of link sender->i.
+
+
+@runtime_checkable
+class BankModel(Protocol):
+    """A model that computes the agents of a host together, as arrays (agent/bank.py): `bank(s, configs)`
+    gives one object for them all. Without it the host drives the model's `agents()` one by one."""
+
+    def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> Any: ...
 
 
 class Plant(Protocol):

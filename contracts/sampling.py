@@ -55,3 +55,23 @@ def stable_dt(A: np.ndarray, B: np.ndarray, K: np.ndarray, dt: float, hs: dict[s
         if sampled_loop(A, B, K, dt / 2**j, hs).stable:
             return dt / 2**j
     return None
+
+
+def apply_rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """Every row x of X times M (M x, for x a row of X): written out column by column, multiplies and
+    adds in a fixed order with no fused multiply-add, so that a row's result does not depend on the
+    other rows, on how many there are, or on the machine's BLAS. The plant (plant/linear.py) and the
+    agents (agent/follower.py) step with it, so a host's replica of one agent computes the plant's bits."""
+    out = X[:, 0:1] * M[:, 0]
+    for j in range(1, M.shape[1]):
+        out = out + X[:, j:j + 1] * M[:, j]
+    return out
+
+
+def row_norms(X: np.ndarray) -> np.ndarray:
+    """The Euclidean norm of every row, its squares summed in column order (as apply_rows)."""
+    total = X[:, 0] * X[:, 0]
+    for j in range(1, X.shape[1]):
+        total = total + X[:, j] * X[:, j]
+    out: np.ndarray = np.sqrt(total)
+    return out

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from etswarm.agent.follower import FollowerAgent, Propagator
+from etswarm.agent.follower import FollowerAgent, FollowerBank, Propagator
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.topology import AgentId, Graph
-from etswarm.models.linear_consensus import TriggerSpec, parse_trigger
+from etswarm.models.linear_consensus import TriggerSpec, follower_bank, parse_trigger
 from etswarm.plant.linear import LinearPlant
 
 if TYPE_CHECKING:
@@ -86,12 +86,13 @@ class AverageConsensus:
         return {i: {"id": i, "trigger": trigger.kind.params(trigger.spec, i, design), "heartbeat": trigger.heartbeat}
                 for i in s.followers}
 
+    def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FollowerBank:
+        """The agents of one host, computed together: K = I, estimates held (A = 0)."""
+        n, trigger = s.state_size, s.params
+        return follower_bank([{**c, "K": np.eye(n).tolist()} for c in configs], trigger.kind, Propagator(np.zeros((n, n)), s.dt))
+
     def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, FollowerAgent]:
-        trigger: TriggerSpec = s.params
-        n = s.state_size
-        phi = Propagator(np.zeros((n, n)), s.dt)  # A = 0: estimates are held
-        return {int(c["id"]): FollowerAgent(int(c["id"]), np.eye(n), trigger.kind.build(c["trigger"]), phi, c["heartbeat"])
-                for c in sorted(configs, key=lambda c: int(c["id"]))}
+        return {int(c["id"]): FollowerAgent(self.bank(s, [c])) for c in configs}
 
     def plant(self, s: Scenario) -> LinearPlant:
         n = s.state_size

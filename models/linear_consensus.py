@@ -1,8 +1,8 @@
 """The model of chapters 4 and 5: linear agents x' = A x + B u (4-1), (4-2), (5-1), (5-2) with
 model-based estimates and event-triggered broadcasts, one leader (consensus, chapter 4) or several
 (containment, chapter 5). Its tables: [dynamics] A, B; [trigger] (a rule from agent/triggers.py or the
-user's own); [gains] P, margin. Its parts: the exact ZOH plant (plant/linear.py), FollowerAgent
-(agent/follower.py), the error metric (4-4)/(5-3) (contracts/metrics.py) and the gain design with the
+user's own); [gains] P, margin. Its parts: the exact ZOH plant (plant/linear.py), the followers of a
+host as one FollowerBank (agent/follower.py), the error metric (4-4)/(5-3) (contracts/metrics.py) and the gain design with the
 certified threshold (contracts/design.py).
 """
 from __future__ import annotations
@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from etswarm.agent.follower import FollowerAgent, Propagator
+from etswarm.agent.follower import FollowerAgent, FollowerBank, Propagator
 from etswarm.agent.triggers import RULES, THRESHOLDS, EstimateSpec, RuleType, rule_type
 from etswarm.contracts import fields as f
 from etswarm.contracts.errors import Problem, ScenarioError
@@ -93,12 +93,15 @@ class LinearConsensus:
         return {i: {"id": i, "K": design.K.tolist(), "trigger": p.trigger.kind.params(p.trigger.spec, i, design),
                     "heartbeat": p.trigger.heartbeat} for i in s.followers}
 
-    def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, FollowerAgent]:
+    def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FollowerBank:
+        """The followers of one host, computed together."""
         p: LinearParams = s.params
         held = getattr(p.trigger.kind, "holds_estimates", False)  # rule "zoh": x_hat_j constant between broadcasts
-        phi = Propagator(np.zeros_like(p.A) if held else p.A, s.dt)  # shared by the agents of one host: expm once per delay
-        return {int(c["id"]): FollowerAgent(int(c["id"]), np.array(c["K"]), p.trigger.kind.build(c["trigger"]), phi, c["heartbeat"])
-                for c in sorted(configs, key=lambda c: int(c["id"]))}
+        return follower_bank(configs, p.trigger.kind, Propagator(np.zeros_like(p.A) if held else p.A, s.dt))
+
+    def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, FollowerAgent]:
+        """Each follower on its own, a bank of one (the event clock runs each ahead of the plant)."""
+        return {int(c["id"]): FollowerAgent(self.bank(s, [c])) for c in configs}
 
     def plant(self, s: Scenario) -> LinearPlant:
         p: LinearParams = s.params
@@ -140,6 +143,16 @@ class LinearConsensus:
             raise ScenarioError([Problem("trigger.c", "<missing>", "a given c for every follower (needed by --threshold given)")], s.source)
         trigger = replace(p.trigger, spec=replace(spec, threshold=mode))
         return s.replace(params=replace(p, trigger=trigger))
+
+
+def follower_bank(configs: list[dict[str, Any]], kind: RuleType, phi: Propagator) -> FollowerBank:
+    """A FollowerBank from the followers' configs (each its id, K, trigger params and heartbeat)."""
+    configs = sorted(configs, key=lambda c: int(c["id"]))
+    K = np.array(configs[0]["K"], dtype=float)
+    for c in configs:
+        if not np.array_equal(np.array(c["K"], dtype=float), K) or c["heartbeat"] != configs[0]["heartbeat"]:
+            raise ValueError(f"follower {c['id']}: a bank's followers share K and the heartbeat")
+    return FollowerBank([int(c["id"]) for c in configs], K, [kind.build(c["trigger"]) for c in configs], phi, configs[0]["heartbeat"])
 
 
 def _dynamics(raw: dict[str, Any], out: list[Problem]) -> tuple[np.ndarray | None, np.ndarray | None]:

@@ -3,14 +3,17 @@
 The plant is pure: `step(inputs)` advances every agent from t_k to t_{k+1} with u_i held constant
 (docs/semantics.md, step 1); leaders have u = 0. The discretisation is expm([[A, B], [0, 0]] dt), which is what
 scipy.signal.cont2discrete(method="zoh") computes (tests/test_plant.py checks they agree); importing
-scipy.signal costs 0.66 s of start-up in every plant process, scipy.linalg.expm does not.
+scipy.signal costs 0.66 s of start-up in every plant process, scipy.linalg.expm does not. The states
+are one array, a row per agent, stepped by apply_rows (contracts/sampling.py): each row's arithmetic is
+the same whichever agents the plant holds, so the event clock's replica of one agent
+(LinearConsensus.local_plant) computes the plant's bits.
 """
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 
 import numpy as np
-from etswarm.contracts.sampling import zoh
+from etswarm.contracts.sampling import apply_rows, zoh
 from etswarm.contracts.topology import AgentId
 from etswarm.plant.inputs import require_inputs
 
@@ -25,23 +28,27 @@ class LinearPlant:
         self.m = m
         self.input_size = m
         self.followers = frozenset(followers)
-        self._states = {i: np.array(x, dtype=float) for i, x in sorted(initial.items())}
+        self.ids = tuple(sorted(initial))
+        self.row = {i: r for r, i in enumerate(self.ids)}
+        self._follower_ids = tuple(i for i in self.ids if i in self.followers)
+        self._follower_rows = np.array([self.row[i] for i in self._follower_ids], dtype=np.intp)
+        self._X = np.array([np.asarray(initial[i], dtype=float) for i in self.ids], dtype=float).reshape(len(self.ids), A.shape[0])
         self.sample = 0
 
     def states(self) -> dict[AgentId, np.ndarray]:
         """x(t_k) of every agent (copies)."""
-        return {i: x.copy() for i, x in self._states.items()}
+        X = self._X.copy()
+        return {i: X[r] for r, i in enumerate(self.ids)}
 
     def state(self, agent: AgentId) -> np.ndarray:
-        return self._states[agent].copy()
+        return self._X[self.row[agent]].copy()
 
     def step(self, inputs: Mapping[AgentId, np.ndarray]) -> None:
         """Hold every follower's u_i(t_k) over [t_k, t_k + dt) and integrate exactly."""
         require_inputs(self.followers, inputs, self.sample)
-        for i, x in self._states.items():
-            if i in self.followers:
-                u = np.asarray(inputs[i], dtype=float).reshape(self.m)
-                self._states[i] = self.Ad @ x + self.Bd @ u
-            else:
-                self._states[i] = self.Ad @ x
+        X = apply_rows(self._X, self.Ad)
+        if len(self._follower_rows):
+            U = np.array([np.asarray(inputs[i], dtype=float).reshape(self.m) for i in self._follower_ids])
+            X[self._follower_rows] += apply_rows(U, self.Bd)
+        self._X = X
         self.sample += 1

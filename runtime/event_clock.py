@@ -48,7 +48,7 @@ class EventPlantSide(Protocol):
 class EventHostSide(Protocol):
     bus: Bus
     n_samples: int
-    agents: dict[int, Any]
+    ids: tuple[int, ...]
 
     def start_ahead(self, msg: Sense) -> None: ...
     def settle(self, k: int, deliveries: list[Delivery]) -> set[int]: ...
@@ -69,6 +69,7 @@ class EventDriven:
     """The virtual clock's samples, with messages only at the samples where something happens."""
 
     name = "event"
+    runs_ahead = True  # each agent is run ahead of the plant on its own replica (agent/lookahead.py)
     allows_gaps = False
     delays_in = "samples"
 
@@ -112,7 +113,7 @@ class EventDriven:
         if msg.sample != 0:
             raise Stopped(f"host {name}: first sensing of sample {msg.sample}, expected 0")
         h.start_ahead(msg)
-        h.report_ahead(0, set(h.agents))
+        h.report_ahead(0, set(h.ids))
         while True:
             while not routed:
                 self._host_take(h, *(yield None), routed)

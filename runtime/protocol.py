@@ -63,7 +63,7 @@ class HostSide(Protocol):
     bus: Bus
     n_samples: int
     dt: float
-    agents: dict[int, Any]
+    ids: tuple[int, ...]
     skipped: int
 
     def sense(self, k: int, msg: Sense, allow_gap: bool) -> list[Broadcast]: ...
@@ -86,6 +86,7 @@ class LockStep:
     """The virtual clock: lock-step samples, bit for bit the same on every bus."""
 
     name = "virtual"
+    runs_ahead = False  # agents are computed sample by sample, all together (the event clock runs each ahead on its own)
     allows_gaps = False
     delays_in = "samples"  # netem delays a delivery by whole samples
 
@@ -196,7 +197,7 @@ class LockStep:
                 return None
             if msg.sample != k:
                 raise Stopped(f"host {h.bus.name}: routing marker of sample {msg.sample} while at sample {k}")
-            return sum(msg.counts.get(i, 0) for i in h.agents)
+            return sum(msg.counts.get(i, 0) for i in h.ids)
         raise Stopped(f"host {h.bus.name}: unexpected {topic!r} at sample {k}")
 
     # -- network emulation ---------------------------------------------------------------------------
@@ -236,6 +237,7 @@ class Paced:
     """The wall clock: sample k starts at start + k dt; nobody waits for anybody beyond a period."""
 
     name = "wall"
+    runs_ahead = False
     allows_gaps = True
     delays_in = "seconds"  # netem holds a delivery for delay_ms +- jitter_ms
 
@@ -308,7 +310,7 @@ class Paced:
         way through netem: wait for them until `until` (netem may drop or delay them), so that agents
         hosted together see each other's broadcasts in the same sample, as on the virtual clock."""
         while True:
-            waiting = sum(1 for d in early.get(k, []) if d.broadcast.sample == k and d.broadcast.sender in h.agents) < cohosted
+            waiting = sum(1 for d in early.get(k, []) if d.broadcast.sample == k and d.broadcast.sender in h.ids) < cohosted
             remaining = until - time.monotonic() if waiting else 0.0
             event: Event = yield max(remaining, 0.0)
             topic, msg = event

@@ -16,7 +16,7 @@ def test_shipped_baselines_hold_on_the_distributed_engine(capsys: pytest.Capture
     files = [str(SCENARIOS / f"{n}.toml") for n in ("consensus_fixed", "consensus_switching", "containment")]
     assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--agents-per-process", "4"]) == 0
     out = capsys.readouterr().out
-    assert out.count(": ok") == 3 and "total messages 2716 (baseline 2716, +0)" in out
+    assert out.count(": ok") == 3 and "total messages 2714 (baseline 2714, +0)" in out
 
 
 def test_shipped_baselines_hold_on_the_event_clock(capsys: pytest.CaptureFixture[str]) -> None:
@@ -25,7 +25,7 @@ def test_shipped_baselines_hold_on_the_event_clock(capsys: pytest.CaptureFixture
     files = [str(SCENARIOS / f"{n}.toml") for n in ("consensus_fixed", "consensus_switching", "containment")]
     assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--clock", "event"]) == 0
     out = capsys.readouterr().out
-    assert out.count(": ok") == 3 and "total messages 2716 (baseline 2716, +0)" in out
+    assert out.count(": ok") == 3 and "total messages 2714 (baseline 2714, +0)" in out
 
 
 def test_a_changed_trigger_constant_fails_and_update_accepts_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -17,7 +17,7 @@ ZERO = np.zeros((2, 2))
 
 
 def agent(i: int, c: float = 0.05, a: np.ndarray = A) -> FollowerAgent:
-    return FollowerAgent(i, K, EstimateTrigger(c), Propagator(a, DT))
+    return FollowerAgent.single(i, K, EstimateTrigger(c), Propagator(a, DT))
 
 
 def deliver(agents: dict[int, FollowerAgent], out: list[Broadcast], sample: int, graph: Graph) -> None:

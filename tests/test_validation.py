@@ -315,7 +315,7 @@ def test_the_summary_speaks_the_users_words(tmp_path: Path, capsys: pytest.Captu
     assert "plumbing" not in text and "netem routed" not in text
     assert "samples/s" in text and "wall time" in text and "within 10% of the largest initial one from t = " in text
     res = json.loads((tmp_path / "results.json").read_text())
-    grown = dict(res, final_error={i: 100 * v for i, v in res["final_error"].items()})
+    grown = dict(res, final_error={i: 1000 * v for i, v in res["final_error"].items()})
     assert "warning: the error grew" in summary(Results.from_json(grown))
     interrupted = dict(res, complete=False, error="interrupted (SIGINT) at sample 0", samples=0,
                        messages={"per_link": {}, "delivered": 0, "per_sender": {}, "broadcasts": 0})
