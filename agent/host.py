@@ -53,10 +53,7 @@ class AgentHost:
         return Facts.of(self.s, self.hosts)
 
     def subscriptions(self) -> dict[str, str]:
-        keys = self.bus.keys
-        if self.clock.name == "event":  # its own round markers, which bring its deliveries
-            return {keys.sense(self.bus.name): "sense", keys.routed_to(self.bus.name): "routed"}
-        return {keys.sense(self.bus.name): "sense", keys.routed(): "routed", **{keys.inbox(i): "inbox" for i in self.ids}}
+        return self.clock.host_subscriptions(self.bus.keys, self.bus.name, self.ids)
 
     def run(self) -> Program:
         return self.clock.host(self)

@@ -1,10 +1,10 @@
 """Errors from the true states: consensus error (4-4) or containment error (5-3), per follower."""
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 
 import numpy as np
+from etswarm.contracts.sampling import row_norms
 from etswarm.contracts.scenario import Scenario
 from etswarm.contracts.topology import AgentId, Graph
 
@@ -21,14 +21,9 @@ class ErrorMetric:
             self._weights[name] = g.containment_weights(self.followers, self.leaders)
 
     def errors(self, states: Mapping[AgentId, np.ndarray], graph: Graph) -> dict[AgentId, float]:
+        X = np.stack([states[i] for i in self.followers])
         if len(self.leaders) == 1:
-            x0 = states[self.leaders[0]]
-            return {i: _norm(states[i] - x0) for i in self.followers}
-        w = self._weights[graph.name]
-        xl = np.stack([states[leader] for leader in self.leaders])
-        targets = w @ xl
-        return {i: _norm(states[i] - targets[k]) for k, i in enumerate(self.followers)}
-
-
-def _norm(v: np.ndarray) -> float:
-    return math.sqrt(float(v @ v))
+            targets = states[self.leaders[0]]
+        else:
+            targets = self._weights[graph.name] @ np.stack([states[leader] for leader in self.leaders])
+        return dict(zip(self.followers, row_norms(X - targets).tolist(), strict=True))

@@ -30,6 +30,8 @@ class Network:
         self._state: dict[LinkKey, Link] = {}
         self._pending: dict[int, list[Delivery]] = defaultdict(list)
         self.sample = -1
+        self._perfect: dict[LinkKey, bool] = {}  # links with nothing to emulate: no draw, no delay
+        self._receivers: dict[tuple[str, AgentId], tuple[AgentId, ...]] = {}  # (graph, sender) -> its neighbours, ascending
 
     def link(self, sender: AgentId, receiver: AgentId) -> Link:
         key = (sender, receiver)
@@ -59,11 +61,25 @@ class Network:
             self.links[(d.broadcast.sender, d.receiver)].delivered += 1
         return out
 
+    def _is_perfect(self, key: LinkKey) -> bool:
+        perfect = self._perfect.get(key)
+        if perfect is None:
+            perfect = self._perfect[key] = self.spec.spec(*key).perfect and not self.spec.windows
+        return perfect
+
     def _fan_out(self, b: Broadcast) -> list[tuple[Delivery, float]]:
         out: list[tuple[Delivery, float]] = []
-        for receiver in sorted(self.topology.graph_at(b.sample).neighbours(b.sender)):
-            counters = self.links[(b.sender, receiver)]
+        graph = self.topology.graph_at(b.sample)
+        receivers = self._receivers.get((graph.name, b.sender))
+        if receivers is None:
+            receivers = self._receivers[graph.name, b.sender] = tuple(sorted(graph.neighbours(b.sender)))
+        for receiver in receivers:
+            key = (b.sender, receiver)
+            counters = self.links[key]
             counters.sent += 1
+            if self._is_perfect(key):  # what transmit() would say without a draw: one copy, now
+                out.append((Delivery(receiver, b.sample, b), 0.0))
+                continue
             link = self.link(b.sender, receiver)
             cause: str | None
             if any(w.cuts(b.sender, receiver, b.sample) for w in self.spec.windows):

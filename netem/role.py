@@ -26,6 +26,7 @@ class NetemRole:
         self.clock = clock_named(config.get("clock"))
         self.n_samples = self.s.n_samples
         self.hosts: dict[str, list[int]] = config["hosts"]
+        self.host_of = {i: h for h, ids in self.hosts.items() for i in ids}
         self.network = Network(self.s.topology, self.s.netem, self.clock.delays_in)
         self.seen = EventLog()  # every broadcast received: sample, sender, kind, seq
 
@@ -34,10 +35,7 @@ class NetemRole:
         return Facts.of(self.s, self.hosts)
 
     def subscriptions(self) -> dict[str, str]:
-        keys = self.bus.keys
-        if self.clock.name == "event":  # netem coordinates the rounds (runtime/event_clock.py)
-            return {keys.broadcast_all(): "bcast", keys.ahead_all(): "ahead"}
-        return {keys.broadcast_all(): "bcast", keys.round(): "round"}
+        return self.clock.netem_subscriptions(self.bus.keys)
 
     def run(self) -> Program:
         return self.clock.netem(self)

@@ -47,8 +47,7 @@ class Trace:
         row = self._chunks[-1][at]
         e = len(self.error_ids)
         row[:e] = [errors[i] for i in self.error_ids]
-        for k, a in enumerate(self.agents):
-            row[e + k * self.n:e + (k + 1) * self.n] = states[a]
+        row[e:] = np.concatenate([states[a] for a in self.agents])
         self.samples.append(sample)
         self._rows = None
 

@@ -54,10 +54,7 @@ class PlantRole:
         return Facts.of(self.s, self.hosts, self.input_size)
 
     def subscriptions(self) -> dict[str, str]:
-        keys = self.bus.keys
-        if self.clock.name == "event":
-            return {keys.actuate_all(): "actuate", keys.advance(): "advance"}
-        return {keys.actuate_all(): "actuate", keys.routed(): "routed"}
+        return self.clock.plant_subscriptions(self.bus.keys)
 
     def run(self) -> Program:
         return self.clock.plant(self)

@@ -29,6 +29,7 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any, Protocol
 
+from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Advance, Advances, Ahead, Broadcast, Delivery, Inputs, Routed, Sense
 from etswarm.runtime.bus import Bus, Program, Stopped
 
@@ -72,6 +73,21 @@ class EventDriven:
     runs_ahead = True  # each agent is run ahead of the plant on its own replica (agent/lookahead.py)
     allows_gaps = False
     delays_in = "samples"
+
+    # -- what each role listens to -------------------------------------------------------------------
+    @staticmethod
+    def plant_subscriptions(keys: Keys) -> dict[str, str]:
+        return {keys.actuate_all(): "actuate", keys.advance(): "advance"}
+
+    @staticmethod
+    def host_subscriptions(keys: Keys, name: str, ids: tuple[int, ...]) -> dict[str, str]:
+        """Its sensing, and its own round markers, which bring its deliveries."""
+        return {keys.sense(name): "sense", keys.routed_to(name): "routed"}
+
+    @staticmethod
+    def netem_subscriptions(keys: Keys) -> dict[str, str]:
+        """Netem coordinates the rounds: it hears every broadcast and every host's next event."""
+        return {keys.broadcast_all(): "bcast", keys.ahead_all(): "ahead"}
 
     # -- plant ---------------------------------------------------------------------------------------
     def plant(self, p: EventPlantSide) -> Program:

@@ -60,6 +60,8 @@ class LocalBus:
         self._subscriptions: list[tuple[str, LocalEndpoint, str]] = []
         self._taps: list[tuple[str, Tap]] = []
         self._routes: dict[str, tuple[list[tuple[deque[Event], str]], list[Tap]]] = {}  # key -> (inboxes, taps), resolved once
+        self._exact: dict[str, list[int]] | None = None  # subscriptions without a wildcard, by key (built at the first put)
+        self._wild: list[int] = []
 
     def endpoint(self, role: str, name: str) -> LocalEndpoint:
         return LocalEndpoint(self, role, name)
@@ -67,16 +69,17 @@ class LocalBus:
     def subscribe(self, pattern: str, endpoint: LocalEndpoint, topic: str) -> None:
         self._subscriptions.append((pattern, endpoint, topic))
         self._routes.clear()
+        self._exact = None
 
     def tap(self, pattern: str, callback: Tap) -> None:
         self._taps.append((pattern, callback))
         self._routes.clear()
+        self._exact = None
 
     def deliver(self, key: str, message: Message) -> None:
         route = self._routes.get(key)
         if route is None:
-            route = self._routes[key] = ([(ep.inbox, topic) for pattern, ep, topic in self._subscriptions if matches(pattern, key)],
-                                         [tap for pattern, tap in self._taps if matches(pattern, key)])
+            route = self._routes[key] = self._route(key)
         for inbox, topic in route[0]:
             inbox.append((topic, message))
         for tap in route[1]:
@@ -84,6 +87,20 @@ class LocalBus:
                 tap(key, message)
             except BaseException as exc:  # the orchestrator's own (Diverged, Ctrl-C): through the role's code untouched
                 raise _FromTap(exc) from exc
+
+    def _route(self, key: str) -> tuple[list[tuple[deque[Event], str]], list[Tap]]:
+        """Who gets a message put on `key`, in the order they subscribed: a subscription without a
+        wildcard is looked up by its key, only the others are matched (a run of N agents has about N
+        inbox keys and as many subscriptions: matching each against each costs N^2)."""
+        if self._exact is None:
+            self._exact = {}
+            for n, (pattern, _, _) in enumerate(self._subscriptions):
+                if "*" not in pattern:
+                    self._exact.setdefault(pattern, []).append(n)
+            self._wild = [n for n, (pattern, _, _) in enumerate(self._subscriptions) if "*" in pattern]
+        chosen = sorted(self._exact.get(key, []) + [n for n in self._wild if matches(self._subscriptions[n][0], key)])
+        return ([(self._subscriptions[n][1].inbox, self._subscriptions[n][2]) for n in chosen],
+                [tap for pattern, tap in self._taps if matches(pattern, key)])
 
     def run(self, roles: list[tuple[LocalEndpoint, Role]]) -> None:
         """Drive every role's program to its end; each role's report is put on its report key.

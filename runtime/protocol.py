@@ -31,6 +31,7 @@ from collections.abc import Generator
 from typing import Any, Protocol
 
 import numpy as np
+from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Actuate, Broadcast, Delivery, Round, Routed, Sense
 from etswarm.runtime.bus import Bus, Event, Program, Stopped, Wait
 
@@ -77,6 +78,7 @@ class NetemSide(Protocol):
     bus: Bus
     n_samples: int
     network: Any
+    host_of: dict[int, str]
 
     def received(self, b: Broadcast) -> Broadcast: ...
     def publish(self, deliveries: list[Delivery]) -> None: ...
@@ -89,6 +91,20 @@ class LockStep:
     runs_ahead = False  # agents are computed sample by sample, all together (the event clock runs each ahead on its own)
     allows_gaps = False
     delays_in = "samples"  # netem delays a delivery by whole samples
+
+    # -- what each role listens to -------------------------------------------------------------------
+    @staticmethod
+    def plant_subscriptions(keys: Keys) -> dict[str, str]:
+        return {keys.actuate_all(): "actuate", keys.routed(): "routed"}
+
+    @staticmethod
+    def host_subscriptions(keys: Keys, name: str, ids: tuple[int, ...]) -> dict[str, str]:
+        """Its sensing, and its own routing markers, which bring its agents' deliveries of the sample."""
+        return {keys.sense(name): "sense", keys.routed_to(name): "routed"}
+
+    @staticmethod
+    def netem_subscriptions(keys: Keys) -> dict[str, str]:
+        return {keys.broadcast_all(): "bcast", keys.round(): "round"}
 
     # -- plant ---------------------------------------------------------------------------------------
     def plant(self, p: PlantSide) -> Program:
@@ -188,16 +204,13 @@ class LockStep:
 
     @staticmethod
     def _host_other(h: HostSide, topic: str, msg: Any, k: int, early: dict[int, list[Delivery]]) -> int | None:
-        """Buffer a delivery; return the count of a routed marker of sample k for these agents (None otherwise)."""
-        if topic == "inbox":
-            early.setdefault(msg.due, []).append(msg)
-            return None
+        """This host's routing marker of sample k, with its agents' deliveries of k: they are kept, and
+        their count returned (None for anything else)."""
         if topic == "routed":
-            if msg.sample < k:  # a marker that announced nothing for these agents, overtaken
-                return None
             if msg.sample != k:
                 raise Stopped(f"host {h.bus.name}: routing marker of sample {msg.sample} while at sample {k}")
-            return sum(msg.counts.get(i, 0) for i in h.ids)
+            early.setdefault(k, []).extend(msg.deliveries)
+            return len(msg.deliveries)
         raise Stopped(f"host {h.bus.name}: unexpected {topic!r} at sample {k}")
 
     # -- network emulation ---------------------------------------------------------------------------
@@ -215,8 +228,14 @@ class LockStep:
                 yield from self._netem_take(t, broadcasts, rounds)
             del rounds[k]
             deliveries = t.network.route(k, broadcasts.pop(k, []))
-            t.publish(deliveries)
-            t.bus.put(keys.routed(), Routed(k, dict(Counter(d.receiver for d in deliveries)), tuple(t.network.due_samples())), "barrier")
+            due = tuple(t.network.due_samples())
+            per_host: dict[str, list[Delivery]] = {}
+            for d in deliveries:
+                per_host.setdefault(t.host_of[d.receiver], []).append(d)
+            for host in sorted(per_host):  # each host its deliveries with its marker: one message per host and round
+                mine = per_host[host]
+                t.bus.put(keys.routed_to(host), Routed(k, dict(Counter(d.receiver for d in mine)), due, tuple(mine)), "inter_agent")
+            t.bus.put(keys.routed(), Routed(k, dict(Counter(d.receiver for d in deliveries)), due), "barrier")
 
     @staticmethod
     def _netem_take(t: NetemSide, broadcasts: dict[int, list[Broadcast]], rounds: dict[int, int]) -> Program:
@@ -240,6 +259,19 @@ class Paced:
     runs_ahead = False
     allows_gaps = True
     delays_in = "seconds"  # netem holds a delivery for delay_ms +- jitter_ms
+
+    # -- what each role listens to: deliveries come one by one, as netem routes each broadcast -----------
+    @staticmethod
+    def plant_subscriptions(keys: Keys) -> dict[str, str]:
+        return {keys.actuate_all(): "actuate", keys.routed(): "routed"}
+
+    @staticmethod
+    def host_subscriptions(keys: Keys, name: str, ids: tuple[int, ...]) -> dict[str, str]:
+        return {keys.sense(name): "sense", **{keys.inbox(i): "inbox" for i in ids}}
+
+    @staticmethod
+    def netem_subscriptions(keys: Keys) -> dict[str, str]:
+        return {keys.broadcast_all(): "bcast", keys.round(): "round"}
 
     def plant(self, p: PlantSide) -> Program:
         dt = p.dt

@@ -73,9 +73,8 @@ def test_host_sends_a_provisional_input_then_a_final_one_after_its_deliveries() 
     assert [m.sender for _, m, _ in out if isinstance(m, Broadcast)] == [1, 2]  # every follower broadcasts at t = 0
     (provisional,) = [m for _, m, _ in out if isinstance(m, Actuate)]
     assert provisional.counts == {1: 1, 2: 1} and not provisional.final
-    assert host.send("routed", Routed(0, {1: 1})) == []  # one delivery announced for agent 1: wait for it
     other = Broadcast(4, 0, 0, "initial", np.array([6.0, 5.0]))
-    out = host.send("inbox", Delivery(1, 0, other))
+    out = host.send("routed", Routed(0, {1: 1}, (), (Delivery(1, 0, other),)))  # its marker, with agent 1's delivery
     (final,) = [m for _, m, _ in out]
     assert final.final and final.sample == 0 and not np.array_equal(final.inputs[1], provisional.inputs[1])
     assert set(final.inputs) == {1}  # agent 2's provisional input stands: its estimates did not change
@@ -100,9 +99,10 @@ def test_netem_routes_a_round_once_its_broadcasts_are_in_whatever_their_order() 
     assert netem.send("bcast", b1) == []  # before its round marker
     assert netem.send("round", Round(0, {"h0": 2})) == []  # one more to come
     out = netem.send("bcast", Broadcast(2, 0, 0, "initial", np.array([3.0, 7.0])))
-    deliveries = [(key.rsplit("/", 1)[-1], m.receiver, m.broadcast.sender) for key, m, _ in out if isinstance(m, Delivery)]
-    assert deliveries == [("1", 1, 2), ("2", 2, 1), ("4", 4, 1)]  # edges 1-2, 1-4 of 4.4.1
-    assert out[-1][1] == Routed(0, {1: 1, 2: 1, 4: 1}, ())
+    deliveries = [(key.rsplit("/", 1)[-1], d.receiver, d.broadcast.sender) for key, m, _ in out for d in m.deliveries]
+    assert deliveries == [("h0", 1, 2), ("h0", 2, 1), ("h1", 4, 1)]  # edges 1-2, 1-4 of 4.4.1, one marker per host with its deliveries
+    assert [cat for _, _, cat in out] == ["inter_agent", "inter_agent", "barrier"]
+    assert out[-1][1] == Routed(0, {1: 1, 2: 1, 4: 1}, ())  # the plant's marker, with the counts only
     assert netem.send("round", Round(0, {})) == [] and bus.decode_errors == {"round": 1}  # a copy of a routed round: dropped, counted
     netem.send("round", Round(10, {}))  # the end marker
     assert netem.done and list(EventLog.unpacked(netem.role.report()["events"])) == [(0, 1, "initial", 0), (0, 2, "initial", 0)]

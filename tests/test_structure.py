@@ -39,7 +39,7 @@ def test_no_role_module_branches_on_the_name_of_a_clock() -> None:
         for node in ast.walk(tree):
             if isinstance(node, ast.Compare):
                 consts = [c.value for c in ast.walk(node) if isinstance(c, ast.Constant)]
-                assert not {"virtual", "wall"} & set(consts), f"{path.name}:{node.lineno} compares with a clock name"
+                assert not {"virtual", "wall", "event"} & set(consts), f"{path.name}:{node.lineno} compares with a clock name"
 
 
 def test_the_sample_protocol_is_written_once() -> None:
