@@ -6,7 +6,7 @@ A bank is driven once per sample in three calls (docs/semantics.md), whatever th
     bank.receive(deliveries)                    # step 5, in (receiver, sender, seq) order
     u = bank.control()                          # step 6: u_i(t_k) of every agent (or of `only` these)
 
-A model that computes its agents as arrays (the linear model's FollowerBank, agent/follower.py) gives
+A model that computes its agents as arrays (the linear model's FollowerBank, models/consensus/bank.py) gives
 its bank; a model written as one object per agent (examples/kuramoto) is driven through ObjectBank,
 the adapter that loops over them. BankAgent is the other direction: a bank of one agent seen as one
 agent, which the event clock runs ahead of the plant (agent/lookahead.py). Banks do no I/O and read
@@ -60,6 +60,11 @@ class AgentBank(Protocol):
     def link_drops(self) -> dict[str, dict[str, int]]:
         """Messages its agents refused for a reason of their link ("j->i" -> cause -> count)."""
         ...
+
+
+@runtime_checkable
+class SharesParts(Protocol):
+    def shared_parts(self) -> tuple[Any, ...]: ...
 
 
 @runtime_checkable
@@ -123,6 +128,11 @@ class BankAgent:
     def immutable_arrays(self) -> bool:
         """Whether a snapshot may share its arrays (agent/lookahead.py): when its bank says so."""
         return bool(self.bank.immutable_arrays)
+
+    def shared_parts(self) -> tuple[Any, ...]:
+        """What its bank shares with its saved copies (agent/lookahead.py)."""
+        parts: tuple[Any, ...] = self.bank.shared_parts() if isinstance(self.bank, SharesParts) else ()
+        return parts
 
     @property
     def stale(self) -> int:

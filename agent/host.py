@@ -16,8 +16,9 @@ import numpy as np
 from etswarm.agent.bank import AgentBank, ObjectBank, Wiring
 from etswarm.agent.lookahead import AgentAhead
 from etswarm.contracts.admission import Facts
+from etswarm.contracts.capabilities import Banks, RunsAhead
 from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Delivery, Inputs, InputsBatch, Sense
-from etswarm.contracts.model import Agent, BankModel, fed, fed_ever
+from etswarm.contracts.model import Agent, fed, fed_ever
 from etswarm.contracts.scenario import scenario_of
 from etswarm.runtime.bus import Bus, Crashed, Program
 from etswarm.runtime.event_clock import BATCH_ROUNDS
@@ -35,7 +36,7 @@ class AgentHost:
         model, configs = self.s.model, list(config["agents"])
         self.ids: tuple[int, ...] = tuple(sorted(int(c["id"]) for c in configs))
         self.agents: dict[int, Agent] = {}  # the event clock's: one object per agent, each run ahead on its own
-        if self.clock.runs_ahead or not isinstance(model, BankModel):
+        if self.clock.runs_ahead or not isinstance(model, Banks):
             self.agents = dict(sorted(model.agents(self.s, configs).items()))
             self.bank: AgentBank = ObjectBank(self.agents)
         else:
@@ -91,7 +92,10 @@ class AgentHost:
         """Sample 0 on the plant's true states: each agent with a replica of its own dynamics and of every
         leader that feeds it in any graph (the model's local_plant), sensed at 0."""
         states = {**msg.leaders, **msg.states}
-        local_plant = self.s.model.local_plant  # type: ignore[attr-defined]
+        model = self.s.model
+        if not isinstance(model, RunsAhead):
+            raise TypeError(f"model {model.name!r}: the event clock needs local_plant() (contracts/capabilities.py)")
+        local_plant = model.local_plant
         for i, agent in self.agents.items():
             ids = [i, *sorted(fed_ever(self.s, i))]
             replica = local_plant(self.s, {j: states[j] for j in ids}, i)

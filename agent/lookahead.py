@@ -20,24 +20,37 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from etswarm.contracts.messages import Broadcast
 from etswarm.contracts.topology import AgentId
 
 Wiring = Callable[[int], tuple[tuple[AgentId, ...], frozenset[AgentId]]]  # sample -> (leaders fed, neighbours)
-SHARED = ("K", "phi", "Ad", "Bd")  # attributes that never change: shared by the saved copies, not copied
 CHECKPOINT_EVERY = 16  # samples run ahead between two saved copies: a rewind re-runs fewer than this many
 WINDOW_MIN, WINDOW_MAX = 32, 1 << 16  # how far an agent runs ahead without broadcasting before it reports anyway
 WINDOW_GROWTH = 8  # (2x and 4x cost more rounds than they save work: bench/event_clock.py, consensus_fixed)
+
+
+@runtime_checkable
+class ImmutableArrays(Protocol):
+    """`immutable_arrays = True`: the object replaces its arrays, never writes into one."""
+
+    immutable_arrays: bool
+
+
+@runtime_checkable
+class SharesParts(Protocol):
+    def shared_parts(self) -> tuple[Any, ...]:
+        """Parts that never change (gains, propagators, discretised matrices): a saved copy shares them."""
+        ...
 
 
 def snapshot(obj: Any, memo: dict[int, Any]) -> Any:
     """A copy of an agent or a replica that later calls cannot change. An object that declares
     `immutable_arrays = True` (it replaces its arrays, never writes into them) is copied one level of
     containers deep, sharing the arrays (microseconds); any other is deep-copied."""
-    if not getattr(obj, "immutable_arrays", False):
+    if not (isinstance(obj, ImmutableArrays) and obj.immutable_arrays):
         return copy.deepcopy(obj, dict(memo))
     return _light(obj, memo)
 
@@ -69,7 +82,7 @@ class AgentAhead:
         self.samples_run = 0  # samples sensed ahead (rewinds included): the work of the event clock
         self.rewound = 0  # samples sensed again by rewinds
         self.window = WINDOW_MIN  # samples it runs ahead at most: WINDOW_GROWTH times the distance at which it moved last
-        self._memo = {id(v): v for obj in (agent, replica) for name in SHARED if (v := getattr(obj, name, None)) is not None}
+        self._memo = {id(v): v for obj in (agent, replica) if isinstance(obj, SharesParts) for v in obj.shared_parts()}
         self._saved: list[tuple[int, Any, Any]] = []  # (sample s, agent, replica) after u(s), from `committed` on
 
     def _sense(self, k: int) -> list[Broadcast]:

@@ -9,9 +9,10 @@ clock, driven the same way by the in-process engine and by the Zenoh processes.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+from etswarm.contracts.capabilities import LimitsEventClock, RunsAhead, Senses
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.topology import AgentId, Graph
 
@@ -39,14 +40,6 @@ class Agent(Protocol):
 
     # Optional: `link_drops() -> {sender: {cause: n}}`, messages it received and refused for a reason of
     # the link (formation_stopgo: "range", the sender beyond R_s); they count as drops of link sender->i.
-
-
-@runtime_checkable
-class BankModel(Protocol):
-    """A model that computes the agents of a host together, as arrays (agent/bank.py): `bank(s, configs)`
-    gives one object for them all. Without it the host drives the model's `agents()` one by one."""
-
-    def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> Any: ...
 
 
 class Plant(Protocol):
@@ -121,14 +114,13 @@ def fed(s: Scenario, graph: Graph, agent: AgentId) -> frozenset[AgentId]:
     """Whose true states the plant sends agent `agent` at a sample of `graph` (onboard sensing, apart
     from the inter-agent messages): the leaders that feed it, unless the model says otherwise with an
     optional `sensed(s, graph, agent)` (formation_stopgo: every other agent, for collision avoidance)."""
-    sensed = getattr(s.model, "sensed", None)
-    return frozenset(sensed(s, graph, agent)) if sensed is not None else graph.leaders_of(agent)
+    return frozenset(s.model.sensed(s, graph, agent)) if isinstance(s.model, Senses) else graph.leaders_of(agent)
 
 
 def fed_any(s: Scenario) -> frozenset[AgentId]:
     """Every agent whose state the plant may send to an agent host (what admission accepts)."""
     every = frozenset(a.id for a in s.agents)
-    return every if getattr(s.model, "sensed", None) is not None else every - frozenset(s.followers)
+    return every if isinstance(s.model, Senses) else every - frozenset(s.followers)
 
 
 def fed_ever(s: Scenario, agent: AgentId) -> frozenset[AgentId]:
@@ -145,11 +137,10 @@ def event_clock_problem(s: Scenario) -> str | None:
     needs; agents whose `control()` has no side effect; and no scripted crash, which the lock-step clock
     places at a sample no host reaches on this one."""
     model = s.model
-    if getattr(model, "local_plant", None) is None:
+    if not isinstance(model, RunsAhead):
         return (f"model {model.name!r} has no local_plant(): its agents cannot be run ahead of the plant exactly "
                 f"(its dynamics are nonlinear, disturbed or shared between agents); use --clock virtual")
-    hook = getattr(model, "event_clock", None)
-    why = hook(s) if hook is not None else None
+    why = model.event_clock(s) if isinstance(model, LimitsEventClock) else None
     if why:
         return str(why)
     if s.netem.crashes:

@@ -61,7 +61,7 @@ def apply_rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:
     """Every row x of X times M (M x, for x a row of X): written out column by column, multiplies and
     adds in a fixed order with no fused multiply-add, so that a row's result does not depend on the
     other rows, on how many there are, or on the machine's BLAS. The plant (plant/linear.py) and the
-    agents (agent/follower.py) step with it, so a host's replica of one agent computes the plant's bits."""
+    agents (models/consensus/bank.py) step with it, so a host's replica of one agent computes the plant's bits."""
     out = X[:, 0:1] * M[:, 0]
     for j in range(1, M.shape[1]):
         out = out + X[:, j:j + 1] * M[:, j]

@@ -27,10 +27,7 @@ from etswarm.contracts.plugins import load as load_plugin
 from etswarm.contracts.topology import AgentId, Graph, Switch, Topology, random_switches
 
 DEFAULT_MODEL = "linear_consensus"
-MODELS = {"linear_consensus": "etswarm.models.linear_consensus:LinearConsensus",
-          "average_consensus": "etswarm.models.average_consensus:AverageConsensus",
-          "formation_stopgo": "etswarm.models.formation_stopgo:FormationStopGo",
-          "arm_switched": "etswarm.models.arm_switched:ArmSwitched"}  # names etswarm ships -> import path
+ENTRY_POINTS = "etswarm.models"  # the entry-point group of models, etswarm's own and any installed package's (pyproject.toml)
 
 
 @dataclass(frozen=True)
@@ -92,18 +89,34 @@ class Scenario:
 
 
 def model_named(name: Any, base_dir: str | None) -> Model:
-    """The model a scenario names (raises PluginError with the key, the name and the fix)."""
-    builtin: dict[str, Callable[[], Any]] = {short: functools.partial(_builtin, path) for short, path in MODELS.items()}
+    """The model a scenario names (raises PluginError with the key, the name and the fix): a name of the
+    `etswarm.models` entry points (etswarm's four and those of any installed package), or
+    "module:attribute" of the user's own code."""
+    builtin: dict[str, Callable[[], Any]] = {short: functools.partial(_entry, short) for short in installed_models()}
+    if not builtin and isinstance(name, str) and ":" not in name:
+        raise PluginError("model", name, f"a model of the {ENTRY_POINTS!r} entry points, and none is installed: etswarm's own "
+                                         "installation is incomplete or older than this code (pip install -e . again)")
     search_in(base_dir)
     model: Model = load_plugin("model", name, builtin, MODEL_CALLS)
     return model
 
 
-def _builtin(path: str) -> Any:
-    import importlib
+def installed_models() -> dict[str, str]:
+    """Model name -> "module:attribute", from the entry points of every installed package."""
+    from importlib.metadata import entry_points
 
-    module, _, attribute = path.partition(":")
-    return getattr(importlib.import_module(module), attribute)()
+    return {ep.name: ep.value for ep in entry_points(group=ENTRY_POINTS)}
+
+
+def _entry(name: str) -> Any:
+    from importlib.metadata import entry_points
+
+    (ep,) = entry_points(group=ENTRY_POINTS, name=name)
+    try:
+        obj = ep.load()
+    except Exception as exc:
+        raise PluginError("model", name, f"the installed entry point {ep.value!r} could not be loaded: {type(exc).__name__}: {exc}") from None
+    return obj() if isinstance(obj, type) else obj
 
 
 MAX_SAMPLES = 2_000_000  # more only with allow_long (--allow-long): 2.5 min in-process at 13,000 samples/s, hours distributed

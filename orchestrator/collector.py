@@ -11,6 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 from etswarm.contracts.admission import Dropped
+from etswarm.contracts.capabilities import TimedErrors
 from etswarm.contracts.events import EventLog
 from etswarm.contracts.messages import Broadcast, Report, Telemetries, Telemetry
 from etswarm.contracts.scenario import Scenario
@@ -25,7 +26,7 @@ class Collector:
         self.rec = recorder
         self.progress = progress
         self.metric = s.model.metric(s)
-        self._errors_at = getattr(self.metric, "errors_at", None)  # a metric that needs the time (the arm's tracking error)
+        self._errors_at = self.metric.errors_at if isinstance(self.metric, TimedErrors) else None  # an error that needs the time (the arm's)
         self.reports: dict[tuple[str, str], dict[str, Any]] = {}
         self.sample = 0  # last sample whose true states arrived
         self.broadcasts_before = 0  # broadcasts sent before that sample, as the plant counted them

@@ -17,7 +17,7 @@ Entities:
   /links/<i>-<j>             up / down / absent for every pair of possible neighbours (StateChange)
   /summary                   the per-agent summary (TextLog, static)
 A model may add its own entities with an optional `record(s, rec, stream)` (formation_stopgo: the
-animated scene under /trajectory/scene, models/formation_scene.py).
+animated scene under /trajectory/scene, models/formation/scene.py).
 """
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from etswarm.contracts.capabilities import NamesItsError, Records, StatesInPlane
 from etswarm.contracts.scenario import Scenario
 from etswarm.netem.timeline import link_states
 from etswarm.orchestrator.record import Recorder
@@ -36,8 +37,7 @@ TIMELINE = "sim_time"
 
 def error_name(s: Scenario) -> str:
     """What the model calls its error ("consensus error", ...): its optional error_name(s), or "error"."""
-    name = getattr(s.model, "error_name", None)
-    return str(name(s)) if callable(name) else "error"
+    return str(s.model.error_name(s)) if isinstance(s.model, NamesItsError) else "error"
 
 
 def blueprint(s: Scenario) -> rrb.Blueprint:
@@ -88,7 +88,7 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
         for a in s.agents:
             xs = rec.trace.states_of(a.id)
             stream.send_columns(f"/state/{a.id}", indexes=[time_col], columns=rr.Scalars.columns(scalars=xs))
-        if s.state_size == 2 and getattr(s.model, "paths_in_plane", True):  # a model whose states are no points says so
+        if s.state_size == 2 and not (isinstance(s.model, StatesInPlane) and not s.model.paths_in_plane):  # a model whose states are no points says so
             for i, path_i in _relative_paths(s, rec).items():
                 stream.log(f"/trajectory/{i}", rr.LineStrips2D([path_i], labels=[f"follower {i}"]), static=True)
     events = rec.events.sorted().columns()
@@ -120,9 +120,8 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
         for k, state in changes:
             stream.set_time(TIMELINE, duration=k * dt)
             stream.log(f"/links/{pair}", rr.StateChange(state=state))
-    own = getattr(s.model, "record", None)
-    if own is not None:  # the model's own entities (formation_stopgo: the animated scene)
-        own(s, rec, stream)
+    if isinstance(s.model, Records):  # the model's own entities (formation_stopgo: the animated scene)
+        s.model.record(s, rec, stream)
     from etswarm.orchestrator.summary import summary
 
     stream.log("/summary", rr.TextLog(summary(results, timing=False)), static=True)

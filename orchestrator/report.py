@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from etswarm.contracts.capabilities import DrawsFigures, StatesInPlane
 from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.orchestrator.results import Results
 
@@ -207,7 +208,7 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
     _legend(ax, len(followers) + 2)
     save(fig, "messages")
 
-    if n == 2 and getattr(s.model if s is not None else None, "paths_in_plane", True):
+    if n == 2 and not (s is not None and isinstance(s.model, StatesInPlane) and not s.model.paths_in_plane):
         fig, ax = plt.subplots(figsize=(width * 0.8, 5.6))
         name0, name1 = relative(0)[1], relative(1)[1]
         for a in (followers if consensus or targets is not None else agents):
@@ -223,9 +224,8 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
         _legend(ax, len(agents) + 1)
         save(fig, "trajectories")
 
-    own = getattr(s.model, "figures", None) if s is not None else None
-    if own is not None:  # the model's own figures (formation_stopgo: the plane, pair distances, link states)
-        own(s, Figures(results, header, col, t, data, events, colour, title, width, plt, save))
+    if s is not None and isinstance(s.model, DrawsFigures):  # the model's own figures (formation_stopgo: the plane, pair distances, link states)
+        s.model.figures(s, Figures(results, header, col, t, data, events, colour, title, width, plt, save))
 
     lines = [f"# {results['scenario']}", "",
              f"{results['engine']} engine, {results['clock']} clock, {results['samples']}/{results['samples_planned']} samples of "

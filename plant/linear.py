@@ -35,6 +35,10 @@ class LinearPlant:
         self._X = np.array([np.asarray(initial[i], dtype=float) for i in self.ids], dtype=float).reshape(len(self.ids), A.shape[0])
         self.sample = 0
 
+    def shared_parts(self) -> tuple[np.ndarray, ...]:
+        """The discretised matrices: a saved copy (agent/lookahead.py) shares them."""
+        return (self.Ad, self.Bd)
+
     def states(self) -> dict[AgentId, np.ndarray]:
         """x(t_k) of every agent (copies)."""
         X = self._X.copy()

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 from etswarm.contracts.admission import Facts
+from etswarm.contracts.capabilities import ChecksPlant, SizedInputs
 from etswarm.contracts.messages import Advance, Inputs, Sense, Telemetries, Telemetry
 from etswarm.contracts.model import fed, fed_ever
 from etswarm.contracts.scenario import Scenario, scenario_of
@@ -32,7 +33,7 @@ class PlantRole:
         self.dt = self.s.dt
         self.followers = self.s.followers
         self.plant = self.s.model.plant(self.s)
-        self.input_size = int(getattr(self.plant, "input_size", 1))
+        self.input_size = int(self.plant.input_size) if isinstance(self.plant, SizedInputs) else 1
         self.leader_feed = 0
         self.late_samples = 0
         self.missing_inputs = 0  # wall clock: samples integrated with a held u because the new one was late
@@ -145,8 +146,7 @@ class PlantRole:
 
     def checks(self) -> dict[str, Any] | None:
         """What the model's plant checked at every sample (None: it checks nothing)."""
-        checks = getattr(self.plant, "checks", None)
-        return checks() if checks is not None else None
+        return self.plant.checks() if isinstance(self.plant, ChecksPlant) else None
 
 
 def main(argv: list[str] | None = None) -> int:

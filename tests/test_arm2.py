@@ -1,10 +1,10 @@
-"""The two-link arm of chapter 2 (plant/arm2.py): closed forms, energy, and the printed numbers."""
+"""The two-link arm of chapter 2 (models/arm/plant.py): closed forms, energy, and the printed numbers."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from etswarm.contracts.sampling import zoh
-from etswarm.plant.arm2 import THETA_1, THETA_2, Theta, dynamics, inertia, inertia_eigenvalue_range, inertia_ratio, kinetic_energy
+from etswarm.models.arm.plant import THETA_1, THETA_2, Theta, dynamics, inertia, inertia_eigenvalue_range, inertia_ratio, kinetic_energy
 from etswarm.plant.integrators import rk4_step
 
 

@@ -1,5 +1,5 @@
-"""Chapter 2 as a networked loop: the switched arm under output feedback (models/arm_switched.py,
-agent/arm_control.py, plant/arm2.py ArmPlant, models/arm_design.py)."""
+"""Chapter 2 as a networked loop: the switched arm under output feedback (models/arm/model.py,
+models/arm/control.py, models/arm/plant.py ArmPlant, models/arm/design.py)."""
 from __future__ import annotations
 
 import copy
@@ -11,12 +11,12 @@ from typing import Any
 
 import numpy as np
 import pytest
-from etswarm.agent.arm_control import ArmNode, ControllerAgent, Gains, desired, feedforward, filter_rate, torque
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.scenario import load
-from etswarm.models.arm_switched import Switching, SwitchingSignal
+from etswarm.models.arm.control import ArmNode, ControllerAgent, Gains, desired, feedforward, filter_rate, torque
+from etswarm.models.arm.model import Switching, SwitchingSignal
+from etswarm.models.arm.plant import THETA_1, THETA_1_HAT, THETA_2, coriolis, friction, inertia, inertia_ratio
 from etswarm.orchestrator.cli import main
-from etswarm.plant.arm2 import THETA_1, THETA_1_HAT, THETA_2, coriolis, friction, inertia, inertia_ratio
 
 from tests.helpers import to_toml
 

@@ -1,4 +1,4 @@
-"""Agent banks (agent/bank.py, agent/follower.py): a host's agents computed together give, bit for bit,
+"""Agent banks (agent/bank.py, models/consensus/bank.py): a host's agents computed together give, bit for bit,
 what each agent computes on its own, whatever agents share its bank."""
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ import copy
 import numpy as np
 import pytest
 from etswarm.agent.bank import ObjectBank, Wiring
-from etswarm.agent.bank_rules import PerAgent, Relative, stack
-from etswarm.agent.follower import FollowerAgent, FollowerBank, Propagator
-from etswarm.agent.literature_rules import DynamicTrigger, MixedTrigger, PeriodicEventTrigger, SelfTriggered, TimeDecayTrigger
-from etswarm.agent.triggers import ContinuousTrigger, EstimateTrigger, PeriodicTrigger
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.sampling import apply_rows, row_norms
 from etswarm.contracts.topology import Graph
+from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
+from etswarm.models.consensus.bank_rules import PerAgent, Relative, stack
+from etswarm.models.consensus.literature_rules import DynamicTrigger, MixedTrigger, PeriodicEventTrigger, SelfTriggered, TimeDecayTrigger
+from etswarm.models.consensus.triggers import ContinuousTrigger, EstimateTrigger, PeriodicTrigger
 
 A = np.array([[1.0, 1.0], [0.0, 1.0]])
 K = np.array([[10.58, 9.13]])

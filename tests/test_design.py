@@ -5,9 +5,9 @@ import math
 
 import numpy as np
 import pytest
-from etswarm.contracts import design as dz
 from etswarm.contracts.errors import ScenarioError
 from etswarm.contracts.scenario import load, parse
+from etswarm.models.consensus import design as dz
 
 from tests.helpers import SCENARIOS, raw
 

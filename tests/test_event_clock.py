@@ -235,7 +235,7 @@ def test_an_agent_run_ahead_and_rewound_is_the_agent_run_sample_by_sample() -> N
 
 # -- continuous time ------------------------------------------------------------------------------------
 def _continuous(s: Any, grid_s: float, certified: bool = False) -> Any:
-    from etswarm.models.continuous_time import ContinuousTime
+    from etswarm.models.consensus.continuous_time import ContinuousTime
 
     d = s.model.design(s)
     c = d.c_certified if certified else {i: float(s.model.agent_configs(s, d)[i]["trigger"]["c"]) for i in s.followers}

@@ -1,5 +1,5 @@
 """Chapter 3: formation control with connectivity maintenance under intermittent sensing
-(models/formation_stopgo.py, agent/stopgo.py, plant/kinematic.py)."""
+(models/formation/model.py, models/formation/agents.py, models/formation/plant.py)."""
 from __future__ import annotations
 
 import copy
@@ -11,13 +11,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from etswarm.agent.stopgo import StopGoAgent
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.scenario import load
-from etswarm.models.navigation import NavigationGains, navigation
+from etswarm.models.formation.agents import StopGoAgent
+from etswarm.models.formation.navigation import NavigationGains, navigation
+from etswarm.models.formation.plant import KinematicPlant
 from etswarm.netem.links import Link
 from etswarm.orchestrator.cli import main
-from etswarm.plant.kinematic import KinematicPlant
 
 from tests.helpers import to_toml
 

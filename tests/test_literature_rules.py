@@ -1,4 +1,4 @@
-"""Trigger rules of the literature (agent/literature_rules.py): each on a hand-computed case, its
+"""Trigger rules of the literature (models/consensus/literature_rules.py): each on a hand-computed case, its
 validation, and a run with it in both engines."""
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from etswarm.agent.literature_rules import DynamicTrigger, MixedTrigger, PeriodicEventTrigger, TimeDecayTrigger
+from etswarm.models.consensus.literature_rules import DynamicTrigger, MixedTrigger, PeriodicEventTrigger, TimeDecayTrigger
 from etswarm.orchestrator.cli import main
 
 from tests.helpers import small, write
@@ -100,7 +100,7 @@ def test_zoh_holds_estimates_and_needs_more_messages_than_the_model_based_estima
 def test_self_triggered_computes_its_next_broadcast_and_is_silent_until_then() -> None:
     """c = 0.5, dt = 1/8: with e = 0 and z = (1, 0) held, ||e(s)|| = s > 0.5 first at s = 5/8 (sample 5);
     with e = (0.25, 0), ||0.25 - s|| > 0.5 first at s = 7/8 (sample 7); z = 0 and e = 0: never."""
-    from etswarm.agent.literature_rules import SelfTriggered
+    from etswarm.models.consensus.literature_rules import SelfTriggered
 
     rule = SelfTriggered(0.5, 0.125)
     z = np.array([1.0, 0.0])

@@ -1,11 +1,11 @@
-"""Chapter 3's navigation function and Stop-Go controller (models/navigation.py) on hand-made cases."""
+"""Chapter 3's navigation function and Stop-Go controller (models/formation/navigation.py) on hand-made cases."""
 from __future__ import annotations
 
 import math
 
 import numpy as np
 import pytest
-from etswarm.models.navigation import (
+from etswarm.models.formation.navigation import (
     DESIRED_3_5,
     PAIRS_3_5,
     B,

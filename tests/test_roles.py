@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from etswarm.agent.host import AgentHost
-from etswarm.contracts.design import design
 from etswarm.contracts.events import EventLog
 from etswarm.contracts.messages import Actuate, Broadcast, Delivery, Round, Routed, Sense, Telemetry
 from etswarm.contracts.scenario import parse
+from etswarm.models.consensus.design import design
 from etswarm.netem.role import NetemRole
 from etswarm.orchestrator.configs import role_configs
 from etswarm.plant.linear import zoh

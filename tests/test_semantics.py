@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from etswarm.agent.follower import FollowerAgent, Propagator
-from etswarm.agent.triggers import ContinuousTrigger, EstimateTrigger, PeriodicTrigger
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.topology import Graph, Switch, Topology
+from etswarm.models.consensus.bank import FollowerAgent, Propagator
+from etswarm.models.consensus.triggers import ContinuousTrigger, EstimateTrigger, PeriodicTrigger
 from etswarm.netem.network import Network
 from scipy.linalg import expm
 

@@ -57,3 +57,57 @@ def test_nothing_but_the_cli_side_depends_on_the_orchestrator() -> None:
     for folder in ("contracts", "runtime", "agent", "plant", "netem", "models"):
         for path in (ROOT / folder).glob("*.py"):
             assert not any(name.startswith("etswarm.orchestrator") for name in imports(path)), f"{folder}/{path.name}"
+
+
+MODEL_PACKAGES = ("consensus", "average", "formation", "arm")
+# What still reaches into a model package from outside it, each a named debt (issue 29 moves the
+# subcommands that are one model's tools into its package): any other such import fails this test, and so
+# does an entry here that is no longer true (the list only shrinks).
+REACHING_IN = {
+    ("models/average/model.py", "etswarm.models.consensus.bank"),  # average consensus reuses the follower bank
+    ("models/average/model.py", "etswarm.models.consensus.model"),  # ... and the [trigger] table of the linear model
+    ("orchestrator/commands/design.py", "etswarm.models.consensus.design"),  # `etswarm design` prints the linear design
+    ("orchestrator/commands/continuous.py", "etswarm.models.consensus.continuous_time"),  # `run --time continuous`
+    ("orchestrator/commands/generate.py", "etswarm.models.consensus.design"),  # `generate` writes linear-consensus rings
+}
+
+
+def test_each_model_is_one_package_that_nothing_outside_it_imports() -> None:
+    """models/<name>/ holds a model whole (docs/models.md); the roles, the runtime, the contracts and the
+    orchestrator reach it only through the model interface and the `etswarm.models` entry points."""
+    assert not [p.name for p in (ROOT / "models").glob("*.py") if p.name != "__init__.py"], "a model module outside a model package"
+    found = set()
+    for path in [*ROOT.glob("*/*.py"), *ROOT.glob("*/*/*.py")]:
+        rel = path.relative_to(ROOT).as_posix()
+        if rel.split("/")[0] in ("tests", "bench", "scripts", "examples", "docs"):
+            continue
+        for name in imports(path):
+            for pkg in MODEL_PACKAGES:
+                if name.startswith(f"etswarm.models.{pkg}") and not rel.startswith(f"models/{pkg}/"):
+                    found.add((rel, name))
+    assert found == REACHING_IN, f"new: {sorted(found - REACHING_IN)}; gone (remove them from REACHING_IN): {sorted(REACHING_IN - found)}"
+
+
+def test_shipped_models_are_found_through_their_entry_points_as_a_users_would_be() -> None:
+    import tomllib
+
+    from etswarm.contracts.scenario import installed_models
+
+    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["entry-points"]["etswarm.models"]
+    assert installed_models().items() >= declared.items()
+    assert {value.split(":")[0] for value in declared.values()} == {f"etswarm.models.{pkg}" for pkg in MODEL_PACKAGES}
+
+
+def test_a_models_capabilities_are_asked_with_isinstance_never_looked_up_by_name() -> None:
+    """contracts/capabilities.py: no getattr or hasattr on a model, its plant, its metric or its agents
+    anywhere in the roles, the runtime, the contracts or the orchestrator (contracts/plugins.py loads
+    the plug-in by its name: that is its job)."""
+    for folder in ("contracts", "runtime", "agent", "plant", "netem", "orchestrator"):
+        for path in (ROOT / folder).rglob("*.py"):
+            if path.name == "plugins.py":
+                continue
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in ("getattr", "hasattr") and node.args:
+                    target = ast.unparse(node.args[0])
+                    assert not any(word in target for word in ("model", "plant", "metric", "agent")), \
+                        f"{path.relative_to(ROOT)}:{node.lineno} {node.func.id}({target}, ...)"

@@ -1,4 +1,4 @@
-"""Leaderless average consensus with the DFJ 2012 rule (models/average_consensus.py, rule "dfj")."""
+"""Leaderless average consensus with the DFJ 2012 rule (models/average/model.py, rule "dfj")."""
 from __future__ import annotations
 
 import copy

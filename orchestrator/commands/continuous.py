@@ -1,5 +1,5 @@
 """etswarm run FILE --time continuous: the dissertation's continuous-time scheme, exactly, beside the
-sampled run of the same scenario (models/continuous_time.py, docs/distributed.md "Continuous time").
+sampled run of the same scenario (models/consensus/continuous_time.py, docs/distributed.md "Continuous time").
 
 Prints, per follower, the broadcasts and the smallest and mean inter-event intervals of both, and the
 certified lower bound (4-32) / (5-39); writes DIR/continuous.json and DIR/continuous_events.csv
@@ -28,7 +28,7 @@ def check(s: Scenario) -> None:
 
 
 def run_continuous(s: Scenario, out: Path, grid_s: float, quiet: bool = False) -> dict[str, Any]:
-    from etswarm.models.continuous_time import ContinuousTime
+    from etswarm.models.consensus.continuous_time import ContinuousTime
     from etswarm.orchestrator.commands.run import execute, run_options
 
     check(s)

@@ -6,9 +6,9 @@ import json
 from typing import Any
 
 import numpy as np
-from etswarm.contracts.design import DEFAULT_SIGMA, Design
 from etswarm.contracts.errors import EXIT_OK
 from etswarm.contracts.scenario import Scenario, load
+from etswarm.models.consensus.design import DEFAULT_SIGMA, Design
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -46,8 +46,8 @@ def _m(a: np.ndarray) -> str:
 
 def _radius(s: Scenario, d: Design) -> str:
     """The spectral radius of the sampled closed loop under continuous broadcast (contracts/sampling.py)."""
-    from etswarm.contracts.design import follower_matrices
     from etswarm.contracts.sampling import sampled_loop
+    from etswarm.models.consensus.design import follower_matrices
 
     loop = sampled_loop(s.params.A, s.params.B, d.K, s.dt, follower_matrices(s))
     return f"{loop.radius:.9g} at dt = {s.dt:g} s (< 1 required: the loop with a broadcast at every sample)"

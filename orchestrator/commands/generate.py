@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
 def stable_scenario(args: argparse.Namespace, source: str) -> tuple[dict[str, Any], str]:
     """The scenario with a leader edge every M followers, M the largest from N/8 down whose sampled loop
     is stable at dt (contracts/sampling.py), and c the certified one unless --c is given."""
-    from etswarm.contracts.design import design
+    from etswarm.models.consensus.design import design
 
     every = args.leader_every or max(1, args.followers // 8)
     while True:

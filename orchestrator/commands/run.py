@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from etswarm.agent.triggers import THRESHOLDS
+from etswarm.contracts.capabilities import SwitchesThreshold
 from etswarm.contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, RunError, ScenarioError
 from etswarm.contracts.keys import new_run_id
 from etswarm.contracts.model import event_clock_problem
@@ -59,8 +59,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--watchdog", type=float, default=DEFAULTS.watchdog, metavar="SECONDS",
                    help="distributed engine: fail when no sample completes for this long")
     p.add_argument("--out", metavar="DIR", type=Path, default=None, help="output folder (default runs/<scenario name>)")
-    p.add_argument("--threshold", choices=THRESHOLDS, default=None,
-                   help="override trigger.threshold: 'given' c_i or 'certified' c_i from sigma_i (4-20)")
+    p.add_argument("--threshold", default=None, metavar="MODE",
+                   help="override the model's threshold mode (the linear model: 'given' c_i or 'certified' c_i from sigma_i (4-20))")
     p.add_argument("--view", action="store_true",
                    help="serve Rerun's web viewer on 127.0.0.1, fed live during the run, and keep it up until Ctrl-C")
     p.add_argument("--json", action="store_true", help="print results.json to stdout instead of the summary")
@@ -86,7 +86,7 @@ def run_options(**overrides: Any) -> RunOptions:
 def prepare(file: str, opts: RunOptions) -> Scenario:
     s = load(file, allow_long=opts.allow_long)
     if opts.threshold is not None:
-        if not hasattr(s.model, "with_threshold"):
+        if not isinstance(s.model, SwitchesThreshold):
             raise ScenarioError([Problem("--threshold", opts.threshold, f"a model with a threshold to switch; {s.model.name} has none")])
         s = s.model.with_threshold(s, opts.threshold)
     return s

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from etswarm.contracts.capabilities import Warns
 from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_OK, ScenarioError
 from etswarm.contracts.scenario import MAX_SAMPLES, load
 from etswarm.orchestrator.summary import plural
@@ -28,8 +29,7 @@ def run(args: argparse.Namespace) -> int:
                 print(line, file=sys.stderr)
             status = EXIT_BAD_INPUT
             continue
-        warn = getattr(s.model, "warnings", None)
-        for line in (warn(s) if warn is not None else []):
+        for line in (s.model.warnings(s) if isinstance(s.model, Warns) else []):
             print(f"{path}: warning: {line}", file=sys.stderr)
         print(f"{path}: ok ({plural(len(s.followers), 'follower')}, {plural(len(s.leaders), 'leader')}, "
               f"{plural(len(s.graphs), 'graph')}, {s.n_samples:,} samples of {s.dt:g} s)")

@@ -5,11 +5,11 @@ With e = q_d - q (2-10), y = p - k e (2-15) and Gamma = diag((a - y_j^2)^2) (2-1
   tau  = Y_d theta_hat_sigma - k a Gamma^-1 y + Tanh(e)                                   (2-13)
   p_j' = -(a - y_j^2)^2 (y_j - tanh e_j) - k (tanh e_j + a y_j) + k' e_j                   (2-16)
 with k constant here (k' = 0) and Y_d theta_hat = M_hat(q_d) q_d'' + V_m,hat(q_d, q_d') q_d' + F_hat q_d'
-(2-6), computed from the arm's functions with the best-guess parameters (plant/arm2.py). Only q is
+(2-6), computed from the arm's functions with the best-guess parameters (models/arm/plant.py). Only q is
 measured. The filter is integrated over each sample by RK4 with e held (`filter_step`); `FilterState`
 is also what the plant runs on the true q to report the Lyapunov function (2-33).
 
-The loop as agents (models/arm_switched.py):
+The loop as agents (models/arm/model.py):
 - `ArmNode` (agent 1) sits at the arm: it reads q from the plant and publishes it (every sample, or
   only when it moved by more than `threshold` since the last published value, an event-triggered
   sensor), and applies the last torque it received, holding it when a torque message is lost;
@@ -28,7 +28,7 @@ import numpy as np
 from etswarm.agent.publishing import Newest, Publisher, consecutive, due_now
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.topology import AgentId
-from etswarm.plant.arm2 import Theta, coriolis, friction, inertia
+from etswarm.models.arm.plant import Theta, coriolis, friction, inertia
 from etswarm.plant.integrators import rk4_step
 
 ARM, CONTROLLER = 1, 2

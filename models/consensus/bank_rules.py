@@ -1,6 +1,6 @@
-"""Trigger rules over a bank: one test for all the agents of a host at a sample (agent/follower.py).
+"""Trigger rules over a bank: one test for all the agents of a host at a sample (models/consensus/bank.py).
 
-`stack(rules)` takes the agents' rule objects (agent/triggers.py, agent/literature_rules.py, or a
+`stack(rules)` takes the agents' rule objects (models/consensus/triggers.py, models/consensus/literature_rules.py, or a
 user's) and gives one object whose `fires` answers for every candidate agent at once. The rules whose
 test is a formula of the sample's values are computed as arrays, with the very operations of their
 scalar `fires` (so the decisions are the scalar rule's, bit for bit); a stateful rule, a rule that
@@ -14,8 +14,8 @@ from collections.abc import Callable, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from etswarm.agent.literature_rules import MixedTrigger, PeriodicEventTrigger, TimeDecayTrigger
-from etswarm.agent.triggers import ContinuousTrigger, EstimateTrigger, PeriodicTrigger
+from etswarm.models.consensus.literature_rules import MixedTrigger, PeriodicEventTrigger, TimeDecayTrigger
+from etswarm.models.consensus.triggers import ContinuousTrigger, EstimateTrigger, PeriodicTrigger
 
 
 class BankRule(Protocol):

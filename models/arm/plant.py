@@ -8,7 +8,7 @@ M(q) q'' + V_m(q, q') q' + F q' = tau + tau_d, in the horizontal plane (no gravi
 The state is x = (q1, q2, q1', q2'); `dynamics(theta)` is the f(t, x, tau) that plant/integrators.py
 steps with tau held over a sample. The parameter vector switches between THETA_1 and THETA_2 with the
 switching signal; the controller's best guesses are THETA_1_HAT and THETA_2_HAT (section 2.6).
-`ArmPlant` is the model's Plant (models/arm_switched.py): the arm integrated by RK4 at a sub-step
+`ArmPlant` is the model's Plant (models/arm/model.py): the arm integrated by RK4 at a sub-step
 of dt with the torque held, the parameters of the active subsystem over each sample, and at every
 sample the tracking error and the Lyapunov function (2-33) checked (its `checks()`).
 """

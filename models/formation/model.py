@@ -3,7 +3,7 @@ under intermittent sensing, by the decentralized navigation function (3-5) and S
 
 Agents are kinematic points q_i' = u_i in the plane (3-1), all followers (no leader). The formation
 graph is the scenario's one graph: its edges are the formation pairs, and the only inter-agent links.
-Every agent publishes its position as a sensing message (agent/stopgo.py); netem's per-pair up/down
+Every agent publishes its position as a sensing message (models/formation/agents.py); netem's per-pair up/down
 process ([netem] updown = { p_up, period }, the same draw for both directions) and the range R_s decide
 whether it gets through; agents within delta_1 of each other sense each other onboard (the plant feeds
 every agent the others' true positions; only those within delta_1 are used, Assumption 3.5).
@@ -30,12 +30,12 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from etswarm.agent.stopgo import PUBLISH, StopGoAgent
 from etswarm.contracts import fields as f
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.topology import AgentId, Graph
-from etswarm.models.navigation import NavigationGains
-from etswarm.plant.kinematic import KinematicPlant
+from etswarm.models.formation.agents import PUBLISH, StopGoAgent
+from etswarm.models.formation.navigation import NavigationGains
+from etswarm.models.formation.plant import KinematicPlant
 
 if TYPE_CHECKING:
     from etswarm.contracts.scenario import Scenario
@@ -241,14 +241,14 @@ class FormationStopGo:
         return "formation error"
 
     def figures(self, s: Scenario, fig: Any) -> None:
-        """Figs. 3-3 to 3-5 for `etswarm report` (models/formation_figures.py)."""
-        from etswarm.models.formation_figures import draw
+        """Figs. 3-3 to 3-5 for `etswarm report` (models/formation/figures.py)."""
+        from etswarm.models.formation.figures import draw
 
         draw(s, fig)
 
     def record(self, s: Scenario, rec: Any, stream: Any) -> None:
-        """The animated scene of the recording (models/formation_scene.py)."""
-        from etswarm.models.formation_scene import log_scene
+        """The animated scene of the recording (models/formation/scene.py)."""
+        from etswarm.models.formation.scene import log_scene
 
         log_scene(s, rec, stream)
 

@@ -23,7 +23,7 @@ import numpy as np
 from etswarm.agent.publishing import Newest, Publisher, consecutive, due_now
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.topology import AgentId
-from etswarm.models.navigation import NavigationGains, navigation
+from etswarm.models.formation.navigation import NavigationGains, navigation
 
 PUBLISH = ("every_sample", "moved")
 

@@ -3,7 +3,7 @@ the follower graph, with event-triggered broadcasts: the setting of Dimarogonas,
 Johansson 2012 and of most of the event-triggered consensus literature. Every agent is a follower (no
 leader); on an undirected graph sum_i u_i = 0, so the average of the initial states is kept, and the
 error of agent i is its distance to that average. Estimates are held between broadcasts (A = 0, so the
-model-based estimate is the held one). Its table: [trigger] (any rule of agent/triggers.py; "dfj" takes
+model-based estimate is the held one). Its table: [trigger] (any rule of models/consensus/triggers.py; "dfj" takes
 its degrees from this model's design). The state may have any dimension.
 """
 from __future__ import annotations
@@ -14,10 +14,10 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from etswarm.agent.follower import FollowerAgent, FollowerBank, Propagator
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.topology import AgentId, Graph
-from etswarm.models.linear_consensus import TriggerSpec, follower_bank, parse_trigger
+from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
+from etswarm.models.consensus.model import TriggerSpec, follower_bank, parse_trigger
 from etswarm.plant.linear import LinearPlant
 
 if TYPE_CHECKING:

@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from etswarm.agent.arm_control import desired
+from etswarm.models.arm.control import desired
 
 if TYPE_CHECKING:
     from etswarm.contracts.scenario import Scenario

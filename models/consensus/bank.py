@@ -20,11 +20,11 @@ from typing import Any
 
 import numpy as np
 from etswarm.agent.bank import BankAgent, Wiring
-from etswarm.agent.bank_rules import BankRule, stack, stateless
 from etswarm.agent.publishing import consecutive, due_now
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.sampling import apply_rows, row_norms
 from etswarm.contracts.topology import AgentId
+from etswarm.models.consensus.bank_rules import BankRule, stack, stateless
 from scipy.linalg import expm
 
 
@@ -85,6 +85,9 @@ class FollowerBank:
         self._fed_ids: tuple[AgentId, ...] = ()
         self._fed_columns: list[tuple[np.ndarray, np.ndarray]] = []  # per column d: (row in `fed`, agent has a d-th)
         self._neighbour_columns: list[tuple[np.ndarray, np.ndarray]] = []  # per column d: (slot, agent has a d-th)
+
+    def shared_parts(self) -> tuple[Any, ...]:
+        return (self.K, self.phi)
 
     # -- steps 2 to 4 --------------------------------------------------------------------------
     def sense(self, sample: int, states: Mapping[AgentId, np.ndarray], fed: Mapping[AgentId, np.ndarray], wiring: Wiring,

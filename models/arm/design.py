@@ -14,7 +14,7 @@ printed parameters and our gains. What is computed, and how (numerically where m
 - mu of (2-53), sup gamma_2 / gamma_1 over D_SG: evaluated on a grid of radii in (0, r] with the worst
   split of ||z||^2 between (e, eta) and y (numerical, 400 radii); and the sharper mu from the two
   Lyapunov functions themselves, which differ only in 1/2 eta^T M_i eta: mu_sharp = max over q2 of the
-  largest eigenvalue of M_i^-1 M_j (numerical, plant/arm2.py inertia_ratio, about 2.05);
+  largest eigenvalue of M_i^-1 M_j (numerical, models/arm/plant.py inertia_ratio, about 2.05);
 - tau* = ln(mu) / (beta_0 - beta*) for both mu.
 These bounds are what the theorem guarantees, not what the arm does: at the printed parameters they
 are very conservative (docs/arm.md), which the report says plainly.
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from etswarm.plant.arm2 import Theta, inertia_eigenvalue_range, inertia_ratio
+from etswarm.models.arm.plant import Theta, inertia_eigenvalue_range, inertia_ratio
 
 
 @dataclass(frozen=True)

@@ -4,8 +4,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from etswarm.contracts import design
 from etswarm.contracts.errors import Problem
+from etswarm.models.consensus import design
 
 if TYPE_CHECKING:
     from etswarm.contracts.scenario import Scenario

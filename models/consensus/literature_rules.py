@@ -1,5 +1,5 @@
 """Trigger rules of the event-triggered consensus literature, each one class with its own keys in
-[trigger] (agent/triggers.py describes the three parts of a rule type).
+[trigger] (models/consensus/triggers.py describes the three parts of a rule type).
 
 The formulas are those the project's issue on peer trigger rules states; the papers themselves could
 not be read here, so each docstring names the paper and the equation form, not an equation number.
@@ -194,7 +194,7 @@ class ZohRule(_Rule):
         return {"c": spec["c"][agent]}
 
     def build(self, params: dict[str, Any]) -> Any:
-        from etswarm.agent.triggers import EstimateTrigger
+        from etswarm.models.consensus.triggers import EstimateTrigger
 
         return EstimateTrigger(float(params["c"]))
 
@@ -222,7 +222,7 @@ class DfjRule(_Rule):
         return {"c": math.sqrt(spec["sigma"][agent] * spec["a"] * (1.0 - spec["a"] * d) / d)}
 
     def build(self, params: dict[str, Any]) -> Any:
-        from etswarm.agent.triggers import EstimateTrigger
+        from etswarm.models.consensus.triggers import EstimateTrigger
 
         return EstimateTrigger(float(params["c"]))
 

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from etswarm.contracts import fields as f
-from etswarm.contracts.design import DEFAULT_SIGMA
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.topology import AgentId
+from etswarm.models.consensus.design import DEFAULT_SIGMA
 
 Table = Mapping[str, Any]
 THRESHOLDS = ("given", "certified")
@@ -150,7 +150,7 @@ class PeriodicRule:
 
 
 def _literature() -> dict[str, Callable[[], RuleType]]:
-    from etswarm.agent.literature_rules import DfjRule, DynamicRule, MixedRule, PeriodicEventRule, SelfTriggeredRule, TimeDecayRule, ZohRule
+    from etswarm.models.consensus.literature_rules import DfjRule, DynamicRule, MixedRule, PeriodicEventRule, SelfTriggeredRule, TimeDecayRule, ZohRule
 
     return {"zoh": ZohRule, "dfj": DfjRule, "time_decay": TimeDecayRule, "mixed": MixedRule, "periodic_event": PeriodicEventRule,
             "dynamic": DynamicRule, "self_triggered": SelfTriggeredRule}

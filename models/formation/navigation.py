@@ -10,8 +10,8 @@ the other agents and the obstacles it must keep clear of:
 - navigation function phi_i = gamma_i / (gamma_i^k + beta_i)^(1/k) (3-5), its gradient (3-10) with
   grad beta_i by the product rule (the expression before (3-11)) and grad b_ij of (3-12);
 - Stop-Go (3-9): u_i = -Gamma grad phi_i while agent i senses every formation neighbour, else 0.
-This module is the pure core of the formation_stopgo model (models/formation_stopgo.py, chapter 3,
-section 3.5): agent/stopgo.py calls `navigation` on what each agent senses.
+This module is the pure core of the formation_stopgo model (models/formation/model.py, chapter 3,
+section 3.5): models/formation/agents.py calls `navigation` on what each agent senses.
 """
 from __future__ import annotations
 

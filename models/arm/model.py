@@ -2,10 +2,10 @@
 networked loop. Two agents, both followers, on one graph with the edge [1, 2]:
 - agent 1, the arm's node: its x0 is q(0); it publishes q over the link 1->2 (the sensing messages) and
   applies the torque that reaches it over 2->1 (the actuation messages), holding the last one;
-- agent 2, the controller (agent/arm_control.py): its x0 is the torque the arm holds before the first
+- agent 2, the controller (models/arm/control.py): its x0 is the torque the arm holds before the first
   command arrives; it runs the filter (2-16) and the law (2-13) with theta_hat of the active subsystem.
 netem carries both directions, so loss, delay and jitter apply to sensing and actuation
-([netem.links."1->2"], [netem.links."2->1"]). The plant (plant/arm2.py ArmPlant) switches between
+([netem.links."1->2"], [netem.links."2->1"]). The plant (models/arm/plant.py ArmPlant) switches between
 theta_1 and theta_2 with the switching signal and checks at every sample the tracking error and the
 Lyapunov function (2-33).
 
@@ -28,15 +28,15 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from etswarm.agent.arm_control import ARM, CONTROLLER, ArmNode, ControllerAgent, FilterState, Gains, desired
 from etswarm.contracts import fields as f
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.topology import AgentId, Graph
-from etswarm.plant.arm2 import THETA_1, THETA_1_HAT, THETA_2, THETA_2_HAT, ArmPlant
+from etswarm.models.arm.control import ARM, CONTROLLER, ArmNode, ControllerAgent, FilterState, Gains, desired
+from etswarm.models.arm.plant import THETA_1, THETA_1_HAT, THETA_2, THETA_2_HAT, ArmPlant
 
 if TYPE_CHECKING:
     from etswarm.contracts.scenario import Scenario
-    from etswarm.models.arm_design import ArmDesign
+    from etswarm.models.arm.design import ArmDesign
 
 THETAS = (THETA_1, THETA_2)
 ESTIMATES = (THETA_1_HAT, THETA_2_HAT)
@@ -187,7 +187,7 @@ class ArmSwitched:
         return []
 
     def design(self, s: Scenario) -> ArmDesign:
-        from etswarm.models.arm_design import arm_design
+        from etswarm.models.arm.design import arm_design
 
         p: ArmParams = s.params
         e0 = desired(0.0)[0] - s.initial_states()[ARM]
@@ -244,7 +244,7 @@ class ArmSwitched:
         return "tracking error"
 
     def figures(self, s: Scenario, fig: Any) -> None:
-        from etswarm.models.arm_figures import draw
+        from etswarm.models.arm.figures import draw
 
         draw(s, fig)
 

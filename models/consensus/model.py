@@ -1,9 +1,9 @@
 """The model of chapters 4 and 5: linear agents x' = A x + B u (4-1), (4-2), (5-1), (5-2) with
 model-based estimates and event-triggered broadcasts, one leader (consensus, chapter 4) or several
-(containment, chapter 5). Its tables: [dynamics] A, B; [trigger] (a rule from agent/triggers.py or the
+(containment, chapter 5). Its tables: [dynamics] A, B; [trigger] (a rule from models/consensus/triggers.py or the
 user's own); [gains] P, margin. Its parts: the exact ZOH plant (plant/linear.py), the followers of a
-host as one FollowerBank (agent/follower.py), the error metric (4-4)/(5-3) (contracts/metrics.py) and the gain design with the
-certified threshold (contracts/design.py).
+host as one FollowerBank (models/consensus/bank.py), the error metric (4-4)/(5-3) (models/consensus/metrics.py) and the gain design with the
+certified threshold (models/consensus/design.py).
 """
 from __future__ import annotations
 
@@ -11,18 +11,18 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from etswarm.agent.follower import FollowerAgent, FollowerBank, Propagator
-from etswarm.agent.triggers import RULES, THRESHOLDS, EstimateSpec, RuleType, rule_type
 from etswarm.contracts import fields as f
 from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.contracts.plugins import PluginError
 from etswarm.contracts.topology import AgentId
+from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
+from etswarm.models.consensus.triggers import RULES, THRESHOLDS, EstimateSpec, RuleType, rule_type
 from etswarm.plant.linear import LinearPlant
 
 if TYPE_CHECKING:
-    from etswarm.contracts.design import Design
-    from etswarm.contracts.metrics import ErrorMetric
     from etswarm.contracts.scenario import Scenario
+    from etswarm.models.consensus.design import Design
+    from etswarm.models.consensus.metrics import ErrorMetric
 
 DEFAULT_MARGIN = 0.1
 TRIGGER_KEYS = {"rule", "heartbeat", "agents"}
@@ -31,7 +31,7 @@ TRIGGER_KEYS = {"rule", "heartbeat", "agents"}
 @dataclass(frozen=True)
 class TriggerSpec:
     rule: str  # the name the scenario gives
-    kind: RuleType  # its rule type (agent/triggers.py)
+    kind: RuleType  # its rule type (models/consensus/triggers.py)
     spec: Any  # what kind.parse returned
     heartbeat: int | None = None  # mitigation: broadcast after this many samples without a broadcast
 
@@ -74,7 +74,7 @@ class LinearConsensus:
         return int(params.A.shape[0]) if params is not None else None
 
     def problems(self, s: Scenario) -> list[Problem]:
-        from etswarm.contracts.checks import semantic_problems
+        from etswarm.models.consensus.checks import semantic_problems
 
         p: LinearParams = s.params
         if getattr(p.trigger.kind, "needs_degrees", False):
@@ -83,7 +83,7 @@ class LinearConsensus:
         return semantic_problems(s)
 
     def design(self, s: Scenario) -> Design:
-        from etswarm.contracts.design import design
+        from etswarm.models.consensus.design import design
 
         return design(s)
 
@@ -113,7 +113,7 @@ class LinearConsensus:
         return LinearPlant(s.params.A, s.params.B, s.dt, states, [agent])
 
     def metric(self, s: Scenario) -> ErrorMetric:
-        from etswarm.contracts.metrics import ErrorMetric
+        from etswarm.models.consensus.metrics import ErrorMetric
 
         return ErrorMetric(s)
 

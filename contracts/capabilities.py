@@ -1,0 +1,107 @@
+"""What a model, its plant and its metric may bring beyond the required interface (contracts/model.py),
+one typing.Protocol per capability. The runtime and the orchestrator ask `isinstance(model, Capability)`
+and never look a method up by name; docs/models.md lists them with what each is for.
+
+    if isinstance(s.model, Senses): ...        # the model says whose states each agent senses
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+import numpy as np
+from etswarm.contracts.topology import AgentId, Graph
+
+if TYPE_CHECKING:
+    from etswarm.contracts.scenario import Scenario
+
+
+@runtime_checkable
+class Banks(Protocol):
+    """The agents of a host computed together as arrays (agent/bank.py): one bank for them all."""
+
+    def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> Any: ...
+
+
+@runtime_checkable
+class Senses(Protocol):
+    """Whose true states the plant sends agent i besides its own (default: the leaders that feed it;
+    formation_stopgo: every other agent, for collision avoidance)."""
+
+    def sensed(self, s: Scenario, graph: Graph, agent: AgentId) -> Any: ...
+
+
+@runtime_checkable
+class RunsAhead(Protocol):
+    """The event clock (runtime/event_clock.py): a replica of agent i and the agents it is fed, whose
+    arithmetic per agent is the full plant's (an agent run ahead on it computes the true state bit for bit)."""
+
+    def local_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agent: AgentId) -> Any: ...
+
+
+@runtime_checkable
+class LimitsEventClock(Protocol):
+    def event_clock(self, s: Scenario) -> str | None:
+        """Why the event clock cannot run this scenario of a model that RunsAhead (None: it can)."""
+        ...
+
+
+@runtime_checkable
+class NamesItsError(Protocol):
+    def error_name(self, s: Scenario) -> str:
+        """The error's name in the recording and the figures ("consensus error")."""
+        ...
+
+
+@runtime_checkable
+class StatesInPlane(Protocol):
+    """`paths_in_plane = False`: 2-D states that are no points in a plane (the arm's q and tau)."""
+
+    paths_in_plane: bool
+
+
+@runtime_checkable
+class DrawsFigures(Protocol):
+    def figures(self, s: Scenario, fig: Any) -> None:
+        """Its own figures for `etswarm report` (orchestrator/report.py Figures)."""
+        ...
+
+
+@runtime_checkable
+class Records(Protocol):
+    def record(self, s: Scenario, rec: Any, stream: Any) -> None:
+        """Its own entities in the Rerun recording (formation_stopgo: the animated scene)."""
+        ...
+
+
+@runtime_checkable
+class Warns(Protocol):
+    def warnings(self, s: Scenario) -> list[str]:
+        """Lines `etswarm validate` prints as warnings."""
+        ...
+
+
+@runtime_checkable
+class SwitchesThreshold(Protocol):
+    def with_threshold(self, s: Scenario, mode: str) -> Scenario:
+        """The scenario with its trigger's threshold mode switched (`run --threshold`)."""
+        ...
+
+
+@runtime_checkable
+class ChecksPlant(Protocol):
+    def checks(self) -> dict[str, Any]:
+        """What the plant checked at every sample; a "violations" list flags the run."""
+        ...
+
+
+@runtime_checkable
+class SizedInputs(Protocol):
+    input_size: int  # the length of every follower's u (default 1)
+
+
+@runtime_checkable
+class TimedErrors(Protocol):
+    def errors_at(self, sample: int, states: Mapping[AgentId, np.ndarray], graph: Graph) -> dict[AgentId, float]:
+        """The errors at a sample, for an error that needs the time (a tracking error)."""
+        ...
