@@ -17,7 +17,7 @@ from etswarm.agent.bank import AgentBank, ObjectBank, Wiring
 from etswarm.agent.lookahead import AgentAhead
 from etswarm.contracts.admission import Facts
 from etswarm.contracts.capabilities import Banks, RunsAhead
-from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Delivery, Inputs, InputsBatch, Sense
+from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Broadcasts, Delivery, Inputs, InputsBatch, Sense
 from etswarm.contracts.model import Agent, fed, fed_ever
 from etswarm.contracts.scenario import scenario_of
 from etswarm.runtime.bus import Bus, Crashed, Program
@@ -71,9 +71,8 @@ class AgentHost:
     def sense(self, k: int, msg: Sense, allow_gap: bool) -> list[Broadcast]:
         """Steps 2-4 of every hosted agent; publishes and returns their broadcasts of sample k."""
         sent = self.bank.sense(k, msg.states, msg.leaders, self.wiring(k), allow_gap=allow_gap)
-        key, put = self.bus.keys.broadcast, self.bus.put
-        for b in sent:
-            put(key(b.sender), b, "inter_agent")
+        if sent:  # all of them in one message
+            self.bus.put(self.bus.keys.broadcasts(self.bus.name), Broadcasts(k, self.bus.name, tuple(sent)), "inter_agent")
         return sent
 
     def actuate(self, k: int, sent: list[Broadcast], final: bool, only: set[int] | None = None) -> None:

@@ -27,6 +27,7 @@ from etswarm.contracts.messages import (
     Advances,
     Ahead,
     Broadcast,
+    Broadcasts,
     Control,
     Delivery,
     Inputs,
@@ -41,7 +42,7 @@ from etswarm.contracts.messages import (
 )
 
 KIND_OF_TOPIC: dict[str, type | tuple[type, ...]] = {
-    "bcast": Broadcast, "inbox": Delivery, "sense": Sense, "actuate": (Actuate, InputsBatch), "round": Round, "routed": Routed, "ahead": Ahead,
+    "bcast": Broadcasts, "inbox": Delivery, "sense": Sense, "actuate": (Actuate, InputsBatch), "round": Round, "routed": Routed, "ahead": Ahead,
     "advance": Advances, "telemetry": (Telemetry, Telemetries), "report": Report, "control": Control}
 
 
@@ -128,8 +129,24 @@ def _owner(tail: list[str], value: Any, what: str) -> str | None:
     return None if tail[-1] == str(value) else f"{what} {value!r} on the key of {tail[-1]!r}"
 
 
-def _bcast(msg: Broadcast, tail: list[str], facts: Facts) -> str | None:
-    return _owner(tail, msg.sender, "sender") or _broadcast(msg, facts)
+def _bcast(msg: Broadcasts, tail: list[str], facts: Facts) -> str | None:
+    """A host's broadcasts of one sample: on its own key, of its own agents, each once, of that sample."""
+    wrong = _owner(tail, msg.host, "host") or _sample(msg.sample, facts)
+    if wrong:
+        return wrong
+    ids = facts.hosts.get(msg.host)
+    if ids is None:
+        return f"host {msg.host!r} is not a host of the run"
+    senders = [b.sender for b in msg.items]
+    if len(set(senders)) != len(senders) or not set(senders) <= ids:
+        return f"broadcasts of agents {senders[:8]}: host {msg.host}'s agents, each at most once a sample"
+    for b in msg.items:
+        if b.sample != msg.sample:
+            return f"a broadcast of sample {b.sample} in host {msg.host}'s broadcasts of sample {msg.sample}"
+        wrong = _broadcast(b, facts)
+        if wrong:
+            return wrong
+    return None
 
 
 def _due(d: Delivery) -> str | None:

@@ -19,6 +19,7 @@ from etswarm.contracts.messages import (
     Advances,
     Ahead,
     Broadcast,
+    Broadcasts,
     Config,
     Control,
     Delivery,
@@ -99,6 +100,8 @@ def _broadcast(m: dict[Any, Any]) -> Broadcast:
 def _body(message: Message) -> tuple[str, dict[str, Any]]:
     if isinstance(message, Broadcast):
         return "bcast", _broadcast_body(message)
+    if isinstance(message, Broadcasts):
+        return "bcasts", {"n": message.sample, "h": message.host, "b": [_broadcast_body(b) for b in message.items]}
     if isinstance(message, Delivery):
         return "dlv", {"r": message.receiver, "due": message.due, **_broadcast_body(message.broadcast)}
     if isinstance(message, Sense):
@@ -189,6 +192,13 @@ def _ahead(m: dict[Any, Any]) -> Ahead:
     return Ahead(_int(m, "a"), _str(m, "h"), _int(m, "next"), tuple(_broadcast(b) for b in broadcasts))
 
 
+def _broadcasts(m: dict[Any, Any]) -> Broadcasts:
+    items = m.get("b")
+    if not isinstance(items, list) or not all(isinstance(b, dict) for b in items):
+        raise DecodeError(f"field 'b': expected a list of broadcasts, found {items!r:.60}")
+    return Broadcasts(_int(m, "n"), _str(m, "h"), tuple(_broadcast(b) for b in items))
+
+
 def _inputs(m: dict[Any, Any]) -> Inputs:
     return Inputs(_int(m, "a"), _str(m, "h"), _map(m, "u", _rows), _map(m, "p", _at))
 
@@ -239,6 +249,7 @@ def _config(m: dict[Any, Any]) -> Config:
 
 DECODERS: dict[str, Callable[[dict[Any, Any]], Message]] = {
     "bcast": _broadcast,
+    "bcasts": _broadcasts,
     "dlv": _delivery,
     "sense": lambda m: Sense(_int(m, "n"), _map(m, "x", _vec), _map(m, "L", _vec)),
     "actuate": _actuate,

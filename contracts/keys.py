@@ -111,9 +111,9 @@ class Keys:
         return f"{self.root}/report/**"
 
     # -- inter-agent messages -------------------------------------------------------------------
-    def broadcast(self, sender: int) -> str:
-        """Agent -> network emulation: one trigger or switch broadcast."""
-        return f"{self.root}/msg/{sender}"
+    def broadcasts(self, host: str) -> str:
+        """Agent host -> network emulation: its agents' broadcasts of one sample (Broadcasts)."""
+        return f"{self.root}/msg/{host}"
 
     def broadcast_all(self) -> str:
         return f"{self.root}/msg/*"

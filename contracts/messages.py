@@ -1,6 +1,7 @@
 """Every message a run's roles exchange, as typed data (pure; their wire encoding is contracts/codec.py).
 
-Inter-agent messages (the figure of merit): Broadcast (agent -> netem) and Delivery (netem -> agent).
+Inter-agent messages (the figure of merit): Broadcast (agent -> netem, a host's of one sample together
+in one Broadcasts) and Delivery (netem -> agent, a host's of one round together in its Routed marker).
 Plumbing (counted apart): Sense (plant -> host), Actuate (host -> plant), Round and Routed (the
 lock-step markers between plant, netem and hosts), Ahead, Inputs and Advance (the event clock's), Telemetry
 and Telemetries (plant -> orchestrator), Control
@@ -28,6 +29,16 @@ class Broadcast:
     seq: int  # per-sender sequence number, from 0
     kind: str  # "initial" (t = 0), "trigger" (4-20 fired), "switch" (gained a neighbour), "heartbeat" (mitigation)
     state: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class Broadcasts:
+    """Agent host -> network emulation: the broadcasts its agents send at sample k, in ascending sender
+    order, in one message (one per host and sample, whatever the number of agents it holds)."""
+
+    sample: int
+    host: str
+    items: tuple[Broadcast, ...]
 
 
 @dataclass(frozen=True, slots=True)

@@ -48,7 +48,7 @@ def owned_keys(keys: Keys, role: str, name: str, agents: list[int]) -> dict[str,
     elif role == "netem":
         own["put"] += [f"{keys.root}/inbox/*", keys.routed(), f"{keys.root}/routed/*", keys.advance()]
     elif role == "agent":
-        own["put"] += [keys.actuate(name), keys.ahead(name), *(keys.broadcast(i) for i in agents)]  # (event clock: Inputs on actuate)
+        own["put"] += [keys.actuate(name), keys.ahead(name), keys.broadcasts(name)]  # (event clock: Inputs on actuate)
     elif role == "monitor":
         own = {}
     return {message: exprs for message, exprs in own.items() if exprs}

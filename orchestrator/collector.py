@@ -13,7 +13,7 @@ from typing import Any
 from etswarm.contracts.admission import Dropped
 from etswarm.contracts.capabilities import TimedErrors
 from etswarm.contracts.events import EventLog
-from etswarm.contracts.messages import Broadcast, Report, Telemetries, Telemetry
+from etswarm.contracts.messages import Broadcast, Broadcasts, Report, Telemetries, Telemetry
 from etswarm.contracts.scenario import Scenario
 from etswarm.orchestrator.record import Recorder
 
@@ -55,6 +55,11 @@ class Collector:
 
     def broadcast(self, b: Broadcast) -> None:
         self.rec.broadcast(b.sample, b.sender, b.kind, b.seq)
+
+    def broadcasts(self, msg: Broadcasts) -> None:
+        """A host's broadcasts of one sample, as the tap saw them."""
+        for b in msg.items:
+            self.broadcast(b)
 
     def report(self, msg: Report) -> tuple[str, str]:
         key = (msg.role, msg.name)

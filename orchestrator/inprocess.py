@@ -29,7 +29,7 @@ def run(s: Scenario, d: Any, collector: Collector, run_id: str = "inprocess", cl
     keys = Keys(run_id)
     bus = bus_type(keys)
     bus.tap(keys.telemetry(), lambda _key, msg: collector.telemetry(msg))  # type: ignore[arg-type]
-    bus.tap(keys.broadcast_all(), lambda _key, msg: collector.broadcast(msg))  # type: ignore[arg-type]
+    bus.tap(keys.broadcast_all(), lambda _key, msg: collector.broadcasts(msg))  # type: ignore[arg-type]
     bus.tap(keys.report_all(), lambda _key, msg: collector.report(msg))  # type: ignore[arg-type]
     hosts = hosts_of(s, per_host or max(1, len(s.followers)))
     configs = role_configs(s, d, hosts, clock)

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 from etswarm.contracts.errors import RunError
-from etswarm.contracts.messages import Broadcast, Report, Telemetries, Telemetry
+from etswarm.contracts.messages import Broadcasts, Report, Telemetries, Telemetry
 from etswarm.orchestrator.collector import Collector
 from etswarm.orchestrator.processes import EXIT_WAIT_S, Process
 from etswarm.orchestrator.signals import Interrupted
@@ -71,8 +71,8 @@ class Supervisor:
                 topic, msg = self.events.get(timeout=left)
             except queue.Empty:
                 return
-            if topic == "bcast" and isinstance(msg, Broadcast):
-                self.collector.broadcast(msg)
+            if topic == "bcast" and isinstance(msg, Broadcasts):
+                self.collector.broadcasts(msg)
 
     def step(self, timeout: float, phase: str) -> None:
         try:
@@ -82,8 +82,8 @@ class Supervisor:
             return
         if topic == "telemetry" and isinstance(msg, (Telemetry, Telemetries)):
             self.collector.telemetry(msg)
-        elif topic == "bcast" and isinstance(msg, Broadcast):
-            self.collector.broadcast(msg)
+        elif topic == "bcast" and isinstance(msg, Broadcasts):
+            self.collector.broadcasts(msg)
         elif topic == "report" and isinstance(msg, Report):
             key = self.collector.report(msg)
             if key in self.processes:

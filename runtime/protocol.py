@@ -240,9 +240,8 @@ class LockStep:
     @staticmethod
     def _netem_take(t: NetemSide, broadcasts: dict[int, list[Broadcast]], rounds: dict[int, int]) -> Program:
         topic, msg = yield None
-        if topic == "bcast":
-            b = t.received(msg)
-            broadcasts.setdefault(b.sample, []).append(b)
+        if topic == "bcast":  # a host's broadcasts of one sample
+            broadcasts.setdefault(msg.sample, []).extend(t.received(b) for b in msg.items)
         elif topic == "round":
             if msg.sample <= t.network.sample or msg.sample in rounds:  # the plant calls each round once, in order: a copy
                 t.bus.decode_errors.note(t.bus.keys.round(), t.bus.keys.root)  # put by someone else, dropped and counted
@@ -371,12 +370,13 @@ class Paced:
                 t.publish([d for _, _, d in sorted(held)])
                 return
             if topic == "bcast":
-                for d, seconds in t.network.route_one(t.received(msg)):
-                    if seconds <= 0:
-                        t.publish([d])
-                    else:
-                        count += 1
-                        heapq.heappush(held, (now + seconds, count, d))
+                for b in msg.items:
+                    for d, seconds in t.network.route_one(t.received(b)):
+                        if seconds <= 0:
+                            t.publish([d])
+                        else:
+                            count += 1
+                            heapq.heappush(held, (now + seconds, count, d))
 
 
 from etswarm.runtime.event_clock import EventDriven  # noqa: E402  (it needs nothing of this module)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from etswarm.contracts.admission import Facts, problem
 from etswarm.contracts.keys import Keys
-from etswarm.contracts.messages import Actuate, Broadcast, Control, Delivery, Report, Round, Routed, Sense, Telemetry
+from etswarm.contracts.messages import Actuate, Broadcast, Broadcasts, Control, Delivery, Report, Round, Routed, Sense, Telemetry
 
 K = Keys("r1")
 FACTS = Facts({"h0": frozenset({1, 2}), "h1": frozenset({3})}, frozenset({1, 2, 3}), frozenset({0, 1, 2, 3}), 100, 2, 1, "tok")
@@ -14,7 +14,7 @@ U = np.zeros(1)
 B = Broadcast(2, 10, 0, "trigger", X)
 
 ADMITTED = [
-    ("bcast", K.broadcast(2), B),
+    ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (Broadcast(1, 10, 3, "trigger", X), B))),
     ("inbox", K.inbox(3), Delivery(3, 11, B)),
     ("sense", K.sense("h0"), Sense(10, {1: X, 2: X}, {0: X})),
     ("sense", K.sense("h1"), Sense(100, {}, {})),  # the end marker
@@ -27,11 +27,15 @@ ADMITTED = [
 ]
 
 REFUSED = [  # (topic, key, message, words of the reason)
-    ("bcast", K.broadcast(2), Sense(10, {}, {}), "a Sense where a Broadcast belongs"),
-    ("bcast", K.broadcast(3), B, "sender 2 on the key of '3'"),
-    ("bcast", K.broadcast(0), Broadcast(0, 10, 0, "trigger", X), "not a follower"),
-    ("bcast", K.broadcast(2), Broadcast(2, 100, 0, "trigger", X), "sample 100 outside the run's samples 0..99"),
-    ("bcast", K.broadcast(2), Broadcast(2, 10, 0, "trigger", np.zeros(3)), "of size 3, expected 2"),
+    ("bcast", K.broadcasts("h0"), Sense(10, {}, {}), "a Sense where a Broadcasts belongs"),
+    ("bcast", K.broadcasts("h0"), B, "a Broadcast where a Broadcasts belongs"),
+    ("bcast", K.broadcasts("h1"), Broadcasts(10, "h0", (B,)), "host 'h0' on the key of 'h1'"),
+    ("bcast", K.broadcasts("h1"), Broadcasts(10, "h1", (B,)), "host h1's agents, each at most once a sample"),
+    ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (B, B)), "each at most once a sample"),
+    ("bcast", K.broadcasts("h9"), Broadcasts(10, "h9", ()), "not a host of the run"),
+    ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (Broadcast(2, 11, 0, "trigger", X),)), "a broadcast of sample 11"),
+    ("bcast", K.broadcasts("h0"), Broadcasts(100, "h0", ()), "sample 100 outside the run's samples 0..99"),
+    ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (Broadcast(2, 10, 0, "trigger", np.zeros(3)),)), "of size 3, expected 2"),
     ("inbox", K.inbox(1), Delivery(3, 11, B), "receiver 3 on the key of '1'"),
     ("inbox", K.inbox(3), Delivery(3, 9, B), "before its broadcast's sample"),
     ("sense", K.sense("h9"), Sense(10, {1: X}, {}), "not a host of the run"),

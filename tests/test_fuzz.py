@@ -22,7 +22,7 @@ import numpy as np
 import zenoh
 from etswarm.contracts import codec
 from etswarm.contracts.keys import Keys
-from etswarm.contracts.messages import Actuate, Broadcast, Config, Control, Delivery, Report, Round, Routed, Sense, Telemetry
+from etswarm.contracts.messages import Actuate, Broadcast, Broadcasts, Config, Control, Delivery, Report, Round, Routed, Sense, Telemetry
 from etswarm.orchestrator.cli import main
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -40,9 +40,10 @@ def valid_bases(keys: Keys, out_of_run: int) -> list[tuple[str, dict[str, Any]]]
     late = N + 1 + out_of_run  # a sample after the run's end marker
     b = Broadcast(2, late, 0, "trigger", X)
     messages: list[tuple[str, Any]] = [
-        (keys.broadcast(2), b),  # sample outside the run
-        (keys.broadcast(2), Broadcast(3, 10, 0, "trigger", X)),  # sender not the key's owner
-        (keys.broadcast(2), Broadcast(2, 10, 0, "trigger", np.zeros(3))),  # wrong size
+        (keys.broadcasts("h1"), Broadcasts(late, "h1", (b,))),  # sample outside the run
+        (keys.broadcasts("h1"), Broadcasts(10, "h1", (Broadcast(3, 10, 0, "trigger", X),))),  # sender not the host's
+        (keys.broadcasts("h1"), Broadcasts(10, "h0", (Broadcast(1, 10, 0, "trigger", X),))),  # host not the key's owner
+        (keys.broadcasts("h1"), Broadcasts(10, "h1", (Broadcast(2, 10, 0, "trigger", np.zeros(3)),))),  # wrong size
         (keys.inbox(3), Delivery(3, late, b)), (keys.inbox(3), Delivery(1, 12, Broadcast(2, 10, 0, "trigger", X))),
         (keys.sense("h0"), Sense(late, {1: X}, {0: X})), (keys.sense("h0"), Sense(10, {2: X}, {0: X})),
         (keys.actuate("h1"), Actuate(late, "h1", {2: X[:1]}, {}, True)), (keys.actuate("h1"), Actuate(10, "h0", {1: X[:1]}, {}, True)),
@@ -65,7 +66,7 @@ MSGPACK = st.recursive(st.one_of(st.none(), st.booleans(), st.integers(-(2**63),
 
 
 def fuzz_keys(keys: Keys) -> list[str]:
-    return [*(keys.broadcast(i) for i in range(6)), *(keys.inbox(i) for i in range(6)), *(keys.sense(h) for h in HOSTS),
+    return [*(keys.broadcasts(h) for h in HOSTS), f"{keys.root}/msg/2", *(keys.inbox(i) for i in range(6)), *(keys.sense(h) for h in HOSTS),
             *(keys.actuate(h) for h in HOSTS), keys.round(), keys.routed(), keys.telemetry(), keys.control(),
             *(keys.report(role, name) for role, name in [("plant", "plant"), ("netem", "netem"), *(("agent", h) for h in HOSTS)]),
             keys.config("agent", "h0"), f"{keys.root}/msg/x", f"{keys.root}/sense/h0/extra"]
@@ -134,7 +135,7 @@ def test_fuzzed_payloads_on_every_key_leave_a_live_run_exact(tmp_path: Path) -> 
     # what was put on a key someone subscribes to was dropped there and counted, per key
     assert len(sent) >= 400 and res["decode_errors"] > len(sent) // 2
     by_key = res["decode_errors_by_key"]
-    for key in ("msg/2", "sense/h0", "actuate/h1", "round", "routed", "telemetry", "ctl", "report/plant/plant"):
+    for key in ("msg/h1", "sense/h0", "actuate/h1", "round", "routed", "telemetry", "ctl", "report/plant/plant"):
         assert by_key.get(key, 0) > 0, (key, by_key)
     assert "orchestrator: dropped a payload on" in err  # once per key, then only counted
     assert processes_of_run(run_id) == []

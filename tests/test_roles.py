@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from etswarm.agent.host import AgentHost
 from etswarm.contracts.events import EventLog
-from etswarm.contracts.messages import Actuate, Broadcast, Delivery, Round, Routed, Sense, Telemetry
+from etswarm.contracts.messages import Actuate, Broadcast, Broadcasts, Delivery, Round, Routed, Sense, Telemetry
 from etswarm.contracts.scenario import parse
 from etswarm.models.consensus.design import design
 from etswarm.netem.role import NetemRole
@@ -70,7 +70,8 @@ def test_host_sends_a_provisional_input_then_a_final_one_after_its_deliveries() 
     assert host.new() == []  # waits for the plant
     x = {1: np.array([10.0, 2.0]), 2: np.array([3.0, 7.0])}
     out = host.send("sense", Sense(0, x, {0: np.array([1.0, 1.0])}))
-    assert [m.sender for _, m, _ in out if isinstance(m, Broadcast)] == [1, 2]  # every follower broadcasts at t = 0
+    (sent,) = [(key, m) for key, m, _ in out if isinstance(m, Broadcasts)]  # all of its broadcasts of the sample in one message
+    assert sent[0].endswith("/msg/h0") and [b.sender for b in sent[1].items] == [1, 2]  # every follower broadcasts at t = 0
     (provisional,) = [m for _, m, _ in out if isinstance(m, Actuate)]
     assert provisional.counts == {1: 1, 2: 1} and not provisional.final
     other = Broadcast(4, 0, 0, "initial", np.array([6.0, 5.0]))
@@ -96,13 +97,13 @@ def test_netem_routes_a_round_once_its_broadcasts_are_in_whatever_their_order() 
     bus = ScriptedBus("netem", "netem")
     netem = RoleDriver(NetemRole(bus, configs()["netem", "netem"]), bus)
     b1 = Broadcast(1, 0, 0, "initial", np.array([10.0, 2.0]))
-    assert netem.send("bcast", b1) == []  # before its round marker
-    assert netem.send("round", Round(0, {"h0": 2})) == []  # one more to come
-    out = netem.send("bcast", Broadcast(2, 0, 0, "initial", np.array([3.0, 7.0])))
+    assert netem.send("bcast", Broadcasts(0, "h0", (b1,))) == []  # before its round marker
+    assert netem.send("round", Round(0, {"h0": 1, "h1": 1})) == []  # one more to come
+    out = netem.send("bcast", Broadcasts(0, "h1", (Broadcast(3, 0, 0, "initial", np.array([3.0, 7.0])),)))
     deliveries = [(key.rsplit("/", 1)[-1], d.receiver, d.broadcast.sender) for key, m, _ in out for d in m.deliveries]
-    assert deliveries == [("h0", 1, 2), ("h0", 2, 1), ("h1", 4, 1)]  # edges 1-2, 1-4 of 4.4.1, one marker per host with its deliveries
+    assert deliveries == [("h0", 2, 1), ("h1", 4, 1)]  # edges 1-2, 1-4 of 4.4.1 (3 has no follower neighbour), a marker per host
     assert [cat for _, _, cat in out] == ["inter_agent", "inter_agent", "barrier"]
-    assert out[-1][1] == Routed(0, {1: 1, 2: 1, 4: 1}, ())  # the plant's marker, with the counts only
+    assert out[-1][1] == Routed(0, {2: 1, 4: 1}, ())  # the plant's marker, with the counts only
     assert netem.send("round", Round(0, {})) == [] and bus.decode_errors == {"round": 1}  # a copy of a routed round: dropped, counted
     netem.send("round", Round(10, {}))  # the end marker
-    assert netem.done and list(EventLog.unpacked(netem.role.report()["events"])) == [(0, 1, "initial", 0), (0, 2, "initial", 0)]
+    assert netem.done and list(EventLog.unpacked(netem.role.report()["events"])) == [(0, 1, "initial", 0), (0, 3, "initial", 0)]

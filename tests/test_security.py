@@ -97,11 +97,11 @@ def _forgeries(keys: Any) -> list[tuple[str, Any]]:
     """A message of every kind on a key agent host h0 (agent 1) does not own, each one that would
     change the run if it got through (docs/security.md)."""
     import numpy as np
-    from etswarm.contracts.messages import Actuate, Broadcast, Control, Delivery, Report, Round, Routed, Sense, Telemetry
+    from etswarm.contracts.messages import Actuate, Broadcast, Broadcasts, Control, Delivery, Report, Round, Routed, Sense, Telemetry
 
     x = np.array([1e3, -1e3])
     forged = Broadcast(2, 250, 0, "trigger", x)
-    return [*[(keys.broadcast(2), Broadcast(2, k, k, "trigger", x)) for k in range(240, 245)],
+    return [*[(keys.broadcasts("h1"), Broadcasts(k, "h1", (Broadcast(2, k, k, "trigger", x),))) for k in range(240, 245)],
             (keys.telemetry(), Telemetry(3000, {i: x for i in range(5)}, 1)),
             (keys.report("plant", "plant"), Report("plant", "plant", {"broadcasts": 1})),
             (keys.report("netem", "netem"), Report("netem", "netem", {})),

@@ -111,13 +111,13 @@ def test_a_signal_interrupts_the_run() -> None:
 def test_a_run_that_ends_early_waits_for_the_broadcasts_the_plant_counted() -> None:
     """Broadcasts reach the orchestrator's tap on other links than the plant's telemetry: when a run
     diverges at a sample, the broadcasts sent before it may still be on their way."""
-    from etswarm.contracts.messages import Broadcast
+    from etswarm.contracts.messages import Broadcast, Broadcasts
 
     sup, events, _ = setup()
     sup.collector.telemetry(Telemetry(2, {i: np.zeros(2) for i in range(5)}, broadcasts_before=2))
-    events.put(("bcast", Broadcast(1, 0, 0, "initial", np.zeros(2))))
-    events.put(("bcast", Broadcast(2, 1, 0, "initial", np.zeros(2))))
-    events.put(("bcast", Broadcast(3, 2, 0, "initial", np.zeros(2))))  # of sample 2 itself: not waited for
+    events.put(("bcast", Broadcasts(0, "h0", (Broadcast(1, 0, 0, "initial", np.zeros(2)),))))
+    events.put(("bcast", Broadcasts(1, "h1", (Broadcast(2, 1, 0, "initial", np.zeros(2)),))))
+    events.put(("bcast", Broadcasts(2, "h2", (Broadcast(3, 2, 0, "initial", np.zeros(2)),))))  # of sample 2 itself: not waited for
     sup.catch_up(limit=60)
     assert sup.collector.tapped_before(2) == 2
     started = time.monotonic()
