@@ -37,12 +37,32 @@ class SampledLoop:
         return self.radius < 1.0
 
 
+_EIGENVALUES: dict[bytes, np.ndarray] = {}  # the last few graphs' eigenvalues, by their matrix
+
+
+def symmetric_eigenvalues(h: np.ndarray) -> np.ndarray:
+    """The eigenvalues of a symmetric matrix (a graph's H, L_F or L), ascending, computed once per
+    matrix: the design and the checks ask for those of every graph many times (stable_dt halves dt 30
+    times), and at N = 1024 each costs a tenth of a second."""
+    import hashlib
+
+    h = np.ascontiguousarray(h, dtype=float)
+    key = hashlib.blake2b(h.tobytes(), digest_size=16).digest() + repr(h.shape).encode()
+    lam = _EIGENVALUES.get(key)
+    if lam is None:
+        if len(_EIGENVALUES) >= 16:
+            _EIGENVALUES.pop(next(iter(_EIGENVALUES)))
+        lam = _EIGENVALUES[key] = np.linalg.eigvalsh(h)
+        lam.flags.writeable = False
+    return lam
+
+
 def sampled_loop(A: np.ndarray, B: np.ndarray, K: np.ndarray, dt: float, hs: dict[str, np.ndarray]) -> SampledLoop:
     Ad, Bd = zoh(A, B, dt)
     BK = Bd @ K
     worst = SampledLoop(-1.0, "", 0.0)
     for name, h in hs.items():
-        for lam in np.linalg.eigvalsh(h):
+        for lam in symmetric_eigenvalues(h):
             rho = float(np.abs(np.linalg.eigvals(Ad - lam * BK)).max())
             if rho > worst.radius:
                 worst = SampledLoop(rho, name, float(lam))

@@ -214,10 +214,7 @@ def write_run(out: Path, results: Results, rec: Recorder) -> None:
     ids = [a.id for a in s.agents]
     w.writerow(["sample", "t"] + [f"error_{i}" for i in s.followers]
                + [f"x_{i}_{c}" for i in ids for c in range(n)])
-    for sample, errors, states in rec.trace:
-        w.writerow([sample, _num(sample * s.dt)] + [_num(errors[i]) for i in s.followers]
-                   + [_num(v) for i in ids for v in states[i]])
-    write_atomic(out / "trace.csv", buf.getvalue())
+    write_atomic(out / "trace.csv", buf.getvalue() + "".join(_trace_lines(rec.trace, s)))
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["sample", "t", "agent", "kind", "seq"])
@@ -225,6 +222,20 @@ def write_run(out: Path, results: Results, rec: Recorder) -> None:
         w.writerow([sample, _num(sample * s.dt), sender, kind, seq])
     write_atomic(out / "events.csv", buf.getvalue())
     write_atomic(out / "results.json", json.dumps(finite(results.to_json()), indent=2, allow_nan=False) + "\n")
+
+
+def _trace_lines(trace: Trace, s: Scenario) -> Iterator[str]:
+    """trace.csv's rows from the trace's array: sample, t, the followers' errors, every agent's state,
+    each number as repr() writes it (the shortest text that reads back to the same float)."""
+    if not len(trace):
+        return
+    error_ids = trace.error_ids or []
+    e = len(error_ids)
+    columns = [error_ids.index(i) for i in s.followers] + list(range(e, e + len(trace.agents) * trace.n))
+    rows = trace.rows()[:, columns].tolist()
+    dt, r = s.dt, float.__repr__
+    for sample, values in zip(trace.samples, rows, strict=True):
+        yield f"{sample},{r(sample * dt)},{','.join(map(r, values))}\n"
 
 
 def finite(value: Any) -> Any:

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from etswarm.contracts.sampling import symmetric_eigenvalues
 
 if TYPE_CHECKING:
     from etswarm.contracts.scenario import Scenario
@@ -104,7 +105,7 @@ def follower_matrices(s: Scenario) -> dict[str, np.ndarray]:
 
 
 def lambda_mins(s: Scenario) -> dict[str, float]:
-    return {name: float(np.linalg.eigvalsh(h).min()) for name, h in follower_matrices(s).items()}
+    return {name: float(symmetric_eigenvalues(h).min()) for name, h in follower_matrices(s).items()}
 
 
 def _constants(theory: str, hs: list[np.ndarray], M: np.ndarray, n: int, d1: float) -> dict[str, float]:
@@ -114,7 +115,7 @@ def _constants(theory: str, hs: list[np.ndarray], M: np.ndarray, n: int, d1: flo
     M = V D V^T) and its singular values are |f(lambda_i, mu_j)| over all pairs: the same numbers as an
     SVD of the Nn x Nn matrix (tests/test_design.py checks it), at the cost of two small eigh."""
     mu = np.linalg.eigvalsh(M)
-    lams = [np.linalg.eigvalsh(h) for h in hs]
+    lams = [symmetric_eigenvalues(h) for h in hs]
     if theory == "chapter4":
         return {
             "k1": min(d1 / float(lam.max()) ** 2 for lam in lams),  # d1 S_min(H^-2) = d1 / lambda_max(H)^2
@@ -201,7 +202,7 @@ def _c_bar(theory: str, A: np.ndarray, B: np.ndarray, K: np.ndarray, hs: list[np
     orthogonal change of basis, so S_max is the largest S_max of the n x n blocks; likewise
     S_max(H (x) BK) = lambda_max(H) S_max(BK) and S_max(I (x) X) = S_max(X)."""
     BK = B @ K
-    c1 = max(max(smax(A + lam * BK) for lam in np.linalg.eigvalsh(h)) + float(np.abs(np.linalg.eigvalsh(h)).max()) * smax(BK) + smax(A)
-             for h in hs)
+    c1 = max(max(smax(A + lam * BK) for lam in symmetric_eigenvalues(h)) + float(np.abs(symmetric_eigenvalues(h)).max()) * smax(BK)
+             + smax(A) for h in hs)
     c0 = smax(A) if theory == "chapter4" else smax(BK)
     return max(c0, c1)
