@@ -201,5 +201,5 @@ class Refusal:
     why: str
 
 
-Message = (Broadcast | Delivery | Sense | Actuate | Round | Routed | Ahead | InputsBatch | Advances | Telemetry
+Message = (Broadcast | Broadcasts | Delivery | Sense | Actuate | Round | Routed | Ahead | InputsBatch | Advances | Telemetry
            | Telemetries | Control | Report | Config | Refusal)

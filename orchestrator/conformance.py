@@ -64,12 +64,20 @@ def check_model(scenario: str | Path, *, duration: float = 0.5, distributed: boo
         if isinstance(s.model, RunsAhead) and event_clock_problem(s) is None:
             check("the event clock is the lock-step clock", functools.partial(_same, s, out / "a", out / "e", {}, {"clock": "event"}))
         if isinstance(s.model, NamesItsError):
-            check("error_name() is a name", lambda: None if isinstance(s.model.error_name(s), str) and s.model.error_name(s) else
-                  f"error_name() returned {s.model.error_name(s)!r}, not a non-empty str")
+            check("error_name() is a name", functools.partial(_error_name, s.model, s))
         if isinstance(s.model, Warns):
-            check("warnings() are lines", lambda: None if all(isinstance(w, str) for w in s.model.warnings(s)) else
-                  "warnings() returned something other than a list of str")
+            check("warnings() are lines", functools.partial(_warnings, s.model, s))
     return passed
+
+
+def _error_name(model: NamesItsError, s: Scenario) -> str | None:
+    name = model.error_name(s)
+    return None if isinstance(name, str) and name else f"error_name() returned {name!r}, not a non-empty str"
+
+
+def _warnings(model: Warns, s: Scenario) -> str | None:
+    lines = model.warnings(s)
+    return None if isinstance(lines, list) and all(isinstance(w, str) for w in lines) else f"warnings() returned {lines!r:.80}, not a list of str"
 
 
 def _plain_configs(s: Scenario) -> str | None:
