@@ -129,14 +129,23 @@ def _owner(tail: list[str], value: Any, what: str) -> str | None:
     return None if tail[-1] == str(value) else f"{what} {value!r} on the key of {tail[-1]!r}"
 
 
+def _of_host(host: str, sample: int, tail: list[str], facts: Facts) -> tuple[frozenset[int], str | None]:
+    """A host's message of one sample: on its own key, of a host of the run, of a sample of the run.
+    Returns the host's agents and the reason it is refused (None: it is not)."""
+    wrong = _owner(tail, host, "host") or _sample(sample, facts)
+    if wrong:
+        return frozenset(), wrong
+    ids = facts.hosts.get(host)
+    if ids is None:
+        return frozenset(), f"host {host!r} is not a host of the run"
+    return ids, None
+
+
 def _bcast(msg: Broadcasts, tail: list[str], facts: Facts) -> str | None:
     """A host's broadcasts of one sample: on its own key, of its own agents, each once, of that sample."""
-    wrong = _owner(tail, msg.host, "host") or _sample(msg.sample, facts)
+    ids, wrong = _of_host(msg.host, msg.sample, tail, facts)
     if wrong:
         return wrong
-    ids = facts.hosts.get(msg.host)
-    if ids is None:
-        return f"host {msg.host!r} is not a host of the run"
     senders = [b.sender for b in msg.items]
     if len(set(senders)) != len(senders) or not set(senders) <= ids:
         return f"broadcasts of agents {senders[:8]}: host {msg.host}'s agents, each at most once a sample"
@@ -177,12 +186,9 @@ def _fed(facts: Facts) -> frozenset[int]:
 def _actuate(msg: Actuate | InputsBatch, tail: list[str], facts: Facts) -> str | None:
     if isinstance(msg, InputsBatch):
         return _owner(tail, msg.host, "host") or next((why for m in msg.items if (why := _inputs(m, tail, facts)) is not None), None)
-    wrong = _owner(tail, msg.host, "host") or _sample(msg.sample, facts)
+    ids, wrong = _of_host(msg.host, msg.sample, tail, facts)
     if wrong:
         return wrong
-    ids = facts.hosts.get(msg.host)
-    if ids is None:
-        return f"host {msg.host!r} is not a host of the run"
     extra = set(msg.counts) - ids
     return f"counts of agents {sorted(extra)[:8]}, not host {msg.host}'s" if extra else _states(msg.inputs, ids, facts.input_size, "input")
 
