@@ -31,7 +31,7 @@ def run(python: str, scenario: Path, per_process: int, out: Path) -> dict[str, f
         raise SystemExit(f"{' '.join(cmd)} failed: {proc.stderr.strip()[-2000:]}")
     r = json.loads((out / "results.json").read_text())
     return {"rate": r["samples"] / (r["wall_time_s"] - r["startup_s"]), "wall": r["wall_time_s"], "startup": r["startup_s"],
-            "puts": sum(r.get("puts", {}).values()) if isinstance(r.get("puts"), dict) else float("nan"),
+            "puts": float(r.get("puts", float("nan"))),  # every message every role published
             "broadcasts": sum(r["broadcasts"].values())}
 
 
@@ -40,6 +40,7 @@ def main() -> int:
     p.add_argument("--before", required=True, help="the interpreter of the other installation")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--out", type=Path, default=None, help="write the medians as JSON here")
+    p.add_argument("--cases", default="consensus_fixed,ring64,ring256", help="which cases, comma-separated (default all)")
     args = p.parse_args()
     after = sys.executable
     rows = []
@@ -50,6 +51,8 @@ def main() -> int:
             subprocess.run([after, "-m", "etswarm.orchestrator", "generate", "--followers", str(n), "--graph", "ring", "--seed", "1",
                             "--duration", str(duration), "--out", str(path), "--force"], check=True, capture_output=True)
             cases.append((f"ring{n}, {duration:g} s", path, per))
+        wanted = set(args.cases.split(","))
+        cases = [c for c in cases if c[0].split(",")[0] in wanted]
         print("| case | agents per process | before samples/s | after samples/s | after / before | before puts | after puts | "
               "before wall s | after wall s |")
         print("|---|---|---|---|---|---|---|---|---|")
