@@ -149,9 +149,17 @@ def _bcast(msg: Broadcasts, tail: list[str], facts: Facts) -> str | None:
     senders = [b.sender for b in msg.items]
     if len(set(senders)) != len(senders) or not set(senders) <= ids:
         return f"broadcasts of agents {senders[:8]}: host {msg.host}'s agents, each at most once a sample"
-    for b in msg.items:
-        if b.sample != msg.sample:
-            return f"a broadcast of sample {b.sample} in host {msg.host}'s broadcasts of sample {msg.sample}"
+    return _broadcasts_of(msg.items, msg.host, ids, msg.sample, f"host {msg.host}'s broadcasts", facts)
+
+
+def _broadcasts_of(items: tuple[Broadcast, ...], host: str, ids: frozenset[int], sample: int, where: str, facts: Facts) -> str | None:
+    """Broadcasts a host sends together (at one sample, or its agents' next event): each of its own
+    agents, of that sample, and a valid broadcast of the run."""
+    for b in items:
+        if b.sender not in ids:
+            return f"a broadcast of agent {b.sender}, not host {host}'s"
+        if b.sample != sample:
+            return f"a broadcast of sample {b.sample} in {where} of sample {sample}"
         wrong = _broadcast(b, facts)
         if wrong:
             return wrong
@@ -219,16 +227,7 @@ def _ahead(msg: Ahead, tail: list[str], facts: Facts) -> str | None:
     wrong = _owner(tail, msg.host, "host") or _sample(msg.after, facts, end_allowed=True) or _sample(msg.next, facts, end_allowed=True)
     if wrong:
         return wrong
-    ids = facts.hosts.get(msg.host, frozenset())
-    for b in msg.broadcasts:
-        if b.sender not in ids:
-            return f"a broadcast of agent {b.sender}, not host {msg.host}'s"
-        if b.sample != msg.next:
-            return f"a broadcast of sample {b.sample} in a report of sample {msg.next}"
-        wrong = _broadcast(b, facts)
-        if wrong:
-            return wrong
-    return None
+    return _broadcasts_of(msg.broadcasts, msg.host, facts.hosts.get(msg.host, frozenset()), msg.next, "a report", facts)
 
 
 def _inputs(msg: Inputs, tail: list[str], facts: Facts) -> str | None:

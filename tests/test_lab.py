@@ -164,9 +164,9 @@ def test_a_router_without_the_lab_credentials_gets_no_daemon(tmp_path: Path) -> 
         with zenoh.open(zenoh_config("router", listen=[ep])) as session:
             seen: list[str] = []
             session.liveliness().declare_subscriber("etswarm-lab/daemons/*", lambda s: seen.append(str(s.key_expr)), history=True)
-            deadline = time.monotonic() + 3.0  # the daemon retries every 0.5 s at most: six tries
+            deadline = time.monotonic() + 9.0  # the daemon retries every 0.5 s at most: many tries, three asks
             while time.monotonic() < deadline:
-                replies = list(session.get("etswarm-lab/daemons/m1/spawn", payload=b"x", timeout=0.5))
+                replies = list(session.get("etswarm-lab/daemons/m1/spawn", payload=b"x", timeout=3.0))
                 assert [r for r in replies if r.ok is not None] == [] and seen == []
     finally:
         proc.terminate()

@@ -141,7 +141,7 @@ def test_a_process_with_the_runs_secret_cannot_put_on_keys_it_does_not_own(tmp_p
                 token = session.liveliness().declare_token(keys.alive("plant", "plant"))
                 for key, message in _forgeries(keys):
                     session.put(key, codec.encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
-                replies += [r for r in session.get(keys.config("agent", "h1"), timeout=1.0) if r.ok is not None]
+                replies += [r for r in session.get(keys.config("agent", "h1"), timeout=5.0) if r.ok is not None]
                 token.undeclare()
         _, err = proc.communicate(timeout=120)
     finally:

@@ -18,6 +18,7 @@ from etswarm.contracts.errors import Problem
 from etswarm.contracts.topology import AgentId, Graph
 from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
 from etswarm.models.consensus.model import TriggerSpec, follower_bank, parse_trigger
+from etswarm.models.consensus.triggers import needs_degrees
 from etswarm.plant.linear import LinearPlant
 
 if TYPE_CHECKING:
@@ -67,7 +68,7 @@ class AverageConsensus:
             if alone:
                 out.append(Problem(f"graphs.{name}.edges", sorted(alone), "an edge for every agent (these have no neighbour)"))
         trigger: TriggerSpec = s.params
-        if getattr(trigger.kind, "needs_degrees", False) and not out:
+        if needs_degrees(trigger.kind) and not out:
             if len(s.graphs) > 1:
                 out.append(Problem("trigger.rule", trigger.rule, "a fixed topology (one graph): the rule's a and degrees are per graph"))
             else:

@@ -16,7 +16,7 @@ from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.contracts.plugins import PluginError
 from etswarm.contracts.topology import AgentId
 from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
-from etswarm.models.consensus.triggers import RULES, THRESHOLDS, EstimateSpec, RuleType, rule_type
+from etswarm.models.consensus.triggers import RULES, THRESHOLDS, EstimateSpec, RuleType, holds_estimates, needs_degrees, rule_type
 from etswarm.plant.linear import LinearPlant
 
 if TYPE_CHECKING:
@@ -77,7 +77,7 @@ class LinearConsensus:
         from etswarm.models.consensus.checks import semantic_problems
 
         p: LinearParams = s.params
-        if getattr(p.trigger.kind, "needs_degrees", False):
+        if needs_degrees(p.trigger.kind):
             return [Problem("trigger.rule", p.trigger.rule, "a rule for linear agents; this one is for single integrators "
                                                              "(model = \"average_consensus\")")]
         return semantic_problems(s)
@@ -96,7 +96,7 @@ class LinearConsensus:
     def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FollowerBank:
         """The followers of one host, computed together."""
         p: LinearParams = s.params
-        held = getattr(p.trigger.kind, "holds_estimates", False)  # rule "zoh": x_hat_j constant between broadcasts
+        held = holds_estimates(p.trigger.kind)  # rule "zoh": x_hat_j constant between broadcasts
         return follower_bank(configs, p.trigger.kind, Propagator(np.zeros_like(p.A) if held else p.A, s.dt))
 
     def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, FollowerAgent]:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 from etswarm.contracts import fields as f
 from etswarm.contracts.errors import Problem
@@ -40,6 +40,29 @@ class RuleType(Protocol):
     def params(self, spec: Any, agent: AgentId, design: Any) -> dict[str, Any]: ...
 
     def build(self, params: dict[str, Any]) -> TriggerRule: ...
+
+
+@runtime_checkable
+class NeedsDegrees(Protocol):
+    """A rule for single integrators whose threshold needs each agent's degree (dfj, self_triggered):
+    only a model whose design gives the degrees takes it (model = "average_consensus")."""
+
+    needs_degrees: bool
+
+
+@runtime_checkable
+class HoldsEstimates(Protocol):
+    """A rule whose agents hold x_hat_j constant between broadcasts instead of propagating it (zoh)."""
+
+    holds_estimates: bool
+
+
+def needs_degrees(kind: RuleType) -> bool:
+    return isinstance(kind, NeedsDegrees) and bool(kind.needs_degrees)
+
+
+def holds_estimates(kind: RuleType) -> bool:
+    return isinstance(kind, HoldsEstimates) and bool(kind.holds_estimates)
 
 
 # -- the estimate rule of chapters 4 and 5 -------------------------------------------------------------

@@ -18,8 +18,9 @@ from etswarm.contracts.scenario import Scenario
 
 
 def check(s: Scenario) -> None:
-    if s.model.name != "linear_consensus" or getattr(s.params.trigger, "rule", None) != "estimate":
-        rule = getattr(getattr(s.params, "trigger", None), "rule", None)
+    trigger = s.model.describe(s, s.model.design(s)).get("trigger")
+    rule = trigger.get("rule") if isinstance(trigger, dict) else None
+    if s.model.name != "linear_consensus" or rule != "estimate":
         raise ScenarioError([Problem("--time", "continuous", "a scenario of chapters 4 and 5 with the estimate trigger (4-19)/(4-20) "
                                      f"(this one: model {s.model.name!r}, rule {rule!r})")], s.source)
     if not s.netem.perfect or s.netem.crashes:

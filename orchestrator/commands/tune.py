@@ -63,12 +63,14 @@ def run(args: argparse.Namespace) -> int:
     from etswarm.orchestrator.tune import Tuner
 
     s = load(args.file)
-    rule = getattr(s.params, "trigger", s.params)
-    if getattr(rule, "rule", None) != "estimate":
-        raise ScenarioError([Problem("trigger.rule", getattr(rule, "rule", None), "\"estimate\": tune sets its per-agent c_i")], s.source)
+    described = s.model.describe(s, s.model.design(s))
+    trigger = described.get("trigger")
+    rule = trigger.get("rule") if isinstance(trigger, dict) else None
+    if rule != "estimate":
+        raise ScenarioError([Problem("trigger.rule", rule, "\"estimate\": tune sets its per-agent c_i")], s.source)
     if not args.target_error > 0:
         raise ScenarioError([Problem("--target-error", args.target_error, "a positive error")])
-    given = s.model.describe(s, s.model.design(s)).get("threshold", {}).get("c") or {}
+    given = (described.get("threshold") or {}).get("c") or {}
     values = [float(v) for v in given.values() if v]
     c0 = float(sum(values) / len(values)) if values else 0.01
     tuner = Tuner(_evaluate(s.raw, s.source, s.base_dir), list(s.followers), args.target_error, args.target_t10)
