@@ -78,8 +78,6 @@ class FollowerBank:
         self.last_broadcast = np.zeros(count, dtype=np.int64)
         self.states = np.zeros((count, n))  # x_i(t_k) as sensed
         self.fed = np.zeros((0, n))  # the states the agents are fed at t_k, in `_fed_ids` order
-        self.error_norms = np.zeros(count)
-        self.z_norms = np.zeros(count)
         self._z: np.ndarray | None = None  # z_hat of this sample while no estimate changed since sense computed it
         self._wiring_key: Any = None
         self._fed_ids: tuple[AgentId, ...] = ()
@@ -115,10 +113,8 @@ class FollowerBank:
                 H[: len(self.ids)][switched] = self.states[switched]
                 self.H = H
         errors = self.H[: len(self.ids)] - self.states  # e_i = x_hat_i - x_i (4-11)
-        self.error_norms = row_norms(errors)
         z = self._z = self.z_hat()
-        self.z_norms = row_norms(z)
-        fired = self.rule.fires(sample, sample * self.phi.dt, self.error_norms, self.z_norms, errors, z, self.states, ~switched)  # step 4
+        fired = self.rule.fires(sample, sample * self.phi.dt, row_norms(errors), row_norms(z), errors, z, self.states, ~switched)  # step 4
         beat = None
         if self.heartbeat:  # refreshes neighbours whose copy a lost message left stale
             beat = ~switched & ~fired & (sample - self.last_broadcast >= self.heartbeat)
@@ -146,22 +142,22 @@ class FollowerBank:
         """Step 3: estimates of lost neighbours dropped; an agent that gained one sends a switch broadcast."""
         assert self.neighbours is not None
         switched = np.zeros(len(self.ids), dtype=bool)
-        changed = False
+        changed, lost = False, []
         for a, now in enumerate(wiring.neighbours):
             before = self.neighbours[a]
             if now is before or now == before:
                 continue
             changed = True
-            for lost in before - now:
-                slot = self.slot[a, lost]
-                self.have = self.have.copy()
-                self.have[slot] = False
-                H = self.H.copy()
-                H[slot] = 0.0
-                self.H = H
-                self.newest.pop(slot, None)
+            lost += [self.slot[a, j] for j in before - now]
             self.neighbours[a] = now
             switched[a] = bool(now - before)
+        if lost:
+            for slot in lost:
+                self.newest.pop(slot, None)
+            self.have, H = self.have.copy(), self.H.copy()
+            self.have[lost] = False
+            H[lost] = 0.0
+            self.H = H
         if changed:
             self._wire_neighbours()
         return switched
@@ -272,12 +268,4 @@ class FollowerAgent(BankAgent):
     def z_hat(self) -> np.ndarray:
         z: np.ndarray = self.bank.z_hat()[0]
         return z
-
-    @property
-    def last_error_norm(self) -> float:
-        return float(self.bank.error_norms[0])
-
-    @property
-    def last_z_norm(self) -> float:
-        return float(self.bank.z_norms[0])
 
