@@ -49,7 +49,7 @@ class AgentBank(Protocol):
         others were stale)."""
         ...
 
-    def control(self, only: Collection[AgentId] | None = None) -> dict[AgentId, np.ndarray]:
+    def control(self, only: Collection[AgentId] | None = None) -> Mapping[AgentId, np.ndarray]:
         """Step 6: u_i(t_k) of every agent (or of `only` these)."""
         ...
 

@@ -109,7 +109,7 @@ def _sample(n: int, facts: Facts, end_allowed: bool = False) -> str | None:
     return None if 0 <= n <= top else f"sample {n} outside the run's samples 0..{top}"
 
 
-def _states(states: dict[int, Any], ids: Iterable[int], size: int | None, what: str) -> str | None:
+def _states(states: Mapping[int, Any], ids: Iterable[int], size: int | None, what: str) -> str | None:
     allowed = set(ids)
     for i, x in states.items():
         if i not in allowed:

@@ -10,6 +10,7 @@ On the in-process bus these objects pass as they are; receivers never modify the
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -60,8 +61,8 @@ class Sense:
     The sample after the last (`sample` = the run's sample count, nothing in it) ends the host's run."""
 
     sample: int
-    states: dict[AgentId, np.ndarray]
-    leaders: dict[AgentId, np.ndarray]
+    states: Mapping[AgentId, np.ndarray]  # a dict, or Rows (contracts/rows.py) from a plant that holds them as one matrix
+    leaders: Mapping[AgentId, np.ndarray]
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,7 +72,7 @@ class Actuate:
 
     sample: int
     host: str
-    inputs: dict[AgentId, np.ndarray]
+    inputs: Mapping[AgentId, np.ndarray]  # a dict, or Rows from a bank
     counts: dict[AgentId, int]
     final: bool
 
@@ -155,7 +156,7 @@ class Telemetry:
     the hosts said they sent before it (so that a run that ends here can wait for all of them)."""
 
     sample: int
-    states: dict[AgentId, np.ndarray]
+    states: Mapping[AgentId, np.ndarray]  # a dict, or Rows
     broadcasts_before: int = 0
 
 

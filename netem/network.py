@@ -8,7 +8,7 @@ sender, sequence) so that both engines agree.
 """
 from __future__ import annotations
 
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Iterable
 
 from etswarm.contracts.messages import Broadcast, Delivery
@@ -19,6 +19,10 @@ from etswarm.netem.links import Link, LinkCounters
 LinkKey = tuple[AgentId, AgentId]
 
 
+def _order(d: Delivery) -> tuple[AgentId, AgentId, int]:
+    return (d.receiver, d.broadcast.sender, d.broadcast.seq)
+
+
 class Network:
     def __init__(self, topology: Topology, spec: NetemSpec | None = None, delays_in: str = "samples") -> None:
         self.topology = topology
@@ -26,7 +30,9 @@ class Network:
             raise ValueError(f"delays_in {delays_in!r}: expected 'samples' (netem.delay) or 'seconds' (delay_ms, jitter_ms)")
         self.delays_in = delays_in  # samples: the lock-step clock's delays (delay); seconds: a paced clock's (delay_ms, jitter_ms)
         self.spec = spec or NetemSpec()
-        self.links: dict[LinkKey, LinkCounters] = defaultdict(LinkCounters)
+        self._links: dict[LinkKey, LinkCounters] = defaultdict(LinkCounters)
+        self._fanouts: Counter[tuple[str, AgentId]] = Counter()  # (graph, sender) -> broadcasts routed on all-perfect links, not yet in _links
+        self._quick: dict[tuple[str, AgentId], tuple[AgentId, ...] | None] = {}
         self._state: dict[LinkKey, Link] = {}
         self._pending: dict[int, list[Delivery]] = defaultdict(list)
         self.sample = -1
@@ -44,21 +50,59 @@ class Network:
         if sample <= self.sample:
             raise ValueError(f"network: sample {sample} routed after sample {self.sample}")
         self.sample = sample
+        graph = self.topology.graph_at(sample)
+        now: list[Delivery] = []  # due at this sample, from links with something to emulate
+        quick: list[Delivery] = []  # from senders whose every link is perfect: counted by fan-out
         for b in sorted(broadcasts, key=lambda b: (b.sender, b.seq)):
             if b.sample != sample:
                 raise ValueError(f"network: broadcast of agent {b.sender} from sample {b.sample} routed at sample {sample}")
+            receivers = self._all_perfect(graph.name, b.sender)
+            if receivers is not None:
+                self._fanouts[graph.name, b.sender] += 1
+                quick += [Delivery(r, sample, b) for r in receivers]
+                continue
             for d, _seconds in self._fan_out(b):
-                self._pending[d.due].append(d)
-        due = self._pending.pop(sample, [])
-        for d in due:
-            self.links[(d.broadcast.sender, d.receiver)].delivered += 1
-        return sorted(due, key=lambda d: (d.receiver, d.broadcast.sender, d.broadcast.seq))
+                (now if d.due == sample else self._pending[d.due]).append(d)
+        now += self._pending.pop(sample, [])
+        for d in now:
+            self._links[(d.broadcast.sender, d.receiver)].delivered += 1
+        if not now:
+            return sorted(quick, key=_order) if len(quick) > 1 else quick
+        return sorted(quick + now, key=_order)
+
+    @property
+    def links(self) -> dict[LinkKey, LinkCounters]:
+        """What each directed link carried so far (sent, delivered, dropped by cause, delayed, duplicated)."""
+        if self._fanouts:
+            for (name, sender), count in self._fanouts.items():
+                for receiver in self._receivers[name, sender]:
+                    counters = self._links[(sender, receiver)]
+                    counters.sent += count
+                    counters.delivered += count
+            self._fanouts.clear()
+        return self._links
+
+    def _all_perfect(self, graph: str, sender: AgentId) -> tuple[AgentId, ...] | None:
+        """The sender's receivers in this graph when none of its links has anything to emulate, else None."""
+        key = (graph, sender)
+        found = self._quick.get(key, False)
+        if found is False:
+            receivers = self._receivers_of(graph, sender)
+            found = self._quick[key] = receivers if all(self._is_perfect((sender, r)) for r in receivers) else None
+        return found  # type: ignore[return-value]
+
+    def _receivers_of(self, graph: str, sender: AgentId) -> tuple[AgentId, ...]:
+        receivers = self._receivers.get((graph, sender))
+        if receivers is None:
+            receivers = self._receivers[graph, sender] = tuple(sorted(self.topology.graphs[graph].neighbours(sender)))
+        return receivers
 
     def route_one(self, b: Broadcast) -> list[tuple[Delivery, float]]:
         """Wall clock: route one broadcast as it arrives; (delivery, seconds to hold it) per copy."""
         out = self._fan_out(b)
+        links = self.links
         for d, _ in out:
-            self.links[(d.broadcast.sender, d.receiver)].delivered += 1
+            links[(d.broadcast.sender, d.receiver)].delivered += 1
         return out
 
     def _is_perfect(self, key: LinkKey) -> bool:
@@ -69,13 +113,9 @@ class Network:
 
     def _fan_out(self, b: Broadcast) -> list[tuple[Delivery, float]]:
         out: list[tuple[Delivery, float]] = []
-        graph = self.topology.graph_at(b.sample)
-        receivers = self._receivers.get((graph.name, b.sender))
-        if receivers is None:
-            receivers = self._receivers[graph.name, b.sender] = tuple(sorted(graph.neighbours(b.sender)))
-        for receiver in receivers:
+        for receiver in self._receivers_of(self.topology.graph_at(b.sample).name, b.sender):
             key = (b.sender, receiver)
-            counters = self.links[key]
+            counters = self._links[key]
             counters.sent += 1
             if self._is_perfect(key):  # what transmit() would say without a draw: one copy, now
                 out.append((Delivery(receiver, b.sample, b), 0.0))

@@ -29,7 +29,9 @@ def run(s: Scenario, d: Any, collector: Collector, run_id: str = "inprocess", cl
     keys = Keys(run_id)
     bus = bus_type(keys)
     bus.tap(keys.telemetry(), lambda _key, msg: collector.telemetry(msg))  # type: ignore[arg-type]
-    bus.tap(keys.broadcast_all(), lambda _key, msg: collector.broadcasts(msg))  # type: ignore[arg-type]
+    live = collector.rec.listener is not None
+    if live:  # the live view draws broadcasts as they are sent; otherwise netem's record is the record
+        bus.tap(keys.broadcast_all(), lambda _key, msg: collector.broadcasts(msg))  # type: ignore[arg-type]
     bus.tap(keys.report_all(), lambda _key, msg: collector.report(msg))  # type: ignore[arg-type]
     hosts = hosts_of(s, per_host or max(1, len(s.followers)))
     configs = role_configs(s, d, hosts, clock)
@@ -39,9 +41,18 @@ def run(s: Scenario, d: Any, collector: Collector, run_id: str = "inprocess", cl
     for key, build in builders:
         endpoint = bus.endpoint(*key)
         roles.append((endpoint, build(endpoint, configs[key].body)))
+    netem_endpoint, netem = roles[1]
+    assert isinstance(netem, NetemRole)
     try:
         bus.run(roles)
     except (Crashed, Stopped) as exc:
         raise RunError(str(exc)) from None
     finally:
+        if not live and NETEM not in collector.reports:  # a run that ended early: what a tap would have seen,
+            events = netem.seen.sorted()  # netem's record and the broadcasts still in its inbox
+            for topic, msg in netem_endpoint.inbox:
+                if topic == "bcast":
+                    for b in msg.items:
+                        events.append(b.sample, b.sender, b.kind, b.seq)
+            collector.rec.events = events
         collector.settle_events()

@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 
 import numpy as np
+from etswarm.contracts.rows import Index, Rows
 from etswarm.contracts.sampling import apply_rows, zoh
 from etswarm.contracts.topology import AgentId
 from etswarm.plant.inputs import require_inputs
@@ -29,30 +30,35 @@ class LinearPlant:
         self.input_size = m
         self.followers = frozenset(followers)
         self.ids = tuple(sorted(initial))
-        self.row = {i: r for r, i in enumerate(self.ids)}
+        self.row = Index(self.ids)
         self._follower_ids = tuple(i for i in self.ids if i in self.followers)
         self._follower_rows = np.array([self.row[i] for i in self._follower_ids], dtype=np.intp)
         self._X = np.array([np.asarray(initial[i], dtype=float) for i in self.ids], dtype=float).reshape(len(self.ids), A.shape[0])
+        self._X.flags.writeable = False
         self.sample = 0
 
     def shared_parts(self) -> tuple[np.ndarray, ...]:
         """The discretised matrices: a saved copy (agent/lookahead.py) shares them."""
         return (self.Ad, self.Bd)
 
-    def states(self) -> dict[AgentId, np.ndarray]:
-        """x(t_k) of every agent (copies)."""
-        X = self._X.copy()
-        return {i: X[r] for r, i in enumerate(self.ids)}
+    def states(self) -> Rows:
+        """x(t_k) of every agent: the plant's own matrix, read-only (every step makes a new one)."""
+        return Rows(self.ids, self._X, self.row)
 
     def state(self, agent: AgentId) -> np.ndarray:
         return self._X[self.row[agent]].copy()
 
     def step(self, inputs: Mapping[AgentId, np.ndarray]) -> None:
         """Hold every follower's u_i(t_k) over [t_k, t_k + dt) and integrate exactly."""
-        require_inputs(self.followers, inputs, self.sample)
+        if not (isinstance(inputs, Rows) and inputs.ids == self._follower_ids):
+            require_inputs(self.followers, inputs, self.sample)
         X = apply_rows(self._X, self.Ad)
         if len(self._follower_rows):
-            U = np.array([np.asarray(inputs[i], dtype=float).reshape(self.m) for i in self._follower_ids])
+            if isinstance(inputs, Rows) and inputs.matrix.shape[1] == self.m:
+                U = inputs.matrix if inputs.ids == self._follower_ids else inputs.matrix[inputs.indices(self._follower_ids)]
+            else:
+                U = np.array([np.asarray(inputs[i], dtype=float).reshape(self.m) for i in self._follower_ids])
             X[self._follower_rows] += apply_rows(U, self.Bd)
+        X.flags.writeable = False
         self._X = X
         self.sample += 1

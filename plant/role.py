@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -16,6 +17,7 @@ from etswarm.contracts.admission import Facts
 from etswarm.contracts.capabilities import ChecksPlant, SizedInputs
 from etswarm.contracts.messages import Advance, Inputs, Sense, Telemetries, Telemetry
 from etswarm.contracts.model import fed, fed_ever
+from etswarm.contracts.rows import select
 from etswarm.contracts.scenario import Scenario, scenario_of
 from etswarm.plant.tapes import InputTape
 from etswarm.runtime.bus import Bus, Program, Stopped
@@ -41,7 +43,7 @@ class PlantRole:
         self.due: set[int] = set()  # samples at which netem holds delayed deliveries
         self.rounds = 0  # samples routed by netem
         self.broadcasts = 0  # broadcasts the hosts said they sent, in the samples stepped so far
-        self._by_graph: dict[str, list[tuple[str, list[int], list[int], int]]] = {}
+        self._by_graph: dict[str, list[tuple[str, tuple[int, ...], tuple[int, ...], int]]] = {}
         # the event clock's (runtime/event_clock.py): inputs reported ahead, predictions to check, rounds
         self.sample = 0  # the sample of the plant's states
         self.tapes = {i: InputTape(i) for i in self.followers}
@@ -65,25 +67,25 @@ class PlantRole:
         states = self.plant.states()
         for key, ids, leaders, count in self._feeds(k):
             self.leader_feed += count
-            self.bus.put(key, Sense(k, {i: states[i] for i in ids}, {j: states[j] for j in leaders}), "sensing")
+            self.bus.put(key, Sense(k, select(states, ids), select(states, leaders)), "sensing")
         if k % self.s.record_every == 0:  # after the sensing: the hosts need it first
             self.bus.put(self.bus.keys.telemetry(), Telemetry(k, states, self.broadcasts), "telemetry")
 
-    def _feeds(self, k: int) -> list[tuple[str, list[int], list[int], int]]:
+    def _feeds(self, k: int) -> list[tuple[str, tuple[int, ...], tuple[int, ...], int]]:
         """Per host, in the graph of sample k: its key, its agents, the leaders that feed them and how many
         leader states its agents are fed (computed once per graph)."""
         graph = self.s.topology.graph_at(k)
         feeds = self._by_graph.get(graph.name)
         if feeds is None:
             feeds = self._by_graph[graph.name] = [
-                (self.bus.keys.sense(host), ids, sorted({j for i in ids for j in fed(self.s, graph, i)}),
+                (self.bus.keys.sense(host), tuple(ids), tuple(sorted({j for i in ids for j in fed(self.s, graph, i)})),
                  sum(len(fed(self.s, graph, i)) for i in ids)) for host, ids in self.hosts.items()]
         return feeds
 
     def telemetry(self, k: int) -> None:
         self.bus.put(self.bus.keys.telemetry(), Telemetry(k, self.plant.states(), self.broadcasts), "telemetry")
 
-    def step(self, inputs: dict[int, np.ndarray]) -> None:
+    def step(self, inputs: Mapping[int, np.ndarray]) -> None:
         self.plant.step(inputs)
 
     # -- the event clock (runtime/event_clock.py) ------------------------------------------------------

@@ -27,12 +27,13 @@ from __future__ import annotations
 import heapq
 import time
 from collections import Counter
-from collections.abc import Generator
+from collections.abc import Generator, Mapping
 from typing import Any, Protocol
 
 import numpy as np
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Actuate, Broadcast, Delivery, Round, Routed, Sense
+from etswarm.contracts.rows import merged
 from etswarm.runtime.bus import Bus, Event, Program, Stopped, Wait
 
 STEP_MARGIN_S = 50e-6  # wall clock: the integration step and the next sensing take about this long
@@ -57,7 +58,7 @@ class PlantSide(Protocol):
 
     def sense(self, k: int) -> None: ...
     def telemetry(self, k: int) -> None: ...
-    def step(self, inputs: dict[int, np.ndarray]) -> None: ...
+    def step(self, inputs: Mapping[int, np.ndarray]) -> None: ...
 
 
 class HostSide(Protocol):
@@ -132,10 +133,11 @@ class LockStep:
                 while not corrected <= final.keys():
                     self._plant_take(k, (yield None), provisional, final)
             p.due.discard(k)
-            if hosts == 1 and not corrected:
-                inputs = next(iter(provisional.values())).inputs
+            if hosts == 1:  # (the in-process engine's: its inputs as one matrix, corrected rows replaced)
+                only = next(iter(provisional.values()))
+                inputs = merged(only.inputs, final[only.host].inputs) if corrected else only.inputs
             else:
-                inputs = {}
+                inputs = {}  # type: ignore[assignment]
                 for h, m in provisional.items():
                     inputs.update(m.inputs)
                     if h in corrected:

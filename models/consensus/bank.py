@@ -22,6 +22,7 @@ import numpy as np
 from etswarm.agent.bank import BankAgent, Wiring
 from etswarm.agent.publishing import consecutive, due_now
 from etswarm.contracts.messages import Broadcast, Delivery
+from etswarm.contracts.rows import Index, Rows, take_rows
 from etswarm.contracts.sampling import apply_rows, row_norms
 from etswarm.contracts.topology import AgentId
 from etswarm.models.consensus.bank_rules import BankRule, stack, stateless
@@ -59,7 +60,7 @@ class FollowerBank:
         if len(rules) != len(ids):
             raise ValueError(f"FollowerBank: one rule per agent ({len(ids)}), not {len(rules)}")
         self.ids = tuple(ids)
-        self.index = {i: a for a, i in enumerate(self.ids)}
+        self.index = Index(self.ids)
         self.K = np.asarray(K, dtype=float)
         self.rule: BankRule = stack(rules)
         self.immutable_arrays = stateless(self.rule)
@@ -70,7 +71,7 @@ class FollowerBank:
         self.H = np.zeros((count, n))  # estimates, one row a slot
         self.have = np.zeros(count, dtype=bool)
         self.slot: dict[tuple[int, AgentId], int] = {}  # (agent index, neighbour id) -> slot
-        self.newest: dict[int, int] = {}  # slot -> the newest seq applied there
+        self.newest = np.full(count, -1, dtype=np.int64)  # per slot: the newest seq applied there (-1: none)
         self.neighbours: list[frozenset[AgentId]] | None = None  # per agent; None until sample 0
         self.sample = -1
         self.seq = [0] * count
@@ -81,8 +82,11 @@ class FollowerBank:
         self._z: np.ndarray | None = None  # z_hat of this sample while no estimate changed since sense computed it
         self._wiring_key: Any = None
         self._fed_ids: tuple[AgentId, ...] = ()
-        self._fed_columns: list[tuple[np.ndarray, np.ndarray]] = []  # per column d: (row in `fed`, agent has a d-th)
+        self._fed_columns: list[tuple[np.ndarray, np.ndarray | None]] = []  # per column d: (row in `fed`, who has a d-th; None: all)
         self._neighbour_columns: list[tuple[np.ndarray, np.ndarray]] = []  # per column d: (slot, agent has a d-th)
+        self._masks: list[np.ndarray | None] = []  # z_hat's per column d: who has a d-th neighbour heard from (None: every agent)
+        self._masks_of: np.ndarray | None = None  # the `have` and the columns those masks are of
+        self._masks_for: list[tuple[np.ndarray, np.ndarray]] | None = None
 
     def shared_parts(self) -> tuple[Any, ...]:
         return (self.K, self.phi)
@@ -94,10 +98,10 @@ class FollowerBank:
         gap = consecutive(self.ids[0] if len(self.ids) == 1 else f"bank {self.ids[0]}..{self.ids[-1]}", sample, self.sample,  # type: ignore[arg-type]
                           allow_gap)
         self.sample = sample
-        self.states = np.array([states[i] for i in self.ids], dtype=float)
+        self.states = take_rows(states, self.ids)
         if wiring.key != self._wiring_key:
             self._wire_fed(wiring)
-        self.fed = np.array([fed[j] for j in self._fed_ids], dtype=float).reshape(len(self._fed_ids), self.K.shape[1])
+        self.fed = take_rows(fed, self._fed_ids, self.K.shape[1]).reshape(len(self._fed_ids), self.K.shape[1])
         if self.neighbours is None:  # t = 0: every follower broadcasts its initial state
             self.neighbours = list(wiring.neighbours)
             self._wire_neighbours()
@@ -152,8 +156,8 @@ class FollowerBank:
             self.neighbours[a] = now
             switched[a] = bool(now - before)
         if lost:
-            for slot in lost:
-                self.newest.pop(slot, None)
+            self.newest = self.newest.copy()
+            self.newest[lost] = -1
             self.have, H = self.have.copy(), self.H.copy()
             self.have[lost] = False
             H[lost] = 0.0
@@ -166,7 +170,7 @@ class FollowerBank:
         """The rows of `fed` each agent sums over, column by column, for a new wiring."""
         self._fed_ids = tuple(sorted({j for leaders in wiring.fed for j in leaders}))
         row = {j: r for r, j in enumerate(self._fed_ids)}
-        self._fed_columns = _columns([[row[j] for j in leaders] for leaders in wiring.fed])
+        self._fed_columns = [(rows, None if has.all() else has[:, None]) for rows, has in _columns([[row[j] for j in leaders] for leaders in wiring.fed])]
 
     def _wire_neighbours(self) -> None:
         """The slots each agent's z_hat sums over, column by column in ascending neighbour id, making
@@ -181,33 +185,51 @@ class FollowerBank:
                     slot = self.slot[a, j] = len(self.H)
                     self.H = np.vstack([self.H, np.zeros((1, self.H.shape[1]))])
                     self.have = np.append(self.have, False)
+                    self.newest = np.append(self.newest, -1)
                 slots.append(slot)
             rows.append(slots)
         self._neighbour_columns = _columns(rows)
 
     # -- step 5 --------------------------------------------------------------------------------
     def receive(self, deliveries: Sequence[Delivery]) -> int:
-        """Apply neighbours' broadcasts: x_hat_j = expm(A d dt) x_j(t_s) (4-10); stale ones are counted."""
+        """Apply neighbours' broadcasts: x_hat_j = expm(A d dt) x_j(t_s) (4-10); stale ones are counted.
+
+        In the order given: a delivery is applied when its receiver has the sender as a neighbour and its
+        seq is newer than the last applied in that slot (of two copies of one broadcast the second is
+        stale). The estimates are written once per slot, from the last delivery applied there."""
+        if not deliveries:
+            return 0
+        sample, index, slot_of, neighbours, newest = self.sample, self.index, self.slot, self.neighbours, self.newest
+        top: dict[int, int] = {}  # slot -> the newest seq applied there, this call included
+        last: dict[int, Delivery] = {}  # slot -> the last delivery applied there
         applied = 0
-        H = have = None
-        for delivery in deliveries:
-            b = delivery.broadcast
-            due_now(delivery.receiver, delivery, self.sample)
-            a = self.index[delivery.receiver]
-            slot = self.slot.get((a, b.sender)) if self.neighbours is not None and b.sender in self.neighbours[a] else None
-            if slot is None or self.newest.get(slot, -1) >= b.seq:
-                self.stale_counts[a] += 1
-                continue
-            self.newest[slot] = b.seq
-            if H is None:
-                H, have = self.H.copy(), self.have.copy()
-            assert have is not None
-            H[slot] = b.state if delivery.delay == 0 else apply_rows(b.state.reshape(1, -1), self.phi(delivery.delay))[0]
-            have[slot] = True
-            applied += 1
-        if H is not None:
-            self.H, self.have = H, have  # type: ignore[assignment]
-            self._z = None
+        for d in deliveries:
+            if d.due != sample:
+                due_now(d.receiver, d, sample)  # raises: a delivery of another sample
+            b = d.broadcast
+            a = index[d.receiver]
+            slot = slot_of.get((a, b.sender), -1) if neighbours is not None and b.sender in neighbours[a] else -1
+            if slot >= 0:
+                seen = top.get(slot)
+                if seen is None:
+                    seen = int(newest[slot])
+                if b.seq > seen:
+                    top[slot] = b.seq
+                    last[slot] = d
+                    applied += 1
+                    continue
+            self.stale_counts[a] += 1
+        if not last:
+            return 0
+        slots = np.fromiter(last, dtype=np.intp, count=len(last))
+        H, have, newest = self.H.copy(), self.have.copy(), newest.copy()
+        for slot, d in last.items():
+            b = d.broadcast
+            H[slot] = b.state if d.due == b.sample else apply_rows(b.state.reshape(1, -1), self.phi(d.due - b.sample))[0]
+        have[slots] = True
+        newest[slots] = np.fromiter(top.values(), dtype=np.int64, count=len(top))
+        self.H, self.have, self.newest = H, have, newest
+        self._z = None
         return applied
 
     # -- step 6 --------------------------------------------------------------------------------
@@ -217,18 +239,23 @@ class FollowerBank:
         A neighbour whose first broadcast has not arrived yet (only under network delay) is left out."""
         H, have = self.H, self.have
         own = H[: len(self.ids)]
+        if self._masks_of is not have or self._masks_for is not self._neighbour_columns:  # per column: who adds a term (None: all)
+            masks = [has & have[slots] for slots, has in self._neighbour_columns]
+            self._masks = [None if m.all() else m[:, None] for m in masks]
+            self._masks_of, self._masks_for = have, self._neighbour_columns
         z = np.zeros_like(own)
-        for slots, has in self._neighbour_columns:
-            z = np.where((has & have[slots])[:, None], z + (H[slots] - own), z)
-        for rows, has in self._fed_columns:
-            z = np.where(has[:, None], z + (self.fed[rows] - own), z)
+        for (slots, _), mask in zip(self._neighbour_columns, self._masks, strict=True):
+            z = z + (H[slots] - own) if mask is None else np.where(mask, z + (H[slots] - own), z)
+        for rows, fed_mask in self._fed_columns:
+            z = z + (self.fed[rows] - own) if fed_mask is None else np.where(fed_mask, z + (self.fed[rows] - own), z)
         return z
 
-    def control(self, only: Collection[AgentId] | None = None) -> dict[AgentId, np.ndarray]:
+    def control(self, only: Collection[AgentId] | None = None) -> Mapping[AgentId, np.ndarray]:
         """u_i = K z_hat_i (4-7), (4-43), (5-4); the z_hat of steps 2-4 when step 5 changed no estimate."""
         z = self._z if self._z is not None else self.z_hat()
         u = apply_rows(z, self.K)
-        return {i: u[a] for a, i in enumerate(self.ids) if only is None or i in only}
+        rows = Rows(self.ids, u, self.index)
+        return rows if only is None else rows.subset(tuple(i for i in self.ids if i in only))
 
     def stale(self) -> dict[AgentId, int]:
         return {i: self.stale_counts[a] for a, i in enumerate(self.ids)}

@@ -4,6 +4,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import numpy as np
+from etswarm.contracts.rows import take_rows
 from etswarm.contracts.sampling import row_norms
 from etswarm.contracts.scenario import Scenario
 from etswarm.contracts.topology import AgentId, Graph
@@ -21,9 +22,9 @@ class ErrorMetric:
             self._weights[name] = g.containment_weights(self.followers, self.leaders)
 
     def errors(self, states: Mapping[AgentId, np.ndarray], graph: Graph) -> dict[AgentId, float]:
-        X = np.stack([states[i] for i in self.followers])
+        X = take_rows(states, self.followers)
         if len(self.leaders) == 1:
             targets = states[self.leaders[0]]
         else:
-            targets = self._weights[graph.name] @ np.stack([states[leader] for leader in self.leaders])
+            targets = self._weights[graph.name] @ take_rows(states, self.leaders)
         return dict(zip(self.followers, row_norms(X - targets).tolist(), strict=True))

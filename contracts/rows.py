@@ -1,0 +1,103 @@
+"""Per-agent vectors held as one matrix: the states a plant senses, the inputs a bank computes.
+
+A role that computes its agents as arrays hands them on as `Rows`: a read-only mapping from agent id to
+its vector, backed by one matrix (row r is agent ids[r]). Whoever reads it as a mapping sees what a dict
+of vectors would show (the codec, admission, a per-agent model); whoever computes on arrays takes the
+rows it needs in one indexing (`take_rows`) instead of stacking one vector per agent, which at N = 256
+was most of a sample's time. The values are the same floats either way, so nothing downstream can tell
+the difference in its bits. Like every message content, a Rows is never modified after it is made: its
+matrix is the producer's and is not copied.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping, Sequence
+
+import numpy as np
+from etswarm.contracts.topology import AgentId
+
+
+class Index(dict[AgentId, int]):
+    """Agent id -> row, remembering the rows of the selections asked of it (a plant's sensing asks
+    for the same agents at every sample)."""
+
+    def __init__(self, ids: tuple[AgentId, ...]) -> None:
+        super().__init__((i, r) for r, i in enumerate(ids))
+        self.selections: dict[tuple[AgentId, ...], tuple[np.ndarray, Index]] = {}
+
+    def select(self, ids: tuple[AgentId, ...]) -> tuple[np.ndarray, Index]:
+        """(the rows of `ids`, the Index of a matrix made of those rows)"""
+        found = self.selections.get(ids)
+        if found is None:
+            if len(self.selections) >= 64:
+                self.selections.clear()
+            rows = np.fromiter((self[i] for i in ids), dtype=np.intp, count=len(ids))
+            found = self.selections[ids] = (rows, Index(ids))
+        return found
+
+
+class Rows(Mapping[AgentId, np.ndarray]):
+    __slots__ = ("ids", "matrix", "_row")
+
+    def __init__(self, ids: tuple[AgentId, ...], matrix: np.ndarray, row: Index | None = None) -> None:
+        if matrix.ndim != 2 or matrix.shape[0] != len(ids):
+            raise ValueError(f"Rows: a matrix of {len(ids)} rows expected for agents {list(ids)[:8]}, found shape {matrix.shape}")
+        self.ids = ids
+        self.matrix = matrix
+        self._row = row if row is not None else Index(ids)
+
+    def __getitem__(self, agent: AgentId) -> np.ndarray:
+        return self.matrix[self._row[agent]]
+
+    def __iter__(self) -> Iterator[AgentId]:
+        return iter(self.ids)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def __contains__(self, agent: object) -> bool:
+        return agent in self._row
+
+    def __repr__(self) -> str:
+        return f"Rows({list(self.ids)[:8]}{'...' if len(self.ids) > 8 else ''}, shape={self.matrix.shape})"
+
+    def indices(self, ids: Sequence[AgentId]) -> np.ndarray:
+        return self._row.select(tuple(ids))[0]
+
+    def subset(self, ids: tuple[AgentId, ...]) -> Rows:
+        """The rows of these agents (one indexing; the same object when they are all of them)."""
+        if ids == self.ids:
+            return self
+        rows, index = self._row.select(ids)
+        return Rows(ids, self.matrix[rows], index)
+
+
+def select(vectors: Mapping[AgentId, np.ndarray], ids: Sequence[AgentId]) -> Mapping[AgentId, np.ndarray]:
+    """The vectors of `ids` (Rows of Rows, a dict of a dict)."""
+    if isinstance(vectors, Rows):
+        return vectors.subset(tuple(ids))
+    return {i: vectors[i] for i in ids}
+
+
+def take_rows(vectors: Mapping[AgentId, np.ndarray], ids: Sequence[AgentId], width: int | None = None) -> np.ndarray:
+    """The vectors of `ids`, in that order, as one float matrix (a new array unless `vectors` holds
+    exactly these rows). `width` shapes an empty selection."""
+    if isinstance(vectors, Rows):
+        if tuple(ids) == vectors.ids:
+            return vectors.matrix
+        return vectors.matrix[vectors.indices(ids)]
+    out = np.array([vectors[i] for i in ids], dtype=float)
+    return out.reshape(len(ids), width) if width is not None and not len(ids) else out
+
+
+def merged(base: Mapping[AgentId, np.ndarray], update: Mapping[AgentId, np.ndarray]) -> Mapping[AgentId, np.ndarray]:
+    """`base` with the vectors of `update` in place of its own (a new mapping; neither is modified)."""
+    if not update:
+        return base
+    if isinstance(base, Rows) and all(i in base for i in update):
+        matrix = base.matrix.copy()
+        ids = tuple(update)
+        matrix[base.indices(ids)] = take_rows(update, ids)
+        return Rows(base.ids, matrix, base._row)
+    out = dict(base)
+    out.update(update)
+    return out
