@@ -6,7 +6,7 @@ counted, never crash a process. Floats travel as IEEE doubles, so a state decode
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import msgpack
@@ -34,8 +34,9 @@ from etswarm.contracts.messages import (
     Telemetries,
     Telemetry,
 )
+from etswarm.contracts.rows import Rows
 
-VERSION = 3  # 3: Control and Report carry the run's capability token
+VERSION = 4  # 3: Control and Report carry the run's capability token; 4: vectors by agent as columns (_vecs)
 
 
 class DecodeError(ValueError):
@@ -84,8 +85,41 @@ def _count(value: Any, where: str) -> int:
     return value
 
 
-def _vecs(states: dict[int, np.ndarray]) -> dict[int, list[float]]:
-    return {i: x.tolist() for i, x in states.items()}
+MAX_WIDTH = 1 << 16  # the longest state or input vector a columnar map may claim
+
+
+def _vecs(states: Mapping[int, np.ndarray]) -> dict[str, Any] | dict[int, list[float]]:
+    """Vectors by agent id. Vectors of one length travel as columns: the ids, the length and the
+    float64 values of all of them as one little-endian binary (one msgpack object for 256 agents instead
+    of 256 lists); others as a map of lists."""
+    if isinstance(states, Rows):
+        matrix = states.matrix
+    else:
+        vectors = list(states.values())
+        if not vectors or any(np.ndim(x) != 1 or len(x) != len(vectors[0]) for x in vectors):
+            return {i: np.asarray(x, dtype=float).tolist() for i, x in states.items()}
+        matrix = np.array(vectors, dtype=float)
+    return {"i": list(states.keys()), "w": int(matrix.shape[1]), "v": np.ascontiguousarray(matrix, dtype="<f8").tobytes()}
+
+
+def _vec_map(msg: dict[Any, Any], key: str) -> Mapping[int, np.ndarray]:
+    """A map of vectors by agent id, in either form of `_vecs`; the columnar one decodes to Rows."""
+    value = msg.get(key)
+    if isinstance(value, dict) and set(value) == {"i", "w", "v"} and not any(isinstance(k, int) for k in value):
+        ids, width, data = value["i"], value["w"], value["v"]
+        if not isinstance(ids, list) or not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in ids):
+            raise DecodeError(f"field {key!r}.i: expected a list of agent ids, found {ids!r:.60}")
+        if len(set(ids)) != len(ids):
+            raise DecodeError(f"field {key!r}.i: an agent id twice in {ids!r:.60}")
+        if not isinstance(width, int) or isinstance(width, bool) or not 1 <= width <= MAX_WIDTH:
+            raise DecodeError(f"field {key!r}.w: expected a vector length 1..{MAX_WIDTH}, found {width!r:.60}")
+        if not isinstance(data, bytes) or len(data) != 8 * width * len(ids):
+            raise DecodeError(f"field {key!r}.v: expected {8 * width * len(ids)} bytes of float64, "
+                              f"found {len(data) if isinstance(data, bytes) else type(data).__name__}")
+        matrix = np.frombuffer(data, dtype="<f8").astype(float).reshape(len(ids), width)  # a copy: writable, native order
+        matrix.flags.writeable = False
+        return Rows(tuple(ids), matrix)
+    return _map(msg, key, _vec)
 
 
 # -- one encoder and one decoder per message type ----------------------------------------------------
@@ -158,7 +192,7 @@ def _telemetry_body(t: Telemetry) -> dict[str, Any]:
 
 
 def _telemetry(m: dict[Any, Any]) -> Telemetry:
-    return Telemetry(_int(m, "n"), _map(m, "x", _vec), _int(m, "b"))
+    return Telemetry(_int(m, "n"), _vec_map(m, "x"), _int(m, "b"))
 
 
 def _telemetries(m: dict[Any, Any]) -> Telemetries:
@@ -214,7 +248,7 @@ def _actuate(m: dict[Any, Any]) -> Actuate:
     final = m.get("final")
     if not isinstance(final, bool):
         raise DecodeError(f"field 'final': expected true or false, found {final!r:.60}")
-    return Actuate(_int(m, "n"), _str(m, "h"), _map(m, "u", _vec), _map(m, "c", _count), final)
+    return Actuate(_int(m, "n"), _str(m, "h"), _vec_map(m, "u"), _map(m, "c", _count), final)
 
 
 def _routed(m: dict[Any, Any]) -> Routed:
@@ -251,7 +285,7 @@ DECODERS: dict[str, Callable[[dict[Any, Any]], Message]] = {
     "bcast": _broadcast,
     "bcasts": _broadcasts,
     "dlv": _delivery,
-    "sense": lambda m: Sense(_int(m, "n"), _map(m, "x", _vec), _map(m, "L", _vec)),
+    "sense": lambda m: Sense(_int(m, "n"), _vec_map(m, "x"), _vec_map(m, "L")),
     "actuate": _actuate,
     "round": lambda m: Round(_int(m, "n"), _map(m, "c", _count, str)),
     "routed": _routed,
