@@ -52,7 +52,7 @@ def run(path: Path, out: Path, clock: str, per_process: int) -> dict[str, Any]:
 
 
 def same_files(a: Path, b: Path) -> bool:
-    return all((a / f).read_bytes() == (b / f).read_bytes() for f in ("trace.csv", "events.csv"))
+    return all((a / f).read_bytes() == (b / f).read_bytes() for f in ("trace.csv", "trace.npz", "events.csv") if a.joinpath(f).exists())
 
 
 def median_of(rows: list[dict[str, Any]]) -> dict[str, Any]:

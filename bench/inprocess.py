@@ -49,7 +49,9 @@ def main() -> int:
                 for k in range(args.repeats):
                     for name, tree in (("new", ROOT), ("old", old)) if k % 2 == 0 else (("old", old), ("new", ROOT)):
                         times[name].append(run(tree, scenario, Path(tmp) / name))
-                same = all((Path(tmp) / "new" / f).read_bytes() == (Path(tmp) / "old" / f).read_bytes() for f in ("trace.csv", "events.csv"))
+                old = Path(tmp) / "old"
+                same = all((Path(tmp) / "new" / f).read_bytes() == (old / f).read_bytes()
+                           for f in ("trace.csv", "trace.npz", "events.csv") if old.joinpath(f).exists())
                 new, before = statistics.median(times["new"]), statistics.median(times["old"])
                 print(f"| {scenario.stem} | {new:.2f} | {before:.2f} | {new / before:.2f} | {'yes' if same else 'NO'} |", flush=True)
         finally:

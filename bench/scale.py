@@ -147,7 +147,8 @@ def main() -> None:
                 out["ring"].append(ring_row(res, clock))
                 print(f"ring {ring_n} {clock}: {out['ring'][-1]['samples_per_s']} samples/s", flush=True)
             a, b = (tmp / f"ring-{c}" for c in ("virtual", "event"))
-            out["ring_identical"] = all((a / f).read_bytes() == (b / f).read_bytes() for f in ("trace.csv", "events.csv"))
+            out["ring_identical"] = all((a / f).read_bytes() == (b / f).read_bytes()
+                                        for f in ("trace.csv", "trace.npz", "events.csv") if a.joinpath(f).exists())
             for n in sizes:
                 if available_mb() < n * MB_PER_PROCESS:
                     out["startup"].append({"processes": n, "skipped": f"{available_mb():.0f} MB available, {n * MB_PER_PROCESS} MB wanted"})

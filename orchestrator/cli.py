@@ -13,10 +13,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EtswarmError, ScenarioError
-from etswarm.orchestrator.commands import check_model, daemon, design, generate, join, regress, report, run, sweep, tune, validate
+from etswarm.orchestrator.commands import check_model, daemon, design, export, generate, join, regress, report, run, sweep, tune, validate
 from etswarm.orchestrator.signals import Interrupted, interruptible
 
-COMMANDS = (run, validate, check_model, design, generate, sweep, tune, regress, report, join, daemon)
+COMMANDS = (run, validate, check_model, design, generate, sweep, tune, regress, report, export, join, daemon)
 
 
 def parser() -> argparse.ArgumentParser:

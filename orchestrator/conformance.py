@@ -105,7 +105,7 @@ def _plant_states(s: Scenario) -> str | None:
 def _run(s: Scenario, out: Path, **how: object) -> None:
     from etswarm.orchestrator.commands.run import execute, run_options
 
-    execute(run_options(**{"engine": "inprocess", "quiet": True, **how}), s, out)
+    execute(run_options(**{"engine": "inprocess", "quiet": True, "trace": "csv", **how}), s, out)
 
 
 def _same(s: Scenario, a: Path, b: Path, how_a: dict[str, object], how_b: dict[str, object]) -> str | None:

@@ -42,6 +42,7 @@ class RunOptions:
     allow_long: bool = False  # more than contracts/scenario.py MAX_SAMPLES samples
     daemons: str | None = None  # "all" or comma-separated daemon names: the agents run on those daemons
     secret: str | None = None  # the lab's secret file, shared with the daemons
+    trace: str = "auto"  # the trace's file: csv, npz, or auto (npz above orchestrator/tracefile.py CSV_LIMIT values)
     lease: float | None = None  # the Zenoh lease of every session of the run (None: LEASE_S, NETWORK_LEASE_S on daemons)
 
     @property
@@ -83,6 +84,8 @@ class RunOptions:
             problems.append(Problem("--engine", self.engine, f"one of {', '.join(ENGINES)}"))
         if self.clock not in CLOCKS:
             problems.append(Problem("--clock", self.clock, f"one of {', '.join(CLOCKS)}"))
+        if self.trace not in ("auto", "csv", "npz"):
+            problems.append(Problem("--trace", self.trace, "one of auto, csv, npz"))
         if self.agents_per_process < 1:
             problems.append(Problem("--agents-per-process", self.agents_per_process, "an integer >= 1"))
         if not self.watchdog > 0:

@@ -5,8 +5,6 @@ the same folder, then os.replace), so a crash never leaves a truncated file behi
 """
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import os
@@ -18,7 +16,8 @@ from typing import Any
 
 import numpy as np
 from etswarm.contracts.errors import RunError
-from etswarm.contracts.events import EventLog
+from etswarm.contracts.events import KIND_NAMES, EventLog
+from etswarm.contracts.rows import take_rows
 from etswarm.contracts.scenario import Scenario
 from etswarm.contracts.topology import AgentId
 from etswarm.orchestrator.results import Results
@@ -47,7 +46,7 @@ class Trace:
         row = self._chunks[-1][at]
         e = len(self.error_ids)
         row[:e] = [errors[i] for i in self.error_ids]
-        row[e:] = np.concatenate([states[a] for a in self.agents])
+        row[e:] = take_rows(states, self.agents).ravel()
         self.samples.append(sample)
         self._rows = None
 
@@ -205,37 +204,41 @@ def write_atomic(path: Path, text: str) -> None:
         raise
 
 
-def write_run(out: Path, results: Results, rec: Recorder) -> None:
-    """trace.csv and events.csv first, results.json last: a results.json always has its files."""
+def write_run(out: Path, results: Results, rec: Recorder, trace_form: str = "auto") -> None:
+    """The trace (trace.csv, or trace.npz for a large one: orchestrator/tracefile.py) and events.csv
+    first, results.json last: a results.json always has its files, and names the trace's."""
+    from etswarm.orchestrator import tracefile
+
     s = rec.scenario
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    n = s.state_size
-    ids = [a.id for a in s.agents]
-    w.writerow(["sample", "t"] + [f"error_{i}" for i in s.followers]
-               + [f"x_{i}_{c}" for i in ids for c in range(n)])
-    write_atomic(out / "trace.csv", buf.getvalue() + "".join(_trace_lines(rec.trace, s)))
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["sample", "t", "agent", "kind", "seq"])
-    for sample, sender, kind, seq in rec.events:
-        w.writerow([sample, _num(sample * s.dt), sender, kind, seq])
-    write_atomic(out / "events.csv", buf.getvalue())
+    trace = rec.trace
+    names = tracefile.header(list(s.followers), [a.id for a in s.agents], s.state_size)
+    form = tracefile.form_of(trace_form, len(trace), len(names))
+    results.files["trace"] = tracefile.NAMES[form]
+    error_ids = trace.error_ids or []
+    e = len(error_ids)
+    rows = trace.rows()
+    errors = rows[:, [error_ids.index(i) for i in s.followers]] if len(trace) else np.zeros((0, len(s.followers)))
+    states = rows[:, e:e + len(trace.agents) * trace.n] if len(trace) else np.zeros((0, len(trace.agents) * trace.n))
+    t = np.array(trace.samples, dtype=np.int64) * s.dt
+    if form == "npz":
+        (out / "trace.csv").unlink(missing_ok=True)  # a folder run again: no trace of an earlier run beside this one
+        tracefile.write_npz(out / "trace.npz", trace.samples, t, errors, states.reshape(len(trace), len(trace.agents), trace.n),
+                            list(s.followers), list(trace.agents), names)
+    else:
+        (out / "trace.npz").unlink(missing_ok=True)
+        write_atomic(out / "trace.csv", ",".join(names) + "\n" + "".join(tracefile.csv_lines(trace.samples, t, np.hstack([errors, states]))))
+    write_atomic(out / "events.csv", "".join(_event_lines(rec.events, s.dt)))
     write_atomic(out / "results.json", json.dumps(finite(results.to_json()), indent=2, allow_nan=False) + "\n")
 
 
-def _trace_lines(trace: Trace, s: Scenario) -> Iterator[str]:
-    """trace.csv's rows from the trace's array: sample, t, the followers' errors, every agent's state,
-    each number as repr() writes it (the shortest text that reads back to the same float)."""
-    if not len(trace):
-        return
-    error_ids = trace.error_ids or []
-    e = len(error_ids)
-    columns = [error_ids.index(i) for i in s.followers] + list(range(e, e + len(trace.agents) * trace.n))
-    rows = trace.rows()[:, columns].tolist()
-    dt, r = s.dt, float.__repr__
-    for sample, values in zip(trace.samples, rows, strict=True):
-        yield f"{sample},{r(sample * dt)},{','.join(map(r, values))}\n"
+def _event_lines(events: EventLog, dt: float) -> Iterator[str]:
+    """events.csv: sample, t, agent, kind, seq per broadcast, in the record's order."""
+    yield "sample,t,agent,kind,seq\n"
+    c = events.columns()
+    kinds = np.array(KIND_NAMES, dtype=object)[c["kind"]].tolist() if len(c["kind"]) else []
+    r = float.__repr__
+    for sample, sender, kind, seq in zip(c["sample"].tolist(), c["sender"].tolist(), kinds, c["seq"].tolist(), strict=True):
+        yield f"{sample},{r(sample * dt)},{sender},{kind},{seq}\n"
 
 
 def finite(value: Any) -> Any:
@@ -247,7 +250,3 @@ def finite(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return [finite(v) for v in value]
     return value
-
-
-def _num(v: float) -> str:
-    return repr(float(v))

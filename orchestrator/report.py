@@ -30,10 +30,15 @@ from etswarm.orchestrator.results import Results
 
 
 def _load(run_dir: Path) -> tuple[dict[str, Any], list[str], np.ndarray, list[list[str]]]:
+    from etswarm.orchestrator.tracefile import read as read_trace
+    from etswarm.orchestrator.tracefile import trace_path
+
     problems = []
-    for name in ("results.json", "trace.csv", "events.csv"):
+    for name in ("results.json", "events.csv"):
         if not (run_dir / name).is_file():
             problems.append(Problem("DIR", str(run_dir), f"a run folder with {name} (written by etswarm run)"))
+    if trace_path(run_dir) is None:
+        problems.append(Problem("DIR", str(run_dir), "a run folder with trace.csv or trace.npz (written by etswarm run)"))
     if problems:
         raise ScenarioError(problems)
     name = "results.json"
@@ -42,14 +47,11 @@ def _load(run_dir: Path) -> tuple[dict[str, Any], list[str], np.ndarray, list[li
         if not isinstance(results, dict) or "scenario" not in results:
             raise ValueError("no scenario key: not a results.json of etswarm run")
         Results.from_json(results)  # every key there
-        name = "trace.csv"
-        with open(run_dir / name, newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-        header = rows[0]
-        short = next((n for n, r in enumerate(rows[1:], start=2) if len(r) != len(header)), None)
-        if short is not None:
-            raise ValueError(f"line {short} has {len(rows[short - 1])} values, the header {len(header)}")
-        data = np.array([[float(v) for v in r] for r in rows[1:]]) if len(rows) > 1 else np.zeros((0, len(header)))
+        trace = trace_path(run_dir)
+        assert trace is not None
+        name = trace.name
+        table = read_trace(run_dir)
+        header, data = table.header, table.data
         name = "events.csv"
         with open(run_dir / name, newline="", encoding="utf-8") as fh:
             events = list(csv.reader(fh))[1:]

@@ -18,6 +18,7 @@ from etswarm.orchestrator.options import CLOCKS, DEFAULTS, ENGINES, RunOptions
 from etswarm.orchestrator.progress import ProgressBar
 from etswarm.orchestrator.results import Results
 from etswarm.orchestrator.signals import Interrupted, interruptible
+from etswarm.runtime.zenoh_setup import LEASE_S, NETWORK_LEASE_S
 
 # the engines, Zenoh, Rerun and SciPy are imported by the functions that use them: `etswarm --help`
 # and `etswarm validate` start without them
@@ -53,7 +54,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                    help="how long to wait for remote processes or daemons to join (default 120)")
     p.add_argument("--lease", type=float, default=None, metavar="SECONDS",
                    help="distributed engine: the Zenoh lease of every session, how long a silent link lives: a hung process is "
-                        "seen gone after it (default 1; 10 with --daemons, where machines starting many processes starve keep-alives)")
+                        f"seen gone after it (default {LEASE_S:g}; {NETWORK_LEASE_S:g} with --daemons, where machines starting many "
+                        "processes starve keep-alives)")
     p.add_argument("--run-id", default=None, metavar="ID",
                    help="distributed engine: the run id that namespaces every key (default: random)")
     p.add_argument("--watchdog", type=float, default=DEFAULTS.watchdog, metavar="SECONDS",
@@ -63,6 +65,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                    help="override the model's threshold mode (the linear model: 'given' c_i or 'certified' c_i from sigma_i (4-20))")
     p.add_argument("--view", action="store_true",
                    help="serve Rerun's web viewer on 127.0.0.1, fed live during the run, and keep it up until Ctrl-C")
+    p.add_argument("--trace", choices=("auto", "csv", "npz"), default=DEFAULTS.trace,
+                   help="the trace's file: trace.csv, trace.npz (columnar, numpy.load reads it), or auto: trace.npz above "
+                        "250,000 values, samples x columns (default auto; etswarm export DIR writes the CSV of an npz)")
     p.add_argument("--json", action="store_true", help="print results.json to stdout instead of the summary")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.add_argument("--time", choices=("sampled", "continuous"), default="sampled",
@@ -215,6 +220,6 @@ def _run(opts: RunOptions, s: Scenario, d: Any, out: Path, listener: Any) -> tup
     counted.update(engine.accounting() if isinstance(engine, Launcher) else engine.totals(control_sent=0, clock=opts.clock))
     results = build_results(s, d, rec, engine=opts.engine, clock=opts.clock, run_id=run_id, complete=complete, error=error,
                             wall_time_s=round(time.monotonic() - started, 3), **counted)
-    write_run(out, results, rec)
+    write_run(out, results, rec, opts.trace)
     write_recording(out / "run.rrd", s, rec, results, run_id)
     return results, status

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import sys
@@ -16,6 +15,7 @@ from etswarm.orchestrator.commands.run import execute, run_options
 from etswarm.orchestrator.record import write_atomic
 from etswarm.orchestrator.results import Results
 from etswarm.orchestrator.sweep import grid, outcome, parse_set, table
+from etswarm.orchestrator.tracefile import read as read_trace
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -74,9 +74,8 @@ def run(args: argparse.Namespace) -> int:
             _progress(k, len(jobs), combos[k - 1][0], results[-1])
     rows = []
     for (setting, _), folder, res in zip(combos, folders, results, strict=True):
-        with open(folder / "trace.csv", newline="") as fh:
-            reader = list(csv.reader(fh))
-        rows.append((setting, outcome(res, reader[1:], reader[0])))
+        trace = read_trace(folder)
+        rows.append((setting, outcome(res, trace.data.tolist(), trace.header)))
     text = f"sweep of {base.name} ({args.engine} engine)\n\n" + table(rows) + "\n"
     write_atomic(args.out / "sweep.md", text)
     write_atomic(args.out / "sweep.json", json.dumps([{"setting": s, **o} for s, o in rows], indent=2) + "\n")

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import csv
 import sys
 import tempfile
 from pathlib import Path
@@ -17,8 +16,8 @@ from etswarm.contracts.toml_writer import dumps
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("tune", help="find per-agent thresholds c_i that minimise messages at a target error",
                        description="Find the per-follower c_i of the estimate trigger (4-20) that minimise the run's inter-agent "
-                                   "messages while the final error (the largest follower error averaged over the last 10%% of "
-                                   "the run) stays at or below --target-error, and optionally the time to 10%% at or below "
+                                   "messages while the final error (the largest follower error averaged over the last 10% of "
+                                   "the run) stays at or below --target-error, and optionally the time to 10% at or below "
                                    "--target-t10: first the best single c by bisection, then SciPy's COBYLA on the "
                                    "per-agent c_i, every point an in-process run. Prints the saving against the best single c "
                                    "and writes the tuned scenario.")
@@ -33,16 +32,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 def _evaluate(raw: dict[str, Any], source: str, base_dir: str | None) -> Any:
     from etswarm.orchestrator.commands.run import execute, run_options
+    from etswarm.orchestrator.tracefile import read as read_trace
 
     def evaluate(c: dict[int, float]) -> tuple[int, float, float | None]:
         data = with_c(raw, c)
         with tempfile.TemporaryDirectory() as tmp:
             r, _ = execute(run_options(engine="inprocess", quiet=True), parse(data, source, base_dir=base_dir), Path(tmp))
-            with open(Path(tmp) / "trace.csv", newline="") as fh:
-                rows = list(csv.DictReader(fh))
-        t_end = float(rows[-1]["t"])
-        tail = [x for x in rows if float(x["t"]) >= 0.9 * t_end]
-        err = max(sum(float(x[f"error_{i}"]) for x in tail) / len(tail) for i in r.broadcasts)
+            trace = read_trace(Path(tmp))
+        t = trace.column("t").tolist()
+        tail = [k for k, x in enumerate(t) if x >= 0.9 * t[-1]]
+        err = max(sum(trace.column(f"error_{i}")[tail].tolist()) / len(tail) for i in r.broadcasts)
         return r.total_messages(), err, r.time_to_10pct_s
 
     return evaluate
