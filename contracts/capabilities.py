@@ -7,6 +7,7 @@ and never look a method up by name; docs/models.md lists them with what each is 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -105,3 +106,39 @@ class TimedErrors(Protocol):
     def errors_at(self, sample: int, states: Mapping[AgentId, np.ndarray], graph: Graph) -> dict[AgentId, float]:
         """The errors at a sample, for an error that needs the time (a tracking error)."""
         ...
+
+
+@runtime_checkable
+class TabulatesDesign(Protocol):
+    """`etswarm design FILE` prints this text (without it, or with --json, the design's to_json())."""
+
+    def design_table(self, s: Scenario, design: Any) -> str: ...
+
+
+@runtime_checkable
+class RunsInContinuousTime(Protocol):
+    """`etswarm run --time continuous`: the model's continuous-time scheme, run exactly, beside the
+    sampled run of the same scenario (the linear model: event instants by root finding)."""
+
+    def continuous_time_problem(self, s: Scenario) -> str | None:
+        """Why this scenario has no continuous-time run (the expected value of a Problem on --time), or None."""
+        ...
+
+    def continuous_time(self, s: Scenario, design: Any, grid_s: float) -> ContinuousOutcome: ...
+
+
+@dataclass(frozen=True)
+class ContinuousOutcome:
+    """What a continuous-time run gives `etswarm run --time continuous`: its events (t, agent, kind) in
+    time order, the true states at its end, and per agent the model's own numbers for the table and
+    continuous.json (the linear model: its c, the certified c and the certified bound on intervals)."""
+
+    events: list[tuple[float, AgentId, str]]
+    final_states: Mapping[AgentId, np.ndarray]
+    duration: float
+    agents: Mapping[AgentId, Mapping[str, float]] = field(default_factory=dict)
+
+    def intervals(self, agent: AgentId) -> list[float]:
+        """Inter-event intervals of `agent` (its broadcasts after t = 0, any kind)."""
+        times = [t for t, i, _ in self.events if i == agent]
+        return [b - a for a, b in zip(times, times[1:], strict=False)]

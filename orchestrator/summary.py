@@ -85,6 +85,8 @@ def _timing(r: Results) -> str:
     run_s = r.wall_time_s - (r.startup_s or 0.0)
     if r.samples and run_s > 0:
         line += f", {r.samples / run_s:,.0f} samples/s"
+    if r.samples and r.puts is not None:  # what a sample cost on the wire: every put of every process
+        line += f", {r.puts / r.samples:,.2f} messages published per sample, {r.total_messages() / r.samples:,.3g} broadcasts per sample"
     if r.processes:
         line += f"; {plural(len(r.processes), 'process')} besides the orchestrator, {r.data_path or '?'} data path"
     for name, where in (r.daemons or {}).items():

@@ -147,6 +147,18 @@ def test_design_json_reports_delta_min(capsys: pytest.CaptureFixture[str]) -> No
     assert raw("consensus_switching")["gains"]["P"] == out["P"]
 
 
+def test_design_is_text_for_every_model_and_json_on_request(capsys: pytest.CaptureFixture[str]) -> None:
+    """The linear model's own table (TabulatesDesign); a model without one gets its design as lines of text."""
+    assert main(["design", str(SCENARIOS / "consensus_fixed.toml")]) == 0
+    assert "certified c" in capsys.readouterr().out
+    assert main(["design", str(SCENARIOS / "arm_switch_1s.toml")]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("design of arm_switch_1s (model arm_switched; --json for JSON)") and "{" not in text
+    m1 = next(line.split()[1] for line in text.splitlines() if line.split()[:1] == ["m1"])
+    assert main(["design", str(SCENARIOS / "arm_switch_1s.toml"), "--json"]) == 0
+    assert float(m1) == pytest.approx(json.loads(capsys.readouterr().out)["m1"], rel=1e-5)
+
+
 def test_an_output_folder_that_cannot_be_made_is_refused_before_the_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = write(tmp_path, small(0.5))
     taken = tmp_path / "taken"

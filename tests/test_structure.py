@@ -67,8 +67,6 @@ REACHING_IN = {
     ("models/average/model.py", "etswarm.models.consensus.bank"),  # average consensus reuses the follower bank
     ("models/average/model.py", "etswarm.models.consensus.model"),  # ... and the [trigger] table of the linear model
     ("models/average/model.py", "etswarm.models.consensus.triggers"),  # ... and its rules' capabilities
-    ("orchestrator/commands/design.py", "etswarm.models.consensus.design"),  # `etswarm design` prints the linear design
-    ("orchestrator/commands/continuous.py", "etswarm.models.consensus.continuous_time"),  # `run --time continuous`
     ("orchestrator/commands/generate.py", "etswarm.models.consensus.design"),  # `generate` writes linear-consensus rings
 }
 

@@ -20,6 +20,7 @@ from etswarm.models.consensus.triggers import RULES, THRESHOLDS, EstimateSpec, R
 from etswarm.plant.linear import LinearPlant
 
 if TYPE_CHECKING:
+    from etswarm.contracts.capabilities import ContinuousOutcome
     from etswarm.contracts.scenario import Scenario
     from etswarm.models.consensus.design import Design
     from etswarm.models.consensus.metrics import ErrorMetric
@@ -86,6 +87,34 @@ class LinearConsensus:
         from etswarm.models.consensus.design import design
 
         return design(s)
+
+    def design_table(self, s: Scenario, design: Design) -> str:
+        """`etswarm design`'s table (models/consensus/design_table.py)."""
+        from etswarm.models.consensus.design_table import table
+
+        return table(s, design)
+
+    # -- the continuous-time scheme (`etswarm run --time continuous`) -------------------------------------
+    def continuous_time_problem(self, s: Scenario) -> str | None:
+        rule = s.params.trigger.rule
+        if rule != "estimate":
+            return f"a scenario of chapters 4 and 5 with the estimate trigger (4-19)/(4-20) (this one: rule {rule!r})"
+        if not s.netem.perfect or s.netem.crashes:
+            return "a perfect network: the continuous-time scheme of the dissertation has no [netem] (remove the table, or run sampled)"
+        return None
+
+    def continuous_time(self, s: Scenario, design: Design, grid_s: float) -> ContinuousOutcome:
+        """Event instants by root finding (models/consensus/continuous_time.py), with each follower's c, the
+        certified c of (4-20) and the certified lower bound on its intervals (4-32) / (5-39)."""
+        from etswarm.contracts.capabilities import ContinuousOutcome
+        from etswarm.models.consensus.continuous_time import ContinuousTime
+
+        configs = self.agent_configs(s, design)
+        c = {i: float(configs[i]["trigger"]["c"]) for i in s.followers}
+        result = ContinuousTime(s, design.K, c, grid_s=grid_s).run()
+        agents = {i: {"c": c[i], "certified_bound_s": float(design.tau_bound_s[i]), "certified_c": float(design.c_certified[i])}
+                  for i in s.followers}
+        return ContinuousOutcome(result.events, result.final_states, result.duration, agents)
 
     # -- the parts of a run --------------------------------------------------------------------------
     def agent_configs(self, s: Scenario, design: Design) -> dict[AgentId, dict[str, Any]]:

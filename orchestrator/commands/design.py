@@ -1,20 +1,20 @@
-"""etswarm design FILE: the gain design table of a scenario (docs/scenarios.md, "How the certified threshold is chosen")."""
+"""etswarm design FILE: a scenario's design, as the model's table (TabulatesDesign) or as JSON."""
 from __future__ import annotations
 
 import argparse
 import json
 from typing import Any
 
-import numpy as np
+from etswarm.contracts.capabilities import TabulatesDesign
 from etswarm.contracts.errors import EXIT_OK
 from etswarm.contracts.scenario import Scenario, load
-from etswarm.models.consensus.design import DEFAULT_SIGMA, Design
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("design", help="print lambda_min, P, K, k1..k3, beta, certified c_i and the inter-event bound",
-                       description="Design (or verify) the gains of a scenario and print its table: P, K, the constants of "
-                                   "4.3.5, the certified c of (4-20) and the sampled loop's spectral radius.")
+    p = sub.add_parser("design", help="print the model's design of a scenario (chapters 4-5: P, K, k1..k3, beta, certified c_i)",
+                       description="Design (or verify) the gains of a scenario and print the model's table of them, or JSON "
+                                   "(chapters 4-5: P, K, the constants of 4.3.5, the certified c of (4-20) and the sampled "
+                                   "loop's spectral radius).")
     p.add_argument("file", metavar="FILE", help="scenario TOML file")
     p.add_argument("--json", action="store_true", help="print the table as JSON")
     p.set_defaults(func=run)
@@ -25,10 +25,15 @@ def run(args: argparse.Namespace) -> int:
     d = s.model.design(s)
     if d is None:
         print(f"{s.name}: model {s.model.name} brings no design")
-    elif args.json or not isinstance(d, Design):
+    elif args.json:
         print(json.dumps(design_json(s, d), indent=2))
-    else:
-        print(table(s, d))
+    elif isinstance(s.model, TabulatesDesign):
+        print(s.model.design_table(s, d))
+    else:  # a model without a table of its own: its design's JSON as lines of text
+        print(f"design of {s.name} (model {s.model.name}; --json for JSON)")
+        for key, value in design_json(s, d).items():
+            if key != "scenario":
+                print(f"  {key:<24} {_text(value)}")
     return EXIT_OK
 
 
@@ -40,48 +45,12 @@ def design_json(s: Scenario, d: Any) -> dict[str, object]:
     return out
 
 
-def _m(a: np.ndarray) -> str:
-    return "[" + "; ".join(", ".join(f"{v:.6g}" for v in row) for row in np.atleast_2d(a)) + "]"
-
-
-def _radius(s: Scenario, d: Design) -> str:
-    """The spectral radius of the sampled closed loop under continuous broadcast (contracts/sampling.py)."""
-    from etswarm.contracts.sampling import sampled_loop
-    from etswarm.models.consensus.design import follower_matrices
-
-    loop = sampled_loop(s.params.A, s.params.B, d.K, s.dt, follower_matrices(s))
-    return f"{loop.radius:.9g} at dt = {s.dt:g} s (< 1 required: the loop with a broadcast at every sample)"
-
-
-def table(s: Scenario, d: Design) -> str:
-    theory = "chapter 4, (4-20)/(4-57)" if d.theory == "chapter4" else "chapter 5, (5-22)"
-    label = "H" if d.theory == "chapter4" else "L_F"
-    lines = [f"design of {s.name} ({theory})"]
-    for name, lam in d.lambda_min.items():
-        lines.append(f"  lambda_min({label} of {name})  {lam:.4f}")
-    lines += [
-        f"  delta_min                {d.delta_min:.4f}",
-        f"  P ({d.P_source})            {_m(d.P)}",
-        f"  Riccati residual eig     {', '.join(f'{v:.4g}' for v in d.riccati_eigenvalues)}  (< 0 required)",
-        f"  K = B^T P                {_m(d.K)}",
-        f"  delta_1                  {d.delta1:.6g}",
-    ]
-    lines += [f"  {name:<24} {value:.6g}" for name, value in d.k.items()]
-    lines += [f"  beta                     {d.beta:.6g}",
-              f"  c_bar = max(c0, c1)      {d.c_bar:.6g}",
-              f"  sampled loop radius      {_radius(s, d)}",
-              "  agent  sigma   certified c     bound on interval (s)   c that runs      x certified"]
-    threshold = s.model.describe(s, d)["threshold"]
-    run_c = threshold["c"] or {}
-    trigger = s.params.trigger
-    for i in s.followers:
-        ran = f"{run_c[str(i)]:.6g} ({threshold['mode']})" if str(i) in run_c else f"- (rule {trigger.rule})"
-        ratio = f"{run_c[str(i)] / d.c_certified[i]:.3g}" if str(i) in run_c and d.c_certified[i] > 0 else "-"
-        sigma = trigger.estimate.sigma.get(i, DEFAULT_SIGMA)
-        lines.append(f"  {i:<6} {sigma:<7.3g} {d.c_certified[i]:<15.6g} {d.tau_bound_s[i]:<23.6g} {ran:<16} {ratio}")
-    ratios = [run_c[str(i)] / d.c_certified[i] for i in s.followers if str(i) in run_c and d.c_certified[i] > 0]
-    if ratios and max(ratios) > 1:
-        lines.append(f"  note: the c that runs is up to {max(ratios):.3g}x the certified c: (4-20) then guarantees nothing; "
-                     "the run may still converge (its summary says whether the error fell)")
-    lines += [f"  note: {n}" for n in d.notes]
-    return "\n".join(lines)
+def _text(value: Any) -> str:
+    """A JSON value on one line, numbers to 6 significant digits."""
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, list):
+        return "[" + ", ".join(_text(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return ", ".join(f"{k} = {_text(v)}" for k, v in value.items())
+    return str(value)
