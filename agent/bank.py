@@ -38,14 +38,15 @@ class AgentBank(Protocol):
     ids: tuple[AgentId, ...]  # its agents, ascending
 
     def sense(self, sample: int, states: Mapping[AgentId, np.ndarray], fed: Mapping[AgentId, np.ndarray], wiring: Wiring,
-              *, allow_gap: bool = False) -> list[Broadcast]:
+              *, allow_gap: bool = False) -> Sequence[Broadcast]:
         """Steps 2-4 of every agent on x_i(t_k) (`states`) and the states it is fed (`fed`, by id):
-        the broadcasts they send at t_k, in ascending sender order. Samples are consecutive (a gap only
+        the broadcasts they send at t_k, in ascending sender order (a list, or BroadcastColumns:
+        contracts/columns.py). Samples are consecutive (a gap only
         with `allow_gap`, the wall clock)."""
         ...
 
     def receive(self, deliveries: Sequence[Delivery]) -> int:
-        """Step 5: apply deliveries due now, in the order given; returns how many were applied (the
+        """Step 5: apply deliveries due now, in the order given (a list, or DeliveryColumns); returns how many were applied (the
         others were stale)."""
         ...
 
@@ -144,8 +145,7 @@ class BankAgent:
         wiring = self._wirings.get(key)
         if wiring is None:
             wiring = self._wirings[key] = Wiring(key, (key[0],), (neighbours,))
-        out: list[Broadcast] = self.bank.sense(sample, {self.id: state}, leader_states, wiring, allow_gap=allow_gap)
-        return out
+        return list(self.bank.sense(sample, {self.id: state}, leader_states, wiring, allow_gap=allow_gap))
 
     def receive(self, delivery: Delivery) -> bool:
         return bool(self.bank.receive([delivery]))

@@ -9,7 +9,7 @@ many broadcasts each sent. The same object runs in its own process over Zenoh or
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -17,6 +17,7 @@ from etswarm.agent.bank import AgentBank, ObjectBank, Wiring
 from etswarm.agent.lookahead import AgentAhead
 from etswarm.contracts.admission import Facts
 from etswarm.contracts.capabilities import Banks, RunsAhead
+from etswarm.contracts.columns import BroadcastColumns, DeliveryColumns
 from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Broadcasts, Delivery, Inputs, InputsBatch, Sense
 from etswarm.contracts.model import Agent, fed, fed_ever
 from etswarm.contracts.scenario import scenario_of
@@ -68,23 +69,30 @@ class AgentHost:
                                                        tuple(graph.neighbours(i) for i in self.ids))
         return wiring
 
-    def sense(self, k: int, msg: Sense, allow_gap: bool) -> list[Broadcast]:
+    def sense(self, k: int, msg: Sense, allow_gap: bool) -> Sequence[Broadcast]:
         """Steps 2-4 of every hosted agent; publishes and returns their broadcasts of sample k."""
         sent = self.bank.sense(k, msg.states, msg.leaders, self.wiring(k), allow_gap=allow_gap)
-        if sent:  # all of them in one message
-            self.bus.put(self.bus.keys.broadcasts(self.bus.name), Broadcasts(k, self.bus.name, tuple(sent)), "inter_agent")
+        if len(sent):  # all of them in one message
+            items = sent if isinstance(sent, BroadcastColumns) else tuple(sent)
+            self.bus.put(self.bus.keys.broadcasts(self.bus.name), Broadcasts(k, self.bus.name, items), "inter_agent")
         return sent
 
-    def actuate(self, k: int, sent: list[Broadcast], final: bool, only: set[int] | None = None) -> None:
+    def actuate(self, k: int, sent: Sequence[Broadcast], final: bool, only: set[int] | None = None) -> None:
         """u_i(t_k) of every hosted agent (or of `only` these), with how many broadcasts each sender
         among them sent at k."""
         counts: dict[int, int] = {}
-        for b in sent:
-            counts[b.sender] = counts.get(b.sender, 0) + 1
+        for i in (sent.senders.tolist() if isinstance(sent, BroadcastColumns) else [b.sender for b in sent]):
+            counts[i] = counts.get(i, 0) + 1
         self.bus.put(self.bus.keys.actuate(self.bus.name), Actuate(k, self.bus.name, self.bank.control(only), counts, final), "actuation")
 
-    def apply(self, deliveries: list[Delivery]) -> None:
-        self.applied += self.bank.receive(sorted(deliveries, key=lambda d: (d.receiver, d.broadcast.sender, d.broadcast.seq)))
+    def apply(self, deliveries: Sequence[Delivery]) -> None:
+        """Step 5 for the deliveries of this sample, in (receiver, sender, seq) order."""
+        if isinstance(deliveries, DeliveryColumns):
+            order = np.lexsort((deliveries.seqs, deliveries.senders, deliveries.receivers))
+            ordered = deliveries if (order == np.arange(len(order))).all() else deliveries.take(order)
+        else:
+            ordered = sorted(deliveries, key=lambda d: (d.receiver, d.broadcast.sender, d.broadcast.seq))  # type: ignore[assignment]
+        self.applied += self.bank.receive(ordered)
 
     # -- the event clock (runtime/event_clock.py) ------------------------------------------------------
     def start_ahead(self, msg: Sense) -> None:
@@ -144,7 +152,7 @@ class AgentHost:
             self.bus.put(self.bus.keys.actuate(self.bus.name), InputsBatch(self.bus.name, tuple(self._inputs)), "actuation")
             self._inputs.clear()
 
-    def cohosted(self, k: int, sent: list[Broadcast]) -> int:
+    def cohosted(self, k: int, sent: Sequence[Broadcast]) -> int:
         """Wall clock: deliveries due now from this host's own broadcasts of sample k to its own agents."""
         graph = self.s.topology.graph_at(k)
         ids = set(self.ids)

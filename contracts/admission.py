@@ -16,7 +16,7 @@ here: authentication and access control (orchestrator/auth.py) keep such senders
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -152,7 +152,7 @@ def _bcast(msg: Broadcasts, tail: list[str], facts: Facts) -> str | None:
     return _broadcasts_of(msg.items, msg.host, ids, msg.sample, f"host {msg.host}'s broadcasts", facts)
 
 
-def _broadcasts_of(items: tuple[Broadcast, ...], host: str, ids: frozenset[int], sample: int, where: str, facts: Facts) -> str | None:
+def _broadcasts_of(items: Sequence[Broadcast], host: str, ids: frozenset[int], sample: int, where: str, facts: Facts) -> str | None:
     """Broadcasts a host sends together (at one sample, or its agents' next event): each of its own
     agents, of that sample, and a valid broadcast of the run."""
     for b in items:

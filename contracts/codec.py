@@ -11,6 +11,7 @@ from typing import Any
 
 import msgpack
 import numpy as np
+from etswarm.contracts.columns import BroadcastColumns, DeliveryColumns, delivery_columns
 from etswarm.contracts.messages import (
     CONTROLS,
     KINDS,
@@ -44,10 +45,13 @@ class DecodeError(ValueError):
 
 
 # -- field checks (each raises DecodeError naming the field) -----------------------------------------
-def _int(msg: dict[Any, Any], key: str, low: int = 0) -> int:
+INT_BOUND = 1 << 31  # samples, agent ids and sequence numbers of a run are below it (the event record holds them as int32)
+
+
+def _int(msg: dict[Any, Any], key: str, low: int = 0, high: int = INT_BOUND) -> int:
     value = msg.get(key)
-    if not isinstance(value, int) or isinstance(value, bool) or value < low:
-        raise DecodeError(f"field {key!r}: expected an integer >= {low}, found {value!r:.60}")
+    if not isinstance(value, int) or isinstance(value, bool) or not low <= value < high:
+        raise DecodeError(f"field {key!r}: expected an integer >= {low} and below {high}, found {value!r:.60}")
     return value
 
 
@@ -135,7 +139,11 @@ def _body(message: Message) -> tuple[str, dict[str, Any]]:
     if isinstance(message, Broadcast):
         return "bcast", _broadcast_body(message)
     if isinstance(message, Broadcasts):
-        return "bcasts", {"n": message.sample, "h": message.host, "b": [_broadcast_body(b) for b in message.items]}
+        if not len(message.items):
+            return "bcasts", {"n": message.sample, "h": message.host, "b": []}
+        c = BroadcastColumns.of(message.sample, message.items, len(message.items[0].state))
+        return "bcasts", {"n": message.sample, "h": message.host, "bc": {"s": c.senders.tolist(), "q": c.seqs.tolist(), "k": c.kinds.tolist(),
+                                                                        **_matrix(c.states)}}
     if isinstance(message, Delivery):
         return "dlv", {"r": message.receiver, "due": message.due, **_broadcast_body(message.broadcast)}
     if isinstance(message, Sense):
@@ -147,8 +155,10 @@ def _body(message: Message) -> tuple[str, dict[str, Any]]:
         return "round", {"n": message.sample, "c": message.counts}
     if isinstance(message, Routed):
         body = {"n": message.sample, "c": message.counts, "due": list(message.due)}
-        if message.deliveries:
-            body["d"] = [{"r": d.receiver, "due": d.due, **_broadcast_body(d.broadcast)} for d in message.deliveries]
+        if len(message.deliveries):
+            d = delivery_columns(message.deliveries, len(message.deliveries[0].broadcast.state))
+            body["dc"] = {"r": d.receivers.tolist(), "s": d.senders.tolist(), "q": d.seqs.tolist(), "k": d.kinds.tolist(),
+                          "t": d.sent.tolist(), "due": d.due.tolist(), **_matrix(d.states)}
         return "routed", body
     if isinstance(message, Telemetry):
         return "telemetry", _telemetry_body(message)
@@ -192,7 +202,7 @@ def _telemetry_body(t: Telemetry) -> dict[str, Any]:
 
 
 def _telemetry(m: dict[Any, Any]) -> Telemetry:
-    return Telemetry(_int(m, "n"), _vec_map(m, "x"), _int(m, "b"))
+    return Telemetry(_int(m, "n"), _vec_map(m, "x"), _int(m, "b", high=1 << 62))
 
 
 def _telemetries(m: dict[Any, Any]) -> Telemetries:
@@ -226,7 +236,46 @@ def _ahead(m: dict[Any, Any]) -> Ahead:
     return Ahead(_int(m, "a"), _str(m, "h"), _int(m, "next"), tuple(_broadcast(b) for b in broadcasts))
 
 
+def _matrix(states: np.ndarray) -> dict[str, Any]:
+    return {"w": int(states.shape[1]), "x": np.ascontiguousarray(states, dtype="<f8").tobytes()}
+
+
+def _ints(table: dict[Any, Any], key: str, where: str, count: int | None, high: int | None = None) -> np.ndarray:
+    value = table.get(key)
+    if (not isinstance(value, list) or (count is not None and len(value) != count)
+            or not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < (high if high is not None else INT_BOUND) for v in value)):
+        expected = f"{count} integers" if count is not None else "a list of integers"
+        raise DecodeError(f"{where}.{key}: expected {expected} >= 0 and below {high if high is not None else INT_BOUND}, found {value!r:.60}")
+    return np.array(value, dtype=np.int64)
+
+
+def _states_of(table: dict[Any, Any], where: str, count: int) -> np.ndarray:
+    width, data = table.get("w"), table.get("x")
+    if not isinstance(width, int) or isinstance(width, bool) or not 1 <= width <= MAX_WIDTH:
+        raise DecodeError(f"{where}.w: expected a vector length 1..{MAX_WIDTH}, found {width!r:.60}")
+    if not isinstance(data, bytes) or len(data) != 8 * width * count:
+        raise DecodeError(f"{where}.x: expected {8 * width * count} bytes of float64, "
+                          f"found {len(data) if isinstance(data, bytes) else type(data).__name__}")
+    states = np.frombuffer(data, dtype="<f8").astype(float).reshape(count, width)
+    states.flags.writeable = False
+    return states
+
+
+def _table(m: dict[Any, Any], key: str) -> dict[Any, Any]:
+    table = m.get(key)
+    if not isinstance(table, dict):
+        raise DecodeError(f"field {key!r}: expected a map of columns, found {table!r:.60}")
+    return table
+
+
 def _broadcasts(m: dict[Any, Any]) -> Broadcasts:
+    if "bc" in m:  # columns
+        c, where = _table(m, "bc"), "field 'bc'"
+        senders = _ints(c, "s", where, None)
+        n = len(senders)
+        sample = _int(m, "n")
+        return Broadcasts(sample, _str(m, "h"), BroadcastColumns(sample, senders, _ints(c, "q", where, n),
+                                                                 _ints(c, "k", where, n, len(KINDS)).astype(np.int8), _states_of(c, where, n)))
     items = m.get("b")
     if not isinstance(items, list) or not all(isinstance(b, dict) for b in items):
         raise DecodeError(f"field 'b': expected a list of broadcasts, found {items!r:.60}")
@@ -255,6 +304,13 @@ def _routed(m: dict[Any, Any]) -> Routed:
     due = m.get("due")
     if not isinstance(due, list) or not all(isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in due):
         raise DecodeError(f"field 'due': expected a list of sample numbers, found {due!r:.60}")
+    if "dc" in m:  # columns
+        c, where = _table(m, "dc"), "field 'dc'"
+        receivers = _ints(c, "r", where, None)
+        n = len(receivers)
+        columns = DeliveryColumns(receivers, _ints(c, "s", where, n), _ints(c, "q", where, n), _ints(c, "k", where, n, len(KINDS)).astype(np.int8),
+                                  _ints(c, "t", where, n), _ints(c, "due", where, n), _states_of(c, where, n))
+        return Routed(_int(m, "n"), _map(m, "c", _count), tuple(due), columns)
     deliveries = m.get("d", [])
     if not isinstance(deliveries, list) or not all(isinstance(d, dict) for d in deliveries):
         raise DecodeError(f"field 'd': expected a list of deliveries, found {deliveries!r:.60}")

@@ -31,6 +31,13 @@ class EventLog:
         self.kind.append(KIND_CODES[kind])
         self.seq.append(seq)
 
+    def extend(self, samples: np.ndarray, senders: np.ndarray, kinds: Any, seqs: np.ndarray) -> None:
+        """Several rows at once: columns of equal length, kinds as names."""
+        self.sample.frombytes(np.asarray(samples, dtype=np.int32).tobytes())
+        self.sender.frombytes(np.asarray(senders, dtype=np.int32).tobytes())
+        self.kind.frombytes(np.array([KIND_CODES[k] for k in kinds], dtype=np.int8).tobytes())
+        self.seq.frombytes(np.asarray(seqs, dtype=np.int32).tobytes())
+
     def __len__(self) -> int:
         return len(self.sample)
 

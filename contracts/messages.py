@@ -10,7 +10,7 @@ On the in-process bus these objects pass as they are; receivers never modify the
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,7 +39,7 @@ class Broadcasts:
 
     sample: int
     host: str
-    items: tuple[Broadcast, ...]
+    items: Sequence[Broadcast]  # a tuple, or BroadcastColumns (contracts/columns.py)
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,7 +93,7 @@ class Routed:
     sample: int
     counts: dict[AgentId, int]
     due: tuple[int, ...] = ()
-    deliveries: tuple[Delivery, ...] = ()  # the event clock's: one host's deliveries of the round, in one message
+    deliveries: Sequence[Delivery] = ()  # one host's deliveries of the round, in one message (a tuple, or DeliveryColumns)
 
 
 @dataclass(frozen=True, slots=True)

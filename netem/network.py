@@ -9,14 +9,28 @@ sender, sequence) so that both engines agree.
 from __future__ import annotations
 
 from collections import Counter, defaultdict
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 
+import numpy as np
+from etswarm.contracts.columns import BroadcastColumns, DeliveryColumns
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.netem_spec import NetemSpec
 from etswarm.contracts.topology import AgentId, Topology
 from etswarm.netem.links import Link, LinkCounters
 
 LinkKey = tuple[AgentId, AgentId]
+
+
+COLUMNS_FROM = 8  # broadcasts in a round from which arrays beat one object per delivery (about 60 us of numpy calls a round)
+
+
+@dataclass
+class _Fan:
+    indptr: np.ndarray  # sender id -> its receivers indices[indptr[i]:indptr[i + 1]], ascending
+    indices: np.ndarray
+    perfect: np.ndarray  # sender id -> every link of it has nothing to emulate
+    routed: np.ndarray  # sender id -> broadcasts routed as columns, not yet in the link counters
 
 
 def _order(d: Delivery) -> tuple[AgentId, AgentId, int]:
@@ -33,6 +47,7 @@ class Network:
         self._links: dict[LinkKey, LinkCounters] = defaultdict(LinkCounters)
         self._fanouts: Counter[tuple[str, AgentId]] = Counter()  # (graph, sender) -> broadcasts routed on all-perfect links, not yet in _links
         self._quick: dict[tuple[str, AgentId], tuple[AgentId, ...] | None] = {}
+        self._fans: dict[str, _Fan] = {}  # per graph: the receivers of every sender as arrays (route_batches)
         self._state: dict[LinkKey, Link] = {}
         self._pending: dict[int, list[Delivery]] = defaultdict(list)
         self.sample = -1
@@ -73,6 +88,10 @@ class Network:
     @property
     def links(self) -> dict[LinkKey, LinkCounters]:
         """What each directed link carried so far (sent, delivered, dropped by cause, delayed, duplicated)."""
+        for name, fan in self._fans.items():  # broadcasts routed as columns, counted per sender
+            for sender in np.flatnonzero(fan.routed).tolist():
+                self._fanouts[name, sender] += int(fan.routed[sender])
+            fan.routed[:] = 0
         if self._fanouts:
             for (name, sender), count in self._fanouts.items():
                 for receiver in self._receivers[name, sender]:
@@ -96,6 +115,59 @@ class Network:
         if receivers is None:
             receivers = self._receivers[graph, sender] = tuple(sorted(self.topology.graphs[graph].neighbours(sender)))
         return receivers
+
+    def route_batches(self, sample: int, batches: Sequence[Sequence[Broadcast]]) -> Sequence[Delivery]:
+        """`route` for the broadcasts of sample k as the hosts sent them, one batch per host. When every
+        batch is columns (contracts/columns.py), nothing is delayed and every sender's links are perfect, the
+        deliveries come out as columns, computed as arrays: the same deliveries, in the same order, with the
+        same counts as `route` gives them as objects."""
+        if (batches and not self._pending and not self.spec.windows and all(isinstance(b, BroadcastColumns) for b in batches)
+                and sum(map(len, batches)) >= COLUMNS_FROM):
+            columns = self._route_columns(sample, batches)  # type: ignore[arg-type]
+            if columns is not None:
+                return columns
+        return self.route(sample, [b for batch in batches for b in batch])
+
+    def _route_columns(self, sample: int, batches: Sequence[BroadcastColumns]) -> DeliveryColumns | None:
+        if sample <= self.sample:
+            raise ValueError(f"network: sample {sample} routed after sample {self.sample}")
+        wrong = next((b for b in batches if b.sample != sample), None)
+        if wrong is not None:
+            raise ValueError(f"network: broadcasts of agents {wrong.senders.tolist()[:8]} from sample {wrong.sample} routed at sample {sample}")
+        senders = np.concatenate([b.senders for b in batches]) if len(batches) > 1 else batches[0].senders
+        graph = self.topology.graph_at(sample)
+        fan = self._fan_table(graph.name, int(senders.max(initial=-1)))
+        if not fan.perfect[senders].all():
+            return None
+        self.sample = sample
+        seqs = np.concatenate([b.seqs for b in batches]) if len(batches) > 1 else batches[0].seqs
+        kinds = np.concatenate([b.kinds for b in batches]) if len(batches) > 1 else batches[0].kinds
+        states = np.concatenate([b.states for b in batches]) if len(batches) > 1 else batches[0].states
+        np.add.at(fan.routed, senders, 1)
+        degree = fan.indptr[senders + 1] - fan.indptr[senders]
+        source = np.repeat(np.arange(len(senders)), degree)  # the broadcast of each delivery
+        first = np.repeat(fan.indptr[senders] - (np.cumsum(degree) - degree), degree)
+        receivers = fan.indices[first + np.arange(len(source))]
+        order = np.lexsort((seqs[source], senders[source], receivers))  # (receiver, sender, seq)
+        source = source[order]
+        due = np.full(len(source), sample, dtype=np.int64)
+        return DeliveryColumns(receivers[order], senders[source], seqs[source], kinds[source], due, due, states[source])
+
+    def _fan_table(self, graph: str, largest: int) -> _Fan:
+        """Per sender id of the graph: its receivers (ascending) as a CSR table, and whether its links are all perfect."""
+        fan = self._fans.get(graph)
+        if fan is None or largest >= len(fan.perfect):
+            size = max(largest + 1, 1 + max((max(e) for e in self.topology.graphs[graph].edges), default=-1))
+            receivers = [self._receivers_of(graph, i) for i in range(size)]
+            indptr = np.zeros(size + 1, dtype=np.int64)
+            indptr[1:] = np.cumsum([len(r) for r in receivers])
+            indices = np.array([j for r in receivers for j in r], dtype=np.int64)
+            perfect = np.array([self._all_perfect(graph, i) is not None for i in range(size)], dtype=bool)
+            routed = np.zeros(size, dtype=np.int64)
+            if fan is not None:
+                routed[: len(fan.routed)] = fan.routed
+            fan = self._fans[graph] = _Fan(indptr, indices, perfect, routed)
+        return fan
 
     def route_one(self, b: Broadcast) -> list[tuple[Delivery, float]]:
         """Wall clock: route one broadcast as it arrives; (delivery, seconds to hold it) per copy."""

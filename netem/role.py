@@ -8,13 +8,16 @@ It notes every broadcast it receives: the run's record of events comes from here
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 from etswarm.contracts.admission import Facts
+from etswarm.contracts.columns import BroadcastColumns
 from etswarm.contracts.events import EventLog
-from etswarm.contracts.messages import Broadcast, Delivery
+from etswarm.contracts.messages import KINDS, Broadcast, Delivery
 from etswarm.contracts.scenario import scenario_of
-from etswarm.netem.network import Network
+from etswarm.netem.network import COLUMNS_FROM, Network
 from etswarm.runtime.bus import Bus, Program
 from etswarm.runtime.protocol import clock_named
 
@@ -27,6 +30,10 @@ class NetemRole:
         self.n_samples = self.s.n_samples
         self.hosts: dict[str, list[int]] = config["hosts"]
         self.host_of = {i: h for h, ids in self.hosts.items() for i in ids}
+        self.host_names = sorted(self.hosts)
+        self.host_codes = np.full(max(self.host_of, default=0) + 1, -1, dtype=np.int64)
+        for code, host in enumerate(self.host_names):
+            self.host_codes[list(self.hosts[host])] = code
         self.network = Network(self.s.topology, self.s.netem, self.clock.delays_in)
         self.seen = EventLog()  # every broadcast received: sample, sender, kind, seq
 
@@ -44,6 +51,15 @@ class NetemRole:
         """A broadcast off the bus, noted for the record of events."""
         self.seen.append(b.sample, b.sender, b.kind, b.seq)
         return b
+
+    def received_all(self, items: Sequence[Broadcast]) -> Sequence[Broadcast]:
+        """A host's broadcasts of one sample off the bus, noted for the record of events (columns stay columns)."""
+        if isinstance(items, BroadcastColumns) and len(items) >= COLUMNS_FROM:
+            self.seen.extend(np.full(len(items), items.sample), items.senders, [KINDS[c] for c in items.kinds.tolist()], items.seqs)
+            return items
+        for b in items:
+            self.received(b)
+        return items
 
     def publish(self, deliveries: list[Delivery]) -> None:
         key = self.bus.keys.inbox

@@ -27,10 +27,11 @@ from __future__ import annotations
 import heapq
 import time
 from collections import Counter
-from collections.abc import Generator, Mapping
+from collections.abc import Generator, Mapping, Sequence
 from typing import Any, Protocol
 
 import numpy as np
+from etswarm.contracts.columns import DeliveryColumns
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Actuate, Broadcast, Delivery, Round, Routed, Sense
 from etswarm.contracts.rows import merged
@@ -68,11 +69,11 @@ class HostSide(Protocol):
     ids: tuple[int, ...]
     skipped: int
 
-    def sense(self, k: int, msg: Sense, allow_gap: bool) -> list[Broadcast]: ...
-    def actuate(self, k: int, sent: list[Broadcast], final: bool, only: set[int] | None = None) -> None: ...
-    def apply(self, deliveries: list[Delivery]) -> None: ...
+    def sense(self, k: int, msg: Sense, allow_gap: bool) -> Sequence[Broadcast]: ...
+    def actuate(self, k: int, sent: Sequence[Broadcast], final: bool, only: set[int] | None = None) -> None: ...
+    def apply(self, deliveries: Sequence[Delivery]) -> None: ...
     def crash_if_scripted(self, k: int) -> None: ...
-    def cohosted(self, k: int, sent: list[Broadcast]) -> int: ...
+    def cohosted(self, k: int, sent: Sequence[Broadcast]) -> int: ...
 
 
 class NetemSide(Protocol):
@@ -80,8 +81,11 @@ class NetemSide(Protocol):
     n_samples: int
     network: Any
     host_of: dict[int, str]
+    host_names: list[str]  # the hosts in name order
+    host_codes: np.ndarray  # agent id -> the index of its host in host_names (-1: none)
 
     def received(self, b: Broadcast) -> Broadcast: ...
+    def received_all(self, items: Sequence[Broadcast]) -> Sequence[Broadcast]: ...
     def publish(self, deliveries: list[Delivery]) -> None: ...
 
 
@@ -129,7 +133,10 @@ class LockStep:
                 while marker is None:
                     marker = self._plant_take(k, (yield None), provisional, final)
                 p.due.update(marker.due)
-                corrected = {p.host_of[i] for i, c in marker.counts.items() if c > 0 and i in p.host_of}
+                if hosts == 1:  # (every follower is on it)
+                    corrected = set(p.hosts) if any(marker.counts.values()) else set()
+                else:
+                    corrected = {p.host_of[i] for i, c in marker.counts.items() if c > 0 and i in p.host_of}
                 while not corrected <= final.keys():
                     self._plant_take(k, (yield None), provisional, final)
             p.due.discard(k)
@@ -166,7 +173,7 @@ class LockStep:
     # -- agent host ----------------------------------------------------------------------------------
     def host(self, h: HostSide) -> Program:
         name = h.bus.name
-        early: dict[int, list[Delivery]] = {}  # deliveries by due sample
+        early: dict[int, list[Sequence[Delivery]]] = {}  # batches of deliveries by due sample
         ahead: Sense | None = None  # sensing of k+1, arrived before sample k's marker
         k = 0
         while k < h.n_samples:
@@ -187,7 +194,7 @@ class LockStep:
             # sample k is over for these agents at the plant's next sensing, or at netem's marker of k
             # and the deliveries it announces
             expected: int | None = None
-            while expected is None or len(early.get(k, ())) < expected:
+            while expected is None or sum(map(len, early.get(k, ()))) < expected:
                 topic, msg = yield None
                 if topic == "sense" and msg.sample == k + 1 and ahead is None:
                     ahead = msg  # no delivery for these agents at k: the plant would have waited for a final input
@@ -196,29 +203,31 @@ class LockStep:
                     count = self._host_other(h, topic, msg, k, early)
                 if count is not None and (count > 0 or ahead is not None):
                     expected = count
-            due = early.pop(k, [])
-            if due and ahead is not None:
+            batches = [b for b in early.pop(k, []) if len(b)]
+            if batches and ahead is not None:
                 raise Stopped(f"host {name}: the plant went on to sample {k + 1} before the deliveries of sample {k} were applied")
-            if due:  # the final input of the agents whose estimates changed; the others' provisional one stands
+            if batches:  # the final input of the agents whose estimates changed; the others' provisional one stands
+                due = batches[0] if len(batches) == 1 else [d for b in batches for d in b]
                 h.apply(due)
-                h.actuate(k, sent, True, {d.receiver for d in due})
+                receivers = set(due.receivers.tolist()) if isinstance(due, DeliveryColumns) else {d.receiver for d in due}
+                h.actuate(k, sent, True, receivers)
             k += 1
 
     @staticmethod
-    def _host_other(h: HostSide, topic: str, msg: Any, k: int, early: dict[int, list[Delivery]]) -> int | None:
+    def _host_other(h: HostSide, topic: str, msg: Any, k: int, early: dict[int, list[Sequence[Delivery]]]) -> int | None:
         """This host's routing marker of sample k, with its agents' deliveries of k: they are kept, and
         their count returned (None for anything else)."""
         if topic == "routed":
             if msg.sample != k:
                 raise Stopped(f"host {h.bus.name}: routing marker of sample {msg.sample} while at sample {k}")
-            early.setdefault(k, []).extend(msg.deliveries)
+            early.setdefault(k, []).append(msg.deliveries)
             return len(msg.deliveries)
         raise Stopped(f"host {h.bus.name}: unexpected {topic!r} at sample {k}")
 
     # -- network emulation ---------------------------------------------------------------------------
     def netem(self, t: NetemSide) -> Program:
         keys = t.bus.keys
-        broadcasts: dict[int, list[Broadcast]] = {}
+        broadcasts: dict[int, list[Sequence[Broadcast]]] = {}  # sample -> the hosts' batches
         rounds: dict[int, int] = {}  # sample -> broadcasts the plant's round marker announces
         while True:
             while not rounds:
@@ -226,24 +235,20 @@ class LockStep:
             k = min(rounds)
             if k >= t.n_samples:  # the plant's end marker
                 return
-            while len(broadcasts.get(k, ())) < rounds[k]:
+            while sum(map(len, broadcasts.get(k, ()))) < rounds[k]:
                 yield from self._netem_take(t, broadcasts, rounds)
             del rounds[k]
-            deliveries = t.network.route(k, broadcasts.pop(k, []))
+            deliveries = t.network.route_batches(k, broadcasts.pop(k, []))
             due = tuple(t.network.due_samples())
-            per_host: dict[str, list[Delivery]] = {}
-            for d in deliveries:
-                per_host.setdefault(t.host_of[d.receiver], []).append(d)
-            for host in sorted(per_host):  # each host its deliveries with its marker: one message per host and round
-                mine = per_host[host]
-                t.bus.put(keys.routed_to(host), Routed(k, dict(Counter(d.receiver for d in mine)), due, tuple(mine)), "inter_agent")
-            t.bus.put(keys.routed(), Routed(k, dict(Counter(d.receiver for d in deliveries)), due), "barrier")
+            for host, mine in _per_host(t, deliveries):  # each host its deliveries with its marker: one message per host and round
+                t.bus.put(keys.routed_to(host), Routed(k, _receiver_counts(mine), due, mine), "inter_agent")
+            t.bus.put(keys.routed(), Routed(k, _receiver_counts(deliveries), due), "barrier")
 
     @staticmethod
-    def _netem_take(t: NetemSide, broadcasts: dict[int, list[Broadcast]], rounds: dict[int, int]) -> Program:
+    def _netem_take(t: NetemSide, broadcasts: dict[int, list[Sequence[Broadcast]]], rounds: dict[int, int]) -> Program:
         topic, msg = yield None
         if topic == "bcast":  # a host's broadcasts of one sample
-            broadcasts.setdefault(msg.sample, []).extend(t.received(b) for b in msg.items)
+            broadcasts.setdefault(msg.sample, []).append(t.received_all(msg.items))
         elif topic == "round":
             if msg.sample <= t.network.sample or msg.sample in rounds:  # the plant calls each round once, in order: a copy
                 t.bus.decode_errors.note(t.bus.keys.round(), t.bus.keys.root)  # put by someone else, dropped and counted
@@ -251,6 +256,26 @@ class LockStep:
                 rounds[msg.sample] = sum(msg.counts.values())
         else:
             raise Stopped(f"netem: unexpected {topic!r}")
+
+
+def _per_host(t: NetemSide, deliveries: Sequence[Delivery]) -> list[tuple[str, Sequence[Delivery]]]:
+    """The deliveries of a round split by the receivers' hosts, in host name order, each in the round's order."""
+    if isinstance(deliveries, DeliveryColumns):
+        codes = t.host_codes[deliveries.receivers]
+        present = sorted(set(codes.tolist()))
+        if len(present) == 1:
+            return [(t.host_names[present[0]], deliveries)]
+        return [(t.host_names[c], deliveries.take(np.flatnonzero(codes == c))) for c in present]
+    per_host: dict[str, list[Delivery]] = {}
+    for d in deliveries:
+        per_host.setdefault(t.host_of[d.receiver], []).append(d)
+    return [(host, tuple(per_host[host])) for host in sorted(per_host)]
+
+
+def _receiver_counts(deliveries: Sequence[Delivery]) -> dict[int, int]:
+    if isinstance(deliveries, DeliveryColumns):
+        return deliveries.receiver_counts()
+    return dict(Counter(d.receiver for d in deliveries))
 
 
 class Paced:

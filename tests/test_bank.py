@@ -7,6 +7,7 @@ import copy
 import numpy as np
 import pytest
 from etswarm.agent.bank import ObjectBank, Wiring
+from etswarm.contracts.columns import delivery_columns
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.sampling import apply_rows, row_norms
 from etswarm.contracts.topology import Graph
@@ -36,7 +37,7 @@ def test_apply_rows_gives_each_row_the_bits_it_gets_alone() -> None:
     assert np.allclose(norms, np.linalg.norm(X, axis=1), rtol=1e-14)
 
 
-def _drive(banks: list[FollowerBank], seed: int) -> list[tuple[int, list[tuple[int, int, str, bytes]], dict[int, bytes]]]:
+def _drive(banks: list[FollowerBank], seed: int, columns: bool = False) -> list[tuple[int, list[tuple[int, int, str, bytes]], dict[int, bytes]]]:
     """A hand-made run of 200 samples over `banks` (which together hold IDS): switching graphs, every
     broadcast delivered to the sender's neighbours with a random delay of 0-3 samples, duplicates and
     copies out of order; the states are a fixed random walk. Returns, per sample, the broadcasts and
@@ -60,7 +61,8 @@ def _drive(banks: list[FollowerBank], seed: int) -> list[tuple[int, list[tuple[i
                     pending.setdefault(k + delay, []).append(Delivery(r, k + delay, b))
         due = sorted(pending.pop(k, []), key=lambda d: (d.receiver, d.broadcast.sender, d.broadcast.seq))
         for bank in banks:
-            bank.receive([d for d in due if d.receiver in bank.ids])
+            mine = [d for d in due if d.receiver in bank.ids]
+            bank.receive(delivery_columns(mine, 2) if columns else mine)
         inputs = {i: u.tobytes() for bank in banks for i, u in bank.control().items()}
         out.append((k, [(b.sender, b.seq, b.kind, b.state.tobytes()) for b in sorted(sent, key=lambda b: b.sender)], inputs))
     return out
@@ -87,6 +89,41 @@ def test_a_bank_of_several_agents_is_its_agents_one_by_one(rule: str, split: lis
     assert sum(len(s) for _, s, _ in reference) > 40  # triggers, switches and heartbeats happen
     assert {kind for _, s, _ in reference for _, _, kind, _ in s} >= {"initial", "switch"}
     assert _drive(banks(split), seed=3) == reference
+
+
+def test_deliveries_as_columns_are_received_as_the_objects_are(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Delays, duplicates, copies out of order, switching graphs: the arrays path of FollowerBank.receive
+    (forced for every batch) gives the loop's estimates, inputs and stale counts."""
+    import etswarm.models.consensus.bank as bank_module
+
+    def banks() -> list[FollowerBank]:
+        return [FollowerBank(IDS[:2], K, _rules("estimate")[:2], Propagator(A, DT), heartbeat=25),
+                FollowerBank(IDS[2:], K, _rules("estimate")[2:], Propagator(A, DT), heartbeat=25)]
+
+    loop = banks()
+    reference = _drive(loop, seed=5)
+    monkeypatch.setattr(bank_module, "COLUMNS_FROM", 0)
+    arrays = banks()
+    assert _drive(arrays, seed=5, columns=True) == reference
+    assert [b.stale() for b in arrays] == [b.stale() for b in loop] and sum(sum(b.stale().values()) for b in loop) > 10
+
+
+def test_columns_out_of_order_or_for_another_sample_take_the_checked_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    import etswarm.models.consensus.bank as bank_module
+
+    monkeypatch.setattr(bank_module, "COLUMNS_FROM", 0)
+    bank = FollowerBank([1, 2], K, [EstimateTrigger(1e9)] * 2, Propagator(A, DT))
+    g = GRAPHS[0]
+    wiring = Wiring("G1", ((0,), ()), (g.neighbours(1), g.neighbours(2)))
+    b1 = next(b for b in bank.sense(0, {1: np.ones(2), 2: np.zeros(2)}, {0: np.ones(2)}, wiring) if b.sender == 1)
+    newer = Broadcast(1, 0, 5, "trigger", np.full(2, 3.0))
+    # seq 5 then seq 0 into one slot: in this order the older one is stale (the loop's answer, not the sorted one's)
+    assert bank.receive(delivery_columns([Delivery(2, 0, newer), Delivery(2, 0, b1)], 2)) == 1
+    assert bank.stale() == {1: 0, 2: 1} and bank.estimates(2)[1].tolist() == [3.0, 3.0]
+    with pytest.raises(ValueError, match="due at sample 3 applied at sample 0"):
+        bank.receive(delivery_columns([Delivery(2, 3, b1)], 2))
+    with pytest.raises(KeyError, match="agent 7"):
+        bank.receive(delivery_columns([Delivery(7, 0, b1)], 2))
 
 
 def test_stale_deliveries_are_counted_per_agent() -> None:

@@ -117,3 +117,32 @@ def test_malformed_columns_are_refused_by_field(columns: dict[str, object], why:
     payload = msgpack.packb({"v": codec.VERSION, "k": "sense", "n": 1, "x": columns, "L": {}}, use_bin_type=True)
     with pytest.raises(codec.DecodeError, match=why):
         codec.decode(payload)
+
+
+def test_broadcasts_as_columns_are_routed_as_the_objects_are() -> None:
+    """A 40-agent random graph, two graphs switching: route_batches on columns gives route's deliveries,
+    in its order, and the same link counters."""
+    from etswarm.contracts.columns import BroadcastColumns, DeliveryColumns
+
+    rng = np.random.default_rng(9)
+    ids = list(range(1, 41))
+    graphs = {name: Graph.from_pairs(name, {tuple(sorted(rng.choice(ids, 2, replace=False).tolist())) for _ in range(90)}, [(0, 1)])
+              for name in ("A", "B")}
+    topology = Topology(graphs, [Switch(0, "A"), Switch(7, "B")])
+    by_objects, by_columns = Network(topology, NetemSpec(seed=3)), Network(topology, NetemSpec(seed=3))
+    seq = dict.fromkeys(ids, 0)
+    columns_seen = 0
+    for k in range(15):
+        senders = sorted(rng.choice(ids, int(rng.integers(0, 30)), replace=False).tolist())
+        sent = [Broadcast(i, k, seq[i], "trigger", rng.standard_normal(2)) for i in senders]
+        for i in senders:
+            seq[i] += 1
+        halves = [sent[: len(sent) // 2], sent[len(sent) // 2:]]  # two hosts' batches
+        batches = [BroadcastColumns.of(k, h, 2) for h in halves if h]
+        a, b = by_objects.route(k, sent), by_columns.route_batches(k, batches)
+        columns_seen += isinstance(b, DeliveryColumns)
+        assert [(d.receiver, d.broadcast.sender, d.broadcast.seq, d.due, d.broadcast.state.tobytes()) for d in a] == \
+               [(d.receiver, d.broadcast.sender, d.broadcast.seq, d.due, d.broadcast.state.tobytes()) for d in b]
+    assert columns_seen >= 10  # most rounds took the arrays path
+    as_json = {key: c.to_json() for key, c in by_objects.links.items()}
+    assert as_json == {key: c.to_json() for key, c in by_columns.links.items()} and sum(c["sent"] for c in as_json.values()) > 500

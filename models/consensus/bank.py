@@ -21,12 +21,15 @@ from typing import Any
 import numpy as np
 from etswarm.agent.bank import BankAgent, Wiring
 from etswarm.agent.publishing import consecutive, due_now
+from etswarm.contracts.columns import KIND_INDEX, BroadcastColumns, DeliveryColumns
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.rows import Index, Rows, take_rows
 from etswarm.contracts.sampling import apply_rows, row_norms
 from etswarm.contracts.topology import AgentId
 from etswarm.models.consensus.bank_rules import BankRule, stack, stateless
 from scipy.linalg import expm
+
+COLUMNS_FROM = 16  # deliveries from which receiving them as arrays beats the loop (about 70 us of numpy calls)
 
 
 class Propagator:
@@ -74,7 +77,13 @@ class FollowerBank:
         self.newest = np.full(count, -1, dtype=np.int64)  # per slot: the newest seq applied there (-1: none)
         self.neighbours: list[frozenset[AgentId]] | None = None  # per agent; None until sample 0
         self.sample = -1
-        self.seq = [0] * count
+        self.seq = np.zeros(count, dtype=np.int64)  # per agent: the seq of its next broadcast
+        self._id_array = np.array(self.ids, dtype=np.int64)
+        self._agent_of = np.full(max(self.ids) + 1, -1, dtype=np.int64)  # agent id -> its index in the bank (-1: not here)
+        self._agent_of[self._id_array] = np.arange(count)
+        self._span = 1
+        self._pair_keys = np.zeros(0, dtype=np.int64)
+        self._pair_slots = np.zeros(0, dtype=np.intp)
         self.stale_counts = [0] * count
         self.last_broadcast = np.zeros(count, dtype=np.int64)
         self.states = np.zeros((count, n))  # x_i(t_k) as sensed
@@ -93,8 +102,8 @@ class FollowerBank:
 
     # -- steps 2 to 4 --------------------------------------------------------------------------
     def sense(self, sample: int, states: Mapping[AgentId, np.ndarray], fed: Mapping[AgentId, np.ndarray], wiring: Wiring,
-              *, allow_gap: bool = False) -> list[Broadcast]:
-        """Sense x_i(t_k) and the leaders each agent is fed; return the broadcasts they send at t_k."""
+              *, allow_gap: bool = False) -> Sequence[Broadcast]:
+        """Sense x_i(t_k) and the leaders each agent is fed; return the broadcasts they send at t_k (columns)."""
         gap = consecutive(self.ids[0] if len(self.ids) == 1 else f"bank {self.ids[0]}..{self.ids[-1]}", sample, self.sample,  # type: ignore[arg-type]
                           allow_gap)
         self.sample = sample
@@ -130,17 +139,17 @@ class FollowerBank:
             kinds[beat] = "heartbeat"
         return self._broadcast(who, kinds)
 
-    def _broadcast(self, who: np.ndarray, kinds: np.ndarray) -> list[Broadcast]:
+    def _broadcast(self, who: np.ndarray, kinds: np.ndarray) -> BroadcastColumns:
         H = self.H.copy()
         H[: len(self.ids)][who] = self.states[who]
         self.H = H
         self._z = None
         self.last_broadcast = np.where(who, self.sample, self.last_broadcast)
-        out: list[Broadcast] = []
-        for a in np.flatnonzero(who):
-            out.append(Broadcast(self.ids[a], self.sample, self.seq[a], str(kinds[a]), self.states[a].copy()))
-            self.seq[a] += 1
-        return out
+        rows = np.flatnonzero(who)
+        seqs = self.seq[rows]
+        self.seq = self.seq + who
+        return BroadcastColumns(self.sample, self._id_array[rows], seqs, np.array([KIND_INDEX[k] for k in kinds[rows]], dtype=np.int8),
+                                self.states[rows])
 
     def _switch(self, wiring: Wiring) -> np.ndarray:
         """Step 3: estimates of lost neighbours dropped; an agent that gained one sends a switch broadcast."""
@@ -189,6 +198,12 @@ class FollowerBank:
                 slots.append(slot)
             rows.append(slots)
         self._neighbour_columns = _columns(rows)
+        # (agent, neighbour) -> slot as sorted keys a * span + j, for receiving columns (_receive_columns)
+        self._span = 1 + max([*self.ids, *(j for nbrs in self.neighbours for j in nbrs)])
+        keys = [(a * self._span + j, self.slot[a, j]) for a, nbrs in enumerate(self.neighbours) for j in nbrs]
+        keys.sort()
+        self._pair_keys = np.array([k for k, _ in keys], dtype=np.int64)
+        self._pair_slots = np.array([slot for _, slot in keys], dtype=np.intp)
 
     # -- step 5 --------------------------------------------------------------------------------
     def receive(self, deliveries: Sequence[Delivery]) -> int:
@@ -199,6 +214,10 @@ class FollowerBank:
         stale). The estimates are written once per slot, from the last delivery applied there."""
         if not deliveries:
             return 0
+        if isinstance(deliveries, DeliveryColumns) and self.neighbours is not None and len(deliveries) >= COLUMNS_FROM:
+            applied = self._receive_columns(deliveries)
+            if applied is not None:
+                return applied
         sample, index, slot_of, neighbours, newest = self.sample, self.index, self.slot, self.neighbours, self.newest
         top: dict[int, int] = {}  # slot -> the newest seq applied there, this call included
         last: dict[int, Delivery] = {}  # slot -> the last delivery applied there
@@ -232,6 +251,52 @@ class FollowerBank:
         self._z = None
         return applied
 
+    def _receive_columns(self, d: DeliveryColumns) -> int | None:
+        """`receive` on columns in (receiver, sender, seq) order, as arrays (None: not in that order, so
+        the loop above applies them one by one). The deliveries into one slot are then consecutive with
+        ascending seq, so a delivery is applied when its seq is above the slot's newest and the seq
+        before it in the slot; the last applied in each slot is the one whose estimate stands."""
+        sample = self.sample
+        late = np.flatnonzero(d.due != sample)
+        if len(late):
+            due_now(int(d.receivers[late[0]]), d[int(late[0])], sample)  # raises
+        receivers, senders, seqs = d.receivers, d.senders, d.seqs
+        ordered = (np.diff(receivers) > 0) | ((np.diff(receivers) == 0) & ((np.diff(senders) > 0) | ((np.diff(senders) == 0) & (np.diff(seqs) >= 0))))
+        if not ordered.all():
+            return None
+        known = (receivers >= 0) & (receivers < len(self._agent_of))
+        a = np.where(known, self._agent_of[np.where(known, receivers, 0)], -1)
+        if (a < 0).any():
+            raise KeyError(f"a delivery for agent {int(receivers[np.flatnonzero(a < 0)[0]])}, not an agent of this bank {list(self.ids)[:8]}")
+        keys = a * self._span + senders
+        pos = np.minimum(np.searchsorted(self._pair_keys, keys), max(len(self._pair_keys) - 1, 0))
+        found = (senders >= 0) & (senders < self._span) & (self._pair_keys[pos] == keys) if len(self._pair_keys) else np.zeros(len(d), dtype=bool)
+        slots = np.where(found, self._pair_slots[pos] if len(self._pair_slots) else 0, -1)
+        before = np.where(found, self.newest[np.where(found, slots, 0)], 0)
+        same = np.zeros(len(d), dtype=bool)
+        same[1:] = found[1:] & (slots[1:] == slots[:-1])
+        before[1:] = np.where(same[1:], np.maximum(before[1:], seqs[:-1]), before[1:])
+        applied = found & (seqs > before)
+        stale = np.bincount(a[~applied], minlength=len(self.ids))
+        if stale.any():
+            self.stale_counts = [n + int(m) for n, m in zip(self.stale_counts, stale.tolist(), strict=True)]
+        rows = np.flatnonzero(applied)
+        if not len(rows):
+            return 0
+        last = rows[np.r_[slots[rows][1:] != slots[rows][:-1], True]]  # the last applied delivery of each slot
+        H, have, newest = self.H.copy(), self.have.copy(), self.newest.copy()
+        delay = d.due[last] - d.sent[last]
+        now = last[delay == 0]
+        H[slots[now]] = d.states[now]
+        for k in np.unique(delay[delay > 0]).tolist():  # propagated over their delay (4-10)
+            late_rows = last[delay == k]
+            H[slots[late_rows]] = apply_rows(d.states[late_rows], self.phi(k))
+        have[slots[last]] = True
+        newest[slots[last]] = seqs[last]
+        self.H, self.have, self.newest = H, have, newest
+        self._z = None
+        return int(len(rows))
+
     # -- step 6 --------------------------------------------------------------------------------
     def z_hat(self) -> np.ndarray:
         """(4-8)/(4-44)/(5-5): sum_j (x_hat_j - x_hat_i) + sum_l (x_l - x_hat_i), ascending ids.
@@ -254,8 +319,10 @@ class FollowerBank:
         """u_i = K z_hat_i (4-7), (4-43), (5-4); the z_hat of steps 2-4 when step 5 changed no estimate."""
         z = self._z if self._z is not None else self.z_hat()
         u = apply_rows(z, self.K)
-        rows = Rows(self.ids, u, self.index)
-        return rows if only is None else rows.subset(tuple(i for i in self.ids if i in only))
+        if only is None:
+            return Rows(self.ids, u, self.index)
+        chosen = tuple(i for i in sorted(only) if i in self.index)
+        return Rows(chosen, u[self._agent_of[list(chosen)]])
 
     def stale(self) -> dict[AgentId, int]:
         return {i: self.stale_counts[a] for a, i in enumerate(self.ids)}
