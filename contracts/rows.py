@@ -43,10 +43,16 @@ class Rows(Mapping[AgentId, np.ndarray]):
             raise ValueError(f"Rows: a matrix of {len(ids)} rows expected for agents {list(ids)[:8]}, found shape {matrix.shape}")
         self.ids = ids
         self.matrix = matrix
-        self._row = row if row is not None else Index(ids)
+        self._row = row  # made when first asked for (a Rows that is only taken whole never needs it)
+
+    @property
+    def index(self) -> Index:
+        if self._row is None:
+            self._row = Index(self.ids)
+        return self._row
 
     def __getitem__(self, agent: AgentId) -> np.ndarray:
-        return self.matrix[self._row[agent]]
+        return self.matrix[self.index[agent]]
 
     def __iter__(self) -> Iterator[AgentId]:
         return iter(self.ids)
@@ -55,19 +61,19 @@ class Rows(Mapping[AgentId, np.ndarray]):
         return len(self.ids)
 
     def __contains__(self, agent: object) -> bool:
-        return agent in self._row
+        return agent in self.index
 
     def __repr__(self) -> str:
         return f"Rows({list(self.ids)[:8]}{'...' if len(self.ids) > 8 else ''}, shape={self.matrix.shape})"
 
     def indices(self, ids: Sequence[AgentId]) -> np.ndarray:
-        return self._row.select(tuple(ids))[0]
+        return self.index.select(tuple(ids))[0]
 
     def subset(self, ids: tuple[AgentId, ...]) -> Rows:
         """The rows of these agents (one indexing; the same object when they are all of them)."""
         if ids == self.ids:
             return self
-        rows, index = self._row.select(ids)
+        rows, index = self.index.select(ids)
         return Rows(ids, self.matrix[rows], index)
 
 
@@ -93,11 +99,14 @@ def merged(base: Mapping[AgentId, np.ndarray], update: Mapping[AgentId, np.ndarr
     """`base` with the vectors of `update` in place of its own (a new mapping; neither is modified)."""
     if not update:
         return base
-    if isinstance(base, Rows) and all(i in base for i in update):
-        matrix = base.matrix.copy()
+    if isinstance(base, Rows):
         ids = tuple(update)
-        matrix[base.indices(ids)] = take_rows(update, ids)
-        return Rows(base.ids, matrix, base._row)
+        index = base.index
+        if all(i in index for i in ids):
+            rows = np.fromiter((index[i] for i in ids), dtype=np.intp, count=len(ids))  # (a new selection each sample: not kept)
+            matrix = base.matrix.copy()
+            matrix[rows] = take_rows(update, ids)
+            return Rows(base.ids, matrix, index)
     out = dict(base)
     out.update(update)
     return out

@@ -38,6 +38,7 @@ class SampledLoop:
 
 
 _EIGENVALUES: dict[bytes, np.ndarray] = {}  # the last few graphs' eigenvalues, by their matrix
+_SAME: list[tuple[np.ndarray, np.ndarray]] = []  # (read-only matrix, its eigenvalues), found by identity
 
 
 def symmetric_eigenvalues(h: np.ndarray) -> np.ndarray:
@@ -46,6 +47,9 @@ def symmetric_eigenvalues(h: np.ndarray) -> np.ndarray:
     times), and at N = 1024 each costs a tenth of a second."""
     import hashlib
 
+    for held, known in _SAME:  # the very matrix asked for before (a graph's follower_matrix is made once, read-only)
+        if held is h:
+            return known
     h = np.ascontiguousarray(h, dtype=float)
     key = hashlib.blake2b(h.tobytes(), digest_size=16).digest() + repr(h.shape).encode()
     lam = _EIGENVALUES.get(key)
@@ -54,6 +58,9 @@ def symmetric_eigenvalues(h: np.ndarray) -> np.ndarray:
             _EIGENVALUES.pop(next(iter(_EIGENVALUES)))
         lam = _EIGENVALUES[key] = np.linalg.eigvalsh(h)
         lam.flags.writeable = False
+    if not h.flags.writeable:  # nobody can change it under the cache
+        _SAME.append((h, lam))
+        del _SAME[:-16]
     return lam
 
 

@@ -23,6 +23,7 @@ class Graph:
     leader_edges: frozenset[tuple[AgentId, AgentId]]  # (leader, follower)
     _neighbours: dict[AgentId, frozenset[AgentId]] = field(init=False, repr=False, compare=False)
     _leaders: dict[AgentId, frozenset[AgentId]] = field(init=False, repr=False, compare=False)
+    _matrices: dict[tuple[AgentId, ...], np.ndarray] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         nbrs: dict[AgentId, set[AgentId]] = {}
@@ -34,6 +35,7 @@ class Graph:
             leads.setdefault(follower, set()).add(leader)
         object.__setattr__(self, "_neighbours", {k: frozenset(v) for k, v in nbrs.items()})
         object.__setattr__(self, "_leaders", {k: frozenset(v) for k, v in leads.items()})
+        object.__setattr__(self, "_matrices", {})
 
     @classmethod
     def from_pairs(cls, name: str, edges: Iterable[Sequence[int]], leader_edges: Iterable[Sequence[int]]) -> Graph:
@@ -49,7 +51,17 @@ class Graph:
         return self._leaders.get(agent, frozenset())
 
     def follower_matrix(self, followers: Sequence[AgentId]) -> np.ndarray:
-        """H = L + D (4.2), equal to L_F = L_1 + D (5.1.1), rows in the order of `followers`."""
+        """H = L + D (4.2), equal to L_F = L_1 + D (5.1.1), rows in the order of `followers`: made once
+        per order and read-only (the design and the checks ask for it many times; at N = 1024 each
+        request cost a matrix and the hash of its 8 MB to find its eigenvalues again)."""
+        key = tuple(followers)
+        made = self._matrices.get(key)
+        if made is None:
+            made = self._matrices[key] = self._follower_matrix(key)
+            made.flags.writeable = False
+        return made
+
+    def _follower_matrix(self, followers: Sequence[AgentId]) -> np.ndarray:
         index = {a: k for k, a in enumerate(followers)}
         h = np.zeros((len(followers), len(followers)))
         for i, j in self.edges:

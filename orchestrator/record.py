@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 from etswarm.contracts.errors import RunError
-from etswarm.contracts.events import KIND_NAMES, EventLog
+from etswarm.contracts.events import KIND_CODES, KIND_NAMES, EventLog
 from etswarm.contracts.rows import take_rows
 from etswarm.contracts.scenario import Scenario
 from etswarm.contracts.topology import AgentId
@@ -106,8 +106,8 @@ class Recorder:
         self.trace.append(sample, errors, states)
         if self.listener is not None:
             self.listener.sample(sample, errors, states)
-        lost = [i for i, e in errors.items() if not math.isfinite(e)]
-        if lost:
+        if not all(map(math.isfinite, errors.values())):
+            lost = [i for i, e in errors.items() if not math.isfinite(e)]
             self.samples_done = sample
             raise Diverged(f"the run diverged: the error of follower{'s' if len(lost) > 1 else ''} "
                            f"{', '.join(map(str, lost))} left the floating-point range by sample {sample} "
@@ -121,13 +121,15 @@ class Diverged(RunError):
 def intervals(recorder: Recorder) -> tuple[dict[str, float | None], dict[str, float | None]]:
     """Mean and minimum time between consecutive broadcasts (of any kind) of each follower."""
     dt = recorder.scenario.dt
-    times: dict[AgentId, list[int]] = {i: [] for i in recorder.scenario.followers}
-    for sample, sender, _kind, _seq in recorder.events:
-        times[sender].append(sample)
+    c = recorder.events.columns()
+    order = np.lexsort((c["sample"], c["sender"]))  # by sender, then sample
+    senders, samples = c["sender"][order], c["sample"][order].astype(np.int64)
+    ids = np.array(recorder.scenario.followers, dtype=np.int64)
+    starts, ends = np.searchsorted(senders, ids, side="left"), np.searchsorted(senders, ids, side="right")
     mean: dict[str, float | None] = {}
     low: dict[str, float | None] = {}
-    for i, ks in times.items():
-        ks = sorted(ks)
+    for i, start, end in zip(recorder.scenario.followers, starts.tolist(), ends.tolist(), strict=True):
+        ks = samples[start:end]
         gaps = np.diff(ks) * dt if len(ks) > 1 else np.array([])
         mean[str(i)] = float(gaps.mean()) if gaps.size else None
         low[str(i)] = float(gaps.min()) if gaps.size else None
@@ -137,9 +139,13 @@ def intervals(recorder: Recorder) -> tuple[dict[str, float | None], dict[str, fl
 def build_results(s: Scenario, d: Any, rec: Recorder, *, engine: str, clock: str, run_id: str,
                   complete: bool, error: str | None = None, **engine_keys: Any) -> Results:
     """The Results of a run from its record; `engine_keys` are what the engine counted (messages, plumbing, ...)."""
-    by_kind: dict[str, dict[str, int]] = {kind: {str(i): 0 for i in s.followers} for kind in ("broadcast", "switch", "heartbeat")}
-    for _sample, sender, kind, _seq in rec.events:
-        by_kind[kind if kind in ("switch", "heartbeat") else "broadcast"][str(sender)] += 1
+    c = rec.events.columns()
+    by_kind: dict[str, dict[str, int]] = {}
+    size = 1 + max([*s.followers, int(c["sender"].max(initial=0))])
+    for kind, codes in (("broadcast", [KIND_CODES["initial"], KIND_CODES["trigger"]]), ("switch", [KIND_CODES["switch"]]),
+                        ("heartbeat", [KIND_CODES["heartbeat"]])):
+        n = np.bincount(c["sender"][np.isin(c["kind"], codes)], minlength=size)
+        by_kind[kind] = {str(i): int(n[i]) for i in s.followers}
     counts, switch_counts = by_kind["broadcast"], by_kind["switch"]
     mean, low = intervals(rec)
     first = rec.trace.row(0) if len(rec.trace) else None
