@@ -103,7 +103,8 @@ def _vecs(states: Mapping[int, np.ndarray]) -> dict[str, Any] | dict[int, list[f
         if not vectors or any(np.ndim(x) != 1 or len(x) != len(vectors[0]) for x in vectors):
             return {i: np.asarray(x, dtype=float).tolist() for i, x in states.items()}
         matrix = np.array(vectors, dtype=float)
-    return {"i": list(states.keys()), "w": int(matrix.shape[1]), "v": np.ascontiguousarray(matrix, dtype="<f8").tobytes()}
+    ids = list(states.ids) if isinstance(states, Rows) else list(states.keys())
+    return {"i": ids, "w": int(matrix.shape[1]), "v": np.ascontiguousarray(matrix, dtype="<f8").tobytes()}
 
 
 def _vec_map(msg: dict[Any, Any], key: str) -> Mapping[int, np.ndarray]:

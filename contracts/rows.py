@@ -95,6 +95,18 @@ def take_rows(vectors: Mapping[AgentId, np.ndarray], ids: Sequence[AgentId], wid
     return out.reshape(len(ids), width) if width is not None and not len(ids) else out
 
 
+def stacked(parts: Sequence[Mapping[AgentId, np.ndarray]]) -> Mapping[AgentId, np.ndarray]:
+    """The vectors of several mappings of distinct agents as one (Rows when they all are Rows of one width)."""
+    if all(isinstance(p, Rows) for p in parts) and len({p.matrix.shape[1] for p in parts}) == 1:  # type: ignore[union-attr]
+        ids = tuple(i for p in parts for i in p.ids)  # type: ignore[union-attr]
+        if len(set(ids)) == len(ids):
+            return Rows(ids, np.concatenate([p.matrix for p in parts]))  # type: ignore[union-attr]
+    out: dict[AgentId, np.ndarray] = {}
+    for p in parts:
+        out.update(p)
+    return out
+
+
 def merged(base: Mapping[AgentId, np.ndarray], update: Mapping[AgentId, np.ndarray]) -> Mapping[AgentId, np.ndarray]:
     """`base` with the vectors of `update` in place of its own (a new mapping; neither is modified)."""
     if not update:

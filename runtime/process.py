@@ -76,7 +76,17 @@ def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, dict[
         with ZenohBus(role, args.name, args.run, args.connect, args.zenoh_config, args.mode, args.listen, args.connect_timeout,
                       lease_s=args.lease) as bus:
             config = bus.fetch_config()
-            return bus.serve(build(bus, config))
+            role_object = build(bus, config)
+            profile_dir = os.environ.get("ETSWARM_PROFILE")
+            if not profile_dir:
+                return bus.serve(role_object)
+            import cProfile  # ETSWARM_PROFILE=DIR: where this process's time goes, DIR/<role>-<name>.prof (pstats)
+
+            profiler = cProfile.Profile()
+            try:
+                return profiler.runcall(bus.serve, role_object)
+            finally:
+                profiler.dump_stats(os.path.join(profile_dir, f"{role}-{args.name}.prof"))
     except Crashed as crash:  # a scripted fault: end as a crashed process does, at once
         print(f"{role}/{args.name}: {crash}", file=sys.stderr, flush=True)
         os._exit(Crashed.CRASH_EXIT)

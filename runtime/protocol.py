@@ -34,7 +34,7 @@ import numpy as np
 from etswarm.contracts.columns import DeliveryColumns
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Actuate, Broadcast, Delivery, Round, Routed, Sense
-from etswarm.contracts.rows import merged
+from etswarm.contracts.rows import merged, stacked
 from etswarm.runtime.bus import Bus, Event, Program, Stopped, Wait
 
 STEP_MARGIN_S = 50e-6  # wall clock: the integration step and the next sensing take about this long
@@ -143,12 +143,8 @@ class LockStep:
             if hosts == 1:  # (the in-process engine's: its inputs as one matrix, corrected rows replaced)
                 only = next(iter(provisional.values()))
                 inputs = merged(only.inputs, final[only.host].inputs) if corrected else only.inputs
-            else:
-                inputs = {}  # type: ignore[assignment]
-                for h, m in provisional.items():
-                    inputs.update(m.inputs)
-                    if h in corrected:
-                        inputs.update(final[h].inputs)
+            else:  # every host's, corrected where its agents got deliveries, as one matrix when they are
+                inputs = stacked([merged(m.inputs, final[h].inputs) if h in corrected else m.inputs for h, m in sorted(provisional.items())])
             p.step(inputs)
         end = Sense(p.n_samples, {}, {})
         for host in p.hosts:

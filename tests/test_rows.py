@@ -42,6 +42,18 @@ def test_merged_replaces_rows_and_leaves_both_inputs_as_they_were() -> None:
     assert sorted(mixed) == [1, 2] and mixed[2].tolist() == [2.0]
 
 
+def test_stacked_joins_the_hosts_inputs_as_one_matrix() -> None:
+    from etswarm.contracts.rows import stacked
+
+    a, b = Rows((3, 4), np.array([[1.0], [2.0]])), Rows((1, 2), np.array([[3.0], [4.0]]))
+    both = stacked([a, b])
+    assert isinstance(both, Rows) and list(both) == [3, 4, 1, 2] and [both[i].tolist() for i in (1, 2, 3, 4)] == [[3.0], [4.0], [1.0], [2.0]]
+    mixed = stacked([a, {1: np.array([3.0])}])  # not all Rows: a dict with the same vectors
+    assert not isinstance(mixed, Rows) and sorted(mixed) == [1, 3, 4]
+    twice = stacked([a, a])  # one agent twice (admission never lets it through): the dict's last-wins, not a matrix
+    assert not isinstance(twice, Rows) and sorted(twice) == [3, 4]
+
+
 def _route_all(spec: NetemSpec, samples: int = 40) -> tuple[list[list[tuple[int, int, int, int]]], dict[str, dict[str, object]]]:
     g1 = Graph.from_pairs("A", [(1, 2), (2, 3), (3, 4), (4, 1)], [(0, 1)])
     g2 = Graph.from_pairs("B", [(1, 3), (2, 4)], [(0, 2)])
