@@ -10,10 +10,12 @@ from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 from etswarm.contracts.admission import Dropped
 from etswarm.contracts.capabilities import TimedErrors
 from etswarm.contracts.events import EventLog
 from etswarm.contracts.messages import Broadcast, Broadcasts, Report, Telemetries, Telemetry
+from etswarm.contracts.reports import checked
 from etswarm.contracts.scenario import Scenario
 from etswarm.orchestrator.record import Recorder
 
@@ -33,6 +35,7 @@ class Collector:
         self.final_seen = False
         self.events_source = "tap"
         self.dropped = Dropped()  # payloads the orchestrator's own tap dropped, per key
+        self.violations: list[str] = []  # what processes reported that no run of theirs can (the run is then incomplete)
 
     def telemetry(self, msg: Telemetry | Telemetries) -> None:
         if isinstance(msg, Telemetries):  # the event clock's: several recorded samples at once
@@ -62,8 +65,17 @@ class Collector:
             self.broadcast(b)
 
     def report(self, msg: Report) -> tuple[str, str]:
+        """A process's report, once: its fields checked (contracts/reports.py); a second report of the
+        same process is dropped and counted, a field that is wrong makes the run incomplete, naming it."""
         key = (msg.role, msg.name)
-        self.reports[key] = msg.body
+        if key in self.reports:
+            self.dropped[f"report/{msg.role}/{msg.name}"] += 1
+            return key
+        body, wrong = checked(msg.role, msg.body)
+        self.reports[key] = body
+        if wrong:
+            more = f" (and {len(wrong) - 1} more)" if len(wrong) > 1 else ""
+            self.violations.append(f"{msg.role} {msg.name}'s report: {wrong[0]}{more}")
         return key
 
     def settle_events(self) -> None:
@@ -81,11 +93,16 @@ class Collector:
 
     def totals(self, control_sent: int, clock: str) -> dict[str, Any]:
         """messages (inter-agent: per sender, per link, deliveries) and plumbing, from the reports."""
-        per_sender: dict[str, int] = {str(i): 0 for i in self.s.followers}
-        for _k, sender, _kind, _seq in self.rec.events:
-            per_sender[str(sender)] += 1
+        senders = self.rec.events.columns()["sender"]
+        followers = np.array(self.s.followers, dtype=np.int64)
+        n = np.bincount(np.searchsorted(followers, senders), minlength=len(followers) + 1) if len(senders) else np.zeros(len(followers) + 1, int)
+        strangers = int(len(senders) - np.isin(senders, followers).sum())
+        if strangers:
+            self.violations.append(f"netem's record of events holds {strangers} broadcasts of agents that are not followers of the run")
+        per_sender = {str(i): int(np.count_nonzero(senders == i)) if strangers else int(n[r]) for r, i in enumerate(self.s.followers)}
         links = _with_receiver_drops(self.reports.get(("netem", "netem"), {}).get("links", {}),
-                                     [rep.get("link_drops") or {} for (role, _n), rep in self.reports.items() if role == "agent"])
+                                     [rep.get("link_drops") or {} for (role, _n), rep in self.reports.items() if role == "agent"],
+                                     self.violations)
         plumbing = dict.fromkeys(PLUMBING, 0)
         plumbing["barrier"] = control_sent
         for rep in self.reports.values():
@@ -114,15 +131,19 @@ class Collector:
         return out
 
 
-def _with_receiver_drops(links: dict[str, Any], drops: list[dict[str, dict[str, int]]]) -> dict[str, Any]:
+def _with_receiver_drops(links: dict[str, Any], drops: list[dict[str, dict[str, int]]], violations: list[str]) -> dict[str, Any]:
     """netem's per-link counts with the messages receivers refused for a reason of the link (the
-    sender beyond the sensing range): those are drops of that link, not deliveries."""
+    sender beyond the sensing range): those are drops of that link, not deliveries. A receiver that
+    says it refused more than netem delivered on the link is a violation, and its claim is left out."""
     if not any(drops):
         return links
     out = {key: {**c, "dropped_by": dict(c.get("dropped_by", {}))} for key, c in links.items()}
     for host in drops:
         for key, causes in host.items():
             c = out.setdefault(key, {"sent": 0, "delivered": 0, "dropped": 0, "delayed": 0, "duplicated": 0, "dropped_by": {}})
+            if sum(causes.values()) > c["delivered"]:
+                violations.append(f"the receiver of link {key} says it refused {sum(causes.values())} messages; netem delivered {c['delivered']}")
+                continue
             for cause, n in causes.items():
                 c["dropped_by"][cause] = c["dropped_by"].get(cause, 0) + n
                 c["dropped"] += n

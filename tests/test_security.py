@@ -161,3 +161,43 @@ def test_a_process_with_the_runs_secret_cannot_put_on_keys_it_does_not_own(tmp_p
         assert res[key] == ref[key], key
     assert res["messages"]["per_link"] == ref["messages"]["per_link"]
     assert (tmp_path / "o" / "trace.csv").read_bytes() == (tmp_path / "ref" / "o" / "trace.csv").read_bytes()
+
+
+@pytest.mark.parametrize("body, words", [
+    ({"published": {"sensing": "x"}}, "agent h0's report: field published.sensing: expected a count"),
+    ({"cpu_s": {"x": {"x": {"x": 1.0}}}, "applied": -211}, "agent h0's report: field cpu_s: expected a finite number of seconds"),
+])
+def test_an_insiders_malformed_report_ends_the_run_incomplete_by_name(tmp_path: Path, body: dict[str, Any], words: str) -> None:
+    """Agent host h0's own credentials and the run's token (h0 reads it from its own configuration), a
+    malformed report on h0's own report key: the orchestrator writes every file, says the run is
+    incomplete and names the process and the field (exit 1), instead of an internal error."""
+    import json
+
+    import zenoh
+    from etswarm.contracts import codec
+    from etswarm.contracts.keys import Keys
+    from etswarm.contracts.messages import Config, Report
+    from etswarm.runtime.zenoh_setup import zenoh_config
+
+    proc, run_id, ctx = _start_and_reach(tmp_path, 200, 6.0)
+    try:
+        conf = json.loads((tmp_path / "o" / ".auth" / "agent-h0.json").read_text())
+        conf.pop("id")
+        creds = tmp_path / "h0.json"
+        creds.write_text(json.dumps(conf))
+        keys = Keys(run_id)
+        hub = f"tcp/127.0.0.1:{listening(proc.pid)[0][1]}"
+        with zenoh.open(zenoh_config("client", connect=[hub], file=creds)) as session:
+            configs = [codec.decode(r.ok.payload.to_bytes()) for r in session.get(keys.config("agent", "h0"), timeout=10.0) if r.ok is not None]
+            token = next(c.body["token"] for c in configs if isinstance(c, Config))
+            session.put(keys.report("agent", "h0"), codec.encode(Report("agent", "h0", body, token)),
+                        congestion_control=zenoh.CongestionControl.BLOCK)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        ctx.__exit__(None, None, None)
+        stop(proc)
+    assert proc.returncode == 1, err
+    assert "internal error" not in err
+    res = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert res["complete"] is False and words in res["error"], res["error"]
+    assert (tmp_path / "o" / "trace.csv").is_file() and (tmp_path / "o" / "events.csv").is_file()

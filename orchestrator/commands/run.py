@@ -218,6 +218,10 @@ def _run(opts: RunOptions, s: Scenario, d: Any, out: Path, listener: Any) -> tup
     if engine is None:
         engine = Collector(s, rec)
     counted.update(engine.accounting() if isinstance(engine, Launcher) else engine.totals(control_sent=0, clock=opts.clock))
+    violations = (engine.collector if isinstance(engine, Launcher) else engine).violations
+    if violations and complete:  # a process reported what no run of it can: its counts are not results
+        more = f" (and {len(violations) - 1} more)" if len(violations) > 1 else ""
+        complete, error, status = False, f"a process of the run reported what no run can: {violations[0]}{more}", EXIT_FAILED
     results = build_results(s, d, rec, engine=opts.engine, clock=opts.clock, run_id=run_id, complete=complete, error=error,
                             wall_time_s=round(time.monotonic() - started, 3), **counted)
     write_run(out, results, rec, opts.trace)
