@@ -35,7 +35,8 @@ class NetemRole:
         for code, host in enumerate(self.host_names):
             self.host_codes[list(self.hosts[host])] = code
         self.network = Network(self.s.topology, self.s.netem, self.clock.delays_in)
-        self.seen = EventLog()  # every broadcast received: sample, sender, kind, seq
+        self.seen = EventLog()  # every broadcast routed (the wall clock: received): sample, sender, kind, seq
+        self.held: dict[int, dict[str, Sequence[Broadcast]]] = {}  # the virtual clock's: received, not routed yet
 
     @property
     def facts(self) -> Facts:

@@ -49,10 +49,10 @@ def run(s: Scenario, d: Any, collector: Collector, run_id: str = "inprocess", cl
         raise RunError(str(exc)) from None
     finally:
         if not live and NETEM not in collector.reports:  # a run that ended early: what a tap would have seen,
-            events = netem.seen.sorted()  # netem's record and the broadcasts still in its inbox
-            for topic, msg in netem_endpoint.inbox:
-                if topic == "bcast":
-                    for b in msg.items:
-                        events.append(b.sample, b.sender, b.kind, b.seq)
+            events = netem.seen.sorted()  # netem's record, the broadcasts it holds and those still in its inbox
+            held = [items for by_host in netem.held.values() for items in by_host.values()]
+            for items in held + [msg.items for topic, msg in netem_endpoint.inbox if topic == "bcast"]:
+                for b in items:
+                    events.append(b.sample, b.sender, b.kind, b.seq)
             collector.rec.events = events
         collector.settle_events()

@@ -83,6 +83,7 @@ class NetemSide(Protocol):
     host_of: dict[int, str]
     host_names: list[str]  # the hosts in name order
     host_codes: np.ndarray  # agent id -> the index of its host in host_names (-1: none)
+    held: dict[int, dict[str, Sequence[Broadcast]]]  # broadcasts received, not routed yet: sample -> host -> batch
 
     def received(self, b: Broadcast) -> Broadcast: ...
     def received_all(self, items: Sequence[Broadcast]) -> Sequence[Broadcast]: ...
@@ -223,7 +224,7 @@ class LockStep:
     # -- network emulation ---------------------------------------------------------------------------
     def netem(self, t: NetemSide) -> Program:
         keys = t.bus.keys
-        broadcasts: dict[int, list[Sequence[Broadcast]]] = {}  # sample -> the hosts' batches
+        broadcasts = t.held  # sample -> host -> its batch (one each), until routed
         rounds: dict[int, int] = {}  # sample -> broadcasts the plant's round marker announces
         while True:
             while not rounds:
@@ -231,20 +232,25 @@ class LockStep:
             k = min(rounds)
             if k >= t.n_samples:  # the plant's end marker
                 return
-            while sum(map(len, broadcasts.get(k, ()))) < rounds[k]:
+            while sum(map(len, broadcasts.get(k, {}).values())) < rounds[k]:
                 yield from self._netem_take(t, broadcasts, rounds)
             del rounds[k]
-            deliveries = t.network.route_batches(k, broadcasts.pop(k, []))
+            # noted for the record of events as they are routed: a batch that is never routed is in no count
+            batches = [t.received_all(items) for _host, items in sorted(broadcasts.pop(k, {}).items())]
+            deliveries = t.network.route_batches(k, batches)
             due = tuple(t.network.due_samples())
             for host, mine in _per_host(t, deliveries):  # each host its deliveries with its marker: one message per host and round
                 t.bus.put(keys.routed_to(host), Routed(k, _receiver_counts(mine), due, mine), "inter_agent")
             t.bus.put(keys.routed(), Routed(k, _receiver_counts(deliveries), due), "barrier")
 
     @staticmethod
-    def _netem_take(t: NetemSide, broadcasts: dict[int, list[Sequence[Broadcast]]], rounds: dict[int, int]) -> Program:
+    def _netem_take(t: NetemSide, broadcasts: dict[int, dict[str, Sequence[Broadcast]]], rounds: dict[int, int]) -> Program:
         topic, msg = yield None
-        if topic == "bcast":  # a host's broadcasts of one sample
-            broadcasts.setdefault(msg.sample, []).append(t.received_all(msg.items))
+        if topic == "bcast":  # a host's broadcasts of one sample: one batch per host and sample, of a sample not routed yet
+            if msg.sample <= t.network.sample or msg.host in broadcasts.get(msg.sample, {}):
+                t.bus.decode_errors.note(t.bus.keys.broadcasts(msg.host), t.bus.keys.root)  # only a forged one can be: dropped, counted
+            else:
+                broadcasts.setdefault(msg.sample, {})[msg.host] = msg.items
         elif topic == "round":
             if msg.sample <= t.network.sample or msg.sample in rounds:  # the plant calls each round once, in order: a copy
                 t.bus.decode_errors.note(t.bus.keys.round(), t.bus.keys.root)  # put by someone else, dropped and counted

@@ -93,6 +93,23 @@ def test_host_goes_on_when_the_plant_senses_the_next_sample_first() -> None:
         host.send("sense", Sense(5, x, {}))
 
 
+def test_netem_takes_one_batch_per_host_and_sample_and_records_only_what_it_routes() -> None:
+    """A second batch of a host for one sample, a batch of a sample already routed, a batch for a sample
+    never routed: dropped and counted or never noted; the record of events holds what was routed."""
+    bus = ScriptedBus("netem", "netem")
+    netem = RoleDriver(NetemRole(bus, configs()["netem", "netem"]), bus)
+    x = np.array([1.0, 2.0])
+    netem.send("bcast", Broadcasts(0, "h0", (Broadcast(1, 0, 0, "initial", x),)))
+    netem.send("bcast", Broadcasts(0, "h0", (Broadcast(2, 0, 0, "initial", x),)))  # a second batch of h0 at 0: dropped
+    netem.send("bcast", Broadcasts(7, "h1", (Broadcast(3, 7, 5, "trigger", x),)))  # a sample no round is called for
+    out = netem.send("round", Round(0, {"h0": 1}))
+    assert [d.broadcast.sender for _, m, _ in out for d in m.deliveries] == [1, 1]
+    netem.send("bcast", Broadcasts(0, "h1", (Broadcast(3, 0, 0, "initial", x),)))  # of a routed sample: dropped
+    assert bus.decode_errors == {"msg/h0": 1, "msg/h1": 1}
+    netem.send("round", Round(10, {}))
+    assert list(EventLog.unpacked(netem.role.report()["events"])) == [(0, 1, "initial", 0)]
+
+
 def test_netem_routes_a_round_once_its_broadcasts_are_in_whatever_their_order() -> None:
     bus = ScriptedBus("netem", "netem")
     netem = RoleDriver(NetemRole(bus, configs()["netem", "netem"]), bus)
