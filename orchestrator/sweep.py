@@ -40,6 +40,25 @@ def set_path(raw: dict[str, Any], key: str, value: Any) -> None:
     node[parts[-1]] = value
 
 
+def unused_keys(sets: Sequence[tuple[str, list[Any]]], settings: Sequence[dict[str, Any]], agents: Sequence[str]) -> list[str]:
+    """Warnings for swept keys of the trigger table whose values all give the agents the same
+    configuration (`agents`: each combination's agent configurations as JSON, in `settings` order):
+    another key overrides them (threshold = "certified" takes the certified c_i, a [trigger.agents] value
+    wins over trigger.c), so the rows that differ only there are one run repeated."""
+    out = []
+    for key, values in sets:
+        if not key.startswith("trigger.") or len(values) < 2:
+            continue
+        groups: dict[str, set[str]] = {}  # the other keys' values -> the agents' configurations seen with them
+        for setting, conf in zip(settings, agents, strict=True):
+            groups.setdefault(repr(sorted((k, repr(v)) for k, v in setting.items() if k != key)), set()).add(conf)
+        if all(len(confs) == 1 for confs in groups.values()):
+            out.append(f"sweep: warning: --set {key}={','.join(map(str, values))} gives every agent the same configuration for each "
+                       f"of its values, so those rows are one run repeated: another key of the scenario overrides it (threshold "
+                       f"= \"certified\" takes the certified c_i; [trigger.agents.<id>] values win over [trigger] ones)")
+    return out
+
+
 def grid(raw: dict[str, Any], sets: Sequence[tuple[str, list[Any]]]) -> list[tuple[dict[str, Any], dict[str, Any]]]:
     """Every combination: (the setting {key: value}, the modified raw scenario)."""
     keys = [k for k, _ in sets]

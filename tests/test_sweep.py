@@ -51,3 +51,22 @@ def test_sweep_validates_every_setting_before_running(tmp_path: Path, capsys: py
     assert main(["sweep", str(path), "--set", "netem.loss=0,1.5", "--out", str(tmp_path / "o")]) == 2
     assert "netem.loss: 1.5 -- a probability in [0, 1]" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_swept_trigger_key_that_another_key_overrides_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """threshold = "certified" takes the certified c_i: sweeping trigger.c runs one scenario twice, and
+    the sweep says so (stderr and sweep.md); a trigger key that does reach the agents is not named."""
+    from etswarm.orchestrator.sweep import unused_keys
+
+    data = small(0.05)
+    data["trigger"]["threshold"] = "certified"
+    path = write(tmp_path, data)
+    assert main(["sweep", str(path), "--set", "trigger.c=0.01,0.1", "--set", "trigger.heartbeat=0,20", "--out", str(tmp_path / "o"),
+                 "--jobs", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "warning: --set trigger.c=0.01,0.1 gives every agent the same configuration" in err
+    assert "--set trigger.heartbeat" not in err  # the heartbeat does reach them
+    assert "one run repeated" in (tmp_path / "o" / "sweep.md").read_text()
+    sets = [("trigger.c", [1, 2]), ("netem.loss", [0, 0.1])]
+    settings = [{"trigger.c": c, "netem.loss": loss} for c in (1, 2) for loss in (0, 0.1)]
+    assert unused_keys(sets, settings, ["a", "a", "a", "a"]) != [] and unused_keys(sets, settings, ["a", "a", "b", "b"]) == []

@@ -14,7 +14,7 @@ from etswarm.contracts.scenario import load, parse
 from etswarm.orchestrator.commands.run import execute, run_options
 from etswarm.orchestrator.record import write_atomic
 from etswarm.orchestrator.results import Results
-from etswarm.orchestrator.sweep import grid, outcome, parse_set, table
+from etswarm.orchestrator.sweep import grid, outcome, parse_set, table, unused_keys
 from etswarm.orchestrator.tracefile import read as read_trace
 
 
@@ -51,15 +51,20 @@ def run(args: argparse.Namespace) -> int:
     sets = [parse_set(text) for text in args.sets]
     combos = grid(base.raw, sets)
     invalid = False
+    agents: list[str] = []  # each combination's agent configurations, to find keys that change nothing
     for setting, raw in combos:
         try:
-            parse(raw, f"{args.file} with {setting}", base_dir=base.base_dir)
+            s = parse(raw, f"{args.file} with {setting}", base_dir=base.base_dir)
+            agents.append(json.dumps(s.model.agent_configs(s, s.model.design(s)), sort_keys=True, default=repr))
         except ScenarioError as exc:
             invalid = True
             for line in exc.lines():
                 print(line, file=sys.stderr)
     if invalid:
         return EXIT_BAD_INPUT
+    notes = unused_keys(sets, [setting for setting, _ in combos], agents)
+    for line in notes:
+        print(line, file=sys.stderr)
     folders = [args.out / "-".join(f"{k}={v}" for k, v in setting.items()).replace("/", "_") for setting, _ in combos]
     jobs = [(raw, f"{args.file} with {setting}", str(folder), args.engine, base.base_dir) for (setting, raw), folder in zip(combos, folders, strict=True)]
     results = []
@@ -76,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     for (setting, _), folder, res in zip(combos, folders, results, strict=True):
         trace = read_trace(folder)
         rows.append((setting, outcome(res, trace.data.tolist(), trace.header)))
-    text = f"sweep of {base.name} ({args.engine} engine)\n\n" + table(rows) + "\n"
+    text = f"sweep of {base.name} ({args.engine} engine)\n\n" + table(rows) + "\n" + "".join(f"\n{line}\n" for line in notes)
     write_atomic(args.out / "sweep.md", text)
     write_atomic(args.out / "sweep.json", json.dumps([{"setting": s, **o} for s, o in rows], indent=2) + "\n")
     print(text, end="")
