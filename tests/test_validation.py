@@ -320,3 +320,13 @@ def test_the_summary_speaks_the_users_words(tmp_path: Path, capsys: pytest.Captu
     interrupted = dict(res, complete=False, error="interrupted (SIGINT) at sample 0", samples=0,
                        messages={"per_link": {}, "delivered": 0, "per_sender": {}, "broadcasts": 0})
     assert "deliveries" not in summary(Results.from_json(interrupted))
+
+
+def test_generate_says_when_its_ring_cannot_converge_within_the_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A 64-ring's sampled loop has a time constant near 200 s: a 2 s run cannot converge, and generate
+    says so with the numbers; an 8-ring over 20 s (time constant 4 s) gets no warning."""
+    assert main(["generate", "--followers", "64", "-o", str(tmp_path / "slow.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "warning: the sampled loop's spectral radius is 0.99999" in out and "a run of 2 s" in out and "will not converge" in out
+    assert main(["generate", "--followers", "8", "--duration", "20", "-o", str(tmp_path / "fine.toml")]) == 0
+    assert "warning" not in capsys.readouterr().out
