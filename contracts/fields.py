@@ -23,6 +23,14 @@ def join(path: str, key: str | int) -> str:
     return f"{path}.{key}" if path else key
 
 
+def did_you_mean(value: Any, choices: Any) -> str:
+    """"did you mean 'estimate'? " for a string close to one of `choices`, else ""."""
+    if not isinstance(value, str):
+        return ""
+    close = difflib.get_close_matches(value, sorted(map(str, choices)), n=1, cutoff=0.6)
+    return f"did you mean {close[0]!r}? " if close else ""
+
+
 def check_keys(table: Table, path: str, allowed: set[str], required: set[str], out: list[Problem]) -> None:
     """Unknown keys and missing required keys of one table."""
     for key in table:
@@ -68,7 +76,7 @@ def string(table: Table, key: str, path: str, out: list[Problem], *, default: An
     if value is _MISSING:
         return None if default is _MISSING else default
     if not isinstance(value, str) or (choices is not None and value not in choices):
-        expected = f"one of {', '.join(repr(c) for c in choices)}" if choices else "a string"
+        expected = f"{did_you_mean(value, choices)}one of {', '.join(repr(c) for c in choices)}" if choices else "a string"
         out.append(Problem(join(path, key), value, expected))
         return None
     return value

@@ -34,7 +34,9 @@ def load(key: str, name: str, builtins: dict[str, Callable[[], Any]], calls: tup
         raise PluginError(key, str(name), f"a name: one of {', '.join(sorted(builtins))}, or 'module:attribute' of your own code")
     if ":" not in name:
         if name not in builtins:
-            raise PluginError(key, name, f"one of {', '.join(sorted(builtins))}, or 'module:attribute' of your own code")
+            from etswarm.contracts.fields import did_you_mean
+
+            raise PluginError(key, name, f"{did_you_mean(name, builtins)}one of {', '.join(sorted(builtins))}, or 'module:attribute' of your own code")
         return builtins[name]()
     module_name, _, attribute = name.partition(":")
     if not module_name or not attribute or not all(part.isidentifier() for part in [*module_name.split("."), *attribute.split(".")]):

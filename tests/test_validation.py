@@ -330,3 +330,17 @@ def test_generate_says_when_its_ring_cannot_converge_within_the_run(tmp_path: Pa
     assert "warning: the sampled loop's spectral radius is 0.99999" in out and "a run of 2 s" in out and "will not converge" in out
     assert main(["generate", "--followers", "8", "--duration", "20", "-o", str(tmp_path / "fine.toml")]) == 0
     assert "warning" not in capsys.readouterr().out
+
+
+def test_misspelt_values_get_a_suggestion_and_every_problem_shows_at_once(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = copy.deepcopy(raw("consensus_fixed"))
+    data["trigger"]["rule"] = "estimat"
+    data["dt"] = -1
+    data["duraton"] = data.pop("duration")
+    lines = problems(tmp_path, data, capsys)
+    assert any(line.startswith("trigger.rule: 'estimat' -- did you mean 'estimate'? one of") for line in lines)
+    assert any(line.startswith("duraton: ") and "did you mean 'duration'?" in line for line in lines)
+    assert any(line.startswith("dt: -1") for line in lines)
+    data = copy.deepcopy(raw("consensus_fixed"))
+    data["trigger"]["threshold"] = "certifed"
+    assert any("did you mean 'certified'?" in line for line in problems(tmp_path, data, capsys))
