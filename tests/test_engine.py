@@ -187,3 +187,25 @@ def test_a_signal_ends_an_in_process_run_with_its_partial_results(tmp_path: Path
     res = json.loads((tmp_path / "o" / "results.json").read_text())
     assert res["complete"] is False and res["error"].startswith(f"interrupted ({signal.Signals(sig).name}) at sample ")
     assert 0 <= res["samples"] < 300000 and (tmp_path / "o" / "trace.csv").is_file()  # however early the signal came
+
+
+def test_progress_off_a_terminal_is_a_line_every_few_seconds(monkeypatch: pytest.MonkeyPatch) -> None:
+    import io
+
+    from etswarm.orchestrator import progress
+
+    clock = [100.0]
+    monkeypatch.setattr(progress.time, "monotonic", lambda: clock[0])
+    log = io.StringIO()  # not a terminal
+    bar = progress.ProgressBar(1000, "ring", stream=log)
+    for done in range(0, 1000, 100):
+        clock[0] += 4.0
+        bar(done)
+    bar.close()
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 3 and lines[0].startswith("ring: ") and "samples/s, ETA" in lines[0]
+    quiet = io.StringIO()
+    silent = progress.ProgressBar(1000, "ring", stream=quiet, enabled=False)
+    clock[0] += 60
+    silent(500)
+    assert quiet.getvalue() == ""
