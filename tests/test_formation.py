@@ -125,9 +125,9 @@ def test_the_shipped_scenario_validates_and_its_choices_satisfy_the_assumptions(
 
 @pytest.mark.parametrize("change, expected", [
     (lambda d: d["formation"]["offsets"].update({"4-1": [10.0, -4.0]}), 'formation.offsets."4-1": [10.0, -4.0] -- c_41 = -c_14'),
-    (lambda d: d["formation"]["offsets"].update({"2-3": [-4.0, 0.0]}), "delta_1 = 5 < |c_ij| < R_s - delta_2 = 20 (Assumption 3.3); |c_23| = 4"),
+    (lambda d: d["formation"]["offsets"].update({"2-3": [-4.0, 0.0]}), "delta_1 = 5 < |c_ij| < R_s - delta_2 = 20 (Assumption 3.4); |c_23| = 4"),
     (lambda d: d["formation"]["offsets"].update({"2-3": [-21.0, 0.0]}), "|c_23| = 21"),
-    (lambda d: d["agents"][2].update({"x0": [200.0, 0.0]}), "formation neighbours inside R_s - delta_2 = 20 at t = 0"),
+    (lambda d: d["agents"][2].update({"x0": [200.0, 0.0]}), "formation neighbours inside the feedback range R_s = 25 at t = 0 (Assumption 3.3)"),
     (lambda d: d["agents"][1].update({"x0": [d["agents"][0]["x0"][0] + 1.0, d["agents"][0]["x0"][1]]}), "no two agents within delta_1 = 5 at t = 0"),
     (lambda d: d["formation"].update({"obstacles": [[d["agents"][0]["x0"][0], d["agents"][0]["x0"][1] + 4.0]]}),
      "formation.obstacles[0]"),

@@ -146,7 +146,7 @@ class FormationStopGo:
             n = float(np.hypot(*c))
             if i < j and not g.delta_1 < n < g.R_s - g.delta_2:
                 out.append(Problem(f'formation.offsets."{i}-{j}"', c.tolist(),
-                                   f"delta_1 = {g.delta_1:g} < |c_ij| < R_s - delta_2 = {g.R_s - g.delta_2:g} (Assumption 3.3); |c_{i}{j}| = {n:.6g}"))
+                                   f"delta_1 = {g.delta_1:g} < |c_ij| < R_s - delta_2 = {g.R_s - g.delta_2:g} (Assumption 3.4); |c_{i}{j}| = {n:.6g}"))
         if out:
             return out
         design = self.design(s)
@@ -164,9 +164,9 @@ class FormationStopGo:
         x0 = s.initial_states()
         for i, j in sorted(edges):
             dij = float(np.hypot(*(x0[i] - x0[j])))
-            if not dij < g.R_s - g.delta_2:
-                out.append(Problem(f"agents[{i}].x0", x0[i].tolist(), f"formation neighbours inside R_s - delta_2 = {g.R_s - g.delta_2:g} "
-                                   f"at t = 0 (Assumption 3.2); {i} and {j} are {dij:.6g} apart"))
+            if not dij < g.R_s:
+                out.append(Problem(f"agents[{i}].x0", x0[i].tolist(), f"formation neighbours inside the feedback range R_s = {g.R_s:g} "
+                                   f"at t = 0 (Assumption 3.3); {i} and {j} are {dij:.6g} apart"))
         for a, i in enumerate(ids):
             for j in ids[a + 1:]:
                 dij = float(np.hypot(*(x0[i] - x0[j])))
@@ -282,7 +282,7 @@ def _offsets(table: Mapping[str, Any], followers: tuple[AgentId, ...], out: list
         if back is not None and not np.allclose(back, -c, rtol=0.0, atol=1e-12):
             if i < j:
                 out.append(Problem(f'formation.offsets."{j}-{i}"', back.tolist(),
-                                   f"c_{j}{i} = -c_{i}{j} = {(-c).tolist()} (Assumption 3.3)"))
+                                   f"c_{j}{i} = -c_{i}{j} = {(-c).tolist()} (the offsets of one pair, Assumption 3.4)"))
             continue
         offsets[i, j], offsets[j, i] = c, -c
     return offsets
