@@ -55,3 +55,11 @@ def test_the_printed_inertia_bounds_and_the_sharper_mu() -> None:
     assert (round(lo1, 3), round(hi1, 2)) == (0.146, 4.01) and (round(lo2, 3), round(hi2, 2)) == (0.246, 4.55)
     mu = max(inertia_ratio(THETA_1, THETA_2), inertia_ratio(THETA_2, THETA_1))
     assert mu == pytest.approx(2.05, abs=0.01)
+
+
+def test_the_disturbance_enters_as_2_1_writes_it() -> None:
+    """(2-1): M q'' + V_m q' + G + F q' + tau_d = tau, so tau_d acts as a torque of the opposite sign."""
+    d = np.array([2.0, -0.5])
+    x, tau = np.array([0.3, -0.7, 1.1, 0.4]), np.array([1.5, 0.2])
+    pushed = dynamics(THETA_1, lambda t: d)(0.0, x, tau)
+    assert np.allclose(pushed, dynamics(THETA_1)(0.0, x, tau - d), rtol=0, atol=1e-14)

@@ -1,7 +1,7 @@
 """The two-link revolute direct-drive arm of chapter 2 ((2-1) and section 2.6 of the dissertation),
 pure: no I/O, no clock.
 
-M(q) q'' + V_m(q, q') q' + F q' = tau + tau_d, in the horizontal plane (no gravity), with
+M(q) q'' + V_m(q, q') q' + F q' + tau_d = tau (2-1), in the horizontal plane (no gravity), with
   M(q) = [[p1 + 2 p3 cos q2, p2 + p3 cos q2], [p2 + p3 cos q2, p2]],
   V_m(q, q') = [[-p3 sin q2 q2', -p3 sin q2 (q1' + q2')], [p3 sin q2 q1', 0]],
   F = diag(fd1, fd2), theta = [p1, p2, p3, fd1, fd2].
@@ -54,14 +54,14 @@ def friction(th: Theta) -> np.ndarray:
 
 
 def dynamics(th: Theta, disturbance: Callable[[float], np.ndarray] | None = None) -> Callable[[float, np.ndarray, np.ndarray], np.ndarray]:
-    """f(t, x, tau) = (q', M^-1 (tau + tau_d(t) - V_m q' - F q')) for x = (q, q')."""
+    """f(t, x, tau) = (q', M^-1 (tau - tau_d(t) - V_m q' - F q')) for x = (q, q'): (2-1) solved for q''."""
     F = friction(th)
 
     def f(t: float, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
         q2, qd = x[1], x[2:]
         rhs = tau - coriolis(q2, qd, th) @ qd - F @ qd
         if disturbance is not None:
-            rhs = rhs + disturbance(t)
+            rhs = rhs - disturbance(t)
         return np.concatenate([qd, np.linalg.solve(inertia(q2, th), rhs)])
 
     return f
