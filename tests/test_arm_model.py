@@ -173,3 +173,18 @@ def test_a_bounded_disturbance_is_applied_and_tracking_stays_bounded(tmp_path: P
         assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / name), "--quiet"]) == 0
         out[name] = json.loads((tmp_path / name / "results.json").read_text())["checks"]
     assert out["pushed"]["rms_error"] != out["clean"]["rms_error"] and out["pushed"]["ultimate_bound"] < 0.1
+
+
+def test_a_dt_at_which_the_filters_rk4_step_diverges_is_refused_with_the_reason(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """a = 2, k = 50: the filter's rate falls as steeply as about a^2 + k a = 105 /s, so RK4 once a sample
+    diverges above 2.785 / 105 s; dt = 0.04 was accepted and then failed with "left the region D"."""
+    from etswarm.models.arm.model import filter_slope
+
+    assert filter_slope(2.0, 50.0) == pytest.approx(105.25, abs=0.05) and filter_slope(2.0, 50.0) >= 2.0**2 + 50.0 * 2.0
+    data = shipped(1, 20.0)
+    data["dt"] = 0.04
+    path = tmp_path / "coarse.toml"
+    path.write_text(to_toml(data))
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "dt: 0.04 -- a sampling period below 2.785 / 105.3 = 0.02646 s" in err and "RK4" in err

@@ -162,6 +162,11 @@ class ArmSwitched:
             v = getattr(sw, key)
             if v is not None and abs(round(v / s.dt) * s.dt - v) > 1e-9 * max(1.0, v):
                 out.append(Problem(f"switching.{key}", v, f"a whole number of samples of dt = {s.dt:g}"))
+        slope = filter_slope(p.gains.a, p.gains.k)
+        if s.dt * slope >= RK4_REAL_LIMIT:
+            out.append(Problem("dt", s.dt, f"a sampling period below {RK4_REAL_LIMIT} / {slope:.4g} = {RK4_REAL_LIMIT / slope:.4g} s: the "
+                               f"controller's filter (2-16) is stepped by RK4 once a sample, and its rate falls as steeply as "
+                               f"-{slope:.4g} /s inside D (a = {p.gains.a:g}, k = {p.gains.k:g}); at this dt its step diverges"))
         e0 = desired(0.0)[0] - s.initial_states()[ARM]
         if p.p0 is not None:
             y0 = p.p0 - p.gains.k * e0
@@ -262,6 +267,19 @@ class ArmMetric:
 
     def errors(self, states: Mapping[AgentId, np.ndarray], graph: Graph) -> dict[AgentId, float]:
         raise TypeError("the arm's error needs the time: call errors_at(sample, states, graph)")
+
+
+RK4_REAL_LIMIT = 2.785  # classical RK4 is stable for h * lambda in (-2.785, 0] on the real axis
+
+
+def filter_slope(a: float, k: float) -> float:
+    """The steepest fall of the filter's rate (2-16) in y inside D, max over y^2 < a and |tanh e| <= 1 of
+    -d/dy [-(a - y^2)^2 (y - tanh e) - k (tanh e + a y)] = (a - y^2)^2 - 4 y (a - y^2) (y - tanh e) + k a
+    (about a^2 + k a, at y = 0), on a grid: what RK4 at step dt must keep below its stability limit."""
+    y = np.linspace(-math.sqrt(a), math.sqrt(a), 801)[1:-1, None]
+    te = np.linspace(-1.0, 1.0, 41)[None, :]
+    gap = a - y * y
+    return float(np.max(gap * gap - 4.0 * y * gap * (y - te) + k * a))
 
 
 def _disturbance(value: Any, out: list[Problem]) -> tuple[np.ndarray, float] | None:
