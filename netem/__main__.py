@@ -1,3 +1,7 @@
-from etswarm.netem.role import main
+from etswarm.runtime.parent import die_with_parent
+
+die_with_parent()
+
+from etswarm.netem.role import main  # noqa: E402
 
 raise SystemExit(main())

@@ -97,7 +97,7 @@ def spawn(proc: Process, args: list[str], logs: Path) -> None:
     cmd = [sys.executable, "-P", "-m", f"etswarm.{proc.role}", *args]
     with open(proc.log, "wb") as log:
         proc.popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                      start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                                      start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1", "ETSWARM_PARENT_PID": str(os.getpid())})
 
 
 def reap(processes: list[Process]) -> None:

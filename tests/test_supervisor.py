@@ -124,3 +124,19 @@ def test_a_run_that_ends_early_waits_for_the_broadcasts_the_plant_counted() -> N
     sup.collector.broadcasts_before = 5  # more than will ever come: it gives up at its limit
     sup.catch_up(limit=0.2)
     assert time.monotonic() - started < 30
+
+
+@pytest.mark.parametrize("role", ["plant", "netem", "agent"])
+def test_a_role_whose_parent_died_before_it_started_ends_at_once(role: str) -> None:
+    """The spawner's pid travels in ETSWARM_PARENT_PID; a role started with --exit-with-parent whose
+    parent is not that process (it died between the fork and the role's first line) exits at once with
+    code 3, instead of waiting a minute for a configuration nobody will serve."""
+    import os
+
+    from etswarm.runtime.parent import PARENT_GONE_EXIT
+
+    cmd = [sys.executable, "-P", "-m", f"etswarm.{role}", "--connect", "tcp/127.0.0.1:9", "--run", "gone", "--name", "x", "--exit-with-parent"]
+    started = time.monotonic()
+    done = subprocess.run(cmd, env={**os.environ, "ETSWARM_PARENT_PID": "1"}, capture_output=True, timeout=120)
+    assert done.returncode == PARENT_GONE_EXIT, done.stderr
+    assert time.monotonic() - started < 60  # it did not wait for the configuration (a generous bound: the machine may be busy)
