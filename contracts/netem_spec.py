@@ -97,7 +97,7 @@ PROB = {"check": lambda v: 0.0 <= v <= 1.0, "expected": "a probability in [0, 1]
 NONNEG = {"check": lambda v: v >= 0.0, "expected": "a number >= 0"}
 
 
-def _link(table: f.Table, path: str, dt: float, base: LinkSpec, out: list[Problem]) -> LinkSpec:
+def _link(table: f.Table, path: str, dt: float, base: LinkSpec, out: list[Problem], n_samples: int) -> LinkSpec:
     loss = f.number(table, "loss", path, out, default=base.loss, **PROB)  # type: ignore[arg-type]
     duplicate = f.number(table, "duplicate", path, out, default=base.duplicate, **PROB)  # type: ignore[arg-type]
     delay = base.delay
@@ -105,10 +105,14 @@ def _link(table: f.Table, path: str, dt: float, base: LinkSpec, out: list[Proble
         value = table["delay"]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0 or int(value) != value:
             out.append(Problem(f"{path}.delay", value, "a whole number of samples >= 0 (the virtual clock delays by samples)"))
+        elif value >= n_samples:
+            out.append(Problem(f"{path}.delay", value, f"fewer samples than the run has ({n_samples:,}): a longer delay delivers nothing"))
         else:
             delay = int(value)
-    delay_ms = f.number(table, "delay_ms", path, out, default=base.delay_ms, **NONNEG)  # type: ignore[arg-type]
-    jitter_ms = f.number(table, "jitter_ms", path, out, default=base.jitter_ms, **NONNEG)  # type: ignore[arg-type]
+    run_ms = n_samples * dt * 1000.0
+    within = {"check": lambda v: 0.0 <= v < run_ms, "expected": f"milliseconds >= 0 and shorter than the run ({run_ms:g} ms)"}
+    delay_ms = f.number(table, "delay_ms", path, out, default=base.delay_ms, **within)  # type: ignore[arg-type]
+    jitter_ms = f.number(table, "jitter_ms", path, out, default=base.jitter_ms, **within)  # type: ignore[arg-type]
     gemodel = base.gemodel
     if "gemodel" in table:
         ge = table["gemodel"]
@@ -130,6 +134,9 @@ def _link(table: f.Table, path: str, dt: float, base: LinkSpec, out: list[Proble
                 samples = round(period / dt)
                 if samples < 1 or abs(samples * dt - period) > 1e-9 * max(1.0, period):
                     out.append(Problem(f"{path}.updown.period", period, f"a whole, positive number of samples of dt = {dt}"))
+                elif samples > n_samples:
+                    out.append(Problem(f"{path}.updown.period", period, f"a period within the run (at most {n_samples * dt:g} s): "
+                                                                        "a longer one never redraws the link's state"))
                 elif p_up is not None:
                     updown = UpDown(p_up, samples)
     return LinkSpec(loss if loss is not None else base.loss, gemodel, duplicate if duplicate is not None else base.duplicate,
@@ -150,7 +157,7 @@ def parse_netem(raw: dict[str, Any], followers: list[AgentId], graphs: dict[str,
     if table is None:
         return NetemSpec(seed=seed)
     f.check_keys(table, "netem", LINK_KEYS | {"links", "faults", "seed"}, set(), out)
-    default = _link(table, "netem", dt, LinkSpec(), out)
+    default = _link(table, "netem", dt, LinkSpec(), out, n_samples)
     netem_seed = f.integer(table, "seed", "netem", out, default=seed, minimum=0)
     neighbours = {frozenset(e) for g in graphs.values() for e in g.edges}
     known = set(followers)
@@ -172,7 +179,7 @@ def parse_netem(raw: dict[str, Any], followers: list[AgentId], graphs: dict[str,
             out.append(Problem(path, body, f"a table with keys among {', '.join(sorted(LINK_KEYS))}"))
             continue
         f.check_keys(body, path, LINK_KEYS, set(), out)
-        spec = _link(body, path, dt, default, out)
+        spec = _link(body, path, dt, default, out, n_samples)
         links[(i, j)] = spec
         if both:
             links[(j, i)] = spec
@@ -206,7 +213,8 @@ def parse_netem(raw: dict[str, Any], followers: list[AgentId], graphs: dict[str,
         elif kind == "crash":
             f.check_keys(fault, path, {"kind", "agent", "t"}, {"kind", "agent", "t"}, out)
             agent = fault.get("agent")
-            t = f.number(fault, "t", path, out, default=None, check=lambda v: v >= 0, expected="a time >= 0 in seconds")
+            t = f.number(fault, "t", path, out, default=None, check=lambda v: 0 <= v < n_samples * dt,
+                         expected=f"a time in seconds inside the run, 0 <= t < {n_samples * dt:g}")
             if not isinstance(agent, int) or agent not in known:
                 out.append(Problem(f"{path}.agent", agent, "the id of a follower"))
             elif t is not None:

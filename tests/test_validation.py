@@ -344,3 +344,27 @@ def test_misspelt_values_get_a_suggestion_and_every_problem_shows_at_once(tmp_pa
     data = copy.deepcopy(raw("consensus_fixed"))
     data["trigger"]["threshold"] = "certifed"
     assert any("did you mean 'certified'?" in line for line in problems(tmp_path, data, capsys))
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda d: d.update(netem={"delay": 10**9}), "netem.delay: 1000000000 -- fewer samples than the run has (2,000)"),
+    (lambda d: d.update(netem={"delay_ms": 1e9}), "netem.delay_ms: 1000000000.0 -- milliseconds >= 0 and shorter than the run"),
+    (lambda d: d.update(netem={"updown": {"p_up": 0.5, "period": 1e12}}), "netem.updown.period: 1000000000000.0 -- a period within the run"),
+    (lambda d: d.update(netem={"faults": [{"kind": "crash", "agent": 1, "t": 100.0}]}), "netem.faults[0].t: 100.0 -- a time in seconds inside the run"),
+])
+def test_netem_numbers_beyond_the_run_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str], change: Any, words: str) -> None:
+    data = copy.deepcopy(raw("consensus_fixed"))
+    data["duration"] = 2.0
+    change(data)
+    assert any(line.startswith(words) for line in problems(tmp_path, data, capsys)), words
+
+
+def test_an_arm_switching_period_below_one_sample_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = copy.deepcopy(raw("arm_switch_1s"))
+    data["switching"]["period"] = 1e-9
+    assert any(line.startswith("switching.period: 1e-09 -- a whole, positive number of samples") for line in problems(tmp_path, data, capsys))
+    data = copy.deepcopy(raw("arm_switch_1s"))
+    data["duration"] = 5.0  # the shipped 10 s transient: a warning, the run is still valid (check-model shortens runs)
+    path = write(tmp_path, data)
+    assert main(["validate", str(path)]) == 0
+    assert "arm.transient = 10 s is not shorter than the run (5 s)" in capsys.readouterr().err

@@ -160,8 +160,9 @@ class ArmSwitched:
         sw = p.switching
         for key in ("period", "min_dwell", "max_dwell"):
             v = getattr(sw, key)
-            if v is not None and abs(round(v / s.dt) * s.dt - v) > 1e-9 * max(1.0, v):
-                out.append(Problem(f"switching.{key}", v, f"a whole number of samples of dt = {s.dt:g}"))
+            if v is not None and (round(v / s.dt) < 1 or abs(round(v / s.dt) * s.dt - v) > 1e-9 * max(1.0, v)):
+                out.append(Problem(f"switching.{key}", v, f"a whole, positive number of samples of dt = {s.dt:g}"))
+
         slope = filter_slope(p.gains.a, p.gains.k)
         if s.dt * slope >= RK4_REAL_LIMIT:
             out.append(Problem("dt", s.dt, f"a sampling period below {RK4_REAL_LIMIT} / {slope:.4g} = {RK4_REAL_LIMIT / slope:.4g} s: the "
@@ -183,13 +184,17 @@ class ArmSwitched:
 
     def warnings(self, s: Scenario) -> list[str]:
         p: ArmParams = s.params
+        out = []
+        if p.transient >= s.duration:
+            out.append(f"arm.transient = {p.transient:g} s is not shorter than the run ({s.duration:g} s): no sample is left to measure "
+                       "the ultimate bound on")
         if p.switching.require_dwell:
-            return []
+            return out
         d = self.design(s)
         if d.dwell is not None and d.dwell < d.tau_star_sharp:
-            return [f"the switching dwell {d.dwell:g} s is below tau* = {d.tau_star_sharp:.4g} s of (2-48) (sharp mu = {d.mu_sharp:.4g}; "
-                    f"with (2-53)'s mu {d.tau_star:.4g} s): Theorem 2.2 does not cover this signal (switching.require_dwell = true refuses it)"]
-        return []
+            out.append(f"the switching dwell {d.dwell:g} s is below tau* = {d.tau_star_sharp:.4g} s of (2-48) (sharp mu = {d.mu_sharp:.4g}; "
+                       f"with (2-53)'s mu {d.tau_star:.4g} s): Theorem 2.2 does not cover this signal (switching.require_dwell = true refuses it)")
+        return out
 
     def design(self, s: Scenario) -> ArmDesign:
         from etswarm.models.arm.design import arm_design

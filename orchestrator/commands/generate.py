@@ -73,7 +73,8 @@ def time_constant_note(s: Any) -> str | None:
         return None
     return (f"warning: the sampled loop's spectral radius is {radius:.7g}, a time constant of {tau:.3g} s against a run of "
             f"{s.duration:g} s: its slowest mode falls by a factor {math.exp(s.duration / tau):.3g} in this run even with "
-            f"a broadcast at every sample, so the errors will not converge within it (longer --duration, or --leader-every smaller, feeds the leader's state to more followers)")
+            f"a broadcast at every sample, so the errors will not converge within it (longer --duration, or --leader-every "
+            f"smaller, feeds the leader's state to more followers)")
 
 
 def stable_scenario(args: argparse.Namespace, source: str) -> tuple[dict[str, Any], str]:
