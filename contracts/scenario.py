@@ -262,6 +262,12 @@ def _agents(raw: dict[str, Any], n: int | None, out: list[Problem], ids: dict[in
             ids[aid] = role or "?"  # "?": a role already reported as wrong; edges to it are not judged
         if aid is not None and role is not None and x0 is not None:
             agents.append(AgentSpec(aid, role, x0))
+    if n is None and agents:  # the model does not fix the length: every agent's state has the first one's
+        first = agents[0]
+        for k, a in enumerate(agents):
+            if a.x0.shape != first.x0.shape:
+                out.append(Problem(f"agents[{k}].x0", a.x0.tolist(), f"a state of {first.x0.shape[0]} numbers, as agent "
+                                                                     f"{first.id}'s (every agent's state has one length)"))
     for role in ("follower", "leader") if needs_leader else ("follower",):
         if role not in ids.values() and not out:
             out.append(Problem("agents", sorted(ids), f"at least one agent with role = '{role}'"))

@@ -368,3 +368,13 @@ def test_an_arm_switching_period_below_one_sample_is_refused(tmp_path: Path, cap
     path = write(tmp_path, data)
     assert main(["validate", str(path)]) == 0
     assert "arm.transient = 10 s is not shorter than the run (5 s)" in capsys.readouterr().err
+
+
+def test_every_agent_has_a_state_of_one_length_when_the_model_does_not_fix_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import tomllib
+
+    from tests.helpers import ROOT
+
+    data = tomllib.loads((ROOT / "examples" / "dfj" / "dfj_4agents.toml").read_text())
+    data["agents"][1]["x0"] = [0.2, 0.5]
+    assert problems(tmp_path, data, capsys) == ["agents[1].x0: [0.2, 0.5] -- a state of 1 numbers, as agent 1's (every agent's state has one length)"]
