@@ -378,3 +378,20 @@ def test_every_agent_has_a_state_of_one_length_when_the_model_does_not_fix_it(tm
     data = tomllib.loads((ROOT / "examples" / "dfj" / "dfj_4agents.toml").read_text())
     data["agents"][1]["x0"] = [0.2, 0.5]
     assert problems(tmp_path, data, capsys) == ["agents[1].x0: [0.2, 0.5] -- a state of 1 numbers, as agent 1's (every agent's state has one length)"]
+
+
+def test_average_consensus_needs_a_connected_graph(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import tomllib
+
+    from tests.helpers import ROOT
+
+    data = tomllib.loads((ROOT / "examples" / "dfj" / "dfj_4agents.toml").read_text())
+    data["graphs"]["P"]["edges"] = [[1, 2], [3, 4]]
+    [line] = problems(tmp_path, data, capsys)
+    assert line.startswith("graphs: ['P'] -- a connected graph: agents [3, 4] are not linked to agent 1")
+
+
+def test_arm_substeps_are_bounded(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = copy.deepcopy(raw("arm_switch_1s"))
+    data["arm"]["substeps"] = 10**9
+    assert any(line.startswith("arm.substeps: 1000000000 -- at most 10,000 RK4 steps a sample") for line in problems(tmp_path, data, capsys))

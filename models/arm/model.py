@@ -116,6 +116,10 @@ class ArmSwitched:
         disturbance = _disturbance(arm.get("disturbance"), out)
         qdot0 = f.vector(arm["qdot0"], "arm.qdot0", out, length=2, name="q'(0)") if "qdot0" in arm else np.zeros(2)
         substeps = f.integer(arm, "substeps", "arm", out, default=4, minimum=1)
+        if substeps is not None and substeps > MAX_SUBSTEPS:
+            out.append(Problem("arm.substeps", substeps, f"at most {MAX_SUBSTEPS:,} RK4 steps a sample (more costs minutes a simulated second "
+                                                         "and changes nothing a 4th-order step at dt / 4 does not resolve)"))
+            substeps = None
         transient = f.number(arm, "transient", "arm", out, default=10.0, check=lambda v: v >= 0, expected="a time >= 0 in seconds")
         ctl = f.table(raw, "controller", "", out, required=True) or {}
         f.check_keys(ctl, "controller", {"a", "k", "p0", "kn"}, {"a", "k"}, out)
@@ -274,6 +278,7 @@ class ArmMetric:
         raise TypeError("the arm's error needs the time: call errors_at(sample, states, graph)")
 
 
+MAX_SUBSTEPS = 10_000
 RK4_REAL_LIMIT = 2.785  # classical RK4 is stable for h * lambda in (-2.785, 0] on the real axis
 
 

@@ -67,6 +67,13 @@ class AverageConsensus:
             alone = [i for i in s.followers if not g.neighbours(i)]
             if alone:
                 out.append(Problem(f"graphs.{name}.edges", sorted(alone), "an edge for every agent (these have no neighbour)"))
+        union = Graph(" + ".join(s.graphs), frozenset(e for g in s.graphs.values() for e in g.edges), frozenset())
+        reached = union.reachable([s.followers[0]]) if s.followers else frozenset()
+        if not out and len(reached) < len(s.followers):
+            apart = sorted(set(s.followers) - reached)
+            out.append(Problem("graphs", sorted(s.graphs), f"{'a connected graph' if len(s.graphs) == 1 else 'graphs whose union is connected'}: "
+                               f"agents {apart[:8]}{'...' if len(apart) > 8 else ''} are not linked to agent {s.followers[0]}, so no agent "
+                               "can reach the average of all"))
         trigger: TriggerSpec = s.params
         if needs_degrees(trigger.kind) and not out:
             if len(s.graphs) > 1:
