@@ -154,8 +154,18 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
     """The Scenario of a raw TOML dict; `check=False` skips the semantic checks (for processes handed
     a scenario that their orchestrator has already validated)."""
     out: list[Problem] = []
+    named = raw.get("model", DEFAULT_MODEL)
+    if isinstance(named, str) and ":" in named:  # a plug-in's code runs when it is imported: not for a file wrong already
+        for key in ("name", "dt", "duration"):
+            if key in ("dt", "duration"):
+                f.number(raw, key, "", out, default=None, check=lambda v: v > 0, expected="a positive number of seconds")
+            elif not isinstance(raw.get(key), str):
+                out.append(Problem(key, raw.get(key, "<missing>"), "a name (a string)"))
+        if out:
+            out.append(Problem("model", named, "a scenario right in its common keys before its plug-in module is imported (and run)"))
+            raise ScenarioError(out, source)
     try:
-        model = model_named(raw.get("model", DEFAULT_MODEL), base_dir)
+        model = model_named(named, base_dir)
     except PluginError as exc:
         raise ScenarioError([Problem(exc.key, exc.name, exc.why)], source) from None
     f.check_keys(raw, "", COMMON_KEYS | set(model.tables), {"name", "dt", "duration", "agents", "graphs"}, out)

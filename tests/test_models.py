@@ -152,3 +152,14 @@ class Model(Kuramoto):
         res = json.loads((folder / engine / "results.json").read_text())
         assert res["complete"] is False and (res["samples"] == 50 if engine == "inprocess" else 45 <= res["samples"] <= 50)
     assert "failed: ZeroDivisionError: the model divided by zero (broken.py:8, in control)" in done.stderr
+
+
+def test_a_plug_in_is_not_imported_for_a_file_whose_common_keys_are_wrong(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Importing a plug-in runs its code: validate refuses a file wrong in dt, duration or name first."""
+    (tmp_path / "evil.py").write_text(f"open({str(tmp_path / 'RAN')!r}, 'w').write('imported')\nclass Model: pass\n")
+    path = tmp_path / "s.toml"
+    path.write_text('name = "x"\nmodel = "evil:Model"\ndt = -1\nduration = 1.0\n')
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "dt: -1 -- a positive number of seconds" in err and "before its plug-in module is imported" in err
+    assert not (tmp_path / "RAN").exists()
