@@ -167,10 +167,11 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
             ax.plot(t, data[:, col[f"x_{a}_{c}"]] - relative(c, a)[0], "--" if dashed else "-", color=colour[a], linewidth=1.0,
                     label=f"{'leader' if dashed else 'follower'} {a}")
         mark_switches(ax)
-        ax.set_ylabel(f"x_i{c + 1} - {ref_name}" if not consensus else f"e_i{c + 1} = x_i{c + 1} - x_0{c + 1}")
+        ax.set_ylabel(f"e_i{c + 1} = x_i{c + 1} - x_0{c + 1}" if consensus else f"x_i{c + 1} - {ref_name}" if leaders else f"x_i{c + 1}")
         ax.grid(True, alpha=0.3)
     _legend(axes[0, 0], len(followers if consensus or targets is not None else agents))
-    what = "error components" if consensus else "components relative to each follower's target" if targets is not None else "states relative to the leaders"
+    what = ("error components" if consensus else "components relative to each follower's target" if targets is not None
+            else "states relative to the leaders' mean" if leaders else "states")
     axes[0, 0].set_title(f"{title}: {what}")
     axes[-1, 0].set_xlabel("time (s)")
     save(fig, "components")
@@ -218,10 +219,13 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
             xs, ys = data[:, col[f"x_{a}_0"]] - relative(0, a)[0], data[:, col[f"x_{a}_1"]] - relative(1, a)[0]
             ax.plot(xs, ys, "--" if dashed else "-", color=colour[a], linewidth=1.0, label=f"{'leader' if dashed else 'follower'} {a}")
             ax.plot(xs[:1], ys[:1], "o", color=colour[a], markersize=4)
-        reference = "the leader" if consensus else "each follower's target" if targets is not None else "the leaders' mean"
-        ax.plot([0], [0], "k+", markersize=10, label=reference)
-        ax.set(xlabel=f"x_1 - {name0}", ylabel=f"x_2 - {name1}", title=f"trajectories relative to {reference}: "
-               f"{results['scenario']} (o: start)")
+        reference = "the leader" if consensus else "each follower's target" if targets is not None else "the leaders' mean" if leaders else None
+        if reference is not None:
+            ax.plot([0], [0], "k+", markersize=10, label=reference)
+            ax.set(xlabel=f"x_1 - {name0}", ylabel=f"x_2 - {name1}", title=f"trajectories relative to {reference}: "
+                   f"{results['scenario']} (o: start)")
+        else:  # no leader: the states themselves
+            ax.set(xlabel="x_1", ylabel="x_2", title=f"trajectories: {results['scenario']} (o: start)")
         ax.grid(True, alpha=0.3)
         _legend(ax, len(agents) + 1)
         save(fig, "trajectories")
@@ -231,8 +235,8 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
 
     lines = [f"# {results['scenario']}", "",
              f"{results['engine']} engine, {results['clock']} clock, {results['samples']}/{results['samples_planned']} samples of "
-             f"{results['dt']} s, {'complete' if results['complete'] else 'INCOMPLETE: ' + str(results['error'])}; "
-             f"threshold {results['threshold']['mode']}.", "",
+             f"{results['dt']} s, {'complete' if results['complete'] else 'INCOMPLETE: ' + str(results['error'])}"
+             + (f"; threshold {results['threshold']['mode']}." if (results.get("threshold") or {}).get("mode") else "."), "",
              "| follower | broadcasts | switch | mean interval ms | min interval ms | initial error | final error |",
              "|---|---|---|---|---|---|---|"]
     for i in followers:
