@@ -128,7 +128,7 @@ def _link(table: f.Table, path: str, dt: float, base: LinkSpec, out: list[Proble
         else:
             f.check_keys(ud, f"{path}.updown", {"p_up", "period"}, {"p_up", "period"}, out)
             p_up = f.number(ud, "p_up", f"{path}.updown", out, default=None, **PROB)  # type: ignore[arg-type]
-            period = f.number(ud, "period", f"{path}.updown", out, default=None, check=lambda v: v > 0,
+            period = f.number(ud, "period", f"{path}.updown", out, default=None, check=lambda v: v > 0 and v / dt < 2**53,
                               expected="a positive number of seconds")
             if period is not None:
                 samples = round(period / dt)
@@ -145,7 +145,7 @@ def _link(table: f.Table, path: str, dt: float, base: LinkSpec, out: list[Proble
 
 
 def _window(t: Any, path: str, dt: float, n_samples: int, out: list[Problem]) -> tuple[int, int] | None:
-    if not isinstance(t, list) or len(t) != 2 or not all(f.is_number(v) for v in t) or not 0 <= t[0] < t[1]:
+    if not isinstance(t, list) or len(t) != 2 or not all(f.is_number(v) for v in t) or not 0 <= t[0] < t[1] or not t[1] / dt < 2**53:
         out.append(Problem(path, t, "[t1, t2] in seconds with 0 <= t1 < t2"))
         return None
     return round(t[0] / dt), min(n_samples, round(t[1] / dt))

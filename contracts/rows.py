@@ -97,10 +97,11 @@ def take_rows(vectors: Mapping[AgentId, np.ndarray], ids: Sequence[AgentId], wid
 
 def stacked(parts: Sequence[Mapping[AgentId, np.ndarray]]) -> Mapping[AgentId, np.ndarray]:
     """The vectors of several mappings of distinct agents as one (Rows when they all are Rows of one width)."""
-    if all(isinstance(p, Rows) for p in parts) and len({p.matrix.shape[1] for p in parts}) == 1:  # type: ignore[union-attr]
-        ids = tuple(i for p in parts for i in p.ids)  # type: ignore[union-attr]
+    rows = [p for p in parts if isinstance(p, Rows)]
+    if len(rows) == len(parts) and len({r.matrix.shape[1] for r in rows}) == 1:
+        ids = tuple(i for r in rows for i in r.ids)
         if len(set(ids)) == len(ids):
-            return Rows(ids, np.concatenate([p.matrix for p in parts]))  # type: ignore[union-attr]
+            return Rows(ids, np.concatenate([r.matrix for r in rows]))
     out: dict[AgentId, np.ndarray] = {}
     for p in parts:
         out.update(p)

@@ -178,7 +178,9 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
     duration = f.number(raw, "duration", "", out, default=None, check=lambda v: v > 0, expected="a positive number of seconds")
     seed = f.integer(raw, "seed", "", out, default=0, minimum=0)
     n_samples = None
-    if dt and duration:
+    if dt and duration and not duration / dt < 2**62:
+        out.append(Problem("duration", duration, f"a number of samples of dt = {dt} below 2^62 (duration / dt = {duration / dt:.3g})"))
+    elif dt and duration:
         n_samples = round(duration / dt)
         if abs(n_samples * dt - duration) > 1e-9 * max(1.0, duration) or n_samples < 1:
             out.append(Problem("duration", duration, f"a whole, positive number of samples of dt = {dt}"))
@@ -374,7 +376,8 @@ def _topology(raw: dict[str, Any], graphs: dict[str, Graph], dt: float | None, n
     for k, entry in enumerate(schedule):
         path = f"topology.schedule[{k}]"
         f.check_keys(entry, path, {"t", "graph"}, {"t", "graph"}, out)
-        t = f.number(entry, "t", path, out, default=None, check=lambda v: v >= 0, expected="a time >= 0 in seconds")
+        t = f.number(entry, "t", path, out, default=None, check=lambda v: 0 <= v and v / dt < 2**53,
+                     expected="a time >= 0 in seconds, a whole number of samples of dt below 2^53")
         g = f.string(entry, "graph", path, out, default=None)
         if g is not None and g not in graphs:
             out.append(Problem(f"{path}.graph", g, f"the name of a graph in [graphs] ({', '.join(names)})"))
@@ -414,6 +417,9 @@ def _random_topology(table: f.Table, graphs: dict[str, Graph], spec: TopologySpe
         for key in ("dwell_min", "dwell_max"):
             if key not in table:
                 out.append(Problem(f"topology.{key}", "<missing>", "required with mode = 'random' (Assumption 4.5 bounds)"))
+        return None
+    if not spec.dwell_max / dt < 2**53:
+        out.append(Problem("topology.dwell_max", spec.dwell_max, f"fewer than 2^53 samples of dt = {dt}"))
         return None
     lo, hi = round(spec.dwell_min / dt), round(spec.dwell_max / dt)
     if hi - lo < 2:

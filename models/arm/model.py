@@ -164,7 +164,7 @@ class ArmSwitched:
         sw = p.switching
         for key in ("period", "min_dwell", "max_dwell"):
             v = getattr(sw, key)
-            if v is not None and (round(v / s.dt) < 1 or abs(round(v / s.dt) * s.dt - v) > 1e-9 * max(1.0, v)):
+            if v is not None and (not v / s.dt < 2**53 or round(v / s.dt) < 1 or abs(round(v / s.dt) * s.dt - v) > 1e-9 * max(1.0, v)):
                 out.append(Problem(f"switching.{key}", v, f"a whole, positive number of samples of dt = {s.dt:g}"))
 
         slope = filter_slope(p.gains.a, p.gains.k)
