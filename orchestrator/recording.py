@@ -35,6 +35,9 @@ from etswarm.orchestrator.results import Results
 TIMELINE = "sim_time"
 
 
+SERIES_PER_ENTITY = 32  # followers above which errors, states, events and intervals are one entity each of many series
+
+
 def error_name(s: Scenario) -> str:
     """What the model calls its error ("consensus error", ...): its optional error_name(s), or "error"."""
     return str(s.model.error_name(s)) if isinstance(s.model, NamesItsError) else "error"
@@ -80,19 +83,50 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
     stream.save(str(tmp), default_blueprint=blueprint(s))
     dt = s.dt
     times = np.array(rec.trace.samples) * dt
+    batched = len(s.followers) > SERIES_PER_ENTITY
     if len(times):
         time_col = rr.TimeColumn(TIMELINE, duration=times)
-        for i in s.followers:
-            stream.send_columns(f"/error/{i}", indexes=[time_col],
-                                columns=rr.Scalars.columns(scalars=rec.trace.errors_of(i)))
-        for a in s.agents:
-            xs = rec.trace.states_of(a.id)
-            stream.send_columns(f"/state/{a.id}", indexes=[time_col], columns=rr.Scalars.columns(scalars=xs))
+        if batched:  # one entity of many series: a chunk each instead of one per agent (1024 agents: 2.6 s -> a few ms)
+            errors = np.stack([rec.trace.errors_of(i) for i in s.followers], axis=1)
+            stream.log("/error", rr.SeriesLines(names=[f"follower {i}" for i in s.followers]), static=True)
+            stream.send_columns("/error", indexes=[time_col], columns=rr.Scalars.columns(scalars=errors))
+            states = np.concatenate([rec.trace.states_of(a.id) for a in s.agents], axis=1)
+            stream.log("/state", rr.SeriesLines(names=[f"x_{a.id}_{c + 1}" for a in s.agents for c in range(s.state_size)]), static=True)
+            stream.send_columns("/state", indexes=[time_col], columns=rr.Scalars.columns(scalars=states))
+        else:
+            for i in s.followers:
+                stream.send_columns(f"/error/{i}", indexes=[time_col],
+                                    columns=rr.Scalars.columns(scalars=rec.trace.errors_of(i)))
+            for a in s.agents:
+                xs = rec.trace.states_of(a.id)
+                stream.send_columns(f"/state/{a.id}", indexes=[time_col], columns=rr.Scalars.columns(scalars=xs))
         if s.state_size == 2 and not (isinstance(s.model, StatesInPlane) and not s.model.paths_in_plane):  # a model whose states are no points says so
-            for i, path_i in _relative_paths(s, rec).items():
-                stream.log(f"/trajectory/{i}", rr.LineStrips2D([path_i], labels=[f"follower {i}"]), static=True)
+            paths = _relative_paths(s, rec)
+            if batched:
+                stream.log("/trajectory", rr.LineStrips2D(list(paths.values()), labels=[f"follower {i}" for i in paths]), static=True)
+            else:
+                for i, path_i in paths.items():
+                    stream.log(f"/trajectory/{i}", rr.LineStrips2D([path_i], labels=[f"follower {i}"]), static=True)
     events = rec.events.sorted().columns()
-    if len(events["sample"]):
+    if len(events["sample"]) and batched:  # the raster and the intervals as one entity each: a point per broadcast
+        ev_times = events["sample"] * dt
+        stream.send_columns("/messages/cumulative", indexes=[rr.TimeColumn(TIMELINE, duration=ev_times)],
+                            columns=rr.Scalars.columns(scalars=np.arange(1, len(ev_times) + 1, dtype=float)))
+        row_of = {i: row for row, i in enumerate(s.followers, start=1)}
+        rows = np.array([row_of.get(int(i), 0) for i in events["sender"]], dtype=float)
+        stream.log("/events", rr.SeriesPoints(names=["agent (row)"], marker_sizes=[1.5]), static=True)
+        stream.send_columns("/events", indexes=[rr.TimeColumn(TIMELINE, duration=ev_times)], columns=rr.Scalars.columns(scalars=rows))
+        order = np.lexsort((events["sample"], events["sender"]))
+        senders, ks = events["sender"][order], events["sample"][order]
+        later = np.r_[False, senders[1:] == senders[:-1]]  # a broadcast after the same sender's previous one
+        if later.any():
+            gaps = (ks[1:] - ks[:-1])[later[1:]] * dt
+            at = ks[later] * dt
+            by_time = np.argsort(at, kind="stable")
+            stream.log("/intervals", rr.SeriesPoints(names=["inter-event interval"], marker_sizes=[1.5]), static=True)
+            stream.send_columns("/intervals", indexes=[rr.TimeColumn(TIMELINE, duration=at[by_time])],
+                                columns=rr.Scalars.columns(scalars=gaps[by_time].astype(float)))
+    elif len(events["sample"]):
         ev_times = events["sample"] * dt
         stream.send_columns("/messages/cumulative", indexes=[rr.TimeColumn(TIMELINE, duration=ev_times)],
                             columns=rr.Scalars.columns(scalars=np.arange(1, len(ev_times) + 1, dtype=float)))

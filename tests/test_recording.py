@@ -57,3 +57,22 @@ def test_virtual_clock_recordings_are_deterministic(tmp_path: Path) -> None:
     out = subprocess.run([str(rerun), "rrd", "compare", str(tmp_path / "a" / "run.rrd"), str(tmp_path / "b" / "run.rrd")],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_a_large_run_is_recorded_as_one_entity_of_many_series(tmp_path: Path) -> None:
+    """Above 32 followers, errors, states, events and intervals are one entity each (a chunk per entity,
+    not one per agent): the same numbers, each series named."""
+    path = tmp_path / "ring.toml"
+    assert main(["generate", "--followers", "40", "--duration", "0.2", "--c", "0.02", "-o", str(path)]) == 0
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "o"), "--quiet", "--trace", "csv"]) == 0
+    res = json.loads((tmp_path / "o" / "results.json").read_text())
+    rrd = tmp_path / "o" / "run.rrd"
+    names = entities(rrd)
+    assert {"/error", "/state", "/events", "/intervals", "/trajectory", "/messages/cumulative"} <= names
+    assert not any(n.startswith("/error/") or n.startswith("/events/") for n in names)
+    errors = scalars(rrd, "/error")
+    assert len(errors) == 201 and len(errors[-1]) == 40
+    assert errors[-1] == [res["final_error"][str(i)] for i in range(1, 41)]
+    total = sum(res["broadcasts"].values()) + sum(res["switch_broadcasts"].values())
+    assert len(scalars(rrd, "/events")) == total and scalars(rrd, "/messages/cumulative")[-1] == [float(total)]
+    assert len(scalars(rrd, "/intervals")) == total - 40  # every broadcast after each sender's first
