@@ -35,7 +35,7 @@ from etswarm.contracts.messages import (
     Telemetries,
     Telemetry,
 )
-from etswarm.contracts.rows import Rows
+from etswarm.contracts.rows import SMALL, Rows
 
 VERSION = 4  # 3: Control and Report carry the run's capability token; 4: vectors by agent as columns (_vecs)
 
@@ -96,11 +96,11 @@ def _vecs(states: Mapping[int, np.ndarray]) -> dict[str, Any] | dict[int, list[f
     """Vectors by agent id. Vectors of one length travel as columns: the ids, the length and the
     float64 values of all of them as one little-endian binary (one msgpack object for 256 agents instead
     of 256 lists); others as a map of lists."""
-    if isinstance(states, Rows):
+    if isinstance(states, Rows) and len(states) > SMALL:
         matrix = states.matrix
     else:
         vectors = list(states.values())
-        if not vectors or any(np.ndim(x) != 1 or len(x) != len(vectors[0]) for x in vectors):
+        if len(vectors) <= SMALL or any(np.ndim(x) != 1 or len(x) != len(vectors[0]) for x in vectors):
             return {i: np.asarray(x, dtype=float).tolist() for i, x in states.items()}
         matrix = np.array(vectors, dtype=float)
     ids = list(states.ids) if isinstance(states, Rows) else list(states.keys())

@@ -77,9 +77,12 @@ class Rows(Mapping[AgentId, np.ndarray]):
         return Rows(ids, self.matrix[rows], index)
 
 
+SMALL = 8  # agents up to which a plain dict of vectors is cheaper to make, encode and decode than one matrix
+
+
 def select(vectors: Mapping[AgentId, np.ndarray], ids: Sequence[AgentId]) -> Mapping[AgentId, np.ndarray]:
-    """The vectors of `ids` (Rows of Rows, a dict of a dict)."""
-    if isinstance(vectors, Rows):
+    """The vectors of `ids` (Rows of Rows, a dict of a dict or of a few)."""
+    if isinstance(vectors, Rows) and len(ids) > SMALL:
         return vectors.subset(tuple(ids))
     return {i: vectors[i] for i in ids}
 
@@ -98,7 +101,7 @@ def take_rows(vectors: Mapping[AgentId, np.ndarray], ids: Sequence[AgentId], wid
 def stacked(parts: Sequence[Mapping[AgentId, np.ndarray]]) -> Mapping[AgentId, np.ndarray]:
     """The vectors of several mappings of distinct agents as one (Rows when they all are Rows of one width)."""
     rows = [p for p in parts if isinstance(p, Rows)]
-    if len(rows) == len(parts) and len({r.matrix.shape[1] for r in rows}) == 1:
+    if len(rows) == len(parts) and len({r.matrix.shape[1] for r in rows}) == 1 and sum(map(len, rows)) > SMALL:
         ids = tuple(i for r in rows for i in r.ids)
         if len(set(ids)) == len(ids):
             return Rows(ids, np.concatenate([r.matrix for r in rows]))

@@ -24,9 +24,12 @@ def test_rows_read_as_the_dict_they_stand_for() -> None:
     assert np.array_equal(take_rows(rows, [9, 0]), X[[3, 0]])
     assert np.array_equal(take_rows(as_dict, [9, 0]), X[[3, 0]])  # a dict gives the same matrix
     assert take_rows({}, [], 2).shape == (0, 2)
-    sub = select(rows, (3, 9))
-    assert isinstance(sub, Rows) and list(sub) == [3, 9] and np.array_equal(sub.matrix, X[[1, 3]])
-    assert select(rows, (3, 9)).matrix is not X and select(rows, (0, 3, 5, 9)) is rows
+    few = select(rows, (3, 9))  # a few agents: a dict of their rows (cheaper to make and to encode)
+    assert not isinstance(few, Rows) and list(few) == [3, 9] and np.array_equal(few[9], X[3])
+    big = Rows(tuple(range(20)), np.arange(40.0).reshape(20, 2))
+    sub = select(big, tuple(range(2, 14)))
+    assert isinstance(sub, Rows) and list(sub) == list(range(2, 14)) and np.array_equal(sub.matrix, big.matrix[2:14])
+    assert select(big, tuple(range(20))) is big
     with pytest.raises(ValueError, match="a matrix of 3 rows"):
         Rows((1, 2, 3), X)
 
@@ -45,13 +48,15 @@ def test_merged_replaces_rows_and_leaves_both_inputs_as_they_were() -> None:
 def test_stacked_joins_the_hosts_inputs_as_one_matrix() -> None:
     from etswarm.contracts.rows import stacked
 
-    a, b = Rows((3, 4), np.array([[1.0], [2.0]])), Rows((1, 2), np.array([[3.0], [4.0]]))
+    a, b = Rows(tuple(range(10, 20)), np.arange(10.0)[:, None]), Rows(tuple(range(10)), np.arange(10.0, 20.0)[:, None])
     both = stacked([a, b])
-    assert isinstance(both, Rows) and list(both) == [3, 4, 1, 2] and [both[i].tolist() for i in (1, 2, 3, 4)] == [[3.0], [4.0], [1.0], [2.0]]
+    assert isinstance(both, Rows) and list(both) == [*range(10, 20), *range(10)] and both[0].tolist() == [10.0] and both[10].tolist() == [0.0]
+    small_ones = stacked([Rows((3,), np.array([[1.0]])), Rows((1,), np.array([[3.0]]))])  # a few agents: a dict
+    assert not isinstance(small_ones, Rows) and sorted(small_ones) == [1, 3]
     mixed = stacked([a, {1: np.array([3.0])}])  # not all Rows: a dict with the same vectors
-    assert not isinstance(mixed, Rows) and sorted(mixed) == [1, 3, 4]
+    assert not isinstance(mixed, Rows) and sorted(mixed) == [1, *range(10, 20)]
     twice = stacked([a, a])  # one agent twice (admission never lets it through): the dict's last-wins, not a matrix
-    assert not isinstance(twice, Rows) and sorted(twice) == [3, 4]
+    assert not isinstance(twice, Rows) and sorted(twice) == list(range(10, 20))
 
 
 def _route_all(spec: NetemSpec, samples: int = 40) -> tuple[list[list[tuple[int, int, int, int]]], dict[str, dict[str, object]]]:
@@ -95,9 +100,10 @@ def test_vectors_by_agent_travel_as_columns_bit_for_bit() -> None:
     from etswarm.contracts import codec
     from etswarm.contracts.messages import Actuate, Sense, Telemetry
 
-    X = np.array([[1.0, -0.0], [np.inf, np.nan], [5e-324, 1.7976931348623157e308]])
-    for message in (Sense(3, Rows((4, 1, 7), X), {0: np.array([0.5, 0.25])}), Telemetry(9, {1: X[0], 2: X[1], 3: X[2]}, 4),
-                    Actuate(2, "h0", Rows((1, 2, 3), X[:, :1]), {1: 1}, True)):
+    X = np.tile(np.array([[1.0, -0.0], [np.inf, np.nan], [5e-324, 1.7976931348623157e308]]), (4, 1))  # 12 agents: columns
+    ids = tuple(range(1, 13))
+    for message in (Sense(3, Rows(ids, X), {0: np.array([0.5, 0.25])}), Telemetry(9, {i: X[r] for r, i in enumerate(ids)}, 4),
+                    Actuate(2, "h0", Rows(ids, X[:, :1]), {1: 1}, True)):
         payload = codec.encode(message)
         vectors = next(v for v in msgpack.unpackb(payload, strict_map_key=False).values() if isinstance(v, dict) and "v" in v)
         assert isinstance(vectors["v"], bytes)  # one binary, not a list per agent
@@ -105,7 +111,7 @@ def test_vectors_by_agent_travel_as_columns_bit_for_bit() -> None:
         for field in ("states", "inputs", "leaders"):
             if hasattr(message, field):
                 sent, got = getattr(message, field), getattr(back, field)
-                assert isinstance(got, Rows) and list(got) == list(sent)
+                assert isinstance(got, Rows) == (len(sent) > 8) and list(got) == list(sent)  # a few: the map form
                 assert all(np.array_equal(got[i], sent[i], equal_nan=True) and np.signbit(got[i]).tolist() == np.signbit(sent[i]).tolist()
                            for i in sent)
     ragged = codec.decode(codec.encode(Telemetry(1, {1: np.zeros(2), 2: np.zeros(3)}, 0)))  # vectors of two lengths: the map form
