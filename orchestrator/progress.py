@@ -6,7 +6,6 @@ import sys
 import time
 from typing import TextIO
 
-
 LINE_EVERY_S = 10.0
 
 
