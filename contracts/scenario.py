@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import re
 import tomllib
 from collections.abc import Callable
@@ -178,8 +179,8 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
     duration = f.number(raw, "duration", "", out, default=None, check=lambda v: v > 0, expected="a positive number of seconds")
     seed = f.integer(raw, "seed", "", out, default=0, minimum=0)
     n_samples = None
-    if dt and duration and not duration / dt < 2**62:
-        out.append(Problem("duration", duration, f"a number of samples of dt = {dt} below 2^62 (duration / dt = {duration / dt:.3g})"))
+    if dt and duration and not math.isfinite(duration / dt):
+        out.append(Problem("duration", duration, f"a finite number of samples of dt = {dt} (duration / dt overflows)"))
     elif dt and duration:
         n_samples = round(duration / dt)
         if abs(n_samples * dt - duration) > 1e-9 * max(1.0, duration) or n_samples < 1:
@@ -191,6 +192,9 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
             out.append(Problem("duration", duration, f"at most {MAX_SAMPLES:,} samples, or --allow-long: duration / dt = "
                                                      f"{count} samples, about {hours:,.3g} h in-process for 4 followers "
                                                      "and longer distributed"))
+            n_samples = None
+        elif n_samples >= 2**53:
+            out.append(Problem("duration", duration, f"fewer than 2^53 samples of dt = {dt}, even with --allow-long"))
             n_samples = None
 
     ids: dict[int, str] = {}

@@ -105,7 +105,7 @@ def test_the_design_reports_the_bounds_and_the_dwell_time_recomputed_here() -> N
     (lambda d: d["controller"].update({"kn": [2.0, 2.0, 2.0, 1.5]}), "k_n4 > 1 / (4 (1/2 - epsilon)) = 2"),
     (lambda d: d["controller"].update({"p0": [0.0, 52.0]}), "(2-17)"),
     (lambda d: d["switching"].update({"require_dwell": True}), "a dwell of at least tau*"),
-    (lambda d: d["switching"].update({"period": 0.0015}), "switching.period: 0.0015 -- a whole number of samples"),
+    (lambda d: d["switching"].update({"period": 0.0015}), "switching.period: 0.0015 -- a whole, positive number of samples"),
     (lambda d: d["graphs"].update({"loop": {"edges": [[1, 2], [2, 3]], "leader_edges": []}}), "graphs"),
     (lambda d: d["switching"].update({"signal": "random"}), 'min_dwell and max_dwell in seconds with signal = "random"'),
 ])
