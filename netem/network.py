@@ -8,7 +8,7 @@ sender, sequence) so that both engines agree.
 """
 from __future__ import annotations
 
-from collections import Counter, defaultdict
+from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -45,9 +45,7 @@ class Network:
         self.delays_in = delays_in  # samples: the lock-step clock's delays (delay); seconds: a paced clock's (delay_ms, jitter_ms)
         self.spec = spec or NetemSpec()
         self._links: dict[LinkKey, LinkCounters] = defaultdict(LinkCounters)
-        self._fanouts: Counter[tuple[str, AgentId]] = Counter()  # (graph, sender) -> broadcasts routed on all-perfect links, not yet in _links
-        self._quick: dict[tuple[str, AgentId], tuple[AgentId, ...] | None] = {}
-        self._fans: dict[str, _Fan] = {}  # per graph: the receivers of every sender as arrays (route_batches)
+        self._fans: dict[str, _Fan] = {}  # per graph: every sender's receivers, whether its links are all perfect, its count
         self._state: dict[LinkKey, Link] = {}
         self._pending: dict[int, list[Delivery]] = defaultdict(list)
         self.sample = -1
@@ -68,13 +66,14 @@ class Network:
         graph = self.topology.graph_at(sample)
         now: list[Delivery] = []  # due at this sample, from links with something to emulate
         quick: list[Delivery] = []  # from senders whose every link is perfect: counted by fan-out
-        for b in sorted(broadcasts, key=lambda b: (b.sender, b.seq)):
+        ordered = sorted(broadcasts, key=lambda b: (b.sender, b.seq))
+        fan = self._fan_table(graph.name, max((b.sender for b in ordered), default=-1))
+        for b in ordered:
             if b.sample != sample:
                 raise ValueError(f"network: broadcast of agent {b.sender} from sample {b.sample} routed at sample {sample}")
-            receivers = self._all_perfect(graph.name, b.sender)
-            if receivers is not None:
-                self._fanouts[graph.name, b.sender] += 1
-                quick += [Delivery(r, sample, b) for r in receivers]
+            if fan.perfect[b.sender]:
+                fan.routed[b.sender] += 1
+                quick += [Delivery(r, sample, b) for r in self._receivers_of(graph.name, b.sender)]
                 continue
             for d, _seconds in self._fan_out(b):
                 (now if d.due == sample else self._pending[d.due]).append(d)
@@ -88,27 +87,15 @@ class Network:
     @property
     def links(self) -> dict[LinkKey, LinkCounters]:
         """What each directed link carried so far (sent, delivered, dropped by cause, delayed, duplicated)."""
-        for name, fan in self._fans.items():  # broadcasts routed as columns, counted per sender
+        for name, fan in self._fans.items():  # broadcasts routed on all-perfect links, counted per sender
             for sender in np.flatnonzero(fan.routed).tolist():
-                self._fanouts[name, sender] += int(fan.routed[sender])
-            fan.routed[:] = 0
-        if self._fanouts:
-            for (name, sender), count in self._fanouts.items():
+                count = int(fan.routed[sender])
                 for receiver in self._receivers[name, sender]:
                     counters = self._links[(sender, receiver)]
                     counters.sent += count
                     counters.delivered += count
-            self._fanouts.clear()
+            fan.routed[:] = 0
         return self._links
-
-    def _all_perfect(self, graph: str, sender: AgentId) -> tuple[AgentId, ...] | None:
-        """The sender's receivers in this graph when none of its links has anything to emulate, else None."""
-        key = (graph, sender)
-        found = self._quick.get(key, False)
-        if found is False:
-            receivers = self._receivers_of(graph, sender)
-            found = self._quick[key] = receivers if all(self._is_perfect((sender, r)) for r in receivers) else None
-        return found  # type: ignore[return-value]
 
     def _receivers_of(self, graph: str, sender: AgentId) -> tuple[AgentId, ...]:
         receivers = self._receivers.get((graph, sender))
@@ -162,7 +149,7 @@ class Network:
             indptr = np.zeros(size + 1, dtype=np.int64)
             indptr[1:] = np.cumsum([len(r) for r in receivers])
             indices = np.array([j for r in receivers for j in r], dtype=np.int64)
-            perfect = np.array([self._all_perfect(graph, i) is not None for i in range(size)], dtype=bool)
+            perfect = np.array([all(self._is_perfect((i, r)) for r in rs) for i, rs in enumerate(receivers)], dtype=bool)
             routed = np.zeros(size, dtype=np.int64)
             if fan is not None:
                 routed[: len(fan.routed)] = fan.routed

@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 
 import numpy as np
-from etswarm.contracts.rows import Index, Rows
+from etswarm.contracts.rows import Index, Rows, take_rows
 from etswarm.contracts.sampling import apply_rows, zoh
 from etswarm.contracts.topology import AgentId
 from etswarm.plant.inputs import require_inputs
@@ -55,7 +55,7 @@ class LinearPlant:
         X = apply_rows(self._X, self.Ad)
         if len(self._follower_rows):
             if isinstance(inputs, Rows) and inputs.matrix.shape[1] == self.m:
-                U = inputs.matrix if inputs.ids == self._follower_ids else inputs.matrix[inputs.indices(self._follower_ids)]
+                U = take_rows(inputs, self._follower_ids)
             else:
                 U = np.array([np.asarray(inputs[i], dtype=float).reshape(self.m) for i in self._follower_ids])
             X[self._follower_rows] += apply_rows(U, self.Bd)
