@@ -161,11 +161,15 @@ def test_tls_between_the_routers(lab: Lab, tmp_path: Path) -> None:
                                  "--zenoh-config", str(hub_tls), "--out", str(tmp_path / "o"), "--quiet")
         _, err = run.communicate(timeout=DEADLINE_S)
         assert run.returncode == 0, err + (tmp_path / "t1.log").read_text()
-    finally:
+    finally:  # as Lab.close: a daemon still closing its Zenoh session after 30 s is killed (the run's checks are below)
         for proc in procs:
             proc.terminate()
         for proc in procs:
-            proc.wait(timeout=30)
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
     res = json.loads((tmp_path / "o" / "results.json").read_text())
     assert res["hub"].startswith("tls/") and set(res["daemons"]) == {"t1", "t2"}
     assert res["broadcasts"] == ref["broadcasts"] and (tmp_path / "o" / "events.csv").read_bytes() == (tmp_path / "ref" / "events.csv").read_bytes()
