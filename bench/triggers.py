@@ -7,7 +7,8 @@ at the error of continuous broadcast.
 Scenarios: consensus_fixed, consensus_switching, containment (linear agents, chapters 4-5, 20 s) and
 the single-integrator examples dfj_4agents and random10 (examples/dfj, 10 s). Per run, from trace.csv
 and results.json (in-process engine):
-- messages: every inter-agent broadcast (trigger, switch, heartbeat);
+- messages: every inter-agent broadcast (trigger, switch, heartbeat); the state samples that dfj and
+  meng_chen exchange for their tests are counted apart (the tables' last column), not in messages;
 - final error: the mean over the last 10% of the run of the sum of the followers' errors (the error at
   one instant says little where it oscillates, as consensus_fixed's does);
 - deviation: the RMS over the run of ||x(t) - x_cont(t)||, the distance of the followers' states from
@@ -52,13 +53,15 @@ GRID: dict[str, tuple[str, dict[str, Any], tuple[float, float]]] = {
     "zoh": ("c", {}, (1e-3, 1.0)),
     "time_decay": ("c0", {"c1": 0.1, "alpha": 0.5}, (1e-4, 1.0)),
     "mixed": ("c0", {"c": 0.02}, (1e-4, 1.0)),
-    "periodic_event": ("c", {"h": 10}, (1e-3, 1.0)),
+    "periodic_event_held": ("c", {"period": 10}, (1e-3, 1.0)),
     "dynamic": ("sigma", {"theta": 1.0, "beta": 1.0, "eta0": 0.01}, (1e-6, 0.5)),
     "periodic": ("period", {}, (2, 500)),
 }
 SINGLE_GRID: dict[str, tuple[str, dict[str, Any], tuple[float, float]]] = {
-    "dfj": ("sigma", {}, (0.05, 0.95)),
-    "self_triggered": ("sigma", {}, (0.05, 0.95)),
+    "dfj": ("sigma", {}, (0.05, 0.95)),  # the paper's: z_i of the neighbours' state samples, exchanged every sample
+    "meng_chen": ("sigma", {"h": 0.01}, (1e-3, 0.5)),  # state samples every h = 10 samples
+    "dfj_held": ("sigma", {}, (0.05, 0.95)),
+    "self_triggered_held": ("sigma", {}, (0.05, 0.95)),
     **{k: v for k, v in GRID.items() if k != "zoh"},  # A = 0: zoh is the estimate rule there
 }
 
@@ -84,6 +87,7 @@ def one(job: tuple[str, str, dict[str, Any], str | None, float | None]) -> dict[
     tail = t >= 0.9 * t[-1]
     low = [v for v in r.min_interval_s.values() if v is not None]
     return {"scenario": name, "rule": rule, "key": key, "value": value, "messages": r.total_messages(),
+            "state_samples": r.total_state_samples(),
             "continuous": r.continuous_broadcasts * len(followers), "final_error": float(errors[tail].mean()),
             "t10": r.time_to_10pct_s, "min_interval_s": min(low) if low else None, "states": states.tolist(),
             "errors": errors.tolist(), "broadcasts": r.broadcasts, "complete": r.complete}
@@ -141,8 +145,8 @@ def main() -> int:
         print(f"\n### {name}\n")
         print(f"continuous broadcast: {cont['messages']} messages, final error {cont['final_error']:.4g}\n")
         print("| rule | at final error within 10% of continuous: messages (share) | parameter | time to 10% s | min interval ms "
-              "| at deviation <= 5%: messages (share) | parameter |")
-        print("|---|---|---|---|---|---|---|")
+              "| at deviation <= 5%: messages (share) | parameter | state samples (first column's point) |")
+        print("|---|---|---|---|---|---|---|---|")
         for rule in (GRID if name in LINEAR else SINGLE_GRID):
             mine = [d for d in rows if d["rule"] == rule and d["complete"]]
             if rule == "estimate" and name in LINEAR:
@@ -162,12 +166,14 @@ def main() -> int:
             cb, pb = cell(b)
             t10 = "-" if a is None or a["t10"] is None else f"{a['t10']:.3g}"
             mi = "-" if a is None or a["min_interval_s"] is None else f"{1000 * a['min_interval_s']:.3g}"
-            print(f"| {rule} | {ca} | {pa} | {t10} | {mi} | {cb} | {pb} |")
+            samples = "-" if a is None or not a.get("state_samples") else str(a["state_samples"])
+            print(f"| {rule} | {ca} | {pa} | {t10} | {mi} | {cb} | {pb} | {samples} |")
         if name in LINEAR:
             print(f"\n(the dissertation's given c: {given['messages']} messages, final error {given['final_error']:.4g}, "
                   f"deviation {given['deviation']:.3f})")
         out[name] = {"continuous": {k: cont[k] for k in ("messages", "final_error")},
-                     "points": [{k: d[k] for k in ("rule", "key", "value", "messages", "final_error", "deviation", "t10", "min_interval_s")}
+                     "points": [{k: d[k] for k in ("rule", "key", "value", "messages", "state_samples", "final_error", "deviation", "t10",
+                                                   "min_interval_s")}
                                 for d in rows],
                      "pareto": {rule: [(d["messages"], d["final_error"]) for d in pareto([d for d in rows if d["rule"] == rule])]
                                 for rule in {d["rule"] for d in rows}}}
@@ -223,7 +229,7 @@ def replot(names: list[str], folder: Path) -> int:
 def trigger_table(name: str, rule: str, keys: dict[str, Any]) -> dict[str, Any]:
     """[trigger] of one point: the rule and its keys; the DFJ rules keep the scenario's a."""
     table = {"rule": rule, **keys}
-    if rule in ("dfj", "self_triggered"):
+    if rule in ("dfj", "dfj_held", "self_triggered_held"):
         table["a"] = load(LINEAR.get(name) or SINGLE[name])["trigger"]["a"]
     return table
 

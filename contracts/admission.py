@@ -58,6 +58,7 @@ class Facts:
     input_size: int | None = None  # known to the plant, the only receiver of inputs
     token: str | None = None  # the run's capability; None: not known yet (a stop is then honoured)
     fed: frozenset[int] | None = None  # whose states a Sense may carry beside the host's own (None: the leaders)
+    state_samples: bool = False  # the model's agents send state samples (kind "sample") besides their events
 
     @classmethod
     def bare(cls) -> Facts:
@@ -66,10 +67,12 @@ class Facts:
 
     @classmethod
     def of(cls, s: Any, hosts: Mapping[str, Iterable[int]], input_size: int | None = None, token: str | None = None) -> Facts:
+        from etswarm.contracts.capabilities import ExchangesStateSamples
         from etswarm.contracts.model import fed_any
 
+        samples = isinstance(s.model, ExchangesStateSamples) and bool(s.model.exchanges_state_samples(s))
         return cls({h: frozenset(ids) for h, ids in hosts.items()}, frozenset(s.followers), frozenset(a.id for a in s.agents),
-                   s.n_samples, s.state_size, input_size, token, fed_any(s))
+                   s.n_samples, s.state_size, input_size, token, fed_any(s), samples)
 
 
 def admit(topic: str, key: str, payload: bytes, facts: Facts) -> tuple[Message | None, str | None]:
@@ -122,6 +125,8 @@ def _states(states: Mapping[int, Any], ids: Iterable[int], size: int | None, wha
 def _broadcast(b: Broadcast, facts: Facts) -> str | None:
     if b.sender not in facts.followers:
         return f"sender {b.sender} is not a follower of the run"
+    if b.kind == "sample" and not facts.state_samples:
+        return "a state sample (kind 'sample') in a run whose agents exchange none"
     return _sample(b.sample, facts) or _states({b.sender: b.state}, facts.followers, facts.state_size, "state")
 
 
@@ -147,8 +152,11 @@ def _bcast(msg: Broadcasts, tail: list[str], facts: Facts) -> str | None:
     if wrong:
         return wrong
     senders = [b.sender for b in msg.items]
-    if len(set(senders)) != len(senders) or not set(senders) <= ids:
-        return f"broadcasts of agents {senders[:8]}: host {msg.host}'s agents, each at most once a sample"
+    events = [b.sender for b in msg.items if b.kind != "sample"]
+    samples = len(senders) - len(events)
+    if len(set(events)) != len(events) or not set(senders) <= ids or (samples and len({b.sender for b in msg.items if b.kind == "sample"}) != samples):
+        return (f"broadcasts of agents {senders[:8]}: host {msg.host}'s agents, each at most once a sample"
+                f"{' (and one state sample)' if facts.state_samples else ''}")
     return _broadcasts_of(msg.items, msg.host, ids, msg.sample, f"host {msg.host}'s broadcasts", facts)
 
 

@@ -33,6 +33,15 @@ class Senses(Protocol):
 
 
 @runtime_checkable
+class ExchangesStateSamples(Protocol):
+    """Agents that send their neighbours state samples (Broadcast kind "sample") besides their events,
+    for triggers on the neighbours' current states (models/average/exchange.py): then each agent may
+    send one event and one state sample at a sample. Without it, admission refuses kind "sample"."""
+
+    def exchanges_state_samples(self, s: Scenario) -> bool: ...
+
+
+@runtime_checkable
 class RunsAhead(Protocol):
     """The event clock (runtime/event_clock.py): a replica of agent i and the agents it is fed, whose
     arithmetic per agent is the full plant's (an agent run ahead on it computes the true state bit for bit)."""

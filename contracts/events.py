@@ -1,6 +1,7 @@
 """The record of a run's broadcasts, compact: 13 bytes a broadcast instead of a tuple of Python objects.
 
-One row per inter-agent broadcast: (sample, sender, kind, seq), the rows of events.csv. Netem keeps one
+One row per inter-agent broadcast: (sample, sender, kind, seq), the rows of events.csv (state samples,
+kind "sample", among them: `events_only` leaves them out). Netem keeps one
 (it receives every broadcast by protocol) and sends it in its report as packed columns; the
 orchestrator keeps one from its tap (the live view, and the record of a run that ended early). Rows
 iterate as tuples and sort as tuples would (kinds are coded in alphabetical order). Pure.
@@ -57,6 +58,13 @@ class EventLog:
         c = self.columns()
         order = np.lexsort((c["seq"], c["kind"], c["sender"], c["sample"]))
         return self.taken(order)
+
+    def events_only(self) -> EventLog:
+        """The rows that are events: without the state samples (kind "sample") of the rules that
+        exchange them (models/average/exchange.py); the log itself when it has none."""
+        kinds = self.columns()["kind"]
+        samples = kinds == KIND_CODES["sample"]
+        return self.taken(np.flatnonzero(~samples)) if samples.any() else self
 
     def before(self, sample: int) -> EventLog:
         """The rows of samples before `sample`, in their order."""

@@ -70,6 +70,16 @@ def integer(table: Table, key: str, path: str, out: list[Problem], *, default: A
     return value
 
 
+def boolean(table: Table, key: str, path: str, out: list[Problem], *, default: Any = _MISSING) -> bool | None:
+    value = table.get(key, _MISSING)
+    if value is _MISSING:
+        return None if default is _MISSING else default
+    if not isinstance(value, bool):
+        out.append(Problem(join(path, key), value, "true or false"))
+        return None
+    return value
+
+
 def string(table: Table, key: str, path: str, out: list[Problem], *, default: Any = _MISSING,
            choices: tuple[str, ...] | None = None) -> str | None:
     value = table.get(key, _MISSING)

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from etswarm.contracts.topology import AgentId
 
-KINDS = ("initial", "trigger", "switch", "heartbeat")
+KINDS = ("initial", "trigger", "switch", "heartbeat", "sample")
 CONTROLS = ("go", "end", "stop")
 
 
@@ -28,7 +28,9 @@ class Broadcast:
     sender: AgentId
     sample: int
     seq: int  # per-sender sequence number, from 0
-    kind: str  # "initial" (t = 0), "trigger" (4-20 fired), "switch" (gained a neighbour), "heartbeat" (mitigation)
+    kind: str  # "initial" (t = 0), "trigger" (4-20 fired), "switch" (gained a neighbour), "heartbeat" (mitigation),
+    # "sample" (a state sample for the neighbours' triggers, not an event: rules that sense their neighbours'
+    # current states, models/average/exchange.py; counted apart)
     state: np.ndarray
 
 

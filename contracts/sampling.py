@@ -95,10 +95,15 @@ def apply_rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:
     return out
 
 
-def row_norms(X: np.ndarray) -> np.ndarray:
-    """The Euclidean norm of every row, its squares summed in column order (as apply_rows)."""
-    total = X[:, 0] * X[:, 0]
+def row_squares(X: np.ndarray) -> np.ndarray:
+    """The squared Euclidean norm of every row, its squares summed in column order (as apply_rows)."""
+    total: np.ndarray = X[:, 0] * X[:, 0]
     for j in range(1, X.shape[1]):
         total = total + X[:, j] * X[:, j]
-    out: np.ndarray = np.sqrt(total)
+    return total
+
+
+def row_norms(X: np.ndarray) -> np.ndarray:
+    """The Euclidean norm of every row, its squares summed in column order (as apply_rows)."""
+    out: np.ndarray = np.sqrt(row_squares(X))
     return out

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from etswarm.contracts.admission import Dropped
 from etswarm.contracts.capabilities import TimedErrors
-from etswarm.contracts.events import EventLog
+from etswarm.contracts.events import KIND_CODES, EventLog
 from etswarm.contracts.messages import Broadcast, Broadcasts, Report, Telemetries, Telemetry
 from etswarm.contracts.reports import checked
 from etswarm.contracts.scenario import Scenario
@@ -93,7 +93,9 @@ class Collector:
 
     def totals(self, control_sent: int, clock: str) -> dict[str, Any]:
         """messages (inter-agent: per sender, per link, deliveries) and plumbing, from the reports."""
-        senders = self.rec.events.columns()["sender"]
+        columns = self.rec.events.columns()
+        state_sample = columns["kind"] == KIND_CODES["sample"]  # not events: counted apart
+        senders = columns["sender"][~state_sample]
         followers = np.array(self.s.followers, dtype=np.int64)
         n = np.bincount(np.searchsorted(followers, senders), minlength=len(followers) + 1) if len(senders) else np.zeros(len(followers) + 1, int)
         strangers = int(len(senders) - np.isin(senders, followers).sum())
@@ -114,7 +116,7 @@ class Collector:
         out: dict[str, Any] = {
             "messages": {"per_sender": per_sender, "per_link": links,
                          "delivered": sum(int(c.get("delivered", 0)) for c in links.values()),
-                         "broadcasts": sum(per_sender.values())},
+                         "broadcasts": sum(per_sender.values()), "state_samples": int(np.count_nonzero(state_sample))},
             "plumbing": plumbing,
             "events_source": self.events_source,
             "netem_rounds": plant.get("rounds") if clock in ("virtual", "event") else None,  # samples netem routed (broadcasts sent or deliveries due)

@@ -119,9 +119,10 @@ class Diverged(RunError):
 
 
 def intervals(recorder: Recorder) -> tuple[dict[str, float | None], dict[str, float | None]]:
-    """Mean and minimum time between consecutive broadcasts (of any kind) of each follower."""
+    """Mean and minimum time between consecutive broadcasts (of any kind but state samples, which are
+    not events) of each follower."""
     dt = recorder.scenario.dt
-    c = recorder.events.columns()
+    c = recorder.events.events_only().columns()
     order = np.lexsort((c["sample"], c["sender"]))  # by sender, then sample
     senders, samples = c["sender"][order], c["sample"][order].astype(np.int64)
     ids = np.array(recorder.scenario.followers, dtype=np.int64)
@@ -143,7 +144,7 @@ def build_results(s: Scenario, d: Any, rec: Recorder, *, engine: str, clock: str
     by_kind: dict[str, dict[str, int]] = {}
     size = 1 + max([*s.followers, int(c["sender"].max(initial=0))])
     for kind, codes in (("broadcast", [KIND_CODES["initial"], KIND_CODES["trigger"]]), ("switch", [KIND_CODES["switch"]]),
-                        ("heartbeat", [KIND_CODES["heartbeat"]])):
+                        ("heartbeat", [KIND_CODES["heartbeat"]]), ("sample", [KIND_CODES["sample"]])):
         n = np.bincount(c["sender"][np.isin(c["kind"], codes)], minlength=size)
         by_kind[kind] = {str(i): int(n[i]) for i in s.followers}
     counts, switch_counts = by_kind["broadcast"], by_kind["switch"]
@@ -156,6 +157,7 @@ def build_results(s: Scenario, d: Any, rec: Recorder, *, engine: str, clock: str
         **_described(s, d),
         netem={"perfect": s.netem.perfect, "seed": s.netem.seed, "crashes": {str(i): k for i, k in s.netem.crashes.items()}},
         broadcasts=counts, switch_broadcasts=switch_counts, heartbeat_broadcasts=by_kind["heartbeat"],
+        state_samples=by_kind["sample"] if any(by_kind["sample"].values()) else {},
         mean_interval_s=mean, min_interval_s=low,
         initial_error={str(i): v for i, v in first[1].items()} if first else None,
         final_error={str(i): v for i, v in last[1].items()} if last else None,

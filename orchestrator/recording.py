@@ -107,7 +107,7 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
             else:
                 for i, path_i in paths.items():
                     stream.log(f"/trajectory/{i}", rr.LineStrips2D([path_i], labels=[f"follower {i}"]), static=True)
-    events = rec.events.sorted().columns()
+    events = rec.events.events_only().sorted().columns()  # state samples are no events (results.json counts them)
     if len(events["sample"]) and batched:  # the raster and the intervals as one entity each: a point per broadcast
         ev_times = events["sample"] * dt
         stream.send_columns("/messages/cumulative", indexes=[rr.TimeColumn(TIMELINE, duration=ev_times)],

@@ -65,6 +65,9 @@ class Results:
     checks: dict[str, Any] | None = None  # what the model's plant checked at every sample; "violations" flag the run
     puts: int | None = None  # every message every role published, inter-agent and plumbing, the orchestrator's controls too
     daemons: dict[str, Any] | None = None  # --daemons: name -> host, cores, slots, the processes and agents it ran
+    # state samples each follower sent its neighbours for their triggers (rules that sense current states: dfj,
+    # meng_chen); inter-agent messages, but not events: apart from broadcasts and from messages_per_agent
+    state_samples: PerAgent = field(default_factory=dict)
 
     @property
     def violations(self) -> list[str]:
@@ -80,6 +83,9 @@ class Results:
 
     def total_messages(self) -> int:
         return sum(self.messages_per_agent().values())
+
+    def total_state_samples(self) -> int:
+        return sum(int(n) for n in self.state_samples.values())
 
     def to_json(self) -> dict[str, Any]:
         out = {"schema": self.schema}

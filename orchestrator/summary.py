@@ -38,6 +38,8 @@ def summary(r: Results, timing: bool = True) -> str:
     continuous = r.continuous_broadcasts * len(ids)
     share = f"{100 * total / continuous:.2f}%" if continuous else "-"
     lines.append(f"  total  {total} inter-agent broadcasts; continuous broadcast would send {continuous} ({share})")
+    if r.state_samples:
+        lines.append(f"  plus {r.total_state_samples()} state samples sent to neighbours for their triggers (counted apart, not events)")
     heartbeats = sum(r.heartbeat_broadcasts.values())
     if heartbeats:
         lines.append(f"  of which heartbeat re-broadcasts {heartbeats}")

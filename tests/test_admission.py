@@ -12,6 +12,8 @@ FACTS = Facts({"h0": frozenset({1, 2}), "h1": frozenset({3})}, frozenset({1, 2, 
 X = np.zeros(2)
 U = np.zeros(1)
 B = Broadcast(2, 10, 0, "trigger", X)
+SAMPLES = Facts(FACTS.hosts, FACTS.followers, FACTS.agents, 100, 2, 1, "tok", state_samples=True)  # a run of dfj or meng_chen
+S = Broadcast(2, 10, 1, "sample", X)
 
 ADMITTED = [
     ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (Broadcast(1, 10, 3, "trigger", X), B))),
@@ -54,7 +56,17 @@ REFUSED = [  # (topic, key, message, words of the reason)
     ("report", K.report("agent", "h1"), Report("plant", "plant", {}, "tok"), "a report of plant/plant on the key of agent/h1"),
     ("report", K.report("agent", "h1"), Report("agent", "h1", {}, "guess"), "without the run's capability"),
     ("control", K.control(), Control("stop"), "without the run's capability"),
+    ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (B, S)), "a state sample (kind 'sample') in a run whose agents exchange none"),
+    ("inbox", K.inbox(3), Delivery(3, 11, S), "a state sample (kind 'sample') in a run whose agents exchange none"),
 ]
+
+
+def test_in_a_run_of_state_samples_an_agent_sends_one_event_and_one_sample_a_sample_at_most() -> None:
+    assert problem("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (B, S)), SAMPLES) is None
+    assert problem("inbox", K.inbox(3), Delivery(3, 11, S), SAMPLES) is None
+    for twice in ((B, S, S), (B, B, S), (B, B)):
+        why = problem("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", twice), SAMPLES)
+        assert why is not None and "each at most once a sample (and one state sample)" in why
 
 
 @pytest.mark.parametrize("topic, key, msg", ADMITTED)

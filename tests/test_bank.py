@@ -11,9 +11,10 @@ from etswarm.contracts.columns import delivery_columns
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.sampling import apply_rows, row_norms
 from etswarm.contracts.topology import Graph
+from etswarm.models.average.held_rules import SelfTriggeredHeld
 from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
 from etswarm.models.consensus.bank_rules import PerAgent, Relative, stack
-from etswarm.models.consensus.literature_rules import DynamicTrigger, MixedTrigger, PeriodicEventTrigger, SelfTriggered, TimeDecayTrigger
+from etswarm.models.consensus.literature_rules import DynamicTrigger, MixedTrigger, PeriodicEventTrigger, TimeDecayTrigger
 from etswarm.models.consensus.triggers import ContinuousTrigger, EstimateTrigger, PeriodicTrigger
 
 A = np.array([[1.0, 1.0], [0.0, 1.0]])
@@ -70,11 +71,11 @@ def _drive(banks: list[FollowerBank], seed: int, columns: bool = False) -> list[
 
 def _rules(name: str) -> list[object]:
     make = {"estimate": lambda i: EstimateTrigger(0.02 * i), "mixed": lambda i: MixedTrigger(0.02, 0.001 * i),
-            "dynamic": lambda i: DynamicTrigger(0.5, 1.0, 1.0, 1.0, 0.01 * i), "self_triggered": lambda i: SelfTriggered(0.05, DT)}[name]
+            "dynamic": lambda i: DynamicTrigger(0.5, 1.0, 1.0, 1.0, 0.01 * i), "self_triggered_held": lambda i: SelfTriggeredHeld(0.05, DT)}[name]
     return [make(i) for i in IDS]
 
 
-@pytest.mark.parametrize("rule", ["estimate", "mixed", "dynamic", "self_triggered"])
+@pytest.mark.parametrize("rule", ["estimate", "mixed", "dynamic", "self_triggered_held"])
 @pytest.mark.parametrize("split", [[5], [2, 3], [1, 1, 1, 1, 1]])
 def test_a_bank_of_several_agents_is_its_agents_one_by_one(rule: str, split: list[int]) -> None:
     def banks(split: list[int]) -> list[FollowerBank]:

@@ -17,7 +17,7 @@ from tests.helpers import ROOT, SCENARIOS
 def test_every_shipped_model_and_the_kuramoto_example_pass_check_model(path: Path) -> None:
     passed = check_model(path, duration=0.3)
     assert {"one seed, one result", "the distributed engine is the in-process engine", "a host of one agent is a host of all"} <= set(passed)
-    if path.stem in ("consensus_switching", "dfj_4agents"):  # the models that run on the event clock
+    if path.stem == "consensus_switching":  # runs on the event clock (dfj_4agents' rule "dfj" exchanges state samples: refused)
         assert "the event clock is the lock-step clock" in passed
 
 

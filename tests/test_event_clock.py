@@ -79,7 +79,7 @@ CASES: dict[str, dict[str, Any]] = {
     "time_decay": short("consensus_fixed", 2.0, **rule("time_decay", c0=0.01, c1=0.1, alpha=0.5)),
     "mixed": short("containment", 2.0, **rule("mixed", c=0.02, c0=0.01)),
     "dynamic": short("consensus_switching", 3.0, **rule("dynamic", sigma=0.01, theta=1.0, beta=1.0, eta0=0.01)),
-    "periodic_event": short("consensus_fixed", 2.0, **rule("periodic_event", c=0.05, h=10)),
+    "periodic_event_held": short("consensus_fixed", 2.0, **rule("periodic_event_held", c=0.05, period=10)),
     "periodic": short("consensus_fixed", 2.0, **rule("periodic", period=25)),
     "zoh": short("consensus_fixed", 2.0, **rule("zoh", c=0.05)),
     "continuous": short("consensus_fixed", 0.5, **rule("continuous")),
@@ -111,11 +111,11 @@ def test_generated_scenarios_on_the_event_clock(tmp_path: Path, graph: str, n: i
     assert_same(tmp_path / "lock", tmp_path / "event")
 
 
-def test_dfj_and_self_triggered_rules_on_the_event_clock(tmp_path: Path) -> None:
+def test_the_held_dfj_rules_on_the_event_clock(tmp_path: Path) -> None:
     with open(ROOT / "examples" / "dfj" / "random10.toml", "rb") as fh:
         data = tomllib.load(fh)
     data["duration"] = 2.0
-    for name, keys in (("dfj", {}), ("self_triggered", {})):
+    for name, keys in (("dfj_held", {}), ("self_triggered_held", {})):
         data["trigger"] = {"rule": name, "sigma": 0.5, "a": data["trigger"].get("a", 1.0), **keys}
         path = write(tmp_path, data, f"{name}.toml")
         run(path, tmp_path / f"{name}-lock")

@@ -28,8 +28,8 @@ def test_mixed_adds_an_offset_to_the_relative_threshold() -> None:
     assert not rule.fires(5, 0.005, 0.019, 0.0)  # at consensus (z = 0) only the offset counts: no Zeno
 
 
-def test_periodic_event_looks_only_every_h_samples() -> None:
-    rule = PeriodicEventTrigger(c=0.1, h=5)
+def test_periodic_event_held_looks_only_every_period_samples() -> None:
+    rule = PeriodicEventTrigger(c=0.1, period=5)
     assert rule.fires(10, 0.01, 1.0, 1.0) and not rule.fires(11, 0.011, 1.0, 1.0) and not rule.fires(15, 0.015, 0.05, 1.0)
 
 
@@ -48,7 +48,10 @@ def test_dynamic_rule_integrates_its_internal_variable_by_the_sample() -> None:
     ({"rule": "time_decay", "c0": 0.01, "alpha": 1.0}, "trigger.c1: '<missing>' -- a number >= 0, for rule = 'time_decay'"),
     ({"rule": "time_decay", "c0": 0.0, "c1": 0.0, "alpha": 1.0}, "c0 + c1 > 0"),
     ({"rule": "mixed", "c": 0.1, "c0": 0.0}, "trigger.c0: 0.0 -- a positive number"),
-    ({"rule": "periodic_event", "c": 0.1}, "trigger.h: '<missing>' -- the evaluation period in samples"),
+    ({"rule": "periodic_event_held", "c": 0.1}, "trigger.period: '<missing>' -- the check period in samples"),
+    ({"rule": "periodic_event", "c": 0.1, "h": 5}, "trigger.rule: 'periodic_event' -- renamed 'periodic_event_held'"),
+    ({"rule": "self_triggered", "sigma": 0.5, "a": 0.1}, "DFJ 2012's own self-triggered rule (Def. 6) is not implemented"),
+    ({"rule": "meng_chen", "sigma": 0.01, "h": 0.01}, "a rule of model = \"average_consensus\" (single integrators)"),
     ({"rule": "dynamic", "sigma": 1.5, "beta": 1.0, "eta0": 0.1}, "trigger.sigma: 1.5 -- a number strictly between 0 and 1"),
 ])
 def test_each_rule_checks_its_keys(tmp_path: Path, capsys: pytest.CaptureFixture[str], table: dict[str, Any], words: str) -> None:
@@ -59,7 +62,7 @@ def test_each_rule_checks_its_keys(tmp_path: Path, capsys: pytest.CaptureFixture
 
 
 RUNS = {"time_decay": {"c0": 0.02, "c1": 1.0, "alpha": 0.5}, "mixed": {"c": 0.02, "c0": 0.01},
-        "periodic_event": {"c": 0.02, "h": 5}, "dynamic": {"sigma": 0.5, "beta": 1.0, "eta0": 0.5, "theta": 1.0}}
+        "periodic_event_held": {"c": 0.02, "period": 5}, "dynamic": {"sigma": 0.5, "beta": 1.0, "eta0": 0.5, "theta": 1.0}}
 
 
 @pytest.mark.parametrize("rule", sorted(RUNS))
@@ -97,12 +100,12 @@ def test_zoh_holds_estimates_and_needs_more_messages_than_the_model_based_estima
     assert (tmp_path / "zoh-dist" / "trace.csv").read_bytes() == (tmp_path / "zoh" / "trace.csv").read_bytes()
 
 
-def test_self_triggered_computes_its_next_broadcast_and_is_silent_until_then() -> None:
+def test_self_triggered_held_computes_its_next_broadcast_and_is_silent_until_then() -> None:
     """c = 0.5, dt = 1/8: with e = 0 and z = (1, 0) held, ||e(s)|| = s > 0.5 first at s = 5/8 (sample 5);
     with e = (0.25, 0), ||0.25 - s|| > 0.5 first at s = 7/8 (sample 7); z = 0 and e = 0: never."""
-    from etswarm.models.consensus.literature_rules import SelfTriggered
+    from etswarm.models.average.held_rules import SelfTriggeredHeld
 
-    rule = SelfTriggered(0.5, 0.125)
+    rule = SelfTriggeredHeld(0.5, 0.125)
     z = np.array([1.0, 0.0])
     assert rule.wait(np.zeros(2), z) == 5 and rule.wait(np.array([0.25, 0.0]), z) == 7
     assert rule.wait(np.zeros(2), np.zeros(2)) == math.inf and rule.wait(np.array([0.6, 0.0]), z) == 0
@@ -110,15 +113,43 @@ def test_self_triggered_computes_its_next_broadcast_and_is_silent_until_then() -
     assert fired[0] == 5 and rule.recomputed >= 1  # silent for samples 1-4, whatever the error does meanwhile
 
 
-def test_self_triggered_gives_the_event_triggered_dfj_broadcasts_on_the_4_agent_example(tmp_path: Path) -> None:
+def test_self_triggered_held_gives_the_dfj_held_broadcasts_on_the_4_agent_example(tmp_path: Path) -> None:
     import tomllib
 
     from tests.helpers import to_toml
 
     with open(Path(__file__).resolve().parents[1] / "examples" / "dfj" / "dfj_4agents.toml", "rb") as fh:
         data = tomllib.load(fh)
-    for rule in ("dfj", "self_triggered"):
+    for rule in ("dfj_held", "self_triggered_held"):
         data["trigger"]["rule"] = rule
         (tmp_path / f"{rule}.toml").write_text(to_toml(data))
         assert main(["run", str(tmp_path / f"{rule}.toml"), "--engine", "inprocess", "--out", str(tmp_path / rule), "--quiet"]) == 0
-    assert (tmp_path / "dfj" / "events.csv").read_bytes() == (tmp_path / "self_triggered" / "events.csv").read_bytes()
+    assert (tmp_path / "dfj_held" / "events.csv").read_bytes() == (tmp_path / "self_triggered_held" / "events.csv").read_bytes()
+
+
+def test_time_decay_is_checked_against_yangs_theorem_1_and_strict_refuses_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Yang et al. 2016 Theorem 1: 0 < alpha < -max Re eig(I (x) A - H (x) BK), here computed on the
+    stacked matrix (the model computes it per eigenvalue of H); c0 = 0 for asymptotic consensus."""
+    from etswarm.contracts.scenario import parse
+
+    data = small(0.5)
+    data["trigger"] = {"rule": "time_decay", "c0": 0.01, "c1": 0.1, "alpha": 0.5}
+    s = parse(data, "td")
+    H = next(iter(s.graphs.values())).follower_matrix(s.followers)
+    A, B, K = np.array(data["dynamics"]["A"]), np.array(data["dynamics"]["B"]), s.model.design(s).K
+    rate = float(-max(np.linalg.eigvals(np.kron(np.eye(len(H)), A) - np.kron(H, B @ K)).real))
+    [alpha, c0] = s.model.conditions(s)
+    assert float(alpha.bound.rsplit("= ", 1)[1]) == pytest.approx(rate, rel=1e-5) and alpha.held == (0.5 < rate)
+    assert not c0.held and c0.value == 0.01
+    path = write(tmp_path, data)
+    assert main(["validate", str(path)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: outside the theorem's conditions: trigger.c0 = 0.01: Yang et al. 2016 Theorem 1 needs trigger.c0 = 0" in err
+    data["trigger"].update(strict=True, c0=0.0, alpha=0.5 * rate)
+    assert main(["validate", str(write(tmp_path, data))]) == 0  # inside: strict accepts it
+    data["trigger"]["alpha"] = 2 * rate
+    assert main(["validate", str(write(tmp_path, data))]) == 2
+    assert f"trigger.alpha: {2 * rate!r} -- < the closed-loop rate" in capsys.readouterr().err
+    data["trigger"] = {"rule": "estimate", "c": 0.05, "strict": True}
+    assert main(["validate", str(write(tmp_path, data))]) == 2
+    assert "trigger.strict: True -- a rule whose theorem's conditions etswarm checks" in capsys.readouterr().err

@@ -67,6 +67,12 @@ REACHING_IN = {
     ("models/average/model.py", "etswarm.models.consensus.bank"),  # average consensus reuses the follower bank
     ("models/average/model.py", "etswarm.models.consensus.model"),  # ... and the [trigger] table of the linear model
     ("models/average/model.py", "etswarm.models.consensus.triggers"),  # ... and its rules' capabilities
+    ("models/average/model.py", "etswarm.models.consensus.literature_rules"),  # ... time_decay, whose conditions it checks
+    ("models/average/held_rules.py", "etswarm.models.consensus.literature_rules"),  # the held DFJ variants: the rule kit
+    ("models/average/held_rules.py", "etswarm.models.consensus.triggers"),  # ... and the estimate rule they are
+    ("models/average/held_rules.py", "etswarm.models.consensus.conditions"),  # the theorems' conditions, of the rule kit
+    ("models/average/exchange.py", "etswarm.models.consensus.conditions"),
+    ("models/average/model.py", "etswarm.models.consensus.conditions"),
     ("orchestrator/commands/generate.py", "etswarm.models.consensus.design"),  # `generate` writes linear-consensus rings
 }
 

@@ -55,3 +55,12 @@ def test_tune_writes_a_scenario_that_reproduces_its_numbers(tmp_path: Path, caps
 def test_tune_refuses_a_rule_without_per_agent_c(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["tune", str(ROOT / "examples" / "dfj" / "dfj_4agents.toml"), "--target-error", "0.01"]) == 2
     assert 'trigger.rule: \'dfj\' -- "estimate": tune sets its per-agent c_i' in capsys.readouterr().err
+
+
+def test_tune_says_how_the_tuned_thresholds_stand_against_the_certified_ones() -> None:
+    from etswarm.orchestrator.commands.tune import against_conditions
+
+    design = {"design": {"c_certified": {"1": 0.1, "2": 0.2}}}
+    assert "all 2 within" in against_conditions({1: 0.05, 2: 0.2}, design)
+    assert against_conditions({1: 0.3, 2: 0.2}, design).endswith("1 of 2 within; beyond it (convergence seen, not certified): 1: 0.3 > 0.1")
+    assert "certifies no threshold" in against_conditions({1: 0.3}, {"design": {"degrees": {}}})

@@ -1,4 +1,6 @@
-"""Leaderless average consensus with the DFJ 2012 rule (models/average/model.py, rule "dfj")."""
+"""Leaderless average consensus with DFJ 2012's rules (models/average): the paper's event trigger
+"dfj" (8)-(11) on exchanged state samples, against an independent implementation, and the held
+variants "dfj_held" and "self_triggered_held"."""
 from __future__ import annotations
 
 import copy
@@ -8,6 +10,7 @@ import math
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 from etswarm.orchestrator.cli import main
 
@@ -18,9 +21,12 @@ SCENARIO = HERE / "dfj_4agents.toml"
 
 
 def test_the_four_agents_reach_the_average_with_few_broadcasts_in_both_engines(tmp_path: Path) -> None:
+    short = tmp_path / "short.toml"
+    short.write_text(SCENARIO.read_text().replace("duration = 10.0", "duration = 2.0"))  # a state sample every sample: 2 s distributed
     outs = {}
-    for engine in ("inprocess", "distributed"):
-        assert main(["run", str(SCENARIO), "--engine", engine, "--out", str(tmp_path / engine), "--quiet"]) == 0
+    for engine, path in (("inprocess", SCENARIO), ("short", short), ("distributed", short)):
+        extra = ["--engine", "inprocess"] if engine != "distributed" else []
+        assert main(["run", str(path), "--out", str(tmp_path / engine), "--quiet", *extra]) == 0
         outs[engine] = json.loads((tmp_path / engine / "results.json").read_text())
     ref, dist = outs["inprocess"], outs["distributed"]
     assert ref["objective"] == "average consensus" and ref["complete"]
@@ -31,15 +37,28 @@ def test_the_four_agents_reach_the_average_with_few_broadcasts_in_both_engines(t
     with open(tmp_path / "inprocess" / "trace.csv") as fh:
         last = list(csv.DictReader(fh))[-1]
     assert sum(float(last[f"x_{i}_0"]) for i in range(1, 5)) / 4 == pytest.approx(0.25, abs=1e-12)  # the average is kept
-    assert dist["broadcasts"] == ref["broadcasts"] and dist["final_error"] == ref["final_error"]
-    assert (tmp_path / "distributed" / "events.csv").read_bytes() == (tmp_path / "inprocess" / "events.csv").read_bytes()
+    assert dist["broadcasts"] == outs["short"]["broadcasts"] and dist["final_error"] == outs["short"]["final_error"]
+    assert (tmp_path / "distributed" / "events.csv").read_bytes() == (tmp_path / "short" / "events.csv").read_bytes()
 
 
-def test_a_too_large_a_and_dfj_on_linear_agents_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_outside_theorem_4_a_run_is_warned_about_and_strict_refuses_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     with open(SCENARIO, "rb") as fh:
         data = tomllib.load(fh)
     data["trigger"]["a"] = 0.5
+    data["duration"] = 0.5
     bad = tmp_path / "bad.toml"
+    bad.write_text(to_toml(data))
+    assert main(["validate", str(bad)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: outside the theorem's conditions: trigger.a = 0.5: DFJ 2012 Theorem 4 needs trigger.a < 1 / max |N_i| (max |N_i| = 2) = 0.5" in err
+    assert main(["run", str(bad), "--engine", "inprocess", "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    held = json.loads((tmp_path / "run" / "results.json").read_text())["trigger"]["conditions"]
+    assert [(c["name"], c["held"]) for c in held] == [("trigger.a", False), ("trigger.sigma", True)]
+    data["trigger"]["strict"] = True
+    bad.write_text(to_toml(data))
+    assert main(["validate", str(bad)]) == 2
+    assert "trigger.a: 0.5 -- < 1 / max |N_i| (max |N_i| = 2) = 0.5: DFJ 2012 Theorem 4 (strict = true refuses" in capsys.readouterr().err
+    data["trigger"].update(rule="dfj_held", strict=False)  # its threshold sqrt(sigma a (1 - a d_i) / d_i) is not even real
     bad.write_text(to_toml(data))
     assert main(["validate", str(bad)]) == 2
     assert "trigger.a: 0.5 -- 0 < a < 1 / d_max = 0.5 (d_max = 2)" in capsys.readouterr().err
@@ -47,13 +66,67 @@ def test_a_too_large_a_and_dfj_on_linear_agents_are_refused(tmp_path: Path, caps
     linear["trigger"] = {"rule": "dfj", "sigma": 0.9, "a": 0.4}
     (tmp_path / "linear.toml").write_text(to_toml(linear))
     assert main(["validate", str(tmp_path / "linear.toml")]) == 2
-    assert "this one is for single integrators" in capsys.readouterr().err
+    assert "a rule of model = \"average_consensus\" (single integrators)" in capsys.readouterr().err
 
 
-def test_ten_agents_on_a_random_graph_self_triggered_reach_the_average_the_same_in_both_engines(tmp_path: Path) -> None:
+def independent_dfj(L: np.ndarray, x0: np.ndarray, sigma: np.ndarray, a: float, dt: float, n: int) -> list[list[int]]:
+    """DFJ 2012 (8)-(11) written from the paper, on samples with etswarm's timing: at every sample c
+    every agent tests e_i^2 > sigma_i a (1 - a |N_i|) / |N_i| z_i^2 on the states of c (z_i of the
+    current states), and a firing agent's event value x_i(t_c) takes effect at c + 1. The sums are
+    taken in ascending neighbour order, as the bank's: after about 19 s the errors are near 1e-8 and
+    the events depend on the last bits (with L @ x instead, agent 2 sends 209 events, not 202)."""
+    d = np.diag(L)
+    coef = sigma * a * (1 - a * d) / d
+    x, xh = x0.copy(), x0.copy()
+    events: list[list[int]] = [[0] for _ in x0]
+    pending = None
+    neighbours = [np.flatnonzero((L[i] != 0) & (np.arange(len(x0)) != i)) for i in range(len(x0))]
+    for k in range(1, n):
+        u = np.array([-sum((xh[i] - xh[j] for j in nbrs), 0.0) for i, nbrs in enumerate(neighbours)])  # (9), ascending j
+        x = x + dt * u
+        if pending is not None:
+            fired, value = pending
+            xh = np.where(fired, value, xh)
+            for i in np.flatnonzero(fired):
+                events[i].append(k)
+        e = xh - x
+        z = np.array([sum((x[i] - x[j] for j in nbrs), 0.0) for i, nbrs in enumerate(neighbours)])
+        pending = (e * e > coef * z * z, x.copy())
+    return events
+
+
+def test_the_papers_section_vi_example_gives_the_events_of_an_independent_implementation(tmp_path: Path) -> None:
+    path = HERE / "dfj_section6.toml"
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    r = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert all(c["held"] for c in r["trigger"]["conditions"]) and r["complete"]
+    assert max(r["final_error"].values()) < 1e-9  # Theorem 3: asymptotic average consensus
+    L = np.array([[1, -1, 0, 0], [-1, 3, -1, -1], [0, -1, 2, -1], [0, -1, -1, 2]], dtype=float)
+    x0 = np.array([-0.5244, -0.8536, -0.2854, -0.4282])
+    reference = independent_dfj(L, x0, np.array([0.55, 0.55, 0.75, 0.75]), 0.2, 0.001, 30_000)
+    ours: dict[str, list[int]] = {str(i): [] for i in range(1, 5)}
+    with open(tmp_path / "run" / "events.csv", newline="") as fh:
+        for row in csv.DictReader(fh):
+            if row["kind"] != "sample":
+                ours[row["agent"]].append(int(row["sample"]))
+    assert [ours[str(i)] for i in range(1, 5)] == reference
+    assert [r["broadcasts"][str(i)] for i in range(1, 5)] == [len(e) for e in reference]
+    assert r["state_samples"] == {str(i): 29_999 for i in range(1, 5)}  # DFJ senses continuously: a sample every sample
+    # the path of dfj_4agents: the paper's rule against its held variant
+    counts = {}
+    for rule in ("dfj", "dfj_held"):
+        data = tomllib.loads(SCENARIO.read_text())
+        data["trigger"]["rule"] = rule
+        (tmp_path / f"{rule}.toml").write_text(to_toml(data))
+        assert main(["run", str(tmp_path / f"{rule}.toml"), "--engine", "inprocess", "--out", str(tmp_path / rule), "--quiet"]) == 0
+        counts[rule] = sum(json.loads((tmp_path / rule / "results.json").read_text())["broadcasts"].values())
+    assert counts == {"dfj": 158, "dfj_held": 116}
+
+
+def test_ten_agents_on_a_random_graph_self_triggered_held_reach_the_average_the_same_in_both_engines(tmp_path: Path) -> None:
     with open(HERE / "random10.toml", "rb") as fh:
         data = tomllib.load(fh)
-    data["trigger"]["rule"] = "self_triggered"
+    data["trigger"]["rule"] = "self_triggered_held"
     data["duration"] = 5.0
     path = tmp_path / "r10.toml"
     path.write_text(to_toml(data))

@@ -3,8 +3,13 @@ the follower graph, with event-triggered broadcasts: the setting of Dimarogonas,
 Johansson 2012 and of most of the event-triggered consensus literature. Every agent is a follower (no
 leader); on an undirected graph sum_i u_i = 0, so the average of the initial states is kept, and the
 error of agent i is its distance to that average. Estimates are held between broadcasts (A = 0, so the
-model-based estimate is the held one). Its table: [trigger] (any rule of models/consensus/triggers.py; "dfj" takes
-its degrees from this model's design). The state may have any dimension.
+model-based estimate is the held one). The state may have any dimension.
+
+Its table: [trigger], any rule of models/consensus/triggers.py and the single-integrator rules of this
+package: the papers' `dfj` and `meng_chen`, which exchange state samples (models/average/exchange.py),
+and the held variants `dfj_held` and `self_triggered_held` (models/average/held_rules.py). Rules with
+theorems give their conditions (models/average/conditions.py): broken ones are warned about, recorded in
+results.json (trigger.conditions), and refused with `strict = true`.
 """
 from __future__ import annotations
 
@@ -14,26 +19,53 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from etswarm.agent.bank import BankAgent
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.topology import AgentId, Graph
+from etswarm.models.average.exchange import DfjRule, ExchangeBank, MengChenRule, exchanges_samples
+from etswarm.models.average.held_rules import DfjHeldRule, SelfTriggeredHeldRule
 from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
+from etswarm.models.consensus.conditions import Condition, laplacian_spectrum
+from etswarm.models.consensus.conditions import warnings as condition_warnings
+from etswarm.models.consensus.literature_rules import TimeDecayRule
 from etswarm.models.consensus.model import TriggerSpec, follower_bank, parse_trigger
-from etswarm.models.consensus.triggers import needs_degrees
+from etswarm.models.consensus.triggers import RULES, RuleType, needs_degrees
 from etswarm.plant.linear import LinearPlant
 
 if TYPE_CHECKING:
     from etswarm.contracts.scenario import Scenario
 
 
+AVERAGE_RULES = {**RULES, "dfj": DfjRule, "meng_chen": MengChenRule, "dfj_held": DfjHeldRule,
+                 "self_triggered_held": SelfTriggeredHeldRule}
+
+
 @dataclass(frozen=True)
 class AverageDesign:
-    """What the rules need of the graph: every follower's degree d_i (on the first graph)."""
+    """What the rules need of the graph (the first one): every follower's degree d_i, the Laplacian L
+    (rows in follower order) and its lambda_2, lambda_n."""
 
     degrees: dict[AgentId, int]
-    dt: float = 0.0  # the sample period, for rules that schedule in samples (self_triggered)
+    dt: float = 0.0  # the sample period, for rules that schedule in samples (self_triggered_held, meng_chen)
+    laplacian: np.ndarray | None = None
+    lambda_2: float = 0.0
+    lambda_n: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
-        return {"degrees": {str(i): d for i, d in self.degrees.items()}, "d_max": max(self.degrees.values(), default=0)}
+        return {"degrees": {str(i): d for i, d in self.degrees.items()}, "d_max": max(self.degrees.values(), default=0),
+                "lambda_2": self.lambda_2, "lambda_n": self.lambda_n}
+
+
+def time_decay_conditions(spec: dict[str, Any], lambda_2: float) -> list[Condition]:
+    """Yang et al. 2016 Theorem 1 specialised to single integrators (A = 0, B = 1, cK = -1): the
+    closed-loop rate is lambda_2, so 0 < alpha < lambda_2 (Seyboth et al. 2013's rule is this special
+    case); a constant term c0 > 0 gives only bounded disagreement, not consensus."""
+    from etswarm.models.consensus.conditions import below
+
+    theorem = "Yang et al. 2016 Theorem 1 (A = 0: Seyboth et al. 2013)"
+    out = [below("trigger.alpha", spec["alpha"], lambda_2, theorem, label="lambda_2")]
+    out.append(Condition("trigger.c0", spec["c0"], "= 0 (c0 > 0: the error stays bounded, it does not vanish)", spec["c0"] == 0, theorem))
+    return out
 
 
 class AverageMetric:
@@ -54,7 +86,7 @@ class AverageConsensus:
     needs_leader = False
 
     def parse(self, raw: dict[str, Any], followers: tuple[AgentId, ...], out: list[Problem]) -> TriggerSpec | None:
-        return parse_trigger(raw, followers, out)
+        return parse_trigger(raw, followers, out, AVERAGE_RULES)
 
     def state_size(self, params: Any) -> int | None:
         return None
@@ -75,32 +107,73 @@ class AverageConsensus:
                                f"agents {apart[:8]}{'...' if len(apart) > 8 else ''} are not linked to agent {s.followers[0]}, so no agent "
                                "can reach the average of all"))
         trigger: TriggerSpec = s.params
-        if needs_degrees(trigger.kind) and not out:
-            if len(s.graphs) > 1:
-                out.append(Problem("trigger.rule", trigger.rule, "a fixed topology (one graph): the rule's a and degrees are per graph"))
-            else:
-                d_max = max(self.design(s).degrees.values())
-                a = trigger.spec["a"]
-                if a is not None and not a * d_max < 1:
-                    out.append(Problem("trigger.a", a, f"0 < a < 1 / d_max = {1 / d_max:.6g} (d_max = {d_max})"))
+        if (needs_degrees(trigger.kind) or exchanges_samples(trigger.kind)) and not out and len(s.graphs) > 1:
+            out.append(Problem("trigger.rule", trigger.rule, "a fixed topology (one graph): the rule's thresholds are per graph"))
+        if isinstance(trigger.kind, DfjHeldRule) and not out and len(s.graphs) == 1 and trigger.spec["a"] is not None:
+            d_max = max(self.design(s).degrees.values())
+            if not trigger.spec["a"] * d_max < 1:  # c_i = sqrt(sigma_i a (1 - a d_i) / d_i) is not real
+                out.append(Problem("trigger.a", trigger.spec["a"], f"0 < a < 1 / d_max = {1 / d_max:.6g} (d_max = {d_max}): "
+                                                                   "c_i = sqrt(sigma_i a (1 - a d_i) / d_i) is not real otherwise"))
+        if isinstance(trigger.kind, MengChenRule) and (why := trigger.kind.period_problem(trigger.spec, s.dt)) is not None:
+            out.append(why)
+        if not out and trigger.strict:
+            broken = [c for c in self.conditions(s) if not c.held]
+            out += [Problem(c.name, c.value, f"{c.bound}: {c.theorem} (strict = true refuses a run outside it)") for c in broken]
+            if not self._has_conditions(trigger.kind):
+                out.append(Problem("trigger.strict", True, f"a rule whose theorem's conditions etswarm checks (rule {trigger.rule!r} has none)"))
         return out
+
+    @staticmethod
+    def _has_conditions(kind: RuleType) -> bool:
+        return isinstance(kind, (DfjRule, MengChenRule, DfjHeldRule, TimeDecayRule))
+
+    def conditions(self, s: Scenario) -> list[Condition]:
+        """The conditions of the rule's theorem, from the scenario (empty for a rule without one)."""
+        trigger: TriggerSpec = s.params
+        kind, spec = trigger.kind, trigger.spec
+        if isinstance(kind, (DfjRule, MengChenRule, DfjHeldRule)):
+            return kind.conditions(spec, s, self.design(s))
+        if isinstance(kind, TimeDecayRule):
+            return time_decay_conditions(spec, self.design(s).lambda_2)
+        return []
+
+    def warnings(self, s: Scenario) -> list[str]:
+        """One line per broken condition of the rule's theorem."""
+        return condition_warnings(self.conditions(s))
+
+    def exchanges_state_samples(self, s: Scenario) -> bool:
+        return exchanges_samples(s.params.kind)
+
+    def event_clock(self, s: Scenario) -> str | None:
+        trigger: TriggerSpec = s.params
+        if exchanges_samples(trigger.kind):
+            return (f"rule {trigger.rule!r} exchanges state samples every check, so every check is a round of messages: "
+                    "the event clock has nothing to skip (run it on the virtual clock)")
+        return None
 
     def design(self, s: Scenario) -> AverageDesign:
         g = next(iter(s.graphs.values()))
-        return AverageDesign({i: len(g.neighbours(i)) for i in s.followers}, s.dt)
+        L = g.follower_matrix(s.followers)
+        lambda_2, lambda_n = laplacian_spectrum(L)
+        return AverageDesign({i: len(g.neighbours(i)) for i in s.followers}, s.dt, L, lambda_2, lambda_n)
 
     def agent_configs(self, s: Scenario, design: AverageDesign) -> dict[AgentId, dict[str, Any]]:
         trigger: TriggerSpec = s.params
         return {i: {"id": i, "trigger": trigger.kind.params(trigger.spec, i, design), "heartbeat": trigger.heartbeat}
                 for i in s.followers}
 
-    def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FollowerBank:
-        """The agents of one host, computed together: K = I, estimates held (A = 0)."""
+    def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FollowerBank | ExchangeBank:
+        """The agents of one host, computed together: K = I, estimates held (A = 0); an ExchangeBank
+        for the rules that exchange state samples."""
         n, trigger = s.state_size, s.params
+        if exchanges_samples(trigger.kind):
+            configs = sorted(configs, key=lambda c: int(c["id"]))
+            return ExchangeBank([int(c["id"]) for c in configs], [trigger.kind.build(c["trigger"]) for c in configs], trigger.heartbeat)
         return follower_bank([{**c, "K": np.eye(n).tolist()} for c in configs], trigger.kind, Propagator(np.zeros((n, n)), s.dt))
 
-    def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, FollowerAgent]:
-        return {int(c["id"]): FollowerAgent(self.bank(s, [c])) for c in configs}
+    def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, BankAgent]:
+        return {int(c["id"]): FollowerAgent(bank) if isinstance(bank := self.bank(s, [c]), FollowerBank) else BankAgent(bank)
+                for c in configs}
 
     def plant(self, s: Scenario) -> LinearPlant:
         n = s.state_size
@@ -116,8 +189,14 @@ class AverageConsensus:
 
     def describe(self, s: Scenario, design: AverageDesign) -> dict[str, Any]:
         trigger: TriggerSpec = s.params
-        c = {str(i): trigger.kind.params(trigger.spec, i, design).get("c") for i in s.followers}
-        return {"objective": "average consensus", "trigger": {"rule": trigger.rule, "heartbeat": trigger.heartbeat},
+        params = {i: trigger.kind.params(trigger.spec, i, design) for i in s.followers}
+        # the threshold as c_i of ||e_i|| > c_i ||z_i||: the exchange rules state it squared (coef)
+        c = {str(i): p["c"] if "c" in p else math.sqrt(p["coef"]) if p.get("coef", -1.0) >= 0 else None for i, p in params.items()}
+        said: dict[str, Any] = {"rule": trigger.rule, "heartbeat": trigger.heartbeat}
+        if self._has_conditions(trigger.kind):
+            said["conditions"] = [cond.to_json() for cond in self.conditions(s)]
+            said["strict"] = trigger.strict
+        return {"objective": "average consensus", "trigger": said,
                 "threshold": {"mode": None, "c": c if all(v is not None for v in c.values()) else None}, "design": design.to_json()}
 
     def error_name(self, s: Scenario) -> str:

@@ -4,7 +4,7 @@
 user's) and gives one object whose `fires` answers for every candidate agent at once. The rules whose
 test is a formula of the sample's values are computed as arrays, with the very operations of their
 scalar `fires` (so the decisions are the scalar rule's, bit for bit); a stateful rule, a rule that
-needs the vectors (self_triggered) and any rule of the user's own are asked agent by agent.
+needs the vectors (self_triggered_held) and any rule of the user's own are asked agent by agent.
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ class BankRule(Protocol):
 
 @runtime_checkable
 class FiresOnVectors(Protocol):
-    """A rule that decides from the vectors e_i, z_hat_i and x_i, not from their norms (self_triggered)."""
+    """A rule that decides from the vectors e_i, z_hat_i and x_i, not from their norms (self_triggered_held)."""
 
     def fires_vec(self, sample: int, error: np.ndarray, z: np.ndarray, state: np.ndarray) -> bool: ...
 
@@ -73,7 +73,7 @@ class Scheduled:
 
 class PerAgent:
     """Each candidate agent's own rule object, asked in ascending id order. A copy of it is a deep copy:
-    the rules may keep state (dynamic's eta, self_triggered's schedule), and a saved copy of a bank
+    the rules may keep state (dynamic's eta, self_triggered_held's schedule), and a saved copy of a bank
     (agent/lookahead.py) must not change when the live one goes on."""
 
     def __init__(self, rules: Sequence[Any]) -> None:
@@ -103,9 +103,9 @@ def _mixed(rules: Sequence[MixedTrigger]) -> BankRule:
 
 
 def _periodic_event(rules: Sequence[PeriodicEventTrigger]) -> BankRule | None:
-    if len({r.h for r in rules}) != 1:
+    if len({r.period for r in rules}) != 1:
         return None
-    return Relative(np.array([r.c for r in rules], dtype=float), every=rules[0].h)
+    return Relative(np.array([r.c for r in rules], dtype=float), every=rules[0].period)
 
 
 def _time_decay(rules: Sequence[TimeDecayTrigger]) -> BankRule | None:

@@ -1,10 +1,11 @@
-"""Trigger rules of the event-triggered consensus literature, each one class with its own keys in
-[trigger] (models/consensus/triggers.py describes the three parts of a rule type).
-
-The formulas are those the project's issue on peer trigger rules states; the papers themselves could
-not be read here, so each docstring names the paper and the equation form, not an equation number.
-All take the estimate error e_i = x_hat_i - x_i and z_hat_i of (4-8) at the sample, as the
+"""Trigger rules of the event-triggered consensus literature on the model-based estimates, each one
+class with its own keys in [trigger] (models/consensus/triggers.py describes the three parts of a rule
+type). All take the estimate error e_i = x_hat_i - x_i and z_hat_i of (4-8) at the sample, as the
 dissertation's rule does, and all are evaluated on samples (t = k dt).
+
+Rules that need the neighbours' current states (DFJ 2012, Meng and Chen 2013) are not here: they are
+rules of the single-integrator model (models/average/exchange.py), which exchanges state samples.
+What each rule here keeps of its paper, and what it does not, is in its docstring and docs/triggers.md.
 """
 from __future__ import annotations
 
@@ -105,32 +106,34 @@ class MixedRule(_Rule):
         return MixedTrigger(float(params["c"]), float(params["c0"]))
 
 
-# -- periodic_event -------------------------------------------------------------------------------------
+# -- periodic_event_held --------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class PeriodicEventTrigger:
-    """Heemels, Donkers and Teel 2013 (periodic event-triggered control): the estimate rule
-    ||e_i|| > c ||z_hat_i|| evaluated only at every h-th sample."""
+    """The estimate rule ||e_i|| > c ||z_hat_i|| evaluated only at every `period`-th sample: periodic
+    event detection (Heemels, Donkers and Teel 2013 for one loop), on the model-based estimates. Not
+    Meng and Chen 2013, whose agents exchange sampled states at every check and test against the
+    current z_i with a sigma_i each (that rule is `meng_chen`, models/average/exchange.py)."""
 
     c: float
-    h: int
+    period: int
 
     def fires(self, sample: int, t: float, error_norm: float, z_norm: float) -> bool:
-        return sample % self.h == 0 and error_norm > self.c * z_norm
+        return sample % self.period == 0 and error_norm > self.c * z_norm
 
 
 class PeriodicEventRule(_Rule):
-    name = "periodic_event"
-    keys = frozenset({"c", "h"})
+    name = "periodic_event_held"
+    keys = frozenset({"c", "period"})
 
     def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> dict[str, Any]:
         c = _required(table, "c", self.name, out, POSITIVE)
-        h = f.integer(table, "h", "trigger", out, default=None, minimum=1)
-        if h is None and "h" not in table:
-            out.append(Problem("trigger.h", "<missing>", f"the evaluation period in samples (an integer >= 1), for rule = {self.name!r}"))
-        return {"c": c, "h": h}
+        period = f.integer(table, "period", "trigger", out, default=None, minimum=1)
+        if period is None and "period" not in table:
+            out.append(Problem("trigger.period", "<missing>", f"the check period in samples (an integer >= 1), for rule = {self.name!r}"))
+        return {"c": c, "period": period}
 
     def build(self, params: dict[str, Any]) -> PeriodicEventTrigger:
-        return PeriodicEventTrigger(float(params["c"]), int(params["h"]))
+        return PeriodicEventTrigger(float(params["c"]), int(params["period"]))
 
 
 # -- dynamic --------------------------------------------------------------------------------------------
@@ -197,90 +200,3 @@ class ZohRule(_Rule):
         from etswarm.models.consensus.triggers import EstimateTrigger
 
         return EstimateTrigger(float(params["c"]))
-
-
-# -- dfj: single integrators ----------------------------------------------------------------------------
-class DfjRule(_Rule):
-    """Dimarogonas, Frazzoli and Johansson 2012, the decentralized rule for single integrators x' = u,
-    u_i = -sum_j (x_hat_i - x_hat_j): fire when e_i^2 >= sigma_i a (1 - a d_i) / d_i z_i^2, with
-    0 < a < 1 / d_max and 0 < sigma_i < 1, d_i agent i's degree. On samples it is the estimate rule with
-    c_i = sqrt(sigma_i a (1 - a d_i) / d_i), strict (> instead of >=) so that an agent at rest with
-    e_i = z_i = 0 does not fire at every sample. `needs_degrees`: only a model whose design gives the
-    degrees takes it (model = "average_consensus")."""
-
-    name = "dfj"
-    keys = frozenset({"sigma", "a"})
-    agent_keys = frozenset({"sigma"})
-    needs_degrees = True
-
-    def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> dict[str, Any]:
-        sigma = _required(table, "sigma", self.name, out, UNIT)
-        return {"sigma": _per_agent(sigma, "sigma", agents, followers, out, UNIT), "a": _required(table, "a", self.name, out, POSITIVE)}
-
-    def params(self, spec: dict[str, Any], agent: AgentId, design: Any) -> dict[str, Any]:
-        d = design.degrees[agent]
-        return {"c": math.sqrt(spec["sigma"][agent] * spec["a"] * (1.0 - spec["a"] * d) / d)}
-
-    def build(self, params: dict[str, Any]) -> Any:
-        from etswarm.models.consensus.triggers import EstimateTrigger
-
-        return EstimateTrigger(float(params["c"]))
-
-
-# -- self_triggered ----------------------------------------------------------------------------------
-class SelfTriggered:
-    """Agent i's next broadcast, computed (not monitored) from what it holds: between changes of z_i
-    (its own broadcast, a neighbour's arriving) the single integrator moves with u_i = z_i held, so
-    e_i(t_n + s) = e_i(t_n) - s z_i exactly, and the first s with ||e_i|| > c ||z_i|| is the larger root
-    of ||z||^2 s^2 - 2 (e.z) s + ||e||^2 - c^2 ||z||^2 = 0. The agent is silent until that sample unless
-    z_i changes first, when it computes again. `recomputed` counts the computations."""
-
-    def __init__(self, c: float, dt: float) -> None:
-        self.c, self.dt = c, dt
-        self.next: float = 0.0  # the sample of the next broadcast
-        self._z: Any = None
-        self.recomputed = 0
-
-    def fires(self, sample: int, t: float, error_norm: float, z_norm: float) -> bool:
-        raise TypeError("self_triggered schedules from vectors: the agent calls fires_vec")
-
-    def fires_vec(self, sample: int, error: Any, z: Any, state: Any) -> bool:
-        import numpy as np
-
-        if self._z is None or not np.array_equal(z, self._z):
-            self._z = np.array(z, dtype=float)
-            self.next = sample + self.wait(np.asarray(error, dtype=float), self._z, float(np.max(np.abs(state), initial=0.0)))
-            self.recomputed += 1
-        if sample >= self.next:
-            self._z = None  # it broadcasts: e_i is reset, the next time is computed at the next sample
-            return True
-        return False
-
-    def wait(self, e: Any, z: Any, scale: float = 0.0) -> float:
-        """Samples from now to the first one that breaks ||e|| <= c ||z|| (inf: never while z holds).
-        A z whose step dt ||z|| is lost in the rounding of the state (below 4 ulp of its size) moves
-        nothing: the error then stays as it is."""
-        zz, ez, ee = float(z @ z), float(e @ z), float(e @ e)
-        gap = ee - self.c**2 * zz
-        if gap > 0:
-            return 0
-        if self.dt * math.sqrt(zz) <= 4.0 * 2.220446049250313e-16 * scale or zz == 0.0:
-            return math.inf
-        s = (ez + math.sqrt(max(ez * ez - zz * gap, 0.0))) / zz
-        return math.floor(s / self.dt) + 1
-
-
-class SelfTriggeredRule(DfjRule):
-    """The self-triggered variant of Dimarogonas, Frazzoli and Johansson 2012 for single integrators:
-    the threshold of rule "dfj", c_i = sqrt(sigma_i a (1 - a d_i) / d_i), but each agent computes its
-    next broadcast time when its z_i changes and does not watch its error in between (SelfTriggered).
-    On samples it fires at the sample the event-triggered rule would, up to rounding at ties."""
-
-    name = "self_triggered"
-    needs_dt = True
-
-    def params(self, spec: dict[str, Any], agent: AgentId, design: Any) -> dict[str, Any]:
-        return {**super().params(spec, agent, design), "dt": design.dt}
-
-    def build(self, params: dict[str, Any]) -> Any:
-        return SelfTriggered(float(params["c"]), float(params["dt"]))

@@ -7,6 +7,7 @@ certified threshold (models/consensus/design.py).
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -16,6 +17,9 @@ from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.contracts.plugins import PluginError
 from etswarm.contracts.topology import AgentId
 from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
+from etswarm.models.consensus.conditions import Condition, below
+from etswarm.models.consensus.conditions import warnings as condition_warnings
+from etswarm.models.consensus.literature_rules import TimeDecayRule
 from etswarm.models.consensus.triggers import RULES, THRESHOLDS, EstimateSpec, RuleType, holds_estimates, needs_degrees, rule_type
 from etswarm.plant.linear import LinearPlant
 
@@ -26,7 +30,7 @@ if TYPE_CHECKING:
     from etswarm.models.consensus.metrics import ErrorMetric
 
 DEFAULT_MARGIN = 0.1
-TRIGGER_KEYS = {"rule", "heartbeat", "agents"}
+TRIGGER_KEYS = {"rule", "heartbeat", "agents", "strict"}
 
 
 @dataclass(frozen=True)
@@ -35,6 +39,7 @@ class TriggerSpec:
     kind: RuleType  # its rule type (models/consensus/triggers.py)
     spec: Any  # what kind.parse returned
     heartbeat: int | None = None  # mitigation: broadcast after this many samples without a broadcast
+    strict: bool = False  # refuse a scenario outside the rule's theorem's conditions (instead of a warning)
 
     @property
     def estimate(self) -> EstimateSpec:
@@ -81,7 +86,35 @@ class LinearConsensus:
         if needs_degrees(p.trigger.kind):
             return [Problem("trigger.rule", p.trigger.rule, "a rule for linear agents; this one is for single integrators "
                                                              "(model = \"average_consensus\")")]
-        return semantic_problems(s)
+        out = semantic_problems(s)
+        if not out and p.trigger.strict:
+            broken = [c for c in self.conditions(s) if not c.held]
+            out += [Problem(c.name, c.value, f"{c.bound}: {c.theorem} (strict = true refuses a run outside it)") for c in broken]
+            if not isinstance(p.trigger.kind, TimeDecayRule):
+                out.append(Problem("trigger.strict", True, f"a rule whose theorem's conditions etswarm checks (time_decay; rule "
+                                                           f"{p.trigger.rule!r} has none here)"))
+        return out
+
+    def conditions(self, s: Scenario) -> list[Condition]:
+        """time_decay: Yang et al. 2016 Theorem 1 on the leader-follower error dynamics e' = (I (x) A - H (x) BK) e
+        of the design's K (u_i = K z_i, z_i = -(H e)_i): 0 < alpha < the closed-loop rate, -max Re eig(A - lambda BK)
+        over the eigenvalues lambda of every graph's H; c0 = 0 for asymptotic consensus (c0 > 0: bounded error)."""
+        p: LinearParams = s.params
+        if not isinstance(p.trigger.kind, TimeDecayRule):
+            return []
+        from etswarm.contracts.sampling import symmetric_eigenvalues
+
+        K = self.design(s).K
+        rate = min(-float(np.max(np.linalg.eigvals(p.A - lam * (p.B @ K)).real))
+                   for g in s.graphs.values() for lam in symmetric_eigenvalues(g.follower_matrix(s.followers)))
+        theorem = "Yang et al. 2016 Theorem 1"
+        spec = p.trigger.spec
+        return [below("trigger.alpha", spec["alpha"], rate, theorem, label="the closed-loop rate -max Re eig(A - lambda BK)"),
+                Condition("trigger.c0", spec["c0"], "= 0 (c0 > 0: the error stays bounded, it does not vanish)", spec["c0"] == 0, theorem)]
+
+    def warnings(self, s: Scenario) -> list[str]:
+        """One line per broken condition of the rule's theorem."""
+        return condition_warnings(self.conditions(s))
 
     def design(self, s: Scenario) -> Design:
         from etswarm.models.consensus.design import design
@@ -150,9 +183,11 @@ class LinearConsensus:
         p: LinearParams = s.params
         estimate = p.trigger.rule == "estimate"
         c = {str(i): p.trigger.kind.params(p.trigger.spec, i, design)["c"] for i in s.followers} if estimate else None
+        trigger = {"rule": p.trigger.rule, "period": p.trigger.spec if p.trigger.rule == "periodic" else None, "heartbeat": p.trigger.heartbeat}
+        if isinstance(p.trigger.kind, TimeDecayRule):
+            trigger.update(conditions=[cond.to_json() for cond in self.conditions(s)], strict=p.trigger.strict)
         return {"objective": "consensus" if len(s.leaders) == 1 else "containment",
-                "trigger": {"rule": p.trigger.rule, "period": p.trigger.spec if p.trigger.rule == "periodic" else None,
-                            "heartbeat": p.trigger.heartbeat},
+                "trigger": trigger,
                 "threshold": {"mode": p.trigger.estimate.threshold if estimate else None, "c": c},
                 "design": design.to_json()}
 
@@ -201,17 +236,20 @@ def _dynamics(raw: dict[str, Any], out: list[Problem]) -> tuple[np.ndarray | Non
     return A, B
 
 
-def parse_trigger(raw: dict[str, Any], followers: tuple[AgentId, ...], out: list[Problem]) -> TriggerSpec | None:
-    """[trigger]: the rule by name, its own keys (the rule checks them), heartbeat and per-agent tables.
-    Keys of etswarm's other rules are accepted and ignored, so that a sweep can switch the rule."""
+def parse_trigger(raw: dict[str, Any], followers: tuple[AgentId, ...], out: list[Problem],
+                  rules: dict[str, Callable[[], RuleType]] | None = None) -> TriggerSpec | None:
+    """[trigger]: the rule by name among `rules` (default: this model's), its own keys (the rule checks
+    them), heartbeat, strict and per-agent tables. Keys of the model's other rules are accepted and
+    ignored, so that a sweep can switch the rule."""
     table = f.table(raw, "trigger", "", out, required=True) or {}
     name = table.get("rule", "estimate")
+    rules = RULES if rules is None else rules
     try:
-        kind = rule_type(name)
+        kind = rule_type(name, rules)
     except PluginError as exc:
         out.append(Problem(exc.key, exc.name, exc.why))
         return None
-    known = {key for make in RULES.values() for key in make().keys}
+    known = {key for make in rules.values() for key in make().keys}
     f.check_keys(table, "trigger", TRIGGER_KEYS | set(kind.keys) | known, set(), out)
     heartbeat = f.integer(table, "heartbeat", "trigger", out, default=0, minimum=0)
     per_agent: dict[AgentId, f.Table] = {}
@@ -229,7 +267,8 @@ def parse_trigger(raw: dict[str, Any], followers: tuple[AgentId, ...], out: list
     except Exception as exc:
         out.append(Problem("trigger.rule", name, f"a rule whose parse() reports problems instead of raising; it raised {type(exc).__name__}: {exc}"))
         return None
-    return TriggerSpec(name, kind, spec, heartbeat or None)
+    strict = f.boolean(table, "strict", "trigger", out, default=False)
+    return TriggerSpec(name, kind, spec, heartbeat or None, bool(strict))
 
 
 def _gains(raw: dict[str, Any], n: int | None, out: list[Problem]) -> GainSpec:

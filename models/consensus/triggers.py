@@ -20,7 +20,7 @@ from etswarm.models.consensus.design import DEFAULT_SIGMA
 
 Table = Mapping[str, Any]
 THRESHOLDS = ("given", "certified")
-COMMON_KEYS = frozenset({"rule", "heartbeat", "agents"})  # read by the scenario loader for every rule
+COMMON_KEYS = frozenset({"rule", "heartbeat", "agents", "strict"})  # read by the scenario loader for every rule
 
 
 class TriggerRule(Protocol):
@@ -44,7 +44,7 @@ class RuleType(Protocol):
 
 @runtime_checkable
 class NeedsDegrees(Protocol):
-    """A rule for single integrators whose threshold needs each agent's degree (dfj, self_triggered):
+    """A rule for single integrators whose threshold needs each agent's degree (dfj, dfj_held, ...):
     only a model whose design gives the degrees takes it (model = "average_consensus")."""
 
     needs_degrees: bool
@@ -173,20 +173,35 @@ class PeriodicRule:
 
 
 def _literature() -> dict[str, Callable[[], RuleType]]:
-    from etswarm.models.consensus.literature_rules import DfjRule, DynamicRule, MixedRule, PeriodicEventRule, SelfTriggeredRule, TimeDecayRule, ZohRule
+    from etswarm.models.consensus.literature_rules import DynamicRule, MixedRule, PeriodicEventRule, TimeDecayRule, ZohRule
 
-    return {"zoh": ZohRule, "dfj": DfjRule, "time_decay": TimeDecayRule, "mixed": MixedRule, "periodic_event": PeriodicEventRule,
-            "dynamic": DynamicRule, "self_triggered": SelfTriggeredRule}
+    return {"zoh": ZohRule, "time_decay": TimeDecayRule, "mixed": MixedRule, "periodic_event_held": PeriodicEventRule,
+            "dynamic": DynamicRule}
 
 
 RULES: dict[str, Callable[[], RuleType]] = {"estimate": EstimateRule, "continuous": ContinuousRule, "periodic": PeriodicRule,
                                             **_literature()}
 RULE_CALLS = ("parse", "params", "build", "keys", "agent_keys")
+# names a rule had, or has in another model: the error says where it is now
+RENAMED = {
+    "periodic_event": "renamed 'periodic_event_held' (the estimate rule checked every `period` samples, on the estimates); "
+                      "Meng & Chen 2013's rule, on exchanged state samples, is 'meng_chen' (model = \"average_consensus\")",
+    "self_triggered": "renamed 'self_triggered_held' (DFJ's threshold on the neighbours' last broadcasts, model = "
+                      "\"average_consensus\"); DFJ 2012's own self-triggered rule (Def. 6) is not implemented",
+}
+SINGLE_INTEGRATOR_RULES = ("dfj", "meng_chen", "dfj_held", "self_triggered_held")  # rules of model = "average_consensus"
 
 
-def rule_type(name: str) -> RuleType:
-    """The rule type `trigger.rule` names (raises contracts.plugins.PluginError)."""
-    from etswarm.contracts.plugins import load
+def rule_type(name: str, rules: dict[str, Callable[[], RuleType]] | None = None) -> RuleType:
+    """The rule type `trigger.rule` names among `rules` (default: this model's; raises contracts.plugins.PluginError)."""
+    from etswarm.contracts.plugins import PluginError, load
 
-    rule: RuleType = load("trigger.rule", name, RULES, RULE_CALLS)
+    table = RULES if rules is None else rules
+    if isinstance(name, str) and name not in table:
+        if name in RENAMED:
+            raise PluginError("trigger.rule", name, RENAMED[name])
+        if name in SINGLE_INTEGRATOR_RULES:
+            raise PluginError("trigger.rule", name, f"a rule of model = \"average_consensus\" (single integrators); this model's "
+                                                    f"rules are {', '.join(sorted(table))}")
+    rule: RuleType = load("trigger.rule", name, table, RULE_CALLS)
     return rule

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from etswarm.contracts.capabilities import SwitchesThreshold
+from etswarm.contracts.capabilities import SwitchesThreshold, Warns
 from etswarm.contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, RunError, ScenarioError
 from etswarm.contracts.keys import new_run_id
 from etswarm.contracts.model import event_clock_problem
@@ -123,6 +123,9 @@ def run(args: argparse.Namespace) -> int:
             raise ScenarioError([Problem("--grid", args.grid, "a positive number of seconds")])
         return main_from_run(s, args.out or Path("runs") / s.name, args.grid, opts.quiet, opts.json)
     remote_problems(opts, s)
+    if not opts.quiet and isinstance(s.model, Warns):  # e.g. a rule run outside its theorem's conditions
+        for line in s.model.warnings(s):
+            print(f"etswarm: warning: {line}", file=sys.stderr)
     if opts.has_remote and opts.zenoh_config is None:
         print(f"etswarm: warning: remote processes join without authentication: anyone who reaches {opts.listen or 'the hub'} can "
               "read this run, join it and disturb it; give every process a --zenoh-config with TLS or user/password "

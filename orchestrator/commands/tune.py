@@ -91,5 +91,19 @@ def run(args: argparse.Namespace) -> int:
           + (f", time to 10% {best[2]:.3g} s" if best[2] is not None else ""))
     print(f"  best single c = {c_single:.4g}: {single[0]} messages, final error {single[1]:.4g}; saving {saving:.1f}%")
     print("  c_i: " + ", ".join(f"{i}: {v:.4g}" for i, v in c_best.items()))
+    print(f"  {against_conditions(c_best, described)}")
     print(f"  {len(tuner.seen)} runs; tuned scenario in {out}")
     return EXIT_OK
+
+
+def against_conditions(c: dict[int, float], described: dict[str, Any]) -> str:
+    """How the tuned c_i stand against the theorem's condition: the certified c_i of (4-20)/(4-57)/(5-22)
+    (the design's), under which convergence is proven; above it, the run converged but nothing certifies it."""
+    certified = (described.get("design") or {}).get("c_certified")
+    if not isinstance(certified, dict) or not certified:
+        return "against the theorems' conditions: this model's design certifies no threshold for the estimate rule"
+    beyond = {i: v for i, v in c.items() if v > float(certified[str(i)])}
+    if not beyond:
+        return f"against the certified c_i of (4-20): all {len(c)} within (c_i <= certified c_i): convergence is certified"
+    return (f"against the certified c_i of (4-20): {len(c) - len(beyond)} of {len(c)} within; beyond it (convergence seen, "
+            "not certified): " + ", ".join(f"{i}: {v:.4g} > {float(certified[str(i)]):.4g}" for i, v in beyond.items()))

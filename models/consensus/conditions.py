@@ -1,0 +1,53 @@
+"""The conditions of the literature's theorems, checked from a scenario: each one a named inequality
+with the value the scenario gives and the bound the theorem needs. A run outside them is allowed with
+one warning line per broken condition (`etswarm validate`, `etswarm run`); results.json records every
+condition under trigger.conditions; `strict = true` in [trigger] refuses the scenario instead. Pure.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Condition:
+    """`name` (what it bounds, as the scenario names it) = `value`, which `theorem` needs to satisfy `bound`."""
+
+    name: str
+    value: float
+    bound: str  # the inequality, with its number: "< 1 / d_max = 0.5"
+    held: bool
+    theorem: str  # the paper's statement it comes from
+
+    def line(self) -> str:
+        state = "holds" if self.held else "broken"
+        return f"{self.name} = {self.value:.6g}: {self.theorem} needs {self.name} {self.bound} ({state})"
+
+    def to_json(self) -> dict[str, Any]:
+        return {"name": self.name, "value": self.value, "bound": self.bound, "held": self.held, "theorem": self.theorem}
+
+
+def laplacian_spectrum(L: np.ndarray) -> tuple[float, float]:
+    """lambda_2 (the algebraic connectivity) and lambda_n (the largest eigenvalue) of a symmetric Laplacian."""
+    from etswarm.contracts.sampling import symmetric_eigenvalues
+
+    lam = np.sort(symmetric_eigenvalues(L))
+    return (float(lam[1]) if len(lam) > 1 else 0.0), float(lam[-1])
+
+
+def below(name: str, value: float, limit: float, theorem: str, *, strict: bool = True, label: str = "") -> Condition:
+    """value < limit (or <= with strict False)."""
+    held = value < limit if strict else value <= limit
+    return Condition(name, value, f"{'<' if strict else '<='} {label + ' = ' if label else ''}{limit:.6g}", bool(held), theorem)
+
+
+def between(name: str, value: float, low: float, high: float, theorem: str) -> Condition:
+    """low < value < high."""
+    return Condition(name, value, f"strictly between {low:g} and {high:g}", bool(low < value < high), theorem)
+
+
+def warnings(conditions: list[Condition]) -> list[str]:
+    """One line per broken condition."""
+    return [f"outside the theorem's conditions: {c.line()}" for c in conditions if not c.held]

@@ -1,0 +1,89 @@
+"""The bank of the rules that exchange state samples (models/average/exchange.py), driven by hand."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from etswarm.agent.bank import Wiring
+from etswarm.contracts.messages import Broadcast, Delivery
+from etswarm.models.average.exchange import ExchangeBank, ExchangeTest
+
+EDGES = {(1, 2), (1, 3), (2, 3), (3, 4)}
+IDS = (1, 2, 3, 4)
+NEIGHBOURS = {i: frozenset(j for e in EDGES for j in e if i in e and j != i) for i in IDS}
+DT = 0.01
+
+
+def wiring(ids: tuple[int, ...]) -> Wiring:
+    return Wiring("G", tuple(() for _ in ids), tuple(NEIGHBOURS[i] for i in ids))
+
+
+def drive(banks: list[ExchangeBank], samples: int, seed: int) -> list[tuple[int, list[tuple[int, int, str, bytes]], dict[int, bytes]]]:
+    """A plant x += dt u and a network that loses, delays (0-3 samples) and duplicates at random."""
+    rng = np.random.default_rng(seed)
+    x = {i: np.array([float(i) * 0.3 - 0.5, 0.1 * i]) for i in IDS}
+    pending: dict[int, list[Delivery]] = {}
+    out = []
+    for k in range(samples):
+        sent: list[Broadcast] = []
+        for bank in banks:
+            sent += list(bank.sense(k, x, {}, wiring(bank.ids)))
+        for b in sent:
+            for r in sorted(NEIGHBOURS[b.sender]):
+                if rng.random() < 0.2:
+                    continue
+                for _copy in range(1 + (rng.random() < 0.1)):
+                    delay = int(rng.integers(0, 4))
+                    pending.setdefault(k + delay, []).append(Delivery(r, k + delay, b))
+        due = sorted(pending.pop(k, []), key=lambda d: (d.receiver, d.broadcast.sender, d.broadcast.seq))
+        for bank in banks:
+            bank.receive([d for d in due if d.receiver in bank.ids])
+        u = {i: v for bank in banks for i, v in bank.control().items()}
+        out.append((k, [(b.sender, b.seq, b.kind, b.state.tobytes()) for b in sorted(sent, key=lambda b: (b.sender, b.seq))],
+                    {i: u[i].tobytes() for i in IDS}))
+        x = {i: x[i] + DT * u[i] for i in IDS}
+    return out
+
+
+@pytest.mark.parametrize("split", [[4], [2, 2], [1, 3]])
+@pytest.mark.parametrize("period", [1, 3])
+def test_a_bank_of_several_agents_is_its_agents_one_by_one(split: list[int], period: int) -> None:
+    def banks(sizes: list[int]) -> list[ExchangeBank]:
+        out, at = [], 0
+        for size in sizes:
+            ids = IDS[at:at + size]
+            out.append(ExchangeBank(ids, [ExchangeTest(0.05 * i, period) for i in ids], heartbeat=40))
+            at += size
+        return out
+
+    reference = drive(banks([1, 1, 1, 1]), 200, seed=4)
+    kinds = {kind for _k, sent, _u in reference for _i, _q, kind, _x in sent}
+    assert kinds == {"initial", "trigger", "sample", "heartbeat"}
+    assert drive(banks(split), 200, seed=4) == reference
+
+
+def test_samples_feed_the_test_events_feed_the_control_and_the_decision_comes_one_sample_after_the_check() -> None:
+    bank = ExchangeBank((1,), [ExchangeTest(0.25, 2)])
+    w = Wiring("G", ((),), (frozenset({2}),))
+    x = {1: np.array([1.0])}
+    assert [(b.kind, b.seq) for b in bank.sense(0, x, {}, w)] == [("initial", 0)]
+    assert bank.receive([Delivery(1, 0, Broadcast(2, 0, 0, "initial", np.array([0.0])))]) == 1
+    assert bank.control()[1].tolist() == [-1.0]  # (3): u_1 = -(xh_1 - xh_2)
+    assert bank.sense(1, {1: np.array([0.9])}, {}, w) == []  # the decision on the check of 0: e = 0, no event
+    assert [(b.kind, b.seq, b.state.tolist()) for b in bank.sense(2, {1: np.array([0.5])}, {}, w)] == [("sample", 1, [0.5])]
+    # agent 2's state sample of the check at 2 arrives; a copy of it and an older one are stale
+    s2 = Broadcast(2, 2, 1, "sample", np.array([0.4]))
+    assert bank.receive([Delivery(1, 2, s2), Delivery(1, 2, s2), Delivery(1, 2, Broadcast(2, 0, 0, "initial", np.array([0.0])))]) == 1
+    assert bank.stale() == {1: 2} and bank.control()[1].tolist() == [-1.0]  # a sample does not move the control
+    # sample 3 decides on the check of 2: e = 1 - 0.5, z = 0.5 - 0.4: 0.25 > 0.25 * 0.01: the event carries x_1(t_2)
+    sent = bank.sense(3, {1: np.array([0.45])}, {}, w)
+    assert [(b.kind, b.sample, b.seq, b.state.tolist()) for b in sent] == [("trigger", 3, 2, [0.5])]
+    assert bank.control()[1].tolist() == [-0.5]
+    assert bank.receive([Delivery(1, 3, Broadcast(3, 3, 0, "trigger", np.array([9.0])))]) == 0  # not a neighbour
+    assert bank.stale() == {1: 3}
+
+
+def test_a_switching_graph_is_refused_by_the_bank() -> None:
+    bank = ExchangeBank((1,), [ExchangeTest(0.25, 1)])
+    bank.sense(0, {1: np.zeros(1)}, {}, Wiring("G", ((),), (frozenset({2}),)))
+    with pytest.raises(ValueError, match="the graph switched at sample 1"):
+        bank.sense(1, {1: np.zeros(1)}, {}, Wiring("H", ((),), (frozenset({2, 3}),)))
