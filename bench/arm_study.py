@@ -17,7 +17,6 @@ import copy
 import sys
 import tempfile
 import tomllib
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -26,16 +25,16 @@ sys.path.insert(0, str(ROOT))
 
 from etswarm.contracts.scenario import parse  # noqa: E402
 from etswarm.orchestrator.commands.run import execute, run_options  # noqa: E402
+from etswarm.orchestrator.executor import executor_named, ordered_map  # noqa: E402
 
 LOSS = (0.0, 0.05, 0.10, 0.20)
 DELAY_MS = (0, 2, 5, 10)
 THRESHOLDS = (0.0, 0.0005, 0.001, 0.002, 0.005, 0.01)
 
 
-def one(job: tuple[int, float, int, float]) -> dict[str, Any]:
-    period, loss, delay, threshold = job
-    with open(ROOT / "scenarios" / f"arm_switch_{period}s.toml", "rb") as fh:
-        raw = tomllib.load(fh)
+def one(job: tuple[int, float, int, float, dict[str, Any]]) -> dict[str, Any]:
+    """One point; the job carries the scenario's tables (a Dask worker elsewhere has no copy of them)."""
+    period, loss, delay, threshold, raw = job
     data = copy.deepcopy(raw)
     links: dict[str, Any] = {}
     if loss or delay:
@@ -53,13 +52,18 @@ def one(job: tuple[int, float, int, float]) -> dict[str, Any]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--jobs", type=int, default=2, help="--executor local: parallel runs")
+    ap.add_argument("--executor", default="local", help="local (a process pool) or dask://HOST:PORT (docs/studies.md)")
     args = ap.parse_args()
-    jobs = [(p, loss, 0, 0.0) for p in (1, 3) for loss in LOSS]
-    jobs += [(p, 0.0, d, 0.0) for p in (1, 3) for d in DELAY_MS if d]
-    jobs += [(p, 0.0, 0, th) for p in (1, 3) for th in THRESHOLDS if th]
-    with ProcessPoolExecutor(args.jobs) as pool:
-        rows = list(pool.map(one, jobs))
+    raws = {}
+    for period in (1, 3):
+        with open(ROOT / "scenarios" / f"arm_switch_{period}s.toml", "rb") as fh:
+            raws[period] = tomllib.load(fh)
+    points = [(p, loss, 0, 0.0) for p in (1, 3) for loss in LOSS]
+    points += [(p, 0.0, d, 0.0) for p in (1, 3) for d in DELAY_MS if d]
+    points += [(p, 0.0, 0, th) for p in (1, 3) for th in THRESHOLDS if th]
+    jobs = [(*point, raws[point[0]]) for point in points]
+    rows = ordered_map(executor_named(args.executor, args.jobs), one, jobs)
 
     def fmt(v: float | None) -> str:
         return "-" if v is None else f"{v:.4g}"

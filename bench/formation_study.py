@@ -19,7 +19,6 @@ import statistics
 import sys
 import tempfile
 import tomllib
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 from etswarm.contracts.scenario import parse  # noqa: E402
 from etswarm.orchestrator.commands.run import execute, run_options  # noqa: E402
+from etswarm.orchestrator.executor import executor_named, ordered_map  # noqa: E402
 
 P_UP = (0.3, 0.5, 0.7, 0.9, 1.0)  # at 1 Hz
 RATES = (0.5, 5.0)  # Hz, at p = 0.5 (1 Hz is in the p sweep)
@@ -52,7 +52,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=100.0)
     ap.add_argument("--seeds", default="1,2")
-    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--jobs", type=int, default=2, help="--executor local: parallel runs")
+    ap.add_argument("--executor", default="local", help="local (a process pool) or dask://HOST:PORT (docs/studies.md)")
     args = ap.parse_args()
     with open(ROOT / "scenarios" / "formation_stopgo.toml", "rb") as fh:
         raw = tomllib.load(fh)
@@ -60,8 +61,7 @@ def main() -> int:
     seeds = [int(s) for s in args.seeds.split(",")]
     settings = [(p, 1.0) for p in P_UP] + [(0.5, r) for r in RATES]
     jobs = [(raw, p, r, seed, v) for p, r in settings for v in ("every_sample", "moved") for seed in seeds]
-    with ProcessPoolExecutor(args.jobs) as pool:
-        done = list(pool.map(one, jobs))
+    done = ordered_map(executor_named(args.executor, args.jobs), one, jobs)
     T = args.duration
     print(f"formation_stopgo, {T:g} s, in-process, netem seeds {seeds}; medians over the seeds\n")
     print("| p_up | redraw Hz | sensing | time to 10% s | messages | vs every sample | violations |")

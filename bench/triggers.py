@@ -32,7 +32,6 @@ import math
 import sys
 import tempfile
 import tomllib
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +42,7 @@ sys.path.insert(0, str(ROOT))
 
 from etswarm.contracts.scenario import parse  # noqa: E402
 from etswarm.orchestrator.commands.run import execute, run_options  # noqa: E402
+from etswarm.orchestrator.executor import executor_named, ordered_map  # noqa: E402
 
 LINEAR = {"consensus_fixed": ROOT / "scenarios" / "consensus_fixed.toml", "consensus_switching": ROOT / "scenarios" / "consensus_switching.toml",
           "containment": ROOT / "scenarios" / "containment.toml"}
@@ -71,11 +71,12 @@ def load(path: Path) -> dict[str, Any]:
         return tomllib.load(fh)
 
 
-def one(job: tuple[str, str, dict[str, Any], str | None, float | None]) -> dict[str, Any]:
-    name, rule, trigger, key, value = job
-    data = copy.deepcopy(load(LINEAR.get(name) or SINGLE[name]))
+def one(job: tuple[str, str, dict[str, Any], str | None, float | None, dict[str, Any]]) -> dict[str, Any]:
+    """One grid point; the job carries the scenario's tables (a Dask worker elsewhere has no copy of them)."""
+    name, rule, trigger, key, value, scenario = job
+    data = copy.deepcopy(scenario)
     if key is not None or rule != "estimate":  # else the scenario's own trigger (the dissertation's given c)
-        data["trigger"] = trigger_table(name, rule, trigger)
+        data["trigger"] = trigger_table(scenario, rule, trigger)
     with tempfile.TemporaryDirectory() as tmp:
         r, _ = execute(run_options(engine="inprocess", quiet=True), parse(data, name), Path(tmp))
         with open(Path(tmp) / "trace.csv", newline="") as fh:
@@ -110,7 +111,8 @@ def pareto(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--jobs", type=int, default=2, help="--executor local: parallel runs")
+    ap.add_argument("--executor", default="local", help="local (a process pool) or dask://HOST:PORT (docs/studies.md)")
     ap.add_argument("--points", type=int, default=7)
     ap.add_argument("--plots", type=Path, default=None)
     ap.add_argument("--distributed", action="store_true",
@@ -123,17 +125,19 @@ def main() -> int:
         return check_distributed(names)
     if args.replot:
         return replot(names, args.plots or ROOT / "docs" / "img")
-    jobs: list[tuple[str, str, dict[str, Any], str | None, float | None]] = []
+    jobs: list[tuple[str, str, dict[str, Any], str | None, float | None, dict[str, Any]]] = []
     for name in names:
         rules = GRID if name in LINEAR else SINGLE_GRID
-        jobs.append((name, "continuous", {}, None, None))
+        scenario = load(LINEAR.get(name) or SINGLE[name])
+        jobs.append((name, "continuous", {}, None, None, scenario))
         if name in LINEAR:
-            jobs.append((name, "estimate", {}, None, None))  # the dissertation's given c
+            jobs.append((name, "estimate", {}, None, None, scenario))  # the dissertation's given c
         for rule, (key, fixed, (lo, hi)) in rules.items():
             for v in grid(lo, hi, args.points, key == "period"):
-                jobs.append((name, rule, {key: v, **fixed}, key, v))
-    with ProcessPoolExecutor(args.jobs) as pool:
-        done = list(pool.map(one, jobs))
+                jobs.append((name, rule, {key: v, **fixed}, key, v, scenario))
+    executor = executor_named(args.executor, args.jobs)
+    print(f"triggers: {len(jobs)} runs on {executor.name}", file=sys.stderr, flush=True)
+    done = ordered_map(executor, one, jobs)
     out: dict[str, Any] = {}
     for name in names:
         rows = [d for d in done if d["scenario"] == name]
@@ -226,11 +230,11 @@ def replot(names: list[str], folder: Path) -> int:
     return 0
 
 
-def trigger_table(name: str, rule: str, keys: dict[str, Any]) -> dict[str, Any]:
+def trigger_table(scenario: dict[str, Any], rule: str, keys: dict[str, Any]) -> dict[str, Any]:
     """[trigger] of one point: the rule and its keys; the DFJ rules keep the scenario's a."""
     table = {"rule": rule, **keys}
     if rule in ("dfj", "dfj_held", "self_triggered_held"):
-        table["a"] = load(LINEAR.get(name) or SINGLE[name])["trigger"]["a"]
+        table["a"] = scenario["trigger"]["a"]
     return table
 
 
@@ -250,7 +254,7 @@ def check_distributed(names: list[str]) -> int:
         for rule, p in sorted(chosen.items()):
             data = copy.deepcopy(load(LINEAR.get(name) or SINGLE[name]))
             fixed = (GRID if name in LINEAR else SINGLE_GRID)[p["rule"]][1]
-            data["trigger"] = trigger_table(name, p["rule"], {p["key"]: p["value"], **fixed})
+            data["trigger"] = trigger_table(data, p["rule"], {p["key"]: p["value"], **fixed})
             counts = {}
             for engine in ("inprocess", "distributed"):
                 with tempfile.TemporaryDirectory() as tmp:

@@ -106,6 +106,13 @@ def outcome(results: Results, trace_rows: list[list[str]], header: list[str]) ->
     }
 
 
+def failed_outcome(error: str) -> dict[str, Any]:
+    """The row of a point whose run raised (the others go on; the next start runs it again)."""
+    return {"complete": False, "error": error, "final_error_max": None, "final_error_norm": None, "initial_error_norm": None,
+            "time_to_10pct_s": None, "time_to_1pct_s": None, "broadcasts": None, "heartbeats": None, "deliveries": None,
+            "dropped": None}
+
+
 def table(rows: list[tuple[dict[str, Any], dict[str, Any]]]) -> str:
     def t(v: float | None) -> str:
         return "not reached" if v is None else f"{v:.2f}"
@@ -114,6 +121,9 @@ def table(rows: list[tuple[dict[str, Any], dict[str, Any]]]) -> str:
     head = "| " + " | ".join(keys) + " | final error (norm) | time to 10% s | time to 1% s | broadcasts | of which heartbeats | deliveries | dropped |"
     lines = [head, "|" + "---|" * (len(keys) + 7)]
     for setting, o in rows:
+        if "error" in o:
+            lines.append("| " + " | ".join(str(setting[k]) for k in keys) + f" | FAILED: {o['error'][:120]} | - | - | - | - | - | - |")
+            continue
         err = "-" if o["final_error_norm"] is None else f"{o['final_error_norm']:.4g}"
         lines.append("| " + " | ".join(str(setting[k]) for k in keys)
                      + f" | {err}{'' if o['complete'] else ' (incomplete)'} | {t(o['time_to_10pct_s'])} | {t(o['time_to_1pct_s'])}"

@@ -4,15 +4,17 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
 from etswarm.contracts.errors import EXIT_FAILED, EXIT_OK, Problem, ScenarioError
 from etswarm.contracts.scenario import load
-from etswarm.orchestrator.commands.run import execute, run_options
+from etswarm.orchestrator.commands.run import run_options
+from etswarm.orchestrator.executor import RunDone, RunTask, etswarm_version, executor_named, folder_modules, run_task
 from etswarm.orchestrator.record import write_atomic
 from etswarm.orchestrator.regress import BASELINE_SCHEMA, compare, entry, per_clock, tolerances
+from etswarm.orchestrator.results import Results
+from etswarm.orchestrator.study import write_files
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -38,6 +40,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--error-tolerance", type=float, default=None, metavar="REL",
                    help="relative increase of a final error allowed (default 1e-9 virtual, 0.25 wall)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="keep each run's output in DIR/<scenario>")
+    p.add_argument("--executor", default="local", metavar="WHERE",
+                   help="local (default: here, --jobs at a time) or dask://HOST:PORT, an existing Dask scheduler (docs/studies.md)")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="--executor local: scenarios run at a time (default 1: a distributed run uses the machine's cores)")
     p.set_defaults(func=run)
 
 
@@ -76,27 +82,42 @@ def run(args: argparse.Namespace) -> int:
     stored = baseline.get("tolerance", {})
     counts_of = "virtual" if args.clock == "event" else args.clock  # the event clock's counts are the virtual clock's
     tol = tolerances(stored, counts_of, messages=args.tolerance, messages_pct=args.tolerance_pct, error_rel=args.error_tolerance)
-    run_args = run_options(engine=args.engine, clock=args.clock, agents_per_process=args.agents_per_process, quiet=True)
+    run_options(engine=args.engine, clock=args.clock, agents_per_process=args.agents_per_process, quiet=True)  # checked here
+    options = {"clock": args.clock, "agents_per_process": args.agents_per_process}
+    version = etswarm_version()
+    tasks = [RunTask(s.name, s.raw, str(file), folder_modules(s.base_dir), version, args.engine, options, recording=args.out is not None)
+             for s, file in zip(scenarios, args.files, strict=True)]
     status = EXIT_OK
-    with tempfile.TemporaryDirectory() as tmp:
-        for k, (s, file) in enumerate(zip(scenarios, args.files, strict=True), start=1):
-            out = (args.out or Path(tmp)) / s.name
-            print(f"regress: {k}/{len(scenarios)} {s.name} ({file})...", file=sys.stderr, flush=True)
-            results, _ = execute(run_args, s, out)
-            if args.update and not results.complete:  # a failed run is no baseline: keep what was there
-                print(f"{s.name}: NOT updated, the run did not complete: {results.error}")
-                status = EXIT_FAILED
-                continue
-            if args.update:
-                baseline["scenarios"][s.name] = entry(results, file)
-                print(f"{s.name}: baseline updated ({sum(entry(results, file)['messages'].values())} messages)")
-                continue
-            ok, lines = compare(s.name, baseline["scenarios"][s.name], results, tol)
-            print(f"{s.name}: {'ok' if ok else 'REGRESSION'}")
-            for line in lines:
-                print(line)
-            if not ok:
-                status = EXIT_FAILED
+    executor = executor_named(args.executor, args.jobs)
+    print(f"regress: {len(tasks)} scenario{'s' if len(tasks) != 1 else ''} on {executor.name}", file=sys.stderr, flush=True)
+    finished: dict[str, Results] = {}
+    try:
+        for k, (key, done, exc) in enumerate(executor.map_unordered(run_task, tasks, [t.key for t in tasks]), start=1):
+            if exc is not None:
+                raise exc
+            assert isinstance(done, RunDone)
+            if args.out is not None:
+                write_files(args.out / key, done)
+            finished[key] = Results.from_json(done.results)
+            print(f"regress: {k}/{len(tasks)} {key} done", file=sys.stderr, flush=True)
+    finally:
+        executor.close()
+    for s, file in zip(scenarios, args.files, strict=True):  # the report in the files' order, whatever finished first
+        results = finished[s.name]
+        if args.update and not results.complete:  # a failed run is no baseline: keep what was there
+            print(f"{s.name}: NOT updated, the run did not complete: {results.error}")
+            status = EXIT_FAILED
+            continue
+        if args.update:
+            baseline["scenarios"][s.name] = entry(results, file)
+            print(f"{s.name}: baseline updated ({sum(entry(results, file)['messages'].values())} messages)")
+            continue
+        ok, lines = compare(s.name, baseline["scenarios"][s.name], results, tol)
+        print(f"{s.name}: {'ok' if ok else 'REGRESSION'}")
+        for line in lines:
+            print(line)
+        if not ok:
+            status = EXIT_FAILED
     if args.update:
         baseline["tolerance"] = {**per_clock(stored), counts_of: {"messages": tol.messages, "messages_pct": tol.messages_pct,
                                                                    "error_rel": tol.error_rel}}

@@ -5,16 +5,15 @@ import argparse
 import json
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Any
 
-from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, ScenarioError
+from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, ScenarioError
 from etswarm.contracts.scenario import load, parse
-from etswarm.orchestrator.commands.run import execute, run_options
+from etswarm.orchestrator.executor import RunTask, etswarm_version, executor_named, folder_modules
 from etswarm.orchestrator.record import write_atomic
 from etswarm.orchestrator.results import Results
-from etswarm.orchestrator.sweep import grid, outcome, parse_set, table, unused_keys
+from etswarm.orchestrator.study import run_study
+from etswarm.orchestrator.sweep import failed_outcome, grid, outcome, parse_set, table, unused_keys
 from etswarm.orchestrator.tracefile import read as read_trace
 
 
@@ -29,21 +28,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder, one sub-folder per setting")
     p.add_argument("--engine", choices=("inprocess", "distributed"), default="inprocess",
                    help="inprocess (default, runs in parallel) or distributed (one run at a time)")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel in-process runs (default: cores)")
+    add_executor_arguments(p)
     p.set_defaults(func=run)
 
 
-def _run_one(raw: dict[str, Any], source: str, out: str, engine: str, base_dir: str | None) -> Results:
-    """One setting, through the same execute() as `etswarm run` (results, trace, events, run.rrd)."""
-    results, _ = execute(run_options(engine=engine, quiet=True), parse(raw, source, base_dir=base_dir), Path(out))
-    return results
-
-
-def _progress(done: int, total: int, setting: dict[str, Any], res: Results) -> None:
-    """One line on stderr per finished setting: a long sweep shows that it moves."""
-    state = "complete" if res.complete else f"INCOMPLETE ({res.error})"
-    what = ", ".join(f"{k}={v}" for k, v in setting.items())
-    print(f"sweep: {done}/{total} {what}: {state}, {res.wall_time_s:.1f} s", file=sys.stderr, flush=True)
+def add_executor_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--executor", default="local", metavar="WHERE",
+                   help="local (default: a process pool, --jobs N) or dask://HOST:PORT, an existing Dask scheduler "
+                        "(dask+tls://HOST:PORT over TLS; pip install 'etswarm[cluster]'; docs/studies.md)")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="--executor local: parallel runs (default: cores)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,20 +58,24 @@ def run(args: argparse.Namespace) -> int:
     notes = unused_keys(sets, [setting for setting, _ in combos], agents)
     for line in notes:
         print(line, file=sys.stderr)
-    folders = [args.out / "-".join(f"{k}={v}" for k, v in setting.items()).replace("/", "_") for setting, _ in combos]
-    jobs = [(raw, f"{args.file} with {setting}", str(folder), args.engine, base.base_dir) for (setting, raw), folder in zip(combos, folders, strict=True)]
-    results = []
-    if args.engine == "inprocess":
-        with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-            for k, res in enumerate(pool.map(_run_one, *zip(*jobs, strict=True)), start=1):
-                results.append(res)
-                _progress(k, len(jobs), combos[k - 1][0], res)
-    else:  # distributed runs share the machine's cores already: one at a time
-        for k, job in enumerate(jobs, start=1):
-            results.append(_run_one(*job))
-            _progress(k, len(jobs), combos[k - 1][0], results[-1])
+    keys = ["-".join(f"{k}={v}" for k, v in setting.items()).replace("/", "_") for setting, _ in combos]
+    modules, version = folder_modules(base.base_dir), etswarm_version()
+    tasks = [RunTask(key, raw, f"{args.file} with {setting}", modules, version, args.engine)
+             for key, (setting, raw) in zip(keys, combos, strict=True)]
+    # distributed runs share the machine's cores already: one at a time, unless a cluster takes them
+    executor = executor_named(args.executor, args.jobs if args.engine == "inprocess" or args.executor != "local" else 1)
+    study = run_study(tasks, args.out, executor, "sweep")
+    if study.interrupted:
+        return EXIT_INTERRUPTED
+    for key, why in sorted(study.failed.items()):
+        print(f"sweep: {key}: FAILED ({why})", file=sys.stderr)
+    folders = [args.out / key for key in keys]
+    results = [Results.from_json(study.done[key]) if key in study.done else None for key in keys]
     rows = []
     for (setting, _), folder, res in zip(combos, folders, results, strict=True):
+        if res is None:
+            rows.append((setting, failed_outcome(study.failed[folder.name])))
+            continue
         trace = read_trace(folder)
         rows.append((setting, outcome(res, trace.data.tolist(), trace.header)))
     text = f"sweep of {base.name} ({args.engine} engine)\n\n" + table(rows) + "\n" + "".join(f"\n{line}\n" for line in notes)

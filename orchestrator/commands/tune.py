@@ -9,8 +9,10 @@ from pathlib import Path
 from typing import Any
 
 from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_OK, Problem, ScenarioError
-from etswarm.contracts.scenario import load, parse
+from etswarm.contracts.scenario import load
 from etswarm.contracts.toml_writer import dumps
+from etswarm.orchestrator.executor import executor_named
+from etswarm.orchestrator.results import Results
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -27,18 +29,25 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--max-runs", type=int, default=80, metavar="N", help="runs of the per-agent search (default 80)")
     p.add_argument("-o", "--output", type=Path, default=None, metavar="FILE",
                    help="where the tuned scenario goes (default ./<name>_tuned.toml)")
+    p.add_argument("--executor", default="local", metavar="WHERE",
+                   help="local (default) or dask://HOST:PORT: where each run of the search executes (docs/studies.md)")
     p.set_defaults(func=run)
 
 
-def _evaluate(raw: dict[str, Any], source: str, base_dir: str | None) -> Any:
-    from etswarm.orchestrator.commands.run import execute, run_options
+def _evaluate(raw: dict[str, Any], source: str, base_dir: str | None, executor: Any) -> Any:
+    from etswarm.orchestrator.executor import RunTask, etswarm_version, folder_modules
+    from etswarm.orchestrator.study import run_one
     from etswarm.orchestrator.tracefile import read as read_trace
 
+    modules, version = folder_modules(base_dir), etswarm_version()
+    count = iter(range(1, 1 << 30))
+
     def evaluate(c: dict[int, float]) -> tuple[int, float, float | None]:
-        data = with_c(raw, c)
+        task = RunTask(f"tune-{next(count)}", with_c(raw, c), source, modules, version, recording=False)
         with tempfile.TemporaryDirectory() as tmp:
-            r, _ = execute(run_options(engine="inprocess", quiet=True), parse(data, source, base_dir=base_dir), Path(tmp))
+            done = run_one(task, executor, Path(tmp))
             trace = read_trace(Path(tmp))
+        r = Results.from_json(done.results)
         t = trace.column("t").tolist()
         tail = [k for k, x in enumerate(t) if x >= 0.9 * t[-1]]
         err = max(sum(trace.column(f"error_{i}")[tail].tolist()) / len(tail) for i in r.broadcasts)
@@ -72,16 +81,19 @@ def run(args: argparse.Namespace) -> int:
     given = (described.get("threshold") or {}).get("c") or {}
     values = [float(v) for v in given.values() if v]
     c0 = float(sum(values) / len(values)) if values else 0.01
-    tuner = Tuner(_evaluate(s.raw, s.source, s.base_dir), list(s.followers), args.target_error, args.target_t10)
+    executor = executor_named(args.executor, 1)  # the search is sequential: one run at a time, here or on the cluster
+    tuner = Tuner(_evaluate(s.raw, s.source, s.base_dir, executor), list(s.followers), args.target_error, args.target_t10)
     print(f"tune: {s.name}, target final error {args.target_error:g}"
           + (f", time to 10% {args.target_t10:g} s" if args.target_t10 else "") + f"; single c around {c0:.3g}", file=sys.stderr)
+    print(f"tune: runs on {executor.name}", file=sys.stderr)
     try:
         c_single, single = tuner.single(c0)
+        c_best, best = tuner.per_agent(c_single, args.max_runs)
     except ValueError as exc:
         print(f"etswarm tune: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    print(f"tune: best single c = {c_single:.4g}: {single[0]} messages, final error {single[1]:.4g} ({len(tuner.seen)} runs)", file=sys.stderr)
-    c_best, best = tuner.per_agent(c_single, args.max_runs)
+    finally:
+        executor.close()
     saving = 100.0 * (single[0] - best[0]) / single[0] if single[0] else 0.0
     out = args.output or Path.cwd() / f"{s.name}_tuned.toml"
     header = (f"{s.name} with per-agent c_i from `etswarm tune --target-error {args.target_error:g}`: {best[0]} messages at final "

@@ -1,0 +1,318 @@
+"""Where a study's runs execute: a local process pool (the default) or an existing Dask cluster.
+
+`etswarm sweep`, `etswarm tune`, `etswarm regress` and the bench scripts hand their runs to an Executor:
+
+    --executor local            a process pool on this machine, --jobs N processes
+    --executor dask://HOST:PORT  the Dask scheduler there (`dask scheduler`, dask-jobqueue, ...); its workers
+                                 need only etswarm installed (`pip install 'etswarm[cluster]'`)
+    --executor dask+tls://HOST:PORT  the same over TLS, with Dask's own security settings (docs/studies.md)
+
+A run travels as a RunTask: the scenario's tables, the user's model modules from the scenario's folder
+(so that a worker on another machine imports the same code) and the client's etswarm version (a worker
+with another version refuses it, naming both). It comes back as a RunDone: results.json and the run's
+files, which the client writes. Dask re-runs a task whose worker died elsewhere (its own retries);
+the client writes a point once, when its result arrives, so no point is counted twice.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import sys
+import tempfile
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from etswarm.contracts.errors import EXIT_INTERRUPTED, Problem, ScenarioError
+
+MODULE_BYTES = 4 * 1024 * 1024  # the scenario folder's Python files that travel with a task, at most
+OUTPUTS = ("results.json", "trace.csv", "trace.npz", "events.csv", "run.rrd")
+
+
+def etswarm_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("etswarm")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+class VersionMismatch(RuntimeError):
+    """A worker whose etswarm is not the client's."""
+
+
+class RunInterrupted(RuntimeError):
+    """A run stopped by a signal on its worker: its partial results are no point of the study."""
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """One run of a study, with all it needs on a worker that has only etswarm installed."""
+
+    key: str  # the point's name (its folder)
+    raw: dict[str, Any]  # the scenario's tables, as parse() takes them
+    source: str
+    modules: dict[str, str] = field(default_factory=dict)  # relative path -> text: the scenario folder's Python files
+    version: str = ""  # the client's etswarm version
+    engine: str = "inprocess"
+    options: dict[str, Any] = field(default_factory=dict)  # further run options (clock, agents_per_process)
+    recording: bool = True  # return run.rrd too (a sweep keeps every run's files)
+    spool: str | None = None  # a folder of the client's that this worker shares (the local pool): the files stay there
+
+
+@dataclass(frozen=True)
+class RunDone:
+    key: str
+    results: dict[str, Any]  # results.json
+    files: dict[str, bytes]  # the run's files by name (results.json among them), when they travel back
+    folder: str | None = None  # where they are instead (a task with a spool)
+
+
+def folder_modules(base_dir: str | None) -> dict[str, str]:
+    """The Python files of a scenario's folder (top level and packages one level down): the user's model
+    and plug-ins that `model = "mod:Attr"` imports from there. Refused above MODULE_BYTES in total."""
+    if not base_dir or not Path(base_dir).is_dir():
+        return {}
+    root = Path(base_dir)
+    paths = [*root.glob("*.py"), *(p for p in root.glob("*/*.py") if (p.parent / "__init__.py").is_file())]
+    out, size = {}, 0
+    for path in sorted(paths):
+        text = path.read_text(encoding="utf-8")
+        size += len(text)
+        if size > MODULE_BYTES:
+            raise ScenarioError([Problem("FILE", str(root), f"a scenario folder whose Python files travel with each task (at most "
+                                                            f"{MODULE_BYTES // 1024 // 1024} MB; these pass it: install your model "
+                                                            "as a package on the workers instead)")])
+        out[path.relative_to(root).as_posix()] = text
+    return out
+
+
+def _materialised(modules: dict[str, str]) -> str | None:
+    """The shipped modules as a folder on this worker (made once per content), and that folder; a module
+    of the same name imported before from elsewhere is forgotten, so that this study's code is used."""
+    if not modules:
+        return None
+    digest = hashlib.blake2b(repr(sorted(modules.items())).encode(), digest_size=12).hexdigest()
+    folder = Path(tempfile.gettempdir()) / f"etswarm-study-{os.getuid()}-{digest}"
+    if not folder.is_dir():
+        tmp = Path(tempfile.mkdtemp(prefix=folder.name + ".", dir=folder.parent))
+        for rel, text in modules.items():
+            (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+            (tmp / rel).write_text(text, encoding="utf-8")
+        try:
+            tmp.rename(folder)
+        except OSError:  # another task on this machine made it first
+            shutil.rmtree(tmp, ignore_errors=True)
+    for rel in modules:
+        name = rel[:-3].replace("/", ".").removesuffix(".__init__")
+        loaded = sys.modules.get(name)
+        if loaded is not None and not str(getattr(loaded, "__file__", "") or "").startswith(str(folder)):
+            del sys.modules[name]
+    return str(folder)
+
+
+def run_task(task: RunTask) -> RunDone:
+    """Run one task here (on a worker, or in the local pool): the same execute() as `etswarm run`."""
+    mine = etswarm_version()
+    if task.version and task.version != mine:
+        raise VersionMismatch(f"this worker has etswarm {mine}, the client {task.version}: install the same version on both")
+    from etswarm.contracts.scenario import parse
+    from etswarm.orchestrator.commands.run import execute, run_options
+
+    base_dir = _materialised(task.modules)
+    s = parse(task.raw, task.source, base_dir=base_dir)
+    if task.spool is not None:  # the client reads this folder: the files stay where the run wrote them
+        Path(task.spool).mkdir(parents=True, exist_ok=True)
+        folder = tempfile.mkdtemp(prefix=f"{task.key}.", dir=task.spool)
+        results, status = execute(run_options(engine=task.engine, quiet=True, **task.options), s, Path(folder))
+        if status == EXIT_INTERRUPTED:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise RunInterrupted(f"the run was interrupted on its worker ({results.error})")
+        if not task.recording:
+            (Path(folder) / "run.rrd").unlink(missing_ok=True)
+        return RunDone(task.key, results.to_json(), {}, folder)
+    with tempfile.TemporaryDirectory(prefix="etswarm-run-") as tmp:
+        results, status = execute(run_options(engine=task.engine, quiet=True, **task.options), s, Path(tmp))
+        if status == EXIT_INTERRUPTED:
+            raise RunInterrupted(f"the run was interrupted on its worker ({results.error})")
+        files = {name: (Path(tmp) / name).read_bytes() for name in OUTPUTS
+                 if (Path(tmp) / name).is_file() and (task.recording or name != "run.rrd")}
+    return RunDone(task.key, results.to_json(), files)
+
+
+class Executor(Protocol):
+    name: str
+    dashboard: str | None  # where the cluster's dashboard is served, when it is
+    shares_files: bool  # its workers see this machine's files (the local pool): runs leave their files in a spool
+
+    def map_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any], keys: Iterable[str]) -> Iterator[tuple[str, Any, BaseException | None]]:
+        """fn(item) for every item, as they finish: (its key, its value or None, the exception it raised or None)."""
+        ...
+
+    def running(self) -> int:
+        """Items started and not finished."""
+        ...
+
+    def close(self) -> None: ...
+
+
+class LocalExecutor:
+    """A process pool on this machine; with one job, the runs execute in this process, one after the other."""
+
+    def __init__(self, jobs: int) -> None:
+        self.jobs = max(1, jobs)
+        self.name = f"local pool of {self.jobs} process{'es' if self.jobs > 1 else ''}"
+        self.dashboard: str | None = None
+        self.shares_files = True
+        self._pool: ProcessPoolExecutor | None = None
+        self._pending: set[Future[Any]] = set()
+        self._inline = 0
+
+    def map_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any], keys: Iterable[str]) -> Iterator[tuple[str, Any, BaseException | None]]:
+        if self.jobs == 1:  # one at a time: here, in this process (no pool to start, nothing pickled)
+            for key, item in zip(keys, items, strict=True):
+                self._inline = 1
+                try:
+                    value = fn(item)
+                except Exception as raised:
+                    self._inline = 0
+                    yield key, None, raised
+                    continue
+                self._inline = 0
+                yield key, value, None
+            return
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(max_workers=self.jobs, initializer=_ignore_interrupts)
+        key_of: dict[Future[Any], str] = {}
+        for key, item in zip(keys, items, strict=True):
+            fut = self._pool.submit(fn, item)
+            key_of[fut] = key
+        self._pending = set(key_of)
+        while self._pending:
+            done, self._pending = wait(self._pending, return_when=FIRST_COMPLETED)
+            for fut in sorted(done, key=lambda f: key_of[f]):
+                failure = fut.exception()
+                yield key_of[fut], None if failure is not None else fut.result(), failure
+
+    def running(self) -> int:
+        return self._inline if self.jobs == 1 else min(self.jobs, len(self._pending))
+
+    def close(self) -> None:
+        """The pool ends with the study: runs not started are cancelled, runs in flight (an interrupted
+        study) are stopped with their processes."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        in_flight = [fut for fut in self._pending if not fut.cancel()]
+        if in_flight:  # each run ends with its study: SIGINT ends a run at its next sample (RunInterrupted), and is
+            # ignored between runs; terminate() instead could kill a process holding the pool's result queue lock
+            import signal
+
+            for pid in list(pool._processes):  # the pool's own processes (ProcessPoolExecutor keeps them by pid)
+                try:
+                    os.kill(pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        pool.shutdown(wait=True, cancel_futures=True)
+        self._pending = set()
+
+
+def _ignore_interrupts() -> None:
+    """A pool process between runs: Ctrl-C is the study's to handle (a run in it installs its own handler,
+    and an interrupted run raises RunInterrupted instead of giving a point)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class DaskExecutor:
+    """An existing Dask scheduler (`distributed.Client`). A task whose worker dies is rescheduled on another
+    by Dask itself (up to its `distributed.scheduler.allowed-failures`); a task that raises is not retried:
+    a run is deterministic, so it would raise again."""
+
+    def __init__(self, address: str, *, timeout_s: float = 60.0) -> None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ScenarioError([Problem("--executor", address, "the cluster extra: pip install 'etswarm[cluster]' (Dask's "
+                                                               "'distributed' package is not installed)")]) from None
+        try:
+            self.client = Client(address, timeout=timeout_s, set_as_default=False)
+        except (OSError, TimeoutError) as exc:
+            raise ScenarioError([Problem("--executor", address, f"a Dask scheduler that answers ({type(exc).__name__}: {exc})")]) from None
+        self.address = address
+        self.shares_files = False
+        self._futures: list[Any] = []
+        workers = self.client.run(etswarm_version)
+        mine = etswarm_version()
+        other = {w: v for w, v in workers.items() if v != mine}
+        if other:
+            self.client.close()
+            raise ScenarioError([Problem("--executor", address, f"workers with this client's etswarm {mine}; "
+                                                               + ", ".join(f"{w} has {v}" for w, v in sorted(other.items())))])
+        self.workers = len(workers)
+        self.name = f"Dask scheduler {address} ({self.workers} worker{'s' if self.workers != 1 else ''})"
+        self.dashboard: str | None = self._dashboard()
+
+    def map_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any], keys: Iterable[str]) -> Iterator[tuple[str, Any, BaseException | None]]:
+        from distributed import as_completed
+
+        key_of = {}
+        futures = []
+        for key, item in zip(keys, items, strict=True):
+            fut = self.client.submit(fn, item, pure=False, key=f"etswarm-{key}-{os.urandom(4).hex()}")
+            key_of[fut.key] = key
+            futures.append(fut)
+        self._futures = futures
+        for fut in as_completed(futures, loop=self.client.loop):
+            failure = fut.exception()
+            value = None if failure is not None else fut.result()
+            yield key_of[fut.key], value, failure
+            fut.release()
+        self._futures = []
+
+    def _dashboard(self) -> str | None:
+        """The scheduler's dashboard link when it serves one (`dask scheduler --no-dashboard`, or no bokeh: None)."""
+        try:
+            served = self.client.run_on_scheduler(lambda dask_scheduler: "dashboard" in dask_scheduler.services)
+        except Exception:
+            return None
+        return str(self.client.dashboard_link) if served else None
+
+    def running(self) -> int:
+        processing = self.client.processing()
+        mine = {f.key for f in self._futures}
+        return sum(1 for keys in processing.values() for k in keys if k in mine)
+
+    def close(self) -> None:
+        for fut in self._futures:
+            fut.cancel()
+        self.client.close()
+
+
+def ordered_map(executor: Executor, fn: Callable[[Any], Any], items: list[Any]) -> list[Any]:
+    """fn over items on the executor, the values in the items' order (the bench scripts' pools); the first
+    failure raises once the executor is closed."""
+    values: dict[int, Any] = {}
+    try:
+        for key, value, failure in executor.map_unordered(fn, items, [f"{k:06d}" for k in range(len(items))]):
+            if failure is not None:
+                raise failure
+            values[int(key)] = value
+    finally:
+        executor.close()
+    return [values[k] for k in range(len(items))]
+
+
+def executor_named(spec: str, jobs: int) -> Executor:
+    """The executor `--executor` names: "local", "dask://HOST:PORT" or "dask+tls://HOST:PORT"."""
+    if spec == "local":
+        return LocalExecutor(jobs)
+    for prefix, scheme in (("dask://", "tcp://"), ("dask+tls://", "tls://")):
+        if spec.startswith(prefix) and spec[len(prefix):]:
+            return DaskExecutor(scheme + spec[len(prefix):])
+    raise ScenarioError([Problem("--executor", spec, "local, dask://HOST:PORT (a Dask scheduler) or dask+tls://HOST:PORT")])
