@@ -10,7 +10,7 @@ this machine). A quiet sample (no broadcast, no netem round) is the chain
     plant puts sense(k) -> host takes it -> host puts actuate(k) -> plant takes it -> plant puts sense(k+1)
 
 and this prints the median of each link of it over the quiet samples of each run, next to the floors
-of bench/distributed.py measured in the same run: the Zenoh round trip and the in-process compute of
+of bench/distributed_engine.py measured in the same run: the Zenoh round trip and the in-process compute of
 one sample (the same objects, back to back and after 300 us idle).
 """
 from __future__ import annotations
@@ -25,7 +25,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from distributed import IDLE_S, ROOT, compute_floor, round_trip  # noqa: E402
+from distributed_engine import IDLE_S, ROOT, compute_floor, round_trip  # noqa: E402
 
 PHASES = [
     ("plant: encode + put sensing", "sense_put"),

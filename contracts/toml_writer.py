@@ -50,3 +50,38 @@ def dumps(data: dict[str, Any], header: str = "") -> str:
 
     emit("", data)
     return "\n".join(lines) + "\n"
+
+
+def with_table_replaced(text: str, name: str, data: dict[str, Any], header: str = "") -> str | None:
+    """`text` (a TOML file) with its table `name` and that table's sub-tables replaced by `data[name]`,
+    written at the end: every other line, comments included, stays as the user wrote it. None when the
+    file defines the table otherwise (inline, or by dotted keys) and the result would not read back as `data`."""
+    import re
+    import tomllib
+
+    header_re = re.compile(r"^\s*\[\[?\s*([A-Za-z0-9_.\"' -]+?)\s*\]\]?\s*(#.*)?$")
+    kept: list[str] = []
+    pending: list[str] = []  # comments at the end of a replaced table: they may introduce the next table
+    inside = False
+    for line in text.splitlines():
+        match = header_re.match(line)
+        if match:
+            table = match.group(1).replace('"', "").replace("'", "").replace(" ", "")
+            now_inside = table == name or table.startswith(name + ".")
+            if inside and not now_inside:
+                kept += pending
+            pending, inside = [], now_inside
+        if not inside:
+            kept.append(line)
+        elif not line.strip() or line.lstrip().startswith("#"):
+            pending.append(line)
+        else:
+            pending = []
+    while kept and not kept[-1].strip():
+        kept.pop()
+    body = dumps({name: data[name]}).strip("\n")
+    out = "".join(f"# {line}\n" for line in header.splitlines()) + "\n".join(kept) + "\n\n" + body + "\n"
+    try:
+        return out if tomllib.loads(out) == data else None
+    except tomllib.TOMLDecodeError:
+        return None

@@ -21,7 +21,7 @@ import shutil
 import sys
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, CancelledError, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -43,6 +43,10 @@ def etswarm_version() -> str:
 
 class VersionMismatch(RuntimeError):
     """A worker whose etswarm is not the client's."""
+
+
+class ClusterLost(RuntimeError):
+    """The cluster went away during a study: what finished is kept, the rest runs on the next start."""
 
 
 class RunInterrupted(RuntimeError):
@@ -269,19 +273,32 @@ class DaskExecutor:
             futures.append(fut)
         self._futures = futures
         for fut in as_completed(futures, loop=self.client.loop):
-            failure = fut.exception()
-            value = None if failure is not None else fut.result()
+            try:
+                failure = fut.exception()
+                value = None if failure is not None else fut.result()
+            except CancelledError as exc:  # the scheduler is gone: every future of the study is cancelled
+                raise ClusterLost(f"lost the Dask scheduler {self.address} ({str(exc).splitlines()[0]})") from None
+            if isinstance(failure, CancelledError):
+                raise ClusterLost(f"lost the Dask scheduler {self.address} ({str(failure).splitlines()[0]})")
             yield key_of[fut.key], value, failure
             fut.release()
         self._futures = []
 
     def _dashboard(self) -> str | None:
-        """The scheduler's dashboard link when it serves one (`dask scheduler --no-dashboard`, or no bokeh: None)."""
-        try:
-            served = self.client.run_on_scheduler(lambda dask_scheduler: "dashboard" in dask_scheduler.services)
-        except Exception:
+        """The scheduler's dashboard, when it serves one: the port it reports, on the scheduler's host, asked once."""
+        import urllib.request
+        from urllib.parse import urlsplit
+
+        port = self.client.scheduler_info().get("services", {}).get("dashboard")
+        host = urlsplit(self.client.scheduler.address).hostname
+        if not isinstance(port, int) or not host:
             return None
-        return str(self.client.dashboard_link) if served else None
+        link = f"http://{host}:{port}/status"
+        try:
+            with urllib.request.urlopen(link, timeout=5) as answer:  # noqa: S310 (the scheduler's own address)
+                return link if answer.status == 200 else None
+        except OSError:
+            return None
 
     def running(self) -> int:
         processing = self.client.processing()

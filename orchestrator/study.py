@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
 
-from etswarm.orchestrator.executor import Executor, RunDone, RunInterrupted, RunTask, run_task
+from etswarm.orchestrator.executor import ClusterLost, Executor, RunDone, RunInterrupted, RunTask, run_task
 from etswarm.orchestrator.progress import LINE_EVERY_S
 from etswarm.orchestrator.record import write_atomic
 from etswarm.orchestrator.signals import Interrupted, interruptible
@@ -43,10 +43,11 @@ class StudyOutcome:
     failed: dict[str, str] = field(default_factory=dict)  # key -> the error of its run
     resumed: int = 0  # points found done from a previous start
     interrupted: bool = False
+    lost: str | None = None  # why the study stopped before its end (the cluster went away)
 
     @property
     def complete(self) -> bool:
-        return not self.failed and not self.interrupted
+        return not self.failed and not self.interrupted and self.lost is None
 
 
 class StudyProgress:
@@ -106,10 +107,14 @@ def run_study(tasks: Sequence[RunTask], out: Path, executor: Executor, label: st
         result.interrupted = True
         print(f"\n{label}: interrupted: {len(result.done)} of {len(tasks)} points done and kept in {out}; the same command "
               "runs the rest", file=err, flush=True)
+    except ClusterLost as exc:
+        result.lost = str(exc)
+        print(f"\n{label}: {exc}: {len(result.done)} of {len(tasks)} points done and kept in {out}; the same command runs the "
+              "rest", file=err, flush=True)
     finally:
         executor.close()
         shutil.rmtree(out / SPOOL, ignore_errors=True)  # runs cut short leave their folders there
-    if not result.interrupted:
+    if not result.interrupted and result.lost is None:
         progress.show(0, final=True)
     return result
 

@@ -153,3 +153,18 @@ def test_time_decay_is_checked_against_yangs_theorem_1_and_strict_refuses_it(tmp
     data["trigger"] = {"rule": "estimate", "c": 0.05, "strict": True}
     assert main(["validate", str(write(tmp_path, data))]) == 2
     assert "trigger.strict: True -- a rule whose theorem's conditions etswarm checks" in capsys.readouterr().err
+
+
+def test_yangs_example_rate_is_reproduced() -> None:
+    """Yang et al. 2016's example: A = [0 1; -1 0], B = [1; 1], K = [-2 -1], c = 1.1 on their directed
+    six-agent L; the paper prints max Re eig(Pi) = -0.4423, so alpha = 0.4 satisfies Theorem 1."""
+    from etswarm.models.consensus.conditions import closed_loop_rate
+
+    L = np.array([[3, 0, 0, -1, -1, -1], [-1, 1, 0, 0, 0, 0], [-1, -1, 2, 0, 0, 0], [-1, 0, 0, 1, 0, 0], [0, 0, 0, -1, 1, 0],
+                  [0, 0, 0, 0, -1, 1]], dtype=float)
+    lam = np.linalg.eigvals(L)
+    nonzero = lam[np.abs(lam) > 1e-9]
+    assert len(nonzero) == 5  # a spanning tree: one zero eigenvalue
+    A, B, K, c = np.array([[0.0, 1.0], [-1.0, 0.0]]), np.array([[1.0], [1.0]]), np.array([[-2.0, -1.0]]), 1.1
+    rate = closed_loop_rate(A, -c * B @ K, nonzero)
+    assert rate == pytest.approx(0.4423, abs=5e-5) and 0.4 < rate

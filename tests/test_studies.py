@@ -214,3 +214,27 @@ def test_a_sweep_interrupted_keeps_what_finished_ends_its_processes_and_resumes(
     assert 1 <= kept < 6 and not (out / ".spool").exists()
     resumed = subprocess.run(cmd, capture_output=True, text=True, timeout=DEADLINE_S * 2)
     assert resumed.returncode == 0 and f"{kept} of 6 points done before" in resumed.stderr
+
+
+def test_a_lost_scheduler_ends_the_sweep_with_what_finished_kept(tmp_path: Path) -> None:
+    c = Cluster(tmp_path / "cluster3")
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "etswarm.orchestrator.cli", "sweep", str(SCENARIOS / "consensus_fixed.toml"), "--set", "duration=4",
+           "--set", "netem.seed=1,2,3,4,5,6", "--out", str(out), "--executor", c.spec]
+    try:
+        sweep = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + DEADLINE_S
+        while not any(out.glob("*/point.json")):
+            assert time.monotonic() < deadline and sweep.poll() is None
+            time.sleep(0.05)
+        c.scheduler.kill()
+        assert sweep.wait(timeout=DEADLINE_S) == 1
+        assert sweep.stderr is not None
+        err = sweep.stderr.read().decode()
+    finally:
+        c.close()
+    assert f"sweep: lost the Dask scheduler {c.address}" in err and "points done and kept in" in err
+    kept = len(list(out.glob("*/point.json")))
+    assert 1 <= kept < 6
+    resumed = subprocess.run([*cmd[:-2], "--jobs", "2"], capture_output=True, text=True, timeout=DEADLINE_S * 2)
+    assert resumed.returncode == 0 and f"{kept} of 6 points done before" in resumed.stderr

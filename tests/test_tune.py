@@ -41,7 +41,7 @@ def test_tune_writes_a_scenario_that_reproduces_its_numbers(tmp_path: Path, caps
     data["duration"] = 1.5
     data["trigger"] = {"rule": "estimate", "c": 0.01}
     path = tmp_path / "four.toml"
-    path.write_text(to_toml(data))
+    path.write_text("# my notes on this scenario\n" + to_toml(data).replace("[graphs.P]", "# the path graph\n[graphs.P]"))
     out = tmp_path / "tuned.toml"
     assert main(["tune", str(path), "--target-error", "0.08", "--max-runs", "12", "-o", str(out)]) == 0
     printed = capsys.readouterr().out
@@ -50,6 +50,7 @@ def test_tune_writes_a_scenario_that_reproduces_its_numbers(tmp_path: Path, caps
     r = json.loads((tmp_path / "r" / "results.json").read_text())
     assert sum(r["broadcasts"].values()) + sum(r["switch_broadcasts"].values()) + sum(r["heartbeat_broadcasts"].values()) == messages
     assert "saving" in printed and out.read_text().startswith("# dfj_4agents with per-agent c_i")
+    assert "# my notes on this scenario\n" in out.read_text() and "# the path graph\n[graphs.P]" in out.read_text()  # the user's comments stay
 
 
 def test_tune_refuses_a_rule_without_per_agent_c(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -64,3 +65,18 @@ def test_tune_says_how_the_tuned_thresholds_stand_against_the_certified_ones() -
     assert "all 2 within" in against_conditions({1: 0.05, 2: 0.2}, design)
     assert against_conditions({1: 0.3, 2: 0.2}, design).endswith("1 of 2 within; beyond it (convergence seen, not certified): 1: 0.3 > 0.1")
     assert "certifies no threshold" in against_conditions({1: 0.3}, {"design": {"degrees": {}}})
+
+
+def test_a_table_is_replaced_and_every_other_line_kept() -> None:
+    import tomllib
+
+    from etswarm.contracts.toml_writer import with_table_replaced
+
+    text = 'name = "x"  # the name\n\n[trigger]  # old\nrule = "estimate"\nc = 0.1\n\n[trigger.agents.1]\nc = 0.2\n\n# gains\n[gains]\nmargin = 0.5\n'
+    data = tomllib.loads(text)
+    data["trigger"] = {"rule": "estimate", "agents": {"1": {"c": 0.3}, "2": {"c": 0.4}}}
+    out = with_table_replaced(text, "trigger", data, "tuned")
+    assert out is not None and tomllib.loads(out) == data
+    assert out.startswith("# tuned\n") and 'name = "x"  # the name' in out and "# gains\n[gains]" in out and "# old" not in out
+    for other in ('trigger = { rule = "estimate" }\n', 'trigger.rule = "estimate"\n'):  # inline, dotted: tune writes the file whole
+        assert with_table_replaced(other, "trigger", {"trigger": {"rule": "zoh"}}) is None

@@ -51,3 +51,12 @@ def between(name: str, value: float, low: float, high: float, theorem: str) -> C
 def warnings(conditions: list[Condition]) -> list[str]:
     """One line per broken condition."""
     return [f"outside the theorem's conditions: {c.line()}" for c in conditions if not c.held]
+
+
+def closed_loop_rate(A: np.ndarray, BK: np.ndarray, eigenvalues: np.ndarray) -> float:
+    """-max Re eig(A - lambda BK) over the graph eigenvalues `lambda` (complex for a directed graph): the
+    decay rate of the error dynamics e' = (I (x) A - H (x) BK) e under u_i = K sum_j (x_j - x_i), and the
+    bound Yang et al. 2016 Theorem 1 puts on alpha (with their u_i = cK_Y sum_j a_ij (x_i - x_j), BK = -c B K_Y
+    and Pi = I (x) A + c Delta (x) B K_Y over the nonzero eigenvalues Delta of L)."""
+    worst = max(float(np.max(np.linalg.eigvals(A - lam * BK).real)) for lam in np.atleast_1d(eigenvalues))
+    return -worst

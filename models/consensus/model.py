@@ -17,7 +17,7 @@ from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.contracts.plugins import PluginError
 from etswarm.contracts.topology import AgentId
 from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
-from etswarm.models.consensus.conditions import Condition, below
+from etswarm.models.consensus.conditions import Condition, below, closed_loop_rate
 from etswarm.models.consensus.conditions import warnings as condition_warnings
 from etswarm.models.consensus.literature_rules import TimeDecayRule
 from etswarm.models.consensus.triggers import RULES, THRESHOLDS, EstimateSpec, RuleType, holds_estimates, needs_degrees, rule_type
@@ -104,9 +104,8 @@ class LinearConsensus:
             return []
         from etswarm.contracts.sampling import symmetric_eigenvalues
 
-        K = self.design(s).K
-        rate = min(-float(np.max(np.linalg.eigvals(p.A - lam * (p.B @ K)).real))
-                   for g in s.graphs.values() for lam in symmetric_eigenvalues(g.follower_matrix(s.followers)))
+        BK = p.B @ self.design(s).K
+        rate = min(closed_loop_rate(p.A, BK, symmetric_eigenvalues(g.follower_matrix(s.followers))) for g in s.graphs.values())
         theorem = "Yang et al. 2016 Theorem 1"
         spec = p.trigger.spec
         return [below("trigger.alpha", spec["alpha"], rate, theorem, label="the closed-loop rate -max Re eig(A - lambda BK)"),

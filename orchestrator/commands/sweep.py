@@ -67,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
     study = run_study(tasks, args.out, executor, "sweep")
     if study.interrupted:
         return EXIT_INTERRUPTED
+    if study.lost is not None:
+        return EXIT_FAILED
     for key, why in sorted(study.failed.items()):
         print(f"sweep: {key}: FAILED ({why})", file=sys.stderr)
     folders = [args.out / key for key in keys]

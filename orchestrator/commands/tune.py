@@ -10,7 +10,7 @@ from typing import Any
 
 from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_OK, Problem, ScenarioError
 from etswarm.contracts.scenario import load
-from etswarm.contracts.toml_writer import dumps
+from etswarm.contracts.toml_writer import dumps, with_table_replaced
 from etswarm.orchestrator.executor import executor_named
 from etswarm.orchestrator.results import Results
 
@@ -98,7 +98,13 @@ def run(args: argparse.Namespace) -> int:
     out = args.output or Path.cwd() / f"{s.name}_tuned.toml"
     header = (f"{s.name} with per-agent c_i from `etswarm tune --target-error {args.target_error:g}`: {best[0]} messages at final "
               f"error {best[1]:.6g}\n(best single c = {c_single:.6g}: {single[0]} messages; {saving:.1f}% fewer)")
-    out.write_text(dumps(with_c(s.raw, c_best), header))
+    tuned = with_c(s.raw, c_best)
+    try:  # the user's file with its [trigger] tables replaced, comments kept; else written whole
+        original = Path(s.source).read_text(encoding="utf-8")
+    except OSError:
+        original = None
+    text = with_table_replaced(original, "trigger", tuned, header) if original is not None else None
+    out.write_text(text if text is not None else dumps(tuned, header))
     print(f"{s.name}: per-agent c_i: {best[0]} messages, final error {best[1]:.4g}"
           + (f", time to 10% {best[2]:.3g} s" if best[2] is not None else ""))
     print(f"  best single c = {c_single:.4g}: {single[0]} messages, final error {single[1]:.4g}; saving {saving:.1f}%")

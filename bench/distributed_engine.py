@@ -1,6 +1,6 @@
 """Benchmark of the distributed engine on the virtual clock, with the Zenoh round trip as the floor.
 
-    .venv/bin/python bench/distributed.py [--quick]
+    .venv/bin/python bench/distributed_engine.py [--quick]
 
 1. The floors: the median round trip of a 64-byte message between two processes over each data path
    the runtime has, with its Zenoh set-up (2000 round trips each): direct (a peer that connects to a
