@@ -118,11 +118,15 @@ def main() -> int:
     ap.add_argument("--distributed", action="store_true",
                     help="instead of the grid: run each table point of bench/triggers.json in both engines and compare")
     ap.add_argument("--replot", action="store_true", help="redraw the plots from bench/triggers.json without running")
+    ap.add_argument("--zeno", action="store_true",
+                    help="instead of the grid: each rule's smallest inter-event interval as dt is halved three times (bench/triggers_zeno.json)")
     ap.add_argument("--scenarios", default=",".join([*LINEAR, *SINGLE]))
     args = ap.parse_args()
     names = args.scenarios.split(",")
     if args.distributed:
         return check_distributed(names)
+    if args.zeno:
+        return zeno([n for n in names if n in SINGLE], executor_named(args.executor, args.jobs))
     if args.replot:
         return replot(names, args.plots or ROOT / "docs" / "img")
     jobs: list[tuple[str, str, dict[str, Any], str | None, float | None, dict[str, Any]]] = []
@@ -236,6 +240,53 @@ def trigger_table(scenario: dict[str, Any], rule: str, keys: dict[str, Any]) -> 
     if rule in ("dfj", "dfj_held", "self_triggered_held"):
         table["a"] = scenario["trigger"]["a"]
     return table
+
+
+# one point per rule inside its theorem's conditions where it has one (dfj: Theorem 4; meng_chen: Theorem 8 on
+# these graphs, lambda_n <= 6.3; time_decay: c0 = 0, alpha below lambda_2), else a point of the grid above
+ZENO_POINTS: dict[str, dict[str, Any]] = {
+    "dfj": {"sigma": 0.9}, "meng_chen": {"sigma": 0.02, "h": 0.01}, "dfj_held": {"sigma": 0.9},
+    "time_decay": {"c0": 0.0, "c1": 0.1, "alpha": 0.1}, "estimate": {"c": 0.25}, "mixed": {"c": 0.02, "c0": 0.004},
+    "dynamic": {"sigma": 0.0362, "theta": 1.0, "beta": 1.0, "eta0": 0.01},
+}
+ZENO_DURATION_S = 5.0
+
+
+def zeno_one(job: tuple[str, str, float, dict[str, Any]]) -> dict[str, Any]:
+    name, rule, dt, scenario = job
+    data = copy.deepcopy(scenario)
+    data.update(dt=dt, duration=ZENO_DURATION_S)
+    data["trigger"] = trigger_table(scenario, rule, ZENO_POINTS[rule])
+    with tempfile.TemporaryDirectory() as tmp:
+        r, _ = execute(run_options(engine="inprocess", quiet=True), parse(data, name), Path(tmp))
+    low = [v for v in r.min_interval_s.values() if v is not None]
+    return {"scenario": name, "rule": rule, "dt": dt, "events": sum(r.broadcasts.values()), "state_samples": r.total_state_samples(),
+            "min_interval_s": min(low) if low else None, "min_interval_per_agent_s": r.min_interval_s,
+            "final_error_max": max(r.final_error.values()) if r.final_error else None, "complete": r.complete}
+
+
+def zeno(names: list[str], executor: Any) -> int:
+    """The smallest inter-event interval of each rule at dt, dt/2, dt/4, dt/8 (5 s runs): an interval that
+    halves with dt is Zeno behaviour the sampling hides; one that stays is a true minimum."""
+    jobs = []
+    for name in names:
+        scenario = load(SINGLE[name])
+        base = float(scenario["dt"])
+        for rule in ZENO_POINTS:
+            for k in range(4):
+                jobs.append((name, rule, base / 2**k, scenario))
+    rows = ordered_map(executor, zeno_one, jobs)
+    print("| scenario | rule | parameters | min interval ms at dt = 1, 1/2, 1/4, 1/8 ms | events at each dt | state samples at dt |")
+    print("|---|---|---|---|---|---|")
+    for name in names:
+        for rule in ZENO_POINTS:
+            mine = [r for r in rows if r["scenario"] == name and r["rule"] == rule]
+            lows = ", ".join("-" if r["min_interval_s"] is None else f"{1000 * r['min_interval_s']:.4g}" for r in mine)
+            events = ", ".join(str(r["events"]) for r in mine)
+            params = ", ".join(f"{k} = {v:g}" for k, v in ZENO_POINTS[rule].items())
+            print(f"| {name} | {rule} | {params} | {lows} | {events} | {mine[0]['state_samples']} |")
+    (ROOT / "bench" / "triggers_zeno.json").write_text(json.dumps(rows, indent=1) + "\n")
+    return 0
 
 
 def check_distributed(names: list[str]) -> int:

@@ -290,8 +290,8 @@ class DaskExecutor:
         from urllib.parse import urlsplit
 
         port = self.client.scheduler_info().get("services", {}).get("dashboard")
-        host = urlsplit(self.client.scheduler.address).hostname
-        if not isinstance(port, int) or not host:
+        host = urlsplit(self.address).hostname
+        if not isinstance(port, int) or not isinstance(host, str) or not host:
             return None
         link = f"http://{host}:{port}/status"
         try:

@@ -17,7 +17,7 @@ import shutil
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
@@ -80,8 +80,10 @@ class StudyProgress:
         self.stream.flush()
 
 
-def run_study(tasks: Sequence[RunTask], out: Path, executor: Executor, label: str, *, stream: TextIO | None = None) -> StudyOutcome:
-    """Run every task not done already (out/<key>/point.json with its fingerprint), writing each as it finishes."""
+def run_study(tasks: Sequence[RunTask], out: Path, executor: Executor, label: str, *, stream: TextIO | None = None,
+              on_done: Callable[[str, dict[str, Any]], None] | None = None) -> StudyOutcome:
+    """Run every task not done already (out/<key>/point.json with its fingerprint), writing each as it
+    finishes; `on_done(key, results)` after each (the sweep rewrites its table there)."""
     result = StudyOutcome()
     todo = []
     for task in tasks:
@@ -102,7 +104,7 @@ def run_study(tasks: Sequence[RunTask], out: Path, executor: Executor, label: st
     prints_of = {task.key: prints for task, prints in todo}
     try:
         with interruptible():
-            _collect(executor, todo, prints_of, out, label, result, progress, err)
+            _collect(executor, todo, prints_of, out, label, result, progress, err, on_done)
     except (KeyboardInterrupt, Interrupted):
         result.interrupted = True
         print(f"\n{label}: interrupted: {len(result.done)} of {len(tasks)} points done and kept in {out}; the same command "
@@ -120,7 +122,7 @@ def run_study(tasks: Sequence[RunTask], out: Path, executor: Executor, label: st
 
 
 def _collect(executor: Executor, todo: list[tuple[RunTask, str]], prints_of: dict[str, str], out: Path, label: str,
-             result: StudyOutcome, progress: StudyProgress, err: TextIO) -> None:
+             result: StudyOutcome, progress: StudyProgress, err: TextIO, on_done: Callable[[str, dict[str, Any]], None] | None) -> None:
     """Each run as it comes back: written, or its failure noted (an interrupted run is neither: it runs next time)."""
     spool = str(out / SPOOL) if executor.shares_files else None
     tasks = [replace(t, spool=spool) for t, _ in todo]
@@ -136,6 +138,8 @@ def _collect(executor: Executor, todo: list[tuple[RunTask, str]], prints_of: dic
             _write(out / key, value, prints_of[key])
             result.done[key] = value.results
             progress.done += 1
+            if on_done is not None:
+                on_done(key, value.results)
         progress.show(executor.running())
 
 

@@ -14,7 +14,7 @@ from tests.helpers import diverging as diverging_scenario
 
 def test_shipped_baselines_hold_on_the_distributed_engine(capsys: pytest.CaptureFixture[str]) -> None:
     files = [str(SCENARIOS / f"{n}.toml") for n in ("consensus_fixed", "consensus_switching", "containment")]
-    assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--agents-per-process", "4"]) == 0
+    assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--agents-per-process", "4", "--jobs", "3"]) == 0  # a pool of three
     out = capsys.readouterr().out
     assert out.count(": ok") == 3 and "total messages 2714 (baseline 2714, +0)" in out
 
@@ -23,7 +23,7 @@ def test_shipped_baselines_hold_on_the_event_clock(capsys: pytest.CaptureFixture
     """The event clock's counts are the virtual clock's, exactly: the same baselines, the same tolerance,
     one process per agent."""
     files = [str(SCENARIOS / f"{n}.toml") for n in ("consensus_fixed", "consensus_switching", "containment")]
-    assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--clock", "event"]) == 0
+    assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--clock", "event", "--jobs", "3"]) == 0
     out = capsys.readouterr().out
     assert out.count(": ok") == 3 and "total messages 2714 (baseline 2714, +0)" in out
 

@@ -63,6 +63,10 @@ class Cluster:
         return "dask://" + self.address.removeprefix("tcp://")
 
     def close(self) -> None:
+        if self.scheduler.poll() is not None:  # workers without their scheduler wait to reconnect: nothing to drain
+            for proc in self.workers:
+                if proc.poll() is None:
+                    proc.kill()
         for proc in self.procs:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
@@ -143,7 +147,7 @@ def test_a_failing_point_is_reported_and_the_others_go_on_with_the_users_model_s
 def test_a_worker_killed_during_a_sweep_has_its_point_run_elsewhere_once(tmp_path: Path) -> None:
     c = Cluster(tmp_path / "cluster2")
     try:
-        sets = ["--set", "duration=4.0", "--set", "netem.seed=1,2,3,4,5,6"]
+        sets = ["--set", "duration=2.0", "--set", "netem.seed=1,2,3,4,5,6"]
         cmd = [sys.executable, "-m", "etswarm.orchestrator.cli", "sweep", str(SCENARIOS / "consensus_fixed.toml"), *sets,
                "--out", str(tmp_path / "dask"), "--executor", c.spec]
         with open(tmp_path / "sweep.log", "wb") as log:
@@ -198,7 +202,7 @@ def test_a_sweep_interrupted_keeps_what_finished_ends_its_processes_and_resumes(
     """Ctrl-C (SIGINT to the terminal's process group) or SIGTERM to the sweep alone: exit 130 with the
     finished points kept, no process of it left, and the same command runs only the rest."""
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "etswarm.orchestrator.cli", "sweep", str(SCENARIOS / "consensus_fixed.toml"), "--set", "duration=4",
+    cmd = [sys.executable, "-m", "etswarm.orchestrator.cli", "sweep", str(SCENARIOS / "consensus_fixed.toml"), "--set", "duration=2",
            "--set", "netem.seed=1,2,3,4,5,6", "--out", str(out), "--jobs", "2"]
     sweep = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     deadline = time.monotonic() + DEADLINE_S
@@ -219,7 +223,7 @@ def test_a_sweep_interrupted_keeps_what_finished_ends_its_processes_and_resumes(
 def test_a_lost_scheduler_ends_the_sweep_with_what_finished_kept(tmp_path: Path) -> None:
     c = Cluster(tmp_path / "cluster3")
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "etswarm.orchestrator.cli", "sweep", str(SCENARIOS / "consensus_fixed.toml"), "--set", "duration=4",
+    cmd = [sys.executable, "-m", "etswarm.orchestrator.cli", "sweep", str(SCENARIOS / "consensus_fixed.toml"), "--set", "duration=2",
            "--set", "netem.seed=1,2,3,4,5,6", "--out", str(out), "--executor", c.spec]
     try:
         sweep = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)

@@ -6,6 +6,7 @@ import json
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, ScenarioError
 from etswarm.contracts.scenario import load, parse
@@ -64,7 +65,18 @@ def run(args: argparse.Namespace) -> int:
              for key, (setting, raw) in zip(keys, combos, strict=True)]
     # distributed runs share the machine's cores already: one at a time, unless a cluster takes them
     executor = executor_named(args.executor, args.jobs if args.engine == "inprocess" or args.executor != "local" else 1)
-    study = run_study(tasks, args.out, executor, "sweep")
+    outcomes: dict[str, dict[str, Any]] = {}
+    settings = {key: setting for key, (setting, _) in zip(keys, combos, strict=True)}
+
+    def point_done(key: str, results: dict[str, Any]) -> None:
+        """The table as far as it goes: a row per finished point, in the grid's order, rewritten as each finishes."""
+        trace = read_trace(args.out / key)
+        outcomes[key] = outcome(Results.from_json(results), trace.data.tolist(), trace.header)
+        rows_so_far = [(settings[k], outcomes[k]) for k in keys if k in outcomes]
+        write_atomic(args.out / "sweep.md", f"sweep of {base.name} ({args.engine} engine), {len(rows_so_far)} of {len(keys)} "
+                                            f"points so far\n\n" + table(rows_so_far) + "\n")
+
+    study = run_study(tasks, args.out, executor, "sweep", on_done=point_done)
     if study.interrupted:
         return EXIT_INTERRUPTED
     if study.lost is not None:
