@@ -259,6 +259,7 @@ class DaskExecutor:
             raise ScenarioError([Problem("--executor", address, f"workers with this client's etswarm {mine}; "
                                                                + ", ".join(f"{w} has {v}" for w, v in sorted(other.items())))])
         self.workers = len(workers)
+        self.threads = sum(int(w.get("nthreads", 1)) for w in self.client.scheduler_info().get("workers", {}).values()) or self.workers
         self.name = f"Dask scheduler {address} ({self.workers} worker{'s' if self.workers != 1 else ''})"
         self.dashboard: str | None = self._dashboard()
 
@@ -301,9 +302,10 @@ class DaskExecutor:
             return None
 
     def running(self) -> int:
-        processing = self.client.processing()
-        mine = {f.key for f in self._futures}
-        return sum(1 for keys in processing.values() for k in keys if k in mine)
+        """Tasks of the study not finished, up to the threads of the cluster (known at connect: no round
+        trip to a scheduler that may be gone)."""
+        left = sum(1 for f in self._futures if not f.done())
+        return min(left, self.threads)
 
     def close(self) -> None:
         for fut in self._futures:
