@@ -16,6 +16,7 @@ the client writes a point once, when its result arrives, so no point is counted 
 from __future__ import annotations
 
 import hashlib
+import multiprocessing
 import os
 import shutil
 import sys
@@ -190,7 +191,9 @@ class LocalExecutor:
                 yield key, value, None
             return
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.jobs, initializer=_ignore_interrupts)
+            # spawned, not forked: a process that has opened a Zenoh session (its runtime's threads) cannot fork
+            # a child that opens another (it hangs in zenoh.open); a pool started after one would inherit that
+            self._pool = ProcessPoolExecutor(max_workers=self.jobs, initializer=_ignore_interrupts, mp_context=multiprocessing.get_context("spawn"))
         key_of: dict[Future[Any], str] = {}
         for key, item in zip(keys, items, strict=True):
             fut = self._pool.submit(fn, item)

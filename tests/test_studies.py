@@ -212,8 +212,10 @@ def test_a_sweep_interrupted_keeps_what_finished_ends_its_processes_and_resumes(
     (os.killpg if group else os.kill)(sweep.pid, signum)
     assert sweep.wait(timeout=DEADLINE_S) == 130
     assert sweep.stderr is not None and "points done and kept in" in sweep.stderr.read().decode()
-    left = subprocess.run(["pgrep", "-s", str(sweep.pid)], capture_output=True, text=True).stdout.split()
-    assert left == [], f"processes of the sweep still running: {left}"
+    deadline = time.monotonic() + DEADLINE_S  # (multiprocessing's resource tracker leaves just after the sweep)
+    while left := subprocess.run(["pgrep", "-s", str(sweep.pid)], capture_output=True, text=True).stdout.split():
+        assert time.monotonic() < deadline, f"processes of the sweep still running: {left}"
+        time.sleep(0.1)
     kept = len(list(out.glob("*/point.json")))
     assert 1 <= kept < 6 and not (out / ".spool").exists()
     resumed = subprocess.run(cmd, capture_output=True, text=True, timeout=DEADLINE_S * 2)
@@ -242,3 +244,21 @@ def test_a_lost_scheduler_ends_the_sweep_with_what_finished_kept(tmp_path: Path)
     assert 1 <= kept < 6
     resumed = subprocess.run([*cmd[:-2], "--jobs", "2"], capture_output=True, text=True, timeout=DEADLINE_S * 2)
     assert resumed.returncode == 0 and f"{kept} of 6 points done before" in resumed.stderr
+
+
+def test_a_local_pool_started_after_a_zenoh_session_runs_distributed_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The pool's processes are spawned, not forked: forked from a process with a Zenoh session open, a
+    child hangs in zenoh.open (seen in the suite, where earlier tests open sessions in this process)."""
+    import zenoh
+    from etswarm.runtime.zenoh_setup import zenoh_config
+
+    from tests.helpers import small, write
+
+    paths = []
+    for k in range(2):
+        data = small(0.3)
+        data["name"] = f"pool{k}"
+        paths.append(str(write(tmp_path, data, f"pool{k}.toml")))
+    with zenoh.open(zenoh_config("peer", listen=["tcp/127.0.0.1:0"])):
+        assert main(["regress", str(tmp_path / "base.json"), *paths, "--update", "--jobs", "2"]) == 0
+    assert "on local pool of 2 processes" in capsys.readouterr().err
