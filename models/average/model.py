@@ -25,7 +25,7 @@ from etswarm.contracts.topology import AgentId, Graph
 from etswarm.models.average.exchange import DfjRule, ExchangeBank, MengChenRule, exchanges_samples
 from etswarm.models.average.held_rules import DfjHeldRule, SelfTriggeredHeldRule
 from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
-from etswarm.models.consensus.conditions import Condition, laplacian_spectrum
+from etswarm.models.consensus.conditions import Condition, laplacian_spectrum, strict_problems, yang_time_decay
 from etswarm.models.consensus.conditions import warnings as condition_warnings
 from etswarm.models.consensus.literature_rules import TimeDecayRule
 from etswarm.models.consensus.model import TriggerSpec, follower_bank, parse_trigger
@@ -60,12 +60,7 @@ def time_decay_conditions(spec: dict[str, Any], lambda_2: float) -> list[Conditi
     """Yang et al. 2016 Theorem 1 specialised to single integrators (A = 0, B = 1, cK = -1): the
     closed-loop rate is lambda_2, so 0 < alpha < lambda_2 (Seyboth et al. 2013's rule is this special
     case); a constant term c0 > 0 gives only bounded disagreement, not consensus."""
-    from etswarm.models.consensus.conditions import below
-
-    theorem = "Yang et al. 2016 Theorem 1 (A = 0: Seyboth et al. 2013)"
-    out = [below("trigger.alpha", spec["alpha"], lambda_2, theorem, label="lambda_2")]
-    out.append(Condition("trigger.c0", spec["c0"], "= 0 (c0 > 0: the error stays bounded, it does not vanish)", spec["c0"] == 0, theorem))
-    return out
+    return yang_time_decay(spec, lambda_2, "Yang et al. 2016 Theorem 1 (A = 0: Seyboth et al. 2013)", "lambda_2")
 
 
 class AverageMetric:
@@ -117,10 +112,7 @@ class AverageConsensus:
         if isinstance(trigger.kind, MengChenRule) and (why := trigger.kind.period_problem(trigger.spec, s.dt)) is not None:
             out.append(why)
         if not out and trigger.strict:
-            broken = [c for c in self.conditions(s) if not c.held]
-            out += [Problem(c.name, c.value, f"{c.bound}: {c.theorem} (strict = true refuses a run outside it)") for c in broken]
-            if not self._has_conditions(trigger.kind):
-                out.append(Problem("trigger.strict", True, f"a rule whose theorem's conditions etswarm checks (rule {trigger.rule!r} has none)"))
+            out += strict_problems(self.conditions(s), self._has_conditions(trigger.kind), f"rule {trigger.rule!r} has none")
         return out
 
     @staticmethod

@@ -48,6 +48,23 @@ def between(name: str, value: float, low: float, high: float, theorem: str) -> C
     return Condition(name, value, f"strictly between {low:g} and {high:g}", bool(low < value < high), theorem)
 
 
+def yang_time_decay(spec: Any, rate: float, theorem: str, label: str) -> list[Condition]:
+    """Yang et al. 2016 Theorem 1 for time_decay: 0 < alpha < the closed-loop rate (`label` says which), and
+    c0 = 0 for asymptotic consensus (c0 > 0 gives only a bounded error)."""
+    return [below("trigger.alpha", spec["alpha"], rate, theorem, label=label),
+            Condition("trigger.c0", spec["c0"], "= 0 (c0 > 0: the error stays bounded, it does not vanish)", spec["c0"] == 0, theorem)]
+
+
+def strict_problems(conditions: list[Condition], has_conditions: bool, none_why: str) -> list[Any]:
+    """What `strict = true` refuses: every broken condition, or a rule with none to check (`none_why`)."""
+    from etswarm.contracts.errors import Problem
+
+    out = [Problem(c.name, c.value, f"{c.bound}: {c.theorem} (strict = true refuses a run outside it)") for c in conditions if not c.held]
+    if not has_conditions:
+        out.append(Problem("trigger.strict", True, f"a rule whose theorem's conditions etswarm checks ({none_why})"))
+    return out
+
+
 def warnings(conditions: list[Condition]) -> list[str]:
     """One line per broken condition."""
     return [f"outside the theorem's conditions: {c.line()}" for c in conditions if not c.held]

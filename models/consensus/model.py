@@ -17,7 +17,7 @@ from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.contracts.plugins import PluginError
 from etswarm.contracts.topology import AgentId
 from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
-from etswarm.models.consensus.conditions import Condition, below, closed_loop_rate
+from etswarm.models.consensus.conditions import Condition, closed_loop_rate, strict_problems, yang_time_decay
 from etswarm.models.consensus.conditions import warnings as condition_warnings
 from etswarm.models.consensus.literature_rules import TimeDecayRule
 from etswarm.models.consensus.triggers import RULES, THRESHOLDS, EstimateSpec, RuleType, holds_estimates, needs_degrees, rule_type
@@ -88,11 +88,8 @@ class LinearConsensus:
                                                              "(model = \"average_consensus\")")]
         out = semantic_problems(s)
         if not out and p.trigger.strict:
-            broken = [c for c in self.conditions(s) if not c.held]
-            out += [Problem(c.name, c.value, f"{c.bound}: {c.theorem} (strict = true refuses a run outside it)") for c in broken]
-            if not isinstance(p.trigger.kind, TimeDecayRule):
-                out.append(Problem("trigger.strict", True, f"a rule whose theorem's conditions etswarm checks (time_decay; rule "
-                                                           f"{p.trigger.rule!r} has none here)"))
+            out += strict_problems(self.conditions(s), isinstance(p.trigger.kind, TimeDecayRule),
+                                   f"time_decay; rule {p.trigger.rule!r} has none here")
         return out
 
     def conditions(self, s: Scenario) -> list[Condition]:
@@ -106,10 +103,7 @@ class LinearConsensus:
 
         BK = p.B @ self.design(s).K
         rate = min(closed_loop_rate(p.A, BK, symmetric_eigenvalues(g.follower_matrix(s.followers))) for g in s.graphs.values())
-        theorem = "Yang et al. 2016 Theorem 1"
-        spec = p.trigger.spec
-        return [below("trigger.alpha", spec["alpha"], rate, theorem, label="the closed-loop rate -max Re eig(A - lambda BK)"),
-                Condition("trigger.c0", spec["c0"], "= 0 (c0 > 0: the error stays bounded, it does not vanish)", spec["c0"] == 0, theorem)]
+        return yang_time_decay(p.trigger.spec, rate, "Yang et al. 2016 Theorem 1", "the closed-loop rate -max Re eig(A - lambda BK)")
 
     def warnings(self, s: Scenario) -> list[str]:
         """One line per broken condition of the rule's theorem."""
