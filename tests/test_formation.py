@@ -1,5 +1,5 @@
 """Chapter 3: formation control with connectivity maintenance under intermittent sensing
-(models/formation/model.py, models/formation/agents.py, models/formation/plant.py)."""
+(models/formation/model.py, models/formation/bank.py, models/formation/plant.py)."""
 from __future__ import annotations
 
 import copy
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.scenario import load
-from etswarm.models.formation.agents import StopGoAgent
+from etswarm.models.formation.bank import FormationBank, StopGoAgent
 from etswarm.models.formation.navigation import NavigationGains, navigation
 from etswarm.models.formation.plant import KinematicPlant
 from etswarm.netem.links import Link
@@ -56,7 +56,7 @@ def test_an_agent_moves_only_while_it_senses_every_formation_neighbour() -> None
     deliver(a, 3, [0.0, 12.0], 0, 0)
     u = a.control()
     expected = -G.Gamma * navigation(np.zeros(2), {2: (np.array([8.0, 0.0]), np.array([-10.0, 0.0])),
-                                                   3: (np.array([0.0, 12.0]), np.array([0.0, -10.0]))}, [], G).gradient
+                                                   3: (np.array([0.0, 12.0]), np.array([0.0, -10.0]))}, [], G).gradient[0]
     assert u.tolist() == expected.tolist() and a.moving
     assert [b.kind for b in a.sense(1, np.array([0.1, 0.0]), {}, frozenset({2, 3}))] == ["trigger"]
     assert a.control().tolist() == [0.0, 0.0]  # hold = 0: last sample's positions do not count now
@@ -78,7 +78,7 @@ def test_agents_and_obstacles_within_delta_1_are_sensed_onboard() -> None:
     assert sorted(map(tuple, a.near)) == [(0.0, 4.5), (3.0, 0.0), (4.0, 0.0)]  # 4 and the far obstacle are outside delta_1
     assert a.senses_all()  # neighbour 2 is within delta_1: sensed without a message (Assumption 3.5)
     u = a.control()
-    expected = -G.Gamma * navigation(np.zeros(2), {2: (np.array([4.0, 0.0]), np.array([-10.0, 0.0]))}, a.near, G).gradient
+    expected = -G.Gamma * navigation(np.zeros(2), {2: (np.array([4.0, 0.0]), np.array([-10.0, 0.0]))}, a.near, G).gradient[0]
     assert u.tolist() == expected.tolist()
 
 
@@ -94,6 +94,43 @@ def test_the_moved_publication_rule_sends_on_motion_and_heartbeat_and_holds_a_si
         assert b.senses_all()
     b.sense(4, np.zeros(2), {}, frozenset({2}))
     assert not b.senses_all()
+
+
+@pytest.mark.parametrize("publish", ["every_sample", "moved"])
+def test_a_bank_of_all_agents_computes_each_agent_as_a_bank_of_one_does(publish: str) -> None:
+    """The agents of the shipped formation, with messages that arrive only now and then (the hold and
+    heartbeat at work), some from beyond R_s: one bank of six and six banks of one send the same
+    broadcasts, refuse the same messages and compute the same inputs, bit for bit."""
+    s = load(SHIPPED)
+    sensing = {"publish": publish, "threshold": 0.05, "heartbeat": 4, "hold": 4} if publish == "moved" else {}
+    offsets = {i: s.params.offsets_of(i) for i in s.followers}
+    ids = list(s.followers)
+    whole = FormationBank(ids, offsets, s.params.obstacles, G, **sensing)  # type: ignore[arg-type]
+    ones = [StopGoAgent(i, offsets[i], s.params.obstacles, G, **sensing) for i in ids]  # type: ignore[arg-type]
+    graph = next(iter(s.graphs.values()))
+    x = s.initial_states()
+    rng = np.random.default_rng(7)
+    from etswarm.agent.bank import Wiring
+    wiring = Wiring("g", tuple(tuple(j for j in ids if j != i) for i in ids), tuple(graph.neighbours(i) for i in ids))
+    moved = 0
+    for k in range(400):
+        sent = whole.sense(k, x, x, wiring)
+        alone = [b for a in ones for b in a.sense(k, x[a.id], {j: x[j] for j in ids if j != a.id}, graph.neighbours(a.id))]
+        assert [(b.sender, b.seq, b.kind, b.state.tolist()) for b in sent] == [(b.sender, b.seq, b.kind, b.state.tolist()) for b in alone]
+        far = {j: x[j] + (30.0 if k % 9 == 0 else 0.0) for j in ids}  # now and then a position from beyond R_s
+        deliveries = sorted((Delivery(j, k, Broadcast(b.sender, k, b.seq, b.kind, far[b.sender])) for b in sent
+                             for j in sorted(graph.neighbours(b.sender)) if rng.random() < 0.4), key=lambda d: (d.receiver, d.broadcast.sender))
+        whole.receive(deliveries)
+        for a in ones:
+            for d in deliveries:
+                if d.receiver == a.id:
+                    a.receive(d)
+        u = whole.control()
+        assert all(u[a.id].tolist() == a.control().tolist() for a in ones)
+        moved += int(whole.moving.sum())
+        x = {i: x[i] + s.dt * 40 * u[i] for i in ids}
+    assert 0 < moved < 6 * 400 and whole.link_drops() and whole.stale() == {a.id: a.stale for a in ones}
+    assert whole.link_drops() == {f"{j}->{a.id}": c for a in ones for j, c in a.link_drops().items()}
 
 
 # -- the plant -------------------------------------------------------------------------------------

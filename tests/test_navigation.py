@@ -47,9 +47,33 @@ def test_the_gradient_of_3_10_matches_finite_differences(seed: int) -> None:
     others = [q_i + rng.uniform(-4, 4, 2), q_i + np.array([rng.uniform(6, 9), 0.0]), *[p for p, _ in formation.values()]]
     nav = navigation(q_i, formation, others, G)
     h = 1e-6
-    fd = np.array([(navigation(q_i + h * e, formation, others, G).value - navigation(q_i - h * e, formation, others, G).value) / (2 * h)
+    fd = np.array([(navigation(q_i + h * e, formation, others, G).value[0] - navigation(q_i - h * e, formation, others, G).value[0]) / (2 * h)
                    for e in np.eye(2)])
-    assert np.allclose(nav.gradient, fd, rtol=1e-5, atol=1e-9), (nav.gradient, fd)
+    assert np.allclose(nav.gradient[0], fd, rtol=1e-5, atol=1e-9), (nav.gradient, fd)
+    assert np.allclose(nav.gradient[0], product_rule(q_i, formation, others), rtol=1e-12, atol=1e-15)
+
+
+def product_rule(q_i: np.ndarray, formation: dict, others: list) -> np.ndarray:
+    """(3-10) as the text writes it, one factor at a time: grad beta_i = sum_h grad f_h prod_{m != h} f_m
+    (an independent loop; navigation_rows takes prefix and suffix products instead)."""
+    def unit(v: np.ndarray) -> tuple[float, np.ndarray]:
+        d = math.hypot(*v)
+        return d, (v / d if d > 0 else np.zeros(2))
+
+    gamma = sum(float((q_i - q - c) @ (q_i - q - c)) for q, c in formation.values())
+    grad_gamma = sum((2.0 * (q_i - q - c) for q, c in formation.values()), np.zeros(2))
+    factors = []
+    for q, _ in formation.values():
+        d, u = unit(q_i - q)
+        band = G.R_s - G.delta_2 <= d < G.R_s
+        factors.append((b(d, G), (-2.0 * (d + G.delta_2 - G.R_s) / G.delta_2**2 if band else 0.0) * u))
+    for q in others:
+        d, u = unit(q_i - q)
+        factors.append((B(d, G), (2.0 * (G.delta_1 - d) / G.delta_1**2 if d <= G.delta_1 else 0.0) * u))
+    beta = math.prod(f for f, _ in factors)
+    grad_beta = sum((g * math.prod(f for m, (f, _) in enumerate(factors) if m != h) for h, (_, g) in enumerate(factors)), np.zeros(2))
+    base = gamma**G.k + beta
+    return (G.k * beta * grad_gamma - gamma * grad_beta) / (G.k * base ** (1.0 / G.k + 1.0))
 
 
 def test_stop_go_moves_only_an_agent_that_senses_every_formation_neighbour() -> None:

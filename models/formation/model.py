@@ -3,7 +3,7 @@ under intermittent sensing, by the decentralized navigation function (3-5) and S
 
 Agents are kinematic points q_i' = u_i in the plane (3-1), all followers (no leader). The formation
 graph is the scenario's one graph: its edges are the formation pairs, and the only inter-agent links.
-Every agent publishes its position as a sensing message (models/formation/agents.py); netem's per-pair up/down
+Every agent publishes its position as a sensing message (models/formation/bank.py); netem's per-pair up/down
 process ([netem] updown = { p_up, period }, the same draw for both directions) and the range R_s decide
 whether it gets through; agents within delta_1 of each other sense each other onboard (the plant feeds
 every agent the others' true positions; only those within delta_1 are used, Assumption 3.5).
@@ -33,7 +33,7 @@ import numpy as np
 from etswarm.contracts import fields as f
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.topology import AgentId, Graph
-from etswarm.models.formation.agents import PUBLISH, StopGoAgent
+from etswarm.models.formation.bank import PUBLISH, FormationBank, StopGoAgent
 from etswarm.models.formation.navigation import NavigationGains
 from etswarm.models.formation.plant import KinematicPlant
 
@@ -212,12 +212,17 @@ class FormationStopGo:
         p: FormationParams = s.params
         return {i: {"id": i, "offsets": {str(j): c.tolist() for j, c in p.offsets_of(i).items()}} for i in s.followers}
 
-    def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, StopGoAgent]:
+    def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FormationBank:
+        """The agents of one host, computed together."""
         p: FormationParams = s.params
         sn = p.sensing
-        return {int(c["id"]): StopGoAgent(int(c["id"]), {int(j): v for j, v in c["offsets"].items()}, p.obstacles, p.gains,
-                                          publish=sn.publish, threshold=sn.threshold, heartbeat=sn.heartbeat, hold=sn.hold)
-                for c in sorted(configs, key=lambda c: int(c["id"]))}
+        ordered = sorted(configs, key=lambda c: int(c["id"]))
+        return FormationBank([int(c["id"]) for c in ordered], {int(c["id"]): {int(j): v for j, v in c["offsets"].items()} for c in ordered},
+                             p.obstacles, p.gains, publish=sn.publish, threshold=sn.threshold, heartbeat=sn.heartbeat, hold=sn.hold)
+
+    def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, StopGoAgent]:
+        """Each agent on its own, a bank of one."""
+        return {int(c["id"]): StopGoAgent.of(self.bank(s, [c])) for c in configs}
 
     def plant(self, s: Scenario) -> KinematicPlant:
         p: FormationParams = s.params

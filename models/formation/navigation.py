@@ -11,11 +11,10 @@ the other agents and the obstacles it must keep clear of:
   grad beta_i by the product rule (the expression before (3-11)) and grad b_ij of (3-12);
 - Stop-Go (3-9): u_i = -Gamma grad phi_i while agent i senses every formation neighbour, else 0.
 This module is the pure core of the formation_stopgo model (models/formation/model.py, chapter 3,
-section 3.5): models/formation/agents.py calls `navigation` on what each agent senses.
+section 3.5): models/formation/bank.py calls `navigation_rows` on what the agents of a host sense.
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -35,78 +34,103 @@ class NavigationGains:
     Gamma: float = 500.0
 
 
-def b(d: float, g: NavigationGains) -> float:
-    """(3-8): keeps a formation neighbour inside the sensing range."""
-    if d < g.R_s - g.delta_2:
-        return 1.0
-    if d > g.R_s:
-        return 0.0
+def b_rows(d: np.ndarray, g: NavigationGains) -> np.ndarray:
+    """(3-8), elementwise: keeps a formation neighbour inside the sensing range (1 inside R_s - delta_2,
+    a quadratic down to 0 at R_s, 0 beyond)."""
     s = d + 2.0 * g.delta_2 - g.R_s
-    return -s * s / g.delta_2**2 + 2.0 * s / g.delta_2
+    return np.where(d < g.R_s - g.delta_2, 1.0, np.where(d > g.R_s, 0.0, -s * s / g.delta_2**2 + 2.0 * s / g.delta_2))
 
 
-def db(d: float, g: NavigationGains) -> float:
+def db_rows(d: np.ndarray, g: NavigationGains) -> np.ndarray:
     """d b / d d: -2 (d + delta_2 - R_s) / delta_2^2 in the band, 0 elsewhere (so (3-12) = db * (q_i - q_j) / d)."""
-    if d < g.R_s - g.delta_2 or d >= g.R_s:
-        return 0.0
-    return -2.0 * (d + g.delta_2 - g.R_s) / g.delta_2**2
+    return np.where((d < g.R_s - g.delta_2) | (d >= g.R_s), 0.0, -2.0 * (d + g.delta_2 - g.R_s) / g.delta_2**2)
+
+
+def B_rows(d: np.ndarray, g: NavigationGains) -> np.ndarray:
+    """Collision avoidance (after (3-8)), elementwise: 0 at contact, 1 from delta_1 on."""
+    return np.where(d > g.delta_1, 1.0, -d * d / g.delta_1**2 + 2.0 * d / g.delta_1)
+
+
+def dB_rows(d: np.ndarray, g: NavigationGains) -> np.ndarray:
+    """d B / d d = 2 (delta_1 - d) / delta_1^2 inside delta_1, 0 outside."""
+    return np.where(d <= g.delta_1, 2.0 * (g.delta_1 - d) / g.delta_1**2, 0.0)
+
+
+def b(d: float, g: NavigationGains) -> float:
+    return float(b_rows(np.asarray(d, dtype=float), g))
 
 
 def B(d: float, g: NavigationGains) -> float:
-    """Collision avoidance: 0 at contact, 1 from delta_1 on."""
-    if d > g.delta_1:
-        return 1.0
-    return -d * d / g.delta_1**2 + 2.0 * d / g.delta_1
-
-
-def dB(d: float, g: NavigationGains) -> float:
-    """d B / d d = 2 (delta_1 - d) / delta_1^2 inside delta_1, 0 outside."""
-    return 2.0 * (g.delta_1 - d) / g.delta_1**2 if d <= g.delta_1 else 0.0
-
-
-def _unit(v: np.ndarray) -> tuple[float, np.ndarray]:
-    d = float(math.hypot(v[0], v[1]))
-    return d, (v / d if d > 0 else np.zeros(2))
+    return float(B_rows(np.asarray(d, dtype=float), g))
 
 
 @dataclass(frozen=True)
 class Navigation:
-    """phi_i and its gradient for one agent, given where it believes everyone is."""
+    """phi_i and its gradient for each agent of a bank (row a: agent a), given where each believes everyone is."""
 
-    value: float  # phi_i (3-5), in [0, 1]
-    gradient: np.ndarray  # grad_qi phi_i (3-10)
-    gamma: float
-    beta: float
+    value: np.ndarray  # phi_i (3-5), in [0, 1]
+    gradient: np.ndarray  # grad_qi phi_i (3-10), a row per agent
+    gamma: np.ndarray
+    beta: np.ndarray
+
+
+def _distances(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """||v|| and v / ||v|| (0 where v = 0) of every vector of V (..., 2)."""
+    d = np.hypot(V[..., 0], V[..., 1])
+    u = np.divide(V, d[..., None], out=np.zeros_like(V), where=d[..., None] > 0)
+    return d, u
+
+
+def _last(accumulated: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    return accumulated[:, -1] if accumulated.shape[1] else np.zeros(shape)
+
+
+def navigation_rows(q: np.ndarray, formation: np.ndarray, offsets: np.ndarray, in_formation: np.ndarray,
+                    others: np.ndarray, in_others: np.ndarray, g: NavigationGains) -> Navigation:
+    """phi_i (3-5) and its gradient (3-10) of m agents at once.
+
+    q (m, 2): the agents; formation (m, F, 2): where each believes its formation neighbours are, with
+    offsets (m, F, 2) the c_ij and in_formation (m, F) which slots hold a neighbour (rows have F slots,
+    the others padding); others (m, O, 2): every other agent and obstacle each must keep clear of
+    (B = 1 beyond delta_1, so "those within the collision region" need not be picked out), in_others
+    (m, O) which slots are real. Every sum and product runs along the slots in order, so an agent's
+    bits do not depend on the other rows or on the padding (a padded slot adds 0 and multiplies by 1).
+    grad beta_i is the product rule of the expression before (3-11), each factor's gradient times the
+    product of the others (the prefix and suffix products of the factors)."""
+    m = len(q)
+    r = np.where(in_formation[..., None], (q[:, None, :] - formation) - offsets, 0.0)  # q_i - q_j - c_ij
+    gamma = _last(np.add.accumulate(r[..., 0] * r[..., 0] + r[..., 1] * r[..., 1], axis=1), (m,))  # (3-6)
+    grad_gamma = _last(np.add.accumulate(2.0 * r, axis=1), (m, 2))
+    d_f, u_f = _distances(np.where(in_formation[..., None], q[:, None, :] - formation, 0.0))
+    d_o, u_o = _distances(q[:, None, :] - others)
+    factors = np.concatenate([np.where(in_formation, b_rows(d_f, g), 1.0), np.where(in_others, B_rows(d_o, g), 1.0)], axis=1)
+    grads = np.concatenate([np.where(in_formation, db_rows(d_f, g), 0.0)[..., None] * u_f,
+                            np.where(in_others, dB_rows(d_o, g), 0.0)[..., None] * u_o], axis=1)
+    ones = np.ones((m, 1))
+    prefix = np.multiply.accumulate(np.concatenate([ones, factors], axis=1), axis=1)  # prefix[:, h] = f_0 ... f_{h-1}
+    suffix = np.multiply.accumulate(np.concatenate([ones, factors[:, ::-1]], axis=1), axis=1)[:, ::-1]  # suffix[:, h] = f_h ... f_last
+    beta = prefix[:, -1]  # (3-7)
+    without = prefix[:, :-1] * suffix[:, 1:]  # the product of every factor but h
+    grad_beta = _last(np.add.accumulate(grads * without[..., None], axis=1), (m, 2))
+    base = gamma**g.k + beta
+    if (base <= 0.0).any():  # gamma = beta = 0 at once: excluded by Assumption 3.4
+        raise ValueError("gamma_i and beta_i are both zero (Assumption 3.4 violated: the goal lies in a constraint region)")
+    value = gamma / base ** (1.0 / g.k)
+    gradient = (g.k * beta[:, None] * grad_gamma - gamma[:, None] * grad_beta) / (g.k * base ** (1.0 / g.k + 1.0))[:, None]
+    return Navigation(value, gradient, gamma, beta)
 
 
 def navigation(q_i: Point, formation: Mapping[int, tuple[Point, Point]], others: Sequence[Point],
                g: NavigationGains) -> Navigation:
-    """`formation`: neighbour j -> (q_j, c_ij); `others`: positions of every other agent and obstacle
-    (formation neighbours included: they must not collide either)."""
-    gamma = 0.0
-    grad_gamma = np.zeros(2)
-    for q_j, c_ij in formation.values():
-        r = q_i - q_j - c_ij
-        gamma += float(r @ r)
-        grad_gamma += 2.0 * r
-    factors: list[tuple[float, np.ndarray]] = []  # (value, gradient) of every b_ij and B_ik
-    for q_j, _c in formation.values():
-        d, u = _unit(q_i - q_j)
-        factors.append((b(d, g), db(d, g) * u))
-    for q_k in others:
-        d, u = _unit(q_i - q_k)
-        factors.append((B(d, g), dB(d, g) * u))
-    beta = math.prod(f for f, _ in factors)
-    grad_beta = np.zeros(2)
-    for h, (_f, grad) in enumerate(factors):  # the product rule of the expression before (3-11)
-        if grad.any():
-            grad_beta += grad * math.prod(f for m, (f, _) in enumerate(factors) if m != h)
-    base = gamma**g.k + beta
-    if base <= 0.0:  # gamma = beta = 0 at once: excluded by Assumption 3.4
-        raise ValueError("gamma_i and beta_i are both zero (Assumption 3.4 violated: the goal lies in a constraint region)")
-    value = gamma / base ** (1.0 / g.k)
-    gradient = (g.k * beta * grad_gamma - gamma * grad_beta) / (g.k * base ** (1.0 / g.k + 1.0))
-    return Navigation(value, gradient, gamma, beta)
+    """One agent's phi_i and gradient (a bank of one, as rows of length 1): `formation` maps neighbour
+    j -> (q_j, c_ij); `others` are the positions of every other agent and obstacle (formation
+    neighbours included: they must not collide either)."""
+    nf, no = len(formation), len(others)
+    Qf = np.array([q for q, _ in formation.values()], dtype=float).reshape(1, nf, 2)
+    C = np.array([c for _, c in formation.values()], dtype=float).reshape(1, nf, 2)
+    Qo = np.array(others, dtype=float).reshape(1, no, 2)
+    return navigation_rows(np.asarray(q_i, dtype=float).reshape(1, 2), Qf, C, np.ones((1, nf), dtype=bool), Qo,
+                           np.ones((1, no), dtype=bool), g)
 
 
 def stop_go(q_i: Point, formation: Mapping[int, tuple[Point, Point]], others: Sequence[Point], senses_all: bool,
@@ -114,7 +138,8 @@ def stop_go(q_i: Point, formation: Mapping[int, tuple[Point, Point]], others: Se
     """(3-9): -Gamma grad phi_i when agent i senses every formation neighbour (i in V_f), else 0 (V_u)."""
     if not senses_all:
         return np.zeros(2)
-    return -g.Gamma * navigation(q_i, formation, others, g).gradient
+    gradient: np.ndarray = navigation(q_i, formation, others, g).gradient[0]
+    return -g.Gamma * gradient
 
 
 # -- the formation of section 3.5 -------------------------------------------------------------------------
