@@ -118,6 +118,22 @@ class TimedErrors(Protocol):
 
 
 @runtime_checkable
+class GeneratesScenarios(Protocol):
+    """`etswarm generate --model NAME`: the model writes valid scenarios of a size asked (scale tests,
+    benchmarks). It adds its own options to the command's parser and returns the scenario's tables
+    with the lines to print (the orchestrator validates, writes and prints them)."""
+
+    def generator_options(self, parser: Any) -> None:
+        """Adds its options to `parser` (an argparse.ArgumentParser)."""
+        ...
+
+    def generate(self, options: Any, source: str) -> tuple[dict[str, Any], list[str]]:
+        """The scenario's tables for the parsed `options`, and what to print about it; raises
+        ScenarioError (a Problem per option) on options it cannot honour."""
+        ...
+
+
+@runtime_checkable
 class TabulatesDesign(Protocol):
     """`etswarm design FILE` prints this text (without it, or with --json, the design's to_json())."""
 

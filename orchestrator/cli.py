@@ -26,6 +26,7 @@ def parser() -> argparse.ArgumentParser:
         epilog="exit codes: 0 ok, 1 failed run or regression, 2 bad input, 130 interrupted",
     )
     p.add_argument("--version", action="version", version=f"etswarm {_version()}")
+    p.set_defaults(passes_on=False)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
         command.add_parser(sub)
@@ -42,7 +43,11 @@ def _version() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    p = parser()
+    args, extra = p.parse_known_args(argv)
+    if extra and not args.passes_on:  # only a command whose options are a plug-in's takes what it does not know
+        p.error(f"unrecognized arguments: {' '.join(extra)}")
+    args.extra = extra
     if hasattr(signal, "SIGUSR1") and threading.current_thread() is threading.main_thread():
         try:  # kill -USR1 PID prints every thread's stack
             faulthandler.register(signal.SIGUSR1, file=sys.__stderr__ or sys.stderr)

@@ -73,7 +73,6 @@ REACHING_IN = {
     ("models/average/held_rules.py", "etswarm.models.consensus.conditions"),  # the theorems' conditions, of the rule kit
     ("models/average/exchange.py", "etswarm.models.consensus.conditions"),
     ("models/average/model.py", "etswarm.models.consensus.conditions"),
-    ("orchestrator/commands/generate.py", "etswarm.models.consensus.design"),  # `generate` writes linear-consensus rings
 }
 
 

@@ -251,7 +251,7 @@ def test_a_scenario_whose_sampled_loop_is_unstable_is_refused_with_its_spectral_
     """A 1024-follower ring fed by the leader every 128th follower: lambda_min(H) is tiny, so the
     Riccati gain is large and at dt = 1 ms the loop diverges even with a broadcast at every sample
     (it did, at sample 134, before validation knew)."""
-    from etswarm.orchestrator.generate import scenario
+    from etswarm.models.consensus.generate import scenario
 
     [line] = problems(tmp_path, scenario(1024, "ring", 0, leader_every=128), capsys)
     assert line.startswith("dt: 0.001 -- a sampling period at which the sampled closed loop is stable") and "spectral radius" in line

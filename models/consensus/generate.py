@@ -1,4 +1,4 @@
-"""Large valid scenarios for scale tests and benchmarks: `etswarm generate`.
+"""Large valid scenarios of the linear consensus model for scale tests and benchmarks: `etswarm generate`.
 
 Followers 1..N on a ring, a grid or a connected random graph; one leader (id 0) feeding every m-th
 follower so that every follower has a path from it (Assumption 4.2); the chapter-4 agent
@@ -7,9 +7,14 @@ written); the estimate trigger with a given c. All draws come from the seed.
 """
 from __future__ import annotations
 
+import argparse
 import math
 import random
 from typing import Any
+
+from etswarm.contracts.errors import Problem, ScenarioError
+from etswarm.contracts.sampling import sampled_loop
+from etswarm.contracts.scenario import Scenario, parse
 
 GRAPHS = ("ring", "grid", "random")
 
@@ -75,3 +80,81 @@ def scenario(n: int, kind: str, seed: int, *, duration: float = 2.0, dt: float =
         "graphs": {"G": {"edges": edges_for(kind, n, rng), "leader_edges": [[0, i] for i in range(1, n + 1, every)]}},
         "trigger": {"rule": "estimate", "threshold": "given", "c": c, "sigma": 0.9},
     }
+
+
+def generator_options(p: argparse.ArgumentParser) -> None:
+    p.description = ("Write a scenario with N followers (ids 1..N) and one leader (id 0), connected, with gains designed at "
+                     "run time. The file is validated before it is written.")
+    p.add_argument("--followers", type=int, required=True, metavar="N", help="number of followers (>= 1)")
+    p.add_argument("--graph", choices=GRAPHS, default="ring", help="follower graph (default ring)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the initial states and of the random graph")
+    p.add_argument("--duration", type=float, default=2.0, help="seconds (default 2)")
+    p.add_argument("--dt", type=float, default=0.001, help="sampling period in seconds (default 0.001)")
+    p.add_argument("--c", type=float, default=None,
+                   help="given trigger threshold (default: the certified c of (4-20), whose guarantee is convergence, "
+                        "not its speed: the note printed gives the loop's time constant)")
+    p.add_argument("--leader-every", type=int, default=None, metavar="M",
+                   help="the leader feeds followers 1, 1+M, ... (default: N/8, or fewer followers between two leader "
+                        "edges where the sampled loop needs it)")
+
+
+def generate(args: argparse.Namespace, source: str) -> tuple[dict[str, Any], list[str]]:
+    problems = []
+    if args.followers < 1:
+        problems.append(Problem("--followers", args.followers, "an integer >= 1"))
+    if args.leader_every is not None and args.leader_every < 1:
+        problems.append(Problem("--leader-every", args.leader_every, "an integer >= 1"))
+    if args.seed < 0:
+        problems.append(Problem("--seed", args.seed, "an integer >= 0"))
+    if problems:
+        raise ScenarioError(problems)
+    raw, note = stable_scenario(args, source)  # never an invalid scenario: bad --dt, --duration or --c are reported here
+    lines = [f"{args.followers} followers, {len(raw['graphs']['G']['edges'])} edges, {args.graph} graph, seed {args.seed}; {note}"]
+    slow = time_constant_note(parse(raw, source))
+    return raw, lines + ([slow] if slow else [])
+
+
+def time_constant_note(s: Scenario) -> str | None:
+    """A warning when the sampled loop (every follower broadcasting at every sample, the fastest the
+    trigger can make it) decays too slowly for the run's duration: its error then cannot fall much."""
+    d = s.model.design(s)
+    hs = {name: g.follower_matrix(s.followers) for name, g in s.graphs.items()}
+    radius = sampled_loop(s.params.A, s.params.B, d.K, s.dt, hs).radius
+    if not 0 < radius < 1:
+        return None
+    tau = -s.dt / math.log(radius)  # e(k) ~ radius^k: a factor e every tau seconds
+    if tau <= s.duration / 3:
+        return None
+    return (f"warning: the sampled loop's spectral radius is {radius:.7g}, a time constant of {tau:.3g} s against a run of "
+            f"{s.duration:g} s: its slowest mode falls by a factor {math.exp(s.duration / tau):.3g} in this run even with "
+            f"a broadcast at every sample, so the errors will not converge within it (longer --duration, or --leader-every "
+            f"smaller, feeds the leader's state to more followers)")
+
+
+def stable_scenario(args: argparse.Namespace, source: str) -> tuple[dict[str, Any], str]:
+    """The scenario with a leader edge every M followers, M the largest from N/8 down whose sampled loop
+    is stable at dt (contracts/sampling.py), and c the certified one unless --c is given."""
+    from etswarm.models.consensus.design import design
+
+    every = args.leader_every or max(1, args.followers // 8)
+    while True:
+        raw = scenario(args.followers, args.graph, args.seed, duration=args.duration, dt=args.dt,
+                       c=args.c if args.c is not None else 1.0, leader_every=every)
+        try:
+            s = parse(raw, source)
+            break
+        except ScenarioError as exc:
+            if args.leader_every is not None or every == 1 or not any(p.path == "dt" for p in exc.problems):
+                raise
+            every = max(1, every // 2)
+    certified = min(design(s).c_certified.values())
+    if args.c is None:
+        c = float(f"{certified:.3g}") if certified > 0 else 0.0
+        raw["trigger"]["c"] = min(c, certified)
+        return raw, f"leader edge every {every}, c = {raw['trigger']['c']:.3g} (the certified c)"
+    ratio = args.c / certified if certified > 0 else float("inf")
+    note = f"leader edge every {every}, c = {args.c:g}"
+    if ratio > 1:
+        note += (f": {ratio:.3g}x the certified c = {certified:.3g}, so convergence is not guaranteed "
+                 "(leave --c out for the certified one)")
+    return raw, note

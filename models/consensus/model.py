@@ -120,6 +120,17 @@ class LinearConsensus:
 
         return table(s, design)
 
+    # -- `etswarm generate`: rings, grids and random graphs of any size (models/consensus/generate.py) ----
+    def generator_options(self, parser: Any) -> None:
+        from etswarm.models.consensus.generate import generator_options
+
+        generator_options(parser)
+
+    def generate(self, options: Any, source: str) -> tuple[dict[str, Any], list[str]]:
+        from etswarm.models.consensus.generate import generate
+
+        return generate(options, source)
+
     # -- the continuous-time scheme (`etswarm run --time continuous`) -------------------------------------
     def continuous_time_problem(self, s: Scenario) -> str | None:
         rule = s.params.trigger.rule

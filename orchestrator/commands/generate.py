@@ -1,106 +1,64 @@
-"""etswarm generate: write a valid large scenario (ring, grid or random graph)."""
+"""etswarm generate: write a valid scenario of a model that generates them (its own options).
+
+    etswarm generate [--model NAME] [--out FILE] [--force] MODEL-OPTIONS...
+
+The model (default: the scenarios' default model) has the GeneratesScenarios capability
+(contracts/capabilities.py): it adds its options and makes the tables; this command validates them,
+writes the file (never over one that exists, unless --force) and prints what the model says of it.
+`etswarm generate --help` lists the options of the model given (or of the default one).
+"""
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
-from typing import Any
 
+from etswarm.contracts.capabilities import GeneratesScenarios
 from etswarm.contracts.errors import EXIT_OK, Problem, ScenarioError
-from etswarm.contracts.scenario import parse
+from etswarm.contracts.scenario import DEFAULT_MODEL, model_named, parse
 from etswarm.contracts.toml_writer import dumps
-from etswarm.orchestrator.generate import GRAPHS, scenario
 from etswarm.orchestrator.record import write_atomic
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("generate", help="write a valid large scenario: N followers on a ring, grid or random graph",
-                       description="Write a scenario with N followers (ids 1..N) and one leader (id 0), connected, with gains "
-                                   "designed at run time. The file is validated before it is written.")
-    p.add_argument("--followers", type=int, required=True, metavar="N", help="number of followers (>= 1)")
-    p.add_argument("--graph", choices=GRAPHS, default="ring", help="follower graph (default ring)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the initial states and of the random graph")
-    p.add_argument("--duration", type=float, default=2.0, help="seconds (default 2)")
-    p.add_argument("--dt", type=float, default=0.001, help="sampling period in seconds (default 0.001)")
-    p.add_argument("--c", type=float, default=None,
-                   help="given trigger threshold (default: the certified c of (4-20), whose guarantee is convergence, "
-                        "not its speed: the note printed gives the loop's time constant)")
-    p.add_argument("--leader-every", type=int, default=None, metavar="M",
-                   help="the leader feeds followers 1, 1+M, ... (default: N/8, or fewer followers between two leader "
-                        "edges where the sampled loop needs it)")
+    p = sub.add_parser("generate", add_help=False, help="write a valid large scenario of a model (linear consensus: N followers on a "
+                       "ring, grid or random graph)", description="Write a valid scenario of a model that generates them.")
+    p.add_argument("--model", default=DEFAULT_MODEL, help=f"the model (default {DEFAULT_MODEL}); its options follow")
+    p.add_argument("-h", "--help", action="store_true", help="the options of the model")
+    p.set_defaults(func=run, passes_on=True)
+
+
+def options_parser(model_name: str) -> tuple[argparse.ArgumentParser, GeneratesScenarios]:
+    model = model_named(model_name, None)
+    if not isinstance(model, GeneratesScenarios):
+        raise ScenarioError([Problem("--model", model_name, "a model that generates scenarios (generator_options() and generate(), "
+                                     "contracts/capabilities.py GeneratesScenarios); this one does not")])
+    p = argparse.ArgumentParser(prog=f"etswarm generate --model {model_name}" if model_name != DEFAULT_MODEL else "etswarm generate")
     p.add_argument("--out", "-o", type=Path, default=None, metavar="FILE",
-                   help="output file (default generated_<graph>_<N>.toml in the current folder)")
+                   help="output file (default generated_<name>.toml in the current folder, from the scenario's name)")
     p.add_argument("--force", action="store_true", help="overwrite FILE when it exists")
-    p.set_defaults(func=run)
+    model.generator_options(p)
+    return p, model
 
 
 def run(args: argparse.Namespace) -> int:
-    problems = []
-    if args.followers < 1:
-        problems.append(Problem("--followers", args.followers, "an integer >= 1"))
-    if args.leader_every is not None and args.leader_every < 1:
-        problems.append(Problem("--leader-every", args.leader_every, "an integer >= 1"))
-    if args.seed < 0:
-        problems.append(Problem("--seed", args.seed, "an integer >= 0"))
-    out = args.out or Path(f"generated_{args.graph}_{args.followers}.toml")
-    if out.exists() and not args.force:
-        problems.append(Problem("--out", str(out), "a file that does not exist yet (or add --force to overwrite it)"))
-    if problems:
-        raise ScenarioError(problems)
-    raw, note = stable_scenario(args, str(out))  # never an invalid scenario: bad --dt, --duration or --c are reported here
-    write_atomic(out, dumps(raw, header=f"generated by: etswarm generate --followers {args.followers} --graph {args.graph} "
-                                       f"--seed {args.seed}\n{raw['description']}"))
-    print(f"{out}: {args.followers} followers, {len(raw['graphs']['G']['edges'])} edges, {args.graph} graph, seed {args.seed}; {note}")
-    slow = time_constant_note(parse(raw, str(out)))
-    if slow:
-        print(slow)
+    p, model = options_parser(args.model)
+    if args.help:
+        p.print_help(sys.stdout)
+        return EXIT_OK
+    options = p.parse_args(args.extra)
+    if options.out is not None and options.out.exists() and not options.force:
+        raise ScenarioError([Problem("--out", str(options.out), "a file that does not exist yet (or add --force to overwrite it)")])
+    raw, lines = model.generate(options, str(options.out or "<generated>"))
+    out = options.out or Path(f"{raw.get('name', 'generated')}.toml")
+    if options.out is None and out.exists() and not options.force:
+        raise ScenarioError([Problem("--out", str(out), "a file that does not exist yet (or add --force to overwrite it)")])
+    parse(raw, str(out))  # what is written validates
+    shown = [a for a, before in zip(args.extra, ["", *args.extra[:-1]], strict=True) if a not in ("--force", "--out", "-o")
+             and before not in ("--out", "-o")]
+    command = " ".join(["etswarm generate", *([f"--model {args.model}"] if args.model != DEFAULT_MODEL else []), *shown])
+    write_atomic(out, dumps(raw, header=f"generated by: {command}\n{raw.get('description', '')}".rstrip()))
+    print(f"{out}: {lines[0]}" if lines else str(out))
+    for line in lines[1:]:
+        print(line)
     return EXIT_OK
-
-
-def time_constant_note(s: Any) -> str | None:
-    """A warning when the sampled loop (every follower broadcasting at every sample, the fastest the
-    trigger can make it) decays too slowly for the run's duration: its error then cannot fall much."""
-    import math
-
-    from etswarm.contracts.sampling import sampled_loop
-
-    d = s.model.design(s)
-    hs = {name: g.follower_matrix(s.followers) for name, g in s.graphs.items()}
-    radius = sampled_loop(s.params.A, s.params.B, d.K, s.dt, hs).radius
-    if not 0 < radius < 1:
-        return None
-    tau = -s.dt / math.log(radius)  # e(k) ~ radius^k: a factor e every tau seconds
-    if tau <= s.duration / 3:
-        return None
-    return (f"warning: the sampled loop's spectral radius is {radius:.7g}, a time constant of {tau:.3g} s against a run of "
-            f"{s.duration:g} s: its slowest mode falls by a factor {math.exp(s.duration / tau):.3g} in this run even with "
-            f"a broadcast at every sample, so the errors will not converge within it (longer --duration, or --leader-every "
-            f"smaller, feeds the leader's state to more followers)")
-
-
-def stable_scenario(args: argparse.Namespace, source: str) -> tuple[dict[str, Any], str]:
-    """The scenario with a leader edge every M followers, M the largest from N/8 down whose sampled loop
-    is stable at dt (contracts/sampling.py), and c the certified one unless --c is given."""
-    from etswarm.models.consensus.design import design
-
-    every = args.leader_every or max(1, args.followers // 8)
-    while True:
-        raw = scenario(args.followers, args.graph, args.seed, duration=args.duration, dt=args.dt,
-                       c=args.c if args.c is not None else 1.0, leader_every=every)
-        try:
-            s = parse(raw, source)
-            break
-        except ScenarioError as exc:
-            if args.leader_every is not None or every == 1 or not any(p.path == "dt" for p in exc.problems):
-                raise
-            every = max(1, every // 2)
-    certified = min(design(s).c_certified.values())
-    if args.c is None:
-        c = float(f"{certified:.3g}") if certified > 0 else 0.0
-        raw["trigger"]["c"] = min(c, certified)
-        return raw, f"leader edge every {every}, c = {raw['trigger']['c']:.3g} (the certified c)"
-    ratio = args.c / certified if certified > 0 else float("inf")
-    note = f"leader edge every {every}, c = {args.c:g}"
-    if ratio > 1:
-        note += (f": {ratio:.3g}x the certified c = {certified:.3g}, so convergence is not guaranteed "
-                 "(leave --c out for the certified one)")
-    return raw, note
