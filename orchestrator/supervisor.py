@@ -21,6 +21,8 @@ from etswarm.orchestrator.processes import EXIT_WAIT_S, Process
 from etswarm.orchestrator.signals import Interrupted
 
 POLL_S = 0.2
+STRAGGLER_S = 10.0  # start-up: a process not ready this long after the last one that became ready is named
+# (or as long as the others took to come up, when that was longer: a loaded machine starts them slowly)
 
 
 class Supervisor:
@@ -33,11 +35,33 @@ class Supervisor:
         self.events = events
         self.not_ready = not_ready  # who start-up still waits for, the cause first
 
-    def await_ready(self, deadline: float, limit: float) -> None:
+    def await_ready(self, deadline: float, limit: float, lease_s: float = 3.0) -> None:
+        """Until every process shows its liveliness token. RunError at the deadline, and before it: a
+        process started here that is stopped (SIGSTOP, SIGTSTP) for longer than the lease, or processes
+        still not ready STRAGGLER_S after the last one that became ready (at least as long as the
+        others took), named with what start-up waits for."""
+        started = last = time.monotonic()
+        count = sum(p.ready for p in self.processes.values())
+        stopped_since: dict[tuple[str, str], float] = {}
         while not all(p.ready for p in self.processes.values()):
             self.step(POLL_S, "start-up")
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            if now > deadline:
                 raise RunError(f"start-up: not ready within {limit:g} s: {'; '.join(self.not_ready())}")
+            ready = sum(p.ready for p in self.processes.values())
+            if ready != count:
+                count, last = ready, now
+            for proc in self.processes.values():
+                if proc.ready or not proc.stopped():
+                    stopped_since.pop(proc.key, None)
+                elif now - stopped_since.setdefault(proc.key, now) > lease_s:
+                    proc.hung = True
+                    raise RunError(f"start-up: {proc.describe()} is stopped (SIGSTOP or SIGTSTP: state T) and showed no liveliness "
+                                   f"token for {now - stopped_since[proc.key]:.1f} s; {'; '.join(self.not_ready())}")
+            if count and now - last > max(STRAGGLER_S, last - started):
+                late = [p.describe() for p in self.processes.values() if not p.ready]
+                raise RunError(f"start-up: {count} of {len(self.processes)} processes ready, but {', '.join(late)} showed no "
+                               f"liveliness token within {now - last:.1f} s of the last of them: {'; '.join(self.not_ready())}")
 
     def collect(self, waiting: list[tuple[str, str]], watchdog_s: float) -> None:
         """Until every process of `waiting` reported and the final state arrived; RunError when no

@@ -215,6 +215,39 @@ def test_a_dead_or_hung_process_ends_the_run(tmp_path: Path, victim: str, sig: i
     assert processes_of_run(run_id) == [], "a process of the run survived"
 
 
+def test_a_process_stopped_before_its_token_is_named_at_start_up_within_the_lease(tmp_path: Path) -> None:
+    """Agent host h2 is stopped the moment it appears (long before it can open its session): start-up
+    names it once it has been stopped for longer than the lease, not at the 60 s start-up limit, and
+    no process of the run is left."""
+    path = write(tmp_path, small(5.0))
+    run_id = f"stopped-{tmp_path.name[-20:].replace('_', '-')}"
+    proc = etswarm("run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--run-id", run_id)
+    try:
+        deadline = time.monotonic() + 120
+        victim = None
+        while victim is None:
+            assert proc.poll() is None and time.monotonic() < deadline, "agent host h2 never started"
+            for pid in descendants(proc.pid):
+                try:
+                    cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+                except OSError:
+                    continue
+                if b"etswarm.agent" in cmd and b"h2" in cmd:  # exec'd already (before: the orchestrator's own command line)
+                    victim = pid
+            time.sleep(0.005)
+        struck = time.monotonic()
+        os.kill(victim, signal.SIGSTOP)
+        _, err = proc.communicate(timeout=60)
+        took = time.monotonic() - struck
+    finally:
+        stop(proc)
+    assert proc.returncode == 1, err
+    assert "start-up: agent process h2 (agent 3), pid" in err and "is stopped (SIGSTOP or SIGTSTP: state T)" in err, err
+    assert took < 40, f"named {took:.1f} s after it stopped: the start-up limit, not the lease"
+    assert json.loads((tmp_path / "o" / "results.json").read_text())["complete"] is False
+    assert processes_of_run(run_id) == [], "a process of the run survived"
+
+
 def test_a_process_stalled_for_less_than_the_lease_does_not_end_the_run(tmp_path: Path) -> None:
     """A machine starting a hundred processes starves some of them for seconds: with --lease 8 an agent
     host stopped for 4 s (longer than the default lease, which would end the run: see above) resumes,

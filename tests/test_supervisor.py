@@ -54,6 +54,35 @@ def test_start_up_waits_for_every_alive_token_and_names_who_it_still_waits_for()
     assert all(p.ready for p in procs.values())
 
 
+def test_start_up_names_a_process_stopped_before_its_token_after_the_lease_not_after_the_limit(tmp_path: Path) -> None:
+    proc = child(tmp_path, "import signal; signal.pause()")
+    sup, events, procs = setup(proc)
+    assert proc.popen is not None
+    proc.popen.send_signal(signal.SIGSTOP)
+    for key in procs:
+        events.put(("up", key))
+        if key != proc.key:
+            events.put(("alive", (key, True)))
+    with pytest.raises(RunError, match=r"start-up: agent process h1 \(agent 5\), pid \d+ is stopped \(SIGSTOP or SIGTSTP: state T\) "
+                                       r"and showed no liveliness token for 0\.\d s; agent process h1 \(agent 5\), pid \d+: up, waiting"):
+        sup.await_ready(deadline=float("inf"), limit=60, lease_s=0.5)
+    assert proc.hung
+    reap(list(procs.values()))
+    assert proc.exit_code == -signal.SIGKILL
+
+
+def test_start_up_names_a_process_that_lags_far_behind_the_others(monkeypatch: pytest.MonkeyPatch) -> None:
+    import etswarm.orchestrator.supervisor as supervisor
+
+    monkeypatch.setattr(supervisor, "STRAGGLER_S", 0.5)
+    sup, events, procs = setup()
+    for key in list(procs)[:2]:
+        events.put(("alive", (key, True)))
+    with pytest.raises(RunError, match=r"start-up: 2 of 3 processes ready, but agent process h0 \(agents 1, 2, 3, 4\) showed no "
+                                       r"liveliness token within 0\.\d s of the last of them: agent process h0"):
+        sup.await_ready(deadline=float("inf"), limit=60)
+
+
 def test_the_run_ends_when_every_report_and_the_final_state_are_in() -> None:
     sup, events, procs = setup()
     states = {i: np.zeros(2) for i in range(5)}
