@@ -282,6 +282,8 @@ class DaskExecutor:
                 value = None if failure is not None else fut.result()
             except CancelledError as exc:  # the scheduler is gone: every future of the study is cancelled
                 raise ClusterLost(f"lost the Dask scheduler {self.address} ({str(exc).splitlines()[0]})") from None
+            except (OSError, TimeoutError) as exc:  # it went while the result was on its way (CommClosedError is an OSError)
+                raise ClusterLost(f"lost the Dask scheduler {self.address} ({type(exc).__name__}: {str(exc).splitlines()[0]})") from None
             if isinstance(failure, CancelledError):
                 raise ClusterLost(f"lost the Dask scheduler {self.address} ({str(failure).splitlines()[0]})")
             yield key_of[fut.key], value, failure

@@ -184,7 +184,7 @@ class Launcher:
                     self._spawn()
                     remote = any(p.remote or p.machine for p in self.processes.values())
                     limit = self.join_timeout_s if remote else STARTUP_TIMEOUT_S
-                    self.supervisor.await_ready(started + limit, limit, self.lease_s)
+                    self.supervisor.await_ready(started + limit, limit, self.lease_s, stragglers=not remote)
                     ready_s = time.monotonic() - started
                     self._control(control, "go")
                     waiting = [k for k in self.processes if k != NETEM or self.clock != "wall"]

@@ -35,11 +35,12 @@ class Supervisor:
         self.events = events
         self.not_ready = not_ready  # who start-up still waits for, the cause first
 
-    def await_ready(self, deadline: float, limit: float, lease_s: float = 3.0) -> None:
+    def await_ready(self, deadline: float, limit: float, lease_s: float = 3.0, stragglers: bool = True) -> None:
         """Until every process shows its liveliness token. RunError at the deadline, and before it: a
-        process started here that is stopped (SIGSTOP, SIGTSTP) for longer than the lease, or processes
-        still not ready STRAGGLER_S after the last one that became ready (at least as long as the
-        others took), named with what start-up waits for."""
+        process started here that is stopped (SIGSTOP, SIGTSTP) for longer than the lease, or (with
+        `stragglers`: every process started here at once) processes still not ready STRAGGLER_S after
+        the last one that became ready (at least as long as the others took), named with what
+        start-up waits for."""
         started = last = time.monotonic()
         count = sum(p.ready for p in self.processes.values())
         stopped_since: dict[tuple[str, str], float] = {}
@@ -58,7 +59,7 @@ class Supervisor:
                     proc.hung = True
                     raise RunError(f"start-up: {proc.describe()} is stopped (SIGSTOP or SIGTSTP: state T) and showed no liveliness "
                                    f"token for {now - stopped_since[proc.key]:.1f} s; {'; '.join(self.not_ready())}")
-            if count and now - last > max(STRAGGLER_S, last - started):
+            if stragglers and count and now - last > max(STRAGGLER_S, last - started):
                 late = [p.describe() for p in self.processes.values() if not p.ready]
                 raise RunError(f"start-up: {count} of {len(self.processes)} processes ready, but {', '.join(late)} showed no "
                                f"liveliness token within {now - last:.1f} s of the last of them: {'; '.join(self.not_ready())}")

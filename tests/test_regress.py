@@ -13,19 +13,22 @@ from tests.helpers import diverging as diverging_scenario
 
 
 def test_shipped_baselines_hold_on_the_distributed_engine(capsys: pytest.CaptureFixture[str]) -> None:
-    files = [str(SCENARIOS / f"{n}.toml") for n in ("consensus_fixed", "consensus_switching", "containment")]
-    assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--agents-per-process", "4", "--jobs", "3"]) == 0  # a pool of three
+    """The switching scenario at full length (its graph switches 20 times), every agent in one host
+    process. The other shipped scenarios are the in-process baselines bit for bit on the distributed
+    engine in tests/test_distributed.py (consensus_fixed at full length there too)."""
+    files = [str(SCENARIOS / "consensus_switching.toml")]
+    assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--agents-per-process", "4"]) == 0
     out = capsys.readouterr().out
-    assert out.count(": ok") == 3 and "total messages 2714 (baseline 2714, +0)" in out
+    assert out.count(": ok") == 1 and "total messages 2906 (baseline 2906, +0)" in out
 
 
 def test_shipped_baselines_hold_on_the_event_clock(capsys: pytest.CaptureFixture[str]) -> None:
     """The event clock's counts are the virtual clock's, exactly: the same baselines, the same tolerance,
-    one process per agent."""
-    files = [str(SCENARIOS / f"{n}.toml") for n in ("consensus_fixed", "consensus_switching", "containment")]
-    assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--clock", "event", "--jobs", "3"]) == 0
+    one process per agent (the other scenarios on the event clock: tests/test_event_clock.py)."""
+    files = [str(SCENARIOS / f"{n}.toml") for n in ("consensus_fixed", "containment")]
+    assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--clock", "event", "--jobs", "2"]) == 0
     out = capsys.readouterr().out
-    assert out.count(": ok") == 3 and "total messages 2714 (baseline 2714, +0)" in out
+    assert out.count(": ok") == 2 and "total messages 2714 (baseline 2714, +0)" in out
 
 
 def test_a_changed_trigger_constant_fails_and_update_accepts_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -109,5 +112,5 @@ def test_shipped_arm_baselines_hold_in_process(capsys: pytest.CaptureFixture[str
     """The chapter-2 loops' messages (q and tau) and final errors, exactly; the formation's baseline
     (250 000 samples, a minute in-process) is left to `etswarm regress` outside the suite."""
     files = [str(SCENARIOS / f"arm_switch_{p}s.toml") for p in (1, 3)]
-    assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--engine", "inprocess"]) == 0
+    assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--engine", "inprocess", "--jobs", "2"]) == 0
     assert capsys.readouterr().out.count(": ok") == 2

@@ -67,15 +67,16 @@ class Cluster:
             for proc in self.workers:
                 if proc.poll() is None:
                     proc.kill()
-        for proc in self.procs:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        for proc in self.procs:
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=30)
+        for group in (self.workers, [self.scheduler]):  # the workers first: a worker whose scheduler went first
+            for proc in group:                           # retries it for a minute before it obeys SIGTERM
+                if proc.poll() is None:
+                    proc.send_signal(signal.SIGTERM)
+            for proc in group:
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:  # teardown only: nothing is asserted on how they end
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait(timeout=30)
         for log in self.logs:
             log.close()
 
