@@ -77,7 +77,7 @@ def test_the_event_triggered_sensor_publishes_on_change_and_heartbeat() -> None:
 def test_switching_signals_are_periodic_or_random_with_their_dwell() -> None:
     periodic = SwitchingSignal(Switching("periodic", 1.0, None, None, 0, 1, False), 0.001, 5000)
     assert [periodic(k) for k in (0, 999, 1000, 1999, 2000, 4999)] == [0, 0, 1, 1, 0, 0]
-    assert periodic.switch_times(0.001, 5000) == [1.0, 2.0, 3.0, 4.0, 5.0]
+    assert periodic.switch_times(0.001, 5000) == [1.0, 2.0, 3.0, 4.0]  # one at t = 5 s, the end, acts on no sample
     second = SwitchingSignal(Switching("periodic", 3.0, None, None, 0, 2, False), 0.001, 7000)
     assert [second(k) for k in (0, 2999, 3000, 6000)] == [1, 1, 0, 1]
     rnd = SwitchingSignal(Switching("random", None, 0.5, 2.0, 7, 1, False), 0.001, 60000)
@@ -140,7 +140,7 @@ def test_the_loop_tracks_under_both_signals_identically_in_both_engines_and_v_ju
                 assert (tmp_path / f"distributed{period}" / name).read_bytes() == (tmp_path / f"inprocess{period}" / name).read_bytes()
     s = load(ROOT / "scenarios" / "arm_switch_1s.toml")
     mu = s.model.design(s).mu_sharp
-    for period, switches in ((1, 4), (3, 2)):
+    for period, switches in ((1, 3), (3, 2)):  # 4 s with a 1 s period: 1, 2, 3 (one at 4 s, the end, acts on nothing)
         c = results["inprocess", period]["checks"]
         assert c["ultimate_bound"] < 0.1 and c["rms_error"] < 0.06, c["summary"]  # bounded tracking after the transient
         assert len(c["jumps"]) == switches and all(1 / mu <= j["ratio"] <= mu for j in c["jumps"])

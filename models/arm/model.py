@@ -88,7 +88,8 @@ class SwitchingSignal:
         return (self.first + bisect.bisect_right(self.starts, sample) - 1) % 2
 
     def switch_times(self, dt: float, n_samples: int) -> list[float]:
-        return [k * dt for k in self.starts[1:] if k <= n_samples]
+        """The switches that act: at a sample the run steps from (one at the last state, t = n dt, would not)."""
+        return [k * dt for k in self.starts[1:] if k < n_samples]
 
 
 class ArmSwitched:

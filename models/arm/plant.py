@@ -139,9 +139,10 @@ class ArmPlant:
             self.max_abs = np.maximum(self.max_abs, np.abs(e))
             self.sq += float(e @ e)
             self.counted += 1
+        active = self.sigma(min(k, self.n_samples - 1))  # the last state ends the last sample: no switch acts after it
         if k % self.every == 0 or k == self.n_samples:
-            self.V.append((k * self.dt, self._v(self.thetas[self.sigma(k)])))
-        if k > 0 and self.sigma(k) != self.sigma(k - 1):
+            self.V.append((k * self.dt, self._v(self.thetas[active])))
+        if 0 < k < self.n_samples and active != self.sigma(k - 1):
             before, after = self._v(self.thetas[self.sigma(k - 1)]), self._v(self.thetas[self.sigma(k)])
             self.jumps.append({"t": k * self.dt, "before": before, "after": after, "ratio": after / before if before > 0 else 1.0})
 
