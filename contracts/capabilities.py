@@ -118,6 +118,23 @@ class TimedErrors(Protocol):
 
 
 @runtime_checkable
+class TotalsItsError(Protocol):
+    """One error for the whole run from the followers' errors at each recorded sample (formation_stopgo:
+    the sum over pairs of ||q_i - q_j - c_ij||). results.json's time_to_10pct_s and time_to_1pct_s are
+    then the time from which this total stays within 10% (1%) of its initial value, the summary and the
+    model's figures show it. Without it, they are the time from which every follower's error stays
+    within that fraction of the largest initial one."""
+
+    def total_error_name(self, s: Scenario) -> str:
+        """What the total is ("formation error, the sum over pairs of ||q_i - q_j - c_ij||")."""
+        ...
+
+    def total_error(self, s: Scenario, errors: np.ndarray) -> np.ndarray:
+        """One value per row of `errors` (rows: recorded samples; columns: the followers in id order)."""
+        ...
+
+
+@runtime_checkable
 class GeneratesScenarios(Protocol):
     """`etswarm generate --model NAME`: the model writes valid scenarios of a size asked (scale tests,
     benchmarks). It adds its own options to the command's parser and returns the scenario's tables

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from etswarm.contracts.capabilities import TotalsItsError
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.events import KIND_CODES, KIND_NAMES, EventLog
 from etswarm.contracts.rows import take_rows
@@ -162,7 +163,7 @@ def build_results(s: Scenario, d: Any, rec: Recorder, *, engine: str, clock: str
         initial_error={str(i): v for i, v in first[1].items()} if first else None,
         final_error={str(i): v for i, v in last[1].items()} if last else None,
         final_error_time_s=last[0] * s.dt if last else None,
-        time_to_10pct_s=_time_to(rec.trace, 0.1, s.dt),
+        time_to_10pct_s=time_to(s, rec.trace, 0.1), time_to_1pct_s=time_to(s, rec.trace, 0.01), total_error=_total(s, rec.trace),
         continuous_broadcasts=rec.samples_done,
         switches=[{"sample": w.sample, "t": w.sample * s.dt, "graph": w.graph} for w in s.topology.switches if w.sample < s.n_samples],
         run_id=run_id, source_path=_absolute(s.source), **engine_keys)
@@ -173,18 +174,38 @@ def _absolute(source: str) -> str | None:
     return str(path.resolve()) if path.is_file() else None
 
 
-def _time_to(trace: Trace, fraction: float, dt: float) -> float | None:
-    """The recorded time from which every follower's error stays within `fraction` of the largest
-    initial error (None: never, or nothing recorded)."""
+def error_series(s: Scenario, trace: Trace) -> tuple[np.ndarray, np.ndarray]:
+    """The run's error at every recorded sample and the level it is measured against (its value at
+    t = 0): the model's total (TotalsItsError), or else the largest follower error, against the largest
+    initial one. The times to 10% and 1% of results.json, the summary, sweep rows and figures use it."""
+    rows: np.ndarray = trace.rows()
+    errors = rows[:, : len(trace.error_ids or ())]
+    model = s.model
+    series = (np.asarray(model.total_error(s, errors), dtype=float) if isinstance(model, TotalsItsError)
+              else np.max(np.abs(errors), axis=1))
+    return series, series[:1]
+
+
+def time_to(s: Scenario, trace: Trace, fraction: float) -> float | None:
+    """The recorded time from which the run's error (error_series) stays within `fraction` of its
+    initial value (None: never, or nothing recorded)."""
     if len(trace) == 0 or not trace.error_ids:
         return None
-    worst = np.max(np.abs(trace.rows()[:, :len(trace.error_ids)]), axis=1)
-    above = np.flatnonzero(~(worst <= fraction * worst[0]))  # nan counts as above
+    series, initial = error_series(s, trace)
+    above = np.flatnonzero(~(series <= fraction * initial[0]))  # nan counts as above
     if above.size == 0:
         return 0.0
-    if above[-1] == len(worst) - 1:
+    if above[-1] == len(series) - 1:
         return None
-    return trace.samples[above[-1] + 1] * dt
+    return float(trace.samples[above[-1] + 1] * s.dt)
+
+
+def _total(s: Scenario, trace: Trace) -> dict[str, Any] | None:
+    """The model's total error at the start and the end (TotalsItsError), for results.json."""
+    if not isinstance(s.model, TotalsItsError) or len(trace) == 0 or not trace.error_ids:
+        return None
+    series, _ = error_series(s, trace)
+    return {"name": s.model.total_error_name(s), "initial": float(series[0]), "final": float(series[-1])}
 
 
 def _described(s: Scenario, d: Any) -> dict[str, Any]:

@@ -13,7 +13,7 @@ from typing import Any
 SCHEMA = 1
 PerAgent = dict[str, Any]  # agent id (a string, as in JSON) -> value
 OPTIONAL = ("processes", "hub", "startup_s", "data_path", "lease_s", "authenticated", "wall", "checks", "source_path", "puts",
-            "daemons")  # left out of the file when None
+            "daemons", "total_error")  # left out of the file when None
 
 
 @dataclass
@@ -43,7 +43,7 @@ class Results:
     initial_error: PerAgent | None
     final_error: PerAgent | None
     final_error_time_s: float | None
-    time_to_10pct_s: float | None  # from when on every recorded error stays within 10% of the largest initial one
+    time_to_10pct_s: float | None  # from when on the run's error stays within 10% of its initial value (record.error_series)
     continuous_broadcasts: int  # what one follower broadcasting at every sample would have sent
     switches: list[dict[str, Any]]
     run_id: str
@@ -68,6 +68,8 @@ class Results:
     # state samples each follower sent its neighbours for their triggers (rules that sense current states: dfj,
     # meng_chen); inter-agent messages, but not events: apart from broadcasts and from messages_per_agent
     state_samples: PerAgent = field(default_factory=dict)
+    time_to_1pct_s: float | None = None  # as time_to_10pct_s, within 1%
+    total_error: dict[str, Any] | None = None  # a model that totals its error (TotalsItsError): name, initial, final
 
     @property
     def violations(self) -> list[str]:

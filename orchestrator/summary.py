@@ -66,7 +66,13 @@ GREW = 2.0  # the largest final error above this many times the largest initial 
 def _convergence(r: Results) -> list[str]:
     """How fast the error fell, and a warning when it grew or the threshold is past the certified one."""
     out = []
-    if r.time_to_10pct_s is not None:
+    total = r.total_error
+    if total is not None:
+        line = f"  {total['name']}: {total['initial']:.4g} -> {total['final']:.3g}"
+        if r.time_to_10pct_s is not None:
+            line += f", within 10% of its initial value from t = {r.time_to_10pct_s:.3g} s"
+        out.append(line)
+    elif r.time_to_10pct_s is not None:
         out.append(f"  every error within 10% of the largest initial one from t = {r.time_to_10pct_s:.3g} s")
     e0 = max((v for v in (r.initial_error or {}).values() if v is not None), default=None)
     e1 = max((v for v in (r.final_error or {}).values() if v is not None), default=None)

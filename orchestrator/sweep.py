@@ -72,21 +72,6 @@ def grid(raw: dict[str, Any], sets: Sequence[tuple[str, list[Any]]]) -> list[tup
     return out
 
 
-def settling_time(times: Sequence[float], norms: Sequence[float], fraction: float) -> float | None:
-    """First time after which the stacked error stays at or below fraction x its initial value."""
-    if not norms:
-        return None
-    bound = fraction * norms[0]
-    if norms[-1] > bound:
-        return None
-    t = times[-1]
-    for time, value in zip(reversed(times), reversed(norms), strict=True):
-        if value > bound:
-            return t
-        t = time
-    return times[0]
-
-
 def outcome(results: Results, trace_rows: list[list[str]], header: list[str]) -> dict[str, Any]:
     cols = [k for k, name in enumerate(header) if name.startswith("error_")]
     times = [float(r[1]) for r in trace_rows]
@@ -97,8 +82,8 @@ def outcome(results: Results, trace_rows: list[list[str]], header: list[str]) ->
         "final_error_max": max(results.final_error.values()) if results.final_error else None,
         "final_error_norm": norms[-1] if norms else None,
         "initial_error_norm": norms[0] if norms else None,
-        "time_to_10pct_s": settling_time(times, norms, 0.10),
-        "time_to_1pct_s": settling_time(times, norms, 0.01),
+        "time_to_10pct_s": results.time_to_10pct_s,  # the run's own (orchestrator/record.py error_series): one definition
+        "time_to_1pct_s": results.time_to_1pct_s,
         "broadcasts": results.total_messages(),
         "heartbeats": sum(results.heartbeat_broadcasts.values()),
         "deliveries": sum(int(c.get("delivered", 0)) for c in links.values()),

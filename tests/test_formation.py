@@ -133,6 +133,23 @@ def test_a_bank_of_all_agents_computes_each_agent_as_a_bank_of_one_does(publish:
     assert whole.link_drops() == {f"{j}->{a.id}": c for a in ones for j, c in a.link_drops().items()}
 
 
+def test_the_time_to_10_percent_is_of_the_formation_error_the_figure_draws() -> None:
+    """One definition (TotalsItsError): the sum over pairs, within 10% of its initial value. Here agent
+    1's error rises to 2 (above 10% of the largest initial error, 10) while the total falls below 10%
+    of its own initial value: the run is within 10% from then on, by the formation error."""
+    from etswarm.orchestrator.record import Trace, error_series, time_to
+
+    s = load(SHIPPED)
+    trace = Trace(list(s.followers), 2)
+    zero = {i: np.zeros(2) for i in s.followers}
+    for k, (first, others) in enumerate([(1.0, 10.0), (1.5, 5.0), (2.0, 0.01), (2.0, 0.02), (1.8, 0.01)]):
+        trace.append(k * 100, {i: first if i == 1 else others for i in s.followers}, zero)
+    series, initial = error_series(s, trace)
+    assert series.tolist() == pytest.approx([25.5, 13.25, 1.025, 1.05, 0.925]) and initial.tolist() == [25.5]  # (e_1 + 5 e) / 2
+    assert time_to(s, trace, 0.1) == pytest.approx(200 * s.dt)
+    assert time_to(s, trace, 0.01) is None
+
+
 # -- the plant -------------------------------------------------------------------------------------
 def test_the_plant_integrates_q_dot_u_exactly_and_flags_lost_connectivity_and_collisions() -> None:
     p = KinematicPlant(0.5, {1: np.array([0.0, 0.0]), 2: np.array([10.0, 0.0])}, [1, 2], [(1, 2)], [[0.0, 20.0]], 25.0, 5.0)

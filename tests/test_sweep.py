@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 from etswarm.orchestrator.cli import main
-from etswarm.orchestrator.sweep import parse_set, settling_time
+from etswarm.orchestrator.sweep import parse_set
 
 from tests.helpers import small, write
 
@@ -14,12 +14,6 @@ from tests.helpers import small, write
 def test_parse_set_reads_toml_scalars() -> None:
     assert parse_set("netem.loss=0,0.1,0.5") == ("netem.loss", [0, 0.1, 0.5])
     assert parse_set("trigger.rule=continuous") == ("trigger.rule", ["continuous"])
-
-
-def test_settling_time() -> None:
-    t = [0.0, 1.0, 2.0, 3.0, 4.0]
-    assert settling_time(t, [10, 0.5, 2.0, 0.9, 0.8], 0.1) == 3.0  # stays below 1 from t = 3 on
-    assert settling_time(t, [10, 5, 4, 3, 2], 0.1) is None
 
 
 def test_sweep_table_and_reproducibility(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -31,6 +25,10 @@ def test_sweep_table_and_reproducibility(tmp_path: Path, capsys: pytest.CaptureF
     rows = json.loads((tmp_path / "a" / "sweep.json").read_text())
     assert [r["setting"] for r in rows] == [{"netem.loss": a, "trigger.heartbeat": b} for a in (0, 0.3) for b in (0, 20)]
     assert rows[0]["dropped"] == 0 and rows[2]["dropped"] > 0 and rows[3]["heartbeats"] > 0
+    for row in rows:  # one definition of the times to 10% and 1%: the run's own (orchestrator/record.py error_series)
+        name = "-".join(f"{k}={v}" for k, v in row["setting"].items())
+        res = json.loads((tmp_path / "a" / name / "results.json").read_text())
+        assert (row["time_to_10pct_s"], row["time_to_1pct_s"]) == (res["time_to_10pct_s"], res["time_to_1pct_s"])
     assert main([*args, "--out", str(tmp_path / "b")]) == 0
     assert (tmp_path / "a" / "sweep.json").read_text() == (tmp_path / "b" / "sweep.json").read_text()
 

@@ -4,7 +4,8 @@
   pair_distances     d_ij(t) of every formation pair against R_s and R_s - delta_2 (Fig. 3-4), and the
                      smallest agent-agent and agent-obstacle distances against delta_1
   link_states        up/down of every formation link over time (Fig. 3-5), from the seed (netem/timeline.py)
-  formation_error    the total formation error sum over pairs of ||q_i - q_j - c_ij|| with its 10% line
+  formation_error    the formation error, the sum over pairs of ||q_i - q_j - c_ij|| (the model's total_error, which
+                     results.json's time_to_10pct_s is of), with its 10% line and that time
 """
 from __future__ import annotations
 
@@ -83,9 +84,12 @@ def draw(s: Scenario, fig: Any) -> None:
     fig.save(f, "link_states")
 
     f, ax = plt.subplots(figsize=(fig.width, 4.0))
-    total = np.sum([data[:, col[f"error_{i}"]] for i in ids], axis=0) / 2.0  # each pair counted by both its agents
+    total = s.model.total_error(s, data[:, [col[f"error_{i}"] for i in ids]])  # what results.json's times to 10% / 1% are of
     ax.plot(t, total, "k-", linewidth=1.2, label="sum over pairs of ||q_i - q_j - c_ij||")
     ax.axhline(0.1 * total[0], color="0.5", linestyle="--", linewidth=0.8, label="10% of the initial value")
+    t10 = fig.results.get("time_to_10pct_s")
+    if t10 is not None:
+        ax.axvline(t10, color="0.5", linestyle=":", linewidth=0.8, label=f"within 10% from t = {t10:.3g} s (results.json)")
     ax.set(xlabel="time (s)", ylabel="formation error", title=f"{fig.title}: formation error")
     ax.set_ylim(bottom=0.0)
     ax.grid(True, alpha=0.3)

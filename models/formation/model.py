@@ -245,6 +245,15 @@ class FormationStopGo:
     def error_name(self, s: Scenario) -> str:
         return "formation error"
 
+    def total_error_name(self, s: Scenario) -> str:
+        return "formation error, the sum over pairs of ||q_i - q_j - c_ij||"
+
+    def total_error(self, s: Scenario, errors: np.ndarray) -> np.ndarray:
+        """The sum over formation pairs: each agent's error (FormationMetric) sums its pairs, so every
+        pair is counted twice over the agents."""
+        total: np.ndarray = np.sum(errors, axis=1) / 2.0
+        return total
+
     def figures(self, s: Scenario, fig: Any) -> None:
         """Figs. 3-3 to 3-5 for `etswarm report` (models/formation/figures.py)."""
         from etswarm.models.formation.figures import draw
