@@ -74,7 +74,6 @@ def grid(raw: dict[str, Any], sets: Sequence[tuple[str, list[Any]]]) -> list[tup
 
 def outcome(results: Results, trace_rows: list[list[str]], header: list[str]) -> dict[str, Any]:
     cols = [k for k, name in enumerate(header) if name.startswith("error_")]
-    times = [float(r[1]) for r in trace_rows]
     norms = [math.sqrt(sum(float(r[c]) ** 2 for c in cols)) for r in trace_rows]
     links = results.messages.get("per_link", {})
     return {
