@@ -120,6 +120,12 @@ class ArmPlant:
         self.max_abs = np.zeros(2)  # max |e_j| after the transient
         self.sq, self.counted = 0.0, 0
         self.V: list[tuple[float, float]] = []  # (t, V) at every `every` samples
+        self.peak_tau = np.zeros(2)  # max |tau_j| applied, at every sample (the trace keeps every `every`-th)
+        self.peak_tau_at = np.zeros(2, dtype=np.int64)
+        self.peak_tau_value = np.zeros(2)
+        self.peak_e = np.zeros(2)  # max |e_j| over the whole run, at every sample
+        self.peak_e_at = np.zeros(2, dtype=np.int64)
+        self.peak_e_value = np.zeros(2)
         self.jumps: list[dict[str, float]] = []
         self._measure()
 
@@ -152,12 +158,22 @@ class ArmPlant:
         self.tau = np.asarray(inputs[1], dtype=float).reshape(2)
         t = self.sample * self.dt
         e = self._desired(t)[0] - self.x[:2]
+        self._peaks(self.tau, self.peak_tau, self.peak_tau_at, self.peak_tau_value)
+        self._peaks(e, self.peak_e, self.peak_e_at, self.peak_e_value)
         self.x = rk4_step(self.f[self.sigma(self.sample)], t, self.x, self.tau, self.dt, self.substeps)
         self.shadow.step(t, e, self.dt)
         self.sample += 1
         if not np.all(np.isfinite(self.x)):
             raise ValueError(f"the arm's state left the floating-point range at t = {self.sample * self.dt:g} s")
         self._measure()
+
+    def _peaks(self, v: np.ndarray, peak: np.ndarray, at: np.ndarray, value: np.ndarray) -> None:
+        higher = np.abs(v) > peak
+        if higher.any():
+            peak[higher], at[higher], value[higher] = np.abs(v[higher]), self.sample, v[higher]
+
+    def _peak_json(self, value: np.ndarray, at: np.ndarray) -> list[dict[str, float]]:
+        return [{"axis": j + 1, "value": float(value[j]), "t": float(at[j] * self.dt)} for j in range(2)]
 
     def checks(self) -> dict[str, Any]:
         rms = math.sqrt(self.sq / self.counted) if self.counted else None
@@ -170,4 +186,6 @@ class ArmPlant:
         return {"transient_s": after, "max_abs_error": self.max_abs.tolist() if self.counted else None,
                 "ultimate_bound": float(np.max(self.max_abs)) if self.counted else None, "rms_error": rms,
                 "lyapunov": {"t": [t for t, _ in self.V], "V": [v for _, v in self.V]}, "jumps": self.jumps,
+                "peaks": {"tau": self._peak_json(self.peak_tau_value, self.peak_tau_at),  # every sample, not only the recorded ones
+                          "error": self._peak_json(self.peak_e_value, self.peak_e_at)},
                 "violations": [], "summary": summary}
