@@ -5,10 +5,13 @@ Figures (DIR/report/, PNG by default, or SVG or PDF with --format):
                     switching topology the switching signal above it and the switch times marked
   components.png    error components relative to the leader, e_ic = x_ic - x_0c (Fig. 4-3/4-4, 4-9/4-10),
                     or for containment each state component relative to the leaders' mean (Fig. 5-2/5-3)
-  events.png        inter-event intervals tau_k against t per follower, log scale, as event-triggered
-                    papers plot them, above a thin event raster (Fig. 4-5, 4-11, 5-4)
+  events.png        inter-event intervals tau_k against t per follower, as event-triggered papers plot
+                    them, above a thin event raster (Fig. 4-5, 4-11, 5-4): in whole samples (no rounding
+                    noise), a run of equal intervals as one segment, log scale when they span more than
+                    a factor 10 (a model that sends every sample: one line at dt, and the title says so)
   messages.png      cumulative inter-agent broadcasts of all followers against continuous broadcast (a
-                    ramp), linear axes, with the share reached at the end; one line per follower
+                    ramp), linear axes, with the share reached at the end; one line per follower, one
+                    for followers whose events are the same (they would hide each other)
   trajectories.png  paths in the state plane relative to the leader (or the leaders' mean), when the
                     state is 2-D: with A = [[1, 1], [0, 1]] absolute states grow like e^t and collapse
 summary.md lists the per-agent numbers and the figures.
@@ -176,16 +179,31 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
     axes[-1, 0].set_xlabel("time (s)")
     save(fig, "components")
 
+    dt = float(results["dt"])
+    samples_of = _event_samples(events, followers)  # per follower: the samples of its events, ascending
     fig, (ax, raster) = plt.subplots(2, 1, figsize=(width, 5.0 + 0.12 * len(followers)), sharex=True,
                                      gridspec_kw={"height_ratios": [3, 1 + 0.05 * len(followers)]})
+    gaps = [np.diff(samples_of[i]) for i in followers]
+    spread = [int(g.min()) for g in gaps if g.size] + [int(g.max()) for g in gaps if g.size]
     for row, i in enumerate(followers):
-        stamps = np.array(sorted(float(e[1]) for e in events if e[2] == i))
-        if stamps.size > 1:
-            ax.plot(stamps[1:], np.diff(stamps), ".", markersize=2.5, color=colour[i], label=f"follower {i}")
-        raster.vlines(stamps, row + 0.65, row + 1.35, colors=[colour[i]], linewidth=0.3)
+        k = samples_of[i]
+        if k.size > 1:  # a run of equal intervals drawn as one segment: every value is kept, not every point
+            first, last = _runs(gaps[row])
+            at = k[1:] * dt
+            ax.plot(at[first], gaps[row][first] * dt, ".", markersize=2.5, color=colour[i], label=f"follower {i}")
+            long = last > first
+            if long.any():
+                ax.hlines(gaps[row][first[long]] * dt, at[first[long]], at[last[long]], colors=[colour[i]], linewidth=1.2)
+        raster.vlines(_thinned(k) * dt, row + 0.65, row + 1.35, colors=[colour[i]], linewidth=0.3)
     mark_switches(ax)
-    ax.set_yscale("log")
-    ax.set(ylabel="inter-event interval tau_k (s)", title=f"{title}: inter-event intervals and events")
+    if spread and max(spread) > 10 * min(spread):
+        ax.set_yscale("log")
+    else:  # intervals within a factor 10 (every sample, or a periodic rule): a linear axis in whole samples
+        low, high = (min(spread), max(spread)) if spread else (1, 1)
+        ax.set_ylim((low - 0.5) * dt, (high + 0.5) * dt)
+    every_sample = bool(spread) and max(spread) == 1
+    what = f"every follower broadcasts at every sample (dt = {dt * 1e3:g} ms)" if every_sample else "inter-event intervals and events"
+    ax.set(ylabel="inter-event interval tau_k (s)", title=f"{title}: {what}")
     ax.grid(True, which="both", alpha=0.3)
     _legend(ax, len(followers) + switching)
     every = max(1, len(followers) // 16)
@@ -196,17 +214,21 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
     save(fig, "events")
 
     fig, ax = plt.subplots(figsize=(width, 4.4))
-    all_times = np.array(sorted(float(e[1]) for e in events))
+    all_samples = np.sort(np.concatenate([samples_of[i] for i in followers])) if followers else np.zeros(0, dtype=np.int64)
     continuous = results["continuous_broadcasts"] * len(followers)
-    ax.plot([0, results["samples"] * results["dt"]], [0, continuous], "k:", label="continuous broadcast (every follower, every sample)")
-    ax.step(all_times, np.arange(1, all_times.size + 1), where="post", color="k", linewidth=1.6,
-            label=f"all followers: {all_times.size} ({100 * all_times.size / continuous:.2f}% of continuous)" if continuous else "all followers")
-    for i in followers:
-        times = sorted(float(e[1]) for e in events if e[2] == i)
-        ax.step(times, np.arange(1, len(times) + 1), where="post", color=colour[i], linewidth=0.9, label=f"follower {i} ({len(times)})")
+    ax.plot([0, results["samples"] * dt], [0, continuous], "k:", label="continuous broadcast (every follower, every sample)")
+    at, count = _cumulative(all_samples)
+    ax.step(at * dt, count, where="post", color="k", linewidth=1.6,
+            label=f"all followers: {all_samples.size} ({100 * all_samples.size / continuous:.2f}% of continuous)" if continuous else "all followers")
+    for group in _identical(followers, samples_of):  # followers with the same events share one line (they would hide each other)
+        at, count = _cumulative(samples_of[group[0]])
+        who = f"follower {group[0]}" if len(group) == 1 else f"followers {_ids(group)}"
+        ax.step(at * dt, count, where="post", color=colour[group[0]], linewidth=0.9,
+                label=f"{who} ({samples_of[group[0]].size}{' each' if len(group) > 1 else ''})")
     mark_switches(ax)
-    ax.set_ylim(0, max(1.05 * max(all_times.size, 1), 0.12 * continuous) if continuous else None)  # the ramp leaves the frame: the events stay readable
+    ax.set_ylim(0, max(1.05 * max(all_samples.size, 1), 0.12 * continuous) if continuous else None)  # the ramp leaves the frame: the events stay readable
     ax.set(xlabel="time (s)", ylabel="inter-agent broadcasts so far", title=f"{title}: messages")
+    ax.ticklabel_format(axis="y", style="plain", useOffset=False)
     ax.grid(True, alpha=0.3)
     _legend(ax, len(followers) + 2)
     save(fig, "messages")
@@ -272,6 +294,56 @@ class Figures:
     width: float
     plt: Any
     save: Callable[[Any, str], None]
+
+
+def _event_samples(events: list[list[str]], followers: list[str]) -> dict[str, np.ndarray]:
+    """Per follower, the samples of its events, ascending (one pass over the rows: a formation run has
+    1.5 million; intervals as whole samples have none of the rounding noise of differences of times)."""
+    if not events:
+        return {i: np.zeros(0, dtype=np.int64) for i in followers}
+    sample = np.fromiter((int(e[0]) for e in events), dtype=np.int64, count=len(events))
+    agent = np.array([e[2] for e in events])
+    out = {}
+    for i in followers:
+        out[i] = np.sort(sample[agent == i])
+    return out
+
+
+def _runs(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(first, last) index of every run of equal values."""
+    edges = np.flatnonzero(np.diff(values) != 0)
+    return np.r_[0, edges + 1], np.r_[edges, values.size - 1]
+
+
+def _thinned(samples: np.ndarray, most: int = 20_000) -> np.ndarray:
+    """The event samples to draw as raster ticks: all of them, or (beyond `most`) one per sample bucket
+    that has any, which at the figure's resolution looks the same."""
+    if samples.size <= most:
+        return samples
+    span = max(int(samples[-1]) + 1, 1)
+    bucket = max(1, span // most)
+    return np.unique(samples // bucket) * bucket
+
+
+def _cumulative(samples: np.ndarray, most: int = 20_000) -> tuple[np.ndarray, np.ndarray]:
+    """(sample, events so far) at the events, at most `most` points (exact at those kept, the last included)."""
+    count = np.arange(1, samples.size + 1)
+    if samples.size <= most:
+        return samples, count
+    keep = np.unique(np.r_[np.linspace(0, samples.size - 1, most).astype(np.intp), samples.size - 1])
+    return samples[keep], count[keep]
+
+
+def _identical(followers: list[str], samples_of: dict[str, np.ndarray]) -> list[list[str]]:
+    """Followers grouped by identical event samples, in the order of their first member."""
+    groups: dict[bytes, list[str]] = {}
+    for i in followers:
+        groups.setdefault(samples_of[i].tobytes(), []).append(i)
+    return list(groups.values())
+
+
+def _ids(group: list[str]) -> str:
+    return ", ".join(group) if len(group) <= 6 else f"{group[0]}, {group[1]}, ... {group[-1]} ({len(group)})"
 
 
 def _scenario(results: dict[str, Any]) -> Any:
