@@ -1,9 +1,11 @@
 """The figures of chapter 3 for `etswarm report` (formation_stopgo's `figures` hook), as Figs. 3-3 to 3-5:
   formation_plane    paths in the plane with the obstacles and their collision disks delta_1, start (o)
                      and end (square) of every agent, and the formation graph drawn at the end (Fig. 3-3)
-  pair_distances     d_ij(t) of every formation pair against R_s and R_s - delta_2 (Fig. 3-4), and the
+  pair_distances     d_ij(t) of every formation pair against its target |c_ij| (dashed, its colour), R_s and
+                     R_s - delta_2 (Fig. 3-4), and the
                      smallest agent-agent and agent-obstacle distances against delta_1
-  link_states        up/down of every formation link over time (Fig. 3-5), from the seed (netem/timeline.py)
+  link_states        up (green) / down (red) of every formation link over time (Fig. 3-5), netem's process
+                     from the seed (netem/timeline.py, what netem ran)
   formation_error    the formation error, the sum over pairs of ||q_i - q_j - c_ij|| (the model's total_error, which
                      results.json's time_to_10pct_s is of), with its 10% line and that time
 """
@@ -48,9 +50,12 @@ def draw(s: Scenario, fig: Any) -> None:
     fig.save(f, "formation_plane")
 
     f, (top, low) = plt.subplots(2, 1, figsize=(fig.width, 6.4), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
-    for a, b in pairs:
+    for k, (a, b) in enumerate(pairs):
         d = np.hypot(*(q[str(a)] - q[str(b)]).T)
-        top.plot(t, d, linewidth=1.0, label=f"d_{a}{b}")
+        line, = top.plot(t, d, linewidth=1.0, label=f"d_{a}{b}")
+        target = float(np.hypot(*p.offsets[a, b]))  # |c_ij|: the distance in the desired formation, as Fig. 3-4 compares
+        top.axhline(target, color=line.get_color(), linestyle=(0, (2, 3)), linewidth=0.8,
+                    label=f"|c_{a}{b}| = {target:.4g}")
     top.axhline(g.R_s, color="r", linewidth=1.0, label=f"R_s = {g.R_s:g}")
     top.axhline(g.R_s - g.delta_2, color="r", linestyle="--", linewidth=0.8, label=f"R_s - delta_2 = {g.R_s - g.delta_2:g}")
     top.set(ylabel="formation-pair distance", title=f"{fig.title}: distances")
@@ -76,10 +81,9 @@ def draw(s: Scenario, fig: Any) -> None:
     for row, (_pair, changes) in enumerate(sorted(states.items())):
         for k, (start, state) in enumerate(changes):
             stop = changes[k + 1][0] if k + 1 < len(changes) else end
-            if state == "up":
-                ax.broken_barh([(start * s.dt, (stop - start) * s.dt)], (row + 0.6, 0.8), color="tab:green")
+            ax.broken_barh([(start * s.dt, (stop - start) * s.dt)], (row + 0.6, 0.8), color="tab:green" if state == "up" else "tab:red")
     ax.set_yticks([row + 1 for row in range(len(states))], [f"link {pair}" for pair in sorted(states)])
-    ax.set(xlabel="time (s)", xlim=(0, fig.results["duration"]), title=f"{fig.title}: formation links up (green) / down")
+    ax.set(xlabel="time (s)", xlim=(0, fig.results["duration"]), title=f"{fig.title}: formation links up (green) / down (red)")
     ax.grid(True, axis="x", alpha=0.3)
     fig.save(f, "link_states")
 
