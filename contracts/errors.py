@@ -45,6 +45,11 @@ class ScenarioError(EtswarmError, ValueError):
         head = f"{source}: " if source and self.problems else source
         super().__init__(head + "; ".join(str(p) for p in self.problems))
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickled with its problems (a process pool or a Dask worker hands it back whole, not as the
+        characters of its message)."""
+        return (type(self), (self.problems, self.source))
+
     def lines(self) -> list[str]:
         if not self.problems:
             return [self.source]

@@ -20,6 +20,9 @@ class PluginError(ValueError):
         super().__init__(f"{key}: {name!r} -- {why}")
         self.key, self.name, self.why = key, name, why
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (type(self), (self.key, self.name, self.why))  # whole across a process pool or a Dask worker
+
 
 def search_in(folder: str | None) -> None:
     """Let plug-ins be imported from `folder` (a scenario's folder), after everything installed."""

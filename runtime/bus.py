@@ -40,8 +40,12 @@ class RoleFailed(Stopped):
     """A role's own code (a model's agent or plant, a user's trigger rule) raised: one line that says
     which role, what and where, instead of a traceback."""
 
-    def __init__(self, role: str, exc: BaseException) -> None:
-        super().__init__(f"{role} failed: {describe_failure(exc)}")
+    def __init__(self, role: str, exc: BaseException | str) -> None:
+        super().__init__(f"{role} failed: {exc if isinstance(exc, str) else describe_failure(exc)}")
+        self.role, self.what = role, exc if isinstance(exc, str) else describe_failure(exc)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (type(self), (self.role, self.what))  # whole across a process pool or a Dask worker
 
 
 def describe_failure(exc: BaseException) -> str:

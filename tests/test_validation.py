@@ -414,3 +414,31 @@ def test_arm_substeps_are_bounded(tmp_path: Path, capsys: pytest.CaptureFixture[
     data = copy.deepcopy(raw("arm_switch_1s"))
     data["arm"]["substeps"] = 10**9
     assert any(line.startswith("arm.substeps: 1000000000 -- at most 10,000 RK4 steps a sample") for line in problems(tmp_path, data, capsys))
+
+
+def test_every_error_of_etswarm_crosses_a_process_boundary_whole() -> None:
+    """A study's failing point comes back from a pool process or a Dask worker pickled: its error must
+    read the same there (a ScenarioError came back as the characters of its message, joined by '; ')."""
+    import pickle
+
+    from etswarm.contracts.codec import DecodeError
+    from etswarm.contracts.errors import Problem, RunError, ScenarioError
+    from etswarm.contracts.plugins import PluginError
+    from etswarm.contracts.reports import Wrong
+    from etswarm.orchestrator.conformance import ModelCheckFailed
+    from etswarm.orchestrator.executor import ClusterLost, RunInterrupted, VersionMismatch
+    from etswarm.orchestrator.lab import LabError
+    from etswarm.orchestrator.record import Diverged
+    from etswarm.runtime.bus import Crashed, RoleFailed, Stopped
+
+    errors: list[BaseException] = [
+        ScenarioError([Problem("trigger.sigma", 3.0, "a number strictly between 0 and 1"), Problem("dt", -1, "a positive number")], "seed1"),
+        ScenarioError([], "FILE: not found"), RunError("plant died"), Diverged("at sample 3"), PluginError("model", "x:Y", "importable"),
+        RoleFailed("agent/h0", ValueError("boom")), Stopped("told to stop"), Crashed("agent 3 crashed"), ModelCheckFailed("shapes"),
+        VersionMismatch("1 vs 2"), ClusterLost("gone"), RunInterrupted("ctrl-c"), LabError("bad signature"), DecodeError("bad"), Wrong("field x"),
+    ]
+    for exc in errors:
+        back = pickle.loads(pickle.dumps(exc))
+        assert type(back) is type(exc) and str(back) == str(exc), (type(exc).__name__, str(back))
+        if isinstance(exc, ScenarioError):
+            assert back.problems == exc.problems and back.lines() == exc.lines()  # type: ignore[attr-defined]

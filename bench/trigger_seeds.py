@@ -1,0 +1,218 @@
+"""The papers' trigger rules on many seeded problems, each at a point inside its theorem's conditions and
+at a point tuned on other seeds: medians and spreads of what a reviewer asks for.
+
+    .venv/bin/python bench/trigger_seeds.py [--jobs 2] [--seeds 10] [--train 3] [--out bench/trigger_seeds.json]
+
+Problems: average consensus of ten single integrators (model average_consensus, the setting of DFJ 2012,
+Meng & Chen 2013 and Yang 2016 with A = 0), dt = 1 ms, 10 s; for seed s an Erdos-Renyi graph (p = 0.3,
+redrawn until connected) and x0 uniform in [0, 1], both from random.Random(s). Seeds 1..train tune, the
+others (train+1..seeds) are reported; no reported number comes from a seed its parameter was chosen on.
+
+Per rule two points:
+- **theorem**: inside the conditions of the rule's theorem on that seed's graph (etswarm checks and
+  records them: results.json trigger.conditions); dfj and dfj_held a = 0.9 / d_max, sigma = 0.9 (DFJ
+  Theorem 4); meng_chen h = the largest multiple of dt <= 1 / (2 lambda_n), sigma_i = 0.9 / lambda_n^2
+  (Meng & Chen Theorem 8); time_decay c0 = 0, alpha = lambda_2 / 2, c1 = 0.1 (Yang 2016 Theorem 1 with
+  A = 0: alpha below lambda_2). The dissertation's estimate rule has no theorem for leaderless
+  integrators: no such point.
+- **tuned**: the grid value with the fewest median messages on the training seeds among those whose
+  IAE stays within 25% of continuous broadcast's on every training seed (may lie outside the theorem).
+Per run: messages (inter-agent broadcasts, every kind), state samples (exchanged for dfj and meng_chen's
+tests, counted apart), IAE = integral of sum_i |x_i - x_avg| dt over the run (trapezoid on the recorded
+samples), the time to 1% (results.json time_to_1pct_s: every error within 1% of the largest initial
+one) and the final error. Tables: median [min, max] over the reported seeds; messages as a share of
+continuous broadcast, IAE relative to continuous broadcast's on the same seed.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import random
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from etswarm.contracts.scenario import parse  # noqa: E402
+from etswarm.orchestrator.commands.run import execute, run_options  # noqa: E402
+from etswarm.orchestrator.executor import executor_named, ordered_map  # noqa: E402
+
+N, P_EDGE, DT, DURATION = 10, 0.3, 0.001, 10.0
+IAE_SLACK = 1.25  # tuned points: IAE within 25% of continuous broadcast's on every training seed
+RULES = ("dfj", "dfj_held", "meng_chen", "time_decay", "estimate")
+GRIDS: dict[str, tuple[str, list[float]]] = {  # the tuned key and its values (relative to the theorem's where noted)
+    "dfj": ("sigma", [0.05, 0.1, 0.2, 0.4, 0.7, 0.95]),  # sigma_i < 1: the rule's own bound (etswarm refuses more)
+    "dfj_held": ("sigma", [0.05, 0.1, 0.2, 0.4, 0.7, 0.95]),
+    "meng_chen": ("sigma", [0.1, 0.3, 0.9, 3.0, 10.0, 30.0]),  # times 1 / lambda_n^2
+    "time_decay": ("c1", [0.003, 0.01, 0.03, 0.1, 0.3, 1.0]),
+    "estimate": ("c", [0.01, 0.03, 0.1, 0.3, 1.0, 3.0]),
+}
+
+
+def problem(seed: int) -> dict[str, Any]:
+    """The scenario tables of one seed, without its [trigger]."""
+    rng = random.Random(seed)
+    while True:
+        edges = [[i, j] for i in range(1, N + 1) for j in range(i + 1, N + 1) if rng.random() < P_EDGE]
+        if connected(edges):
+            break
+    agents = [{"id": i, "role": "follower", "x0": [round(rng.uniform(0.0, 1.0), 3)]} for i in range(1, N + 1)]
+    return {"name": f"seed{seed}", "model": "average_consensus", "dt": DT, "duration": DURATION, "seed": seed,
+            "agents": agents, "graphs": {"G": {"edges": edges}}}
+
+
+def connected(edges: list[list[int]]) -> bool:
+    reach, todo = {1}, [1]
+    while todo:
+        i = todo.pop()
+        for a, b in edges:
+            for x, y in ((a, b), (b, a)):
+                if x == i and y not in reach:
+                    reach.add(y)
+                    todo.append(y)
+    return len(reach) == N
+
+
+def spectrum(data: dict[str, Any]) -> tuple[int, float, float]:
+    """(d_max, lambda_2, lambda_n) of the seed's graph."""
+    L = np.zeros((N, N))
+    for a, b in data["graphs"]["G"]["edges"]:
+        L[a - 1, b - 1] = L[b - 1, a - 1] = -1.0
+    np.fill_diagonal(L, -L.sum(axis=1))
+    lam = np.linalg.eigvalsh(L)
+    return int(L.diagonal().max()), float(lam[1]), float(lam[-1])
+
+
+def theorem_point(rule: str, data: dict[str, Any]) -> dict[str, Any] | None:
+    d_max, lam2, lamn = spectrum(data)
+    if rule in ("dfj", "dfj_held"):
+        return {"sigma": 0.9, "a": 0.9 / d_max}
+    if rule == "meng_chen":
+        return {"sigma": 0.9 / lamn**2, "h": max(1, math.floor(1.0 / (2.0 * lamn) / DT + 1e-9)) * DT}
+    if rule == "time_decay":
+        return {"c0": 0.0, "c1": 0.1, "alpha": 0.5 * lam2}
+    return None
+
+
+def tuned_point(rule: str, data: dict[str, Any], value: float) -> dict[str, Any]:
+    d_max, lam2, lamn = spectrum(data)
+    if rule in ("dfj", "dfj_held"):
+        return {"sigma": value, "a": 0.9 / d_max}
+    if rule == "meng_chen":
+        return {"sigma": value / lamn**2, "h": max(1, math.floor(1.0 / (2.0 * lamn) / DT + 1e-9)) * DT}
+    if rule == "time_decay":
+        return {"c0": 0.0, "c1": value, "alpha": 0.5 * lam2}
+    return {"c": value, "threshold": "given"}
+
+
+def one(job: tuple[int, str, str, float | None, dict[str, Any]]) -> dict[str, Any]:
+    seed, rule, column, value, keys = job
+    data = problem(seed)
+    data["trigger"] = {"rule": rule, **keys}
+    with tempfile.TemporaryDirectory() as tmp:
+        r, _ = execute(run_options(engine="inprocess", quiet=True, trace="csv"), parse(data, f"seed{seed}"), Path(tmp))
+        with open(Path(tmp) / "trace.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    followers = list(r.broadcasts)
+    t = np.array([float(x["t"]) for x in rows])
+    total = np.array([sum(float(x[f"error_{i}"]) for i in followers) for x in rows])
+    iae = float(np.sum(0.5 * (total[1:] + total[:-1]) * np.diff(t)))
+    conditions = (r.trigger or {}).get("conditions") or []
+    return {"seed": seed, "rule": rule, "column": column, "value": value, "keys": keys, "messages": r.total_messages(),
+            "state_samples": r.total_state_samples(), "continuous": r.continuous_broadcasts * len(followers), "iae": iae,
+            "t1": r.time_to_1pct_s, "final_error": float(total[-1]), "complete": r.complete,
+            "conditions_hold": all(bool(c.get("held")) for c in conditions) if conditions else None}
+
+
+def spread(values: list[float], fmt: str) -> str:
+    if not values:
+        return "-"
+    return f"{format(statistics.median(values), fmt)} [{format(min(values), fmt)}, {format(max(values), fmt)}]"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--executor", default="local", help="local (a process pool) or dask://HOST:PORT (docs/studies.md)")
+    ap.add_argument("--seeds", type=int, default=10, help="seeds 1..SEEDS")
+    ap.add_argument("--train", type=int, default=3, help="seeds 1..TRAIN tune; the others are reported")
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "trigger_seeds.json")
+    args = ap.parse_args()
+    seeds = list(range(1, args.seeds + 1))
+    train, test = seeds[: args.train], seeds[args.train:]
+    jobs: list[tuple[int, str, str, float | None, dict[str, Any]]] = []
+    for seed in seeds:
+        data = problem(seed)
+        jobs.append((seed, "continuous", "reference", None, {}))
+        for rule in RULES:
+            point = theorem_point(rule, data)
+            if point is not None and seed in test:
+                jobs.append((seed, rule, "theorem", None, point))
+            key, values = GRIDS[rule]
+            for v in values:  # the grid on every seed: the training seeds choose, the others give the tuned column
+                jobs.append((seed, rule, "grid", v, tuned_point(rule, data, v)))
+    executor = executor_named(args.executor, args.jobs)
+    print(f"trigger_seeds: {len(jobs)} runs on {executor.name}", file=sys.stderr, flush=True)
+    done = ordered_map(executor, one, jobs)
+    ref = {d["seed"]: d for d in done if d["rule"] == "continuous"}
+    for d in done:
+        d["share"] = d["messages"] / d["continuous"]
+        d["iae_ratio"] = d["iae"] / ref[d["seed"]]["iae"] if ref[d["seed"]]["iae"] > 0 else math.nan
+    chosen: dict[str, float | None] = {}
+    for rule in RULES:
+        best: tuple[float, float] | None = None
+        for v in GRIDS[rule][1]:
+            pts = [d for d in done if d["rule"] == rule and d["column"] == "grid" and d["value"] == v and d["seed"] in train]
+            if pts and all(d["complete"] and d["iae_ratio"] <= IAE_SLACK for d in pts):
+                med = statistics.median(d["messages"] for d in pts)
+                if best is None or med < best[0]:
+                    best = (med, v)
+        chosen[rule] = None if best is None else best[1]
+    cont = [ref[s] for s in test]
+    print(f"\n{len(test)} reported seeds ({test[0]}..{test[-1]}), tuned on {len(train)} (1..{train[-1]}); median [min, max]\n")
+    print(f"continuous broadcast: {spread([d['messages'] for d in cont], '.0f')} messages, IAE {spread([d['iae'] for d in cont], '.3g')}, "
+          f"time to 1% {spread([d['t1'] for d in cont if d['t1'] is not None], '.3g')} s\n")
+    print("| rule | point | parameter | messages (share of continuous) | state samples (share) | IAE / continuous | time to 1% s "
+          "| final error | conditions hold |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    table = []
+    for rule in RULES:
+        key = GRIDS[rule][0]
+        for column in ("theorem", "tuned"):
+            if column == "theorem":
+                pts = [d for d in done if d["rule"] == rule and d["column"] == "theorem"]
+                label = ", ".join(f"{k} = {v:.3g}" if isinstance(v, float) else f"{k} = {v}" for k, v in (pts[0]["keys"].items() if pts else []))
+                label = "per seed: " + label if rule in ("meng_chen", "time_decay", "dfj", "dfj_held") else label
+            else:
+                v = chosen[rule]
+                pts = [d for d in done if d["rule"] == rule and d["column"] == "grid" and d["value"] == v and d["seed"] in test] if v is not None else []
+                label = "none on the grid keeps IAE within 25%" if v is None else f"{key} = {v:g}" + (" / lambda_n^2" if rule == "meng_chen" else "")
+            if not pts and column == "theorem":
+                continue
+            unreached = sum(d["t1"] is None for d in pts)
+            t1 = spread([d["t1"] for d in pts if d["t1"] is not None], ".3g") + (f" ({unreached} of {len(pts)} never)" if unreached else "")
+            holds = {d["conditions_hold"] for d in pts}
+            held = "yes" if holds == {True} else "no" if holds == {False} else "n/a" if holds == {None} else "mixed"
+            row = {"rule": rule, "point": column, "parameter": label, "seeds": [d["seed"] for d in pts],
+                   "messages_share": [d["share"] for d in pts], "state_samples_share": [d["state_samples"] / d["continuous"] for d in pts],
+                   "iae_ratio": [d["iae_ratio"] for d in pts], "t1": [d["t1"] for d in pts], "final_error": [d["final_error"] for d in pts]}
+            table.append(row)
+            print(f"| {rule} | {column} | {label} | {spread([100 * x for x in row['messages_share']], '.2f')} % | "
+                  f"{spread([100 * x for x in row['state_samples_share']], '.1f')} % | {spread(row['iae_ratio'], '.3f')} | {t1} | "
+                  f"{spread(row['final_error'], '.2g')} | {held} |")
+    args.out.write_text(json.dumps({"seeds": seeds, "train": train, "test": test, "chosen": chosen, "table": table,
+                                    "runs": [{k: v for k, v in d.items()} for d in done]}, indent=1))
+    print(f"\nwritten {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
