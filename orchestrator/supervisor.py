@@ -21,8 +21,8 @@ from etswarm.orchestrator.processes import EXIT_WAIT_S, Process
 from etswarm.orchestrator.signals import Interrupted
 
 POLL_S = 0.2
-STRAGGLER_S = 10.0  # start-up: a process not ready this long after the last one that became ready is named
-# (or as long as the others took to come up, when that was longer: a loaded machine starts them slowly)
+STRAGGLER_S = 20.0  # start-up: a process not ready this long after the last one that became ready is named
+# (or twice as long as the others took to come up, when that is longer: a loaded machine starts them slowly)
 
 
 class Supervisor:
@@ -39,7 +39,7 @@ class Supervisor:
         """Until every process shows its liveliness token. RunError at the deadline, and before it: a
         process started here that is stopped (SIGSTOP, SIGTSTP) for longer than the lease, or (with
         `stragglers`: every process started here at once) processes still not ready STRAGGLER_S after
-        the last one that became ready (at least as long as the others took), named with what
+        the last one that became ready (at least twice as long as the others took), named with what
         start-up waits for."""
         started = last = time.monotonic()
         count = sum(p.ready for p in self.processes.values())
@@ -59,7 +59,7 @@ class Supervisor:
                     proc.hung = True
                     raise RunError(f"start-up: {proc.describe()} is stopped (SIGSTOP or SIGTSTP: state T) and showed no liveliness "
                                    f"token for {now - stopped_since[proc.key]:.1f} s; {'; '.join(self.not_ready())}")
-            if stragglers and count and now - last > max(STRAGGLER_S, last - started):
+            if stragglers and count and now - last > max(STRAGGLER_S, 2.0 * (last - started)):
                 late = [p.describe() for p in self.processes.values() if not p.ready]
                 raise RunError(f"start-up: {count} of {len(self.processes)} processes ready, but {', '.join(late)} showed no "
                                f"liveliness token within {now - last:.1f} s of the last of them: {'; '.join(self.not_ready())}")
