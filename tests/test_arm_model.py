@@ -44,7 +44,7 @@ def test_the_torque_and_the_filter_are_the_printed_laws_on_a_hand_computed_case(
     assert torque(t, e, p, THETA_1_HAT, G)[0] == pytest.approx(yd[0] - 50 * 2 * 0.5 / 1.75**2 + math.tanh(0.2), rel=1e-14)
     rate = filter_rate(G)(t, p, e)  # (2-16) with k' = 0
     assert rate[1] == pytest.approx(-(2 - 1.0) ** 2 * (1.0 - math.tanh(-0.1)) - 50 * (math.tanh(-0.1) + 2 * 1.0), rel=1e-14)
-    with pytest.raises(ValueError, match="left the region D"):
+    with pytest.raises(ValueError, match=r"left the region where Gamma\^-1 of \(2-14\) exists"):
         torque(t, e, np.array([0.0, G.k * e[1] + 1.5]), THETA_1_HAT, G)  # y_2^2 = 2.25 >= a
 
 
@@ -188,3 +188,28 @@ def test_a_dt_at_which_the_filters_rk4_step_diverges_is_refused_with_the_reason(
     assert main(["validate", str(path)]) == 2
     err = capsys.readouterr().err
     assert "dt: 0.04 -- a sampling period below 2.785 / 105.3 = 0.02646 s" in err and "RK4" in err
+
+
+def test_leaving_d_of_2_28_is_noted_apart_from_leaving_where_gamma_inverse_exists(tmp_path: Path) -> None:
+    """D of (2-28) is |y_j| < a / sqrt(n); Gamma^-1 of (2-14) needs y_j^2 < a. With a = 1 they differ
+    (0.707 against 1): a y of 0.8 (validation refuses one outside D at t = 0, (2-17), so it is put into
+    the plant's filter by hand) leaves the controller defined, and the plant's checks say when y left D,
+    where Theorem 2.1 stops covering the run."""
+    import tomllib
+
+    with open(ROOT / "scenarios" / "arm_switch_1s.toml", "rb") as fh:
+        data = tomllib.load(fh)
+    data.update(duration=0.05)
+    data["controller"].update(a=1.0)
+    path = tmp_path / "a1.toml"
+    path.write_text(to_toml(data))
+    s = load(path)
+    plant = s.model.plant(s)
+    assert plant.checks()["left_D"] is None
+    e = np.array([0.0, 1.0]) - plant.states()[1]  # q_d(0) = (sin 0, cos 0)
+    plant.shadow.p = 50.0 * e + np.array([0.8, 0.0])  # y = p - k e = (0.8, 0)
+    plant.step({1: np.zeros(2), 2: np.zeros(2)})
+    checks = plant.checks()
+    assert checks["left_D"]["t"] == pytest.approx(s.dt) and checks["left_D"]["bound"] == pytest.approx(1 / math.sqrt(2))
+    assert 1 / math.sqrt(2) < abs(checks["left_D"]["y"][0]) < 1.0
+    assert any("y left D of (2-28)" in line for line in checks["summary"])

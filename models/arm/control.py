@@ -63,11 +63,13 @@ def filter_rate(g: Gains) -> Callable[[float, np.ndarray, np.ndarray], np.ndarra
 
 
 def torque(t: float, e: np.ndarray, p: np.ndarray, th_hat: Theta, g: Gains) -> np.ndarray:
-    """(2-13). ValueError when some y_j^2 >= a (outside D of (2-28), where Gamma^-1 is undefined)."""
+    """(2-13). ValueError when some y_j^2 >= a, where Gamma^-1 of (2-14) is undefined (D of (2-28) is
+    |y_j| < a / sqrt(n), the same bound for a = n; the plant's checks note leaving D apart)."""
     y = p - g.k * e
     gap = g.a - y * y
     if np.any(gap <= 0):
-        raise ValueError(f"y = {y.tolist()} left the region D of (2-28) (y_j^2 < a = {g.a:g}) at t = {t:g} s")
+        raise ValueError(f"y = {y.tolist()} left the region where Gamma^-1 of (2-14) exists (y_j^2 < a = {g.a:g}; "
+                         f"D of (2-28): |y_j| < a / sqrt(n) = {g.a / math.sqrt(len(y)):.4g}) at t = {t:g} s")
     return feedforward(t, th_hat) - g.k * g.a * y / gap**2 + np.tanh(e)
 
 

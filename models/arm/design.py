@@ -12,7 +12,8 @@ printed parameters and our gains. What is computed, and how (numerically where m
   with alpha_3 ||z||^2 <= gamma_3(||z||) on ||z|| <= r (tanh^2(s) / s^2 decreases), r the radius of D_SG;
 - beta_0 = alpha_3 / alpha_2 (2-49), beta* = beta_0 / 2 (our choice inside (0, beta_0));
 - mu of (2-53), sup gamma_2 / gamma_1 over D_SG: evaluated on a grid of radii in (0, r] with the worst
-  split of ||z||^2 between (e, eta) and y (numerical, 400 radii); and the sharper mu from the two
+  split of ||z||^2 between (e, eta) and y (numerical, 400 radii), y within 0.999 of D's bound (2-28)
+  (the sup is infinite at the bound when a >= n: `_mu`); and the sharper mu from the two
   Lyapunov functions themselves, which differ only in 1/2 eta^T M_i eta: mu_sharp = max over q2 of the
   largest eigenvalue of M_i^-1 M_j (numerical, models/arm/plant.py inertia_ratio, about 2.05);
 - tau* = ln(mu) / (beta_0 - beta*) for both mu.
@@ -27,6 +28,8 @@ from typing import Any
 
 import numpy as np
 from etswarm.models.arm.plant import Theta, inertia_eigenvalue_range, inertia_ratio
+
+Y_FRACTION = 0.999  # mu's sup over y stops at this fraction of D's bound on |y_j| (see _mu)
 
 
 @dataclass(frozen=True)
@@ -51,6 +54,7 @@ class ArmDesign:
     tau_star: float  # (2-48) with mu
     tau_star_sharp: float  # (2-48) with mu_sharp
     dwell: float | None  # the scenario's shortest dwell, seconds
+    mu_y_fraction: float = Y_FRACTION  # mu's sup stops at this fraction of D's bound on |y_j| (_mu)
 
     def to_json(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -88,14 +92,21 @@ def arm_design(thetas: tuple[Theta, ...], a: float, kn: tuple[float, float, floa
                      dwell)
 
 
-def _mu(lam1: float, lam2: float, a: float, r: float) -> float:
-    """sup gamma_2 / gamma_1 over 0 < ||z|| <= r, with ||y|| < sqrt(a) (inside D): at each radius the
-    worst split of ||z||^2 between (e, eta), weighted lambda_2, and y, weighted 1 / (2 (a - y^2))."""
+def _mu(lam1: float, lam2: float, a: float, r: float, n: int = 2) -> float:
+    """sup gamma_2 / gamma_1 over 0 < ||z|| <= r inside D of (2-28): at each radius the worst split of
+    ||z||^2 between (e, eta), weighted lambda_2, and one component y_j, weighted 1 / (2 (a - y_j^2)).
+
+    D bounds |y_j| below a / sqrt(n), and Gamma^-1 of (2-13) needs y_j^2 < a. Where a / sqrt(n) >= sqrt(a)
+    (a >= n: the shipped a = 2, n = 2 sit on the edge) the sup is infinite at the open bound: the text's
+    mu exists only with y kept off it, so it is taken over |y_j| <= Y_FRACTION min(a / sqrt(n), sqrt(a)),
+    and mu grows without bound as Y_FRACTION -> 1 (results.json design: mu_y_fraction). For a < n the
+    bound a / sqrt(n) is below sqrt(a) and the sup is finite; the same fraction is used alike."""
     top = min(r, 50.0) if math.isfinite(r) else 50.0
+    bound = Y_FRACTION * min(a / math.sqrt(n), math.sqrt(a))
     best = 0.0
     for s in np.linspace(top / 400, top, 400):
         g1 = lam1 * (s + math.log1p(math.exp(-2 * s)) - math.log(2.0))  # lambda_1 ln cosh(s), stable
-        ys = np.linspace(0.0, min(s, math.sqrt(a) * 0.999), 50)
+        ys = np.linspace(0.0, min(s, bound), 50)
         g2 = np.max(lam2 * (s * s - ys * ys) + 0.5 * ys * ys / (a - ys * ys))
         if g1 > 0:
             best = max(best, float(g2 / g1))

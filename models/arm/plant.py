@@ -114,6 +114,7 @@ class ArmPlant:
         self.input_size = 2
         self.followers = frozenset({1, 2})
         self.shadow, self.a = shadow, a
+        self.left_d: dict[str, Any] | None = None  # when the shadow's y first left D of (2-28), |y_j| < a / sqrt(n)
         self.transient = round(transient_s / dt)
         self.every, self.n_samples = every, n_samples
         self.sample = 0
@@ -141,6 +142,10 @@ class ArmPlant:
     def _measure(self) -> None:
         k = self.sample
         e = self._desired(k * self.dt)[0] - self.x[:2]
+        if self.left_d is None:
+            y = self.shadow.y(e)
+            if np.any(np.abs(y) >= self.a / math.sqrt(len(y))):  # Theorem 2.1 holds in D only
+                self.left_d = {"t": k * self.dt, "y": y.tolist(), "bound": self.a / math.sqrt(len(y))}
         if k >= self.transient:
             self.max_abs = np.maximum(self.max_abs, np.abs(e))
             self.sq += float(e @ e)
@@ -181,6 +186,9 @@ class ArmPlant:
         after = self.transient * self.dt
         summary = [f"after t = {after:g} s: max |e1| {self.max_abs[0]:.4g}, max |e2| {self.max_abs[1]:.4g} rad, "
                    f"RMS ||e|| {rms:.4g} rad" if rms is not None else f"the run ended before t = {after:g} s (no ultimate bound)"]
+        if self.left_d is not None:
+            summary.append(f"y left D of (2-28) (|y_j| < a / sqrt(n) = {self.left_d['bound']:.4g}) at t = {self.left_d['t']:.4g} s: "
+                           "Theorem 2.1 covers the run only inside D")
         if worst is not None:
             summary.append(f"{len(self.jumps)} switches; V jumps by at most {worst:.4g}x (bounded by mu = lambda_max(M_i^-1 M_j) <= 2.05)")
         return {"transient_s": after, "max_abs_error": self.max_abs.tolist() if self.counted else None,
@@ -188,4 +196,4 @@ class ArmPlant:
                 "lyapunov": {"t": [t for t, _ in self.V], "V": [v for _, v in self.V]}, "jumps": self.jumps,
                 "peaks": {"tau": self._peak_json(self.peak_tau_value, self.peak_tau_at),  # every sample, not only the recorded ones
                           "error": self._peak_json(self.peak_e_value, self.peak_e_at)},
-                "violations": [], "summary": summary}
+                "left_D": self.left_d, "violations": [], "summary": summary}
