@@ -281,8 +281,9 @@ def test_generate_is_the_models_and_says_which_models_can(tmp_path: Path, capsys
     """`etswarm generate` asks the model (GeneratesScenarios): its options in --help, a model without
     the capability refused with the fix, an unknown option refused, nothing written then."""
     monkeypatch.chdir(tmp_path)
-    assert main(["generate", "--help"]) == 0
-    assert "--followers N" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as help_:
+        main(["generate", "--help"])
+    assert help_.value.code == 0 and "--followers N" in capsys.readouterr().out
     assert main(["generate", "--model", "formation_stopgo", "--followers", "3"]) == 2
     assert "--model: 'formation_stopgo' -- a model that generates scenarios" in capsys.readouterr().err
     with pytest.raises(SystemExit):

@@ -14,6 +14,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from etswarm.models.formation.model import pairs_total
 from etswarm.netem.timeline import link_states
 
 if TYPE_CHECKING:
@@ -50,7 +51,7 @@ def draw(s: Scenario, fig: Any) -> None:
     fig.save(f, "formation_plane")
 
     f, (top, low) = plt.subplots(2, 1, figsize=(fig.width, 6.4), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
-    for k, (a, b) in enumerate(pairs):
+    for a, b in pairs:
         d = np.hypot(*(q[str(a)] - q[str(b)]).T)
         line, = top.plot(t, d, linewidth=1.0, label=f"d_{a}{b}")
         target = float(np.hypot(*p.offsets[a, b]))  # |c_ij|: the distance in the desired formation, as Fig. 3-4 compares
@@ -88,7 +89,7 @@ def draw(s: Scenario, fig: Any) -> None:
     fig.save(f, "link_states")
 
     f, ax = plt.subplots(figsize=(fig.width, 4.0))
-    total = s.model.total_error(s, data[:, [col[f"error_{i}"] for i in ids]])  # what results.json's times to 10% / 1% are of
+    total = pairs_total(data[:, [col[f"error_{i}"] for i in ids]])  # the model's total error: results.json's times to 10% / 1% are of it
     ax.plot(t, total, "k-", linewidth=1.2, label="sum over pairs of ||q_i - q_j - c_ij||")
     ax.axhline(0.1 * total[0], color="0.5", linestyle="--", linewidth=0.8, label="10% of the initial value")
     t10 = fig.results.get("time_to_10pct_s")

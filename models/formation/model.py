@@ -94,6 +94,13 @@ class FormationMetric:
         return out
 
 
+def pairs_total(errors: np.ndarray) -> np.ndarray:
+    """The formation error, the sum over formation pairs of ||q_i - q_j - c_ij||, at each row of the
+    agents' errors (FormationMetric: each sums its pairs, so every pair is counted twice over the agents)."""
+    total: np.ndarray = np.sum(errors, axis=1) / 2.0
+    return total
+
+
 class FormationStopGo:
     name = "formation_stopgo"
     tables = ("formation", "sensing")
@@ -249,10 +256,7 @@ class FormationStopGo:
         return "formation error, the sum over pairs of ||q_i - q_j - c_ij||"
 
     def total_error(self, s: Scenario, errors: np.ndarray) -> np.ndarray:
-        """The sum over formation pairs: each agent's error (FormationMetric) sums its pairs, so every
-        pair is counted twice over the agents."""
-        total: np.ndarray = np.sum(errors, axis=1) / 2.0
-        return total
+        return pairs_total(errors)
 
     def figures(self, s: Scenario, fig: Any) -> None:
         """Figs. 3-3 to 3-5 for `etswarm report` (models/formation/figures.py)."""

@@ -10,7 +10,6 @@ writes the file (never over one that exists, unless --force) and prints what the
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from etswarm.contracts.capabilities import GeneratesScenarios
@@ -43,10 +42,7 @@ def options_parser(model_name: str) -> tuple[argparse.ArgumentParser, GeneratesS
 
 def run(args: argparse.Namespace) -> int:
     p, model = options_parser(args.model)
-    if args.help:
-        p.print_help(sys.stdout)
-        return EXIT_OK
-    options = p.parse_args(args.extra)
+    options = p.parse_args([*args.extra, "--help"] if args.help else args.extra)  # --help: the model's options, then exit 0
     if options.out is not None and options.out.exists() and not options.force:
         raise ScenarioError([Problem("--out", str(options.out), "a file that does not exist yet (or add --force to overwrite it)")])
     raw, lines = model.generate(options, str(options.out or "<generated>"))
