@@ -62,9 +62,20 @@ def _agent(k: Any) -> bool:
     return isinstance(k, int) and not isinstance(k, bool) and 0 <= k < (1 << 31)
 
 
-def _published(value: Any, where: str) -> dict[str, int]:
-    out = _counts_by(lambda k: k in CATEGORIES, f"categories ({', '.join(CATEGORIES)})")(value, where)
-    return out
+PUBLISHES = {"plant": ("sensing", "barrier", "telemetry"), "netem": ("inter_agent", "barrier"),
+             "agent": ("inter_agent", "actuation", "barrier")}  # what each role puts: a count of another is no count of its
+
+
+def _published(role: str) -> Check:
+    mine = PUBLISHES[role]
+    return _counts_by(lambda k: k in mine, f"the categories {'an' if role[0] in 'aeiou' else 'a'} {role} publishes ({', '.join(mine)})")
+
+
+def _received(value: Any, where: str) -> dict[str, dict[str, int]]:
+    """The plant's count of what it received: {"actuation": {host: n}}."""
+    if not isinstance(value, dict) or set(value) - {"actuation"}:
+        raise Wrong(f"field {where}: expected {{\"actuation\": {{host: count}}}}, found {_short(value)}")
+    return {"actuation": _counts_by(_name, "host names", size=1 << 20)(value.get("actuation", {}), f"{where}.actuation")}
 
 
 def _agents(value: Any, where: str) -> list[int]:
@@ -131,13 +142,13 @@ def _megabytes(value: Any, where: str) -> float | None:
     return float(value)
 
 
-COMMON: dict[str, Check] = {"cpu_s": _seconds, "max_rss_mb": _megabytes,
-                            "published": _published, "decode_errors": _counts_by(_name, "keys")}
+COMMON: dict[str, Check] = {"cpu_s": _seconds, "max_rss_mb": _megabytes, "decode_errors": _counts_by(_name, "keys")}
 FIELDS: dict[str, dict[str, Check]] = {
-    "plant": {**COMMON, "leader_feed": _count, "rounds": _count, "predictions_checked": _count, "late_samples": _count,
-              "missing_inputs": _count, "max_lag_s": _seconds, "checks": lambda v, w: None if v is None else _plain(v, w)},
-    "netem": {**COMMON, "links": _per_link, "events": _events},
-    "agent": {**COMMON, "agents": _agents, "applied": _count, "skipped_samples": _count, "samples_run_ahead": _maybe_count,
+    "plant": {**COMMON, "published": _published("plant"), "leader_feed": _count, "rounds": _count, "predictions_checked": _count,
+              "late_samples": _count, "missing_inputs": _count, "max_lag_s": _seconds, "received": _received,
+              "checks": lambda v, w: None if v is None else _plain(v, w)},
+    "netem": {**COMMON, "published": _published("netem"), "links": _per_link, "events": _events},
+    "agent": {**COMMON, "published": _published("agent"), "agents": _agents, "applied": _count, "skipped_samples": _count, "samples_run_ahead": _maybe_count,
               "samples_rewound": _maybe_count, "stale": _counts_by(_agent, "agent ids"), "link_drops": _link_drops},
 }
 

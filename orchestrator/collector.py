@@ -113,6 +113,15 @@ class Collector:
                 plumbing[category] += int(published.get(category, 0))
             plumbing["leader_feed"] += int(rep.get("leader_feed", 0))
         plant = self.reports.get(("plant", "plant"), {})
+        received = (plant.get("received") or {}).get("actuation")
+        if received is not None:  # the receiving side's count, not the hosts' word (a host of the run may lie)
+            plumbing["actuation"] = sum(received.values())
+            if self.final_seen and clock in ("virtual", "event"):  # by protocol every input reaches the plant
+                for (role, name), rep in sorted(self.reports.items()):
+                    claimed = int((rep.get("published") or {}).get("actuation", 0)) if role == "agent" else 0
+                    if role == "agent" and claimed != received.get(name, 0):
+                        self.violations.append(f"agent host {name} says it published {claimed} input messages; "
+                                               f"the plant received {received.get(name, 0)}")
         out: dict[str, Any] = {
             "messages": {"per_sender": per_sender, "per_link": links,
                          "delivered": sum(int(c.get("delivered", 0)) for c in links.values()),

@@ -8,7 +8,7 @@ in-process.
 from __future__ import annotations
 
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Mapping
 from typing import Any
 
@@ -42,6 +42,7 @@ class PlantRole:
         self.max_lag_s = 0.0
         self.due: set[int] = set()  # samples at which netem holds delayed deliveries
         self.rounds = 0  # samples routed by netem
+        self.received_actuation: Counter[str] = Counter()  # input messages received, per host: the receiving side's count
         self.broadcasts = 0  # broadcasts the hosts said they sent, in the samples stepped so far
         self._by_graph: dict[str, list[tuple[str, tuple[int, ...], tuple[int, ...], int]]] = {}
         # the event clock's (runtime/event_clock.py): inputs reported ahead, predictions to check, rounds
@@ -144,7 +145,8 @@ class PlantRole:
         return {"cpu_s": time.process_time(), "published": dict(self.bus.published), "leader_feed": self.leader_feed,
                 "rounds": self.rounds, "predictions_checked": self.predictions_checked, "decode_errors": dict(self.bus.decode_errors),
                 "late_samples": self.late_samples,
-                "missing_inputs": self.missing_inputs, "max_lag_s": self.max_lag_s, "checks": self.checks()}
+                "missing_inputs": self.missing_inputs, "max_lag_s": self.max_lag_s, "checks": self.checks(),
+                "received": {"actuation": dict(self.received_actuation)}}
 
     def checks(self) -> dict[str, Any] | None:
         """What the model's plant checked at every sample (None: it checks nothing)."""

@@ -40,6 +40,7 @@ class EventPlantSide(Protocol):
     bus: Bus
     n_samples: int
     rounds: int
+    received_actuation: Counter[str]  # input batches received per host
 
     def sense_all(self) -> None: ...
     def take_inputs(self, msg: Inputs) -> None: ...
@@ -98,6 +99,7 @@ class EventDriven:
         while True:
             topic, msg = yield None
             if topic == "actuate":
+                p.received_actuation[msg.host] += 1
                 for item in msg.items:
                     p.take_inputs(item)
                     reported.setdefault(item.after, set()).add(item.host)

@@ -56,6 +56,7 @@ class PlantSide(Protocol):
     late_samples: int
     missing_inputs: int
     max_lag_s: float
+    received_actuation: Counter[str]  # input messages received per host (results: plumbing from the receiving side)
 
     def sense(self, k: int) -> None: ...
     def telemetry(self, k: int) -> None: ...
@@ -121,7 +122,7 @@ class LockStep:
             provisional: dict[str, Actuate] = {}
             final: dict[str, Actuate] = {}
             while len(provisional) < hosts:  # (a final input needs the round below)
-                msg = self._plant_take(k, (yield None), provisional, final)
+                msg = self._plant_take(k, (yield None), provisional, final, p.received_actuation)
                 if msg is not None:
                     raise Stopped(f"plant: netem's marker of sample {k} before its round")
             corrected: set[str] = set()
@@ -132,14 +133,14 @@ class LockStep:
                 p.bus.put(keys.round(), Round(k, {h: sum(m.counts.values()) for h, m in provisional.items()}), "barrier")
                 marker = None
                 while marker is None:
-                    marker = self._plant_take(k, (yield None), provisional, final)
+                    marker = self._plant_take(k, (yield None), provisional, final, p.received_actuation)
                 p.due.update(marker.due)
                 if hosts == 1:  # (every follower is on it)
                     corrected = set(p.hosts) if any(marker.counts.values()) else set()
                 else:
                     corrected = {p.host_of[i] for i, c in marker.counts.items() if c > 0 and i in p.host_of}
                 while not corrected <= final.keys():
-                    self._plant_take(k, (yield None), provisional, final)
+                    self._plant_take(k, (yield None), provisional, final, p.received_actuation)
             p.due.discard(k)
             if hosts == 1:  # (the in-process engine's: its inputs as one matrix, corrected rows replaced)
                 only = next(iter(provisional.values()))
@@ -154,7 +155,8 @@ class LockStep:
         p.telemetry(p.n_samples)
 
     @staticmethod
-    def _plant_take(k: int, event: Event, provisional: dict[str, Actuate], final: dict[str, Actuate]) -> Routed | None:
+    def _plant_take(k: int, event: Event, provisional: dict[str, Actuate], final: dict[str, Actuate],
+                    received: Counter[str]) -> Routed | None:
         """One message of sample k: an input goes into `provisional` or `final`; netem's marker is returned."""
         topic, msg = event
         if topic not in ("actuate", "routed"):
@@ -164,6 +166,7 @@ class LockStep:
             raise Stopped(f"plant: {topic} message of sample {msg.sample}{who} while at sample {k}")
         if topic == "routed":
             return msg  # type: ignore[no-any-return]
+        received[msg.host] += 1
         (final if msg.final else provisional)[msg.host] = msg
         return None
 
@@ -324,6 +327,8 @@ class Paced:
                 if remaining <= 0:
                     break
                 topic, msg = yield remaining
+                if topic == "actuate":
+                    p.received_actuation[msg.host] += 1
                 if topic == "actuate" and msg.sample <= k:
                     for i, u in msg.inputs.items():
                         held[i] = u

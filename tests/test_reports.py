@@ -24,9 +24,13 @@ def nested(depth: int) -> Any:
 
 
 @pytest.mark.parametrize("role, body, words", [
-    ("agent", {"published": {"sensing": "x"}}, "field published.sensing: expected a count"),
-    ("agent", {"published": {"sensing": math.inf}}, "field published.sensing: expected a count"),
-    ("agent", {"published": {"lies": 3}}, "expected categories (inter_agent, sensing"),
+    ("agent", {"published": {"actuation": "x"}}, "field published.actuation: expected a count"),
+    ("agent", {"published": {"actuation": math.inf}}, "field published.actuation: expected a count"),
+    ("agent", {"published": {"lies": 3}}, "expected the categories an agent publishes (inter_agent, actuation, barrier)"),
+    ("agent", {"published": {"sensing": 3}}, "the categories an agent publishes (inter_agent, actuation, barrier) as keys, found 'sensing'"),
+    ("plant", {"published": {"actuation": 3}}, "the categories a plant publishes (sensing, barrier, telemetry) as keys, found 'actuation'"),
+    ("plant", {"received": {"actuation": {"h0": -1}}}, "field received.actuation.h0: expected a count"),
+    ("plant", {"received": {"sensing": {}}}, "field received: expected"),
     ("agent", {"decode_errors": 5}, "field decode_errors: expected a map of keys to counts"),
     ("agent", {"cpu_s": nested(500)}, "field cpu_s: expected a finite number of seconds"),
     ("agent", {"cpu_s": msgpack.Timestamp(1, 0)}, "field cpu_s: expected a finite number of seconds"),
@@ -56,11 +60,11 @@ def test_a_real_reports_fields_all_pass() -> None:
 def test_the_collector_keeps_one_report_per_process_and_names_a_wrong_one() -> None:
     s = parse(small(0.1), "s.toml")
     collector = Collector(s, Recorder(s))
-    collector.report(Report("agent", "h0", {"published": {"sensing": "x"}, "applied": 3}))
+    collector.report(Report("agent", "h0", {"published": {"actuation": "x"}, "applied": 3}))
     collector.report(Report("agent", "h0", {"applied": 5}))  # a second one: dropped, counted
     assert collector.reports[("agent", "h0")] == {"applied": 3}
     assert collector.dropped["report/agent/h0"] == 1
-    assert collector.violations == ["agent h0's report: field published.sensing: expected a count 0..2^53, found 'x'"]
+    assert collector.violations == ["agent h0's report: field published.actuation: expected a count 0..2^53, found 'x'"]
     totals = collector.totals(control_sent=0, clock="virtual")  # no crash on what was left out
     assert totals["plumbing"]["sensing"] == 0 and totals["decode_errors_by_key"] == {"report/agent/h0": 1}
 
@@ -73,3 +77,22 @@ def test_receivers_that_refuse_more_than_netem_delivered_are_a_violation() -> No
     collector.report(Report("agent", "h0", {"link_drops": {"2->1": {"range": 214}}}))
     links = collector.totals(control_sent=0, clock="virtual")["messages"]["per_link"]
     assert links["2->1"]["delivered"] == 3 and "refused 214 messages; netem delivered 3" in collector.violations[0]
+
+
+def test_input_messages_are_counted_where_they_arrive_and_a_host_that_claims_others_is_named() -> None:
+    """Plumbing's actuation is the plant's count of what it received per host; on a run that reached
+    its end under a lock-step clock, a host whose own count differs is a violation by name."""
+    s = parse(small(0.1), "s.toml")
+    collector = Collector(s, Recorder(s))
+    collector.final_seen = True
+    collector.report(Report("plant", "plant", {"published": {"sensing": 200}, "received": {"actuation": {"h0": 150, "h1": 150}}}))
+    collector.report(Report("agent", "h0", {"published": {"actuation": 150}}))
+    collector.report(Report("agent", "h1", {"published": {"actuation": 999_999}}))
+    totals = collector.totals(control_sent=0, clock="virtual")
+    assert totals["plumbing"]["actuation"] == 300 and totals["plumbing"]["sensing"] == 200
+    assert collector.violations == ["agent host h1 says it published 999999 input messages; the plant received 150"]
+    wall = Collector(s, Recorder(s))  # the wall clock loses inputs by design (late ones): the plant's count, no check
+    wall.final_seen = True
+    wall.report(Report("plant", "plant", {"received": {"actuation": {"h0": 90}}}))
+    wall.report(Report("agent", "h0", {"published": {"actuation": 100}}))
+    assert wall.totals(control_sent=0, clock="wall")["plumbing"]["actuation"] == 90 and wall.violations == []

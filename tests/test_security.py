@@ -164,8 +164,10 @@ def test_a_process_with_the_runs_secret_cannot_put_on_keys_it_does_not_own(tmp_p
 
 
 @pytest.mark.parametrize("body, words", [
-    ({"published": {"sensing": "x"}}, "agent h0's report: field published.sensing: expected a count"),
+    ({"published": {"sensing": 1_000_048_000}}, "agent h0's report: field published: expected the categories an agent publishes "
+                                                "(inter_agent, actuation, barrier) as keys, found 'sensing'"),
     ({"cpu_s": {"x": {"x": {"x": 1.0}}}, "applied": -211}, "agent h0's report: field cpu_s: expected a finite number of seconds"),
+    ({"published": {"actuation": 1_000_000}}, "agent host h0 says it published 1000000 input messages; the plant received"),
 ])
 def test_an_insiders_malformed_report_ends_the_run_incomplete_by_name(tmp_path: Path, body: dict[str, Any], words: str) -> None:
     """Agent host h0's own credentials and the run's token (h0 reads it from its own configuration), a
