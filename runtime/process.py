@@ -5,10 +5,12 @@ import argparse
 import ctypes
 import faulthandler
 import os
+import shutil
 import signal
 import sys
 import traceback
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -72,6 +74,25 @@ def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, dict[
     np.seterr(over="ignore", invalid="ignore")  # a diverging run is reported by the orchestrator, not by warnings in every log
     if args.exit_with_parent:
         exit_with_parent()
+    try:
+        return _serve(role, args, build)
+    finally:
+        if args.exit_with_parent and args.zenoh_config:
+            remove_orphaned_credentials(Path(args.zenoh_config))
+
+
+def remove_orphaned_credentials(config: Path) -> None:
+    """A child whose orchestrator died (SIGKILL: it could not clean up) removes the run's credentials
+    folder, DIR/.auth, on its way out: the passwords of a run that no longer exists do not stay behind.
+    Only a folder named .auth holding this file, and only when the parent that started us is gone."""
+    expected = os.environ.get("ETSWARM_PARENT_PID", "")
+    folder = config.parent
+    if not expected.isdigit() or os.getppid() == int(expected) or folder.name != ".auth" or not config.is_file():
+        return
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def _serve(role: str, args: argparse.Namespace, build: Callable[[ZenohBus, dict[str, Any]], Role]) -> int:
     try:
         with ZenohBus(role, args.name, args.run, args.connect, args.zenoh_config, args.mode, args.listen, args.connect_timeout,
                       lease_s=args.lease) as bus:

@@ -248,6 +248,28 @@ def test_a_process_stopped_before_its_token_is_named_at_start_up_within_the_leas
     assert processes_of_run(run_id) == [], "a process of the run survived"
 
 
+def test_an_orchestrator_killed_mid_run_leaves_no_process_and_no_credentials(tmp_path: Path) -> None:
+    """SIGKILL to the orchestrator: it cannot clean up. Its children get SIGTERM from the kernel (the
+    parent-death signal), end, and the first of them to leave removes DIR/.auth: no process and no
+    password of a run that no longer exists stays behind."""
+    proc, run_id, ctx = _start_and_reach(tmp_path, 200, 30.0)
+    try:
+        assert (tmp_path / "o" / ".auth").is_dir()
+        children = _children_by_role(proc)
+        proc.kill()
+        proc.wait(timeout=60)
+    finally:
+        ctx.__exit__(None, None, None)
+    deadline = time.monotonic() + 120
+    while any(Path(f"/proc/{pid}").exists() and b"etswarm" in Path(f"/proc/{pid}/cmdline").read_bytes() for pid in children.values()):
+        assert time.monotonic() < deadline, "a child of the killed orchestrator still runs"
+        time.sleep(0.1)
+    while (tmp_path / "o" / ".auth").exists():
+        assert time.monotonic() < deadline, f"{tmp_path / 'o' / '.auth'} left behind: {sorted(os.listdir(tmp_path / 'o' / '.auth'))}"
+        time.sleep(0.1)
+    assert processes_of_run(run_id) == []
+
+
 def test_a_process_stalled_for_less_than_the_lease_does_not_end_the_run(tmp_path: Path) -> None:
     """A machine starting a hundred processes starves some of them for seconds: with --lease 8 an agent
     host stopped for 4 s (longer than the default lease, which would end the run: see above) resumes,
