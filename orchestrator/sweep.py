@@ -40,11 +40,13 @@ def set_path(raw: dict[str, Any], key: str, value: Any) -> None:
     node[parts[-1]] = value
 
 
-def unused_keys(sets: Sequence[tuple[str, list[Any]]], settings: Sequence[dict[str, Any]], agents: Sequence[str]) -> list[str]:
-    """Warnings for swept keys of the trigger table whose values all give the agents the same
-    configuration (`agents`: each combination's agent configurations as JSON, in `settings` order):
-    another key overrides them (threshold = "certified" takes the certified c_i, a [trigger.agents] value
-    wins over trigger.c), so the rows that differ only there are one run repeated."""
+def unused_keys(sets: Sequence[tuple[str, list[Any]]], settings: Sequence[dict[str, Any]], agents: Sequence[str],
+                raw: dict[str, Any] | None = None) -> list[tuple[str, str]]:
+    """Swept keys of the trigger table whose values all give the agents the same configuration
+    (`agents`: each combination's agent configurations as JSON, in `settings` order), each as
+    (the --set, what wins over it and how to change it): another key overrides them (threshold =
+    "certified" takes the certified c_i, a [trigger.agents] value wins over [trigger]'s), so the rows
+    that differ only there would be one run repeated."""
     out = []
     for key, values in sets:
         if not key.startswith("trigger.") or len(values) < 2:
@@ -53,10 +55,24 @@ def unused_keys(sets: Sequence[tuple[str, list[Any]]], settings: Sequence[dict[s
         for setting, conf in zip(settings, agents, strict=True):
             groups.setdefault(repr(sorted((k, repr(v)) for k, v in setting.items() if k != key)), set()).add(conf)
         if all(len(confs) == 1 for confs in groups.values()):
-            out.append(f"sweep: warning: --set {key}={','.join(map(str, values))} gives every agent the same configuration for each "
-                       f"of its values, so those rows are one run repeated: another key of the scenario overrides it (threshold "
-                       f"= \"certified\" takes the certified c_i; [trigger.agents.<id>] values win over [trigger] ones)")
+            out.append((f"{key}={','.join(map(str, values))}", winner(raw or {}, key)))
     return out
+
+
+def winner(raw: dict[str, Any], key: str) -> str:
+    """What overrides trigger key `key` in the scenario, and how to make the sweep reach the agents."""
+    trigger = raw.get("trigger") if isinstance(raw.get("trigger"), dict) else {}
+    leaf = key.split(".")[-1]
+    found = []
+    if key == "trigger.c" and trigger.get("threshold") == "certified":
+        found.append('trigger.threshold = "certified" wins (every agent takes its certified c_i of (4-20)): add '
+                     "--set trigger.threshold=given to sweep the given c")
+    agents = trigger.get("agents") if isinstance(trigger.get("agents"), dict) else {}
+    owners = sorted((str(i) for i, body in agents.items() if isinstance(body, dict) and leaf in body), key=lambda i: (len(i), i))
+    if key.count(".") == 1 and owners:
+        found.append(f"trigger.agents.{{{','.join(owners)}}}.{leaf} win over [trigger] {leaf}: sweep trigger.agents.<id>.{leaf}, "
+                     "or remove those keys")
+    return "; and ".join(found) or "another key of the scenario overrides it, or the model does not read it"
 
 
 def grid(raw: dict[str, Any], sets: Sequence[tuple[str, list[Any]]]) -> list[tuple[dict[str, Any], dict[str, Any]]]:

@@ -51,20 +51,28 @@ def test_sweep_validates_every_setting_before_running(tmp_path: Path, capsys: py
     assert not (tmp_path / "o").exists()
 
 
-def test_a_swept_trigger_key_that_another_key_overrides_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """threshold = "certified" takes the certified c_i: sweeping trigger.c runs one scenario twice, and
-    the sweep says so (stderr and sweep.md); a trigger key that does reach the agents is not named."""
+def test_a_swept_trigger_key_that_another_key_overrides_is_refused_with_the_key_that_wins(tmp_path: Path,
+                                                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    """threshold = "certified" takes the certified c_i: sweeping trigger.c would run one scenario
+    twice. The sweep is refused before anything runs, naming what wins and how to change it; a trigger
+    key that does reach the agents is not named, and with threshold = "given" the same sweep runs."""
     from etswarm.orchestrator.sweep import unused_keys
 
     data = small(0.05)
     data["trigger"]["threshold"] = "certified"
+    del data["trigger"]["agents"]  # (their c would win too: below)
+    data["trigger"]["c"] = 0.05
     path = write(tmp_path, data)
-    assert main(["sweep", str(path), "--set", "trigger.c=0.01,0.1", "--set", "trigger.heartbeat=0,20", "--out", str(tmp_path / "o"),
-                 "--jobs", "1"]) == 0
+    args = ["sweep", str(path), "--set", "trigger.c=0.01,0.1", "--set", "trigger.heartbeat=0,20", "--jobs", "1"]
+    assert main([*args, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert "warning: --set trigger.c=0.01,0.1 gives every agent the same configuration" in err
-    assert "--set trigger.heartbeat" not in err  # the heartbeat does reach them
-    assert "one run repeated" in (tmp_path / "o" / "sweep.md").read_text()
+    assert ('--set: \'trigger.c=0.01,0.1\' -- a value that reaches the agents; trigger.threshold = "certified" wins (every agent '
+            "takes its certified c_i of (4-20)): add --set trigger.threshold=given") in err, err
+    assert "trigger.heartbeat" not in err  # the heartbeat does reach them
+    assert not (tmp_path / "o").exists()
+    assert main([*args, "--set", "trigger.threshold=given", "--out", str(tmp_path / "g")]) == 0
     sets = [("trigger.c", [1, 2]), ("netem.loss", [0, 0.1])]
     settings = [{"trigger.c": c, "netem.loss": loss} for c in (1, 2) for loss in (0, 0.1)]
     assert unused_keys(sets, settings, ["a", "a", "a", "a"]) != [] and unused_keys(sets, settings, ["a", "a", "b", "b"]) == []
+    per_agent = {"trigger": {"c": 0.1, "agents": {"2": {"c": 0.3}, "1": {"c": 0.2}}}}
+    assert "trigger.agents.{1,2}.c win over [trigger] c" in unused_keys(sets, settings, ["a"] * 4, per_agent)[0][1]

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, ScenarioError
+from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, ScenarioError
 from etswarm.contracts.scenario import load, parse
 from etswarm.orchestrator.executor import RunTask, etswarm_version, executor_named, folder_modules
 from etswarm.orchestrator.record import write_atomic
@@ -56,9 +56,9 @@ def run(args: argparse.Namespace) -> int:
                 print(line, file=sys.stderr)
     if invalid:
         return EXIT_BAD_INPUT
-    notes = unused_keys(sets, [setting for setting, _ in combos], agents)
-    for line in notes:
-        print(line, file=sys.stderr)
+    repeated = unused_keys(sets, [setting for setting, _ in combos], agents, base.raw)
+    if repeated:  # every row that differs only there would be one run repeated: refused, nothing runs
+        raise ScenarioError([Problem("--set", setting, f"a value that reaches the agents; {why}") for setting, why in repeated])
     keys = ["-".join(f"{k}={v}" for k, v in setting.items()).replace("/", "_") for setting, _ in combos]
     modules, version = folder_modules(base.base_dir), etswarm_version()
     tasks = [RunTask(key, raw, f"{args.file} with {setting}", modules, version, args.engine)
@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
             continue
         trace = read_trace(folder)
         rows.append((setting, outcome(res, trace.data.tolist(), trace.header)))
-    text = f"sweep of {base.name} ({args.engine} engine)\n\n" + table(rows) + "\n" + "".join(f"\n{line}\n" for line in notes)
+    text = f"sweep of {base.name} ({args.engine} engine)\n\n" + table(rows) + "\n"
     write_atomic(args.out / "sweep.md", text)
     write_atomic(args.out / "sweep.json", json.dumps([{"setting": s, **o} for s, o in rows], indent=2) + "\n")
     print(text, end="")
