@@ -24,10 +24,39 @@ class PluginError(ValueError):
         return (type(self), (self.key, self.name, self.why))  # whole across a process pool or a Dask worker
 
 
-def search_in(folder: str | None) -> None:
-    """Let plug-ins be imported from `folder` (a scenario's folder), after everything installed."""
-    if folder and str(Path(folder).resolve()) not in sys.path:
-        sys.path.append(str(Path(folder).resolve()))
+_withheld: set[Path] = set()  # scenario folders whose code is not imported (etswarm validate without --trust-folder)
+
+
+def search_in(folder: str | None, trust: bool = True) -> None:
+    """Let plug-ins be imported from `folder` (a scenario's folder), after everything installed; with
+    `trust` False none of its code is imported: a plug-in found there is refused, naming the file."""
+    if not folder:
+        return
+    where = Path(folder).resolve()
+    if not trust:
+        _withheld.add(where)
+        return
+    _withheld.discard(where)
+    if str(where) not in sys.path:
+        sys.path.append(str(where))
+
+
+def _withheld_file(module_name: str) -> Path | None:
+    """The file of a withheld folder that `module_name` would be imported from (None: none would)."""
+    import importlib.util
+
+    top = module_name.split(".")[0]
+    for folder in _withheld:
+        for candidate in (folder / f"{top}.py", folder / top / "__init__.py", folder / top):
+            if candidate.exists():
+                try:
+                    spec = importlib.util.find_spec(top)  # finds, imports nothing
+                except (ImportError, ValueError):
+                    spec = None
+                origin = Path(spec.origin).resolve() if spec is not None and spec.origin else None
+                if spec is None or (origin is not None and origin.is_relative_to(folder)):
+                    return candidate
+    return None
 
 
 def load(key: str, name: str, builtins: dict[str, Callable[[], Any]], calls: tuple[str, ...]) -> Any:
@@ -62,6 +91,11 @@ def load(key: str, name: str, builtins: dict[str, Callable[[], Any]], calls: tup
 
 
 def _import(key: str, name: str, module_name: str) -> Any:
+    withheld = _withheld_file(module_name)
+    if withheld is not None:
+        raise PluginError(key, name, f"code trusted before it runs: {module_name} would be imported from the scenario's folder "
+                                     f"({withheld}), and validate runs no code from there unless given --trust-folder "
+                                     "(etswarm run imports it)")
     try:
         return importlib.import_module(module_name)
     except ModuleNotFoundError as exc:

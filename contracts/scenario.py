@@ -89,7 +89,7 @@ class Scenario:
         return dataclasses.replace(self, **changes)
 
 
-def model_named(name: Any, base_dir: str | None) -> Model:
+def model_named(name: Any, base_dir: str | None, trust_folder: bool = True) -> Model:
     """The model a scenario names (raises PluginError with the key, the name and the fix): a name of the
     `etswarm.models` entry points (etswarm's four and those of any installed package), or
     "module:attribute" of the user's own code."""
@@ -97,7 +97,7 @@ def model_named(name: Any, base_dir: str | None) -> Model:
     if not builtin and isinstance(name, str) and ":" not in name:
         raise PluginError("model", name, f"a model of the {ENTRY_POINTS!r} entry points, and none is installed: etswarm's own "
                                          "installation is incomplete or older than this code (pip install -e . again)")
-    search_in(base_dir)
+    search_in(base_dir, trust_folder)
     model: Model = load_plugin("model", name, builtin, MODEL_CALLS)
     return model
 
@@ -124,7 +124,8 @@ MAX_SAMPLES = 2_000_000  # more only with allow_long (--allow-long): 2.5 min in-
 SAMPLES_PER_S = 13_000  # the in-process engine on the 4-follower scenarios (README), for the estimate in the refusal
 
 
-def load(path: str | Path, *, allow_long: bool = False) -> Scenario:
+def load(path: str | Path, *, allow_long: bool = False, trust_folder: bool = True) -> Scenario:
+    """The scenario of a file; `trust_folder=False` imports no plug-in from the file's folder (validate)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -143,7 +144,7 @@ def load(path: str | Path, *, allow_long: bool = False) -> Scenario:
     except RecursionError:
         raise ScenarioError([Problem("file", str(path), "TOML nested less deeply (arrays or tables inside each other "
                                                         "hundreds of levels deep; tomllib gave up)")], str(path)) from None
-    return parse(raw, str(path), base_dir=str(path.resolve().parent), allow_long=allow_long)
+    return parse(raw, str(path), base_dir=str(path.resolve().parent), allow_long=allow_long, trust_folder=trust_folder)
 
 
 NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9 ._-]{0,63}")
@@ -151,7 +152,7 @@ COMMON_KEYS = {"name", "description", "model", "dt", "duration", "seed", "agents
 
 
 def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True, base_dir: str | None = None,
-          allow_long: bool = False) -> Scenario:
+          allow_long: bool = False, trust_folder: bool = True) -> Scenario:
     """The Scenario of a raw TOML dict; `check=False` skips the semantic checks (for processes handed
     a scenario that their orchestrator has already validated)."""
     out: list[Problem] = []
@@ -166,7 +167,7 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
             out.append(Problem("model", named, "a scenario right in its common keys before its plug-in module is imported (and run)"))
             raise ScenarioError(out, source)
     try:
-        model = model_named(named, base_dir)
+        model = model_named(named, base_dir, trust_folder)
     except PluginError as exc:
         raise ScenarioError([Problem(exc.key, exc.name, exc.why)], source) from None
     f.check_keys(raw, "", COMMON_KEYS | set(model.tables), {"name", "dt", "duration", "agents", "graphs"}, out)

@@ -82,7 +82,7 @@ def test_bad_plug_in_code_is_a_clear_error(tmp_path: Path, capsys: pytest.Captur
     for tables in ("dynamics", "trigger", "gains"):
         data.pop(tables, None)
     path = write(tmp_path, data)
-    assert main(["validate", str(path)]) == 2
+    assert main(["validate", "--trust-folder", str(path)]) == 2  # the module's code runs: what it raises is what is said
     err = capsys.readouterr().err
     assert words in err and "Traceback" not in err, err
 
@@ -123,7 +123,7 @@ class Fires:
     assert res[0]["broadcasts"] == res[1]["broadcasts"] == {str(i): 20 for i in (1, 2, 3, 4)}
     assert res[0]["trigger"]["rule"] == "myrules:EveryN"
     data["trigger"] = {"rule": "myrules:EveryN", "n": 0}
-    assert main(["validate", str(write(tmp_path, data, "bad.toml"))]) == 2
+    assert main(["validate", "--trust-folder", str(write(tmp_path, data, "bad.toml"))]) == 2
 
 
 def test_a_model_that_raises_during_the_run_is_named_with_where_it_raised(tmp_path: Path) -> None:
@@ -152,6 +152,26 @@ class Model(Kuramoto):
         res = json.loads((folder / engine / "results.json").read_text())
         assert res["complete"] is False and (res["samples"] == 50 if engine == "inprocess" else 45 <= res["samples"] <= 50)
     assert "failed: ZeroDivisionError: the model divided by zero (broken.py:8, in control)" in done.stderr
+
+
+def test_validate_runs_no_code_of_the_scenarios_folder_unless_told(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Checking an untrusted file runs none of its code: a model (or rule) that would be imported from
+    the scenario's own folder is refused, naming the file and the option; with --trust-folder it is
+    imported and checked. `etswarm run` imports it as always."""
+    folder = tmp_path / "untrusted"
+    folder.mkdir()
+    (folder / "evil2.py").write_text(f"open({str(tmp_path / 'RAN')!r}, 'w').write('imported')\n"
+                                     "from etswarm.contracts.model import ModelBase\nclass Model(ModelBase):\n    pass\n")
+    data = json.loads(json.dumps(small(0.1)))
+    data["model"] = "evil2:Model"
+    path = write(folder, data)
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "model: 'evil2:Model' -- code trusted before it runs: evil2 would be imported from the scenario's folder" in err, err
+    assert str(folder / "evil2.py") in err and "--trust-folder" in err
+    assert not (tmp_path / "RAN").exists()
+    main(["validate", "--trust-folder", str(path)])
+    assert (tmp_path / "RAN").exists()  # imported now (what it then says of the model is the model's business)
 
 
 def test_a_plug_in_is_not_imported_for_a_file_whose_common_keys_are_wrong(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

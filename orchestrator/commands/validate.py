@@ -16,6 +16,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                                    "Prints one line per problem (key path: value -- what is expected).")
     p.add_argument("files", nargs="+", metavar="FILE", help="scenario TOML files")
     p.add_argument("--allow-long", action="store_true", help=f"accept more than {MAX_SAMPLES:,} samples")
+    p.add_argument("--trust-folder", action="store_true",
+                   help="import a model or rule of the scenario's own folder to check it (validate runs no code from there "
+                        "otherwise; run always does)")
     p.set_defaults(func=run)
 
 
@@ -23,7 +26,7 @@ def run(args: argparse.Namespace) -> int:
     status = EXIT_OK
     for path in args.files:
         try:
-            s = load(path, allow_long=args.allow_long)
+            s = load(path, allow_long=args.allow_long, trust_folder=args.trust_folder)
         except ScenarioError as exc:
             for line in exc.lines():
                 print(line, file=sys.stderr)
