@@ -61,13 +61,15 @@ def unused_keys(sets: Sequence[tuple[str, list[Any]]], settings: Sequence[dict[s
 
 def winner(raw: dict[str, Any], key: str) -> str:
     """What overrides trigger key `key` in the scenario, and how to make the sweep reach the agents."""
-    trigger = raw.get("trigger") if isinstance(raw.get("trigger"), dict) else {}
+    table = raw.get("trigger")
+    trigger: dict[str, Any] = table if isinstance(table, dict) else {}
     leaf = key.split(".")[-1]
     found = []
     if key == "trigger.c" and trigger.get("threshold") == "certified":
         found.append('trigger.threshold = "certified" wins (every agent takes its certified c_i of (4-20)): add '
                      "--set trigger.threshold=given to sweep the given c")
-    agents = trigger.get("agents") if isinstance(trigger.get("agents"), dict) else {}
+    listed = trigger.get("agents")
+    agents: dict[str, Any] = listed if isinstance(listed, dict) else {}
     owners = sorted((str(i) for i, body in agents.items() if isinstance(body, dict) and leaf in body), key=lambda i: (len(i), i))
     if key.count(".") == 1 and owners:
         found.append(f"trigger.agents.{{{','.join(owners)}}}.{leaf} win over [trigger] {leaf}: sweep trigger.agents.<id>.{leaf}, "
