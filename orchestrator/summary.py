@@ -74,6 +74,15 @@ def _convergence(r: Results) -> list[str]:
         out.append(line)
     elif r.time_to_10pct_s is not None:
         out.append(f"  every error within 10% of the largest initial one from t = {r.time_to_10pct_s:.3g} s")
+    if r.time_to_10pct_s is None and r.samples and r.initial_error:  # said plainly, not only left out
+        what = (f"the {total['name'].split(',')[0]} is above 10% of its initial value" if total is not None
+                else "some follower's error is above 10% of the largest initial one")
+        out.append(f"  not converged: at the end of the run (t = {r.samples * r.dt:.3g} s) {what}")
+    grew = sorted(i for i, v in (r.final_error or {}).items()
+                  if v is not None and (r.initial_error or {}).get(i) is not None and v > r.initial_error[i])  # type: ignore[index]
+    if grew and r.initial_error:
+        out.append(f"  {len(grew)} of {len(r.initial_error)} followers' errors grew over the run"
+                   + (f" ({', '.join(grew[:8])}{', ...' if len(grew) > 8 else ''})" if len(grew) < len(r.initial_error) else ""))
     e0 = max((v for v in (r.initial_error or {}).values() if v is not None), default=None)
     e1 = max((v for v in (r.final_error or {}).values() if v is not None), default=None)
     if e0 is not None and e1 is not None and e1 > GREW * e0:  # a transient overshoot of consensus stays below

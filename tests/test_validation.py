@@ -2,13 +2,14 @@
 from __future__ import annotations
 
 import copy
+import json
 from pathlib import Path
 from typing import Any
 
 import pytest
 from etswarm.orchestrator.cli import main
 
-from tests.helpers import SCENARIOS, raw, write
+from tests.helpers import SCENARIOS, raw, small, write
 
 
 def problems(tmp_path: Path, data: dict[str, Any], capsys: pytest.CaptureFixture[str]) -> list[str]:
@@ -443,3 +444,15 @@ def test_every_error_of_etswarm_crosses_a_process_boundary_whole() -> None:
         assert type(back) is type(exc) and str(back) == str(exc), (type(exc).__name__, str(back))
         if isinstance(exc, ScenarioError):
             assert back.problems == exc.problems and back.lines() == exc.lines()  # type: ignore[attr-defined]
+
+
+def test_the_summary_says_plainly_when_a_run_did_not_converge(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A run too short for its loop: the summary does not only leave out the "within 10%" line, it says
+    that the error is still above 10% at the end and how many followers' errors grew."""
+    path = write(tmp_path, small(0.5))
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out
+    assert "not converged: at the end of the run (t = 0.5 s) some follower's error is above 10% of the largest initial one" in out
+    res = json.loads((tmp_path / "o" / "results.json").read_text())
+    grew = sum(res["final_error"][i] > res["initial_error"][i] for i in res["initial_error"])
+    assert grew and f"{grew} of 4 followers' errors grew over the run" in out
