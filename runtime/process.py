@@ -8,6 +8,7 @@ import os
 import shutil
 import signal
 import sys
+import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
@@ -74,22 +75,36 @@ def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, dict[
     np.seterr(over="ignore", invalid="ignore")  # a diverging run is reported by the orchestrator, not by warnings in every log
     if args.exit_with_parent:
         exit_with_parent()
-    try:
-        return _serve(role, args, build)
-    finally:
-        if args.exit_with_parent and args.zenoh_config:
-            remove_orphaned_credentials(Path(args.zenoh_config))
+    return _serve(role, args, build)
 
 
-def remove_orphaned_credentials(config: Path) -> None:
-    """A child whose orchestrator died (SIGKILL: it could not clean up) removes the run's credentials
-    folder, DIR/.auth, on its way out: the passwords of a run that no longer exists do not stay behind.
-    Only a folder named .auth holding this file, and only when the parent that started us is gone."""
+def remove_orphaned_credentials(config: Path, wait_s: float = 3.0) -> None:
+    """A child ended by a signal whose orchestrator died (SIGKILL: it could not clean up) removes the
+    run's credentials folder, DIR/.auth, on its way out: the passwords of a run that no longer exists do
+    not stay behind. The parent-death signal can come while the parent is still exiting (its other
+    threads), so the parent is given `wait_s` to be gone; one that is still alive is not (its SIGTERM
+    was the orchestrator's own teardown). Only a folder named .auth holding this file."""
     expected = os.environ.get("ETSWARM_PARENT_PID", "")
     folder = config.parent
-    if not expected.isdigit() or os.getppid() == int(expected) or folder.name != ".auth" or not config.is_file():
+    if not expected.isdigit() or folder.name != ".auth" or not config.is_file():
         return
+    deadline = time.monotonic() + wait_s
+    while not _gone(int(expected)):
+        if time.monotonic() > deadline:
+            return
+        time.sleep(0.02)
     shutil.rmtree(folder, ignore_errors=True)
+
+
+def _gone(parent: int) -> bool:
+    """The process that started us has exited (we were reparented, or it is a zombie or gone)."""
+    if os.getppid() != parent:
+        return True
+    try:
+        state = Path(f"/proc/{parent}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return True
+    return state in ("Z", "X")
 
 
 def _serve(role: str, args: argparse.Namespace, build: Callable[[ZenohBus, dict[str, Any]], Role]) -> int:
@@ -113,6 +128,8 @@ def _serve(role: str, args: argparse.Namespace, build: Callable[[ZenohBus, dict[
         os._exit(Crashed.CRASH_EXIT)
     except Stopped as stop:
         print(f"{role}/{args.name}: {stop.reason}", file=sys.stderr)
+        if stop.reason.startswith("signal") and args.exit_with_parent and args.zenoh_config:
+            remove_orphaned_credentials(Path(args.zenoh_config))
         return 0 if stop.reason.startswith("stop from orchestrator") else 1
     except Exception as exc:  # the role's own code raised (a model, a user's rule): the traceback, then one line
         traceback.print_exc()
