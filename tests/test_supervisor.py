@@ -88,8 +88,8 @@ def test_the_run_ends_when_every_report_and_the_final_state_are_in() -> None:
     states = {i: np.zeros(2) for i in range(5)}
     for k in (0, 1, 2):
         events.put(("telemetry", Telemetry(k, states)))
-    for role, name in procs:
-        events.put(("report", Report(role, name, {"published": {"sensing": 2}})))
+    for role, name in procs:  # each role counts only what it publishes (the plant its sensing)
+        events.put(("report", Report(role, name, {"published": {"sensing": 6} if role == "plant" else {"barrier": 2}})))
     sup.collect(list(procs), watchdog_s=60)
     assert sup.collector.final_seen and sup.collector.sample == 2 and all(p.reported for p in procs.values())
     assert sup.collector.totals(control_sent=1, clock="virtual")["plumbing"]["sensing"] == 6
