@@ -63,11 +63,13 @@ def test_start_up_names_a_process_stopped_before_its_token_after_the_lease_not_a
         events.put(("up", key))
         if key != proc.key:
             events.put(("alive", (key, True)))
-    with pytest.raises(RunError, match=r"start-up: agent process h1 \(agent 5\), pid \d+ is stopped \(SIGSTOP or SIGTSTP: state T\) "
-                                       r"and showed no liveliness token for 0\.\d s; agent process h1 \(agent 5\), pid \d+: up, waiting"):
-        sup.await_ready(deadline=float("inf"), limit=60, lease_s=0.5)
-    assert proc.hung
-    reap(list(procs.values()))
+    try:
+        with pytest.raises(RunError, match=r"start-up: agent process h1 \(agent 5\), pid \d+ is stopped \(SIGSTOP or SIGTSTP: state T\) "
+                                           r"and showed no liveliness token for 0\.\d s; agent process h1 \(agent 5\), pid \d+: up, waiting"):
+            sup.await_ready(deadline=float("inf"), limit=60, lease_s=0.5)
+        assert proc.hung
+    finally:
+        reap(list(procs.values()))  # whatever the outcome: no stopped child outlives the test
     assert proc.exit_code == -signal.SIGKILL
 
 
