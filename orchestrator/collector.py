@@ -118,7 +118,7 @@ class Collector:
             plumbing["actuation"] = sum(received.values())
             if self.final_seen and clock in ("virtual", "event"):  # by protocol every input reaches the plant
                 for (role, name), rep in sorted(self.reports.items()):
-                    claimed = int((rep.get("published") or {}).get("actuation", 0)) if role == "agent" else 0
+                    claimed = int((rep.get("published") or {}).get("actuation", 0))
                     if role == "agent" and claimed != received.get(name, 0):
                         self.violations.append(f"agent host {name} says it published {claimed} input messages; "
                                                f"the plant received {received.get(name, 0)}")

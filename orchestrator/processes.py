@@ -14,6 +14,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from etswarm.runtime.parent import process_state
+
 STOP_GRACE_S = 2.0
 EXIT_WAIT_S = 3.0  # a process whose liveliness token went away (and that is not stopped) is given this long to be seen exiting
 
@@ -70,12 +72,7 @@ class Process:
 
     def stopped(self) -> bool:
         """Stopped by a signal (SIGSTOP, SIGTSTP: state T in /proc): it cannot be exiting."""
-        if self.popen is None:
-            return False
-        try:
-            return Path(f"/proc/{self.popen.pid}/stat").read_text().rsplit(")", 1)[1].split()[0] in ("T", "t")
-        except (OSError, IndexError):
-            return False
+        return self.popen is not None and process_state(self.popen.pid) in ("T", "t")
 
     def exit_description(self, code: int) -> tuple[str, str]:
         """("exited with code 3" or "was killed by SIGKILL", ": the | last lines | of its log")."""

@@ -27,3 +27,13 @@ def die_with_parent() -> None:
     expected = os.environ.get("ETSWARM_PARENT_PID", "")
     if expected.isdigit() and os.getppid() != int(expected):
         os._exit(PARENT_GONE_EXIT)
+
+
+def process_state(pid: int) -> str | None:
+    """The state letter of process `pid` in /proc (R, S, T stopped, t traced, Z zombie, ...); None when
+    there is no such process (or no /proc)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return None

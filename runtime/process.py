@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 from etswarm.runtime.bus import Crashed, Role, Stopped, describe_failure
+from etswarm.runtime.parent import process_state
 from etswarm.runtime.zenoh_bus import ZenohBus
 from etswarm.runtime.zenoh_setup import CONNECT_TIMEOUT_S, LEASE_S, MODES, lease_problem, zenoh_file_problem
 
@@ -75,39 +76,6 @@ def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, dict[
     np.seterr(over="ignore", invalid="ignore")  # a diverging run is reported by the orchestrator, not by warnings in every log
     if args.exit_with_parent:
         exit_with_parent()
-    return _serve(role, args, build)
-
-
-def remove_orphaned_credentials(config: Path, wait_s: float = 3.0) -> None:
-    """A child ended by a signal whose orchestrator died (SIGKILL: it could not clean up) removes the
-    run's credentials folder, DIR/.auth, on its way out: the passwords of a run that no longer exists do
-    not stay behind. The parent-death signal can come while the parent is still exiting (its other
-    threads), so the parent is given `wait_s` to be gone; one that is still alive is not (its SIGTERM
-    was the orchestrator's own teardown). Only a folder named .auth holding this file."""
-    expected = os.environ.get("ETSWARM_PARENT_PID", "")
-    folder = config.parent
-    if not expected.isdigit() or folder.name != ".auth" or not config.is_file():
-        return
-    deadline = time.monotonic() + wait_s
-    while not _gone(int(expected)):
-        if time.monotonic() > deadline:
-            return
-        time.sleep(0.02)
-    shutil.rmtree(folder, ignore_errors=True)
-
-
-def _gone(parent: int) -> bool:
-    """The process that started us has exited (we were reparented, or it is a zombie or gone)."""
-    if os.getppid() != parent:
-        return True
-    try:
-        state = Path(f"/proc/{parent}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return True
-    return state in ("Z", "X")
-
-
-def _serve(role: str, args: argparse.Namespace, build: Callable[[ZenohBus, dict[str, Any]], Role]) -> int:
     try:
         with ZenohBus(role, args.name, args.run, args.connect, args.zenoh_config, args.mode, args.listen, args.connect_timeout,
                       lease_s=args.lease) as bus:
@@ -135,3 +103,26 @@ def _serve(role: str, args: argparse.Namespace, build: Callable[[ZenohBus, dict[
         traceback.print_exc()
         print(f"{role}/{args.name}: failed: {describe_failure(exc)}", file=sys.stderr, flush=True)
         return 1
+
+
+def remove_orphaned_credentials(config: Path, wait_s: float = 3.0) -> None:
+    """A child ended by a signal whose orchestrator died (SIGKILL: it could not clean up) removes the
+    run's credentials folder, DIR/.auth, on its way out: the passwords of a run that no longer exists do
+    not stay behind. The parent-death signal can come while the parent is still exiting (its other
+    threads), so the parent is given `wait_s` to be gone; one that is still alive is not (its SIGTERM
+    was the orchestrator's own teardown). Only a folder named .auth holding this file."""
+    expected = os.environ.get("ETSWARM_PARENT_PID", "")
+    folder = config.parent
+    if not expected.isdigit() or folder.name != ".auth" or not config.is_file():
+        return
+    deadline = time.monotonic() + wait_s
+    while not _gone(int(expected)):
+        if time.monotonic() > deadline:
+            return
+        time.sleep(0.02)
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def _gone(parent: int) -> bool:
+    """The process that started us has exited (we were reparented, or it is a zombie or gone)."""
+    return os.getppid() != parent or process_state(parent) in (None, "Z", "X")
