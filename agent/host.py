@@ -81,15 +81,22 @@ class AgentHost:
         """u_i(t_k) of every hosted agent (or of `only` these), with how many broadcasts each sender
         among them sent at k."""
         counts: dict[int, int] = {}
-        for i in (sent.senders.tolist() if isinstance(sent, BroadcastColumns) else [b.sender for b in sent]):
-            counts[i] = counts.get(i, 0) + 1
+        if isinstance(sent, BroadcastColumns):
+            s = sent.senders
+            if (s[1:] > s[:-1]).all():  # one broadcast each (a bank sends them in ascending sender order)
+                counts = dict.fromkeys(s.tolist(), 1)
+            else:
+                senders, times = np.unique(s, return_counts=True)
+                counts = dict(zip(senders.tolist(), times.tolist(), strict=True))
+        else:
+            for i in (b.sender for b in sent):
+                counts[i] = counts.get(i, 0) + 1
         self.bus.put(self.bus.keys.actuate(self.bus.name), Actuate(k, self.bus.name, self.bank.control(only), counts, final), "actuation")
 
     def apply(self, deliveries: Sequence[Delivery]) -> None:
         """Step 5 for the deliveries of this sample, in (receiver, sender, seq) order."""
         if isinstance(deliveries, DeliveryColumns):
-            order = np.lexsort((deliveries.seqs, deliveries.senders, deliveries.receivers))
-            ordered = deliveries if (order == np.arange(len(order))).all() else deliveries.take(order)
+            ordered = deliveries if deliveries.in_order() else deliveries.take(np.lexsort((deliveries.seqs, deliveries.senders, deliveries.receivers)))
         else:
             ordered = sorted(deliveries, key=lambda d: (d.receiver, d.broadcast.sender, d.broadcast.seq))  # type: ignore[assignment]
         self.applied += self.bank.receive(ordered)

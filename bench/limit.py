@@ -14,8 +14,11 @@ Cases: scenarios/consensus_fixed.toml (N = 4, 20 000 samples) and generated ring
 --graph ring --c 0.02 --duration 1`, 1000 samples) of the sizes asked. Each repeat runs, alternating
 which goes first: the plain loop in this process; `etswarm run --engine inprocess` in a subprocess,
 whose results.json gives the engine's own time (`wall_time_s`: the roles on the in-process bus,
-without start-up or writing files) beside the whole command's time. Prints medians, their ratios and
-the cost per agent-sample; writes them as JSON.
+without start-up or writing files) beside the whole command's time. Each repeat also times a bare
+interpreter importing what such a run imports (etswarm's CLI, the model, SciPy's linalg and optimize,
+rerun): the part of the whole command that no run can go below, so that what is left (design, parsing,
+writing trace, events and run.rrd) is shown apart. Prints medians, their ratios and the cost per
+agent-sample; writes them as JSON.
 """
 from __future__ import annotations
 
@@ -121,6 +124,17 @@ def engine(path: Path, out: Path) -> tuple[float, float, dict[str, int]]:
     return float(r["wall_time_s"]), whole, {k: int(v) for k, v in r["broadcasts"].items()}
 
 
+IMPORTS = ("import etswarm.orchestrator.cli, etswarm.orchestrator.commands.run, etswarm.models.consensus, scipy.linalg, "
+           "scipy.optimize, rerun")
+
+
+def imports() -> float:
+    """Seconds a fresh interpreter takes to start and import what an in-process run imports."""
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", IMPORTS], check=True)
+    return time.perf_counter() - start
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--repeats", type=int, default=5)
@@ -135,11 +149,12 @@ def main() -> int:
             subprocess.run([sys.executable, "-m", "etswarm.orchestrator", "generate", "--followers", str(n), "--graph", "ring", "--seed", "1",
                             "--duration", "1", "--c", "0.02", "--out", str(path), "--force"], check=True, capture_output=True)
             cases.append((f"ring{n}", path))
-        print("| case | N | samples | plain loop s | engine s | whole run s | engine / loop | whole / engine | engine us per agent-sample |")
-        print("|---|---|---|---|---|---|---|---|---|")
+        print("| case | N | samples | plain loop s | engine s | engine / loop | whole run s | whole / engine | start-up and imports s | "
+              "(whole - start-up) / engine | engine us per agent-sample |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
         for name, path in cases:
             case = prepare(path)
-            times: dict[str, list[float]] = {"loop": [], "engine": [], "whole": []}
+            times: dict[str, list[float]] = {"loop": [], "engine": [], "whole": [], "imports": []}
             for k in range(args.repeats):
                 for which in (("loop", "engine") if k % 2 == 0 else ("engine", "loop")):
                     if which == "loop":
@@ -149,6 +164,7 @@ def main() -> int:
                         t, whole, engine_counts = engine(path, Path(tmp) / name)
                         times["engine"].append(t)
                         times["whole"].append(whole)
+                times["imports"].append(imports())
                 loop_counts = {str(i): int(c) for i, c in zip(case["followers"], counts, strict=True)}
                 if loop_counts != engine_counts:
                     diff = {i: (loop_counts[i], engine_counts.get(i)) for i in loop_counts if loop_counts[i] != engine_counts.get(i)}
@@ -158,11 +174,13 @@ def main() -> int:
             row = {"case": name, "followers": agents, "samples": case["n_samples"], "broadcasts": sum(engine_counts.values()),
                    "plain_loop_s": med["loop"], "engine_s": med["engine"], "whole_run_s": med["whole"],
                    "engine_over_loop": med["engine"] / med["loop"], "whole_over_engine": med["whole"] / med["engine"],
+                   "imports_s": med["imports"], "whole_less_imports_over_engine": (med["whole"] - med["imports"]) / med["engine"],
                    "engine_us_per_agent_sample": 1e6 * med["engine"] / (agents * case["n_samples"]),
                    "loop_us_per_agent_sample": 1e6 * med["loop"] / (agents * case["n_samples"]), "repeats": args.repeats, "times": times}
             rows.append(row)
-            print(f"| {name} | {agents} | {case['n_samples']} | {med['loop']:.3f} | {med['engine']:.3f} | {med['whole']:.2f} | "
-                  f"{row['engine_over_loop']:.1f} | {row['whole_over_engine']:.2f} | {row['engine_us_per_agent_sample']:.2f} |", flush=True)
+            print(f"| {name} | {agents} | {case['n_samples']} | {med['loop']:.3f} | {med['engine']:.3f} | {row['engine_over_loop']:.1f} | "
+                  f"{med['whole']:.2f} | {row['whole_over_engine']:.2f} | {med['imports']:.2f} | {row['whole_less_imports_over_engine']:.2f} | "
+                  f"{row['engine_us_per_agent_sample']:.2f} |", flush=True)
     args.out.write_text(json.dumps(rows, indent=1) + "\n")
     return 0
 

@@ -12,7 +12,6 @@ same floats either way. Like every message content, columns are never modified o
 """
 from __future__ import annotations
 
-from collections import Counter
 from collections.abc import Iterator, Sequence
 from typing import overload
 
@@ -74,7 +73,7 @@ class DeliveryColumns(Sequence[Delivery]):
     """Deliveries, in (receiver, sender, seq) order: row r hands receivers[r] the broadcast of senders[r]
     with sequence number seqs[r], kind kinds[r] and state states[r], sent at sample sent[r] and due at due[r]."""
 
-    __slots__ = ("receivers", "senders", "seqs", "kinds", "sent", "due", "states")
+    __slots__ = ("receivers", "senders", "seqs", "kinds", "sent", "due", "states", "_ordered")
 
     def __init__(self, receivers: np.ndarray, senders: np.ndarray, seqs: np.ndarray, kinds: np.ndarray, sent: np.ndarray,
                  due: np.ndarray, states: np.ndarray) -> None:
@@ -85,6 +84,16 @@ class DeliveryColumns(Sequence[Delivery]):
                              f"sent {len(sent)}, due {len(due)}, states {states.shape}")
         self.receivers, self.senders, self.seqs, self.kinds = receivers, senders, seqs, kinds
         self.sent, self.due, self.states = sent, due, states
+        self._ordered: bool | None = None  # in_order(), once asked (the columns are never modified)
+
+    def in_order(self) -> bool:
+        """Are the rows in (receiver, sender, seq) order, seqs ascending or equal within a pair? Computed
+        from the columns (never taken from a message), once."""
+        if self._ordered is None:
+            r, s, q = self.receivers, self.senders, self.seqs
+            r0, r1, s0, s1 = r[:-1], r[1:], s[:-1], s[1:]
+            self._ordered = bool(((r1 > r0) | ((r1 == r0) & ((s1 > s0) | ((s1 == s0) & (q[1:] >= q[:-1]))))).all())
+        return self._ordered
 
     @classmethod
     def empty(cls, width: int) -> DeliveryColumns:
@@ -118,7 +127,20 @@ class DeliveryColumns(Sequence[Delivery]):
 
     def receiver_counts(self) -> dict[AgentId, int]:
         """How many deliveries each receiver gets, in ascending receiver order."""
-        return dict(sorted(Counter(self.receivers.tolist()).items()))
+        r = self.receivers
+        if not len(r):
+            return {}
+        if (r[1:] >= r[:-1]).all():  # (in order, as netem routes them: run lengths, no sort)
+            change = np.empty(len(r), dtype=bool)
+            change[0] = True
+            np.not_equal(r[1:], r[:-1], out=change[1:])
+            starts = np.flatnonzero(change)
+            lengths = np.empty_like(starts)
+            lengths[:-1] = starts[1:] - starts[:-1]
+            lengths[-1] = len(r) - starts[-1]
+            return dict(zip(r[starts].tolist(), lengths.tolist(), strict=True))
+        receivers, counts = np.unique(r, return_counts=True)
+        return dict(zip(receivers.tolist(), counts.tolist(), strict=True))
 
     def __repr__(self) -> str:
         return f"DeliveryColumns({len(self)} deliveries to {sorted(set(self.receivers.tolist()))[:8]})"

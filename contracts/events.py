@@ -17,6 +17,7 @@ from etswarm.contracts.messages import KINDS
 
 KIND_CODES = {kind: code for code, kind in enumerate(sorted(KINDS))}  # tuple order of the kind names
 KIND_NAMES = sorted(KINDS)
+FROM_MESSAGE_CODES = np.array([KIND_CODES[kind] for kind in KINDS], dtype=np.int8)  # a message's kind code (its index in KINDS) -> ours
 COLUMNS = (("sample", "i"), ("sender", "i"), ("kind", "b"), ("seq", "i"))
 
 Row = tuple[int, int, str, int]
@@ -33,10 +34,12 @@ class EventLog:
         self.seq.append(seq)
 
     def extend(self, samples: np.ndarray, senders: np.ndarray, kinds: Any, seqs: np.ndarray) -> None:
-        """Several rows at once: columns of equal length, kinds as names."""
+        """Several rows at once: columns of equal length, kinds as names or as their codes (an int8 array of
+        KIND_CODES values)."""
         self.sample.frombytes(np.asarray(samples, dtype=np.int32).tobytes())
         self.sender.frombytes(np.asarray(senders, dtype=np.int32).tobytes())
-        self.kind.frombytes(np.array([KIND_CODES[k] for k in kinds], dtype=np.int8).tobytes())
+        codes = kinds if isinstance(kinds, np.ndarray) and kinds.dtype == np.int8 else np.array([KIND_CODES[k] for k in kinds], dtype=np.int8)
+        self.kind.frombytes(codes.tobytes())
         self.seq.frombytes(np.asarray(seqs, dtype=np.int32).tobytes())
 
     def __len__(self) -> int:
@@ -94,6 +97,7 @@ class EventLog:
             column = array(code)
             column.frombytes(packed[name])
             setattr(out, name, column)
-        if len({len(getattr(out, name)) for name, _ in COLUMNS}) != 1 or any(c not in range(len(KIND_NAMES)) for c in out.kind):
+        kinds = np.frombuffer(out.kind, dtype=np.int8) if len(out.kind) else np.zeros(0, dtype=np.int8)
+        if len({len(getattr(out, name)) for name, _ in COLUMNS}) != 1 or ((kinds < 0) | (kinds >= len(KIND_NAMES))).any():
             raise ValueError("columns of different lengths, or an unknown kind")
         return out

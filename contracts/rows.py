@@ -23,6 +23,19 @@ class Index(dict[AgentId, int]):
     def __init__(self, ids: tuple[AgentId, ...]) -> None:
         super().__init__((i, r) for r, i in enumerate(ids))
         self.selections: dict[tuple[AgentId, ...], tuple[np.ndarray, Index]] = {}
+        self._lookup: np.ndarray | None = None  # agent id -> row (-1: not here), made when first asked for
+
+    def rows_of(self, ids: Sequence[AgentId]) -> np.ndarray | None:
+        """The rows of `ids` as one array, computed as arrays (a new selection every time, not kept);
+        None when one of them is not here."""
+        if self._lookup is None:
+            self._lookup = np.full(max(self, default=-1) + 1, -1, dtype=np.intp)
+            self._lookup[np.fromiter(self.keys(), dtype=np.intp, count=len(self))] = np.arange(len(self))
+        wanted = np.fromiter(ids, dtype=np.int64, count=len(ids))
+        if len(wanted) and (wanted.min() < 0 or wanted.max() >= len(self._lookup)):
+            return None
+        rows = self._lookup[wanted]
+        return None if (rows < 0).any() else rows
 
     def select(self, ids: tuple[AgentId, ...]) -> tuple[np.ndarray, Index]:
         """(the rows of `ids`, the Index of a matrix made of those rows)"""
@@ -116,10 +129,10 @@ def merged(base: Mapping[AgentId, np.ndarray], update: Mapping[AgentId, np.ndarr
     if not update:
         return base
     if isinstance(base, Rows):
-        ids = tuple(update)
+        ids = update.ids if isinstance(update, Rows) else tuple(update)
         index = base.index
-        if all(i in index for i in ids):
-            rows = np.fromiter((index[i] for i in ids), dtype=np.intp, count=len(ids))  # (a new selection each sample: not kept)
+        rows = index.rows_of(ids)
+        if rows is not None:
             matrix = base.matrix.copy()
             matrix[rows] = take_rows(update, ids)
             return Rows(base.ids, matrix, index)

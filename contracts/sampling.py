@@ -90,8 +90,11 @@ def apply_rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:
     other rows, on how many there are, or on the machine's BLAS. The plant (plant/linear.py) and the
     agents (models/consensus/bank.py) step with it, so a host's replica of one agent computes the plant's bits."""
     out = X[:, 0:1] * M[:, 0]
-    for j in range(1, M.shape[1]):
-        out = out + X[:, j:j + 1] * M[:, j]
+    if M.shape[1] > 1:
+        term = np.empty_like(out)  # (in place: the same operations, hence the same bits, as out = out + X_j M_j)
+        for j in range(1, M.shape[1]):
+            np.multiply(X[:, j:j + 1], M[:, j], out=term)
+            np.add(out, term, out=out)
     return out
 
 

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 from etswarm.contracts.admission import Facts
 from etswarm.contracts.columns import BroadcastColumns
-from etswarm.contracts.events import EventLog
-from etswarm.contracts.messages import KINDS, Broadcast, Delivery
+from etswarm.contracts.events import FROM_MESSAGE_CODES, EventLog
+from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.scenario import scenario_of
 from etswarm.netem.network import COLUMNS_FROM, Network
 from etswarm.runtime.bus import Bus, Program
@@ -56,7 +56,7 @@ class NetemRole:
     def received_all(self, items: Sequence[Broadcast]) -> Sequence[Broadcast]:
         """A host's broadcasts of one sample off the bus, noted for the record of events (columns stay columns)."""
         if isinstance(items, BroadcastColumns) and len(items) >= COLUMNS_FROM:
-            self.seen.extend(np.full(len(items), items.sample), items.senders, [KINDS[c] for c in items.kinds.tolist()], items.seqs)
+            self.seen.extend(np.full(len(items), items.sample), items.senders, FROM_MESSAGE_CODES[items.kinds], items.seqs)
             return items
         for b in items:
             self.received(b)

@@ -46,7 +46,7 @@ class Trace:
             self._chunks.append(np.empty((self.CHUNK, len(self.error_ids) + len(self.agents) * self.n)))
         row = self._chunks[-1][at]
         e = len(self.error_ids)
-        row[:e] = [errors[i] for i in self.error_ids]
+        row[:e] = list(errors.values()) if list(errors) == self.error_ids else [errors[i] for i in self.error_ids]
         row[e:] = take_rows(states, self.agents).ravel()
         self.samples.append(sample)
         self._rows = None
@@ -264,10 +264,14 @@ def _event_lines(events: EventLog, dt: float) -> Iterator[str]:
     """events.csv: sample, t, agent, kind, seq per broadcast, in the record's order."""
     yield "sample,t,agent,kind,seq\n"
     c = events.columns()
-    kinds = np.array(KIND_NAMES, dtype=object)[c["kind"]].tolist() if len(c["kind"]) else []
+    if not len(c["sample"]):
+        return
+    kinds = np.array(KIND_NAMES, dtype=object)[c["kind"]].tolist()
+    samples, at = np.unique(c["sample"], return_inverse=True)  # "sample,t," once per sample (a run has far fewer samples than events)
     r = float.__repr__
-    for sample, sender, kind, seq in zip(c["sample"].tolist(), c["sender"].tolist(), kinds, c["seq"].tolist(), strict=True):
-        yield f"{sample},{r(sample * dt)},{sender},{kind},{seq}\n"
+    starts = [f"{sample},{r(sample * dt)}," for sample in samples.tolist()]
+    for start, sender, kind, seq in zip(map(starts.__getitem__, at.tolist()), c["sender"].tolist(), kinds, c["seq"].tolist(), strict=True):
+        yield f"{start}{sender},{kind},{seq}\n"
 
 
 def finite(value: Any) -> Any:

@@ -115,7 +115,7 @@ class FollowerBank:
             self.neighbours = list(wiring.neighbours)
             self._wire_neighbours()
             self._wiring_key = wiring.key
-            return self._broadcast(np.ones(len(self.ids), dtype=bool), np.array(["initial"] * len(self.ids), dtype=object))
+            return self._broadcast(np.ones(len(self.ids), dtype=bool), np.full(len(self.ids), KIND_INDEX["initial"], dtype=np.int8))
         self.H = apply_rows(self.H, self.phi(gap))  # step 2
         switched = np.zeros(len(self.ids), dtype=bool)
         if wiring.key != self._wiring_key:  # step 3: the topology may have switched for some agents
@@ -134,21 +134,25 @@ class FollowerBank:
         who = switched | fired if beat is None else switched | fired | beat
         if not who.any():
             return []
-        kinds = np.where(switched, "switch", "trigger").astype(object)
+        kinds = np.where(switched, KIND_INDEX["switch"], KIND_INDEX["trigger"]).astype(np.int8)
         if beat is not None:
-            kinds[beat] = "heartbeat"
+            kinds[beat] = KIND_INDEX["heartbeat"]
         return self._broadcast(who, kinds)
 
     def _broadcast(self, who: np.ndarray, kinds: np.ndarray) -> BroadcastColumns:
+        """The broadcasts of the agents `who`, of kinds `kinds` (per agent, codes of KINDS)."""
         H = self.H.copy()
         H[: len(self.ids)][who] = self.states[who]
         self.H = H
-        self._z = None
-        self.last_broadcast = np.where(who, self.sample, self.last_broadcast)
         rows = np.flatnonzero(who)
+        if self._z is not None:  # only the senders' z_hat moves: their own estimate is reset, nobody's copy of it is
+            z = self._z.copy()
+            z[rows] = self._z_of(rows)
+            self._z = z
+        self.last_broadcast = np.where(who, self.sample, self.last_broadcast)
         seqs = self.seq[rows]
         self.seq = self.seq + who
-        return BroadcastColumns(self.sample, self._id_array[rows], seqs, np.array([KIND_INDEX[k] for k in kinds[rows]], dtype=np.int8),
+        return BroadcastColumns(self.sample, self._id_array[rows], seqs, kinds[rows],
                                 self.states[rows])
 
     def _switch(self, wiring: Wiring) -> np.ndarray:
@@ -261,8 +265,7 @@ class FollowerBank:
         if len(late):
             due_now(int(d.receivers[late[0]]), d[int(late[0])], sample)  # raises
         receivers, senders, seqs = d.receivers, d.senders, d.seqs
-        ordered = (np.diff(receivers) > 0) | ((np.diff(receivers) == 0) & ((np.diff(senders) > 0) | ((np.diff(senders) == 0) & (np.diff(seqs) >= 0))))
-        if not ordered.all():
+        if not d.in_order():
             return None
         known = (receivers >= 0) & (receivers < len(self._agent_of))
         a = np.where(known, self._agent_of[np.where(known, receivers, 0)], -1)
@@ -283,7 +286,10 @@ class FollowerBank:
         rows = np.flatnonzero(applied)
         if not len(rows):
             return 0
-        last = rows[np.r_[slots[rows][1:] != slots[rows][:-1], True]]  # the last applied delivery of each slot
+        ends = np.empty(len(rows), dtype=bool)  # the last applied delivery of each slot
+        ends[-1] = True
+        np.not_equal(slots[rows][1:], slots[rows][:-1], out=ends[:-1])
+        last = rows[ends]
         H, have, newest = self.H.copy(), self.have.copy(), self.newest.copy()
         delay = d.due[last] - d.sent[last]
         now = last[delay == 0]
@@ -302,27 +308,48 @@ class FollowerBank:
         """(4-8)/(4-44)/(5-5): sum_j (x_hat_j - x_hat_i) + sum_l (x_l - x_hat_i), ascending ids.
 
         A neighbour whose first broadcast has not arrived yet (only under network delay) is left out."""
+        return self._z_of(None)
+
+    def _z_of(self, agents: np.ndarray | None) -> np.ndarray:
+        """z_hat of the agents at these rows of the bank (None: all), each row's arithmetic the same
+        whichever rows are asked for."""
         H, have = self.H, self.have
-        own = H[: len(self.ids)]
         if self._masks_of is not have or self._masks_for is not self._neighbour_columns:  # per column: who adds a term (None: all)
             masks = [has & have[slots] for slots, has in self._neighbour_columns]
             self._masks = [None if m.all() else m[:, None] for m in masks]
             self._masks_of, self._masks_for = have, self._neighbour_columns
+        if agents is None:
+            own = H[: len(self.ids)]
+            neighbours = [(slots, mask) for (slots, _), mask in zip(self._neighbour_columns, self._masks, strict=True)]
+            fed = self._fed_columns
+        else:
+            own = H.take(agents, axis=0)
+            neighbours = [(slots.take(agents), None if mask is None else mask.take(agents, axis=0))
+                          for (slots, _), mask in zip(self._neighbour_columns, self._masks, strict=True)]
+            fed = [(rows.take(agents), None if mask is None else mask.take(agents, axis=0)) for rows, mask in self._fed_columns]
         z = np.zeros_like(own)
-        for (slots, _), mask in zip(self._neighbour_columns, self._masks, strict=True):
-            z = z + (H[slots] - own) if mask is None else np.where(mask, z + (H[slots] - own), z)
-        for rows, fed_mask in self._fed_columns:
-            z = z + (self.fed[rows] - own) if fed_mask is None else np.where(fed_mask, z + (self.fed[rows] - own), z)
+        term = np.empty_like(own)  # (in place: the same operations, hence the same bits, as z = z + (x_j - x_hat_i))
+        for slots, mask in neighbours:
+            np.subtract(H.take(slots, axis=0), own, out=term)
+            np.add(z, term, out=z, where=True if mask is None else mask)
+        for rows, fed_mask in fed:
+            np.subtract(self.fed.take(rows, axis=0), own, out=term)
+            np.add(z, term, out=z, where=True if fed_mask is None else fed_mask)
         return z
 
     def control(self, only: Collection[AgentId] | None = None) -> Mapping[AgentId, np.ndarray]:
-        """u_i = K z_hat_i (4-7), (4-43), (5-4); the z_hat of steps 2-4 when step 5 changed no estimate."""
-        z = self._z if self._z is not None else self.z_hat()
-        u = apply_rows(z, self.K)
+        """u_i = K z_hat_i (4-7), (4-43), (5-4) of every agent (or of `only` those of them here); the
+        z_hat of steps 2-4 when step 5 changed no estimate."""
         if only is None:
-            return Rows(self.ids, u, self.index)
-        chosen = tuple(i for i in sorted(only) if i in self.index)
-        return Rows(chosen, u[self._agent_of[list(chosen)]])
+            z = self._z if self._z is not None else self.z_hat()
+            return Rows(self.ids, apply_rows(z, self.K), self.index)
+        wanted = np.sort(np.fromiter(only, dtype=np.int64, count=len(only)))
+        wanted = wanted[(wanted >= 0) & (wanted < len(self._agent_of))]
+        rows = self._agent_of[wanted]
+        here = rows >= 0
+        rows = rows[here]
+        z = self._z.take(rows, axis=0) if self._z is not None else self._z_of(rows)
+        return Rows(tuple(wanted[here].tolist()), apply_rows(z, self.K))
 
     def stale(self) -> dict[AgentId, int]:
         return {i: self.stale_counts[a] for a, i in enumerate(self.ids)}
