@@ -2,7 +2,8 @@
 
 One plant, one netem and one agent host holding every follower, driven by the deterministic scheduler
 of runtime/local_bus.py through the protocol of runtime/protocol.py: the distributed engine's results,
-bit for bit, by construction, with no process, thread or encoding.
+bit for bit, by construction, with no process, thread or encoding. On the wall clock (`clock="wall"`)
+the same roles run paced in real time on the same scheduler, which then waits as processes wait.
 """
 from __future__ import annotations
 
@@ -43,6 +44,14 @@ def run(s: Scenario, d: Any, collector: Collector, run_id: str = "inprocess", cl
         roles.append((endpoint, build(endpoint, configs[key].body)))
     netem_endpoint, netem = roles[1]
     assert isinstance(netem, NetemRole)
+    if clock == "wall":  # netem routes as broadcasts come until told the samples are over, as the launcher tells it
+        others = {(endpoint.role, endpoint.name) for endpoint, _ in roles if endpoint is not netem_endpoint}
+
+        def end_netem(_key: str, msg: Any) -> None:
+            others.discard((msg.role, msg.name))
+            if not others:
+                netem_endpoint.inbox.append(("end", None))
+        bus.tap(keys.report_all(), end_netem)
     try:
         bus.run(roles)
     except (Crashed, Stopped) as exc:

@@ -96,8 +96,6 @@ class RunOptions:
             problems.append(Problem("--lease", self.lease, problem))
         if self.lease is not None and self.engine == "inprocess":
             problems.append(Problem("--lease", self.lease, "no value with --engine inprocess (it opens no Zenoh session)"))
-        if self.engine == "inprocess" and self.clock == "wall":
-            problems.append(Problem("--clock", self.clock, "'virtual' or 'event' with --engine inprocess (the wall clock needs processes)"))
         if self.engine == "inprocess" and self.agents_per_process != 1:
             problems.append(Problem("--agents-per-process", self.agents_per_process,
                                     "no value with --engine inprocess (one process holds every agent)"))

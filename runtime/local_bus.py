@@ -6,9 +6,16 @@ orchestrator uses to watch telemetry, reports and broadcasts. The scheduler resu
 program, in a fixed order, with the events in its inbox, until every program has ended. Messages are
 delivered in the order they were put, as Zenoh orders them per publisher: the protocol is the one
 the processes run, so what the in-process engine computes is what the distributed engine computes.
+
+A program that yields a number of seconds (the wall clock's, runtime/protocol.py `Paced`) is sent
+("timeout", None) once that long has passed on the bus's clock without an event for it, as a process
+is by its ZenohBus; when nobody has an event, the scheduler sleeps until the earliest such deadline
+(simpy's real-time environment differs from its simulated one in the same way: only in how it waits).
+The lock-step clocks never yield a number, so their runs are untouched by it and stay deterministic.
 """
 from __future__ import annotations
 
+import time
 from collections import Counter, deque
 from collections.abc import Callable
 from typing import Any
@@ -16,7 +23,7 @@ from typing import Any
 from etswarm.contracts.admission import Dropped
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Message, Report
-from etswarm.runtime.bus import Crashed, Event, Program, Role, RoleFailed, Stopped
+from etswarm.runtime.bus import TIMEOUT, Crashed, Event, Program, Role, RoleFailed, Stopped, Wait
 
 Tap = Callable[[str, Message], None]
 
@@ -55,8 +62,10 @@ class LocalEndpoint:
 
 
 class LocalBus:
-    def __init__(self, keys: Keys) -> None:
+    def __init__(self, keys: Keys, clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep) -> None:
         self.keys = keys
+        self.clock = clock  # what a program's timeouts are measured on
+        self.sleep = sleep
         self._subscriptions: list[tuple[str, LocalEndpoint, str]] = []
         self._taps: list[tuple[str, Tap]] = []
         self._routes: dict[str, tuple[list[tuple[deque[Event], str]], list[Tap]]] = {}  # key -> (inboxes, taps), resolved once
@@ -114,55 +123,64 @@ class LocalBus:
             raise wrapped.original from None
 
     def _run(self, roles: list[tuple[LocalEndpoint, Role]]) -> None:
-        running: list[tuple[LocalEndpoint, Role, Program]] = []
+        running: list[_Running] = []
         for endpoint, role in roles:
             program = role.run()
             try:
-                started = _start(program)
+                wait = next(program)
+            except StopIteration:
+                _report(endpoint, role)
+                continue
             except (Stopped, Crashed, _FromTap):
                 raise
             except Exception as exc:
                 raise RoleFailed(f"{endpoint.role}/{endpoint.name}", exc) from exc
-            if started:
-                running.append((endpoint, role, program))
-            else:
-                _report(endpoint, role)
+            running.append(_Running(endpoint, role, program, self._deadline(wait)))
         while running:
             progressed = False
             for entry in running[:]:  # a copy: an ended program leaves the list
-                endpoint, role, program = entry
-                inbox = endpoint.inbox
-                if not inbox:
+                inbox = entry.endpoint.inbox
+                if not inbox and (entry.deadline is None or entry.deadline > self.clock()):
                     continue
                 try:
+                    if not inbox:  # its wait is over with nothing for it
+                        entry.deadline = self._deadline(entry.program.send(TIMEOUT))
                     while inbox:
-                        program.send(inbox.popleft())
-                        progressed = True
+                        entry.deadline = self._deadline(entry.program.send(inbox.popleft()))
+                    progressed = True
                 except StopIteration:
                     running.remove(entry)
                     progressed = True
-                    _report(endpoint, role)
+                    _report(entry.endpoint, entry.role)
                 except (Stopped, Crashed, _FromTap):
                     raise
                 except Exception as exc:  # the role's own code (a model's agent, a user's rule): one line, not a traceback
-                    raise RoleFailed(f"{endpoint.role}/{endpoint.name}", exc) from exc
+                    raise RoleFailed(f"{entry.endpoint.role}/{entry.endpoint.name}", exc) from exc
             if not progressed and running:
-                waiting = ", ".join(f"{ep.role}/{ep.name}" for ep, _, _ in running)
+                deadlines = [e.deadline for e in running if e.deadline is not None]
+                if deadlines:
+                    self.sleep(max(0.0, min(deadlines) - self.clock()))
+                    continue
+                waiting = ", ".join(f"{e.endpoint.role}/{e.endpoint.name}" for e in running)
                 raise Stopped(f"in-process run stuck: {waiting} wait for messages that nothing will send")
+
+    def _deadline(self, wait: Wait) -> float | None:
+        return None if wait is None else self.clock() + wait
+
+
+class _Running:
+    """A program the scheduler drives, and when its wait for an event runs out (None: never)."""
+
+    __slots__ = ("endpoint", "role", "program", "deadline")
+
+    def __init__(self, endpoint: LocalEndpoint, role: Role, program: Program, deadline: float | None) -> None:
+        self.endpoint, self.role, self.program, self.deadline = endpoint, role, program, deadline
 
 
 class _FromTap(BaseException):
     def __init__(self, original: BaseException) -> None:
         super().__init__(repr(original))
         self.original = original
-
-
-def _start(program: Program) -> bool:
-    try:
-        next(program)
-    except StopIteration:
-        return False
-    return True
 
 
 def _report(endpoint: LocalEndpoint, role: Role) -> None:

@@ -11,7 +11,7 @@ from collections import deque
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Message
 from etswarm.runtime.bus import Crashed, Stopped
-from etswarm.runtime.local_bus import LocalBus, LocalEndpoint, _report, _start
+from etswarm.runtime.local_bus import LocalBus, LocalEndpoint, _report
 
 
 class _Endpoint(LocalEndpoint):
@@ -38,10 +38,12 @@ class ShuffledBus(LocalBus):
         running = []
         for endpoint, role in roles:
             program = role.run()
-            if _start(program):
-                running.append((endpoint, role, program))
-            else:
+            try:
+                next(program)
+            except StopIteration:
                 _report(endpoint, role)
+                continue
+            running.append((endpoint, role, program))
         while running:
             held = [c for c, q in self.channels.items() if q]
             ready = [entry for entry in running if entry[0].inbox]

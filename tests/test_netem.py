@@ -183,8 +183,8 @@ def test_wall_clock_delays_in_milliseconds(tmp_path: Path, capsys: pytest.Captur
     err = capsys.readouterr().err
     assert "netem.delay: 3 -- 0 on the wall clock, which delays in milliseconds" in err
     assert 'netem.links."1->2".delay: 5 -- 0 on the wall clock' in err and '"2->1"' not in err
-    res = run(path, tmp_path / "o", "--clock", "wall", "--agents-per-process", "4")
-    assert res["complete"] and res["clock"] == "wall"
+    res = run(path, tmp_path / "o", "--clock", "wall", "--engine", "inprocess")  # (processes on the wall clock: test_distributed.py)
+    assert res["complete"] and res["clock"] == "wall" and res["engine"] == "inprocess"
     links = res["messages"]["per_link"]
     assert all(c["delayed"] == c["sent"] > 0 for c in links.values())
     assert sum(c["delivered"] for c in links.values()) == sum(c["sent"] for c in links.values())
