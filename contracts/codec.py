@@ -12,6 +12,7 @@ from typing import Any
 import msgpack
 import numpy as np
 from etswarm.contracts.columns import BroadcastColumns, DeliveryColumns, delivery_columns
+from etswarm.contracts.errors import EtswarmError
 from etswarm.contracts.messages import (
     CONTROLS,
     KINDS,
@@ -40,8 +41,8 @@ from etswarm.contracts.rows import SMALL, Rows
 VERSION = 4  # 3: Control and Report carry the run's capability token; 4: vectors by agent as columns (_vecs)
 
 
-class DecodeError(ValueError):
-    pass
+class DecodeError(EtswarmError, ValueError):
+    """A payload off the wire that is not a message of this schema: dropped and counted, never raised past a bus."""
 
 
 # -- field checks (each raises DecodeError naming the field) -----------------------------------------

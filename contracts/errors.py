@@ -1,4 +1,9 @@
-"""One small error hierarchy; the CLI maps it to exit codes (docs/cli.md)."""
+"""One error hierarchy; the CLI's one boundary (orchestrator/cli.py) maps it to exit codes (docs/cli.md).
+
+Every exception class etswarm defines derives from EtswarmError and carries its exit code: bad input
+(ScenarioError, PluginError) 2, a run that failed (RunError, Diverged, Stopped, Crashed, ...) 1, an
+interrupted study run 130. The one exception outside it is orchestrator/signals.py's Interrupted (exit 130),
+which like KeyboardInterrupt must not be an Exception (tests/test_structure.py holds this)."""
 from __future__ import annotations
 
 from dataclasses import dataclass

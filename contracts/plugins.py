@@ -14,8 +14,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from etswarm.contracts.errors import EXIT_BAD_INPUT, EtswarmError
 
-class PluginError(ValueError):
+
+class PluginError(EtswarmError, ValueError):
+    """A plug-in a scenario names (model, trigger rule) that cannot be found or loaded."""
+
+    exit_code = EXIT_BAD_INPUT
+
     def __init__(self, key: str, name: str, why: str) -> None:
         super().__init__(f"{key}: {name!r} -- {why}")
         self.key, self.name, self.why = key, name, why

@@ -14,6 +14,8 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from etswarm.contracts.errors import EtswarmError
+
 COUNT_BOUND = 1 << 53  # counts above this are no count of a run (and no longer exact as floats in JSON)
 SECONDS_BOUND = 1e9  # cpu_s, max_lag_s
 CATEGORIES = ("inter_agent", "sensing", "actuation", "barrier", "telemetry")
@@ -23,8 +25,8 @@ ITEMS_BOUND = 100_000  # values in a model's own plant checks
 Check = Callable[[Any, str], Any]  # (value, field path) -> the value to keep; raises Wrong
 
 
-class Wrong(ValueError):
-    pass
+class Wrong(EtswarmError, ValueError):
+    """A report's field that is not of its type or out of its bound (caught here, returned as a violation)."""
 
 
 def _count(value: Any, where: str) -> int:

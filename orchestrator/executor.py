@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from etswarm.contracts.errors import EXIT_INTERRUPTED, Problem, ScenarioError
+from etswarm.contracts.errors import EXIT_INTERRUPTED, EtswarmError, Problem, ScenarioError
 
 MODULE_BYTES = 4 * 1024 * 1024  # the scenario folder's Python files that travel with a task, at most
 OUTPUTS = ("results.json", "trace.csv", "trace.npz", "events.csv", "run.rrd")
@@ -42,16 +42,18 @@ def etswarm_version() -> str:
         return "unknown"
 
 
-class VersionMismatch(RuntimeError):
+class VersionMismatch(EtswarmError):
     """A worker whose etswarm is not the client's."""
 
 
-class ClusterLost(RuntimeError):
+class ClusterLost(EtswarmError):
     """The cluster went away during a study: what finished is kept, the rest runs on the next start."""
 
 
-class RunInterrupted(RuntimeError):
+class RunInterrupted(EtswarmError):
     """A run stopped by a signal on its worker: its partial results are no point of the study."""
+
+    exit_code = EXIT_INTERRUPTED
 
 
 @dataclass(frozen=True)

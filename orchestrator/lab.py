@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import msgpack
-from etswarm.contracts.errors import Problem, ScenarioError
+from etswarm.contracts.errors import EtswarmError, Problem, ScenarioError
 from etswarm.contracts.keys import check_name
 
 LAB_ROOT = "etswarm-lab"  # outside etswarm/<run id>/: daemons live across runs
@@ -57,7 +57,7 @@ def daemon_name_of(key: object) -> str:
     return str(key).split("/")[2]
 
 
-class LabError(Exception):
+class LabError(EtswarmError):
     """A signed message that does not verify, or is not what it says it is."""
 
 

@@ -13,10 +13,18 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from types import FrameType
 
+from etswarm.contracts.errors import EXIT_INTERRUPTED
+
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-class Interrupted(BaseException):  # like KeyboardInterrupt: no `except Exception` in a model's code may swallow it
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM during a command. Like KeyboardInterrupt, and unlike every other error of ours
+    (contracts/errors.py), it is no Exception: no `except Exception` in a model's or a user's code may
+    swallow it. The CLI's boundary maps it to exit code 130."""
+
+    exit_code = EXIT_INTERRUPTED
+
     def __init__(self, signum: int) -> None:
         super().__init__(signal.Signals(signum).name)
         self.signum = signum

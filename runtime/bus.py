@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from etswarm.contracts.admission import Dropped, Facts
+from etswarm.contracts.errors import EtswarmError
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Message
 
@@ -28,7 +29,7 @@ Program = Generator[Wait, Event, None]
 TIMEOUT: Event = ("timeout", None)
 
 
-class Stopped(Exception):
+class Stopped(EtswarmError):
     """The role was told to stop (or lost its orchestrator, or met a protocol error); `reason` says which."""
 
     def __init__(self, reason: str) -> None:
@@ -55,7 +56,7 @@ def describe_failure(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}{where}"
 
 
-class Crashed(Exception):
+class Crashed(EtswarmError):
     """A scripted fault (netem.faults kind = "crash"): the role ends as a crashed process would.
     Over Zenoh the process exits at once with CRASH_EXIT; in-process the run ends with this message."""
 

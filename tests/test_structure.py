@@ -115,3 +115,38 @@ def test_a_models_capabilities_are_asked_with_isinstance_never_looked_up_by_name
                     target = ast.unparse(node.args[0])
                     assert not any(word in target for word in ("model", "plant", "metric", "agent")), \
                         f"{path.relative_to(ROOT)}:{node.lineno} {node.func.id}({target}, ...)"
+
+
+OUTSIDE_THE_HIERARCHY = {
+    "orchestrator.signals.Interrupted": "a signal, like KeyboardInterrupt: no `except Exception` may swallow it",
+    "runtime.local_bus._FromTap": "carries an orchestrator tap's own exception (Ctrl-C, Diverged) through a role's code untouched",
+}
+
+
+def test_every_error_of_ours_is_an_etswarm_error_with_its_exit_code() -> None:
+    """One hierarchy (issue 29.4): each exception class the package defines derives from EtswarmError,
+    which the CLI's one boundary maps to an exit code, except the two that must not be an Exception."""
+    import importlib
+
+    from etswarm.contracts.errors import EtswarmError
+
+    found = []
+    for folder in ("contracts", "runtime", "agent", "plant", "netem", "models", "orchestrator"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            if path.name == "__main__.py":
+                continue
+            module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+            classes = [node.name for node in ast.walk(ast.parse(path.read_text())) if isinstance(node, ast.ClassDef)]
+            if not classes:
+                continue
+            loaded = importlib.import_module("etswarm." + module.removesuffix(".__init__"))
+            for name in classes:
+                cls = getattr(loaded, name, None)
+                if isinstance(cls, type) and issubclass(cls, BaseException):
+                    found.append(f"{module}.{name}")
+                    if f"{module}.{name}" in OUTSIDE_THE_HIERARCHY:
+                        assert not issubclass(cls, Exception) and isinstance(getattr(cls, "exit_code", 130), int)
+                        continue
+                    assert issubclass(cls, EtswarmError), f"{module}.{name} is not an EtswarmError"
+                    assert cls.exit_code in (0, 1, 2, 130), f"{module}.{name}.exit_code = {cls.exit_code}"
+    assert len(found) >= 15 and set(OUTSIDE_THE_HIERARCHY) <= set(found), found
