@@ -24,8 +24,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from etswarm.contracts.scenario import parse  # noqa: E402
-from etswarm.orchestrator.commands.run import execute, run_options  # noqa: E402
-from etswarm.orchestrator.executor import executor_named, ordered_map  # noqa: E402
+from etswarm.orchestrator.engines.execute import execute, run_options  # noqa: E402
+from etswarm.orchestrator.studies.executor import executor_named, ordered_map  # noqa: E402
 
 LOSS = (0.0, 0.05, 0.10, 0.20)
 DELAY_MS = (0, 2, 5, 10)

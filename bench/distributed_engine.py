@@ -34,10 +34,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from etswarm.contracts.scenario import load  # noqa: E402
-from etswarm.orchestrator import inprocess  # noqa: E402
-from etswarm.orchestrator.collector import Collector  # noqa: E402
+from etswarm.orchestrator.engines import inprocess  # noqa: E402
+from etswarm.orchestrator.engines.collector import Collector  # noqa: E402
+from etswarm.orchestrator.outputs.record import Recorder  # noqa: E402
 from etswarm.orchestrator.ports import free_endpoint  # noqa: E402
-from etswarm.orchestrator.record import Recorder  # noqa: E402
 from etswarm.runtime.zenoh_setup import BLOCK, zenoh_config  # noqa: E402
 
 IDLE_S = 300e-6

@@ -26,8 +26,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from etswarm.contracts.scenario import parse  # noqa: E402
-from etswarm.orchestrator.commands.run import execute, run_options  # noqa: E402
-from etswarm.orchestrator.executor import executor_named, ordered_map  # noqa: E402
+from etswarm.orchestrator.engines.execute import execute, run_options  # noqa: E402
+from etswarm.orchestrator.studies.executor import executor_named, ordered_map  # noqa: E402
 
 P_UP = (0.3, 0.5, 0.7, 0.9, 1.0)  # at 1 Hz
 RATES = (0.5, 5.0)  # Hz, at p = 0.5 (1 Hz is in the p sweep)

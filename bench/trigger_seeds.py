@@ -42,8 +42,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from etswarm.contracts.scenario import parse  # noqa: E402
-from etswarm.orchestrator.commands.run import execute, run_options  # noqa: E402
-from etswarm.orchestrator.executor import executor_named, ordered_map  # noqa: E402
+from etswarm.orchestrator.engines.execute import execute, run_options  # noqa: E402
+from etswarm.orchestrator.studies.executor import executor_named, ordered_map  # noqa: E402
 
 N, P_EDGE, DT, DURATION = 10, 0.3, 0.001, 10.0
 IAE_SLACK = 1.25  # tuned points: IAE within 25% of continuous broadcast's on every training seed

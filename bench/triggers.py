@@ -41,8 +41,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from etswarm.contracts.scenario import parse  # noqa: E402
-from etswarm.orchestrator.commands.run import execute, run_options  # noqa: E402
-from etswarm.orchestrator.executor import executor_named, ordered_map  # noqa: E402
+from etswarm.orchestrator.engines.execute import execute, run_options  # noqa: E402
+from etswarm.orchestrator.studies.executor import executor_named, ordered_map  # noqa: E402
 
 LINEAR = {"consensus_fixed": ROOT / "scenarios" / "consensus_fixed.toml", "consensus_switching": ROOT / "scenarios" / "consensus_switching.toml",
           "containment": ROOT / "scenarios" / "containment.toml"}
@@ -291,7 +291,7 @@ def zeno(names: list[str], executor: Any) -> int:
 
 def check_distributed(names: list[str]) -> int:
     """Every point of the tables (bench/triggers.json), once in each engine: the same broadcasts per agent?"""
-    from etswarm.orchestrator.commands.run import execute, run_options
+    from etswarm.orchestrator.engines.execute import execute, run_options
 
     stored = json.loads((ROOT / "bench" / "triggers.json").read_text())
     bad = 0

@@ -11,7 +11,7 @@ The codec (contracts/codec.py) checks each field's type; this checks meaning:
 - a Control or a Report carries the run's capability (a random token the orchestrator puts in every
   process's configuration): a stop, a go or an end-of-run report comes from the run or is dropped.
 A message of the right kind, owner and shape whose content is made up cannot be told from a real one
-here: authentication and access control (orchestrator/auth.py) keep such senders out.
+here: authentication and access control (orchestrator/cluster/auth.py) keep such senders out.
 """
 from __future__ import annotations
 

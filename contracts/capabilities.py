@@ -73,7 +73,7 @@ class StatesInPlane(Protocol):
 @runtime_checkable
 class DrawsFigures(Protocol):
     def figures(self, s: Scenario, fig: Any) -> None:
-        """Its own figures for `etswarm report` (orchestrator/report.py Figures)."""
+        """Its own figures for `etswarm report` (orchestrator/outputs/figures.py Figures)."""
         ...
 
 

@@ -5,7 +5,7 @@ bodies into results.json's counts. A process of the run holds the run's token, s
 compromised one can put any map there; `checked(role, body)` is the one door through which a body
 reaches the counts: each known field of the role is checked against its type and bound, an unknown
 field is dropped, and what was wrong is returned, naming the field, the value and what is expected.
-The orchestrator then ends the run as incomplete naming the process (orchestrator/collector.py), instead
+The orchestrator then ends the run as incomplete naming the process (orchestrator/engines/collector.py), instead
 of crashing on a string where a count belongs or writing a count no run can produce.
 """
 from __future__ import annotations

@@ -11,9 +11,9 @@ import dataclasses
 import sys
 
 from etswarm.contracts.scenario import load
-from etswarm.orchestrator import inprocess
-from etswarm.orchestrator.collector import Collector
-from etswarm.orchestrator.record import Recorder, build_results
+from etswarm.orchestrator.engines import inprocess
+from etswarm.orchestrator.engines.collector import Collector
+from etswarm.orchestrator.outputs.record import Recorder, build_results
 
 
 def main(argv: list[str]) -> int:

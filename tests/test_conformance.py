@@ -1,4 +1,4 @@
-"""check_model (orchestrator/conformance.py): every shipped model and the Kuramoto example pass it, and
+"""check_model (orchestrator/studies/conformance.py): every shipped model and the Kuramoto example pass it, and
 a model that breaks a rule is named with the check it failed."""
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 from etswarm.orchestrator.cli import main
-from etswarm.orchestrator.conformance import ModelCheckFailed, check_model
+from etswarm.orchestrator.studies.conformance import ModelCheckFailed, check_model
 
 from tests.helpers import ROOT, SCENARIOS
 

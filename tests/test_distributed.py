@@ -372,7 +372,7 @@ def test_a_listening_port_already_taken_ends_the_run_at_once_and_names_it(tmp_pa
     """The CI failure this guards against: the plant's port was taken before the plant listened, and the
     run waited 30 s for a "hub". Now the plant stops at once with the endpoint and the OS's reason,
     the run fails naming it, and no process of the run is left."""
-    from etswarm.orchestrator.launcher import Launcher
+    from etswarm.orchestrator.engines.launcher import Launcher
 
     reserve = Launcher._reserve
     with socket.socket() as taken:
@@ -456,8 +456,8 @@ def test_wall_clock_run_is_paced_and_reports_its_lateness(tmp_path: Path) -> Non
     for i in ref["broadcasts"]:
         assert 1 <= res["broadcasts"][i] <= 3000
     assert all(e is not None and math.isfinite(e) for e in res["final_error"].values())
-    from etswarm.orchestrator.results import Results
-    from etswarm.orchestrator.summary import summary
+    from etswarm.orchestrator.outputs.results import Results
+    from etswarm.orchestrator.outputs.summary import summary
     text = summary(Results.from_json(res))
     held = res["wall"]["missing_inputs"]
     assert f"{res['wall']['late_samples']} samples started more than dt late" in text

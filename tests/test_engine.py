@@ -13,7 +13,7 @@ from typing import Any
 
 import pytest
 from etswarm.orchestrator.cli import main
-from etswarm.orchestrator.record import write_atomic
+from etswarm.orchestrator.outputs.record import write_atomic
 
 from tests.helpers import SCENARIOS, raw, small, write
 
@@ -114,7 +114,7 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path: Path) -> N
 
 
 def test_interrupted_run_writes_partial_results(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from etswarm.orchestrator import progress
+    from etswarm.orchestrator.outputs import progress
 
     def interrupt(self: progress.ProgressBar, done: int) -> None:
         if done == 300:
@@ -192,7 +192,7 @@ def test_a_signal_ends_an_in_process_run_with_its_partial_results(tmp_path: Path
 def test_progress_off_a_terminal_is_a_line_every_few_seconds(monkeypatch: pytest.MonkeyPatch) -> None:
     import io
 
-    from etswarm.orchestrator import progress
+    from etswarm.orchestrator.outputs import progress
 
     clock = [100.0]
     monkeypatch.setattr(progress.time, "monotonic", lambda: clock[0])

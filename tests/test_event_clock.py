@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from etswarm.agent.lookahead import AgentAhead
 from etswarm.contracts.scenario import load
-from etswarm.orchestrator import inprocess
 from etswarm.orchestrator.cli import main
+from etswarm.orchestrator.engines import inprocess
 from etswarm.plant.tapes import InputTape
 
 from tests.helpers import ROOT, raw, write
@@ -140,7 +140,7 @@ def test_the_protocol_does_not_depend_on_who_is_quicker(tmp_path: Path, monkeypa
     ("consensus_fixed", 3, {"duplicate": 0.2}, "direct"), ("consensus_switching", 2, {"loss": 0.2}, "hub")])
 def test_distributed_event_clock_equals_the_lock_step_run(tmp_path: Path, name: str, per_process: int, netem: dict[str, Any],
                                                           data_path: str) -> None:
-    """Over Zenoh, on both data paths, with the run's secret and access control (orchestrator/auth.py)."""
+    """Over Zenoh, on both data paths, with the run's secret and access control (orchestrator/cluster/auth.py)."""
     path = write(tmp_path, short(name, 3.0, netem=netem) if netem else short(name, 3.0))
     run(path, tmp_path / "lock")
     dist = run(path, tmp_path / "event", "--clock", "event", "--agents-per-process", str(per_process), "--data-path", data_path,

@@ -137,7 +137,7 @@ def test_the_time_to_10_percent_is_of_the_formation_error_the_figure_draws() -> 
     """One definition (TotalsItsError): the sum over pairs, within 10% of its initial value. Here agent
     1's error rises to 2 (above 10% of the largest initial error, 10) while the total falls below 10%
     of its own initial value: the run is within 10% from then on, by the formation error."""
-    from etswarm.orchestrator.record import Trace, error_series, time_to
+    from etswarm.orchestrator.outputs.record import Trace, error_series, time_to
 
     s = load(SHIPPED)
     trace = Trace(list(s.followers), 2)
@@ -236,8 +236,8 @@ def test_both_engines_give_the_same_sensing_counts_trace_and_events(tmp_path: Pa
 
 
 def test_a_run_that_breaks_the_checks_fails_regress(tmp_path: Path) -> None:
-    from etswarm.orchestrator.regress import Tolerance, compare
-    from etswarm.orchestrator.results import Results
+    from etswarm.orchestrator.outputs.results import Results
+    from etswarm.orchestrator.studies.regress import Tolerance, compare
 
     path = tmp_path / "f.toml"
     path.write_text(to_toml(shipped(0.01)))

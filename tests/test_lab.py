@@ -11,9 +11,9 @@ import msgpack
 import pytest
 from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.contracts.placement import LOCAL, PlacementTable, parse_table, place
-from etswarm.orchestrator.commands.run import run_options
-from etswarm.orchestrator.daemon import Daemon
-from etswarm.orchestrator.lab import FRESH_S, LabError, Secret, open_reply, request
+from etswarm.orchestrator.cluster.daemon import Daemon
+from etswarm.orchestrator.cluster.secret import FRESH_S, LabError, Secret, open_reply, request
+from etswarm.orchestrator.engines.execute import run_options
 
 from tests.test_daemons import secret_file
 
@@ -182,7 +182,7 @@ def test_a_site_starts_its_processes_a_few_at_a_time_and_the_next_as_one_is_up(t
     import subprocess
     import sys
 
-    from etswarm.orchestrator.daemon import Site, pids
+    from etswarm.orchestrator.cluster.daemon import Site, pids
     from etswarm.orchestrator.processes import Process, reap
 
     router = subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()"], stdin=subprocess.PIPE, stdout=subprocess.PIPE)  # until its stdin closes
@@ -208,7 +208,7 @@ def test_a_site_starts_its_processes_a_few_at_a_time_and_the_next_as_one_is_up(t
 
 
 def test_a_site_router_says_listening_or_why_not_and_ends_when_its_stdin_closes(tmp_path: Path) -> None:
-    """orchestrator/site_router.py's lines to the daemon: "listening" once its session is open (the hub
+    """orchestrator/cluster/site_router.py's lines to the daemon: "listening" once its session is open (the hub
     it connects to may come later: routers retry), "failed WHY" and exit 1 when it cannot listen."""
     import json
     import socket
@@ -221,7 +221,7 @@ def test_a_site_router_says_listening_or_why_not_and_ends_when_its_stdin_closes(
     config.write_text(json.dumps({}))
 
     def router(port: int) -> subprocess.Popen[str]:
-        return subprocess.Popen([sys.executable, "-P", "-m", "etswarm.orchestrator.site_router", "--config", str(config),
+        return subprocess.Popen([sys.executable, "-P", "-m", "etswarm.orchestrator.cluster.site_router", "--config", str(config),
                                  "--listen", f"tcp/127.0.0.1:{port}", "--connect", f"tcp/127.0.0.1:{free_port()}", "--run", "r1",
                                  "--lease", "10"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 

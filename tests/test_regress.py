@@ -97,7 +97,7 @@ def test_two_files_of_one_name_are_refused_and_a_failed_run_is_no_baseline(tmp_p
 def test_each_clock_keeps_its_own_tolerance() -> None:
     """A baseline recorded on the virtual clock (tolerance 0) is checked on the wall clock with the wall
     clock's defaults, 5% and 0.25, not with the virtual clock's zero (they were applied before)."""
-    from etswarm.orchestrator.regress import Tolerance, tolerances
+    from etswarm.orchestrator.studies.regress import Tolerance, tolerances
 
     flat = {"messages": 0, "messages_pct": 0.0, "error_rel": 1e-9}  # as earlier versions wrote it: the virtual clock's
     assert tolerances(flat, "virtual") == Tolerance(0, 0.0, 1e-9)

@@ -10,8 +10,8 @@ import pytest
 from etswarm.contracts.messages import Report
 from etswarm.contracts.reports import checked
 from etswarm.contracts.scenario import parse
-from etswarm.orchestrator.collector import Collector
-from etswarm.orchestrator.record import Recorder
+from etswarm.orchestrator.engines.collector import Collector
+from etswarm.orchestrator.outputs.record import Recorder
 
 from tests.helpers import small
 

@@ -10,7 +10,7 @@ from etswarm.contracts.messages import Actuate, Broadcast, Broadcasts, Delivery,
 from etswarm.contracts.scenario import parse
 from etswarm.models.consensus.design import design
 from etswarm.netem.role import NetemRole
-from etswarm.orchestrator.configs import role_configs
+from etswarm.orchestrator.engines.role_configs import role_configs
 from etswarm.plant.linear import zoh
 from etswarm.plant.role import PlantRole
 from etswarm.runtime.bus import Stopped

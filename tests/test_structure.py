@@ -44,7 +44,7 @@ def test_no_role_module_branches_on_the_name_of_a_clock() -> None:
 
 def test_the_sample_protocol_is_written_once() -> None:
     """Only runtime/protocol.py makes the lock-step markers (Round, Routed) or waits for events."""
-    for path in [*ROOT.glob("agent/*.py"), *ROOT.glob("plant/*.py"), *ROOT.glob("netem/*.py"), *ROOT.glob("orchestrator/*.py")]:
+    for path in [*ROOT.glob("agent/*.py"), *ROOT.glob("plant/*.py"), *ROOT.glob("netem/*.py"), *ROOT.glob("orchestrator/**/*.py")]:
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
@@ -81,7 +81,7 @@ def test_each_model_is_one_package_that_nothing_outside_it_imports() -> None:
     orchestrator reach it only through the model interface and the `etswarm.models` entry points."""
     assert not [p.name for p in (ROOT / "models").glob("*.py") if p.name != "__init__.py"], "a model module outside a model package"
     found = set()
-    for path in [*ROOT.glob("*/*.py"), *ROOT.glob("*/*/*.py")]:
+    for path in [*ROOT.glob("*/*.py"), *ROOT.glob("*/*/*.py"), *ROOT.glob("*/*/*/*.py")]:
         rel = path.relative_to(ROOT).as_posix()
         if rel.split("/")[0] in ("tests", "bench", "scripts", "examples", "docs"):
             continue
@@ -150,3 +150,35 @@ def test_every_error_of_ours_is_an_etswarm_error_with_its_exit_code() -> None:
                     assert issubclass(cls, EtswarmError), f"{module}.{name} is not an EtswarmError"
                     assert cls.exit_code in (0, 1, 2, 130), f"{module}.{name}.exit_code = {cls.exit_code}"
     assert len(found) >= 15 and set(OUTSIDE_THE_HIERARCHY) <= set(found), found
+
+
+# The orchestrator's jobs, each a package (issue 29.1), and who may import whom: a package imports only
+# those below it; the modules at the top are what the packages share.
+ORCHESTRATOR_SHARED = {"__init__", "__main__", "cli", "signals", "ports", "processes"}
+ORCHESTRATOR_LAYERS = {  # package -> the orchestrator packages it may import (besides itself and the shared modules)
+    "outputs": set(),
+    "cluster": set(),
+    "engines": {"outputs", "cluster"},
+    "studies": {"engines", "outputs"},
+    "commands": {"studies", "engines", "outputs", "cluster"},
+}
+
+
+def test_the_orchestrator_is_its_jobs_apart_and_each_imports_only_those_below_it() -> None:
+    top = {p.stem for p in (ROOT / "orchestrator").glob("*.py")}
+    packages = {p.name for p in (ROOT / "orchestrator").iterdir() if p.is_dir() and (p / "__init__.py").exists()}
+    assert top == ORCHESTRATOR_SHARED, f"modules at the orchestrator's top beyond what its packages share: {sorted(top - ORCHESTRATOR_SHARED)}"
+    assert packages == set(ORCHESTRATOR_LAYERS), packages
+    for path in (ROOT / "orchestrator").rglob("*.py"):
+        rel = path.relative_to(ROOT / "orchestrator")
+        own = rel.parts[0] if len(rel.parts) > 1 else None
+        for name in imports(path):
+            if not name.startswith("etswarm.orchestrator."):
+                continue
+            other = name.split(".")[2]
+            if other in ORCHESTRATOR_SHARED or other == own:
+                continue
+            if own is None:
+                assert path.stem in ("cli", "__main__"), f"orchestrator/{rel} (shared) imports {name}"
+                continue
+            assert other in ORCHESTRATOR_LAYERS[own], f"orchestrator/{rel} imports {name}: {own} may import {sorted(ORCHESTRATOR_LAYERS[own])}"

@@ -1,4 +1,4 @@
-"""Studies on an executor (orchestrator/executor.py, orchestrator/study.py): a real Dask scheduler and two
+"""Studies on an executor (orchestrator/studies/executor.py, orchestrator/studies/study.py): a real Dask scheduler and two
 worker processes on loopback, started and stopped here, against the local pool, byte for byte."""
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 from etswarm.contracts.errors import ScenarioError
 from etswarm.orchestrator.cli import main
-from etswarm.orchestrator.executor import RunTask, VersionMismatch, etswarm_version, executor_named, run_task
+from etswarm.orchestrator.studies.executor import RunTask, VersionMismatch, etswarm_version, executor_named, run_task
 
 from tests.helpers import ROOT, SCENARIOS
 

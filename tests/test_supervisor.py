@@ -15,12 +15,12 @@ import pytest
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.messages import Report, Telemetry
 from etswarm.contracts.scenario import parse
-from etswarm.orchestrator.collector import Collector
-from etswarm.orchestrator.joining import not_ready
+from etswarm.orchestrator.engines.collector import Collector
+from etswarm.orchestrator.engines.remote import not_ready
+from etswarm.orchestrator.engines.supervisor import Supervisor
+from etswarm.orchestrator.outputs.record import Recorder
 from etswarm.orchestrator.processes import Process, reap
-from etswarm.orchestrator.record import Recorder
 from etswarm.orchestrator.signals import Interrupted
-from etswarm.orchestrator.supervisor import Supervisor
 
 from tests.helpers import small
 
@@ -74,7 +74,7 @@ def test_start_up_names_a_process_stopped_before_its_token_after_the_lease_not_a
 
 
 def test_start_up_names_a_process_that_lags_far_behind_the_others(monkeypatch: pytest.MonkeyPatch) -> None:
-    import etswarm.orchestrator.supervisor as supervisor
+    import etswarm.orchestrator.engines.supervisor as supervisor
 
     monkeypatch.setattr(supervisor, "STRAGGLER_S", 0.5)
     sup, events, procs = setup()

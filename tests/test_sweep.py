@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 from etswarm.orchestrator.cli import main
-from etswarm.orchestrator.sweep import parse_set
+from etswarm.orchestrator.studies.sweep import parse_set
 
 from tests.helpers import small, write
 
@@ -25,7 +25,7 @@ def test_sweep_table_and_reproducibility(tmp_path: Path, capsys: pytest.CaptureF
     rows = json.loads((tmp_path / "a" / "sweep.json").read_text())
     assert [r["setting"] for r in rows] == [{"netem.loss": a, "trigger.heartbeat": b} for a in (0, 0.3) for b in (0, 20)]
     assert rows[0]["dropped"] == 0 and rows[2]["dropped"] > 0 and rows[3]["heartbeats"] > 0
-    for row in rows:  # one definition of the times to 10% and 1%: the run's own (orchestrator/record.py error_series)
+    for row in rows:  # one definition of the times to 10% and 1%: the run's own (orchestrator/outputs/record.py error_series)
         name = "-".join(f"{k}={v}" for k, v in row["setting"].items())
         res = json.loads((tmp_path / "a" / name / "results.json").read_text())
         assert (row["time_to_10pct_s"], row["time_to_1pct_s"]) == (res["time_to_10pct_s"], res["time_to_1pct_s"])
@@ -56,7 +56,7 @@ def test_a_swept_trigger_key_that_another_key_overrides_is_refused_with_the_key_
     """threshold = "certified" takes the certified c_i: sweeping trigger.c would run one scenario
     twice. The sweep is refused before anything runs, naming what wins and how to change it; a trigger
     key that does reach the agents is not named, and with threshold = "given" the same sweep runs."""
-    from etswarm.orchestrator.sweep import unused_keys
+    from etswarm.orchestrator.studies.sweep import unused_keys
 
     data = small(0.05)
     data["trigger"]["threshold"] = "certified"

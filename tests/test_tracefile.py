@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from etswarm.orchestrator import tracefile
 from etswarm.orchestrator.cli import main
+from etswarm.orchestrator.outputs import tracefile
 
 from tests.helpers import small, write
 

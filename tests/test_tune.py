@@ -1,4 +1,4 @@
-"""etswarm tune: per-agent thresholds that minimise messages at a target error (orchestrator/tune.py)."""
+"""etswarm tune: per-agent thresholds that minimise messages at a target error (orchestrator/studies/tune.py)."""
 from __future__ import annotations
 
 import json
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 from etswarm.orchestrator.cli import main
-from etswarm.orchestrator.tune import Tuner
+from etswarm.orchestrator.studies.tune import Tuner
 
 from tests.helpers import to_toml
 

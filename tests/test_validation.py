@@ -326,8 +326,8 @@ def test_the_in_process_engine_refuses_options_it_would_ignore(tmp_path: Path, c
 def test_the_summary_speaks_the_users_words(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     import json
 
-    from etswarm.orchestrator.results import Results
-    from etswarm.orchestrator.summary import summary
+    from etswarm.orchestrator.outputs.results import Results
+    from etswarm.orchestrator.outputs.summary import summary
 
     assert main(["run", str(SCENARIOS / "consensus_fixed.toml"), "--engine", "inprocess", "--out", str(tmp_path)]) == 0
     text = capsys.readouterr().out
@@ -427,10 +427,10 @@ def test_every_error_of_etswarm_crosses_a_process_boundary_whole() -> None:
     from etswarm.contracts.errors import Problem, RunError, ScenarioError
     from etswarm.contracts.plugins import PluginError
     from etswarm.contracts.reports import Wrong
-    from etswarm.orchestrator.conformance import ModelCheckFailed
-    from etswarm.orchestrator.executor import ClusterLost, RunInterrupted, VersionMismatch
-    from etswarm.orchestrator.lab import LabError
-    from etswarm.orchestrator.record import Diverged
+    from etswarm.orchestrator.cluster.secret import LabError
+    from etswarm.orchestrator.outputs.record import Diverged
+    from etswarm.orchestrator.studies.conformance import ModelCheckFailed
+    from etswarm.orchestrator.studies.executor import ClusterLost, RunInterrupted, VersionMismatch
     from etswarm.runtime.bus import Crashed, RoleFailed, Stopped
 
     errors: list[BaseException] = [

@@ -94,7 +94,7 @@ class Watcher:
 
 
 def monitor_file(out: Path) -> Path:
-    """The credentials a local run makes for tools that watch it (orchestrator/auth.py)."""
+    """The credentials a local run makes for tools that watch it (orchestrator/cluster/auth.py)."""
     return out / ".auth" / "monitor-main.json"
 
 

@@ -1,4 +1,4 @@
-"""etswarm check-model FILE: the conformance check of a model on a short run of the scenario (orchestrator/conformance.py)."""
+"""etswarm check-model FILE: the conformance check of a model on a short run of the scenario (orchestrator/studies/conformance.py)."""
 from __future__ import annotations
 
 import argparse
@@ -18,7 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
-    from etswarm.orchestrator.conformance import check_model
+    from etswarm.orchestrator.studies.conformance import check_model
 
     for name in check_model(args.file, duration=args.duration, distributed=not args.inprocess_only):
         print(f"ok  {name}")

@@ -32,8 +32,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
-    from etswarm.orchestrator.daemon import Daemon
-    from etswarm.orchestrator.lab import Secret
+    from etswarm.orchestrator.cluster.daemon import Daemon
+    from etswarm.orchestrator.cluster.secret import Secret
 
     problems = []
     name = args.name or socket.gethostname().split(".")[0]

@@ -1,4 +1,4 @@
-"""etswarm export DIR: the trace.csv of a run whose trace was written as trace.npz (orchestrator/tracefile.py)."""
+"""etswarm export DIR: the trace.csv of a run whose trace was written as trace.npz (orchestrator/outputs/tracefile.py)."""
 from __future__ import annotations
 
 import argparse
@@ -8,7 +8,7 @@ from etswarm.contracts.errors import EXIT_OK, Problem, ScenarioError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    from etswarm.orchestrator.tracefile import CSV_LIMIT
+    from etswarm.orchestrator.outputs.tracefile import CSV_LIMIT
 
     p = sub.add_parser("export", help="write a run's trace.csv from its trace.npz",
                        description=f"A run writes its trace as trace.npz above {CSV_LIMIT:,} values (samples x columns) unless "
@@ -18,7 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
-    from etswarm.orchestrator.tracefile import export_csv
+    from etswarm.orchestrator.outputs.tracefile import export_csv
 
     try:
         path = export_csv(args.dir)

@@ -16,7 +16,7 @@ from etswarm.contracts.capabilities import GeneratesScenarios
 from etswarm.contracts.errors import EXIT_OK, Problem, ScenarioError
 from etswarm.contracts.scenario import DEFAULT_MODEL, model_named, parse
 from etswarm.contracts.toml_writer import dumps
-from etswarm.orchestrator.record import write_atomic
+from etswarm.orchestrator.outputs.record import write_atomic
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

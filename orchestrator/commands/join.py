@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 
 from etswarm.contracts.errors import Problem, ScenarioError
-from etswarm.orchestrator.configs import remote_host
+from etswarm.orchestrator.engines.role_configs import remote_host
 from etswarm.runtime.process import lease_seconds, positive_seconds
 from etswarm.runtime.zenoh_setup import CONNECT_TIMEOUT_S, LEASE_S, zenoh_file_problem
 

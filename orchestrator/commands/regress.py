@@ -9,12 +9,12 @@ from typing import Any
 
 from etswarm.contracts.errors import EXIT_FAILED, EXIT_OK, Problem, ScenarioError
 from etswarm.contracts.scenario import load
-from etswarm.orchestrator.commands.run import run_options
-from etswarm.orchestrator.executor import RunDone, RunTask, etswarm_version, executor_named, folder_modules, run_task
-from etswarm.orchestrator.record import write_atomic
-from etswarm.orchestrator.regress import BASELINE_SCHEMA, compare, entry, per_clock, tolerances
-from etswarm.orchestrator.results import Results
-from etswarm.orchestrator.study import write_files
+from etswarm.orchestrator.engines.execute import run_options
+from etswarm.orchestrator.outputs.record import write_atomic
+from etswarm.orchestrator.outputs.results import Results
+from etswarm.orchestrator.studies.executor import RunDone, RunTask, etswarm_version, executor_named, folder_modules, run_task
+from etswarm.orchestrator.studies.regress import BASELINE_SCHEMA, compare, entry, per_clock, tolerances
+from etswarm.orchestrator.studies.study import write_files
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -5,7 +5,7 @@ import argparse
 from pathlib import Path
 
 from etswarm.contracts.errors import EXIT_OK
-from etswarm.orchestrator.report import FORMATS, write_report
+from etswarm.orchestrator.outputs.figures import FORMATS, write_report
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

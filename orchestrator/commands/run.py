@@ -4,20 +4,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
-from typing import Any
 
-from etswarm.contracts.capabilities import SwitchesThreshold, Warns
-from etswarm.contracts.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, RunError, ScenarioError
+from etswarm.contracts.capabilities import Warns
+from etswarm.contracts.errors import EXIT_INTERRUPTED, Problem, ScenarioError
 from etswarm.contracts.keys import new_run_id
-from etswarm.contracts.model import event_clock_problem
-from etswarm.contracts.scenario import MAX_SAMPLES, Scenario, load
-from etswarm.orchestrator.joining import DATA_PATHS, hub_only_because
-from etswarm.orchestrator.options import CLOCKS, DEFAULTS, ENGINES, RunOptions
-from etswarm.orchestrator.progress import ProgressBar
-from etswarm.orchestrator.results import Results
-from etswarm.orchestrator.signals import Interrupted, interruptible
+from etswarm.contracts.scenario import MAX_SAMPLES, Scenario
+from etswarm.orchestrator.engines.execute import execute, prepare
+from etswarm.orchestrator.engines.remote import DATA_PATHS, hub_only_because
+from etswarm.orchestrator.engines.run_options import CLOCKS, DEFAULTS, ENGINES, RunOptions
 from etswarm.runtime.zenoh_setup import LEASE_S, NETWORK_LEASE_S
 
 # the engines, Zenoh, Rerun and SciPy are imported by the functions that use them: `etswarm --help`
@@ -80,23 +75,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.set_defaults(func=run)
 
 
-def run_options(**overrides: Any) -> RunOptions:
-    """The options of `etswarm run` with their defaults and `overrides`, checked."""
-    try:
-        return RunOptions(**overrides).check()
-    except TypeError as exc:
-        raise TypeError(f"run_options: {exc}") from None
-
-
-def prepare(file: str, opts: RunOptions) -> Scenario:
-    s = load(file, allow_long=opts.allow_long)
-    if opts.threshold is not None:
-        if not isinstance(s.model, SwitchesThreshold):
-            raise ScenarioError([Problem("--threshold", opts.threshold, f"a model with a threshold to switch; {s.model.name} has none")])
-        s = s.model.with_threshold(s, opts.threshold)
-    return s
-
-
 def remote_problems(opts: RunOptions, s: Scenario) -> None:
     unknown = sorted(opts.remote_ids - set(s.followers))
     if unknown:
@@ -110,14 +88,14 @@ def remote_problems(opts: RunOptions, s: Scenario) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from etswarm.orchestrator.live import LiveView
-    from etswarm.orchestrator.record import finite
-    from etswarm.orchestrator.summary import summary
+    from etswarm.orchestrator.outputs.live_view import LiveView
+    from etswarm.orchestrator.outputs.record import finite
+    from etswarm.orchestrator.outputs.summary import summary
 
     opts = RunOptions.from_args(args).check()
     s = prepare(args.file, opts)
     if getattr(args, "time", "sampled") == "continuous":
-        from etswarm.orchestrator.commands.continuous import main_from_run
+        from etswarm.orchestrator.engines.continuous import main_from_run
 
         if not args.grid > 0:
             raise ScenarioError([Problem("--grid", args.grid, "a positive number of seconds")])
@@ -152,81 +130,3 @@ def run(args: argparse.Namespace) -> int:
     elif live is not None:
         live.hold()
     return status
-
-
-def _output_folder(out: Path) -> None:
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        why = "it is a file" if out.is_file() else f"{exc.strerror}: {exc.filename}"
-        raise ScenarioError([Problem("--out", str(out), f"a folder for the run's files ({why})")]) from exc
-
-
-def execute(opts: RunOptions, s: Scenario, out: Path, listener: Any = None) -> tuple[Results, int]:
-    """Run a valid scenario as `opts` say; write results, trace, events and run.rrd to `out`."""
-    import numpy as np
-
-    with np.errstate(over="ignore", invalid="ignore"):  # a diverging run ends with Diverged, not with warnings
-        return _execute(opts, s, out, listener)
-
-
-def _execute(opts: RunOptions, s: Scenario, out: Path, listener: Any) -> tuple[Results, int]:
-    clock = s.netem.clock_problems(opts.clock)
-    if clock:
-        raise ScenarioError(clock)
-    if opts.clock == "event" and (why := event_clock_problem(s)) is not None:
-        raise ScenarioError([Problem("--clock", "event", f"a scenario the event clock runs exactly: {why}")])
-    d = s.model.design(s)
-    with interruptible():  # SIGTERM, or SIGINT even where it was ignored: partial results, exit 130
-        return _run(opts, s, d, out, listener)
-
-
-def _run(opts: RunOptions, s: Scenario, d: Any, out: Path, listener: Any) -> tuple[Results, int]:
-    from etswarm.orchestrator import inprocess
-    from etswarm.orchestrator.collector import Collector
-    from etswarm.orchestrator.lab import Secret
-    from etswarm.orchestrator.launcher import Launcher
-    from etswarm.orchestrator.record import Diverged, Recorder, build_results, write_run
-    from etswarm.orchestrator.recording import write_recording
-
-    rec = Recorder(s, listener=listener)
-    bar = ProgressBar(s.n_samples, s.name, enabled=None if not (opts.quiet or opts.json) else False)
-    started = time.monotonic()
-    complete, error, status = True, None, EXIT_OK
-    run_id = opts.run_id or new_run_id()
-    counted: dict[str, Any] = {}
-    engine: Launcher | Collector | None = None
-    try:  # a signal at any point from here on ends the run with the results so far
-        _output_folder(out)  # before anything runs: a run's results must have somewhere to go
-        if opts.engine == "inprocess":
-            engine = Collector(s, rec, bar)
-            inprocess.run(s, d, engine, run_id=run_id, clock=opts.clock)
-        else:
-            secret = Secret.load(opts.secret) if opts.secret is not None and opts.daemons is not None else None
-            engine = Launcher(s, d, rec, out=out, agents_per_process=opts.agents_per_process, listen=opts.listen,
-                              clock=opts.clock, zenoh_file=opts.zenoh_config, watchdog_s=opts.watchdog, progress=bar,
-                              run_id=run_id, remote_agents=opts.remote_ids, remote_roles=opts.remote_roles,
-                              join_timeout_s=opts.join_timeout, data_path=opts.data_path, daemons=opts.daemon_names, secret=secret,
-                              lease_s=opts.lease_s)
-            counted.update(engine.run())
-    except (KeyboardInterrupt, Interrupted) as exc:
-        name = exc.args[0] if isinstance(exc, Interrupted) else "SIGINT"
-        complete, error, status = False, f"interrupted ({name}) at sample {rec.samples_done}", EXIT_INTERRUPTED
-    except RunError as exc:
-        complete, error, status = False, str(exc), EXIT_FAILED
-        if isinstance(exc, Diverged):  # both engines end at the same sample; processes may have run ahead of it
-            rec.events = rec.events.before(rec.samples_done)
-    finally:
-        bar.close()
-    if engine is None:
-        engine = Collector(s, rec)
-    counted.update(engine.accounting() if isinstance(engine, Launcher) else engine.totals(control_sent=0, clock=opts.clock))
-    violations = (engine.collector if isinstance(engine, Launcher) else engine).violations
-    if violations and complete:  # a process reported what no run of it can: its counts are not results
-        more = f" (and {len(violations) - 1} more)" if len(violations) > 1 else ""
-        complete, error, status = False, f"a process of the run reported what no run can: {violations[0]}{more}", EXIT_FAILED
-    results = build_results(s, d, rec, engine=opts.engine, clock=opts.clock, run_id=run_id, complete=complete, error=error,
-                            wall_time_s=round(time.monotonic() - started, 3), **counted)
-    write_run(out, results, rec, opts.trace)
-    write_recording(out / "run.rrd", s, rec, results, run_id)
-    return results, status

@@ -10,12 +10,12 @@ from typing import Any
 
 from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, Problem, ScenarioError
 from etswarm.contracts.scenario import load, parse
-from etswarm.orchestrator.executor import RunTask, etswarm_version, executor_named, folder_modules
-from etswarm.orchestrator.record import write_atomic
-from etswarm.orchestrator.results import Results
-from etswarm.orchestrator.study import run_study
-from etswarm.orchestrator.sweep import failed_outcome, grid, outcome, parse_set, table, unused_keys
-from etswarm.orchestrator.tracefile import read as read_trace
+from etswarm.orchestrator.outputs.record import write_atomic
+from etswarm.orchestrator.outputs.results import Results
+from etswarm.orchestrator.outputs.tracefile import read as read_trace
+from etswarm.orchestrator.studies.executor import RunTask, etswarm_version, executor_named, folder_modules
+from etswarm.orchestrator.studies.study import run_study
+from etswarm.orchestrator.studies.sweep import failed_outcome, grid, outcome, parse_set, table, unused_keys
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

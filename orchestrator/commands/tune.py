@@ -11,8 +11,8 @@ from typing import Any
 from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_OK, Problem, ScenarioError
 from etswarm.contracts.scenario import load
 from etswarm.contracts.toml_writer import dumps, with_table_replaced
-from etswarm.orchestrator.executor import executor_named
-from etswarm.orchestrator.results import Results
+from etswarm.orchestrator.outputs.results import Results
+from etswarm.orchestrator.studies.executor import executor_named
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -35,9 +35,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def _evaluate(raw: dict[str, Any], source: str, base_dir: str | None, executor: Any) -> Any:
-    from etswarm.orchestrator.executor import RunTask, etswarm_version, folder_modules
-    from etswarm.orchestrator.study import run_one
-    from etswarm.orchestrator.tracefile import read as read_trace
+    from etswarm.orchestrator.outputs.tracefile import read as read_trace
+    from etswarm.orchestrator.studies.executor import RunTask, etswarm_version, folder_modules
+    from etswarm.orchestrator.studies.study import run_one
 
     modules, version = folder_modules(base_dir), etswarm_version()
     count = iter(range(1, 1 << 30))
@@ -68,7 +68,7 @@ def with_c(raw: dict[str, Any], c: dict[int, float]) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from etswarm.orchestrator.tune import Tuner
+    from etswarm.orchestrator.studies.tune import Tuner
 
     s = load(args.file)
     described = s.model.describe(s, s.model.design(s))

@@ -7,7 +7,7 @@ import sys
 from etswarm.contracts.capabilities import Warns
 from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_OK, ScenarioError
 from etswarm.contracts.scenario import MAX_SAMPLES, load
-from etswarm.orchestrator.summary import plural
+from etswarm.orchestrator.outputs.summary import plural
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

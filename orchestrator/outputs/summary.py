@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from etswarm.orchestrator.results import Results
+from etswarm.orchestrator.outputs.results import Results
 
 
 def _ms(v: float | None) -> str:

@@ -17,7 +17,7 @@ from etswarm.contracts.events import KIND_CODES, EventLog
 from etswarm.contracts.messages import Broadcast, Broadcasts, Report, Telemetries, Telemetry
 from etswarm.contracts.reports import checked
 from etswarm.contracts.scenario import Scenario
-from etswarm.orchestrator.record import Recorder
+from etswarm.orchestrator.outputs.record import Recorder
 
 PLUMBING = ("sensing", "leader_feed", "actuation", "barrier", "telemetry")
 

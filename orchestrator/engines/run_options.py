@@ -42,7 +42,7 @@ class RunOptions:
     allow_long: bool = False  # more than contracts/scenario.py MAX_SAMPLES samples
     daemons: str | None = None  # "all" or comma-separated daemon names: the agents run on those daemons
     secret: str | None = None  # the lab's secret file, shared with the daemons
-    trace: str = "auto"  # the trace's file: csv, npz, or auto (npz above orchestrator/tracefile.py CSV_LIMIT values)
+    trace: str = "auto"  # the trace's file: csv, npz, or auto (npz above orchestrator/outputs/tracefile.py CSV_LIMIT values)
     lease: float | None = None  # the Zenoh lease of every session of the run (None: LEASE_S, NETWORK_LEASE_S on daemons)
 
     @property

@@ -3,11 +3,11 @@
 The daemon keeps one Zenoh session in router mode for as long as it runs (its *lab router*): it
 listens on loopback and on the endpoints the user names, connects to the orchestrators' endpoint
 (`--connect`, retried for ever, so that it is there for every run that comes), declares its liveliness
-token (etswarm-lab/daemons/<name>) and answers signed requests on a queryable (orchestrator/lab.py):
+token (etswarm-lab/daemons/<name>) and answers signed requests on a queryable (orchestrator/cluster/secret.py):
 
 - `info`: its name, host, cores, slots and free slots, the runs it holds;
 - `spawn`: a run's processes placed here. For each run it starts a *site router* (a process of its
-  own, orchestrator/site_router.py: router mode, loopback only) with the run's users and access
+  own, orchestrator/cluster/site_router.py: router mode, loopback only) with the run's users and access
   control, connected to the run's hub, and starts the processes as clients of it, a few at a time:
   each authenticates as its own user and may put only on its own keys (checked at this first hop);
   the site router's link to the hub may bring in only what the other machines' processes own.
@@ -40,7 +40,7 @@ from typing import Any
 import msgpack
 import zenoh
 from etswarm.contracts.keys import Keys, check_name
-from etswarm.orchestrator.auth import (
+from etswarm.orchestrator.cluster.auth import (
     Subject,
     access_control,
     merged,
@@ -53,7 +53,7 @@ from etswarm.orchestrator.auth import (
     write_dictionary,
     write_private,
 )
-from etswarm.orchestrator.lab import LAB_RUN, LAB_USER, LabError, Nonces, Secret, daemon_query, daemon_token, reply
+from etswarm.orchestrator.cluster.secret import LAB_RUN, LAB_USER, LabError, Nonces, Secret, daemon_query, daemon_token, reply
 from etswarm.orchestrator.ports import endpoint, reserve_port
 from etswarm.orchestrator.processes import Process, reap, spawn
 from etswarm.runtime.zenoh_setup import NETWORK_LEASE_S, lease_problem, zenoh_config
@@ -81,7 +81,7 @@ def refusal(why: str) -> bytes:
 
 @dataclass
 class Site:
-    """One run's share of this machine: its site router (a process, orchestrator/site_router.py) and its processes."""
+    """One run's share of this machine: its site router (a process, orchestrator/cluster/site_router.py) and its processes."""
 
     run: str
     folder: Path
@@ -310,7 +310,7 @@ class Daemon:
         logs.mkdir(parents=True, exist_ok=True)
         try:
             with open(logs / "site-router.log", "wb") as log:
-                router = subprocess.Popen([sys.executable, "-P", "-m", "etswarm.orchestrator.site_router", "--config", str(auth / "router.json"),
+                router = subprocess.Popen([sys.executable, "-P", "-m", "etswarm.orchestrator.cluster.site_router", "--config", str(auth / "router.json"),
                                            "--listen", ep, *(a for e in self.connect for a in ("--connect", e)), "--run", run,
                                            "--lease", f"{lease_s:g}"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log,
                                           start_new_session=True)

@@ -15,8 +15,8 @@ from etswarm.contracts.errors import RunError
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.scenario import Scenario
 from etswarm.netem.role import NetemRole
-from etswarm.orchestrator.collector import Collector
-from etswarm.orchestrator.configs import NETEM, PLANT, hosts_of, role_configs
+from etswarm.orchestrator.engines.collector import Collector
+from etswarm.orchestrator.engines.role_configs import NETEM, PLANT, hosts_of, role_configs
 from etswarm.plant.role import PlantRole
 from etswarm.runtime.bus import Crashed, Role, Stopped
 from etswarm.runtime.local_bus import LocalBus, LocalEndpoint

@@ -16,8 +16,8 @@ import rerun as rr
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.scenario import Scenario
 from etswarm.contracts.topology import AgentId
+from etswarm.orchestrator.outputs.rrd import TIMELINE, blueprint
 from etswarm.orchestrator.ports import free_port
-from etswarm.orchestrator.recording import TIMELINE, blueprint
 from etswarm.orchestrator.signals import Interrupted, interruptible
 
 

@@ -29,7 +29,7 @@ def check(s: Scenario) -> None:
 
 
 def run_continuous(s: Scenario, out: Path, grid_s: float, quiet: bool = False) -> dict[str, Any]:
-    from etswarm.orchestrator.commands.run import execute, run_options
+    from etswarm.orchestrator.engines.execute import execute, run_options
 
     check(s)
     assert isinstance(s.model, RunsInContinuousTime)

@@ -1,7 +1,7 @@
 """A run's site router on a daemon's machine, in a process of its own:
-`python -P -m etswarm.orchestrator.site_router --config FILE --listen EP --connect EP --run RUN --lease S`.
+`python -P -m etswarm.orchestrator.cluster.site_router --config FILE --listen EP --connect EP --run RUN --lease S`.
 
-The daemon (orchestrator/daemon.py) starts one per run placed on it. It is a Zenoh router listening on
+The daemon (orchestrator/cluster/daemon.py) starts one per run placed on it. It is a Zenoh router listening on
 loopback for the run's processes on this machine, connected to the run's hub. It tells the daemon,
 one line each on standard output, what the daemon needs to know of the run:
 
@@ -47,7 +47,7 @@ class Lines:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m etswarm.orchestrator.site_router", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m etswarm.orchestrator.cluster.site_router", description=__doc__.split("\n\n")[0])
     p.add_argument("--config", required=True, metavar="FILE", help="the run's Zenoh settings for this router (users, access control, TLS)")
     p.add_argument("--listen", required=True, metavar="ENDPOINT", help="loopback, for the run's processes on this machine")
     p.add_argument("--connect", required=True, action="append", metavar="ENDPOINT", help="the run's hub")

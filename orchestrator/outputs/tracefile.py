@@ -123,7 +123,7 @@ def _read_csv(path: Path) -> TraceTable:
 
 def export_csv(run_dir: Path) -> Path:
     """Write run_dir/trace.csv from its trace.npz: the file `--trace csv` would have written."""
-    from etswarm.orchestrator.record import write_atomic
+    from etswarm.orchestrator.outputs.record import write_atomic
 
     path = run_dir / "trace.npz"
     if not path.is_file():

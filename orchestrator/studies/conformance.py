@@ -1,7 +1,7 @@
 """check_model: what a model author runs to know the model works in etswarm, in one line, the way
 PettingZoo's parallel_api_test checks an environment.
 
-    from etswarm.orchestrator.conformance import check_model
+    from etswarm.orchestrator.studies.conformance import check_model
     check_model("flock.toml")                       # or: etswarm check-model flock.toml
 
 On a short run of the scenario (its first `duration` seconds): the model's configs are plain data
@@ -103,7 +103,7 @@ def _plant_states(s: Scenario) -> str | None:
 
 
 def _run(s: Scenario, out: Path, **how: object) -> None:
-    from etswarm.orchestrator.commands.run import execute, run_options
+    from etswarm.orchestrator.engines.execute import execute, run_options
 
     execute(run_options(**{"engine": "inprocess", "quiet": True, "trace": "csv", **how}), s, out)
 

@@ -22,10 +22,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
 
-from etswarm.orchestrator.executor import ClusterLost, Executor, RunDone, RunInterrupted, RunTask, run_task
-from etswarm.orchestrator.progress import LINE_EVERY_S
-from etswarm.orchestrator.record import write_atomic
+from etswarm.orchestrator.outputs.progress import LINE_EVERY_S
+from etswarm.orchestrator.outputs.record import write_atomic
 from etswarm.orchestrator.signals import Interrupted, interruptible
+from etswarm.orchestrator.studies.executor import ClusterLost, Executor, RunDone, RunInterrupted, RunTask, run_task
 
 POINT = "point.json"
 SPOOL = ".spool"  # where the local pool's runs write their files before they are moved into their point's folder

@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from etswarm.orchestrator.results import Results
+from etswarm.orchestrator.outputs.results import Results
 
 BASELINE_SCHEMA = 1
 DEFAULT_ERROR_REL = {"virtual": 1e-9, "wall": 0.25}

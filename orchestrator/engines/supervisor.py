@@ -16,7 +16,7 @@ from typing import Any
 
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.messages import Broadcasts, Report, Telemetries, Telemetry
-from etswarm.orchestrator.collector import Collector
+from etswarm.orchestrator.engines.collector import Collector
 from etswarm.orchestrator.processes import EXIT_WAIT_S, Process
 from etswarm.orchestrator.signals import Interrupted
 

@@ -29,8 +29,8 @@ import rerun.blueprint as rrb
 from etswarm.contracts.capabilities import NamesItsError, Records, StatesInPlane
 from etswarm.contracts.scenario import Scenario
 from etswarm.netem.timeline import link_states
-from etswarm.orchestrator.record import Recorder
-from etswarm.orchestrator.results import Results
+from etswarm.orchestrator.outputs.record import Recorder
+from etswarm.orchestrator.outputs.results import Results
 
 TIMELINE = "sim_time"
 
@@ -156,7 +156,7 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
             stream.log(f"/links/{pair}", rr.StateChange(state=state))
     if isinstance(s.model, Records):  # the model's own entities (formation_stopgo: the animated scene)
         s.model.record(s, rec, stream)
-    from etswarm.orchestrator.summary import summary
+    from etswarm.orchestrator.outputs.summary import summary
 
     stream.log("/summary", rr.TextLog(summary(results, timing=False)), static=True)
     stream.disconnect()

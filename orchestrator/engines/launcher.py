@@ -30,18 +30,18 @@ from etswarm.contracts.keys import Keys, new_run_id, process_of
 from etswarm.contracts.messages import Control, Refusal
 from etswarm.contracts.placement import LOCAL, PlacementTable, place
 from etswarm.contracts.scenario import Scenario
-from etswarm.orchestrator.auth import RunAuth, Subject, any_agent, merged_owned, union
-from etswarm.orchestrator.collector import Collector
-from etswarm.orchestrator.configs import NETEM, hosts_of, role_configs
-from etswarm.orchestrator.daemon import SITE_USER
-from etswarm.orchestrator.fleet import Fleet
-from etswarm.orchestrator.joining import announce, choose_data_path, not_ready
-from etswarm.orchestrator.lab import LAB_ROOT, LAB_RUN, LAB_USER, Secret, daemon_tokens
+from etswarm.orchestrator.cluster.auth import RunAuth, Subject, any_agent, merged_owned, union
+from etswarm.orchestrator.cluster.client import Fleet
+from etswarm.orchestrator.cluster.daemon import SITE_USER
+from etswarm.orchestrator.cluster.secret import LAB_ROOT, LAB_RUN, LAB_USER, Secret, daemon_tokens
+from etswarm.orchestrator.engines.collector import Collector
+from etswarm.orchestrator.engines.remote import announce, choose_data_path, not_ready
+from etswarm.orchestrator.engines.role_configs import NETEM, hosts_of, role_configs
+from etswarm.orchestrator.engines.supervisor import Supervisor
+from etswarm.orchestrator.outputs.record import Diverged, Recorder
 from etswarm.orchestrator.ports import endpoint, reserve_port
 from etswarm.orchestrator.processes import EXIT_WAIT_S, Process, reap, spawn
-from etswarm.orchestrator.record import Diverged, Recorder
 from etswarm.orchestrator.signals import SIGNALS
-from etswarm.orchestrator.supervisor import Supervisor
 from etswarm.runtime.zenoh_setup import BLOCK, LEASE_S, listen_problem, up_events, zenoh_config
 
 STARTUP_TIMEOUT_S = 60.0
@@ -235,7 +235,7 @@ class Launcher:
     # -- on daemons -----------------------------------------------------------------------------------
     def _lab_auth(self) -> RunAuth:
         """The hub's users and access control on daemons: every password derived from the lab's secret
-        (orchestrator/lab.py), plant and netem as its own clients when they run here (each with its
+        (orchestrator/cluster/secret.py), plant and netem as its own clients when they run here (each with its
         keys), the site routers as one user that may bring in what any agent host owns and what plant
         and netem own when [placement] puts them on a daemon, the daemons' own sessions on the lab's keys."""
         assert self.secret is not None

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from etswarm.contracts.errors import Problem, ScenarioError
-from etswarm.orchestrator.results import Results
+from etswarm.orchestrator.outputs.results import Results
 
 
 def parse_set(text: str) -> tuple[str, list[Any]]:
@@ -99,7 +99,7 @@ def outcome(results: Results, trace_rows: list[list[str]], header: list[str]) ->
         "final_error_max": max(results.final_error.values()) if results.final_error else None,
         "final_error_norm": norms[-1] if norms else None,
         "initial_error_norm": norms[0] if norms else None,
-        "time_to_10pct_s": results.time_to_10pct_s,  # the run's own (orchestrator/record.py error_series): one definition
+        "time_to_10pct_s": results.time_to_10pct_s,  # the run's own (orchestrator/outputs/record.py error_series): one definition
         "time_to_1pct_s": results.time_to_1pct_s,
         "broadcasts": results.total_messages(),
         "heartbeats": sum(results.heartbeat_broadcasts.values()),

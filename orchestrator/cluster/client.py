@@ -2,7 +2,7 @@
 
 Daemons connect to the hub (a router) and declare etswarm-lab/daemons/<name>; the fleet watches those
 tokens (a daemon that dies is seen gone within its lease, at once when its process is killed),
-and asks each daemon by its queryable with requests signed with the lab's secret (orchestrator/lab.py).
+and asks each daemon by its queryable with requests signed with the lab's secret (orchestrator/cluster/secret.py).
 A reply that does not verify, or a daemon that refuses, ends the run with the daemon's own words.
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Any
 import msgpack
 import zenoh
 from etswarm.contracts.errors import RunError
-from etswarm.orchestrator.lab import LabError, Secret, daemon_name_of, daemon_query, daemon_tokens, open_reply, request
+from etswarm.orchestrator.cluster.secret import LabError, Secret, daemon_name_of, daemon_query, daemon_tokens, open_reply, request
 
 SETTLE_S = 1.5  # --daemons all: every daemon seen is taken once no new one has come for this long
 ASK_S = 30.0

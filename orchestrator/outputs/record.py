@@ -21,7 +21,7 @@ from etswarm.contracts.events import KIND_CODES, KIND_NAMES, EventLog
 from etswarm.contracts.rows import take_rows
 from etswarm.contracts.scenario import Scenario
 from etswarm.contracts.topology import AgentId
-from etswarm.orchestrator.results import Results
+from etswarm.orchestrator.outputs.results import Results
 
 
 class Trace:
@@ -234,9 +234,9 @@ def write_atomic(path: Path, text: str) -> None:
 
 
 def write_run(out: Path, results: Results, rec: Recorder, trace_form: str = "auto") -> None:
-    """The trace (trace.csv, or trace.npz for a large one: orchestrator/tracefile.py) and events.csv
+    """The trace (trace.csv, or trace.npz for a large one: orchestrator/outputs/tracefile.py) and events.csv
     first, results.json last: a results.json always has its files, and names the trace's."""
-    from etswarm.orchestrator import tracefile
+    from etswarm.orchestrator.outputs import tracefile
 
     s = rec.scenario
     trace = rec.trace

@@ -29,12 +29,12 @@ from typing import Any
 import numpy as np
 from etswarm.contracts.capabilities import DrawsFigures, StatesInPlane
 from etswarm.contracts.errors import Problem, ScenarioError
-from etswarm.orchestrator.results import Results
+from etswarm.orchestrator.outputs.results import Results
 
 
 def _load(run_dir: Path) -> tuple[dict[str, Any], list[str], np.ndarray, list[list[str]]]:
-    from etswarm.orchestrator.tracefile import read as read_trace
-    from etswarm.orchestrator.tracefile import trace_path
+    from etswarm.orchestrator.outputs.tracefile import read as read_trace
+    from etswarm.orchestrator.outputs.tracefile import trace_path
 
     problems = []
     for name in ("results.json", "events.csv"):

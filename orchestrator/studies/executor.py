@@ -128,7 +128,7 @@ def run_task(task: RunTask) -> RunDone:
     if task.version and task.version != mine:
         raise VersionMismatch(f"this worker has etswarm {mine}, the client {task.version}: install the same version on both")
     from etswarm.contracts.scenario import parse
-    from etswarm.orchestrator.commands.run import execute, run_options
+    from etswarm.orchestrator.engines.execute import execute, run_options
 
     base_dir = _materialised(task.modules)
     s = parse(task.raw, task.source, base_dir=base_dir)
