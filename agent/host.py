@@ -15,12 +15,12 @@ from typing import Any
 import numpy as np
 from etswarm.agent.bank import AgentBank, ObjectBank, Wiring
 from etswarm.agent.lookahead import AgentAhead
-from etswarm.contracts.admission import Facts
 from etswarm.contracts.capabilities import Banks, RunsAhead
 from etswarm.contracts.columns import BroadcastColumns, DeliveryColumns
 from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Broadcasts, Delivery, Inputs, InputsBatch, Sense
 from etswarm.contracts.model import Agent, fed, fed_ever
 from etswarm.contracts.scenario import scenario_of
+from etswarm.runtime.admission import Facts
 from etswarm.runtime.bus import Bus, Crashed, Program
 from etswarm.runtime.event_clock import BATCH_ROUNDS
 from etswarm.runtime.protocol import clock_named

@@ -175,7 +175,7 @@ class Control:
 
     kind: str
     why: str = ""
-    token: str = ""  # the run's capability (contracts/admission.py): a control without it is dropped
+    token: str = ""  # the run's capability (runtime/admission.py): a control without it is dropped
 
 
 @dataclass(frozen=True, slots=True)

@@ -12,12 +12,12 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from etswarm.contracts.admission import Facts
 from etswarm.contracts.columns import BroadcastColumns
 from etswarm.contracts.events import FROM_MESSAGE_CODES, EventLog
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.scenario import scenario_of
 from etswarm.netem.network import COLUMNS_FROM, Network
+from etswarm.runtime.admission import Facts
 from etswarm.runtime.bus import Bus, Program
 from etswarm.runtime.protocol import clock_named
 

@@ -13,13 +13,13 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from etswarm.contracts.admission import Facts
 from etswarm.contracts.capabilities import ChecksPlant, SizedInputs
 from etswarm.contracts.messages import Advance, Inputs, Sense, Telemetries, Telemetry
 from etswarm.contracts.model import fed, fed_ever
 from etswarm.contracts.rows import select
 from etswarm.contracts.scenario import Scenario, scenario_of
 from etswarm.plant.tapes import InputTape
+from etswarm.runtime.admission import Facts
 from etswarm.runtime.bus import Bus, Program, Stopped
 from etswarm.runtime.protocol import clock_named
 

@@ -18,10 +18,10 @@ from collections.abc import Generator
 from pathlib import Path
 from typing import Any, Protocol
 
-from etswarm.contracts.admission import Dropped, Facts
 from etswarm.contracts.errors import EtswarmError
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Message
+from etswarm.runtime.admission import Dropped, Facts
 
 Event = tuple[str, Any]  # (topic, typed message)
 Wait = float | None  # what a program yields: seconds it may wait for its next event (None: no limit)
@@ -97,5 +97,5 @@ class Role(Protocol):
 
     @property
     def facts(self) -> Facts:
-        """What a message off the wire must agree with (contracts/admission.py)."""
+        """What a message off the wire must agree with (runtime/admission.py)."""
         ...

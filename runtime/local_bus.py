@@ -20,9 +20,9 @@ from collections import Counter, deque
 from collections.abc import Callable
 from typing import Any
 
-from etswarm.contracts.admission import Dropped
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Message, Report
+from etswarm.runtime.admission import Dropped
 from etswarm.runtime.bus import TIMEOUT, Crashed, Event, Program, Role, RoleFailed, Stopped, Wait
 
 Tap = Callable[[str, Message], None]

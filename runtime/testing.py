@@ -11,9 +11,9 @@ from __future__ import annotations
 from collections import Counter, deque
 from typing import Any
 
-from etswarm.contracts.admission import Dropped
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Message
+from etswarm.runtime.admission import Dropped
 from etswarm.runtime.bus import Event, Role, Wait
 
 

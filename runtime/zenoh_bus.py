@@ -5,7 +5,7 @@ for the "up" tokens of the processes it publishes to (their subscriptions travel
 ahead of the token), and only then declares its "alive" token, which the orchestrator waits for.
 
 Every subscription's callback decodes its payload into a typed message (contracts/codec.py), checks
-it against its key and the run (contracts/admission.py) and queues (topic, message); a payload that
+it against its key and the run (runtime/admission.py) and queues (topic, message); a payload that
 fails either is dropped, counted per key and logged once per key with a sample of it, never raised.
 A second go is ignored. With
 ETSWARM_TIMING=DIR in its environment a process also writes DIR/<role>-<name>.json at the end: when
@@ -29,9 +29,9 @@ from typing import Any
 
 import zenoh
 from etswarm.contracts import codec
-from etswarm.contracts.admission import Dropped, Facts, admit
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Actuate, Config, Message, Refusal, Report, Round, Sense
+from etswarm.runtime.admission import Dropped, Facts, admit
 from etswarm.runtime.bus import TIMEOUT, Event, Role, Stopped, Wait
 from etswarm.runtime.zenoh_setup import BLOCK, CONNECT_TIMEOUT_S, listen_problem, unreachable_because, up_events, zenoh_config
 

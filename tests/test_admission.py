@@ -1,11 +1,11 @@
-"""Admission of a decoded message on its key (contracts/admission.py): each check on a hand-made case."""
+"""Admission of a decoded message on its key (runtime/admission.py): each check on a hand-made case."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from etswarm.contracts.admission import Facts, problem
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Actuate, Broadcast, Broadcasts, Control, Delivery, Report, Round, Routed, Sense, Telemetry
+from etswarm.runtime.admission import Facts, problem
 
 K = Keys("r1")
 FACTS = Facts({"h0": frozenset({1, 2}), "h1": frozenset({3})}, frozenset({1, 2, 3}), frozenset({0, 1, 2, 3}), 100, 2, 1, "tok")

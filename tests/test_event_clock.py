@@ -289,9 +289,9 @@ def test_continuous_time_refuses_what_it_does_not_model(tmp_path: Path, capsys: 
 
 
 def test_a_round_marker_with_deliveries_for_another_hosts_agent_is_refused() -> None:
-    from etswarm.contracts.admission import Facts, problem
     from etswarm.contracts.keys import Keys
     from etswarm.contracts.messages import Ahead, Broadcast, Delivery, Routed
+    from etswarm.runtime.admission import Facts, problem
 
     keys = Keys("r1")
     facts = Facts({"h0": frozenset({1, 2}), "h1": frozenset({3})}, frozenset({1, 2, 3}), frozenset({0, 1, 2, 3}), 100, 2)

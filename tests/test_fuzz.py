@@ -2,7 +2,7 @@
 
 A live distributed run without authentication (an empty --zenoh-config: the hub path, every key open
 to any session) is fuzzed while it runs: hypothesis draws payloads, random bytes, random msgpack
-values and mutations of valid messages that each break one rule of contracts/admission.py (a sample
+values and mutations of valid messages that each break one rule of runtime/admission.py (a sample
 outside the run, a sender that is not its key's owner, a foreign agent, a wrong size, a control or
 report without the run's capability, junk in any field), and puts them on every key of the run and
 on keys next to them. A second go with the real capability (read from a configuration, which an

@@ -10,8 +10,9 @@ from pathlib import Path
 import msgpack
 import pytest
 from etswarm.contracts.errors import Problem, ScenarioError
-from etswarm.contracts.placement import LOCAL, PlacementTable, parse_table, place
+from etswarm.contracts.placement import LOCAL, PlacementTable, parse_table
 from etswarm.orchestrator.cluster.daemon import Daemon
+from etswarm.orchestrator.cluster.placement import place
 from etswarm.orchestrator.cluster.secret import FRESH_S, LabError, Secret, open_reply, request
 from etswarm.orchestrator.engines.execute import run_options
 

@@ -7,10 +7,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from etswarm.contracts.admission import Facts
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Report
 from etswarm.orchestrator.cli import main
+from etswarm.runtime.admission import Facts
 from etswarm.runtime.bus import Program, Stopped
 from etswarm.runtime.local_bus import LocalBus
 

@@ -262,9 +262,9 @@ def test_a_scenario_whose_sampled_loop_is_unstable_is_refused_with_its_spectral_
 @pytest.mark.parametrize("n, graph", [(1024, "ring"), (512, "ring"), (32, "random")])
 def test_generate_makes_a_stable_loop_and_a_certified_c_whatever_n(tmp_path: Path, n: int, graph: str,
                                                                  capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
-    from etswarm.contracts.sampling import sampled_loop
     from etswarm.contracts.scenario import load
     from etswarm.models.consensus.design import design, follower_matrices
+    from etswarm.models.consensus.sampled_loop import sampled_loop
 
     monkeypatch.chdir(tmp_path)
     assert main(["generate", "--followers", str(n), "--graph", graph]) == 0

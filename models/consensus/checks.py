@@ -48,9 +48,9 @@ def semantic_problems(s: Scenario) -> list[Problem]:
 
 
 def sampling_problems(s: Scenario, delta_min: float) -> list[Problem]:
-    """The sampled closed loop under continuous broadcast must be stable at dt (contracts/sampling.py):
+    """The sampled closed loop under continuous broadcast must be stable at dt (models/consensus/sampled_loop.py):
     else the run diverges whatever the trigger does."""
-    from etswarm.contracts.sampling import sampled_loop, stable_dt
+    from etswarm.models.consensus.sampled_loop import sampled_loop, stable_dt
 
     p = s.params
     P = p.gains.P if p.gains.P is not None else design.design_p(p.A, p.B, delta_min, p.gains.margin)

@@ -31,7 +31,7 @@ class Condition:
 
 def laplacian_spectrum(L: np.ndarray) -> tuple[float, float]:
     """lambda_2 (the algebraic connectivity) and lambda_n (the largest eigenvalue) of a symmetric Laplacian."""
-    from etswarm.contracts.sampling import symmetric_eigenvalues
+    from etswarm.models.consensus.sampled_loop import symmetric_eigenvalues
 
     lam = np.sort(symmetric_eigenvalues(L))
     return (float(lam[1]) if len(lam) > 1 else 0.0), float(lam[-1])

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from etswarm.contracts.sampling import symmetric_eigenvalues
+from etswarm.models.consensus.sampled_loop import symmetric_eigenvalues
 
 if TYPE_CHECKING:
     from etswarm.contracts.scenario import Scenario

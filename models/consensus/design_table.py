@@ -17,8 +17,8 @@ def _m(a: np.ndarray) -> str:
 
 
 def _radius(s: Scenario, d: Design) -> str:
-    """The spectral radius of the sampled closed loop under continuous broadcast (contracts/sampling.py)."""
-    from etswarm.contracts.sampling import sampled_loop
+    """The spectral radius of the sampled closed loop under continuous broadcast (models/consensus/sampled_loop.py)."""
+    from etswarm.models.consensus.sampled_loop import sampled_loop
 
     loop = sampled_loop(s.params.A, s.params.B, d.K, s.dt, follower_matrices(s))
     return f"{loop.radius:.9g} at dt = {s.dt:g} s (< 1 required: the loop with a broadcast at every sample)"

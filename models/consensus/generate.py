@@ -13,8 +13,8 @@ import random
 from typing import Any
 
 from etswarm.contracts.errors import Problem, ScenarioError
-from etswarm.contracts.sampling import sampled_loop
 from etswarm.contracts.scenario import Scenario, parse
+from etswarm.models.consensus.sampled_loop import sampled_loop
 
 GRAPHS = ("ring", "grid", "random")
 
@@ -133,7 +133,7 @@ def time_constant_note(s: Scenario) -> str | None:
 
 def stable_scenario(args: argparse.Namespace, source: str) -> tuple[dict[str, Any], str]:
     """The scenario with a leader edge every M followers, M the largest from N/8 down whose sampled loop
-    is stable at dt (contracts/sampling.py), and c the certified one unless --c is given."""
+    is stable at dt (models/consensus/sampled_loop.py), and c the certified one unless --c is given."""
     from etswarm.models.consensus.design import design
 
     every = args.leader_every or max(1, args.followers // 8)

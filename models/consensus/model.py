@@ -99,7 +99,7 @@ class LinearConsensus:
         p: LinearParams = s.params
         if not isinstance(p.trigger.kind, TimeDecayRule):
             return []
-        from etswarm.contracts.sampling import symmetric_eigenvalues
+        from etswarm.models.consensus.sampled_loop import symmetric_eigenvalues
 
         BK = p.B @ self.design(s).K
         rate = min(closed_loop_rate(p.A, BK, symmetric_eigenvalues(g.follower_matrix(s.followers))) for g in s.graphs.values())

@@ -11,13 +11,13 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from etswarm.contracts.admission import Dropped
 from etswarm.contracts.capabilities import TimedErrors
 from etswarm.contracts.events import KIND_CODES, EventLog
 from etswarm.contracts.messages import Broadcast, Broadcasts, Report, Telemetries, Telemetry
 from etswarm.contracts.reports import checked
 from etswarm.contracts.scenario import Scenario
 from etswarm.orchestrator.outputs.record import Recorder
+from etswarm.runtime.admission import Dropped
 
 PLUMBING = ("sensing", "leader_feed", "actuation", "barrier", "telemetry")
 

@@ -24,15 +24,15 @@ from typing import Any
 
 import zenoh
 from etswarm.contracts import codec
-from etswarm.contracts.admission import Facts, admit
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.keys import Keys, new_run_id, process_of
 from etswarm.contracts.messages import Control, Refusal
-from etswarm.contracts.placement import LOCAL, PlacementTable, place
+from etswarm.contracts.placement import LOCAL, PlacementTable
 from etswarm.contracts.scenario import Scenario
 from etswarm.orchestrator.cluster.auth import RunAuth, Subject, any_agent, merged_owned, union
 from etswarm.orchestrator.cluster.client import Fleet
 from etswarm.orchestrator.cluster.daemon import SITE_USER
+from etswarm.orchestrator.cluster.placement import place
 from etswarm.orchestrator.cluster.secret import LAB_ROOT, LAB_RUN, LAB_USER, Secret, daemon_tokens
 from etswarm.orchestrator.engines.collector import Collector
 from etswarm.orchestrator.engines.remote import announce, choose_data_path, not_ready
@@ -42,6 +42,7 @@ from etswarm.orchestrator.outputs.record import Diverged, Recorder
 from etswarm.orchestrator.ports import endpoint, reserve_port
 from etswarm.orchestrator.processes import EXIT_WAIT_S, Process, reap, spawn
 from etswarm.orchestrator.signals import SIGNALS
+from etswarm.runtime.admission import Facts, admit
 from etswarm.runtime.zenoh_setup import BLOCK, LEASE_S, listen_problem, up_events, zenoh_config
 
 STARTUP_TIMEOUT_S = 60.0

@@ -25,7 +25,7 @@ def remote_host(agent: int) -> str:
 
 def role_configs(s: Scenario, d: Any, hosts: dict[str, list[int]], clock: str, token: str = "") -> dict[ProcessKey, Config]:
     """Each role's configuration, with the processes it publishes to (it awaits their "up" tokens) and
-    the run's capability `token` (contracts/admission.py)."""
+    the run's capability `token` (runtime/admission.py)."""
     base = {"scenario": s.raw, "base_dir": s.base_dir, "hosts": hosts, "clock": clock, "token": token}
     host_keys = tuple(("agent", h) for h in hosts)
     configs = {PLANT: Config(base, host_keys), NETEM: Config(base, (*host_keys, PLANT))}
