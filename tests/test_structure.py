@@ -182,3 +182,16 @@ def test_the_orchestrator_is_its_jobs_apart_and_each_imports_only_those_below_it
                 assert path.stem in ("cli", "__main__"), f"orchestrator/{rel} (shared) imports {name}"
                 continue
             assert other in ORCHESTRATOR_LAYERS[own], f"orchestrator/{rel} imports {name}: {own} may import {sorted(ORCHESTRATOR_LAYERS[own])}"
+
+
+def test_the_layers_import_downwards_only() -> None:
+    """docs/architecture.md's picture: each top package imports only the ones below it."""
+    allowed = {"contracts": set(), "runtime": {"contracts"}, "agent": {"runtime", "contracts"}, "plant": {"runtime", "contracts"},
+               "netem": {"runtime", "contracts"}, "models": {"agent", "plant", "netem", "contracts"},
+               "orchestrator": {"agent", "plant", "netem", "runtime", "contracts"}}
+    for top, below in allowed.items():
+        for path in (ROOT / top).rglob("*.py"):
+            for name in imports(path):
+                if name.startswith("etswarm."):
+                    other = name.split(".")[1]
+                    assert other == top or other in below, f"{path.relative_to(ROOT)} imports {name}: {top} may import {sorted(below)}"
