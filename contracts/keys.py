@@ -1,6 +1,7 @@
 """Every Zenoh key expression of a run, built here and nowhere else.
 
-All keys live under etswarm/<run id>/ so that two runs on one machine (or one hub) never mix.
+All keys of a run live under etswarm/<run id>/ so that two runs on one machine (or one hub) never mix;
+the daemons', which live across runs, under etswarm-lab/ (`LabKeys`).
 """
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import secrets
 from dataclasses import dataclass
 
 PREFIX = "etswarm"
+LAB_ROOT = "etswarm-lab"  # outside etswarm/<run id>/: daemons live across runs
 _SAFE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
@@ -26,6 +28,39 @@ def process_of(key: object) -> tuple[str, str]:
     """(role, name) of a per-process key: config, alive and up keys end in <role>/<name>."""
     role, name = str(key).split("/")[-2:]
     return role, name
+
+
+def under(root: str) -> str:
+    """Every key below `root` (a run's root or the lab's), for access-control rules."""
+    return f"{root}/**"
+
+
+class LabKeys:
+    """The daemons' keys (orchestrator/cluster/): one liveliness token and one queryable per daemon."""
+
+    @staticmethod
+    def daemon(name: str) -> str:
+        """Liveliness token of a daemon: present while it runs."""
+        return f"{LAB_ROOT}/daemons/{name}"
+
+    @staticmethod
+    def daemons() -> str:
+        return f"{LAB_ROOT}/daemons/*"
+
+    @staticmethod
+    def daemons_all() -> str:
+        """Every daemon's token and queryables (what an orchestrator's session may reach of the lab)."""
+        return f"{LAB_ROOT}/daemons/**"
+
+    @staticmethod
+    def query(name: str, what: str) -> str:
+        """The daemon's queryable: info (name, cores, slots), spawn and end (signed)."""
+        return f"{LAB_ROOT}/daemons/{name}/{what}"
+
+    @staticmethod
+    def name_of(key: object) -> str:
+        """The daemon a token or queryable key is of."""
+        return str(key).split("/")[2]
 
 
 @dataclass(frozen=True)
@@ -69,6 +104,9 @@ class Keys:
         """Plant -> agent host: x_i(t_k) of its agents and the leader states they are fed."""
         return f"{self.root}/sense/{host}"
 
+    def sense_all(self) -> str:
+        return f"{self.root}/sense/*"
+
     def actuate(self, host: str) -> str:
         """Agent host -> plant: u_i(t_k) of its agents."""
         return f"{self.root}/actuate/{host}"
@@ -94,6 +132,9 @@ class Keys:
     def routed_to(self, host: str) -> str:
         """Netem -> one agent host (event clock): the round it broadcast or got deliveries in, or the end."""
         return f"{self.root}/routed/{host}"
+
+    def routed_to_all(self) -> str:
+        return f"{self.root}/routed/*"
 
     def advance(self) -> str:
         """Netem -> plant (event clock): the sample the run has got to."""
@@ -121,3 +162,6 @@ class Keys:
     def inbox(self, receiver: int) -> str:
         """Network emulation -> agent: one delivery on one link."""
         return f"{self.root}/inbox/{receiver}"
+
+    def inbox_all(self) -> str:
+        return f"{self.root}/inbox/*"

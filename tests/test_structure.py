@@ -195,3 +195,18 @@ def test_the_layers_import_downwards_only() -> None:
                 if name.startswith("etswarm."):
                     other = name.split(".")[1]
                     assert other == top or other in below, f"{path.relative_to(ROOT)} imports {name}: {top} may import {sorted(below)}"
+
+
+def test_key_expressions_are_built_in_contracts_keys_only() -> None:
+    """Issue 29.2: every key expression comes from contracts/keys.py (Keys, LabKeys, under)."""
+    for top in ("contracts", "runtime", "agent", "plant", "netem", "models", "orchestrator"):
+        for path in (ROOT / top).rglob("*.py"):
+            if path.relative_to(ROOT).as_posix() == "contracts/keys.py":
+                continue
+            tree = ast.parse(path.read_text())
+            docstrings = {id(node.value) for node in ast.walk(tree) if isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant)}
+            for node in ast.walk(tree):
+                if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+                    text = node.value
+                    assert not ("/**" in text or text.endswith("/*") or text.startswith(("etswarm/", "etswarm-lab/"))), \
+                        f"{path.relative_to(ROOT)}:{node.lineno} builds a key expression {text!r}"

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from etswarm.contracts.keys import Keys
+from etswarm.contracts.keys import Keys, under
 
 ORCHESTRATOR = ("orchestrator", "main")
 MONITOR = ("monitor", "main")
@@ -44,9 +44,9 @@ def owned_keys(keys: Keys, role: str, name: str, agents: list[int]) -> dict[str,
     if role == "orchestrator":
         own.update(put=[keys.control()], query=[], declare_queryable=[keys.config_all()], reply=[keys.config_all()])
     elif role == "plant":
-        own["put"] += [f"{keys.root}/sense/*", keys.round(), keys.telemetry()]
+        own["put"] += [keys.sense_all(), keys.round(), keys.telemetry()]
     elif role == "netem":
-        own["put"] += [f"{keys.root}/inbox/*", keys.routed(), f"{keys.root}/routed/*", keys.advance()]
+        own["put"] += [keys.inbox_all(), keys.routed(), keys.routed_to_all(), keys.advance()]
     elif role == "agent":
         own["put"] += [keys.actuate(name), keys.ahead(name), keys.broadcasts(name)]  # (event clock: Inputs on actuate)
     elif role == "monitor":
@@ -100,7 +100,7 @@ def any_agent(keys: Keys) -> dict[str, list[str]]:
 def access_control(roots: list[str], subjects: list[Subject]) -> dict[str, Any]:
     """Zenoh's access_control block: deny by default; every subject may watch and be forwarded to
     under `roots`, and bring in only what its `owned` says."""
-    keyed = [f"{root}/**" for root in roots]
+    keyed = [under(root) for root in roots]
     rules: list[dict[str, Any]] = [
         {"id": "observe", "permission": "allow", "flows": ["ingress", "egress"], "messages": OBSERVE, "key_exprs": keyed},
         {"id": "forward", "permission": "allow", "flows": ["egress"], "messages": FORWARD, "key_exprs": keyed}]

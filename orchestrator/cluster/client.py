@@ -16,7 +16,8 @@ from typing import Any
 import msgpack
 import zenoh
 from etswarm.contracts.errors import RunError
-from etswarm.orchestrator.cluster.secret import LabError, Secret, daemon_name_of, daemon_query, daemon_tokens, open_reply, request
+from etswarm.contracts.keys import LabKeys
+from etswarm.orchestrator.cluster.secret import LabError, Secret, open_reply, request
 
 SETTLE_S = 1.5  # --daemons all: every daemon seen is taken once no new one has come for this long
 ASK_S = 30.0
@@ -52,10 +53,10 @@ class Fleet:
         self.changed = threading.Condition()
         self.info: dict[str, DaemonInfo] = {}
         self.used: list[str] = []
-        self.subscriber = session.liveliness().declare_subscriber(daemon_tokens(), self._on_token, history=True)
+        self.subscriber = session.liveliness().declare_subscriber(LabKeys.daemons(), self._on_token, history=True)
 
     def _on_token(self, sample: zenoh.Sample) -> None:
-        name = daemon_name_of(sample.key_expr)
+        name = LabKeys.name_of(sample.key_expr)
         with self.changed:
             if sample.kind == zenoh.SampleKind.PUT:
                 self.present.setdefault(name, time.monotonic())
@@ -99,7 +100,7 @@ class Fleet:
         while True:
             payload, nonce = request(self.secret, kind, daemon, self.run, **fields)
             sent = time.monotonic()
-            for reply in self.session.get(daemon_query(daemon, kind), payload=payload, timeout=max(0.1, deadline - sent)):
+            for reply in self.session.get(LabKeys.query(daemon, kind), payload=payload, timeout=max(0.1, deadline - sent)):
                 if reply.ok is None:
                     continue
                 data = reply.ok.payload.to_bytes()

@@ -39,7 +39,7 @@ from typing import Any
 
 import msgpack
 import zenoh
-from etswarm.contracts.keys import Keys, check_name
+from etswarm.contracts.keys import Keys, LabKeys, check_name
 from etswarm.orchestrator.cluster.auth import (
     Subject,
     access_control,
@@ -53,7 +53,7 @@ from etswarm.orchestrator.cluster.auth import (
     write_dictionary,
     write_private,
 )
-from etswarm.orchestrator.cluster.secret import LAB_RUN, LAB_USER, LabError, Nonces, Secret, daemon_query, daemon_token, reply
+from etswarm.orchestrator.cluster.secret import LAB_RUN, LAB_USER, LabError, Nonces, Secret, reply
 from etswarm.orchestrator.ports import endpoint, reserve_port
 from etswarm.orchestrator.processes import Process, reap, spawn
 from etswarm.runtime.zenoh_setup import NETWORK_LEASE_S, lease_problem, zenoh_config
@@ -190,8 +190,8 @@ class Daemon:
             finally:
                 loopback.close()
             with session:
-                keep: list[Any] = [session.declare_queryable(daemon_query(self.name, "*"), self._on_query),
-                        session.liveliness().declare_token(daemon_token(self.name))]
+                keep: list[Any] = [session.declare_queryable(LabKeys.query(self.name, "*"), self._on_query),
+                        session.liveliness().declare_token(LabKeys.daemon(self.name))]
                 self.log(f"up: router on {', '.join(listen)}, connecting to {', '.join(self.connect)}; {self.slots} slots, "
                          f"{os.cpu_count()} cores; state in {self.state}")
                 try:

@@ -31,30 +31,11 @@ import msgpack
 from etswarm.contracts.errors import EtswarmError, Problem, ScenarioError
 from etswarm.contracts.keys import check_name
 
-LAB_ROOT = "etswarm-lab"  # outside etswarm/<run id>/: daemons live across runs
 LAB_RUN = "lab"  # the "run id" of the daemons' own passwords
 LAB_USER = "lab-daemon"  # the user every daemon's own session presents
 MIN_SECRET = 32  # characters of the secret file
 FRESH_S = 120.0  # a request older (or newer) than this, by the daemon's clock, is refused
 MAX_PAYLOAD = 1 << 20
-
-
-def daemon_token(name: str) -> str:
-    """Liveliness token of a daemon: present while it runs."""
-    return f"{LAB_ROOT}/daemons/{name}"
-
-
-def daemon_tokens() -> str:
-    return f"{LAB_ROOT}/daemons/*"
-
-
-def daemon_query(name: str, what: str) -> str:
-    """The daemon's queryable: info (name, cores, slots), spawn and end (signed)."""
-    return f"{LAB_ROOT}/daemons/{name}/{what}"
-
-
-def daemon_name_of(key: object) -> str:
-    return str(key).split("/")[2]
 
 
 class LabError(EtswarmError):

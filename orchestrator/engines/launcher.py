@@ -25,7 +25,7 @@ from typing import Any
 import zenoh
 from etswarm.contracts import codec
 from etswarm.contracts.errors import RunError
-from etswarm.contracts.keys import Keys, new_run_id, process_of
+from etswarm.contracts.keys import LAB_ROOT, Keys, LabKeys, new_run_id, process_of
 from etswarm.contracts.messages import Control, Refusal
 from etswarm.contracts.placement import LOCAL, PlacementTable
 from etswarm.contracts.scenario import Scenario
@@ -33,7 +33,7 @@ from etswarm.orchestrator.cluster.auth import RunAuth, Subject, any_agent, merge
 from etswarm.orchestrator.cluster.client import Fleet
 from etswarm.orchestrator.cluster.daemon import SITE_USER
 from etswarm.orchestrator.cluster.placement import place
-from etswarm.orchestrator.cluster.secret import LAB_ROOT, LAB_RUN, LAB_USER, Secret, daemon_tokens
+from etswarm.orchestrator.cluster.secret import LAB_RUN, LAB_USER, Secret
 from etswarm.orchestrator.engines.collector import Collector
 from etswarm.orchestrator.engines.remote import announce, choose_data_path, not_ready
 from etswarm.orchestrator.engines.role_configs import NETEM, hosts_of, role_configs
@@ -243,7 +243,7 @@ class Launcher:
         secret, run = self.secret, self.keys.run
         hub_clients = {k: p.agents for k, p in self.processes.items() if not p.machine}  # plant and netem, unless placed on a daemon
         site = merged_owned(any_agent(self.keys), union(self.keys, {k: p.agents for k, p in self.processes.items() if p.machine}))
-        lab = {"liveliness_token": [daemon_tokens()], "declare_queryable": [f"{LAB_ROOT}/daemons/**"], "reply": [f"{LAB_ROOT}/daemons/**"]}
+        lab = {"liveliness_token": [LabKeys.daemons()], "declare_queryable": [LabKeys.daemons_all()], "reply": [LabKeys.daemons_all()]}
         user_conf = json.loads(Path(self.zenoh_file).read_text(encoding="utf-8")) if self.zenoh_file else None
         return RunAuth.create(self.out / ".auth", self.keys, hub_clients, set(), password=lambda user: secret.password(run, user),
                               extra_users={SITE_USER: secret.password(run, SITE_USER), LAB_USER: secret.password(LAB_RUN, LAB_USER)},
