@@ -54,7 +54,7 @@ def zenoh_logs() -> None:
 
 def zenoh_config(mode: str, *, listen: list[str] | None = None, connect: list[str] | None = None,
                  file: str | Path | None = None, lease_s: float | None = None) -> zenoh.Config:
-    """A full config dict (notes/zenoh.md: insert_json5 refuses some keys, so build it whole).
+    """A full config dict (zenoh-python 1.10: Config.insert_json5 refuses some keys, so it is built whole).
 
     `file` is a user's JSON config (TLS, authentication, ...) merged under ours: its own listen and
     connect endpoints win over the command line's only when the command line gives none. `lease_s`

@@ -5,17 +5,19 @@ import math
 
 import numpy as np
 import pytest
+from etswarm.contracts.errors import ScenarioError
+from etswarm.contracts.scenario import load, parse
 from etswarm.models.formation.navigation import (
     DESIRED_3_5,
     PAIRS_3_5,
     B,
     NavigationGains,
     b,
-    formation_problems,
     navigation,
     offsets,
-    stop_go,
 )
+
+from tests.helpers import SCENARIOS, raw
 
 G = NavigationGains()
 
@@ -77,12 +79,11 @@ def product_rule(q_i: np.ndarray, formation: dict, others: list) -> np.ndarray:
 
 
 def test_stop_go_moves_only_an_agent_that_senses_every_formation_neighbour() -> None:
+    """(3-9): u_i = -Gamma grad phi_i in V_f, towards its place; 0 in V_u (the bank's hold: test_formation.py)."""
     c = offsets(DESIRED_3_5, PAIRS_3_5)
     q1, q4 = np.array([-14.0, 14.0]), np.array([-5.0, 10.0])
-    formation = {4: (q4, c[1, 4])}
-    go = stop_go(q1, formation, [q4], True, G)
+    go = -G.Gamma * navigation(q1, {4: (q4, c[1, 4])}, [q4], G).gradient[0]
     assert np.linalg.norm(go) > 0 and go @ (np.array(DESIRED_3_5[1]) - q1) > 0  # towards its place
-    assert np.array_equal(stop_go(q1, formation, [q4], False, G), np.zeros(2))
 
 
 def test_the_chosen_formation_satisfies_assumptions_3_3_and_3_4() -> None:
@@ -91,6 +92,9 @@ def test_the_chosen_formation_satisfies_assumptions_3_3_and_3_4() -> None:
     assert norms == pytest.approx({(1, 4): 5 * math.sqrt(5), (2, 5): 5 * math.sqrt(5), (4, 6): 5 * math.sqrt(5),
                                    (5, 6): 5 * math.sqrt(5), (2, 3): 10.0})
     assert all(np.array_equal(c[j, i], -c[i, j]) for i, j in PAIRS_3_5)
-    assert formation_problems(DESIRED_3_5, PAIRS_3_5, G) == []
-    squeezed = {**DESIRED_3_5, 3: (18.0, 15.0)}  # |c23| = 3 < delta_1
-    assert any("|c_23| = 3" in p for p in formation_problems(squeezed, PAIRS_3_5, G))
+    assert load(SCENARIOS / "formation_stopgo.toml").params.offsets  # the model's own checks of 3.3-3.4 pass on it
+    data = raw("formation_stopgo")
+    data["formation"]["offsets"]["2-3"] = [-3, 0]  # |c23| = 3 < delta_1
+    with pytest.raises(ScenarioError, match=r"formation.offsets.\"2-3\": \[-3(\.0)?, 0(\.0)?\] -- delta_1 = 5 < \|c_ij\| < R_s - delta_2 = 20 "
+                                              r"\(Assumption 3.4\); \|c_23\| = 3"):
+        parse(data, "squeezed.toml")

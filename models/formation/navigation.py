@@ -133,15 +133,6 @@ def navigation(q_i: Point, formation: Mapping[int, tuple[Point, Point]], others:
                            np.ones((1, no), dtype=bool), g)
 
 
-def stop_go(q_i: Point, formation: Mapping[int, tuple[Point, Point]], others: Sequence[Point], senses_all: bool,
-            g: NavigationGains) -> np.ndarray:
-    """(3-9): -Gamma grad phi_i when agent i senses every formation neighbour (i in V_f), else 0 (V_u)."""
-    if not senses_all:
-        return np.zeros(2)
-    gradient: np.ndarray = navigation(q_i, formation, others, g).gradient[0]
-    return -g.Gamma * gradient
-
-
 # -- the formation of section 3.5 -------------------------------------------------------------------------
 PAIRS_3_5 = ((1, 4), (2, 5), (4, 6), (5, 6), (2, 3))  # the formation graph, the path 3-2-5-6-4-1
 DESIRED_3_5 = {  # the text prints only the norms: |c14| = |c25| = |c46| = |c56| = 5 sqrt 5, |c23| = 10
@@ -154,23 +145,4 @@ def offsets(desired: Mapping[int, tuple[float, float]], pairs: Sequence[tuple[in
     for i, j in pairs:
         c = np.array(desired[i], dtype=float) - np.array(desired[j], dtype=float)
         out[i, j], out[j, i] = c, -c
-    return out
-
-
-def formation_problems(desired: Mapping[int, tuple[float, float]], pairs: Sequence[tuple[int, int]],
-                       g: NavigationGains) -> list[str]:
-    """What keeps a desired formation from satisfying Assumptions 3.3-3.4 (empty: it does): every
-    delta_1 < |c_ij| < R_s - delta_2, and at the goal no two agents closer than delta_1 (beta_i > 0
-    where gamma_i = 0)."""
-    out = []
-    for (i, j), c in offsets(desired, pairs).items():
-        n = float(np.linalg.norm(c))
-        if i < j and not g.delta_1 < n < g.R_s - g.delta_2:
-            out.append(f"|c_{i}{j}| = {n:.4g}: expected delta_1 = {g.delta_1:g} < |c_ij| < R_s - delta_2 = {g.R_s - g.delta_2:g}")
-    ids = sorted(desired)
-    for a, i in enumerate(ids):
-        for j in ids[a + 1:]:
-            d = float(np.linalg.norm(np.subtract(desired[i], desired[j])))
-            if d <= g.delta_1:
-                out.append(f"agents {i} and {j} are {d:.4g} apart in the formation: expected more than delta_1 = {g.delta_1:g}")
     return out

@@ -67,7 +67,7 @@ ANSWER_S = 60.0  # a request's answer waits at most this long for the main threa
 # of the links, and answers the spawn request late; the others wait their turn (Site.start_more).
 STARTING_PER_CORE = 4
 POLL_S = 0.2
-ROUTER_EXIT_S = 5.0  # a site router closing its session (Zenoh's close can hang: notes/zenoh.md), then SIGKILL
+ROUTER_EXIT_S = 5.0  # a site router closing its session (zenoh-python 1.10's session close was seen to hang at shutdown), then SIGKILL
 ENDED_KEPT = 100
 
 

@@ -98,9 +98,6 @@ class Recorder:
         if self.listener is not None:
             self.listener.broadcast(sample, sender, kind, seq)
 
-    def wants(self, sample: int) -> bool:
-        return sample % self.scenario.record_every == 0 or sample == self.scenario.n_samples
-
     def sample(self, sample: int, errors: dict[AgentId, float], states: Mapping[AgentId, np.ndarray]) -> None:
         """Record the true errors and states of a sample; raises Diverged (after recording it) when an
         error is no longer a finite number, in either engine at the same recorded sample."""
