@@ -389,6 +389,9 @@ def test_an_arm_switching_period_below_one_sample_is_refused(tmp_path: Path, cap
     path = write(tmp_path, data)
     assert main(["validate", str(path)]) == 0
     assert "arm.transient = 10 s is not shorter than the run (5 s)" in capsys.readouterr().err
+    data["switching"]["period"] = 1e12  # no switch in the run: valid, and said
+    assert main(["validate", str(write(tmp_path, data))]) == 0
+    assert "switching.period = 1e+12 s is not shorter than the run (5 s): no switch happens" in capsys.readouterr().err
 
 
 def test_every_agent_has_a_state_of_one_length_when_the_model_does_not_fix_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -193,6 +193,11 @@ class ArmSwitched:
         if p.transient >= s.duration:
             out.append(f"arm.transient = {p.transient:g} s is not shorter than the run ({s.duration:g} s): no sample is left to measure "
                        "the ultimate bound on")
+        first = p.switching.period if p.switching.period is not None else p.switching.min_dwell  # the earliest a switch can come
+        if first is not None and first >= s.duration:
+            key = "period" if p.switching.period is not None else "min_dwell"
+            out.append(f"switching.{key} = {first:g} s is not shorter than the run ({s.duration:g} s): no switch happens, the whole run is "
+                       "one subsystem, and nothing of chapter 2's switched analysis is exercised")
         if p.switching.require_dwell:
             return out
         d = self.design(s)
