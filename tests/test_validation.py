@@ -344,13 +344,32 @@ def test_the_summary_speaks_the_users_words(tmp_path: Path, capsys: pytest.Captu
 
 
 def test_generate_says_when_its_ring_cannot_converge_within_the_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """A 64-ring's sampled loop has a time constant near 200 s: a 2 s run cannot converge, and generate
-    says so with the numbers; an 8-ring over 20 s (time constant 4 s) gets no warning."""
-    assert main(["generate", "--followers", "64", "-o", str(tmp_path / "slow.toml")]) == 0
+    """A 64-ring fed by the leader at every 8th follower has a time constant near 200 s: a 2 s run cannot
+    converge, and generate says so with the numbers; an 8-ring over 20 s (time constant 4 s) gets no warning."""
+    assert main(["generate", "--followers", "64", "--duration", "2", "-o", str(tmp_path / "slow.toml")]) == 0
     out = capsys.readouterr().out
     assert "warning: the sampled loop's spectral radius is 0.99999" in out and "a run of 2 s" in out and "will not converge" in out
     assert main(["generate", "--followers", "8", "--duration", "20", "-o", str(tmp_path / "fine.toml")]) == 0
     assert "warning" not in capsys.readouterr().out
+
+
+def test_a_generated_scenario_converges_within_its_default_duration(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 27.2: without --duration, the run lasts 3 time constants of its sampled loop (leader edges
+    added until that fits in 20 s), and the run does converge in it."""
+    from etswarm.contracts.scenario import load
+    from etswarm.models.consensus.generate import AUTO_LONGEST_S, TIME_CONSTANTS, time_constant
+
+    path = tmp_path / "g.toml"
+    assert main(["generate", "--followers", "64", "-o", str(path)]) == 0  # leader edges every 8th -> every follower
+    out = capsys.readouterr().out
+    assert "warning" not in out and "(the default: 3 time constants of the sampled loop" in out
+    s = load(path)
+    found = time_constant(s)
+    assert found is not None and 2.0 <= s.duration <= AUTO_LONGEST_S and TIME_CONSTANTS * found[1] <= s.duration
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    res = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert res["complete"] and res["time_to_10pct_s"] is not None and res["time_to_10pct_s"] < s.duration
+    assert max(res["final_error"].values()) < 0.1 * max(res["initial_error"].values())
 
 
 def test_misspelt_values_get_a_suggestion_and_every_problem_shows_at_once(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

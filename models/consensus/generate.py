@@ -17,6 +17,11 @@ from etswarm.contracts.scenario import Scenario, parse
 from etswarm.models.consensus.sampled_loop import sampled_loop
 
 GRAPHS = ("ring", "grid", "random")
+TIME_CONSTANTS = 3  # a run of this many time constants of the sampled loop: its slowest mode falls by e^3 = 20x
+# Without --duration, leader edges are added until that run fits in AUTO_LONGEST_S. The agent's A has the
+# eigenvalue 1 twice, so every state grows like t e^t: at 20 s the states are near 1e9 and their float64
+# resolution about 1e-7; at 40 s near 1e18, where the resolution (about 100) is the error and no run converges.
+AUTO_LONGEST_S = 20.0
 
 
 def edges_for(kind: str, n: int, rng: random.Random) -> list[list[int]]:
@@ -88,7 +93,9 @@ def generator_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--followers", type=int, required=True, metavar="N", help="number of followers (>= 1)")
     p.add_argument("--graph", choices=GRAPHS, default="ring", help="follower graph (default ring)")
     p.add_argument("--seed", type=int, default=0, help="seed of the initial states and of the random graph")
-    p.add_argument("--duration", type=float, default=2.0, help="seconds (default 2)")
+    p.add_argument("--duration", type=float, default=None,
+                   help=f"seconds (default: {TIME_CONSTANTS} time constants of the sampled loop, at least 2 s, with leader edges "
+                        f"added, unless --leader-every is given, until that fits in {AUTO_LONGEST_S:g} s: a run that converges)")
     p.add_argument("--dt", type=float, default=0.001, help="sampling period in seconds (default 0.001)")
     p.add_argument("--c", type=float, default=None,
                    help="given trigger threshold (default: the certified c of (4-20), whose guarantee is convergence, "
@@ -114,16 +121,25 @@ def generate(args: argparse.Namespace, source: str) -> tuple[dict[str, Any], lis
     return raw, lines + ([slow] if slow else [])
 
 
-def time_constant_note(s: Scenario) -> str | None:
-    """A warning when the sampled loop (every follower broadcasting at every sample, the fastest the
-    trigger can make it) decays too slowly for the run's duration: its error then cannot fall much."""
+def time_constant(s: Scenario) -> tuple[float, float] | None:
+    """(spectral radius, time constant in s) of the sampled loop with every follower broadcasting at
+    every sample, the fastest the trigger can make it: e(k) ~ radius^k falls by a factor e every
+    time constant. None when the loop is not stable."""
     d = s.model.design(s)
     hs = {name: g.follower_matrix(s.followers) for name, g in s.graphs.items()}
     radius = sampled_loop(s.params.A, s.params.B, d.K, s.dt, hs).radius
     if not 0 < radius < 1:
         return None
-    tau = -s.dt / math.log(radius)  # e(k) ~ radius^k: a factor e every tau seconds
-    if tau <= s.duration / 3:
+    return radius, -s.dt / math.log(radius)
+
+
+def time_constant_note(s: Scenario) -> str | None:
+    """A warning when the sampled loop decays too slowly for the run's duration: its error then cannot fall much."""
+    found = time_constant(s)
+    if found is None:
+        return None
+    radius, tau = found
+    if tau <= s.duration / TIME_CONSTANTS:
         return None
     return (f"warning: the sampled loop's spectral radius is {radius:.7g}, a time constant of {tau:.3g} s against a run of "
             f"{s.duration:g} s: its slowest mode falls by a factor {math.exp(s.duration / tau):.3g} in this run even with "
@@ -137,24 +153,39 @@ def stable_scenario(args: argparse.Namespace, source: str) -> tuple[dict[str, An
     from etswarm.models.consensus.design import design
 
     every = args.leader_every or max(1, args.followers // 8)
+    auto = args.duration is None
     while True:
-        raw = scenario(args.followers, args.graph, args.seed, duration=args.duration, dt=args.dt,
+        raw = scenario(args.followers, args.graph, args.seed, duration=2.0 if auto else args.duration, dt=args.dt,
                        c=args.c if args.c is not None else 1.0, leader_every=every)
         try:
             s = parse(raw, source)
-            break
         except ScenarioError as exc:
             if args.leader_every is not None or every == 1 or not any(p.path == "dt" for p in exc.problems):
                 raise
             every = max(1, every // 2)
+            continue
+        if not auto:
+            break
+        found = time_constant(s)
+        if found is None or TIME_CONSTANTS * found[1] <= AUTO_LONGEST_S or args.leader_every is not None or every == 1:
+            longest = max(2.0, min(AUTO_LONGEST_S, math.ceil(TIME_CONSTANTS * found[1]))) if found is not None else 2.0
+            raw["duration"] = float(longest)
+            s = parse(raw, source)
+            break
+        every = max(1, every // 2)  # a faster loop: the leader's state fed to more followers
     certified = min(design(s).c_certified.values())
     if args.c is None:
         c = float(f"{certified:.3g}") if certified > 0 else 0.0
         raw["trigger"]["c"] = min(c, certified)
-        return raw, f"leader edge every {every}, c = {raw['trigger']['c']:.3g} (the certified c)"
+        return raw, f"leader edge every {every}, c = {raw['trigger']['c']:.3g} (the certified c){_duration_note(raw, auto)}"
     ratio = args.c / certified if certified > 0 else float("inf")
-    note = f"leader edge every {every}, c = {args.c:g}"
+    note = f"leader edge every {every}, c = {args.c:g}{_duration_note(raw, auto)}"
     if ratio > 1:
         note += (f": {ratio:.3g}x the certified c = {certified:.3g}, so convergence is not guaranteed "
                  "(leave --c out for the certified one)")
     return raw, note
+
+
+def _duration_note(raw: dict[str, Any], auto: bool) -> str:
+    return (f", {raw['duration']:g} s (the default: {TIME_CONSTANTS} time constants of the sampled loop, at least 2 s, at most "
+            f"{AUTO_LONGEST_S:g} s)") if auto else ""
