@@ -10,15 +10,51 @@ import numpy as np
 
 
 def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation: Ad = expm(A dt), Bd = int_0^dt expm(A s) ds B."""
-    from scipy.linalg import expm  # scipy.signal.cont2discrete gives the same (tests/test_plant.py) at 0.66 s of import
-
+    """Exact zero-order-hold discretisation: Ad = expm(A dt), Bd = int_0^dt expm(A s) ds B, both blocks
+    of expm([[A, B], [0, 0]] dt) (what scipy.signal.cont2discrete(method="zoh") computes; tests/test_plant.py)."""
     n, m = B.shape
     block = np.zeros((n + m, n + m))
     block[:n, :n] = A
     block[:n, n:] = B
-    phi = expm(block * dt)
+    phi = expm_fixed(block * dt)
     return phi[:n, :n].copy(), phi[:n, n:].copy()
+
+
+TAYLOR_TERMS = 30  # at most; the series of a matrix scaled to norm <= 1/2 is below double precision well before
+
+
+def matmul_fixed(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """X Y with every entry summed over k in ascending order, elementwise, without BLAS (whose kernels,
+    chosen by the CPU, round differently: an AVX-512 and an AVX2 machine gave Bd one ulp apart)."""
+    out = X[:, 0:1] * Y[0:1, :]
+    for k in range(1, X.shape[1]):
+        out = out + X[:, k:k + 1] * Y[k:k + 1, :]
+    return out
+
+
+def expm_fixed(M: np.ndarray) -> np.ndarray:
+    """expm(M) by scaling and squaring of its Taylor series, every product by matmul_fixed: the same bits
+    on every machine, so that a run's discretised matrices (and with them its broadcast counts and
+    baselines) do not depend on the CPU it runs on; scipy.linalg.expm's agree to a few ulps (tests/test_plant.py).
+    M is scaled by 2^-s to an infinity norm of at most 1/2 (exact: a power of two), its series summed until a
+    term no longer changes the sum, then squared s times."""
+    M = np.asarray(M, dtype=float)
+    if M.ndim != 2 or M.shape[0] != M.shape[1] or not np.isfinite(M).all():
+        raise ValueError(f"expm_fixed: a square matrix of finite numbers, not shape {M.shape}")
+    norm = max((sum(abs(float(v)) for v in row) for row in M.tolist()), default=0.0)
+    s = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
+    X = M * (0.5 ** s)
+    E = np.eye(len(M))
+    term = np.eye(len(M))
+    for k in range(1, TAYLOR_TERMS + 1):
+        term = matmul_fixed(term, X) / k
+        before = E
+        E = E + term
+        if np.array_equal(E, before):
+            break
+    for _ in range(s):
+        E = matmul_fixed(E, E)
+    return E
 
 
 def apply_rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:

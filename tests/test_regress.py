@@ -19,7 +19,7 @@ def test_shipped_baselines_hold_on_the_distributed_engine(capsys: pytest.Capture
     files = [str(SCENARIOS / "consensus_switching.toml")]
     assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--agents-per-process", "4"]) == 0
     out = capsys.readouterr().out
-    assert out.count(": ok") == 1 and "total messages 2906 (baseline 2906, +0)" in out
+    assert out.count(": ok") == 1 and "total messages 2789 (baseline 2789, +0)" in out
 
 
 def test_shipped_baselines_hold_on_the_event_clock(capsys: pytest.CaptureFixture[str]) -> None:

@@ -24,10 +24,9 @@ from etswarm.agent.publishing import consecutive, due_now
 from etswarm.contracts.columns import KIND_INDEX, BroadcastColumns, DeliveryColumns
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.rows import Index, Rows, take_rows
-from etswarm.contracts.sampling import apply_rows, row_norms
+from etswarm.contracts.sampling import apply_rows, expm_fixed, row_norms
 from etswarm.contracts.topology import AgentId
 from etswarm.models.consensus.bank_rules import BankRule, stack, stateless
-from scipy.linalg import expm
 
 COLUMNS_FROM = 16  # deliveries from which receiving them as arrays beats the loop (about 70 us of numpy calls)
 
@@ -38,12 +37,12 @@ class Propagator:
     def __init__(self, A: np.ndarray, dt: float) -> None:
         self.A = np.asarray(A, dtype=float)
         self.dt = dt
-        self._cache: dict[int, np.ndarray] = {1: expm(self.A * dt)}
+        self._cache: dict[int, np.ndarray] = {1: expm_fixed(self.A * dt)}
 
     def __call__(self, samples: int) -> np.ndarray:
         phi = self._cache.get(samples)
         if phi is None:
-            phi = self._cache[samples] = expm(self.A * (samples * self.dt))
+            phi = self._cache[samples] = expm_fixed(self.A * (samples * self.dt))
         return phi
 
 
