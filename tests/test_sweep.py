@@ -6,9 +6,17 @@ from pathlib import Path
 
 import pytest
 from etswarm.orchestrator.cli import main
-from etswarm.orchestrator.studies.sweep import parse_set
+from etswarm.orchestrator.studies.sweep import as_run, parse_set
 
 from tests.helpers import small, write
+
+
+def test_a_row_says_the_threshold_its_run_used() -> None:
+    assert as_run({"mode": "given", "c": {"1": 0.015, "2": 0.02237}}) == "given c = 0.015, 0.02237"
+    assert as_run({"mode": "certified", "c": {"1": 2.2e-05, "2": 2.2e-05}}) == "certified c = 2.2e-05"
+    assert as_run({"mode": None}) == "-" and as_run(None) == "-" and as_run({}) == "-"
+    many = as_run({"mode": "given", "c": {str(i): 0.01 * i for i in range(1, 10)}})
+    assert many.endswith(", ... (9)") and many.startswith("given c = 0.01, 0.02")
 
 
 def test_parse_set_reads_toml_scalars() -> None:
@@ -25,6 +33,10 @@ def test_sweep_table_and_reproducibility(tmp_path: Path, capsys: pytest.CaptureF
     rows = json.loads((tmp_path / "a" / "sweep.json").read_text())
     assert [r["setting"] for r in rows] == [{"netem.loss": a, "trigger.heartbeat": b} for a in (0, 0.3) for b in (0, 20)]
     assert rows[0]["dropped"] == 0 and rows[2]["dropped"] > 0 and rows[3]["heartbeats"] > 0
+    thresholds = {json.dumps(json.loads((tmp_path / "a" / "-".join(f"{k}={v}" for k, v in r["setting"].items()) / "results.json")
+                                        .read_text())["threshold"]) for r in rows}
+    assert len(thresholds) == 1 and all(r["as_run"] == as_run(json.loads(next(iter(thresholds)))) != "-" for r in rows)
+    assert "| threshold as run |" in printed and f"| {rows[0]['as_run']} |" in printed  # what each point ran with (issue 27.1)
     for row in rows:  # one definition of the times to 10% and 1%: the run's own (orchestrator/outputs/record.py error_series)
         name = "-".join(f"{k}={v}" for k, v in row["setting"].items())
         res = json.loads((tmp_path / "a" / name / "results.json").read_text())

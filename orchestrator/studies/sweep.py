@@ -105,14 +105,34 @@ def outcome(results: Results, trace_rows: list[list[str]], header: list[str]) ->
         "heartbeats": sum(results.heartbeat_broadcasts.values()),
         "deliveries": sum(int(c.get("delivered", 0)) for c in links.values()),
         "dropped": sum(int(c.get("dropped", 0)) for c in links.values()),
+        "as_run": as_run(results.threshold),
     }
+
+
+def as_run(threshold: Any) -> str:
+    """The threshold a run used, as its results.json says (the model's own `threshold` block): what the
+    point really ran with, whatever the swept key was ("given c = 0.015, 0.02237, 0.0789, 0.02036";
+    one value when every agent had it). "-" for a model without one."""
+    if not isinstance(threshold, dict) or not threshold:
+        return "-"
+    parts = [str(threshold["mode"])] if isinstance(threshold.get("mode"), str) else []
+    for key, value in threshold.items():
+        if key == "mode":
+            continue
+        if isinstance(value, dict) and value:
+            values = [f"{v:.4g}" if isinstance(v, float) else str(v) for v in value.values()]
+            shown = values[0] if len(set(values)) == 1 else ", ".join(values[:6]) + (f", ... ({len(values)})" if len(values) > 6 else "")
+            parts.append(f"{key} = {shown}")
+        elif isinstance(value, (int, float, str)) and not isinstance(value, bool):
+            parts.append(f"{key} = {value:.4g}" if isinstance(value, float) else f"{key} = {value}")
+    return " ".join(parts) or "-"
 
 
 def failed_outcome(error: str) -> dict[str, Any]:
     """The row of a point whose run raised (the others go on; the next start runs it again)."""
     return {"complete": False, "error": error, "final_error_max": None, "final_error_norm": None, "initial_error_norm": None,
             "time_to_10pct_s": None, "time_to_1pct_s": None, "broadcasts": None, "heartbeats": None, "deliveries": None,
-            "dropped": None}
+            "dropped": None, "as_run": "-"}
 
 
 def table(rows: list[tuple[dict[str, Any], dict[str, Any]]]) -> str:
@@ -120,14 +140,15 @@ def table(rows: list[tuple[dict[str, Any], dict[str, Any]]]) -> str:
         return "not reached" if v is None else f"{v:.2f}"
 
     keys = list(rows[0][0]) if rows else []
-    head = "| " + " | ".join(keys) + " | final error (norm) | time to 10% s | time to 1% s | broadcasts | of which heartbeats | deliveries | dropped |"
-    lines = [head, "|" + "---|" * (len(keys) + 7)]
+    head = ("| " + " | ".join(keys) + " | final error (norm) | time to 10% s | time to 1% s | broadcasts | of which heartbeats | deliveries "
+            "| dropped | threshold as run |")
+    lines = [head, "|" + "---|" * (len(keys) + 8)]
     for setting, o in rows:
         if "error" in o:
-            lines.append("| " + " | ".join(str(setting[k]) for k in keys) + f" | FAILED: {o['error'][:120]} | - | - | - | - | - | - |")
+            lines.append("| " + " | ".join(str(setting[k]) for k in keys) + f" | FAILED: {o['error'][:120]} | - | - | - | - | - | - | - |")
             continue
         err = "-" if o["final_error_norm"] is None else f"{o['final_error_norm']:.4g}"
         lines.append("| " + " | ".join(str(setting[k]) for k in keys)
                      + f" | {err}{'' if o['complete'] else ' (incomplete)'} | {t(o['time_to_10pct_s'])} | {t(o['time_to_1pct_s'])}"
-                     f" | {o['broadcasts']} | {o['heartbeats']} | {o['deliveries']} | {o['dropped']} |")
+                     f" | {o['broadcasts']} | {o['heartbeats']} | {o['deliveries']} | {o['dropped']} | {o.get('as_run', '-')} |")
     return "\n".join(lines)
