@@ -47,6 +47,15 @@ def test_recording_matches_results(tmp_path: Path, engine: str) -> None:
     total = sum(res["broadcasts"].values()) + sum(res["switch_broadcasts"].values())
     assert scalars(rrd, "/messages/cumulative")[-1] == [float(total)]
     assert len(scalars(rrd, "/events/2")) == res["broadcasts"]["2"] + res["switch_broadcasts"]["2"]
+    # the states relative to the leader, what converges (issue 27): x_i - x_0 of the trace, sample by sample
+    trace = [line.split(",") for line in (tmp_path / "o" / "trace.csv").read_text().splitlines()]
+    head, rows = trace[0], trace[1:]
+    col = {name: k for k, name in enumerate(head)}
+    relative = scalars(rrd, "/relative/3")
+    assert len(relative) == len(rows) and all(len(r) == 2 for r in relative)
+    for r, row in zip(relative[::250], rows[::250], strict=True):
+        assert r == [float(row[col[f"x_3_{c}"]]) - float(row[col[f"x_0_{c}"]]) for c in (0, 1)]
+    assert "/relative/0" not in names  # the leader is the reference, not a series
 
 
 def test_virtual_clock_recordings_are_deterministic(tmp_path: Path) -> None:
@@ -68,7 +77,8 @@ def test_a_large_run_is_recorded_as_one_entity_of_many_series(tmp_path: Path) ->
     res = json.loads((tmp_path / "o" / "results.json").read_text())
     rrd = tmp_path / "o" / "run.rrd"
     names = entities(rrd)
-    assert {"/error", "/state", "/events", "/intervals", "/trajectory", "/messages/cumulative"} <= names
+    assert {"/error", "/state", "/relative", "/events", "/intervals", "/trajectory", "/messages/cumulative"} <= names
+    assert len(scalars(rrd, "/relative")[-1]) == 40 * 2
     assert not any(n.startswith("/error/") or n.startswith("/events/") for n in names)
     errors = scalars(rrd, "/error")
     assert len(errors) == 201 and len(errors[-1]) == 40

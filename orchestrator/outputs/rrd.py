@@ -7,6 +7,9 @@ the `sim_time` timeline; sparse things (topology switches, link state changes) a
 Entities:
   /error/<id>                consensus (4-4) or containment (5-3) error of each follower (Scalars)
   /state/<id>                the components of x_i over time (Scalars, one series per component)
+  /relative/<id>             with leaders: the components of x_i minus its reference (the leader's state, or
+                             its containment target): what converges, where the absolute states of
+                             A = [[1, 1], [0, 1]] grow like e^t; the blueprint shows these instead of /state
   /trajectory/<id>           the 2-D path of each follower relative to the leader (chapter 4) or to its
                              containment target -L_F^-1 L_L x_L (chapter 5), for n = 2 (LineStrips2D, static):
                              absolute states of A = [[1, 1], [0, 1]] grow like e^t and collapse onto a line
@@ -43,9 +46,19 @@ def error_name(s: Scenario) -> str:
     return str(s.model.error_name(s)) if isinstance(s.model, NamesItsError) else "error"
 
 
+def reference_name(s: Scenario) -> str | None:
+    """What a follower's state is shown relative to: the leader, the containment target, or None (no leader)."""
+    if not s.leaders:
+        return None
+    return "the leader" if len(s.leaders) == 1 else "the containment target"
+
+
 def blueprint(s: Scenario) -> rrb.Blueprint:
     err = error_name(s)
     spatial = [rrb.Spatial2DView(origin="/trajectory", name="state trajectories")] if s.state_size == 2 else []
+    reference = reference_name(s)
+    states = (rrb.TimeSeriesView(origin="/relative", name=f"states relative to {reference}") if reference is not None
+              else rrb.TimeSeriesView(origin="/state", name="states"))
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(rrb.TimeSeriesView(origin="/error", name=f"{err} per follower"), *spatial),
@@ -54,7 +67,7 @@ def blueprint(s: Scenario) -> rrb.Blueprint:
                            rrb.GraphView(origin="/topology", name="topology")),
             rrb.Horizontal(rrb.TimeSeriesView(origin="/messages", name="cumulative inter-agent messages"),
                            rrb.StateTimelineView(origin="/links", name="link states"),
-                           rrb.TimeSeriesView(origin="/state", name="states")),
+                           states),
         ),
         rrb.TimePanel(timeline=TIMELINE),
         collapse_panels=True,
@@ -100,8 +113,18 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
             for a in s.agents:
                 xs = rec.trace.states_of(a.id)
                 stream.send_columns(f"/state/{a.id}", indexes=[time_col], columns=rr.Scalars.columns(scalars=xs))
+        paths = _relative_paths(s, rec)
+        if reference_name(s) is not None:
+            if batched:
+                relative = np.concatenate([paths[i] for i in s.followers], axis=1)
+                stream.log("/relative", rr.SeriesLines(names=[f"x_{i}_{c + 1} - ref" for i in s.followers for c in range(s.state_size)]),
+                           static=True)
+                stream.send_columns("/relative", indexes=[time_col], columns=rr.Scalars.columns(scalars=relative))
+            else:
+                for i in s.followers:
+                    stream.log(f"/relative/{i}", rr.SeriesLines(names=[f"x_{i}_{c + 1} - ref" for c in range(s.state_size)]), static=True)
+                    stream.send_columns(f"/relative/{i}", indexes=[time_col], columns=rr.Scalars.columns(scalars=paths[i]))
         if s.state_size == 2 and not (isinstance(s.model, StatesInPlane) and not s.model.paths_in_plane):  # a model whose states are no points says so
-            paths = _relative_paths(s, rec)
             if batched:
                 stream.log("/trajectory", rr.LineStrips2D(list(paths.values()), labels=[f"follower {i}" for i in paths]), static=True)
             else:
