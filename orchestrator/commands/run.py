@@ -27,7 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
                    help="distributed (default): one OS process per role over Zenoh; inprocess: one process, the reference loop")
     p.add_argument("--clock", choices=CLOCKS, default=DEFAULTS.clock,
                    help="virtual (lock-step, deterministic), event (the virtual clock's samples, bit for bit, with messages only "
-                        "where something happens: docs/distributed.md) or wall (distributed engine: paced at 1/dt, no barrier)")
+                        "where something happens: docs/distributed.md) or wall (paced at 1/dt in real time, no barrier; in-process too)")
     p.add_argument("--agents-per-process", type=int, default=DEFAULTS.agents_per_process, metavar="K",
                    help="distributed engine: host K agents per OS process (each keeps its own keys)")
     p.add_argument("--listen", metavar="ENDPOINT", default=None,
