@@ -78,6 +78,15 @@ class DrawsFigures(Protocol):
 
 
 @runtime_checkable
+class ComparesRuns(Protocol):
+    def compare(self, runs: list[tuple[Scenario, Any]], fig: Any) -> None:
+        """Figures that overlay several runs of this model for `etswarm report DIR --compare OTHER ...`
+        (each run as its scenario and its Figures of orchestrator/outputs/figures.py; `fig.save` writes
+        into the first run's report folder). The arm: both switching signals per axis, as Figs. 2-3 to 2-6."""
+        ...
+
+
+@runtime_checkable
 class Records(Protocol):
     def record(self, s: Scenario, rec: Any, stream: Any) -> None:
         """Its own entities in the Rerun recording (formation_stopgo: the animated scene)."""

@@ -56,3 +56,31 @@ def test_report_of_a_distributed_run(tmp_path: Path) -> None:
     assert main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--agents-per-process", "4"]) == 0
     assert main(["report", str(tmp_path / "o")]) == 0
     assert (tmp_path / "o" / "report" / "events.png").stat().st_size > 10_000
+
+
+def test_report_compare_overlays_the_arms_two_switching_signals(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Section 2.6 compares the two switching signals: `report DIR --compare OTHER` draws both runs' e_j
+    and tau_j on the axes of each joint; a model that draws each run alone, or runs of two models, are
+    refused with the reason."""
+    from tests.helpers import raw
+
+    runs = []
+    for name in ("arm_switch_1s", "arm_switch_3s"):
+        data = raw(name)
+        data["duration"] = 3.0
+        data["arm"]["transient"] = 1.0
+        path = write(tmp_path, data, f"{name}.toml")
+        assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / name), "--quiet"]) == 0
+        runs.append(tmp_path / name)
+    capsys.readouterr()
+    assert main(["report", str(runs[0]), "--compare", str(runs[1])]) == 0
+    written = capsys.readouterr().out.split()
+    for figure in ("compare_errors", "compare_torques"):
+        png = runs[0] / "report" / f"{figure}.png"
+        assert str(png) in written and png.stat().st_size > 10_000
+    consensus = write(tmp_path, small(0.2), "c.toml")
+    assert main(["run", str(consensus), "--engine", "inprocess", "--out", str(tmp_path / "c"), "--quiet"]) == 0
+    assert main(["report", str(runs[0]), "--compare", str(tmp_path / "c")]) == 2
+    assert "runs of one model; these are of ['arm_switched', 'linear_consensus']" in capsys.readouterr().err
+    assert main(["report", str(tmp_path / "c"), "--compare", str(tmp_path / "c")]) == 2
+    assert "a model that overlays runs" in capsys.readouterr().err

@@ -7,6 +7,10 @@
   arm_lyapunov   V of (2-33), log scale, with its jumps at the switches (Fig. 2-7), and below it each
                  jump's ratio V_after / V_before on a linear axis against the bound mu (a jump of 0.6%
                  does not show on the log scale)
+and, for `etswarm report DIR --compare OTHER` (the model's `compare`), the runs overlaid per axis, as
+section 2.6 compares the two switching signals of Figs. 2-3 to 2-6:
+  compare_errors   e_j of every run on the axis of joint j, with the run's switching period named
+  compare_torques  tau_j likewise
 """
 from __future__ import annotations
 
@@ -92,3 +96,37 @@ def draw(s: Scenario, fig: Any) -> None:
         else:
             ax.set_xlabel("time (s)")
         fig.save(f, "arm_lyapunov")
+
+
+def _signal_label(s: Scenario) -> str:
+    sw = s.params.switching
+    if sw.period is not None:
+        return f"{s.name} (a switch every {sw.period:g} s)"
+    return f"{s.name} (dwell {sw.min_dwell:g}-{sw.max_dwell:g} s)" if sw.min_dwell is not None else s.name
+
+
+def overlay(runs: list[tuple[Scenario, Any]], fig: Any) -> None:
+    """Each run's tracking errors and torques on the same axes, one pair of axes per joint."""
+    plt = fig.plt
+    for name, what, unit in (("errors", "tracking errors e_j = q_dj - q_j", "e{j} (rad)"), ("torques", "torques tau_j applied", "tau{j} (N m)")):
+        f, axes = plt.subplots(2, 1, figsize=(fig.width, 5.2), sharex=True)
+        for k, (s, run) in enumerate(runs):
+            if not run.data.size:
+                continue
+            if name == "errors":
+                qd = np.array([desired(float(x))[0] for x in run.t])
+                values = qd - run.data[:, [run.col["x_1_0"], run.col["x_1_1"]]]
+            else:
+                values = run.data[:, [run.col["x_2_0"], run.col["x_2_1"]]]
+            switches = s.model.signal(s).switch_times(s.dt, s.n_samples)  # type: ignore[attr-defined]
+            for j, ax in enumerate(axes):
+                ax.plot(run.t, values[:, j], color=f"C{k}", linewidth=1.0, alpha=0.85, label=_signal_label(s))
+                for when in switches:  # each run's switches in its colour
+                    ax.axvline(when, color=f"C{k}", linestyle=":", linewidth=0.6, alpha=0.6)
+        for j, ax in enumerate(axes):
+            ax.set(ylabel=unit.format(j=j + 1))
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="upper right", fontsize=8, frameon=False)
+        axes[0].set_title(f"{what}: {' against '.join(s.name for s, _ in runs)}")
+        axes[1].set(xlabel="time (s)")
+        fig.save(f, name)

@@ -268,6 +268,11 @@ class ArmSwitched:
 
         draw(s, fig)
 
+    def compare(self, runs: list[tuple[Scenario, Any]], fig: Any) -> None:
+        from etswarm.models.arm.figures import overlay
+
+        overlay(runs, fig)
+
 
 class ArmMetric:
     """The loop's tracking error ||q_d(t_k) - q(t_k)||, reported for both agents (they drive one error)."""

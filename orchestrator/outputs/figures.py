@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from etswarm.contracts.capabilities import DrawsFigures, StatesInPlane
+from etswarm.contracts.capabilities import ComparesRuns, DrawsFigures, StatesInPlane
 from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.orchestrator.outputs.results import Results
 
@@ -294,6 +294,48 @@ class Figures:
     width: float
     plt: Any
     save: Callable[[Any, str], None]
+
+
+def write_comparison(run_dirs: list[Path], fmt: str = "png") -> list[Path]:
+    """Figures that overlay the runs of `run_dirs` (one model, which compares runs: `ComparesRuns`),
+    written to the first run's report folder as compare_*.<fmt>."""
+    if fmt not in FORMATS:
+        raise ScenarioError([Problem("--format", fmt, f"one of {', '.join(FORMATS)}")])
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs: list[tuple[Any, Figures]] = []
+    out = run_dirs[0] / "report"
+    out.mkdir(exist_ok=True)
+    written: list[Path] = []
+
+    def save(fig: Any, name: str) -> None:
+        fig.tight_layout()
+        path = out / f"compare_{name}.{fmt}"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+
+    for run_dir in run_dirs:
+        results, header, data, events = _load(run_dir)
+        s = _scenario(results)
+        if s is None:
+            raise ScenarioError([Problem("--compare", str(run_dir), "a run whose scenario file can still be read (results.json's source)")])
+        col = {name: k for k, name in enumerate(header)}
+        t = data[:, col["t"]] if data.size else np.array([])
+        agents = sorted({name.split("_")[1] for name in header if name.startswith("x_")}, key=int)
+        runs.append((s, Figures(results, header, col, t, data, events, _colours(agents), str(results["scenario"]), 9.0, plt, save)))
+    models = {s.model.name for s, _ in runs}
+    if len(models) != 1:
+        raise ScenarioError([Problem("--compare", [str(d) for d in run_dirs], f"runs of one model; these are of {sorted(models)}")])
+    model = runs[0][0].model
+    if not isinstance(model, ComparesRuns):
+        raise ScenarioError([Problem("--compare", model.name, "a model that overlays runs (a compare(runs, fig) method, "
+                                                              "contracts/capabilities.py ComparesRuns); this one draws each run alone")])
+    model.compare(runs, runs[0][1])
+    return written
 
 
 def _event_samples(events: list[list[str]], followers: list[str]) -> dict[str, np.ndarray]:
