@@ -25,11 +25,9 @@ TAYLOR_TERMS = 30  # at most; the series of a matrix scaled to norm <= 1/2 is be
 
 def matmul_fixed(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """X Y with every entry summed over k in ascending order, elementwise, without BLAS (whose kernels,
-    chosen by the CPU, round differently: an AVX-512 and an AVX2 machine gave Bd one ulp apart)."""
-    out = X[:, 0:1] * Y[0:1, :]
-    for k in range(1, X.shape[1]):
-        out = out + X[:, k:k + 1] * Y[k:k + 1, :]
-    return out
+    chosen by the CPU, round differently: an AVX-512 and an AVX2 machine gave Bd one ulp apart): every
+    row of X times Y^T, which is apply_rows' arithmetic."""
+    return apply_rows(X, np.ascontiguousarray(Y.T))
 
 
 def expm_fixed(M: np.ndarray) -> np.ndarray:
