@@ -23,7 +23,8 @@ from typing import Any
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Message, Report
 from etswarm.runtime.admission import Dropped
-from etswarm.runtime.bus import TIMEOUT, Crashed, Event, Program, Role, RoleFailed, Stopped, Wait
+from etswarm.runtime.bus import Crashed, Event, Role, RoleFailed, Stopped
+from etswarm.runtime.driver import Driven
 
 Tap = Callable[[str, Message], None]
 
@@ -123,58 +124,51 @@ class LocalBus:
             raise wrapped.original from None
 
     def _run(self, roles: list[tuple[LocalEndpoint, Role]]) -> None:
-        running: list[_Running] = []
+        running: list[tuple[LocalEndpoint, Driven]] = []
         for endpoint, role in roles:
-            program = role.run()
-            try:
-                wait = next(program)
-            except StopIteration:
+            driven = _started(endpoint, role, self.clock)
+            if driven.done:
                 _report(endpoint, role)
-                continue
-            except (Stopped, Crashed, _FromTap):
-                raise
-            except Exception as exc:
-                raise RoleFailed(f"{endpoint.role}/{endpoint.name}", exc) from exc
-            running.append(_Running(endpoint, role, program, self._deadline(wait)))
+            else:
+                running.append((endpoint, driven))
         while running:
             progressed = False
             for entry in running[:]:  # a copy: an ended program leaves the list
-                inbox = entry.endpoint.inbox
-                if not inbox and (entry.deadline is None or entry.deadline > self.clock()):
+                endpoint, driven = entry
+                inbox = endpoint.inbox
+                if not inbox and not driven.expired():
                     continue
                 try:
                     if not inbox:  # its wait is over with nothing for it
-                        entry.deadline = self._deadline(entry.program.send(TIMEOUT))
-                    while inbox:
-                        entry.deadline = self._deadline(entry.program.send(inbox.popleft()))
-                    progressed = True
-                except StopIteration:
-                    running.remove(entry)
-                    progressed = True
-                    _report(entry.endpoint, entry.role)
+                        driven.timeout()
+                    while inbox and not driven.done:
+                        driven.send(inbox.popleft())
                 except (Stopped, Crashed, _FromTap):
                     raise
                 except Exception as exc:  # the role's own code (a model's agent, a user's rule): one line, not a traceback
-                    raise RoleFailed(f"{entry.endpoint.role}/{entry.endpoint.name}", exc) from exc
+                    raise RoleFailed(f"{endpoint.role}/{endpoint.name}", exc) from exc
+                progressed = True
+                if driven.done:
+                    running.remove(entry)
+                    _report(endpoint, driven.role)
             if not progressed and running:
-                deadlines = [e.deadline for e in running if e.deadline is not None]
+                deadlines = [d.deadline for _, d in running if d.deadline is not None]
                 if deadlines:
                     self.sleep(max(0.0, min(deadlines) - self.clock()))
                     continue
-                waiting = ", ".join(f"{e.endpoint.role}/{e.endpoint.name}" for e in running)
+                waiting = ", ".join(f"{e.role}/{e.name}" for e, _ in running)
                 raise Stopped(f"in-process run stuck: {waiting} wait for messages that nothing will send")
 
-    def _deadline(self, wait: Wait) -> float | None:
-        return None if wait is None else self.clock() + wait
 
-
-class _Running:
-    """A program the scheduler drives, and when its wait for an event runs out (None: never)."""
-
-    __slots__ = ("endpoint", "role", "program", "deadline")
-
-    def __init__(self, endpoint: LocalEndpoint, role: Role, program: Program, deadline: float | None) -> None:
-        self.endpoint, self.role, self.program, self.deadline = endpoint, role, program, deadline
+def _started(endpoint: LocalEndpoint, role: Role, clock: Callable[[], float]) -> Driven:
+    """A role's program started: its own code (a model's agent, a user's rule) that raises is one line
+    naming the role, not a traceback; the runtime's own stops and the orchestrator's pass."""
+    try:
+        return Driven(role, clock)
+    except (Stopped, Crashed, _FromTap):
+        raise
+    except Exception as exc:
+        raise RoleFailed(f"{endpoint.role}/{endpoint.name}", exc) from exc
 
 
 class _FromTap(BaseException):

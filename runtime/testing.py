@@ -15,6 +15,7 @@ from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Message
 from etswarm.runtime.admission import Dropped
 from etswarm.runtime.bus import Event, Role, Wait
+from etswarm.runtime.driver import Driven
 
 
 class ScriptedBus:
@@ -43,20 +44,22 @@ class RoleDriver:
     def __init__(self, role: Role, bus: ScriptedBus) -> None:
         self.role = role
         self.bus = bus
-        self.program = role.run()
-        self.done = False
         self._seen = 0
-        self.wait: Wait = self._resume(None)
+        self.driven = Driven(role)
+        self.wait: Wait = self._pushed_back()
 
-    def _resume(self, event: Event | None) -> Wait:
-        try:
-            wait = next(self.program) if event is None else self.program.send(event)
-            while self.bus.pushed:  # an event the program took ahead of its turn comes back first
-                wait = self.program.send(self.bus.pushed.popleft())
-            return wait
-        except StopIteration:
-            self.done = True
-            return None
+    @property
+    def done(self) -> bool:
+        return self.driven.done
+
+    def _pushed_back(self) -> Wait:
+        while self.bus.pushed and not self.driven.done:  # an event the program took ahead of its turn comes back first
+            self.driven.send(self.bus.pushed.popleft())
+        return self.driven.wait
+
+    def _resume(self, event: Event) -> Wait:
+        self.driven.send(event)
+        return self._pushed_back()
 
     def send(self, topic: str, message: Any = None) -> list[tuple[str, Message, str]]:
         """Hand the program its next event; what it published in answer."""

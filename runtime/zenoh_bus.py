@@ -33,6 +33,7 @@ from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Actuate, Config, Message, Refusal, Report, Round, Sense
 from etswarm.runtime.admission import Dropped, Facts, admit
 from etswarm.runtime.bus import TIMEOUT, Event, Role, Stopped, Wait
+from etswarm.runtime.driver import Driven
 from etswarm.runtime.zenoh_setup import BLOCK, CONNECT_TIMEOUT_S, listen_problem, unreachable_because, up_events, zenoh_config
 
 CONFIG_WAIT_S = 60.0  # a machine starting a hundred processes answers late; a wrong run id is told after this
@@ -292,13 +293,9 @@ class ZenohBus:
             self.subscribe(key, topic)
         self.ready()
         self.wait_for("go")
-        program = role.run()
-        try:
-            wait = next(program)
-            while True:
-                wait = program.send(self.next_event(timeout=wait))
-        except StopIteration:
-            pass
+        driven = Driven(role)  # (its waits are the event queue's timeouts: next_event)
+        while not driven.done:
+            driven.send(self.next_event(timeout=driven.wait))
         usage = {"max_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}  # Linux: ru_maxrss in KiB
         report = Report(self.role, self.name, {**role.report(), **usage}, self.facts.token or "")
         self.put(self.keys.report(self.role, self.name), report, "telemetry")
