@@ -183,3 +183,19 @@ def test_a_plug_in_is_not_imported_for_a_file_whose_common_keys_are_wrong(tmp_pa
     err = capsys.readouterr().err
     assert "dt: -1 -- a positive number of seconds" in err and "before its plug-in module is imported" in err
     assert not (tmp_path / "RAN").exists()
+
+
+def test_a_run_that_ends_between_recorded_samples_counts_continuous_broadcast_over_all_it_ran(tmp_path: Path) -> None:
+    """The arm at dt = 10 ms leaves D at t = 0.16 s, between the samples it records (every 10th): its
+    broadcasts up to sample 16 are counted against continuous broadcast over those 17 samples, not the
+    11 recorded ones (the summary said 165%)."""
+    from tests.helpers import raw, write
+
+    data = raw("arm_switch_1s")
+    data["dt"] = 0.01
+    path = write(tmp_path, data, "arm.toml")
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "o"), "--quiet"]) == 1
+    res = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert res["complete"] is False and "left the region where Gamma^-1 of (2-14) exists" in res["error"]
+    assert res["samples"] % 10 == 0 and max(res["broadcasts"].values()) > res["samples"]
+    assert all(n <= res["continuous_broadcasts"] for n in res["broadcasts"].values()), (res["broadcasts"], res["continuous_broadcasts"])

@@ -161,9 +161,18 @@ def build_results(s: Scenario, d: Any, rec: Recorder, *, engine: str, clock: str
         final_error={str(i): v for i, v in last[1].items()} if last else None,
         final_error_time_s=last[0] * s.dt if last else None,
         time_to_10pct_s=time_to(s, rec.trace, 0.1), time_to_1pct_s=time_to(s, rec.trace, 0.01), total_error=_total(s, rec.trace),
-        continuous_broadcasts=rec.samples_done,
+        continuous_broadcasts=_samples_through(rec, c, complete),
         switches=[{"sample": w.sample, "t": w.sample * s.dt, "graph": w.graph} for w in s.topology.switches if w.sample < s.n_samples],
         run_id=run_id, source_path=_absolute(s.source), **engine_keys)
+
+
+def _samples_through(rec: Recorder, events: dict[str, np.ndarray], complete: bool) -> int:
+    """The samples a run got through, which continuous broadcast is counted over: all of them, or for a
+    run that ended early the recorded ones and any after them its events show (the trace keeps every
+    record_every-th sample; a role that failed at sample 16 has broadcast there)."""
+    if complete or not len(events["sample"]):
+        return rec.samples_done
+    return max(rec.samples_done, int(events["sample"].max()) + 1)
 
 
 def _absolute(source: str) -> str | None:

@@ -44,7 +44,7 @@ class Results:
     final_error: PerAgent | None
     final_error_time_s: float | None
     time_to_10pct_s: float | None  # from when on the run's error stays within 10% of its initial value (record.error_series)
-    continuous_broadcasts: int  # what one follower broadcasting at every sample would have sent
+    continuous_broadcasts: int  # what one follower broadcasting at every sample would have sent over the samples run
     switches: list[dict[str, Any]]
     run_id: str
     messages: dict[str, Any] = field(default_factory=dict)  # inter-agent: per_sender, per_link, delivered, broadcasts
