@@ -189,7 +189,7 @@ def test_a_run_that_ends_between_recorded_samples_counts_continuous_broadcast_ov
     """The arm at dt = 10 ms leaves D at t = 0.16 s, between the samples it records (every 10th): its
     broadcasts up to sample 16 are counted against continuous broadcast over those 17 samples, not the
     11 recorded ones (the summary said 165%)."""
-    from tests.helpers import raw, write
+    from tests.helpers import raw
 
     data = raw("arm_switch_1s")
     data["dt"] = 0.01
@@ -199,3 +199,10 @@ def test_a_run_that_ends_between_recorded_samples_counts_continuous_broadcast_ov
     assert res["complete"] is False and "left the region where Gamma^-1 of (2-14) exists" in res["error"]
     assert res["samples"] % 10 == 0 and max(res["broadcasts"].values()) > res["samples"]
     assert all(n <= res["continuous_broadcasts"] for n in res["broadcasts"].values()), (res["broadcasts"], res["continuous_broadcasts"])
+    # why it failed, said before it runs: the loop's delay of about 2.5 samples against the filter's rate k a
+    from etswarm.contracts.scenario import load
+
+    s = load(path)
+    assert any("dt < pi / (5 k a) = 0.00628 s" in w for w in s.model.warnings(s))  # type: ignore[attr-defined]
+    shipped = load(ROOT / "scenarios" / "arm_switch_1s.toml")
+    assert not any("loop's delay" in w for w in shipped.model.warnings(shipped))  # type: ignore[attr-defined]

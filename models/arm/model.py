@@ -193,6 +193,13 @@ class ArmSwitched:
         if p.transient >= s.duration:
             out.append(f"arm.transient = {p.transient:g} s is not shorter than the run ({s.duration:g} s): no sample is left to measure "
                        "the ultimate bound on")
+        bound = delay_bound(p.gains.k, p.gains.a)
+        if s.dt >= bound:
+            out.append(f"dt = {s.dt:g} s against the loop's delay: q reaches the controller a sample late and the torque comes "
+                       f"back a sample later and is held for one (about 2.5 dt), while the filter (2-16) moves y at the rate "
+                       f"k a = {p.gains.k * p.gains.a:g} /s; a first-order loop of rate lambda with a delay tau is unstable past "
+                       f"lambda tau = pi / 2, so dt < pi / (5 k a) = {bound:.3g} s keeps the sampled loop near its design "
+                       "(measured: k = 50, a = 2 runs at 6 ms and leaves D at 8 ms; k = 25 at 10 ms and not at 20 ms)")
         first = p.switching.period if p.switching.period is not None else p.switching.min_dwell  # the earliest a switch can come
         if first is not None and first >= s.duration:
             key = "period" if p.switching.period is not None else "min_dwell"
@@ -291,6 +298,12 @@ class ArmMetric:
 
 MAX_SUBSTEPS = 10_000
 RK4_REAL_LIMIT = 2.785  # classical RK4 is stable for h * lambda in (-2.785, 0] on the real axis
+
+
+def delay_bound(k: float, a: float) -> float:
+    """The dt below which the loop's delay of about 2.5 samples (one to the controller, one back, one
+    held) stays inside the margin of a first-order loop of the filter's rate k a: (k a)(2.5 dt) < pi / 2."""
+    return math.pi / (5.0 * k * a)
 
 
 def filter_slope(a: float, k: float) -> float:
