@@ -154,6 +154,7 @@ def test_tls_between_the_routers(lab: Lab, tmp_path: Path) -> None:
     procs = [lab.machines.popen(machine, "daemon", "--connect", endpoint, "--secret", str(lab.secret), "--name", name,
                                 "--zenoh-config", str(daemon_tls), "--state", str(tmp_path / f"state-{name}"), log=tmp_path / f"{name}.log")
              for name, machine in (("t1", "a"), ("t2", "b"))]
+    hung = []
     try:
         scenario = write(tmp_path, small(1.0))
         ref = local_run(scenario, tmp_path / "ref")
@@ -161,15 +162,17 @@ def test_tls_between_the_routers(lab: Lab, tmp_path: Path) -> None:
                                  "--zenoh-config", str(hub_tls), "--out", str(tmp_path / "o"), "--quiet")
         _, err = run.communicate(timeout=DEADLINE_S)
         assert run.returncode == 0, err + (tmp_path / "t1.log").read_text()
-    finally:  # as Lab.close: a daemon still closing its Zenoh session after 30 s is killed (the run's checks are below)
+    finally:  # a daemon still closing its Zenoh session 30 s after SIGTERM is killed, and the test fails below
         for proc in procs:
             proc.terminate()
-        for proc in procs:
+        for proc, name in zip(procs, ("t1", "t2"), strict=True):
             try:
                 proc.wait(timeout=30)
             except subprocess.TimeoutExpired:
+                hung.append(name)
                 proc.kill()
                 proc.wait()
+    assert hung == [], f"daemons {hung} did not end within 30 s of SIGTERM after a TLS run"
     res = json.loads((tmp_path / "o" / "results.json").read_text())
     assert res["hub"].startswith("tls/") and set(res["daemons"]) == {"t1", "t2"}
     assert res["broadcasts"] == ref["broadcasts"] and (tmp_path / "o" / "events.csv").read_bytes() == (tmp_path / "ref" / "events.csv").read_bytes()
