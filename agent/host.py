@@ -19,7 +19,7 @@ from etswarm.contracts.capabilities import Banks, RunsAhead
 from etswarm.contracts.columns import BroadcastColumns, DeliveryColumns
 from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Broadcasts, Delivery, Inputs, InputsBatch, Sense
 from etswarm.contracts.model import Agent, fed, fed_ever
-from etswarm.contracts.scenario import scenario_of
+from etswarm.contracts.role_config import RoleConfig
 from etswarm.runtime.admission import Facts
 from etswarm.runtime.bus import Bus, Crashed, Program
 from etswarm.runtime.event_clock import BATCH_ROUNDS
@@ -27,14 +27,14 @@ from etswarm.runtime.protocol import clock_named
 
 
 class AgentHost:
-    def __init__(self, bus: Bus, config: dict[str, Any]) -> None:
+    def __init__(self, bus: Bus, config: RoleConfig) -> None:
         self.bus = bus
-        self.s = scenario_of(config)
-        self.clock = clock_named(config.get("clock"))
+        self.s = config.parsed()
+        self.clock = clock_named(config.clock)
         self.n_samples = self.s.n_samples
-        self.hosts: dict[str, list[int]] = config["hosts"]
+        self.hosts: dict[str, list[int]] = {h: list(ids) for h, ids in config.hosts.items()}
         self.dt = self.s.dt
-        model, configs = self.s.model, list(config["agents"])
+        model, configs = self.s.model, list(config.agents)
         self.ids: tuple[int, ...] = tuple(sorted(int(c["id"]) for c in configs))
         self.agents: dict[int, Agent] = {}  # the event clock's: one object per agent, each run ahead on its own
         if self.clock.runs_ahead or not isinstance(model, Banks):

@@ -232,11 +232,6 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
     return scenario
 
 
-def scenario_of(config: dict[str, Any]) -> Scenario:
-    """The scenario a role is configured with (the orchestrator validated it: no semantic checks again)."""
-    return parse(config["scenario"], "<from orchestrator>", check=False, base_dir=config.get("base_dir"))
-
-
 def _model_params(model: Model, raw: dict[str, Any], followers: tuple[int, ...], out: list[Problem]) -> Any:
     """The model's parse of its tables; a model that raises is reported, not propagated."""
     try:

@@ -15,7 +15,7 @@ import numpy as np
 from etswarm.contracts.columns import BroadcastColumns
 from etswarm.contracts.events import FROM_MESSAGE_CODES, EventLog
 from etswarm.contracts.messages import Broadcast, Delivery
-from etswarm.contracts.scenario import scenario_of
+from etswarm.contracts.role_config import RoleConfig
 from etswarm.netem.network import COLUMNS_FROM, Network
 from etswarm.runtime.admission import Facts
 from etswarm.runtime.bus import Bus, Program
@@ -23,12 +23,12 @@ from etswarm.runtime.protocol import clock_named
 
 
 class NetemRole:
-    def __init__(self, bus: Bus, config: dict[str, Any]) -> None:
+    def __init__(self, bus: Bus, config: RoleConfig) -> None:
         self.bus = bus
-        self.s = scenario_of(config)
-        self.clock = clock_named(config.get("clock"))
+        self.s = config.parsed()
+        self.clock = clock_named(config.clock)
         self.n_samples = self.s.n_samples
-        self.hosts: dict[str, list[int]] = config["hosts"]
+        self.hosts: dict[str, list[int]] = {h: list(ids) for h, ids in config.hosts.items()}
         self.host_of = {i: h for h, ids in self.hosts.items() for i in ids}
         self.host_names = sorted(self.hosts)
         self.host_codes = np.full(max(self.host_of, default=0) + 1, -1, dtype=np.int64)

@@ -16,8 +16,9 @@ import numpy as np
 from etswarm.contracts.capabilities import ChecksPlant, SizedInputs
 from etswarm.contracts.messages import Advance, Inputs, Sense, Telemetries, Telemetry
 from etswarm.contracts.model import fed, fed_ever
+from etswarm.contracts.role_config import RoleConfig
 from etswarm.contracts.rows import select
-from etswarm.contracts.scenario import Scenario, scenario_of
+from etswarm.contracts.scenario import Scenario
 from etswarm.plant.tapes import InputTape
 from etswarm.runtime.admission import Facts
 from etswarm.runtime.bus import Bus, Program, Stopped
@@ -25,11 +26,11 @@ from etswarm.runtime.protocol import clock_named
 
 
 class PlantRole:
-    def __init__(self, bus: Bus, config: dict[str, Any]) -> None:
+    def __init__(self, bus: Bus, config: RoleConfig) -> None:
         self.bus = bus
-        self.s: Scenario = scenario_of(config)
-        self.clock = clock_named(config.get("clock"))
-        self.hosts: dict[str, list[int]] = {h: list(ids) for h, ids in config["hosts"].items()}
+        self.s: Scenario = config.parsed()
+        self.clock = clock_named(config.clock)
+        self.hosts: dict[str, list[int]] = {h: list(ids) for h, ids in config.hosts.items()}
         self.host_of = {i: h for h, ids in self.hosts.items() for i in ids}
         self.n_samples = self.s.n_samples
         self.dt = self.s.dt

@@ -12,9 +12,9 @@ import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
+from etswarm.contracts.role_config import RoleConfig
 from etswarm.runtime.bus import Crashed, Role, Stopped, describe_failure
 from etswarm.runtime.parent import process_state
 from etswarm.runtime.zenoh_bus import ZenohBus
@@ -49,7 +49,7 @@ def lease_seconds(text: str) -> float:
     return value
 
 
-def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, dict[str, Any]], Role]) -> int:
+def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, RoleConfig], Role]) -> int:
     """`python -m etswarm.<role>`: parse the common arguments, open the bus, fetch the configuration,
     build the role and serve it until the run ends."""
     p = argparse.ArgumentParser(prog=f"python -m etswarm.{role}", description=f"etswarm {role} process")
@@ -79,7 +79,10 @@ def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, dict[
     try:
         with ZenohBus(role, args.name, args.run, args.connect, args.zenoh_config, args.mode, args.listen, args.connect_timeout,
                       lease_s=args.lease) as bus:
-            config = bus.fetch_config()
+            try:
+                config = RoleConfig.of(bus.fetch_config())
+            except ValueError as exc:
+                raise Stopped(f"the configuration from the orchestrator could not be used: {exc}") from None
             role_object = build(bus, config)
             profile_dir = os.environ.get("ETSWARM_PROFILE")
             if not profile_dir:

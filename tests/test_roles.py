@@ -7,6 +7,7 @@ import pytest
 from etswarm.agent.host import AgentHost
 from etswarm.contracts.events import EventLog
 from etswarm.contracts.messages import Actuate, Broadcast, Broadcasts, Delivery, Round, Routed, Sense, Telemetry
+from etswarm.contracts.role_config import RoleConfig
 from etswarm.contracts.scenario import parse
 from etswarm.models.consensus.design import design
 from etswarm.netem.role import NetemRole
@@ -21,9 +22,9 @@ from tests.helpers import small
 HOSTS = {"h0": [1, 2], "h1": [3, 4]}
 
 
-def configs(duration: float = 0.01) -> dict[tuple[str, str], dict]:
+def configs(duration: float = 0.01) -> dict[tuple[str, str], RoleConfig]:
     s = parse(small(duration))
-    return {key: c.body for key, c in role_configs(s, design(s), HOSTS, "virtual").items()}
+    return {key: RoleConfig.of(c.body) for key, c in role_configs(s, design(s), HOSTS, "virtual").items()}
 
 
 def test_plant_calls_a_round_only_when_broadcasts_were_sent_and_steps_with_the_final_inputs() -> None:
@@ -124,3 +125,23 @@ def test_netem_routes_a_round_once_its_broadcasts_are_in_whatever_their_order() 
     assert netem.send("round", Round(0, {})) == [] and bus.decode_errors == {"round": 1}  # a copy of a routed round: dropped, counted
     netem.send("round", Round(10, {}))  # the end marker
     assert netem.done and list(EventLog.unpacked(netem.role.report()["events"])) == [(0, 1, "initial", 0), (0, 3, "initial", 0)]
+
+
+def test_a_roles_configuration_is_typed_and_every_field_checked() -> None:
+    """contracts/role_config.py: the Config body round-trips, and a body that is wrong names its field."""
+    import pytest
+
+    config = configs()["agent", "h0"]
+    assert RoleConfig.of(config.body()) == config and config.hosts == {"h0": (1, 2), "h1": (3, 4)} and len(config.agents) == 2
+    assert config.parsed().followers == (1, 2, 3, 4)
+    body = config.body()
+    for change, words in (({"scenario": [1]}, "field scenario: expected the scenario's tables as a map"),
+                          ({"clock": "sundial"}, "field clock: expected one of virtual, wall, event"),
+                          ({"hosts": {"h0": [1, -2]}}, "field hosts.h0: expected agent ids 0..2^31"),
+                          ({"hosts": {"h 0": [1]}}, "field hosts: host 'h 0'"),
+                          ({"token": 5}, "field token: expected a text"),
+                          ({"agents": [1]}, "field agents: expected a list of the agents' configurations"),
+                          ({"base_dir": 3}, "field base_dir: expected a folder's path or none")):
+        with pytest.raises(ValueError) as caught:
+            RoleConfig.of({**body, **change})
+        assert words in str(caught.value), (change, str(caught.value))

@@ -13,6 +13,7 @@ from typing import Any
 from etswarm.agent.host import AgentHost
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.keys import Keys
+from etswarm.contracts.role_config import RoleConfig
 from etswarm.contracts.scenario import Scenario
 from etswarm.netem.role import NetemRole
 from etswarm.orchestrator.engines.collector import Collector
@@ -37,11 +38,11 @@ def run(s: Scenario, d: Any, collector: Collector, run_id: str = "inprocess", cl
     hosts = hosts_of(s, per_host or max(1, len(s.followers)))
     configs = role_configs(s, d, hosts, clock)
     roles: list[tuple[LocalEndpoint, Role]] = []
-    builders: list[tuple[tuple[str, str], Callable[[LocalEndpoint, dict[str, Any]], Role]]] = [
+    builders: list[tuple[tuple[str, str], Callable[[LocalEndpoint, RoleConfig], Role]]] = [
         (PLANT, PlantRole), (NETEM, NetemRole), *((("agent", h), AgentHost) for h in hosts)]
     for key, build in builders:
         endpoint = bus.endpoint(*key)
-        roles.append((endpoint, build(endpoint, configs[key].body)))
+        roles.append((endpoint, build(endpoint, RoleConfig.of(configs[key].body))))
     netem_endpoint, netem = roles[1]
     assert isinstance(netem, NetemRole)
     if clock == "wall":  # netem routes as broadcasts come until told the samples are over, as the launcher tells it

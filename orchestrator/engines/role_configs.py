@@ -4,6 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from etswarm.contracts.messages import Config
+from etswarm.contracts.role_config import RoleConfig
 from etswarm.contracts.scenario import Scenario
 
 ProcessKey = tuple[str, str]  # (role, name)
@@ -26,10 +27,10 @@ def remote_host(agent: int) -> str:
 def role_configs(s: Scenario, d: Any, hosts: dict[str, list[int]], clock: str, token: str = "") -> dict[ProcessKey, Config]:
     """Each role's configuration, with the processes it publishes to (it awaits their "up" tokens) and
     the run's capability `token` (runtime/admission.py)."""
-    base = {"scenario": s.raw, "base_dir": s.base_dir, "hosts": hosts, "clock": clock, "token": token}
+    base = RoleConfig(s.raw, {h: tuple(ids) for h, ids in hosts.items()}, clock, token, s.base_dir)
     host_keys = tuple(("agent", h) for h in hosts)
-    configs = {PLANT: Config(base, host_keys), NETEM: Config(base, (*host_keys, PLANT))}
+    configs = {PLANT: Config(base.body(), host_keys), NETEM: Config(base.body(), (*host_keys, PLANT))}
     agents = s.model.agent_configs(s, d)
     for host, ids in hosts.items():
-        configs[("agent", host)] = Config({**base, "agents": [agents[i] for i in ids]}, (PLANT, NETEM))
+        configs[("agent", host)] = Config(base.with_agents([agents[i] for i in ids]).body(), (PLANT, NETEM))
     return configs
