@@ -111,12 +111,7 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
     switching = len({g for _, g in switches}) > 1
     consensus = results["objective"] == "consensus" and len(leaders) == 1
 
-    def save(fig: Any, name: str) -> None:
-        fig.tight_layout()
-        path = out / f"{name}.{fmt}"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+    save = _saver(out, fmt, plt, written)
 
     def mark_switches(ax: Any) -> None:
         for k, (when, _graph) in enumerate(switches[1:]):
@@ -311,12 +306,7 @@ def write_comparison(run_dirs: list[Path], fmt: str = "png") -> list[Path]:
     out.mkdir(exist_ok=True)
     written: list[Path] = []
 
-    def save(fig: Any, name: str) -> None:
-        fig.tight_layout()
-        path = out / f"compare_{name}.{fmt}"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+    save = _saver(out, fmt, plt, written, prefix="compare_")
 
     for run_dir in run_dirs:
         results, header, data, events = _load(run_dir)
@@ -336,6 +326,17 @@ def write_comparison(run_dirs: list[Path], fmt: str = "png") -> list[Path]:
                                                               "contracts/capabilities.py ComparesRuns); this one draws each run alone")])
     model.compare(runs, runs[0][1])
     return written
+
+
+def _saver(out: Path, fmt: str, plt: Any, written: list[Path], prefix: str = "") -> Callable[[Any, str], None]:
+    """save(figure, name): DIR/report/<prefix><name>.<fmt>, the figure closed, its path noted in `written`."""
+    def save(fig: Any, name: str) -> None:
+        fig.tight_layout()
+        path = out / f"{prefix}{name}.{fmt}"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    return save
 
 
 def _event_samples(events: list[list[str]], followers: list[str]) -> dict[str, np.ndarray]:
