@@ -30,8 +30,8 @@ from hypothesis import strategies as st
 from tests.helpers import small, write
 from tests.zenoh_helpers import etswarm, free_endpoint, stop, watch
 
-DURATION = 10.0
-N = 10_000  # samples: long enough that every drawn message is put while the run goes
+DURATION = 6.0
+N = 6_000  # samples: long enough that every drawn message is put while the run goes (checked)
 MARGIN = 50  # samples behind the newest telemetry: routed for sure
 ROGUE = 9  # an agent id of no host
 

@@ -25,10 +25,10 @@ def test_shipped_baselines_hold_on_the_distributed_engine(capsys: pytest.Capture
 def test_shipped_baselines_hold_on_the_event_clock(capsys: pytest.CaptureFixture[str]) -> None:
     """The event clock's counts are the virtual clock's, exactly: the same baselines, the same tolerance,
     one process per agent (the other scenarios on the event clock: tests/test_event_clock.py)."""
-    files = [str(SCENARIOS / f"{n}.toml") for n in ("consensus_fixed", "containment")]
-    assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--clock", "event", "--jobs", "2"]) == 0
+    files = [str(SCENARIOS / "consensus_fixed.toml")]  # (containment on the event clock: tests/test_event_clock.py)
+    assert main(["regress", str(ROOT / "tests" / "baselines.json"), *files, "--clock", "event"]) == 0
     out = capsys.readouterr().out
-    assert out.count(": ok") == 2 and "total messages 2714 (baseline 2714, +0)" in out
+    assert out.count(": ok") == 1 and "total messages 2714 (baseline 2714, +0)" in out
 
 
 def test_a_changed_trigger_constant_fails_and_update_accepts_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
