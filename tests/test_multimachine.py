@@ -145,11 +145,11 @@ def test_a_remote_process_that_never_joins_is_named_as_the_cause(tmp_path: Path,
     error must say that agent 4 is the one missing (and how to start it), within --join-timeout."""
     path = write(tmp_path, small(1.0))
     start = time.monotonic()
-    assert main(["run", str(path), "--remote", "4", "--join-timeout", "30", "--run-id", "nojoin", "--out", str(tmp_path / "o"),
-                 "--quiet"]) == 1  # long enough for the local plant and netem on a loaded machine: only agent 4 is missing
+    assert main(["run", str(path), "--remote", "4", "--join-timeout", "20", "--run-id", "nojoin", "--out", str(tmp_path / "o"),
+                 "--quiet"]) == 1  # long enough for the local plant and netem on a loaded machine (they start in 0.2 s of CPU): only agent 4 is missing
     assert time.monotonic() - start < 120
     error = json.loads((tmp_path / "o" / "results.json").read_text())["error"]
-    assert error.startswith("start-up: not ready within 30 s: agent process a4 (agent 4), remote: has not joined "
+    assert error.startswith("start-up: not ready within 20 s: agent process a4 (agent 4), remote: has not joined "
                             "(etswarm agent --connect tcp/127.0.0.1:")
     assert "--run nojoin --id 4 --lease 3); plant process plant" in error and ": up, waiting for the processes it talks to" in error
     assert "did not come up" not in error
