@@ -287,3 +287,20 @@ def test_report_draws_the_chapter_3_figures(tmp_path: Path) -> None:
     names = {p.name for p in (tmp_path / "r" / "report").iterdir()}
     assert {"formation_plane.png", "pair_distances.png", "link_states.png", "formation_error.png", "errors.png"} <= names
     assert (tmp_path / "r" / "run.rrd").stat().st_size > 0
+
+
+def test_the_stop_go_the_agents_did_is_recorded_from_the_run_and_drawn(tmp_path: Path) -> None:
+    """Links that drop (netem updown): the plant records each agent's samples with u_i = 0 (stopped, V_u
+    of (3-9)) as intervals in results.json's checks, and the report draws them (stop_go.png): what the
+    agents did, not a redraw of netem's process."""
+    pytest.importorskip("matplotlib", reason="the report extra (pip install 'etswarm[report]') is not installed")
+    path = tmp_path / "f.toml"
+    path.write_text(to_toml(shipped(0.8, netem={"updown": {"p_up": 0.5, "period": 0.2}})))
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    res = json.loads((tmp_path / "r" / "results.json").read_text())
+    stopped = res["checks"]["stopped"]
+    assert set(stopped) == {str(i) for i in range(1, 7)} and any(stopped.values())
+    for runs in stopped.values():
+        assert all(0 <= a <= b < res["samples"] for a, b in runs) and all(b + 1 < c for (_, b), (c, _) in zip(runs, runs[1:]))
+    assert main(["report", str(tmp_path / "r")]) == 0
+    assert (tmp_path / "r" / "report" / "stop_go.png").stat().st_size > 5_000

@@ -5,6 +5,8 @@
                      R_s - delta_2 (Fig. 3-4), and the
                      smallest agent-agent and agent-obstacle distances against delta_1
   link_states        up (green) / down (red) of every formation link over time (Fig. 3-5), netem's process
+  stop_go            what each agent did, from the run's own record: the samples where the plant saw
+                     u_i = 0 (stopped in V_u, or at rest) in red
                      from the seed (netem/timeline.py, what netem ran)
   formation_error    the formation error, the sum over pairs of ||q_i - q_j - c_ij|| (the model's total_error, which
                      results.json's time_to_10pct_s is of), with its 10% line and that time
@@ -87,6 +89,18 @@ def draw(s: Scenario, fig: Any) -> None:
     ax.set(xlabel="time (s)", xlim=(0, fig.results["duration"]), title=f"{fig.title}: formation links up (green) / down (red)")
     ax.grid(True, axis="x", alpha=0.3)
     fig.save(f, "link_states")
+
+    stopped = (fig.results.get("checks") or {}).get("stopped") or {}
+    if stopped:  # what the agents did, from the run's own record: the plant saw u_i = 0 (3-9)
+        f, ax = plt.subplots(figsize=(fig.width, 0.6 + 0.45 * max(1, len(stopped))))
+        for row, (_agent, runs) in enumerate(sorted(stopped.items(), key=lambda kv: int(kv[0]))):
+            ax.broken_barh([(0.0, fig.results["duration"])], (row + 0.6, 0.8), color="tab:green", alpha=0.35)
+            ax.broken_barh([(a * s.dt, (b - a + 1) * s.dt) for a, b in runs], (row + 0.6, 0.8), color="tab:red")
+        ax.set_yticks([row + 1 for row in range(len(stopped))], [f"agent {a}" for a in sorted(stopped, key=int)])
+        ax.set(xlabel="time (s)", xlim=(0, fig.results["duration"]),
+               title=f"{fig.title}: Stop-Go as run: moving (green) / stopped, u_i = 0 (red)")
+        ax.grid(True, axis="x", alpha=0.3)
+        fig.save(f, "stop_go")
 
     f, ax = plt.subplots(figsize=(fig.width, 4.0))
     total = pairs_total(data[:, [col[f"error_{i}"] for i in ids]])  # the model's total error: results.json's times to 10% / 1% are of it

@@ -14,6 +14,8 @@ import numpy as np
 from etswarm.contracts.topology import AgentId
 from etswarm.plant.inputs import require_inputs
 
+STOP_RUNS = 20_000  # intervals of u_i = 0 kept, over all agents (the plant's checks are bounded: contracts/reports.py)
+
 
 class KinematicPlant:
     def __init__(self, dt: float, initial: Mapping[AgentId, np.ndarray], followers: Iterable[AgentId],
@@ -38,6 +40,8 @@ class KinematicPlant:
         self.out_of_range: dict[tuple[AgentId, AgentId], list[int]] = {}  # pair -> [samples at d >= R_s, first sample]
         self.collisions: list[tuple[int, str]] = []  # (sample, what) of the first few contacts
         self.collision_samples = 0
+        self.stopped: dict[AgentId, list[list[int]]] = {i: [] for i in sorted(self.followers)}  # [first, last] samples with u_i = 0
+        self._runs_each = max(1, STOP_RUNS // max(1, len(self.followers)))
         self._check()
 
     def states(self) -> dict[AgentId, np.ndarray]:
@@ -46,7 +50,14 @@ class KinematicPlant:
     def step(self, inputs: Mapping[AgentId, np.ndarray]) -> None:
         require_inputs(self.followers, inputs, self.sample)
         for i in self.followers:
-            self._states[i] = self._states[i] + self.dt * np.asarray(inputs[i], dtype=float).reshape(2)
+            u = np.asarray(inputs[i], dtype=float).reshape(2)
+            if not u.any():  # (3-9): stopped (V_u, a formation neighbour not sensed), or at rest
+                runs = self.stopped[i]
+                if runs and runs[-1][1] == self.sample - 1:
+                    runs[-1][1] = self.sample
+                elif len(runs) < self._runs_each:
+                    runs.append([self.sample, self.sample])
+            self._states[i] = self._states[i] + self.dt * u
         self.sample += 1
         self._check()
 
@@ -114,4 +125,5 @@ class KinematicPlant:
             "collisions": self.collision_samples,
             "violations": violations,
             "summary": summary,
+            "stopped": {str(i): runs for i, runs in self.stopped.items()},  # what each agent did, from the run (Stop-Go)
         }
