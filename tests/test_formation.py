@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import itertools
 import json
 import math
 import tomllib
@@ -301,6 +302,6 @@ def test_the_stop_go_the_agents_did_is_recorded_from_the_run_and_drawn(tmp_path:
     stopped = res["checks"]["stopped"]
     assert set(stopped) == {str(i) for i in range(1, 7)} and any(stopped.values())
     for runs in stopped.values():
-        assert all(0 <= a <= b < res["samples"] for a, b in runs) and all(b + 1 < c for (_, b), (c, _) in zip(runs, runs[1:]))
+        assert all(0 <= a <= b < res["samples"] for a, b in runs) and all(b + 1 < c for (_, b), (c, _) in itertools.pairwise(runs))
     assert main(["report", str(tmp_path / "r")]) == 0
     assert (tmp_path / "r" / "report" / "stop_go.png").stat().st_size > 5_000
