@@ -56,6 +56,16 @@ def test_recording_matches_results(tmp_path: Path, engine: str) -> None:
     for r, row in zip(relative[::250], rows[::250], strict=True):
         assert r == [float(row[col[f"x_3_{c}"]]) - float(row[col[f"x_0_{c}"]]) for c in (0, 1)]
     assert "/relative/0" not in names  # the leader is the reference, not a series
+    # every agent's series in the report's colour (tab10 by its place among the agents: the leader 0 first)
+    from etswarm.orchestrator.outputs.rrd import TAB10
+
+    for k, i in enumerate(("1", "2", "3", "4"), start=1):
+        for entity in (f"/error/{i}", f"/events/{i}"):
+            static = RrdReader(str(rrd)).stream().filter(content=entity, is_static=True).to_chunks()
+            colours = [c for chunk in static for name in chunk.to_record_batch().schema.names if name.endswith(":colors")
+                       for c in chunk.to_record_batch().column(name).to_pylist()]
+            r, g, b = TAB10[k]
+            assert colours == [[(r << 24) | (g << 16) | (b << 8) | 0xFF]], (entity, colours)
 
 
 def test_virtual_clock_recordings_are_deterministic(tmp_path: Path) -> None:

@@ -39,6 +39,15 @@ TIMELINE = "sim_time"
 
 
 SERIES_PER_ENTITY = 32  # followers above which errors, states, events and intervals are one entity each of many series
+TAB10 = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75), (227, 119, 194),
+         (127, 127, 127), (188, 189, 34), (23, 190, 207)]  # matplotlib's tab10: the report's colours (outputs/figures.py)
+
+
+def agent_colours(s: Scenario) -> dict[int, tuple[int, int, int]]:
+    """One colour per agent, the report's: tab10 by the agent's place among all the run's agents (up to
+    10 agents; beyond, Rerun picks, as the report spreads hues)."""
+    ids = sorted(a.id for a in s.agents)
+    return {i: TAB10[k] for k, i in enumerate(ids)} if len(ids) <= len(TAB10) else {}
 
 
 def error_name(s: Scenario) -> str:
@@ -107,7 +116,10 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
             stream.log("/state", rr.SeriesLines(names=[f"x_{a.id}_{c + 1}" for a in s.agents for c in range(s.state_size)]), static=True)
             stream.send_columns("/state", indexes=[time_col], columns=rr.Scalars.columns(scalars=states))
         else:
+            colour = agent_colours(s)
             for i in s.followers:
+                if i in colour:
+                    stream.log(f"/error/{i}", rr.SeriesLines(colors=[colour[i]], names=[f"follower {i}"]), static=True)
                 stream.send_columns(f"/error/{i}", indexes=[time_col],
                                     columns=rr.Scalars.columns(scalars=rec.trace.errors_of(i)))
             for a in s.agents:
@@ -121,15 +133,20 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
                            static=True)
                 stream.send_columns("/relative", indexes=[time_col], columns=rr.Scalars.columns(scalars=relative))
             else:
+                colour = agent_colours(s)
                 for i in s.followers:
-                    stream.log(f"/relative/{i}", rr.SeriesLines(names=[f"x_{i}_{c + 1} - ref" for c in range(s.state_size)]), static=True)
+                    colours = [colour[i]] * s.state_size if i in colour else None
+                    stream.log(f"/relative/{i}", rr.SeriesLines(colors=colours, names=[f"x_{i}_{c + 1} - ref" for c in range(s.state_size)]),
+                               static=True)
                     stream.send_columns(f"/relative/{i}", indexes=[time_col], columns=rr.Scalars.columns(scalars=paths[i]))
         if s.state_size == 2 and not (isinstance(s.model, StatesInPlane) and not s.model.paths_in_plane):  # a model whose states are no points says so
             if batched:
                 stream.log("/trajectory", rr.LineStrips2D(list(paths.values()), labels=[f"follower {i}" for i in paths]), static=True)
             else:
+                colour = agent_colours(s)
                 for i, path_i in paths.items():
-                    stream.log(f"/trajectory/{i}", rr.LineStrips2D([path_i], labels=[f"follower {i}"]), static=True)
+                    stream.log(f"/trajectory/{i}", rr.LineStrips2D([path_i], labels=[f"follower {i}"],
+                                                                   colors=[colour[i]] if i in colour else None), static=True)
     events = rec.events.events_only().sorted().columns()  # state samples are no events (results.json counts them)
     if len(events["sample"]) and batched:  # the raster and the intervals as one entity each: a point per broadcast
         ev_times = events["sample"] * dt
@@ -153,14 +170,16 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
         ev_times = events["sample"] * dt
         stream.send_columns("/messages/cumulative", indexes=[rr.TimeColumn(TIMELINE, duration=ev_times)],
                             columns=rr.Scalars.columns(scalars=np.arange(1, len(ev_times) + 1, dtype=float)))
+        colour = agent_colours(s)
         for row, i in enumerate(s.followers, start=1):
             ks = events["sample"][events["sender"] == i]
-            stream.log(f"/events/{i}", rr.SeriesPoints(names=[f"agent {i}"], marker_sizes=[2.0]), static=True)
+            colours = [colour[i]] if i in colour else None
+            stream.log(f"/events/{i}", rr.SeriesPoints(colors=colours, names=[f"agent {i}"], marker_sizes=[2.0]), static=True)
             if ks.size:
                 stream.send_columns(f"/events/{i}", indexes=[rr.TimeColumn(TIMELINE, duration=ks * dt)],
                                     columns=rr.Scalars.columns(scalars=np.full(ks.size, float(row))))
             if ks.size > 1:
-                stream.log(f"/intervals/{i}", rr.SeriesPoints(names=[f"agent {i}"], marker_sizes=[1.5]), static=True)
+                stream.log(f"/intervals/{i}", rr.SeriesPoints(colors=colours, names=[f"agent {i}"], marker_sizes=[1.5]), static=True)
                 stream.send_columns(f"/intervals/{i}", indexes=[rr.TimeColumn(TIMELINE, duration=ks[1:] * dt)],
                                     columns=rr.Scalars.columns(scalars=np.diff(ks) * dt))
     nodes = [str(a.id) for a in s.agents]
