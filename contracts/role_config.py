@@ -24,7 +24,7 @@ HOSTS_BOUND = 1_000_000
 
 @dataclass(frozen=True)
 class RoleConfig:
-    scenario: dict[str, Any]  # the scenario's raw tables (parsed by each role with scenario(), unchecked: the orchestrator checked them)
+    scenario: dict[str, Any]  # the scenario's raw tables (each role parses them with parsed(), unchecked: the orchestrator checked them)
     hosts: dict[str, tuple[int, ...]]  # every agent host of the run and its agents' ids, in name order of creation
     clock: str = "virtual"
     token: str = ""  # the run's capability (runtime/admission.py)
@@ -51,8 +51,6 @@ class RoleConfig:
     @classmethod
     def of(cls, body: Mapping[str, Any]) -> RoleConfig:
         """A Config message's body, every field checked; ValueError naming the field, the value and what is expected."""
-        if isinstance(body, RoleConfig):
-            return body
         if not isinstance(body, Mapping):
             raise ValueError(f"configuration: expected a map, found {type(body).__name__}")
         scenario = body.get("scenario")

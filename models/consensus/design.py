@@ -66,12 +66,17 @@ def design_p(A: np.ndarray, B: np.ndarray, delta: float, margin: float) -> np.nd
 SIGNIFICANT = 12  # digits a designed number keeps
 
 
-def machine_independent(values: np.ndarray) -> np.ndarray:
-    """`values` rounded to SIGNIFICANT digits. LAPACK's last bits depend on the kernels the CPU selects
-    (an AVX-512 and an AVX2 machine gave the Riccati P and the certified c apart in the 15th digit), and a
+def significant(v: float) -> float:
+    """`v` rounded to SIGNIFICANT digits. LAPACK's last bits depend on the kernels the CPU selects (an
+    AVX-512 and an AVX2 machine gave the Riccati P and the certified c apart in the 15th digit), and a
     run that uses them (K, the thresholds) would then count other broadcasts on another machine; rounded,
-    every machine runs the same numbers. The admissibility of P is checked on the rounded P."""
-    return np.array([float(f"{v:.{SIGNIFICANT}g}") for v in np.asarray(values, dtype=float).ravel()]).reshape(np.shape(values))
+    every machine runs the same numbers (the design table's Riccati residual is the rounded P's)."""
+    return float(f"{v:.{SIGNIFICANT}g}")
+
+
+def machine_independent(values: np.ndarray) -> np.ndarray:
+    """Every entry of `values` rounded by `significant`."""
+    return np.array([significant(v) for v in np.asarray(values, dtype=float).ravel()]).reshape(np.shape(values))
 
 
 def stabilizable(A: np.ndarray, B: np.ndarray) -> bool:
@@ -198,7 +203,7 @@ def design(s: Scenario) -> Design:
         a, b, _ = _abg(theory, k, d1)
         notes.append(f"trigger.beta = {s.params.trigger.estimate.beta} does not satisfy beta > {b / a if a > 0 else float('inf'):.6g} ((4-21)/(5-23))")
     sigmas = {i: s.params.trigger.estimate.sigma.get(i, DEFAULT_SIGMA) for i in s.followers}
-    c_cert = {i: float(machine_independent(np.array([math.sqrt(sigmas[i] * value)]))[0]) if value > 0 else 0.0 for i in s.followers}
+    c_cert = {i: significant(math.sqrt(sigmas[i] * value)) if value > 0 else 0.0 for i in s.followers}
     c_bar = _c_bar(theory, s.params.A, s.params.B, K, hs)
     count = len(s.followers)
     tau = {i: math.log(c / count + 1.0) / c_bar for i, c in c_cert.items()}

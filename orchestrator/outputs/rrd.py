@@ -106,6 +106,7 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
     dt = s.dt
     times = np.array(rec.trace.samples) * dt
     batched = len(s.followers) > SERIES_PER_ENTITY
+    colour = agent_colours(s)
     if len(times):
         time_col = rr.TimeColumn(TIMELINE, duration=times)
         if batched:  # one entity of many series: a chunk each instead of one per agent (1024 agents: 2.6 s -> a few ms)
@@ -116,7 +117,6 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
             stream.log("/state", rr.SeriesLines(names=[f"x_{a.id}_{c + 1}" for a in s.agents for c in range(s.state_size)]), static=True)
             stream.send_columns("/state", indexes=[time_col], columns=rr.Scalars.columns(scalars=states))
         else:
-            colour = agent_colours(s)
             for i in s.followers:
                 if i in colour:
                     stream.log(f"/error/{i}", rr.SeriesLines(colors=[colour[i]], names=[f"follower {i}"]), static=True)
@@ -133,7 +133,6 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
                            static=True)
                 stream.send_columns("/relative", indexes=[time_col], columns=rr.Scalars.columns(scalars=relative))
             else:
-                colour = agent_colours(s)
                 for i in s.followers:
                     colours = [colour[i]] * s.state_size if i in colour else None
                     stream.log(f"/relative/{i}", rr.SeriesLines(colors=colours, names=[f"x_{i}_{c + 1} - ref" for c in range(s.state_size)]),
@@ -143,7 +142,6 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
             if batched:
                 stream.log("/trajectory", rr.LineStrips2D(list(paths.values()), labels=[f"follower {i}" for i in paths]), static=True)
             else:
-                colour = agent_colours(s)
                 for i, path_i in paths.items():
                     stream.log(f"/trajectory/{i}", rr.LineStrips2D([path_i], labels=[f"follower {i}"],
                                                                    colors=[colour[i]] if i in colour else None), static=True)
@@ -170,7 +168,6 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
         ev_times = events["sample"] * dt
         stream.send_columns("/messages/cumulative", indexes=[rr.TimeColumn(TIMELINE, duration=ev_times)],
                             columns=rr.Scalars.columns(scalars=np.arange(1, len(ev_times) + 1, dtype=float)))
-        colour = agent_colours(s)
         for row, i in enumerate(s.followers, start=1):
             ks = events["sample"][events["sender"] == i]
             colours = [colour[i]] if i in colour else None
