@@ -46,3 +46,44 @@ def interruptible() -> Iterator[None]:
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
+
+
+class Held:
+    """The signals that came during a `deferred()` block: the first one's number, and how many came."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.count = 0
+
+    def note(self, signum: int, _frame: FrameType | None) -> None:
+        self.signum = self.signum or signum
+        self.count += 1
+
+    def deliver(self) -> None:
+        """The held signal, delivered again now that the block is over: whatever the handler outside the block
+        does with it happens here (interruptible()'s Interrupted, Python's KeyboardInterrupt, or nothing where
+        the signal is ignored)."""
+        if self.signum is not None:
+            signum, self.signum, self.count = self.signum, None, 0
+            signal.raise_signal(signum)
+
+
+@contextmanager
+def deferred() -> Iterator[Held]:
+    """SIGINT and SIGTERM noted in the Held this yields, not raised: for a block in the middle of a library's
+    locks, where an exception raised at any bytecode can leave one held for ever. concurrent.futures.wait()
+    acquires every future's lock in a Python loop: an Interrupted between two of them left the pool's
+    manager thread blocked on the next, and the study's shutdown with it (8 of 300 tries in a loop of
+    wait() and a timer signal). The block ends its waits when `held.signum` is set (wait with a timeout);
+    the caller delivers it at a safe point after the block (`held.deliver()`). Main thread only; elsewhere
+    the signals stay as they are."""
+    held = Held()
+    if threading.current_thread() is not threading.main_thread():
+        yield held
+        return
+    old = {sig: signal.signal(sig, held.note) for sig in SIGNALS}
+    try:
+        yield held
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)

@@ -263,3 +263,77 @@ def test_a_local_pool_started_after_a_zenoh_session_runs_distributed_runs(tmp_pa
     with zenoh.open(zenoh_config("peer", listen=["tcp/127.0.0.1:0"])):
         assert main(["regress", str(tmp_path / "base.json"), *paths, "--update", "--jobs", "2"]) == 0
     assert "on local pool of 2 processes" in capsys.readouterr().err
+
+
+def _signal_self_when(ready: Any, signum: int) -> Any:
+    """A thread that sends `signum` to this process once ready() holds (checked every 20 ms, up to DEADLINE_S)."""
+    import threading
+
+    def watch() -> None:
+        deadline = time.monotonic() + DEADLINE_S
+        while not ready() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        os.kill(os.getpid(), signum)
+
+    thread = threading.Thread(target=watch, daemon=True)
+    thread.start()
+    return thread
+
+
+def test_a_signal_while_the_pool_is_waited_on_is_held_then_raised_and_the_pool_closes(tmp_path: Path) -> None:
+    """A signal raised inside concurrent.futures.wait() can leave a future's lock held and the pool's shutdown
+    blocked for ever (a sweep's SIGTERM hung CI that way): while the study waits, the handler only notes the
+    signal; Interrupted comes out of the iteration at its next poll, and close() returns, every run in
+    flight stopped (RunInterrupted), none run to its end: the queued one does not start."""
+    from etswarm.orchestrator.signals import Held, Interrupted, interruptible
+    from etswarm.orchestrator.studies.executor import LocalExecutor, RunInterrupted
+
+    from tests.helpers import small
+
+    spool = tmp_path / "spool"
+    tasks = [RunTask(f"p{k}", small(200.0), "long.toml", spool=str(spool)) for k in range(5)]  # minutes each, uninterrupted
+    executor = LocalExecutor(2)
+    warm = [RunTask(f"w{k}", small(0.05), "short.toml", spool=str(tmp_path / "warm")) for k in range(4)]
+    assert all(failure is None for _, _, failure in executor.map_unordered(run_task, warm, [t.key for t in warm]))
+    seen: list[object] = []  # (the pool's processes have imported a run's modules: the signal finds the runs running)
+
+    def waiting() -> bool:  # both runs started and the study inside its wait
+        handler = signal.getsignal(signal.SIGTERM)
+        seen.append(handler)
+        return spool.is_dir() and len(list(spool.iterdir())) >= 2 and getattr(handler, "__self__", None).__class__ is Held
+
+    watcher = _signal_self_when(waiting, signal.SIGTERM)
+    futures: list[Any] = []
+    with pytest.raises(Interrupted) as raised, interruptible():
+        for key, _value, failure in executor.map_unordered(run_task, tasks, [t.key for t in tasks]):
+            pytest.fail(f"a run gave a result before the signal: {key} {failure!r}")
+    futures = list(executor._pending)
+    executor.close()
+    watcher.join(DEADLINE_S)
+    assert raised.value.signum == signal.SIGTERM
+    outcomes = [f.exception() if not f.cancelled() else "cancelled" for f in futures]
+    stopped = [o for o in outcomes if isinstance(o, RunInterrupted)]
+    assert len(futures) == 5 and len(stopped) >= 2, outcomes  # the two in flight, and the one queued behind them if it was
+    assert all(isinstance(o, RunInterrupted) or o == "cancelled" for o in outcomes), outcomes
+    assert any("before this run started" in str(o) for o in stopped) or len(stopped) == 2, outcomes
+
+
+def test_deferred_holds_a_signal_until_it_is_delivered() -> None:
+    from etswarm.orchestrator.signals import Interrupted, deferred, interruptible
+
+    with interruptible():
+        with deferred() as held:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.01)  # a handler runs at the next bytecode: here it notes the signal and nothing is raised
+            assert held.signum == signal.SIGTERM and held.count == 1
+        with pytest.raises(Interrupted, match="SIGTERM"):
+            held.deliver()
+        held.deliver()  # delivered once: nothing is left to raise
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with deferred() as held:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.01)
+        held.deliver()  # outside, SIGINT is ignored: the delivered signal is too
+    finally:
+        signal.signal(signal.SIGINT, old)

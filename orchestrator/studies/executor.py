@@ -19,8 +19,10 @@ import hashlib
 import multiprocessing
 import os
 import shutil
+import signal
 import sys
 import tempfile
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, CancelledError, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -28,8 +30,11 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from etswarm.contracts.errors import EXIT_INTERRUPTED, EtswarmError, Problem, ScenarioError
+from etswarm.orchestrator.signals import Interrupted, deferred
 
 MODULE_BYTES = 4 * 1024 * 1024  # the scenario folder's Python files that travel with a task, at most
+POLL_S = 0.2  # how soon a study's wait for its runs sees a signal
+CLOSE_S = 60.0  # how long an interrupted study waits for its runs in flight to stop before it kills their processes
 OUTPUTS = ("results.json", "trace.csv", "trace.npz", "events.csv", "run.rrd")
 
 
@@ -124,6 +129,21 @@ def _materialised(modules: dict[str, str]) -> str | None:
 
 def run_task(task: RunTask) -> RunDone:
     """Run one task here (on a worker, or in the local pool): the same execute() as `etswarm run`."""
+    global _RUN_ACTIVE
+    if _POOL_STOPPING:  # a local pool's process told to stop between two runs: the next one does not start
+        raise RunInterrupted("the study was interrupted before this run started")
+    _RUN_ACTIVE = True
+    try:
+        return _run_task(task)
+    except Interrupted as exc:  # in a pool process, SIGINT before the run's own handler was in place (its design)
+        if not _IN_POOL:
+            raise
+        raise RunInterrupted(f"the run was interrupted on its worker ({exc} before it started)") from None
+    finally:
+        _RUN_ACTIVE = False
+
+
+def _run_task(task: RunTask) -> RunDone:
     mine = etswarm_version()
     if task.version and task.version != mine:
         raise VersionMismatch(f"this worker has etswarm {mine}, the client {task.version}: install the same version on both")
@@ -138,6 +158,7 @@ def run_task(task: RunTask) -> RunDone:
         results, status = execute(run_options(engine=task.engine, quiet=True, **task.options), s, Path(folder))
         if status == EXIT_INTERRUPTED:
             shutil.rmtree(folder, ignore_errors=True)
+            _stop_pool_process()
             raise RunInterrupted(f"the run was interrupted on its worker ({results.error})")
         if not task.recording:
             (Path(folder) / "run.rrd").unlink(missing_ok=True)
@@ -145,6 +166,7 @@ def run_task(task: RunTask) -> RunDone:
     with tempfile.TemporaryDirectory(prefix="etswarm-run-") as tmp:
         results, status = execute(run_options(engine=task.engine, quiet=True, **task.options), s, Path(tmp))
         if status == EXIT_INTERRUPTED:
+            _stop_pool_process()
             raise RunInterrupted(f"the run was interrupted on its worker ({results.error})")
         files = {name: (Path(tmp) / name).read_bytes() for name in OUTPUTS
                  if (Path(tmp) / name).is_file() and (task.recording or name != "run.rrd")}
@@ -195,47 +217,85 @@ class LocalExecutor:
         if self._pool is None:
             # spawned, not forked: a process that has opened a Zenoh session (its runtime's threads) cannot fork
             # a child that opens another (it hangs in zenoh.open); a pool started after one would inherit that
-            self._pool = ProcessPoolExecutor(max_workers=self.jobs, initializer=_ignore_interrupts, mp_context=multiprocessing.get_context("spawn"))
+            self._pool = ProcessPoolExecutor(max_workers=self.jobs, initializer=_stop_on_interrupt, mp_context=multiprocessing.get_context("spawn"))
         key_of: dict[Future[Any], str] = {}
-        for key, item in zip(keys, items, strict=True):
-            fut = self._pool.submit(fn, item)
-            key_of[fut] = key
-        self._pending = set(key_of)
+        with deferred() as held:
+            for key, item in zip(keys, items, strict=True):
+                fut = self._pool.submit(fn, item)
+                key_of[fut] = key
+            self._pending = set(key_of)
+        held.deliver()
         while self._pending:
-            done, self._pending = wait(self._pending, return_when=FIRST_COMPLETED)
-            for fut in sorted(done, key=lambda f: key_of[f]):
-                failure = fut.exception()
-                yield key_of[fut], None if failure is not None else fut.result(), failure
+            with deferred() as held:  # the pool's locks are taken in Python loops: no signal may raise in them
+                done: set[Future[Any]] = set()
+                while not done and held.signum is None:
+                    done, self._pending = wait(self._pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+                finished = []
+                for fut in sorted(done, key=lambda f: key_of[f]):
+                    failure = fut.exception()
+                    finished.append((key_of[fut], None if failure is not None else fut.result(), failure))
+            yield from finished  # what finished is the caller's before a signal that came with it ends the study
+            held.deliver()
 
     def running(self) -> int:
         return self._inline if self.jobs == 1 else min(self.jobs, len(self._pending))
 
     def close(self) -> None:
         """The pool ends with the study: runs not started are cancelled, runs in flight (an interrupted
-        study) are stopped with their processes."""
+        study) are stopped with their processes: SIGINT ends a run at its next sample (RunInterrupted) and
+        keeps a process between two runs from starting the next; a run not stopped within CLOSE_S, or a
+        second signal to the study, kills the pool's processes."""
         pool, self._pool = self._pool, None
         if pool is None:
             return
-        in_flight = [fut for fut in self._pending if not fut.cancel()]
-        if in_flight:  # each run ends with its study: SIGINT ends a run at its next sample (RunInterrupted), and is
-            # ignored between runs; terminate() instead could kill a process holding the pool's result queue lock
-            import signal
+        with deferred() as held:  # a signal now hurries the end (below); it does not raise inside the pool's locks
+            in_flight = [fut for fut in self._pending if not fut.cancel()]
+            processes = list(pool._processes)  # the pool's own processes (ProcessPoolExecutor keeps them by pid)
+            if in_flight:
+                _signal_all(processes, signal.SIGINT)
+                deadline = time.monotonic() + CLOSE_S
+                while held.signum is None and time.monotonic() < deadline and not all(f.done() for f in in_flight):
+                    wait(in_flight, timeout=POLL_S)
+                if not all(f.done() for f in in_flight):  # the pool sees its processes die and fails what they held
+                    _signal_all(processes, signal.SIGKILL)
+            pool.shutdown(wait=True, cancel_futures=True)
+            self._pending = set()
+        if not in_flight:  # a signal during a study's ordinary end still ends the command
+            held.deliver()
 
-            for pid in list(pool._processes):  # the pool's own processes (ProcessPoolExecutor keeps them by pid)
-                try:
-                    os.kill(pid, signal.SIGINT)
-                except ProcessLookupError:
-                    pass
-        pool.shutdown(wait=True, cancel_futures=True)
-        self._pending = set()
+
+_IN_POOL = False  # this process is one of a local pool's
+_POOL_STOPPING = False  # the study's close told this pool process to stop: it starts no further run
+_RUN_ACTIVE = False  # run_task is running here
 
 
-def _ignore_interrupts() -> None:
-    """A pool process between runs: Ctrl-C is the study's to handle (a run in it installs its own handler,
-    and an interrupted run raises RunInterrupted instead of giving a point)."""
-    import signal
+def _stop_on_interrupt() -> None:
+    """A pool process: Ctrl-C is the study's to handle. SIGINT (the study's close sends it) during a run ends
+    the run (it installs its own handler: RunInterrupted, no point); between runs it stops the next run from
+    starting. Either way the process starts no run after it: the pool has queued one more than it runs,
+    and an ignored signal would let a process start that one and finish it."""
+    global _IN_POOL
+    _IN_POOL = True
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    def stop(signum: int, _frame: Any) -> None:
+        _stop_pool_process()
+        if _RUN_ACTIVE:  # in run_task, before the run's own handler: our code, not the pool's locks
+            raise Interrupted(signum)
+
+    signal.signal(signal.SIGINT, stop)
+
+
+def _stop_pool_process() -> None:
+    global _POOL_STOPPING
+    _POOL_STOPPING = _POOL_STOPPING or _IN_POOL
+
+
+def _signal_all(pids: Iterable[int], signum: int) -> None:
+    for pid in pids:
+        try:
+            os.kill(pid, signum)
+        except ProcessLookupError:
+            pass
 
 
 class DaskExecutor:
@@ -278,19 +338,35 @@ class DaskExecutor:
             key_of[fut.key] = key
             futures.append(fut)
         self._futures = futures
-        for fut in as_completed(futures, loop=self.client.loop):
-            try:
-                failure = fut.exception()
-                value = None if failure is not None else fut.result()
-            except CancelledError as exc:  # the scheduler is gone: every future of the study is cancelled
-                raise ClusterLost(f"lost the Dask scheduler {self.address} ({str(exc).splitlines()[0]})") from None
-            except (OSError, TimeoutError) as exc:  # it went while the result was on its way (CommClosedError is an OSError)
-                raise ClusterLost(f"lost the Dask scheduler {self.address} ({type(exc).__name__}: {str(exc).splitlines()[0]})") from None
-            if isinstance(failure, CancelledError):
-                raise ClusterLost(f"lost the Dask scheduler {self.address} ({str(failure).splitlines()[0]})")
-            yield key_of[fut.key], value, failure
-            fut.release()
+        finished = as_completed(futures, loop=self.client.loop)
+        while True:
+            with deferred() as held:  # the client's locks and its event loop's: no signal may raise in them
+                batch: list[Any] = []
+                while not batch and held.signum is None and not finished.is_empty():
+                    batch = finished.next_batch(block=False)
+                    if not batch:
+                        time.sleep(POLL_S)
+                outcomes = [(fut, *self._outcome(fut)) for fut in batch]
+            for fut, value, failure in outcomes:
+                yield key_of[fut.key], value, failure
+                fut.release()
+            held.deliver()
+            if not batch and finished.is_empty():
+                break
         self._futures = []
+
+    def _outcome(self, fut: Any) -> tuple[Any, BaseException | None]:
+        """A finished future's value or failure; ClusterLost when the scheduler went."""
+        try:
+            failure = fut.exception()
+            value = None if failure is not None else fut.result()
+        except CancelledError as exc:  # the scheduler is gone: every future of the study is cancelled
+            raise ClusterLost(f"lost the Dask scheduler {self.address} ({str(exc).splitlines()[0]})") from None
+        except (OSError, TimeoutError) as exc:  # it went while the result was on its way (CommClosedError is an OSError)
+            raise ClusterLost(f"lost the Dask scheduler {self.address} ({type(exc).__name__}: {str(exc).splitlines()[0]})") from None
+        if isinstance(failure, CancelledError):
+            raise ClusterLost(f"lost the Dask scheduler {self.address} ({str(failure).splitlines()[0]})")
+        return value, failure
 
     def _dashboard(self) -> str | None:
         """The scheduler's dashboard, when it serves one: the port it reports, on the scheduler's host, asked once."""
@@ -315,9 +391,11 @@ class DaskExecutor:
         return min(left, self.threads)
 
     def close(self) -> None:
-        for fut in self._futures:
-            fut.cancel()
-        self.client.close()
+        with deferred() as held:
+            for fut in self._futures:
+                fut.cancel()
+            self.client.close()
+        held.deliver()
 
 
 def ordered_map(executor: Executor, fn: Callable[[Any], Any], items: list[Any]) -> list[Any]:

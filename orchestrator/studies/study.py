@@ -114,8 +114,10 @@ def run_study(tasks: Sequence[RunTask], out: Path, executor: Executor, label: st
         print(f"\n{label}: {exc}: {len(result.done)} of {len(tasks)} points done and kept in {out}; the same command runs the "
               "rest", file=err, flush=True)
     finally:
-        executor.close()
-        shutil.rmtree(out / SPOOL, ignore_errors=True)  # runs cut short leave their folders there
+        try:
+            executor.close()
+        finally:
+            shutil.rmtree(out / SPOOL, ignore_errors=True)  # runs cut short leave their folders there
     if not result.interrupted and result.lost is None:
         progress.show(0, final=True)
     return result
