@@ -163,7 +163,7 @@ class AgentHost:
         """Wall clock: deliveries due now from this host's own broadcasts of sample k to its own agents."""
         graph = self.s.topology.graph_at(k)
         ids = set(self.ids)
-        return sum(1 for b in sent for j in graph.neighbours(b.sender) if j in ids)
+        return sum(1 for b in sent for j in graph.receivers(b.sender) if j in ids)
 
     def crash_if_scripted(self, k: int) -> None:
         """netem.faults kind = "crash": the agent crashes (its process really exits)."""

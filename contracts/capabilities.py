@@ -57,6 +57,14 @@ class LimitsEventClock(Protocol):
 
 
 @runtime_checkable
+class TakesDirectedGraphs(Protocol):
+    """Graphs with follower arcs `arcs = [[a, b], ...]` (b hears a; contracts/topology.py). Without this
+    capability a scenario with arcs is refused: the other models' designs assume a symmetric Laplacian."""
+
+    directed_graphs: bool
+
+
+@runtime_checkable
 class NamesItsError(Protocol):
     def error_name(self, s: Scenario) -> str:
         """The error's name in the recording and the figures ("consensus error")."""

@@ -156,7 +156,8 @@ def parse_netem(raw: dict[str, Any], followers: list[AgentId], graphs: dict[str,
     f.check_keys(table, "netem", LINK_KEYS | {"links", "faults", "seed"}, set(), out)
     default = _link(table, "netem", dt, LinkSpec(), out, n_samples)
     netem_seed = f.integer(table, "seed", "netem", out, default=seed, minimum=0)
-    neighbours = {frozenset(e) for g in graphs.values() for e in g.edges}
+    directed = {pair for g in graphs.values() for pair in g.pairs()}  # (sender, receiver), arcs one way
+    neighbours = {frozenset(pair) for pair in directed}
     known = set(followers)
     links: dict[tuple[AgentId, AgentId], LinkSpec] = {}
     for key, body in (f.table(table, "links", "netem", out, required=False) or {}).items():
@@ -171,6 +172,9 @@ def parse_netem(raw: dict[str, Any], followers: list[AgentId], graphs: dict[str,
             continue
         if frozenset((i, j)) not in neighbours:
             out.append(Problem(path, key, f"a link between neighbours in some graph; {i} and {j} never are"))
+            continue
+        if not both and (i, j) not in directed:
+            out.append(Problem(path, key, f"a link some graph has; {j} never hears {i} (an arc goes {j} -> {i} only: write \"{j}->{i}\")"))
             continue
         if not isinstance(body, dict):
             out.append(Problem(path, body, f"a table with keys among {', '.join(sorted(LINK_KEYS))}"))

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 from etswarm.contracts import fields as f
+from etswarm.contracts.capabilities import TakesDirectedGraphs
 from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.contracts.model import MODEL_CALLS, Model
 from etswarm.contracts.netem_spec import NetemSpec, parse_netem
@@ -208,7 +209,7 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
     if any(p.expected.startswith("a unique agent id") for p in out):  # what refers to agents would only echo it
         raise ScenarioError([p for p in out if not p.path.startswith(tuple(model.tables))], source)
     followers = sorted(i for i, role in ids.items() if role == "follower")
-    graphs = _graphs(raw, ids, out)
+    graphs = _graphs(raw, ids, out, directed=isinstance(model, TakesDirectedGraphs) and bool(model.directed_graphs), model_name=model.name)
     topology, topo_spec = _topology(raw, graphs, dt, n_samples, seed or 0, out)
     record = f.table(raw, "record", "", out, required=False) or {}
     f.check_keys(record, "record", {"every"}, set(), out)
@@ -295,7 +296,8 @@ def _pairs(value: Any, path: str, out: list[Problem]) -> list[tuple[int, int]] |
     return [(int(p[0]), int(p[1])) for p in value]
 
 
-def _graphs(raw: dict[str, Any], ids: dict[int, str], out: list[Problem]) -> dict[str, Graph]:
+def _graphs(raw: dict[str, Any], ids: dict[int, str], out: list[Problem], *, directed: bool = False,
+            model_name: str = "") -> dict[str, Graph]:
     table = f.table(raw, "graphs", "", out, required=True)
     if table is None:
         return {}
@@ -307,10 +309,15 @@ def _graphs(raw: dict[str, Any], ids: dict[int, str], out: list[Problem]) -> dic
         if not isinstance(body, dict):
             out.append(Problem(path, body, "a table with edges and leader_edges"))
             continue
-        f.check_keys(body, path, {"edges", "leader_edges"}, set(), out)
+        f.check_keys(body, path, {"edges", "leader_edges", "arcs"}, set(), out)
         edges = _pairs(body.get("edges", []), f"{path}.edges", out) or []
         leader_edges = _pairs(body.get("leader_edges", []), f"{path}.leader_edges", out) or []
-        skip = any(ids.get(a) == "?" for pair in edges + leader_edges for a in pair)
+        arcs = _pairs(body.get("arcs", []), f"{path}.arcs", out) or []
+        if arcs and not directed:
+            out.append(Problem(f"{path}.arcs", body["arcs"], f"undirected edges: model {model_name!r} takes no directed graph "
+                                                             "(its design assumes a symmetric Laplacian)"))
+            arcs = []
+        skip = any(ids.get(a) == "?" for pair in edges + leader_edges + arcs for a in pair)
         bad = skip
         for k, (i, j) in enumerate(edges if not skip else []):
             for end in (i, j):
@@ -323,13 +330,28 @@ def _graphs(raw: dict[str, Any], ids: dict[int, str], out: list[Problem]) -> dic
             if i == j:
                 out.append(Problem(f"{path}.edges[{k}]", [i, j], "an edge between two different agents"))
                 bad = True
+        undirected = {frozenset(e) for e in edges}
+        seen: set[tuple[int, int]] = set()
+        for k, (i, j) in enumerate(arcs if not skip else []):
+            where = f"{path}.arcs[{k}]"
+            if any(end not in ids or ids[end] != "follower" for end in (i, j)):
+                end = next(e for e in (i, j) if e not in ids or ids[e] != "follower")
+                out.append(Problem(where, [i, j], f"an arc [from, to] between followers; {end} is {_role(ids, end)}"))
+                bad = True
+            elif i == j:
+                out.append(Problem(where, [i, j], "an arc between two different agents"))
+                bad = True
+            elif (i, j) in seen or frozenset((i, j)) in undirected:
+                out.append(Problem(where, [i, j], f"each link once; {i} -> {j} is {'an arc' if (i, j) in seen else 'in edges'} already"))
+                bad = True
+            seen.add((i, j))
         for k, (lead, fol) in enumerate(leader_edges if not skip else []):
             if ids.get(lead) != "leader" or ids.get(fol) != "follower":
                 out.append(Problem(f"{path}.leader_edges[{k}]", [lead, fol],
                                    f"[leader, follower] of known agents; {lead} is {_role(ids, lead)}, {fol} is {_role(ids, fol)}"))
                 bad = True
         if not bad:
-            graphs[name] = Graph.from_pairs(name, edges, leader_edges)
+            graphs[name] = Graph.from_pairs(name, edges, leader_edges, arcs)
     return graphs
 
 

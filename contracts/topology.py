@@ -2,7 +2,10 @@
 
 A graph holds undirected follower-follower edges (the Laplacian L, or L_1 in chapter 5) and directed
 leader -> follower edges (D, or L_L). H = L + D (chapter 4) and L_F = L_1 + D (chapter 5) are the same
-matrix: the follower block of the full Laplacian.
+matrix: the follower block of the full Laplacian. A model that takes directed graphs (contracts/capabilities.py
+TakesDirectedGraphs) may also have follower arcs a -> b, b hearing a (a_ba = 1, the in-neighbour convention
+of Yang et al. 2016 and Li et al. 2021): then neighbours(i) are whom i hears, receivers(j) whom j's
+broadcasts reach, and follower_matrix is the directed Laplacian L with L_bb = |N_b|, L_ba = -1.
 """
 from __future__ import annotations
 
@@ -21,30 +24,53 @@ class Graph:
     name: str
     edges: frozenset[tuple[AgentId, AgentId]]  # undirected follower pairs, stored (min, max)
     leader_edges: frozenset[tuple[AgentId, AgentId]]  # (leader, follower)
+    arcs: frozenset[tuple[AgentId, AgentId]] = frozenset()  # directed follower pairs (a, b): b hears a
     _neighbours: dict[AgentId, frozenset[AgentId]] = field(init=False, repr=False, compare=False)
+    _receivers: dict[AgentId, frozenset[AgentId]] = field(init=False, repr=False, compare=False)
     _leaders: dict[AgentId, frozenset[AgentId]] = field(init=False, repr=False, compare=False)
     _matrices: dict[tuple[AgentId, ...], np.ndarray] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         nbrs: dict[AgentId, set[AgentId]] = {}
+        hear: dict[AgentId, set[AgentId]] = {}
         for i, j in self.edges:
             nbrs.setdefault(i, set()).add(j)
             nbrs.setdefault(j, set()).add(i)
+            hear.setdefault(i, set()).add(j)
+            hear.setdefault(j, set()).add(i)
+        for a, b in self.arcs:
+            nbrs.setdefault(b, set()).add(a)
+            hear.setdefault(a, set()).add(b)
         leads: dict[AgentId, set[AgentId]] = {}
         for leader, follower in self.leader_edges:
             leads.setdefault(follower, set()).add(leader)
         object.__setattr__(self, "_neighbours", {k: frozenset(v) for k, v in nbrs.items()})
+        object.__setattr__(self, "_receivers", {k: frozenset(v) for k, v in hear.items()})
         object.__setattr__(self, "_leaders", {k: frozenset(v) for k, v in leads.items()})
         object.__setattr__(self, "_matrices", {})
 
     @classmethod
-    def from_pairs(cls, name: str, edges: Iterable[Sequence[int]], leader_edges: Iterable[Sequence[int]]) -> Graph:
+    def from_pairs(cls, name: str, edges: Iterable[Sequence[int]], leader_edges: Iterable[Sequence[int]],
+                   arcs: Iterable[Sequence[int]] = ()) -> Graph:
         return cls(name, frozenset((min(i, j), max(i, j)) for i, j in edges),
-                   frozenset((int(a), int(b)) for a, b in leader_edges))
+                   frozenset((int(a), int(b)) for a, b in leader_edges), frozenset((int(a), int(b)) for a, b in arcs))
+
+    @property
+    def directed(self) -> bool:
+        return bool(self.arcs)
 
     def neighbours(self, agent: AgentId) -> frozenset[AgentId]:
-        """Follower neighbours N_i (N_Fi in chapter 5)."""
+        """Follower neighbours N_i (N_Fi in chapter 5): the followers agent i hears (its in-neighbours)."""
         return self._neighbours.get(agent, frozenset())
+
+    def receivers(self, agent: AgentId) -> frozenset[AgentId]:
+        """The followers that hear agent `agent` (its out-neighbours): where netem routes its broadcasts.
+        The same as neighbours() on an undirected graph."""
+        return self._receivers.get(agent, frozenset())
+
+    def pairs(self) -> list[tuple[AgentId, AgentId]]:
+        """Every follower link as (sender, receiver), both directions of each edge and each arc once, ascending."""
+        return sorted({*self.edges, *((j, i) for i, j in self.edges), *self.arcs})
 
     def leaders_of(self, agent: AgentId) -> frozenset[AgentId]:
         """Leader neighbours (d_i = 1 for leader 0 in chapter 4, N_Li in chapter 5)."""
@@ -70,6 +96,10 @@ class Graph:
             h[b, a] -= 1.0
             h[a, a] += 1.0
             h[b, b] += 1.0
+        for i, j in self.arcs:  # j hears i: row j gains |N_j| and -a_ji
+            a, b = index[i], index[j]
+            h[b, a] -= 1.0
+            h[b, b] += 1.0
         for _leader, follower in self.leader_edges:
             a = index[follower]
             h[a, a] += 1.0
@@ -89,12 +119,12 @@ class Graph:
         return -np.linalg.solve(self.follower_matrix(followers), self.leader_matrix(followers, leaders))
 
     def reachable(self, starts: Iterable[AgentId]) -> frozenset[AgentId]:
-        """Every agent with a path of follower edges from one of `starts` (themselves included)."""
+        """Every agent with a path of follower edges (and arcs, along them) from one of `starts` (themselves included)."""
         reached = set(starts)
         frontier = list(reached)
         while frontier:
             node = frontier.pop()
-            for other in self.neighbours(node):
+            for other in self.receivers(node):
                 if other not in reached:
                     reached.add(other)
                     frontier.append(other)

@@ -100,7 +100,7 @@ class Network:
     def _receivers_of(self, graph: str, sender: AgentId) -> tuple[AgentId, ...]:
         receivers = self._receivers.get((graph, sender))
         if receivers is None:
-            receivers = self._receivers[graph, sender] = tuple(sorted(self.topology.graphs[graph].neighbours(sender)))
+            receivers = self._receivers[graph, sender] = tuple(sorted(self.topology.graphs[graph].receivers(sender)))
         return receivers
 
     def route_batches(self, sample: int, batches: Sequence[Sequence[Broadcast]]) -> Sequence[Delivery]:
@@ -144,7 +144,7 @@ class Network:
         """Per sender id of the graph: its receivers (ascending) as a CSR table, and whether its links are all perfect."""
         fan = self._fans.get(graph)
         if fan is None or largest >= len(fan.perfect):
-            size = max(largest + 1, 1 + max((max(e) for e in self.topology.graphs[graph].edges), default=-1))
+            size = max(largest + 1, 1 + max((max(e) for e in self.topology.graphs[graph].pairs()), default=-1))
             receivers = [self._receivers_of(graph, i) for i in range(size)]
             indptr = np.zeros(size + 1, dtype=np.int64)
             indptr[1:] = np.cumsum([len(r) for r in receivers])

@@ -10,7 +10,7 @@ from etswarm.netem.links import Link
 
 def link_states(s: Scenario) -> dict[str, list[tuple[int, str]]]:
     """For every pair that is neighbours in some graph: (sample, state) at each change."""
-    pairs = sorted({e for g in s.graphs.values() for e in g.edges})
+    pairs = sorted({(min(e), max(e)) for g in s.graphs.values() for e in g.pairs()})
     spec = s.netem
     points = {0} | {w.sample for w in s.topology.switches} | {w.start for w in spec.windows} | {w.stop for w in spec.windows}
     for (i, j) in pairs:
@@ -22,7 +22,7 @@ def link_states(s: Scenario) -> dict[str, list[tuple[int, str]]]:
         link = Link(i, j, spec.spec(i, j), spec.seed)
         changes: list[tuple[int, str]] = []
         for k in sorted(p for p in points if p < s.n_samples):
-            if j not in s.topology.graph_at(k).neighbours(i):
+            if j not in s.topology.graph_at(k).neighbours(i) and i not in s.topology.graph_at(k).neighbours(j):
                 state = "absent"
             elif any(w.cuts(i, j, k) for w in spec.windows) or not link.up(k):
                 state = "down"

@@ -68,7 +68,7 @@ def test_a_users_model_under_regress(tmp_path: Path) -> None:
     ("from etswarm.contracts.model import ModelBase\nclass Model(ModelBase):\n    def parse(self, raw, followers, out):\n"
      "        return raw['oscillators']['missing']\n    agents = plant = metric = None\n", "mymodel:Model",
      "a model whose parse() reports problems instead of raising"),
-    (None, "no colon", "one of arm_switched, average_consensus, formation_stopgo, linear_consensus, or 'module:attribute'"),
+    (None, "no colon", "one of arm_switched, average_consensus, directed_consensus, formation_stopgo, linear_consensus, or 'module:attribute'"),
 ])
 def test_bad_plug_in_code_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str], module: str | None, model: str,
                                           words: str) -> None:

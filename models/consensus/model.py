@@ -69,7 +69,7 @@ class LinearConsensus:
     # -- the scenario's tables -----------------------------------------------------------------------
     def parse(self, raw: dict[str, Any], followers: tuple[AgentId, ...], out: list[Problem]) -> LinearParams | None:
         before = len(out)
-        A, B = _dynamics(raw, out)
+        A, B = parse_dynamics(raw, out)
         trigger = parse_trigger(raw, followers, out)
         gains = _gains(raw, A.shape[0] if A is not None else None, out)
         if len(out) > before or A is None or B is None or trigger is None:
@@ -223,7 +223,7 @@ def follower_bank(configs: list[dict[str, Any]], kind: RuleType, phi: Propagator
     return FollowerBank([int(c["id"]) for c in configs], K, [kind.build(c["trigger"]) for c in configs], phi, configs[0]["heartbeat"])
 
 
-def _dynamics(raw: dict[str, Any], out: list[Problem]) -> tuple[np.ndarray | None, np.ndarray | None]:
+def parse_dynamics(raw: dict[str, Any], out: list[Problem]) -> tuple[np.ndarray | None, np.ndarray | None]:
     dyn = f.table(raw, "dynamics", "", out, required=True)
     if dyn is None:
         return None, None

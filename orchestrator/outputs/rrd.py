@@ -188,6 +188,7 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
         g = s.graphs[switch.graph]
         stream.log("/topology", rr.GraphNodes(nodes, labels=labels))
         stream.log("/topology", rr.GraphEdges([(str(i), str(j)) for i, j in sorted(g.edges)]
+                                              + [(str(a), str(b)) for a, b in sorted(g.arcs)]
                                               + [(str(a), str(b)) for a, b in sorted(g.leader_edges)], graph_type="directed"))
     for pair, changes in link_states(s).items():
         for k, state in changes:

@@ -1,0 +1,80 @@
+"""Directed graphs (contracts/topology.py arcs): who hears whom, where netem routes, what the scenario
+refuses, and the directed model's runs with loss (models/directed)."""
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from etswarm.contracts.errors import ScenarioError
+from etswarm.contracts.scenario import parse
+from etswarm.contracts.topology import Graph
+from etswarm.orchestrator.cli import main
+
+from tests.helpers import ROOT, raw, to_toml
+
+YANG = ROOT / "examples" / "yang2016" / "example.toml"
+
+
+def yang() -> dict:
+    return tomllib.loads(YANG.read_text())
+
+
+def test_an_arc_is_heard_one_way_and_the_laplacian_is_the_in_degree_one() -> None:
+    g = Graph.from_pairs("G", [(3, 4)], [], [(1, 2), (2, 3)])
+    assert g.neighbours(2) == {1} and g.receivers(2) == {3} and g.neighbours(1) == frozenset() and g.receivers(1) == {2}
+    assert g.neighbours(4) == {3} and g.receivers(4) == {3} and g.directed
+    assert g.pairs() == [(1, 2), (2, 3), (3, 4), (4, 3)]
+    L = g.follower_matrix([1, 2, 3, 4])
+    assert L.tolist() == [[0, 0, 0, 0], [-1, 1, 0, 0], [0, -1, 2, -1], [0, 0, -1, 1]]
+    assert np.allclose(L.sum(axis=1), 0) and g.reachable([1]) == {1, 2, 3, 4} and g.reachable([3]) == {3, 4}
+
+
+def test_netem_routes_along_arcs_only_and_a_lossy_run_is_the_same_in_both_engines(tmp_path: Path) -> None:
+    data = yang()
+    data["duration"] = 3.0
+    data["netem"] = {"loss": 0.2, "seed": 7, "links": {"1->2": {"delay": 10}}}
+    path = tmp_path / "lossy.toml"
+    path.write_text(to_toml(data))
+    outs = {}
+    for engine in ("inprocess", "distributed"):
+        extra = ["--engine", "inprocess"] if engine == "inprocess" else []
+        assert main(["run", str(path), "--out", str(tmp_path / engine), "--quiet", *extra]) == 0
+        outs[engine] = json.loads((tmp_path / engine / "results.json").read_text())
+    links = outs["inprocess"]["messages"]["per_link"]
+    arcs = {f"{a}->{b}" for a, b in data["graphs"]["G"]["arcs"]}
+    assert set(links) == arcs  # 2 hears 1, 1 does not hear 2: no link 2->1
+    assert sum(c["dropped"] for c in links.values()) > 0 and links["1->2"]["delayed"] > 0
+    assert outs["distributed"]["messages"]["per_link"] == links and outs["distributed"]["broadcasts"] == outs["inprocess"]["broadcasts"]
+    assert (tmp_path / "distributed" / "events.csv").read_bytes() == (tmp_path / "inprocess" / "events.csv").read_bytes()
+
+
+@pytest.mark.parametrize("change, path, expected", [
+    (lambda d: d["graphs"]["G"]["arcs"].append([2, 2]), "graphs.G.arcs[9]", "an arc between two different agents"),
+    (lambda d: d["graphs"]["G"]["arcs"].append([1, 9]), "graphs.G.arcs[9]", "an arc [from, to] between followers; 9 is not an agent id"),
+    (lambda d: d["graphs"]["G"]["arcs"].append([1, 2]), "graphs.G.arcs[9]", "each link once; 1 -> 2 is an arc already"),
+    (lambda d: d["graphs"]["G"].update(edges=[[1, 2]]), "graphs.G.arcs[3]", "each link once; 1 -> 2 is in edges already"),
+    (lambda d: d["graphs"]["G"].update(arcs="1->2"), "graphs.G.arcs", "a list of [i, j] pairs of agent ids"),
+    (lambda d: d.update(netem={"links": {"2->1": {"loss": 0.5}}}), "netem.links.2->1", "1 never hears 2"),
+    (lambda d: d["gains"].update(K=[[1.0, 2.0, 3.0]]), "gains.K", "expected (1, 2) (inputs x states) but found (1, 3)"),
+    (lambda d: d["gains"].update(c=-1.0), "gains.c", "a positive coupling gain c"),
+    (lambda d: d["trigger"].pop("c1"), "trigger.c1", "a positive number, for rule = 'yang'"),
+    (lambda d: d.update(graphs={**d["graphs"], "H": d["graphs"]["G"]},
+                        topology={"mode": "explicit", "schedule": [{"t": 0.0, "graph": "G"}, {"t": 1.0, "graph": "H"}]}), "graphs", "one graph"),
+])
+def test_bad_directed_scenarios_name_the_field(change, path: str, expected: str) -> None:
+    data = yang()
+    change(data)
+    with pytest.raises(ScenarioError) as raised:
+        parse(data, "yang.toml")
+    lines = "\n".join(raised.value.lines())
+    assert f"{path}:" in lines and expected in lines, lines
+
+
+def test_other_models_refuse_arcs_naming_the_model() -> None:
+    data = raw()
+    data["graphs"]["G1"]["arcs"] = [[1, 2]]
+    with pytest.raises(ScenarioError, match=r"graphs.G1.arcs: \[\[1, 2\]\] -- undirected edges: model 'linear_consensus' takes no directed graph"):
+        parse(data, "consensus.toml")
