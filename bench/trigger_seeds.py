@@ -1,9 +1,10 @@
 """The papers' trigger rules on many seeded problems, each at a point inside its theorem's conditions and
 at a point tuned on other seeds: medians and spreads of what a reviewer asks for.
 
-    .venv/bin/python bench/trigger_seeds.py [--jobs 2] [--seeds 10] [--train 3] [--out bench/trigger_seeds.json]
+    .venv/bin/python bench/trigger_seeds.py [--family average|leader|directed] [--jobs 2] [--seeds 10] [--train 3] [--out FILE]
 
-Problems: average consensus of ten single integrators (model average_consensus, the setting of DFJ 2012,
+Three families of problems (`--family`; each writes bench/trigger_seeds[_FAMILY].json):
+- `average` (the default): average consensus of ten single integrators (model average_consensus, the setting of DFJ 2012,
 Meng & Chen 2013 and Yang 2016 with A = 0), dt = 1 ms, 10 s; for seed s an Erdos-Renyi graph (p = 0.3,
 redrawn until connected) and x0 uniform in [0, 1], both from random.Random(s). Seeds 1..train tune, the
 others (train+1..seeds) are reported; no reported number comes from a seed its parameter was chosen on.
@@ -22,6 +23,23 @@ tests, counted apart), IAE = integral of sum_i |x_i - x_avg| dt over the run (tr
 samples), the time to 1% (results.json time_to_1pct_s: every error within 1% of the largest initial
 one) and the final error. Tables: median [min, max] over the reported seeds; messages as a share of
 continuous broadcast, IAE relative to continuous broadcast's on the same seed.
+
+- `leader`: chapter 4's setting (model linear_consensus): ten followers and a leader with the agent
+  A = [[1, 1], [0, 1]], B = [[0], [1]] of scenarios/consensus_fixed.toml, P designed from (4-5) with
+  margin 10 (the default 0.1 gives these graphs time constants of 40-250 s); for seed s an Erdos-Renyi
+  follower graph (p = 0.3, redrawn until connected), the leader feeding three followers, x0 uniform in
+  [-10, 10]^2; dt = 1 ms, 15 s. Theorem points: the dissertation's estimate rule with the
+  certified c_i of (4-20) (sigma_i = 0.9), and time_decay with c0 = 0, c1 = 0.1, alpha half the
+  closed-loop rate (Yang 2016 Theorem 1 on the design's K). zoh, mixed, periodic_event_held, dynamic and
+  periodic have no theorem here: tuned only. The error is the distance to the leader, IAE its integral.
+- `directed`: Yang 2016 and Li 2021's setting (model directed_consensus): ten oscillators A = [0 1; -1 0],
+  B = [1; 1]; for seed s a random digraph (each arc with p = 0.3, redrawn until strongly connected),
+  x0 uniform in [-5, 5]^2; the gain of Li, Duan, Chen and Huang 2010 for digraphs: K = -B'P with
+  PA + A'P - PBB'P + I = 0 and c = 1 / min Re lambda_i (nonzero eigenvalues of L), at which every
+  A + c lambda_i BK is Hurwitz (etswarm checks it per seed); dt = 1 ms, 10 s. Theorem points: yang with
+  c1 = 0.1, alpha half the rate -max Re eig(Pi) (Theorem 1); li_dynamic with xi = chi = theta = eta0 = 1,
+  eps = 1, alpha* = 2 ||L||^2 (the printable part of the chain: alpha* > max xi ||L||^2); li_static with
+  eps = 1, alpha* = 2 ||L||^2. The error is the distance to the w-weighted mean (w'L = 0).
 """
 from __future__ import annotations
 
@@ -113,9 +131,139 @@ def tuned_point(rule: str, data: dict[str, Any], value: float) -> dict[str, Any]
     return {"c": value, "threshold": "given"}
 
 
-def one(job: tuple[int, str, str, float | None, dict[str, Any]]) -> dict[str, Any]:
-    seed, rule, column, value, keys = job
-    data = problem(seed)
+# -- leader: chapter 4 over seeds ------------------------------------------------------------------------
+LEADER_MARGIN = 10.0  # Q = (delta + 10) I: the default 0.1 leaves these graphs' closed loop at 0.004-0.03 /s (40-250 s)
+LEADER_DURATION = 15.0  # s: at margin 10 the rates are 0.17-0.41 /s, 2.5-6 time constants
+LEADER_RULES = ("estimate", "time_decay", "zoh", "mixed", "periodic_event_held", "dynamic", "periodic")
+LEADER_GRIDS: dict[str, tuple[str, list[float]]] = {
+    "estimate": ("c", [0.003, 0.01, 0.03, 0.1, 0.3, 1.0]),
+    "time_decay": ("c1", [0.01, 0.03, 0.1, 0.3, 1.0, 3.0]),
+    "zoh": ("c", [0.003, 0.01, 0.03, 0.1, 0.3, 1.0]),
+    "mixed": ("c0", [0.001, 0.003, 0.01, 0.03, 0.1, 0.3]),  # c = 0.02
+    "periodic_event_held": ("c", [0.003, 0.01, 0.03, 0.1, 0.3, 1.0]),  # every 10 samples
+    "dynamic": ("sigma", [1e-4, 1e-3, 0.01, 0.03, 0.1, 0.3]),  # beta = 1, delta = theta = 1, eta0 = 0.01
+    "periodic": ("period", [2, 5, 10, 20, 50, 100]),
+}
+
+
+def leader_problem(seed: int) -> dict[str, Any]:
+    rng = random.Random(seed)
+    while True:
+        edges = [[i, j] for i in range(1, N + 1) for j in range(i + 1, N + 1) if rng.random() < P_EDGE]
+        if connected(edges):
+            break
+    fed = sorted(rng.sample(range(1, N + 1), 3))
+    agents = [{"id": 0, "role": "leader", "x0": [1.0, 1.0]}]
+    agents += [{"id": i, "role": "follower", "x0": [round(rng.uniform(-10, 10), 3), round(rng.uniform(-10, 10), 3)]} for i in range(1, N + 1)]
+    return {"name": f"seed{seed}", "dt": DT, "duration": LEADER_DURATION, "seed": seed, "agents": agents,
+            "graphs": {"G": {"edges": edges, "leader_edges": [[0, i] for i in fed]}},
+            "dynamics": {"A": [[1.0, 1.0], [0.0, 1.0]], "B": [[0.0], [1.0]]}, "gains": {"margin": LEADER_MARGIN}}
+
+
+def leader_rate(data: dict[str, Any]) -> float:
+    """-max Re eig(A - lambda BK) over the eigenvalues of H, for the design's K (Yang 2016 Theorem 1's bound on alpha)."""
+    from etswarm.models.consensus.conditions import closed_loop_rate
+
+    s = parse({**data, "trigger": {"rule": "continuous"}}, "rate")
+    A, B = np.array(data["dynamics"]["A"]), np.array(data["dynamics"]["B"])
+    H = next(iter(s.graphs.values())).follower_matrix(s.followers)
+    return closed_loop_rate(A, B @ s.model.design(s).K, np.linalg.eigvalsh(H))
+
+
+def leader_keys(rule: str, data: dict[str, Any], value: float | None) -> dict[str, Any] | None:
+    """The [trigger] keys at the theorem's point (value None) or at a grid value."""
+    if rule == "estimate":
+        return {"threshold": "certified", "sigma": 0.9} if value is None else {"threshold": "given", "c": value}
+    if rule == "time_decay":
+        return {"c0": 0.0, "c1": 0.1 if value is None else value, "alpha": 0.5 * leader_rate(data)}
+    if value is None:
+        return None
+    return {"zoh": {"c": value}, "mixed": {"c": 0.02, "c0": value}, "periodic_event_held": {"c": value, "period": 10},
+            "dynamic": {"sigma": value, "beta": 1.0, "eta0": 0.01}, "periodic": {"period": int(value)}}[rule]
+
+
+# -- directed: Yang 2016 and Li 2021 over seeds ------------------------------------------------------------
+DIRECTED_RULES = ("yang", "li_dynamic", "li_static")
+DIRECTED_GRIDS: dict[str, tuple[str, list[float]]] = {
+    "yang": ("c1", [0.003, 0.01, 0.03, 0.1, 0.3, 1.0]),
+    "li_dynamic": ("eps", [0.03, 0.1, 0.3, 1.0, 3.0, 10.0]),  # times ||L||^2 / alpha*: sigma = eps / alpha*
+    "li_static": ("eps", [0.03, 0.1, 0.3, 1.0, 3.0, 10.0]),
+}
+OSCILLATOR = {"A": [[0.0, 1.0], [-1.0, 0.0]], "B": [[1.0], [1.0]]}
+
+
+def strongly_connected(arcs: list[list[int]]) -> bool:
+    def reach(pairs: list[tuple[int, int]]) -> set[int]:
+        seen, todo = {1}, [1]
+        while todo:
+            i = todo.pop()
+            for a, b in pairs:
+                if a == i and b not in seen:
+                    seen.add(b)
+                    todo.append(b)
+        return seen
+
+    forward = [(a, b) for a, b in arcs]
+    return len(reach(forward)) == N and len(reach([(b, a) for a, b in forward])) == N
+
+
+def directed_problem(seed: int) -> dict[str, Any]:
+    from scipy.linalg import solve_continuous_are
+
+    rng = random.Random(seed)
+    while True:
+        arcs = [[i, j] for i in range(1, N + 1) for j in range(1, N + 1) if i != j and rng.random() < P_EDGE]
+        if strongly_connected(arcs):
+            break
+    agents = [{"id": i, "role": "follower", "x0": [round(rng.uniform(-5, 5), 3), round(rng.uniform(-5, 5), 3)]} for i in range(1, N + 1)]
+    L = np.zeros((N, N))
+    for a, b in arcs:
+        L[b - 1, a - 1] -= 1.0
+        L[b - 1, b - 1] += 1.0
+    eig = np.linalg.eigvals(L)
+    low = float(min(v.real for v in eig if abs(v) > 1e-9))
+    A, B = np.array(OSCILLATOR["A"]), np.array(OSCILLATOR["B"])
+    P = solve_continuous_are(A, B, np.eye(2), np.eye(1))
+    K = -(B.T @ P)
+    return {"name": f"seed{seed}", "model": "directed_consensus", "dt": DT, "duration": DURATION, "seed": seed, "agents": agents,
+            "graphs": {"G": {"arcs": arcs}}, "dynamics": OSCILLATOR,
+            "gains": {"K": [[round(float(v), 6) for v in K[0]]], "c": round(1.0 / low, 6)}}
+
+
+def directed_numbers(data: dict[str, Any]) -> tuple[float, float]:
+    """(the rate -max Re eig(Pi), ||L||^2) of the seed's digraph and gain, as the model computes them."""
+    s = parse({**data, "trigger": {"rule": "continuous"}}, "numbers")
+    design = s.model.design(s)
+    return design.rate, design.norm_L ** 2
+
+
+def directed_keys(rule: str, data: dict[str, Any], value: float | None) -> dict[str, Any] | None:
+    rate, norm2 = directed_numbers(data)
+    if rule == "yang":
+        return {"c1": 0.1 if value is None else value, "alpha": 0.5 * rate}
+    alpha_star = 2.0 * norm2
+    keys = {"eps": 1.0 if value is None else value, "alpha_star": alpha_star}
+    if rule == "li_dynamic":
+        keys.update(chi=1.0, xi=1.0, theta=1.0, eta0=1.0)
+    return keys
+
+
+def average_keys(rule: str, data: dict[str, Any], value: float | None) -> dict[str, Any] | None:
+    return theorem_point(rule, data) if value is None else tuned_point(rule, data, value)
+
+
+FAMILIES: dict[str, dict[str, Any]] = {
+    "average": {"rules": RULES, "grids": GRIDS, "problem": problem, "keys": average_keys,
+                "per_seed": ("meng_chen", "time_decay", "dfj", "dfj_held")},
+    "leader": {"rules": LEADER_RULES, "grids": LEADER_GRIDS, "problem": leader_problem, "keys": leader_keys, "per_seed": ("time_decay",)},
+    "directed": {"rules": DIRECTED_RULES, "grids": DIRECTED_GRIDS, "problem": directed_problem, "keys": directed_keys,
+                 "per_seed": DIRECTED_RULES},
+}
+
+
+def one(job: tuple[str, int, str, str, float | None, dict[str, Any]]) -> dict[str, Any]:
+    family, seed, rule, column, value, keys = job
+    data = FAMILIES[family]["problem"](seed)
     data["trigger"] = {"rule": rule, **keys}
     with tempfile.TemporaryDirectory() as tmp:
         r, _ = execute(run_options(engine="inprocess", quiet=True, trace="csv"), parse(data, f"seed{seed}"), Path(tmp))
@@ -140,36 +288,41 @@ def spread(values: list[float], fmt: str) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--family", choices=sorted(FAMILIES), default="average")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--executor", default="local", help="local (a process pool) or dask://HOST:PORT (docs/studies.md)")
     ap.add_argument("--seeds", type=int, default=10, help="seeds 1..SEEDS")
     ap.add_argument("--train", type=int, default=3, help="seeds 1..TRAIN tune; the others are reported")
-    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "trigger_seeds.json")
+    ap.add_argument("--out", type=Path, default=None, help="default bench/trigger_seeds.json (average), bench/trigger_seeds_FAMILY.json")
     args = ap.parse_args()
+    fam = FAMILIES[args.family]
+    rules, grids = fam["rules"], fam["grids"]
+    if args.out is None:
+        args.out = ROOT / "bench" / ("trigger_seeds.json" if args.family == "average" else f"trigger_seeds_{args.family}.json")
     seeds = list(range(1, args.seeds + 1))
     train, test = seeds[: args.train], seeds[args.train:]
-    jobs: list[tuple[int, str, str, float | None, dict[str, Any]]] = []
+    jobs: list[tuple[str, int, str, str, float | None, dict[str, Any]]] = []
     for seed in seeds:
-        data = problem(seed)
-        jobs.append((seed, "continuous", "reference", None, {}))
-        for rule in RULES:
-            point = theorem_point(rule, data)
+        data = fam["problem"](seed)
+        jobs.append((args.family, seed, "continuous", "reference", None, {}))
+        for rule in rules:
+            point = fam["keys"](rule, data, None)
             if point is not None and seed in test:
-                jobs.append((seed, rule, "theorem", None, point))
-            key, values = GRIDS[rule]
+                jobs.append((args.family, seed, rule, "theorem", None, point))
+            key, values = grids[rule]
             for v in values:  # the grid on every seed: the training seeds choose, the others give the tuned column
-                jobs.append((seed, rule, "grid", v, tuned_point(rule, data, v)))
+                jobs.append((args.family, seed, rule, "grid", v, fam["keys"](rule, data, v)))
     executor = executor_named(args.executor, args.jobs)
-    print(f"trigger_seeds: {len(jobs)} runs on {executor.name}", file=sys.stderr, flush=True)
+    print(f"trigger_seeds ({args.family}): {len(jobs)} runs on {executor.name}", file=sys.stderr, flush=True)
     done = ordered_map(executor, one, jobs)
     ref = {d["seed"]: d for d in done if d["rule"] == "continuous"}
     for d in done:
         d["share"] = d["messages"] / d["continuous"]
         d["iae_ratio"] = d["iae"] / ref[d["seed"]]["iae"] if ref[d["seed"]]["iae"] > 0 else math.nan
     chosen: dict[str, float | None] = {}
-    for rule in RULES:
+    for rule in rules:
         best: tuple[float, float] | None = None
-        for v in GRIDS[rule][1]:
+        for v in grids[rule][1]:
             pts = [d for d in done if d["rule"] == rule and d["column"] == "grid" and d["value"] == v and d["seed"] in train]
             if pts and all(d["complete"] and d["iae_ratio"] <= IAE_SLACK for d in pts):
                 med = statistics.median(d["messages"] for d in pts)
@@ -184,13 +337,13 @@ def main() -> int:
           "| final error | conditions hold |")
     print("|---|---|---|---|---|---|---|---|---|")
     table = []
-    for rule in RULES:
-        key = GRIDS[rule][0]
+    for rule in rules:
+        key = grids[rule][0]
         for column in ("theorem", "tuned"):
             if column == "theorem":
                 pts = [d for d in done if d["rule"] == rule and d["column"] == "theorem"]
                 label = ", ".join(f"{k} = {v:.3g}" if isinstance(v, float) else f"{k} = {v}" for k, v in (pts[0]["keys"].items() if pts else []))
-                label = "per seed: " + label if rule in ("meng_chen", "time_decay", "dfj", "dfj_held") else label
+                label = "per seed: " + label if rule in fam["per_seed"] else label
             else:
                 v = chosen[rule]
                 pts = [d for d in done if d["rule"] == rule and d["column"] == "grid" and d["value"] == v and d["seed"] in test] if v is not None else []
@@ -208,7 +361,7 @@ def main() -> int:
             print(f"| {rule} | {column} | {label} | {spread([100 * x for x in row['messages_share']], '.2f')} % | "
                   f"{spread([100 * x for x in row['state_samples_share']], '.1f')} % | {spread(row['iae_ratio'], '.3f')} | {t1} | "
                   f"{spread(row['final_error'], '.2g')} | {held} |")
-    args.out.write_text(json.dumps({"seeds": seeds, "train": train, "test": test, "chosen": chosen, "table": table,
+    args.out.write_text(json.dumps({"family": args.family, "seeds": seeds, "train": train, "test": test, "chosen": chosen, "table": table,
                                     "runs": [{k: v for k, v in d.items()} for d in done]}, indent=1))
     print(f"\nwritten {args.out}", file=sys.stderr)
     return 0

@@ -47,6 +47,9 @@ from etswarm.orchestrator.studies.executor import executor_named, ordered_map  #
 LINEAR = {"consensus_fixed": ROOT / "scenarios" / "consensus_fixed.toml", "consensus_switching": ROOT / "scenarios" / "consensus_switching.toml",
           "containment": ROOT / "scenarios" / "containment.toml"}
 SINGLE = {"dfj_4agents": ROOT / "examples" / "dfj" / "dfj_4agents.toml", "random10": ROOT / "examples" / "dfj" / "random10.toml"}
+# the directed papers' examples (model directed_consensus), for the Zeno check at the papers' own parameters
+DIRECTED = {"yang2016": ROOT / "examples" / "yang2016" / "example.toml", "li2021": ROOT / "examples" / "li2021" / "example51.toml"}
+DIRECTED_ZENO = {"yang2016": ("yang",), "li2021": ("li_dynamic", "li_static")}
 # rule -> (the swept key, the fixed keys, the grid's range, log spaced); continuous is the reference
 GRID: dict[str, tuple[str, dict[str, Any], tuple[float, float]]] = {
     "estimate": ("c", {}, (1e-3, 1.0)),
@@ -126,7 +129,7 @@ def main() -> int:
     if args.distributed:
         return check_distributed(names)
     if args.zeno:
-        return zeno([n for n in names if n in SINGLE], executor_named(args.executor, args.jobs))
+        return zeno([n for n in names if n in SINGLE] + list(DIRECTED), executor_named(args.executor, args.jobs))
     if args.replot:
         return replot(names, args.plots or ROOT / "docs" / "img")
     jobs: list[tuple[str, str, dict[str, Any], str | None, float | None, dict[str, Any]]] = []
@@ -256,7 +259,7 @@ def zeno_one(job: tuple[str, str, float, dict[str, Any]]) -> dict[str, Any]:
     name, rule, dt, scenario = job
     data = copy.deepcopy(scenario)
     data.update(dt=dt, duration=ZENO_DURATION_S)
-    data["trigger"] = trigger_table(scenario, rule, ZENO_POINTS[rule])
+    data["trigger"] = directed_trigger(scenario, rule) if name in DIRECTED else trigger_table(scenario, rule, ZENO_POINTS[rule])
     with tempfile.TemporaryDirectory() as tmp:
         r, _ = execute(run_options(engine="inprocess", quiet=True), parse(data, name), Path(tmp))
     low = [v for v in r.min_interval_s.values() if v is not None]
@@ -265,25 +268,34 @@ def zeno_one(job: tuple[str, str, float, dict[str, Any]]) -> dict[str, Any]:
             "final_error_max": max(r.final_error.values()) if r.final_error else None, "complete": r.complete}
 
 
+def directed_trigger(scenario: dict[str, Any], rule: str) -> dict[str, Any]:
+    """The example's own [trigger] (the paper's parameters); li_static: its eps and alpha* of the dynamic rule's."""
+    table = copy.deepcopy(scenario["trigger"])
+    if rule == "li_static":
+        return {"rule": rule, "eps": table["eps"], "alpha_star": table["alpha_star"]}
+    return {**table, "rule": rule}
+
+
 def zeno(names: list[str], executor: Any) -> int:
     """The smallest inter-event interval of each rule at dt, dt/2, dt/4, dt/8 (5 s runs): an interval that
     halves with dt is Zeno behaviour the sampling hides; one that stays is a true minimum."""
     jobs = []
     for name in names:
-        scenario = load(SINGLE[name])
+        scenario = load(DIRECTED.get(name) or SINGLE[name])
         base = float(scenario["dt"])
-        for rule in ZENO_POINTS:
+        for rule in DIRECTED_ZENO.get(name, tuple(ZENO_POINTS)):
             for k in range(4):
                 jobs.append((name, rule, base / 2**k, scenario))
     rows = ordered_map(executor, zeno_one, jobs)
     print("| scenario | rule | parameters | min interval ms at dt = 1, 1/2, 1/4, 1/8 ms | events at each dt | state samples at dt |")
     print("|---|---|---|---|---|---|")
     for name in names:
-        for rule in ZENO_POINTS:
+        for rule in DIRECTED_ZENO.get(name, tuple(ZENO_POINTS)):
             mine = [r for r in rows if r["scenario"] == name and r["rule"] == rule]
             lows = ", ".join("-" if r["min_interval_s"] is None else f"{1000 * r['min_interval_s']:.4g}" for r in mine)
             events = ", ".join(str(r["events"]) for r in mine)
-            params = ", ".join(f"{k} = {v:g}" for k, v in ZENO_POINTS[rule].items())
+            params = ("the paper's" if name in DIRECTED else
+                      ", ".join(f"{k} = {v:g}" for k, v in ZENO_POINTS[rule].items()))
             print(f"| {name} | {rule} | {params} | {lows} | {events} | {mine[0]['state_samples']} |")
     (ROOT / "bench" / "triggers_zeno.json").write_text(json.dumps(rows, indent=1) + "\n")
     return 0

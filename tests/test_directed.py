@@ -78,3 +78,18 @@ def test_other_models_refuse_arcs_naming_the_model() -> None:
     data["graphs"]["G1"]["arcs"] = [[1, 2]]
     with pytest.raises(ScenarioError, match=r"graphs.G1.arcs: \[\[1, 2\]\] -- undirected edges: model 'linear_consensus' takes no directed graph"):
         parse(data, "consensus.toml")
+
+
+def test_yang_and_li_triggers_by_hand() -> None:
+    from etswarm.models.directed.rules import LiTrigger, YangTrigger
+
+    yang = YangTrigger(0.6, 0.4)  # (5): ||e|| - 0.6 exp(-0.4 t) >= 0; at t = 1 the threshold is 0.402192
+    assert yang.fires(1000, 1.0, 0.4022, 1.0) and not yang.fires(1000, 1.0, 0.4021, 1.0)
+    assert not yang.fires(10**7, 1e4, 0.0, 1.0)  # exp underflows to 0: an agent at rest still does not fire
+    li = LiTrigger(sigma=0.01, chi=0.1, xi=20.0, theta=30.0, eta=2.0, dt=0.001)
+    assert li.fires(1, 0.001, 0.3, 1.0)  # 0.09 > 0.01 + 2 / 30 = 0.07667
+    assert li.eta == pytest.approx(2.0 + 0.001 * (-0.2 + 20.0 * (0.01 - 0.0)))  # e = 0 after the event
+    assert not li.fires(2, 0.002, 0.2, 1.0)  # 0.04 <= 0.07667
+    assert li.eta == pytest.approx(2.0 + 0.001 * (-0.2 + 20.0 * (0.01 - 0.04)))
+    static = LiTrigger(sigma=0.01, chi=0.0, xi=0.0, theta=float("inf"), eta=0.0, dt=0.001)
+    assert static.fires(1, 0.001, 0.11, 1.0) and not static.fires(2, 0.002, 0.099, 1.0)  # (5): 0.0121 > 0.01, 0.0098 is not

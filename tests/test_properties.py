@@ -79,3 +79,45 @@ def test_every_copy_sent_is_accounted_for(loss: float, duplicate: float, delay: 
     assert delivered == sum(c.delivered for c in net.links.values())
     # every copy that was not dropped is delivered or still held for its delay
     assert sum(c.sent - c.dropped + c.duplicated for c in net.links.values()) == delivered + net.in_flight()
+
+
+def _directed_base() -> dict[str, Any]:
+    import tomllib
+
+    from tests.helpers import ROOT
+
+    data = tomllib.loads((ROOT / "examples" / "li2021" / "example51.toml").read_text())
+    data["netem"] = {"loss": 0.1, "links": {"1->2": {"delay": 2}}}
+    return data
+
+
+DIRECTED_BASE = _directed_base()
+DIRECTED_PATHS = paths(DIRECTED_BASE)
+
+
+@settings(max_examples=int(os.environ.get("ETSWARM_FUZZ_EXAMPLES", "200")), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(DIRECTED_PATHS), values), min_size=1, max_size=3), st.sampled_from(["li_dynamic", "li_static", "yang"]))
+def test_the_directed_model_answers_a_scenario_or_a_scenario_error(mutations: list[tuple[tuple[Any, ...], Any]], rule: str) -> None:
+    """The same for model directed_consensus (arcs, [gains], the papers' rules), and what a run asks of an
+    accepted one: its design, its theorem's conditions and its metric."""
+    data = copy.deepcopy(DIRECTED_BASE)
+    data["trigger"]["rule"] = rule
+    data["trigger"].update(c1=0.6, alpha=0.4)
+    for path, value in mutations:
+        node: Any = data
+        try:
+            for key in path[:-1]:
+                node = node[key]
+            node[path[-1]] = value
+        except (KeyError, IndexError, TypeError):
+            continue
+    if rule != "li_dynamic" and isinstance(data.get("trigger"), dict):
+        data["trigger"].pop("agents", None)
+    try:
+        s = parse(data, "fuzz.toml")
+    except ScenarioError as exc:
+        assert exc.problems and all(p.path and p.expected for p in exc.problems)
+    else:
+        assert isinstance(s, Scenario)
+        s.model.conditions(s)
+        s.model.metric(s).errors(s.initial_states(), next(iter(s.graphs.values())))
