@@ -93,3 +93,16 @@ def test_yang_and_li_triggers_by_hand() -> None:
     assert li.eta == pytest.approx(2.0 + 0.001 * (-0.2 + 20.0 * (0.01 - 0.04)))
     static = LiTrigger(sigma=0.01, chi=0.0, xi=0.0, theta=float("inf"), eta=0.0, dt=0.001)
     assert static.fires(1, 0.001, 0.11, 1.0) and not static.fires(2, 0.002, 0.099, 1.0)  # (5): 0.0121 > 0.01, 0.0098 is not
+
+
+def test_the_event_clock_runs_the_stateful_dynamic_rule_exactly(tmp_path: Path) -> None:
+    """li_dynamic keeps eta_i per agent: the event clock's look-ahead copies must not share it."""
+    data = tomllib.loads((ROOT / "examples" / "li2021" / "example51.toml").read_text())
+    data["duration"] = 2.0
+    path = tmp_path / "li.toml"
+    path.write_text(to_toml(data))
+    for clock in ("virtual", "event"):
+        assert main(["run", str(path), "--clock", clock, "--out", str(tmp_path / clock), "--quiet"]) == 0
+    for name in ("events.csv", "trace.csv"):
+        assert (tmp_path / "event" / name).read_bytes() == (tmp_path / "virtual" / name).read_bytes()
+    assert json.loads((tmp_path / "event" / "results.json").read_text())["broadcasts"]["6"] > 3
