@@ -36,7 +36,7 @@ continuous broadcast, IAE relative to continuous broadcast's on the same seed.
   B = [1; 1]; for seed s a random digraph (each arc with p = 0.3, redrawn until strongly connected),
   x0 uniform in [-5, 5]^2; the gain of Li, Duan, Chen and Huang 2010 for digraphs: K = -B'P with
   PA + A'P - PBB'P + I = 0 and c = 1 / min Re lambda_i (nonzero eigenvalues of L), at which every
-  A + c lambda_i BK is Hurwitz (etswarm checks it per seed); dt = 1 ms, 10 s. Theorem points: yang with
+  A + c lambda_i BK is Hurwitz (etswarm checks it per seed); dt = 1 ms, 20 s. Theorem points: yang with
   c1 = 0.1, alpha half the rate -max Re eig(Pi) (Theorem 1); li_dynamic with xi = chi = theta = eta0 = 1,
   eps = 1, alpha* = 2 ||L||^2 (the printable part of the chain: alpha* > max xi ||L||^2); li_static with
   eps = 1, alpha* = 2 ||L||^2. The error is the distance to the w-weighted mean (w'L = 0).
@@ -190,6 +190,7 @@ DIRECTED_GRIDS: dict[str, tuple[str, list[float]]] = {
     "li_static": ("eps", [0.03, 0.1, 0.3, 1.0, 3.0, 10.0]),
 }
 OSCILLATOR = {"A": [[0.0, 1.0], [-1.0, 0.0]], "B": [[1.0], [1.0]]}
+DIRECTED_DURATION = 20.0  # s: continuous broadcast reaches 1% at 8-10 s on these digraphs
 
 
 def strongly_connected(arcs: list[list[int]]) -> bool:
@@ -225,7 +226,7 @@ def directed_problem(seed: int) -> dict[str, Any]:
     A, B = np.array(OSCILLATOR["A"]), np.array(OSCILLATOR["B"])
     P = solve_continuous_are(A, B, np.eye(2), np.eye(1))
     K = -(B.T @ P)
-    return {"name": f"seed{seed}", "model": "directed_consensus", "dt": DT, "duration": DURATION, "seed": seed, "agents": agents,
+    return {"name": f"seed{seed}", "model": "directed_consensus", "dt": DT, "duration": DIRECTED_DURATION, "seed": seed, "agents": agents,
             "graphs": {"G": {"arcs": arcs}}, "dynamics": OSCILLATOR,
             "gains": {"K": [[round(float(v), 6) for v in K[0]]], "c": round(1.0 / low, 6)}}
 

@@ -305,3 +305,43 @@ def test_the_stop_go_the_agents_did_is_recorded_from_the_run_and_drawn(tmp_path:
         assert all(0 <= a <= b < res["samples"] for a, b in runs) and all(b + 1 < c for (_, b), (c, _) in itertools.pairwise(runs))
     assert main(["report", str(tmp_path / "r")]) == 0
     assert (tmp_path / "r" / "report" / "stop_go.png").stat().st_size > 5_000
+
+
+def test_the_plant_names_a_period_2_oscillation_of_the_explicit_step_and_only_that() -> None:
+    """An input that reverses at every sample without dying out is the explicit step's period-2 cycle (a goal
+    within delta_1 of an obstacle raises the loop's gain by 1 / beta_i^(1/k)); a damped one, a smooth one and
+    one broken by Stop-Go's u = 0 are not."""
+    def run(inputs: list[np.ndarray]) -> dict[str, Any]:
+        plant = KinematicPlant(0.001, {1: np.array([0.0, 0.0]), 2: np.array([8.0, 0.0])}, [1, 2], [(1, 2)], [], 25.0, 5.0)
+        for u in inputs:
+            plant.step({1: u, 2: np.zeros(2)})
+        return plant.checks()
+
+    flip = [np.array([1.0, 0.5]) * (-1.0) ** k for k in range(400)]
+    out = run(flip)
+    assert out["oscillating"] == {"1": {"t": pytest.approx(0.001), "samples": 399, "step": pytest.approx(0.001 * math.hypot(1.0, 0.5))}}
+    assert any("agent 1's input reversed at every sample for 399 samples from t = 0.001 s" in v for v in out["summary"])
+    assert not out["violations"]
+    assert run([np.array([1.0, 0.0]) * (-0.98) ** k for k in range(400)])["oscillating"] == {}  # damped: 0.98^200 = 0.02
+    assert run([np.array([1.0, 0.0])] * 400)["oscillating"] == {}
+    broken = [u if k % 150 else np.zeros(2) for k, u in enumerate(flip)]  # a stop every 150 samples: never 200 in a row
+    assert run(broken)["oscillating"] == {}
+
+
+def test_a_goal_within_delta_1_of_an_obstacle_oscillates_at_a_large_dt_and_the_run_says_so(tmp_path: Path) -> None:
+    """Two agents whose goal puts agent 1 at about 4 of an obstacle (delta_1 = 5, so beta_1 < 1 there): at
+    dt = 0.9 ms, inside the model's dt check (1 / (Gamma lambda_max) = 1 ms, which assumes beta = 1), the
+    explicit step settles into a period-2 cycle from t = 19.4 s; the summary names it."""
+    data = {"name": "near_obstacle", "model": "formation_stopgo", "dt": 0.0009, "duration": 19.8, "seed": 1,
+            "agents": [{"id": 1, "role": "follower", "x0": [-10.0, 0.0]}, {"id": 2, "role": "follower", "x0": [10.0, 0.0]}],
+            "graphs": {"formation": {"edges": [[1, 2]]}},
+            "formation": {"R_s": 25.0, "delta_1": 5.0, "delta_2": 5.0, "k": 0.1, "Gamma": 500.0, "obstacles": [[-4.0, 3.0]],
+                          "offsets": {"1-2": [-8, 0]}},
+            "sensing": {"publish": "every_sample"}}
+    path = tmp_path / "near.toml"
+    path.write_text(to_toml(data))
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    checks = json.loads((tmp_path / "run" / "results.json").read_text())["checks"]
+    assert set(checks["oscillating"]) == {"1", "2"} and checks["oscillating"]["1"]["t"] == pytest.approx(19.41, abs=0.01)
+    assert any("the explicit step oscillates with period 2" in line for line in checks["summary"])
+    assert checks["min_obstacle_distance"]["value"] < 5.0 and not checks["violations"]

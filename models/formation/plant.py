@@ -3,8 +3,13 @@
 The step is exact under zero-order hold: q_i(t_k + dt) = q_i(t_k) + dt u_i(t_k). After the initial
 sample and after every step the plant measures what Theorems 3.1-3.2 guarantee: every formation pair
 inside the sensing range (d_ij < R_s), no two agents and no agent and obstacle at distance <= 0, and
-the smallest distances reached (whether the collision disk delta_1 was entered). `checks()` reports
-them; its "violations" flag the run (results.json "checks", exit 1 under `etswarm regress`).
+the smallest distances reached (whether the collision disk delta_1 was entered), and whether an agent's
+input reverses at every sample without dying out: the explicit step's period-2 oscillation. Near its goal
+an agent's loop has the gain Gamma / beta_i^(1/k) (the gradient of (3-5) at gamma_i = 0), which a goal
+within delta_1 of an obstacle or of another agent (beta_i < 1, allowed by the assumptions) raises beyond
+what the dt check of the model (beta_i = 1) allows: with k = 0.1, beta_i = 0.84 multiplies it by 5.7.
+`checks()` reports them; its "violations" (not the oscillation: its summary says it, with its size) flag the run
+(results.json "checks", exit 1 under `etswarm regress`).
 """
 from __future__ import annotations
 
@@ -15,6 +20,7 @@ from etswarm.contracts.topology import AgentId
 from etswarm.plant.inputs import require_inputs
 
 STOP_RUNS = 20_000  # intervals of u_i = 0 kept, over all agents (the plant's checks are bounded: contracts/reports.py)
+OSCILLATION_SAMPLES = 200  # an input reversed at this many samples in a row, still at half its size or more: period 2
 
 
 class KinematicPlant:
@@ -42,6 +48,9 @@ class KinematicPlant:
         self.collision_samples = 0
         self.stopped: dict[AgentId, list[list[int]]] = {i: [] for i in sorted(self.followers)}  # [first, last] samples with u_i = 0
         self._runs_each = max(1, STOP_RUNS // max(1, len(self.followers)))
+        self._last_u: dict[AgentId, np.ndarray] = {}
+        self._reversing: dict[AgentId, tuple[int, int, float]] = {}  # agent -> (first sample of the reversals, of the window, |u| there)
+        self.oscillating: dict[AgentId, list[float]] = {}  # agent -> [first sample, samples, |step|] of its first period-2 oscillation
         self._check()
 
     def states(self) -> dict[AgentId, np.ndarray]:
@@ -57,6 +66,7 @@ class KinematicPlant:
                     runs[-1][1] = self.sample
                 elif len(runs) < self._runs_each:
                     runs.append([self.sample, self.sample])
+            self._watch(i, u)
             self._states[i] = self._states[i] + self.dt * u
         self.sample += 1
         self._check()
@@ -93,6 +103,26 @@ class KinematicPlant:
                 self._collided(k, f"agent {self.ids[int(a)]} hit obstacle {int(o)}")
         self.collision_samples += contact
 
+    def _watch(self, i: AgentId, u: np.ndarray) -> None:
+        """Count the samples at which u_i reverses (u_i(k) . u_i(k-1) < 0) in a row; a window of
+        OSCILLATION_SAMPLES of such a run in which |u_i| keeps half its size or more is a period-2
+        oscillation (a damped one dies out: 0.98^200 = 0.02)."""
+        last = self._last_u.get(i)
+        self._last_u[i] = u
+        if last is None or float(u @ last) >= 0.0:
+            self._reversing.pop(i, None)
+            return
+        norm = float(np.hypot(*u))
+        first, window, size = self._reversing.setdefault(i, (self.sample, self.sample, float(np.hypot(*last))))
+        seen = self.oscillating.get(i)
+        if seen is not None and seen[0] == first:
+            seen[1], seen[2] = self.sample - first + 1, self.dt * norm
+        elif seen is None and self.sample - window + 1 >= OSCILLATION_SAMPLES:
+            if norm >= 0.5 * size:
+                self.oscillating[i] = [first, self.sample - first + 1, self.dt * norm]
+            else:  # still dying out: the next window is measured from here
+                self._reversing[i] = (first, self.sample, norm)
+
     def _collided(self, k: int, what: str) -> None:
         if len(self.collisions) < 10:
             self.collisions.append((k, what))
@@ -114,6 +144,11 @@ class KinematicPlant:
                            + (f", min obstacle distance {min_o:.4g} (agent {pair_o[0]}, obstacle {pair_o[1]}, t = {k_o * dt:.4g} s)"
                               if pair_o else "")
                            + (f"; delta_1 = {self.delta_1:g} entered" if entered else f"; never within delta_1 = {self.delta_1:g}"))
+        # said, not a violation: the cycle's size is what matters (seen at 1e-10 at the goal, where the nonlinearity bounds it)
+        summary += [f"agent {i}'s input reversed at every sample for {int(n)} samples from t = {first * dt:g} s without dying out "
+                    f"(a step of {step:.3g}): the explicit step oscillates with period 2; near its goal the gain is Gamma / beta_i^(1/k), "
+                    f"beta_i < 1 within delta_1 of an obstacle or agent, and dt = {dt:g} s is too large for it: try a smaller dt"
+                    for i, (first, n, step) in sorted(self.oscillating.items())]
         return {
             "samples_checked": self.sample + 1,
             "max_pair_distance": {"value": max_p, "pair": list(pair_p) if pair_p else None, "t": k_p * dt},
@@ -123,6 +158,7 @@ class KinematicPlant:
             "entered_delta_1": bool(entered),
             "connectivity_kept": not self.out_of_range,
             "collisions": self.collision_samples,
+            "oscillating": {str(i): {"t": first * dt, "samples": int(n), "step": step} for i, (first, n, step) in sorted(self.oscillating.items())},
             "violations": violations,
             "summary": summary,
             "stopped": {str(i): runs for i, runs in self.stopped.items()},  # what each agent did, from the run (Stop-Go)
