@@ -295,11 +295,16 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=10, help="seeds 1..SEEDS")
     ap.add_argument("--train", type=int, default=3, help="seeds 1..TRAIN tune; the others are reported")
     ap.add_argument("--out", type=Path, default=None, help="default bench/trigger_seeds.json (average), bench/trigger_seeds_FAMILY.json")
+    ap.add_argument("--tables", action="store_true", help="print the tables of the stored runs (--out) again, without running")
     args = ap.parse_args()
     fam = FAMILIES[args.family]
     rules, grids = fam["rules"], fam["grids"]
     if args.out is None:
         args.out = ROOT / "bench" / ("trigger_seeds.json" if args.family == "average" else f"trigger_seeds_{args.family}.json")
+    if args.tables:
+        stored = json.loads(args.out.read_text())
+        tables(stored["runs"], fam, stored["train"], stored["test"])
+        return 0
     seeds = list(range(1, args.seeds + 1))
     train, test = seeds[: args.train], seeds[args.train:]
     jobs: list[tuple[str, int, str, str, float | None, dict[str, Any]]] = []
@@ -316,6 +321,17 @@ def main() -> int:
     executor = executor_named(args.executor, args.jobs)
     print(f"trigger_seeds ({args.family}): {len(jobs)} runs on {executor.name}", file=sys.stderr, flush=True)
     done = ordered_map(executor, one, jobs)
+    chosen, table = tables(done, fam, train, test)
+    args.out.write_text(json.dumps({"family": args.family, "seeds": seeds, "train": train, "test": test, "chosen": chosen, "table": table,
+                                    "runs": [{k: v for k, v in d.items()} for d in done]}, indent=1))
+    print(f"\nwritten {args.out}", file=sys.stderr)
+    return 0
+
+
+def tables(done: list[dict[str, Any]], fam: dict[str, Any], train: list[int], test: list[int]) -> tuple[dict[str, float | None], list[dict[str, Any]]]:
+    """The tuned value of each rule (on the training seeds) and the table of the reported seeds, printed:
+    messages as counts first (median [min, max]), their share of continuous broadcast beside them."""
+    rules, grids = fam["rules"], fam["grids"]
     ref = {d["seed"]: d for d in done if d["rule"] == "continuous"}
     for d in done:
         d["share"] = d["messages"] / d["continuous"]
@@ -334,9 +350,9 @@ def main() -> int:
     print(f"\n{len(test)} reported seeds ({test[0]}..{test[-1]}), tuned on {len(train)} (1..{train[-1]}); median [min, max]\n")
     print(f"continuous broadcast: {spread([d['messages'] for d in cont], '.0f')} messages, IAE {spread([d['iae'] for d in cont], '.3g')}, "
           f"time to 1% {spread([d['t1'] for d in cont if d['t1'] is not None], '.3g')} s\n")
-    print("| rule | point | parameter | messages (share of continuous) | state samples (share) | IAE / continuous | time to 1% s "
+    print("| rule | point | parameter | messages | share of continuous | state samples (share) | IAE / continuous | time to 1% s "
           "| final error | conditions hold |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     table = []
     for rule in rules:
         key = grids[rule][0]
@@ -356,16 +372,14 @@ def main() -> int:
             holds = {d["conditions_hold"] for d in pts}
             held = "yes" if holds == {True} else "no" if holds == {False} else "n/a" if holds == {None} else "mixed"
             row = {"rule": rule, "point": column, "parameter": label, "seeds": [d["seed"] for d in pts],
+                   "messages": [d["messages"] for d in pts],
                    "messages_share": [d["share"] for d in pts], "state_samples_share": [d["state_samples"] / d["continuous"] for d in pts],
                    "iae_ratio": [d["iae_ratio"] for d in pts], "t1": [d["t1"] for d in pts], "final_error": [d["final_error"] for d in pts]}
             table.append(row)
-            print(f"| {rule} | {column} | {label} | {spread([100 * x for x in row['messages_share']], '.2f')} % | "
+            print(f"| {rule} | {column} | {label} | {spread(row['messages'], '.0f')} | {spread([100 * x for x in row['messages_share']], '.2f')} % | "
                   f"{spread([100 * x for x in row['state_samples_share']], '.1f')} % | {spread(row['iae_ratio'], '.3f')} | {t1} | "
                   f"{spread(row['final_error'], '.2g')} | {held} |")
-    args.out.write_text(json.dumps({"family": args.family, "seeds": seeds, "train": train, "test": test, "chosen": chosen, "table": table,
-                                    "runs": [{k: v for k, v in d.items()} for d in done]}, indent=1))
-    print(f"\nwritten {args.out}", file=sys.stderr)
-    return 0
+    return chosen, table
 
 
 if __name__ == "__main__":
