@@ -42,10 +42,8 @@ def paths(node: Any, prefix: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
 PATHS = paths(BASE)
 
 
-@settings(max_examples=int(os.environ.get("ETSWARM_FUZZ_EXAMPLES", "300")), deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(PATHS), values), min_size=1, max_size=3))
-def test_the_loader_answers_a_scenario_or_a_scenario_error(mutations: list[tuple[tuple[Any, ...], Any]]) -> None:
-    data = copy.deepcopy(BASE)
+def mutate(data: dict[str, Any], mutations: list[tuple[tuple[Any, ...], Any]]) -> None:
+    """Each value put at its path, where the path still leads somewhere (an earlier mutation may have cut it)."""
     for path, value in mutations:
         node: Any = data
         try:
@@ -54,6 +52,13 @@ def test_the_loader_answers_a_scenario_or_a_scenario_error(mutations: list[tuple
             node[path[-1]] = value
         except (KeyError, IndexError, TypeError):
             continue
+
+
+@settings(max_examples=int(os.environ.get("ETSWARM_FUZZ_EXAMPLES", "300")), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(PATHS), values), min_size=1, max_size=3))
+def test_the_loader_answers_a_scenario_or_a_scenario_error(mutations: list[tuple[tuple[Any, ...], Any]]) -> None:
+    data = copy.deepcopy(BASE)
+    mutate(data, mutations)
     try:
         result = parse(data, "fuzz.toml")
     except ScenarioError as exc:
@@ -103,14 +108,7 @@ def test_the_directed_model_answers_a_scenario_or_a_scenario_error(mutations: li
     data = copy.deepcopy(DIRECTED_BASE)
     data["trigger"]["rule"] = rule
     data["trigger"].update(c1=0.6, alpha=0.4)
-    for path, value in mutations:
-        node: Any = data
-        try:
-            for key in path[:-1]:
-                node = node[key]
-            node[path[-1]] = value
-        except (KeyError, IndexError, TypeError):
-            continue
+    mutate(data, mutations)
     if rule != "li_dynamic" and isinstance(data.get("trigger"), dict):
         data["trigger"].pop("agents", None)
     try:

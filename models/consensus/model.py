@@ -61,7 +61,28 @@ class LinearParams:
     gains: GainSpec
 
 
-class LinearConsensus:
+class LinearParts:
+    """The run's parts of a model of linear agents x' = A x + B u whose params carry A and B and whose bank()
+    builds its agents: the exact ZOH plant, its one-agent replica for the event clock, and each agent as a
+    bank of one. Shared by this model and models/directed."""
+
+    def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FollowerBank:
+        raise NotImplementedError
+
+    def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, FollowerAgent]:
+        """Each follower on its own, a bank of one (the event clock runs each ahead of the plant)."""
+        return {int(c["id"]): FollowerAgent(self.bank(s, [c])) for c in configs}
+
+    def plant(self, s: Scenario) -> LinearPlant:
+        return LinearPlant(s.params.A, s.params.B, s.dt, s.initial_states(), s.followers)
+
+    def local_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agent: AgentId) -> LinearPlant:
+        """The event clock's replica of agent `agent` and the leaders it is fed: each agent of a LinearPlant
+        is stepped on its own by the same arithmetic, so this one computes the plant's values bit for bit."""
+        return LinearPlant(s.params.A, s.params.B, s.dt, states, [agent])
+
+
+class LinearConsensus(LinearParts):
     name = "linear_consensus"
     tables = ("dynamics", "trigger", "gains")
     needs_leader = True
@@ -164,19 +185,6 @@ class LinearConsensus:
         p: LinearParams = s.params
         held = holds_estimates(p.trigger.kind)  # rule "zoh": x_hat_j constant between broadcasts
         return follower_bank(configs, p.trigger.kind, Propagator(np.zeros_like(p.A) if held else p.A, s.dt))
-
-    def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, FollowerAgent]:
-        """Each follower on its own, a bank of one (the event clock runs each ahead of the plant)."""
-        return {int(c["id"]): FollowerAgent(self.bank(s, [c])) for c in configs}
-
-    def plant(self, s: Scenario) -> LinearPlant:
-        p: LinearParams = s.params
-        return LinearPlant(p.A, p.B, s.dt, s.initial_states(), s.followers)
-
-    def local_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agent: AgentId) -> LinearPlant:
-        """The event clock's replica of agent `agent` and the leaders it is fed: each agent of a LinearPlant
-        is stepped on its own by the same arithmetic, so this one computes the plant's values bit for bit."""
-        return LinearPlant(s.params.A, s.params.B, s.dt, states, [agent])
 
     def metric(self, s: Scenario) -> ErrorMetric:
         from etswarm.models.consensus.metrics import ErrorMetric

@@ -22,14 +22,13 @@ from etswarm.contracts.errors import Problem
 from etswarm.contracts.rows import take_rows
 from etswarm.contracts.sampling import row_norms
 from etswarm.contracts.topology import AgentId, Graph
-from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
+from etswarm.models.consensus.bank import FollowerBank, Propagator
 from etswarm.models.consensus.conditions import Condition, closed_loop_rate, strict_problems
 from etswarm.models.consensus.conditions import warnings as condition_warnings
 from etswarm.models.consensus.design import machine_independent
-from etswarm.models.consensus.model import TriggerSpec, follower_bank, parse_dynamics, parse_trigger
+from etswarm.models.consensus.model import LinearParts, TriggerSpec, follower_bank, parse_dynamics, parse_trigger
 from etswarm.models.consensus.triggers import ContinuousRule, PeriodicRule, RuleType
 from etswarm.models.directed.rules import DIRECTED_RULES, LiStaticRule, YangRule
-from etswarm.plant.linear import LinearPlant
 
 if TYPE_CHECKING:
     from etswarm.contracts.scenario import Scenario
@@ -87,7 +86,7 @@ class DisagreementMetric:
         return dict(zip(self.agents, row_norms(X - self.weights @ X).tolist(), strict=True))
 
 
-class DirectedConsensus:
+class DirectedConsensus(LinearParts):
     name = "directed_consensus"
     tables = ("dynamics", "gains", "trigger")
     needs_leader = False
@@ -166,18 +165,6 @@ class DirectedConsensus:
     def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FollowerBank:
         p: DirectedParams = s.params
         return follower_bank(configs, p.trigger.kind, Propagator(p.A, s.dt))
-
-    def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, FollowerAgent]:
-        return {int(c["id"]): FollowerAgent(self.bank(s, [c])) for c in configs}
-
-    def plant(self, s: Scenario) -> LinearPlant:
-        p: DirectedParams = s.params
-        return LinearPlant(p.A, p.B, s.dt, s.initial_states(), s.followers)
-
-    def local_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agent: AgentId) -> LinearPlant:
-        """The event clock's replica of agent `agent`: the plant's arithmetic, one agent."""
-        p: DirectedParams = s.params
-        return LinearPlant(p.A, p.B, s.dt, states, [agent])
 
     def metric(self, s: Scenario) -> DisagreementMetric:
         weights = self.design(s).weights
