@@ -13,11 +13,12 @@ from tests.helpers import ROOT, SCENARIOS
 
 @pytest.mark.parametrize("path", [SCENARIOS / "consensus_switching.toml", ROOT / "examples" / "dfj" / "dfj_4agents.toml",
                                   SCENARIOS / "formation_stopgo.toml", SCENARIOS / "arm_switch_1s.toml",
+                                  ROOT / "examples" / "li2021" / "example51.toml",
                                   ROOT / "examples" / "kuramoto" / "kuramoto.toml"], ids=lambda p: p.stem)
 def test_every_shipped_model_and_the_kuramoto_example_pass_check_model(path: Path) -> None:
     passed = check_model(path, duration=0.3)
     assert {"one seed, one result", "the distributed engine is the in-process engine", "a host of one agent is a host of all"} <= set(passed)
-    if path.stem == "consensus_switching":  # runs on the event clock (dfj_4agents' rule "dfj" exchanges state samples: refused)
+    if path.stem in ("consensus_switching", "example51"):  # run on the event clock (dfj_4agents' rule "dfj" exchanges state samples: refused)
         assert "the event clock is the lock-step clock" in passed
 
 
