@@ -106,3 +106,36 @@ def test_the_event_clock_runs_the_stateful_dynamic_rule_exactly(tmp_path: Path) 
     for name in ("events.csv", "trace.csv"):
         assert (tmp_path / "event" / name).read_bytes() == (tmp_path / "virtual" / name).read_bytes()
     assert json.loads((tmp_path / "event" / "results.json").read_text())["broadcasts"]["6"] > 3
+
+
+def test_hu_2020s_printed_numbers_follow_from_its_graph_and_mu_at_30_percent_of_its_bound() -> None:
+    """Hu et al. 2020's example (their rule (10) is not implemented: it needs the current q_i): six
+    satellites' relative dynamics on Fig. 1's digraph. From the graph: xi (w'L = 0) as printed; with the
+    printed a(L) = 0.7939, mu = 0.3 x 2 a(L) / (xi_M ||L||^2) = 0.086856 (printed 0.0869) gives the printed
+    theta_i = ||PBB'P|| = 87.3971 and, with sigma_i = 0.979, the printed delta_i = xi_i sigma_i / theta_i;
+    Lemma 3's a(L) of this graph is 0.713, not 0.7939."""
+    from scipy.linalg import eigh, null_space, solve_continuous_are
+
+    arcs = [[1, 2], [2, 1], [1, 6], [6, 2], [2, 5], [6, 5], [5, 6], [5, 4], [4, 2], [4, 3], [3, 2]]
+    w0 = 0.001
+    A = np.block([[np.zeros((3, 3)), np.eye(3)], [np.diag([0.0, 3 * w0**2, -(w0**2)]), np.array([[0, 2 * w0, 0], [-2 * w0, 0, 0], [0, 0, 0]])]])
+    B = np.vstack([np.zeros((3, 3)), np.eye(3)])
+    data = {"name": "hu2020", "model": "directed_consensus", "dt": 0.01, "duration": 1.0,
+            "agents": [{"id": i, "role": "follower", "x0": [float(i)] * 6} for i in range(1, 7)], "graphs": {"G": {"arcs": arcs}},
+            "dynamics": {"A": A.tolist(), "B": B.tolist()}, "gains": {"K": (-B.T).tolist()}, "trigger": {"rule": "continuous"}}
+    s = parse(data, "hu2020.toml")
+    design = s.model.design(s)
+    xi = design.weights
+    assert np.round(xi, 4).tolist() == [0.25, 0.1071, 0.1071, 0.2143, 0.1786, 0.1429]
+    a_L, xi_M, norm2 = 0.7939, float(xi.max()), design.norm_L ** 2
+    mu = 0.3 * 2 * a_L / (xi_M * norm2)
+    assert round(mu, 4) == 0.0869
+    alpha = 2 * mu * a_L - mu**2 * xi_M * norm2  # alpha' of Theorem 1
+    P = solve_continuous_are(A, B, np.eye(6), np.eye(3) / alpha)  # P A + A'P - alpha' P B B'P + I = 0
+    theta = float(np.linalg.norm(P @ B @ B.T @ P, 2))
+    assert theta == pytest.approx(87.3971, abs=5e-4)
+    assert np.round(xi * 0.979 / theta * 1e3, 1).tolist() == [2.8, 1.2, 1.2, 2.4, 2.0, 1.6]
+    Q = null_space(xi[None, :])  # Lemma 3: a(L) = min over x'xi = 0 of x'(Xi L + L'Xi) x / (2 x'Xi x)
+    Xi = np.diag(xi)
+    lemma3 = float(eigh(Q.T @ (Xi @ design.laplacian + design.laplacian.T @ Xi) @ Q, 2 * Q.T @ Xi @ Q, eigvals_only=True).min())
+    assert round(lemma3, 3) == 0.713
