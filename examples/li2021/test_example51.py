@@ -50,6 +50,8 @@ def test_the_printed_numbers_and_the_broken_condition(capsys: pytest.CaptureFixt
     assert not lines["trigger.alpha_star"].held and "236.159" in lines["trigger.alpha_star"].bound
     assert lines["trigger.theta"].held and lines["graph strongly connected"].held
     assert lines["max Re eig(A + c lambda_i B K)"].held
+    B, P = np.array([[1.0], [1.0]]), np.diag([0.4654, 0.2668])
+    assert (-B.T @ P).tolist() == s.params.K.tolist()  # the printed K = -B'P of the printed P
     assert main(["validate", str(SCENARIO)]) == 0
     assert "trigger.alpha_star > max xi_i ||L||^2 = 20 x 11.8079 = 236.159 (broken)" in capsys.readouterr().err
 
