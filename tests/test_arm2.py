@@ -63,3 +63,20 @@ def test_the_disturbance_enters_as_2_1_writes_it() -> None:
     x, tau = np.array([0.3, -0.7, 1.1, 0.4]), np.array([1.5, 0.2])
     pushed = dynamics(THETA_1, lambda t: d)(0.0, x, tau)
     assert np.allclose(pushed, dynamics(THETA_1)(0.0, x, tau - d), rtol=0, atol=1e-14)
+
+
+def test_the_written_out_dynamics_are_the_matrix_equation() -> None:
+    """f's Cramer's rule in floats against M(q)^-1 (tau - tau_d - V_m q' - F q') by numpy, on random states."""
+    import math
+
+    from etswarm.models.arm.plant import coriolis
+
+    rng = np.random.default_rng(2)
+    for th in (THETA_1, THETA_2):
+        f = dynamics(th, lambda t: np.array([0.3 * math.sin(t), -0.1]))
+        for _ in range(500):
+            x, tau, t = rng.normal(size=4) * 3, rng.normal(size=2) * 5, float(rng.uniform(0, 10))
+            qd = x[2:]
+            rhs = tau - coriolis(x[1], qd, th) @ qd - np.diag([th.fd1, th.fd2]) @ qd - np.array([0.3 * math.sin(t), -0.1])
+            expected = np.concatenate([qd, np.linalg.solve(inertia(x[1], th), rhs)])
+            assert np.allclose(f(t, x, tau), expected, rtol=1e-13, atol=1e-13)

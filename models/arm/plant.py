@@ -54,15 +54,25 @@ def friction(th: Theta) -> np.ndarray:
 
 
 def dynamics(th: Theta, disturbance: Callable[[float], np.ndarray] | None = None) -> Callable[[float, np.ndarray, np.ndarray], np.ndarray]:
-    """f(t, x, tau) = (q', M^-1 (tau - tau_d(t) - V_m q' - F q')) for x = (q, q'): (2-1) solved for q''."""
-    F = friction(th)
+    """f(t, x, tau) = (q', M^-1 (tau - tau_d(t) - V_m q' - F q')) for x = (q, q'): (2-1) solved for q''.
+
+    Written out in floats: M is 2 x 2 and symmetric positive definite (det M = p2 (p1 - p2) - p3^2 cos^2 q2
+    > 0 for both subsystems), so q'' is Cramer's rule on it. The same arithmetic on every machine (LAPACK's
+    solve picks its kernel by CPU) and about five times faster than numpy's calls on 2 x 2 arrays: the
+    plant's RK4 makes 16 of these a sample."""
+    p1, p2, p3, fd1, fd2 = th.p1, th.p2, th.p3, th.fd1, th.fd2
 
     def f(t: float, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        q2, qd = x[1], x[2:]
-        rhs = tau - coriolis(q2, qd, th) @ qd - F @ qd
+        q2, w1, w2 = float(x[1]), float(x[2]), float(x[3])
+        c, s = math.cos(q2), p3 * math.sin(q2)
+        r1 = float(tau[0]) + s * w2 * w1 + s * (w1 + w2) * w2 - fd1 * w1  # tau - V_m q' - F q', row 1
+        r2 = float(tau[1]) - s * w1 * w1 - fd2 * w2
         if disturbance is not None:
-            rhs = rhs - disturbance(t)
-        return np.concatenate([qd, np.linalg.solve(inertia(q2, th), rhs)])
+            d = disturbance(t)
+            r1, r2 = r1 - float(d[0]), r2 - float(d[1])
+        m11, m12 = p1 + 2.0 * p3 * c, p2 + p3 * c
+        det = m11 * p2 - m12 * m12
+        return np.array([w1, w2, (p2 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det])
 
     return f
 
