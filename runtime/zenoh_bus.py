@@ -34,7 +34,7 @@ from etswarm.contracts.messages import Actuate, Config, Message, Refusal, Report
 from etswarm.runtime.admission import Dropped, Facts, admit
 from etswarm.runtime.bus import TIMEOUT, Event, Role, Stopped, Wait
 from etswarm.runtime.driver import Driven
-from etswarm.runtime.zenoh_setup import BLOCK, CONNECT_TIMEOUT_S, listen_problem, unreachable_because, up_events, zenoh_config
+from etswarm.runtime.zenoh_setup import BLOCK, CONNECT_TIMEOUT_S, listen_problem, open_session, unreachable_because, up_events, zenoh_config
 
 CONFIG_WAIT_S = 60.0  # a machine starting a hundred processes answers late; a wrong run id is told after this
 UP_KEYS_MAX = 8  # awaiting more processes than this (netem awaits every host): one subscriber on all "up" tokens
@@ -92,7 +92,7 @@ class ZenohBus:
         deadline = time.monotonic() + timeout
         while True:
             try:
-                return zenoh.open(self._config)
+                return open_session(self._config)
             except zenoh.ZError as exc:
                 if "listener" in str(exc):  # its own endpoint is taken: waiting would not free it
                     raise Stopped(f"could not listen on {listen_problem(str(exc))}") from None

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
+from etswarm.contracts.errors import EXIT_BAD_INPUT, EtswarmError
 from etswarm.contracts.keys import process_of
 
 # Local runs: a hung process is seen gone within about 3 s. (1 s was seen to expire beside two busy
@@ -50,6 +51,27 @@ def zenoh_logs() -> None:
     level = os.environ.get("ETSWARM_ZENOH_LOG")
     if level:
         zenoh.init_log_from_env_or(level)
+
+
+class ZenohSettingError(EtswarmError):
+    """A Zenoh setting from the environment that Zenoh cannot read (it panics instead of raising)."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
+def open_session(config: zenoh.Config) -> zenoh.Session:
+    """zenoh.open(config). Zenoh reads ZENOH_RUNTIME (its runtime's threads, as RON) at the first session of a
+    process and panics on a value it cannot parse (an empty one too): that becomes a ZenohSettingError naming
+    the variable, its value and a valid example, instead of a Rust backtrace."""
+    try:
+        return zenoh.open(config)
+    except BaseException as exc:  # pyo3's PanicException derives from BaseException and has no importable name
+        value = os.environ.get("ZENOH_RUNTIME")
+        if type(exc).__name__ != "PanicException" or value is None:
+            raise
+        why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+        raise ZenohSettingError(f"ZENOH_RUNTIME = {value!r}: Zenoh could not read it ({why}); unset it, or give its runtimes in "
+                                "RON, e.g. ZENOH_RUNTIME='(rx: (worker_threads: 1))'") from None
 
 
 def zenoh_config(mode: str, *, listen: list[str] | None = None, connect: list[str] | None = None,

@@ -151,6 +151,20 @@ def test_a_timing_directory_that_does_not_exist_is_a_usage_error(tmp_path: Path,
     assert not (tmp_path / "out").exists()
 
 
+def test_a_zenoh_runtime_setting_zenoh_cannot_read_is_named_not_a_rust_panic(tmp_path: Path) -> None:
+    """Zenoh panics on a ZENOH_RUNTIME it cannot parse (here an empty one) at a process's first session: the run
+    ends at once, its results say which variable and how to fix it, and no process is left (a fresh
+    orchestrator: Zenoh reads the variable once per process)."""
+    path = write(tmp_path, small(1.0))
+    env = {**os.environ, "ZENOH_RUNTIME": ""}
+    done = subprocess.run([sys.executable, "-m", "etswarm.orchestrator.cli", "run", str(path), "--out", str(tmp_path / "out"), "--quiet"],
+                          env=env, capture_output=True, text=True, timeout=180)
+    assert done.returncode == 1, done.stderr
+    assert "etswarm: run failed: ZENOH_RUNTIME = '': Zenoh could not read it" in done.stderr and "PanicException" not in done.stderr
+    results = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert not results["complete"] and "ZENOH_RUNTIME" in results["error"]
+
+
 def test_two_runs_at_once_do_not_mix(tmp_path: Path) -> None:
     path = write(tmp_path, small(2.0))
     ref = run(path, tmp_path / "ref", engine="inprocess")

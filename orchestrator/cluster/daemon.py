@@ -56,7 +56,7 @@ from etswarm.orchestrator.cluster.auth import (
 from etswarm.orchestrator.cluster.secret import LAB_RUN, LAB_USER, LabError, Nonces, Secret, reply
 from etswarm.orchestrator.ports import endpoint, reserve_port
 from etswarm.orchestrator.processes import Process, reap, spawn
-from etswarm.runtime.zenoh_setup import NETWORK_LEASE_S, lease_problem, zenoh_config
+from etswarm.runtime.zenoh_setup import NETWORK_LEASE_S, lease_problem, open_session, zenoh_config
 
 ROLES = ("agent", "plant", "netem")
 ORCHESTRATOR_WAIT_S = 60.0  # a run whose orchestrator never shows up in it is ended after this long
@@ -186,7 +186,7 @@ class Daemon:
         old = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
         try:
             try:
-                session = zenoh.open(self._lab_config(listen))
+                session = open_session(self._lab_config(listen))
             finally:
                 loopback.close()
             with session:

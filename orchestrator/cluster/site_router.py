@@ -26,7 +26,7 @@ import threading
 import zenoh
 from etswarm.contracts.keys import Keys, process_of
 from etswarm.runtime.process import exit_with_parent, lease_seconds
-from etswarm.runtime.zenoh_setup import zenoh_config
+from etswarm.runtime.zenoh_setup import open_session, zenoh_config
 
 SITE_MODE = "router"
 
@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     keys = Keys(args.run)
     try:
-        session = zenoh.open(zenoh_config(SITE_MODE, listen=[args.listen], connect=args.connect, file=args.config, lease_s=args.lease))
+        session = open_session(zenoh_config(SITE_MODE, listen=[args.listen], connect=args.connect, file=args.config, lease_s=args.lease))
     except zenoh.ZError as exc:
         out.say(f"failed {' '.join(str(exc).split())}")
         return 1

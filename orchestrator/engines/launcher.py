@@ -43,7 +43,7 @@ from etswarm.orchestrator.ports import endpoint, reserve_port
 from etswarm.orchestrator.processes import EXIT_WAIT_S, Process, reap, spawn
 from etswarm.orchestrator.signals import SIGNALS
 from etswarm.runtime.admission import Facts, admit
-from etswarm.runtime.zenoh_setup import BLOCK, LEASE_S, listen_problem, up_events, zenoh_config
+from etswarm.runtime.zenoh_setup import BLOCK, LEASE_S, ZenohSettingError, listen_problem, open_session, up_events, zenoh_config
 
 STARTUP_TIMEOUT_S = 60.0
 NETEM_REPORT_S = 10.0
@@ -163,11 +163,13 @@ class Launcher:
                 self.auth = RunAuth.create(self.out / ".auth", self.keys, {k: p.agents for k, p in self.processes.items()}, listeners)
             mode, listen = ("router", [self.listen, self.local]) if self.daemons is not None else ("peer", [self.listen])
             try:
-                hub = zenoh.open(zenoh_config(mode, listen=listen, file=self._zenoh_file("orchestrator", "main"), lease_s=self.lease_s))
+                hub = open_session(zenoh_config(mode, listen=listen, file=self._zenoh_file("orchestrator", "main"), lease_s=self.lease_s))
             except zenoh.ZError as exc:  # the port is taken, or a --zenoh-config names files that are not there
                 short = listen_problem(str(exc))
                 raise RunError(f"the hub could not listen on {short}" if short != str(exc) else
                                f"the hub on {self.listen} could not open: {exc}") from None
+            except ZenohSettingError as exc:  # ZENOH_RUNTIME that Zenoh cannot read: no process is started
+                raise RunError(str(exc)) from None
             with hub as session:
                 keep: list[Any] = [
                     session.declare_queryable(self.keys.config_all(), self._on_query),
