@@ -64,10 +64,20 @@ class LinearParams:
 class LinearParts:
     """The run's parts of a model of linear agents x' = A x + B u whose params carry A and B and whose bank()
     builds its agents: the exact ZOH plant, its one-agent replica for the event clock, and each agent as a
-    bank of one. Shared by this model and models/directed."""
+    bank of one, each with its id, the bank's gain, its trigger's params and the heartbeat. Shared by this
+    model and models/directed."""
 
     def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FollowerBank:
         raise NotImplementedError
+
+    def bank_gain(self, design: Any) -> np.ndarray:
+        """K of u_i = K z_hat_i, from the model's design."""
+        raise NotImplementedError
+
+    def agent_configs(self, s: Scenario, design: Any) -> dict[AgentId, dict[str, Any]]:
+        trigger = s.params.trigger
+        return {i: {"id": i, "K": self.bank_gain(design).tolist(), "trigger": trigger.kind.params(trigger.spec, i, design),
+                    "heartbeat": trigger.heartbeat} for i in s.followers}
 
     def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, FollowerAgent]:
         """Each follower on its own, a bank of one (the event clock runs each ahead of the plant)."""
@@ -175,10 +185,8 @@ class LinearConsensus(LinearParts):
         return ContinuousOutcome(result.events, result.final_states, result.duration, agents)
 
     # -- the parts of a run --------------------------------------------------------------------------
-    def agent_configs(self, s: Scenario, design: Design) -> dict[AgentId, dict[str, Any]]:
-        p: LinearParams = s.params
-        return {i: {"id": i, "K": design.K.tolist(), "trigger": p.trigger.kind.params(p.trigger.spec, i, design),
-                    "heartbeat": p.trigger.heartbeat} for i in s.followers}
+    def bank_gain(self, design: Design) -> np.ndarray:
+        return design.K
 
     def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FollowerBank:
         """The followers of one host, computed together."""

@@ -128,10 +128,11 @@ class DirectedConsensus(LinearParts):
             out += strict_problems(self.conditions(s), True, "")
         return out
 
-    def conditions(self, s: Scenario) -> list[Condition]:
-        """The consensus condition of the gain, then the rule's theorem's (none for continuous / periodic)."""
+    def conditions(self, s: Scenario, design: DirectedDesign | None = None) -> list[Condition]:
+        """The consensus condition of the gain, then the rule's theorem's (none for continuous / periodic);
+        `design`: the scenario's, when the caller has it."""
         p: DirectedParams = s.params
-        design = self.design(s)
+        design = design or self.design(s)
         rule = p.trigger.kind
         own = rule.conditions(p.trigger.spec, design) if isinstance(rule, (YangRule, LiStaticRule)) else []
         return [*design.conditions(), *own]
@@ -157,10 +158,8 @@ class DirectedConsensus(LinearParts):
         return DirectedDesign(K_bank, L, eig, weights, float(np.linalg.norm(L, 2)), strongly, rate, s.dt)
 
     # -- the parts of a run --------------------------------------------------------------------------
-    def agent_configs(self, s: Scenario, design: DirectedDesign) -> dict[AgentId, dict[str, Any]]:
-        p: DirectedParams = s.params
-        return {i: {"id": i, "K": design.K_bank.tolist(), "trigger": p.trigger.kind.params(p.trigger.spec, i, design),
-                    "heartbeat": p.trigger.heartbeat} for i in s.followers}
+    def bank_gain(self, design: DirectedDesign) -> np.ndarray:
+        return design.K_bank
 
     def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FollowerBank:
         p: DirectedParams = s.params
@@ -173,7 +172,7 @@ class DirectedConsensus(LinearParts):
 
     def describe(self, s: Scenario, design: DirectedDesign) -> dict[str, Any]:
         p: DirectedParams = s.params
-        trigger = {"rule": p.trigger.rule, "heartbeat": p.trigger.heartbeat, "conditions": [c.to_json() for c in self.conditions(s)],
+        trigger = {"rule": p.trigger.rule, "heartbeat": p.trigger.heartbeat, "conditions": [c.to_json() for c in self.conditions(s, design)],
                    "strict": p.trigger.strict}
         return {"objective": "directed consensus", "trigger": trigger, "threshold": {"mode": None, "c": None},
                 "design": design.to_json()}
