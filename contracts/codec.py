@@ -11,8 +11,10 @@ from typing import Any
 
 import msgpack
 import numpy as np
+from etswarm.contracts import bounded
+from etswarm.contracts.bounded import DecodeError
 from etswarm.contracts.columns import BroadcastColumns, DeliveryColumns, delivery_columns
-from etswarm.contracts.errors import EtswarmError
+from etswarm.contracts.lab import LAB_KINDS, LabMessage
 from etswarm.contracts.messages import (
     CONTROLS,
     KINDS,
@@ -38,11 +40,9 @@ from etswarm.contracts.messages import (
 )
 from etswarm.contracts.rows import SMALL, Rows
 
-VERSION = 4  # 3: Control and Report carry the run's capability token; 4: vectors by agent as columns (_vecs)
+VERSION = 5  # 3: Control and Report carry the run's capability token; 4: vectors by agent as columns (_vecs); 5: the lab's messages
 
-
-class DecodeError(EtswarmError, ValueError):
-    """A payload off the wire that is not a message of this schema: dropped and counted, never raised past a bus."""
+__all__ = ["DecodeError", "decode", "encode"]
 
 
 # -- field checks (each raises DecodeError naming the field) -----------------------------------------
@@ -137,7 +137,10 @@ def _broadcast(m: dict[Any, Any]) -> Broadcast:
     return Broadcast(_int(m, "s"), _int(m, "n"), _int(m, "q"), _str(m, "kind", KINDS), _vec(m.get("x"), "field 'x'"))
 
 
-def _body(message: Message) -> tuple[str, dict[str, Any]]:
+def _body(message: Message | LabMessage) -> tuple[str, dict[str, Any]]:
+    lab = LAB_KINDS.get(type(message))
+    if lab is not None:  # contracts/lab.py: each field declared with its type and bound
+        return lab, bounded.dump(message)
     if isinstance(message, Broadcast):
         return "bcast", _broadcast_body(message)
     if isinstance(message, Broadcasts):
@@ -356,15 +359,16 @@ DECODERS: dict[str, Callable[[dict[Any, Any]], Message]] = {
     "report": _report,
     "config": _config,
     "error": lambda m: Refusal(_str(m, "why")),
+    **{kind: (lambda m, cls=cls: bounded.load(cls, m)) for cls, kind in LAB_KINDS.items()},
 }
 
 
-def encode(message: Message) -> bytes:
+def encode(message: Message | LabMessage) -> bytes:
     kind, body = _body(message)
     return msgpack.packb({"v": VERSION, "k": kind, **body}, use_bin_type=True)  # type: ignore[no-any-return]
 
 
-def decode(payload: bytes) -> Message:
+def decode(payload: bytes) -> Message | LabMessage:
     """The typed message of a payload; DecodeError when it is not a well-formed etswarm message."""
     try:
         msg = msgpack.unpackb(payload, raw=False, strict_map_key=False)

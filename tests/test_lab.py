@@ -3,13 +3,17 @@ misdirected), the lab secret file, the [placement] table and the placement, and 
 refuses. One test opens real Zenoh sessions: a router without the lab's credentials gets no daemon."""
 from __future__ import annotations
 
+import secrets
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import msgpack
 import pytest
+from etswarm.contracts import codec
 from etswarm.contracts.errors import Problem, ScenarioError
+from etswarm.contracts.lab import DaemonInfo, Declined, Ended, Frames, Placed, SiteNotice
+from etswarm.contracts.messages import Refusal
 from etswarm.contracts.placement import LOCAL, PlacementTable, parse_table
 from etswarm.orchestrator.cluster.daemon import Daemon
 from etswarm.orchestrator.cluster.placement import place
@@ -41,24 +45,45 @@ def daemon(tmp_path: Path, secret: Secret, made: list[Daemon], name: str = "m1")
     return d
 
 
-def refused(payload: bytes) -> str:
-    return str(msgpack.unpackb(payload)["refused"])
+def refused(payload: bytes, secret: Secret | None = None) -> str:
+    """The words of a refusal: unsigned (the request did not verify or decode), or signed (Declined)."""
+    msg = codec.decode(payload)
+    if isinstance(msg, Refusal):
+        return msg.why
+    assert secret is not None, msg
+    answer = secret.open_signed(payload)
+    assert isinstance(answer, Declined), answer
+    return answer.why
+
+
+def raw(secret: Secret, kind: str, daemon: str = "m1", run: str = "r1", sent: float | None = None, **fields: object) -> tuple[bytes, str]:
+    """A signed request built by hand, field by field, as a forger with the secret could: (payload, nonce)."""
+    nonce = secrets.token_hex(16)
+    asked = {"daemon": daemon, "run": run, "nonce": nonce, "time": time.time() if sent is None else sent}
+    return secret.seal(msgpack.packb({"v": codec.VERSION, "k": kind, "asked": asked, **fields}, use_bin_type=True)), nonce
+
+
+ONE = (Placed("agent", "h0", (1,)),)
 
 
 def test_a_request_signed_with_another_secret_is_refused_and_a_signed_one_answered(tmp_path: Path, secret: Secret,
                                                                                     daemons: list[Daemon]) -> None:
     d = daemon(tmp_path, secret, daemons)
     other = Secret.load(secret_file(tmp_path / "other.key"))
-    forged, _ = request(other, "spawn", "m1", "r1", processes=[["agent", "h0", [1]]], everyone=[["agent", "h0", [1]]], hub_zid="ab")
+    forged, _ = request(other, "spawn", "m1", "r1", processes=ONE, everyone=ONE, hub_zid="ab", lease_s=10.0)
     assert "does not verify with this lab's secret" in refused(d._answer("spawn", forged))
     assert d.sites == {}
-    for junk in (b"", b"\xc1", msgpack.packb([1, 2]), msgpack.packb({"a": 1}), b"x" * (2 << 20)):
+    for junk in (b"", b"\xc1", msgpack.packb([1, 2]), msgpack.packb({"a": 1}), b"x" * (2 << 20),
+                 codec.encode(Refusal("x")), secret.seal(b"\xc1"), secret.seal(codec.encode(Refusal("x"))),
+                 secret.seal(secret.seal(b"x"))):
         assert "refused the request" in refused(d._answer("spawn", junk))
     good, nonce = request(secret, "info", "m1", "r1")
     info = open_reply(secret, d._answer("info", good), nonce)
-    assert info["name"] == "m1" and info["slots"] == 4 and info["free"] == 4
+    assert isinstance(info, DaemonInfo) and info.name == "m1" and info.slots == 4 and info.free == 4
     with pytest.raises(LabError, match="another request"):
         open_reply(secret, d._answer("info", request(secret, "info", "m1", "r1")[0]), nonce)
+    with pytest.raises(LabError, match="where a reply belongs"):
+        open_reply(secret, good, nonce)
 
 
 def test_replayed_stale_misdirected_and_malformed_requests_are_refused(tmp_path: Path, secret: Secret, daemons: list[Daemon]) -> None:
@@ -68,29 +93,41 @@ def test_replayed_stale_misdirected_and_malformed_requests_are_refused(tmp_path:
     assert "a replay" in refused(d._answer("info", good))
     assert "not for 'm1'" in refused(d._answer("info", request(secret, "info", "m2", "r1")[0]))
     assert "sent to the 'end' queryable" in refused(d._answer("end", request(secret, "info", "m1", "r1")[0]))
-    stale = secret.sign({"kind": "info", "daemon": "m1", "run": "r1", "nonce": "n1", "time": time.time() - 2 * FRESH_S})
-    assert "more than" in refused(d._answer("info", stale))
-    assert "run id" in refused(d._answer("info", request(secret, "info", "m1", "../x")[0]))
-    for fields in ({"processes": "h0", "everyone": [], "hub_zid": "ab"},
-                   {"processes": [["shell", "h0", []]], "everyone": [["shell", "h0", []]], "hub_zid": "ab"},
-                   {"processes": [["agent", "h 0", [1]]], "everyone": [["agent", "h 0", [1]]], "hub_zid": "ab"},
-                   {"processes": [["agent", "h0", [1]]], "everyone": [["agent", "h0", [1]]], "hub_zid": "not hex"},
-                   {"processes": [["agent", "h0", [1]]] * 5, "everyone": [["agent", "h0", [1]]], "hub_zid": "ab"}):
-        payload, nonce = request(secret, "spawn", "m1", "r1", **fields, lease_s=10.0)
-        assert "refused" in open_reply(secret, d._answer("spawn", payload), nonce)
-    for lease in (None, "10", 0.0, float("nan"), True, 1e9):  # the run's lease: every session of its site uses it
-        payload, nonce = request(secret, "spawn", "m1", "r1", processes=[["agent", "h0", [1]]], everyone=[["agent", "h0", [1]]],
-                                 hub_zid="ab", **({} if lease is None else {"lease_s": lease}))
-        why = open_reply(secret, d._answer("spawn", payload), nonce)["refused"]
+    assert "more than" in refused(d._answer("info", raw(secret, "info", sent=time.time() - 2 * FRESH_S)[0]))
+    assert "field 'asked'.run: expected a name" in refused(d._answer("info", raw(secret, "info", run="../x")[0]))
+    one = [{"role": "agent", "name": "h0", "agents": [1]}]
+    for fields, why in (({"processes": "h0", "everyone": []}, "field 'processes': expected a list"),
+                        ({"processes": [{"role": "shell", "name": "h0", "agents": []}]}, "field 'processes'[0].role: expected one of agent"),
+                        ({"processes": [{"role": "agent", "name": "h 0", "agents": [1]}]}, "field 'processes'[0].name: expected a name"),
+                        ({"processes": [{"role": "agent", "name": "h0", "agents": [True]}]}, "field 'processes'[0].agents[0]: expected an integer"),
+                        ({"processes": [{"role": "agent", "name": "h0", "agents": [1], "cmd": "sh"}]}, "unknown field 'cmd'"),
+                        ({"hub_zid": "not hex"}, "field 'hub_zid': expected the hub's Zenoh id in hex"),
+                        ({"hub_zid": None}, "field 'hub_zid': expected the hub's Zenoh id"),
+                        ({"lease_s": None}, "field 'lease_s': expected a finite number"),
+                        ({"lease_s": "10"}, "field 'lease_s': expected a finite number"),
+                        ({"lease_s": float("nan")}, "field 'lease_s': expected a finite number"),
+                        ({"lease_s": True}, "field 'lease_s': expected a finite number"),
+                        ({"lease_s": 1e9}, "field 'lease_s': expected a finite number from 0 to 1e+06"),
+                        ({"extra": 1}, "unknown field 'extra'")):
+        payload, _ = raw(secret, "spawn", **{"processes": one, "everyone": one, "hub_zid": "ab", "lease_s": 10.0, **fields})
+        assert why in refused(d._answer("spawn", payload)), (fields, refused(d._answer("spawn", payload)))
+    for lease in (0.0, 1e5):  # decoded, but not the run's lease: every session of its site uses it
+        payload, nonce = request(secret, "spawn", "m1", "r1", processes=ONE, everyone=ONE, hub_zid="ab", lease_s=lease)
+        why = refused(d._answer("spawn", payload), secret)
         assert "lease_s" in why and "expected the run's Zenoh lease, a lease of 0.1 to 3600 seconds" in why, why
-    payload, nonce = request(secret, "spawn", "m1", "r1", processes=[[r, f"h{k}", []] for k, r in enumerate(["agent"] * 5)],
-                             everyone=[[r, f"h{k}", []] for k, r in enumerate(["agent"] * 5)], hub_zid="ab", lease_s=10.0)
-    assert "4 of 4 slots free" in open_reply(secret, d._answer("spawn", payload), nonce)["refused"]
+    for processes, everyone, why in ((ONE * 2, ONE, "agent h0 twice"), ((), ONE, "a non-empty part of everyone"),
+                                     ((Placed("agent", "h1", (2,)),), ONE, "a non-empty part of everyone")):
+        payload, nonce = request(secret, "spawn", "m1", "r1", processes=processes, everyone=everyone, hub_zid="ab", lease_s=10.0)
+        assert why in refused(d._answer("spawn", payload), secret)
+    five = tuple(Placed("agent", f"h{k}", ()) for k in range(5))
+    payload, nonce = request(secret, "spawn", "m1", "r1", processes=five, everyone=five, hub_zid="ab", lease_s=10.0)
+    assert "4 of 4 slots free" in refused(d._answer("spawn", payload), secret)
     assert d.sites == {}
     payload, nonce = request(secret, "status", "m1", "r1", process="h0")
-    assert "no process 'h0' of run r1" in open_reply(secret, d._answer("status", payload), nonce)["refused"]
+    assert "no process 'h0' of run r1" in refused(d._answer("status", payload), secret)
     payload, nonce = request(secret, "end", "m1", "r1")
-    assert open_reply(secret, d._answer("end", payload), nonce)["exit_codes"] == {}
+    ended = open_reply(secret, d._answer("end", payload), nonce)
+    assert isinstance(ended, Ended) and ended.exit_codes == {} and ended.nonce == nonce
 
 
 def test_the_secret_file_must_be_private_and_long(tmp_path: Path) -> None:
@@ -210,7 +247,8 @@ def test_a_site_starts_its_processes_a_few_at_a_time_and_the_next_as_one_is_up(t
 
 def test_a_site_router_says_listening_or_why_not_and_ends_when_its_stdin_closes(tmp_path: Path) -> None:
     """orchestrator/cluster/site_router.py's lines to the daemon: "listening" once its session is open (the hub
-    it connects to may come later: routers retry), "failed WHY" and exit 1 when it cannot listen."""
+    it connects to may come later: routers retry), "failed" with why and exit 1 when it cannot listen (its
+notices are framed messages of the codec on its stdout)."""
     import json
     import socket
     import subprocess
@@ -221,14 +259,25 @@ def test_a_site_router_says_listening_or_why_not_and_ends_when_its_stdin_closes(
     config = tmp_path / "router.json"
     config.write_text(json.dumps({}))
 
-    def router(port: int) -> subprocess.Popen[str]:
+    def router(port: int) -> subprocess.Popen[bytes]:
         return subprocess.Popen([sys.executable, "-P", "-m", "etswarm.orchestrator.cluster.site_router", "--config", str(config),
                                  "--listen", f"tcp/127.0.0.1:{port}", "--connect", f"tcp/127.0.0.1:{free_port()}", "--run", "r1",
-                                 "--lease", "10"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                 "--lease", "10"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+    def notices(data: bytes) -> list[SiteNotice]:
+        out = [codec.decode(f) for f in Frames().feed(data)]
+        assert all(isinstance(n, SiteNotice) for n in out), out
+        return out  # type: ignore[return-value]
 
     ok = router(free_port())
     try:
-        assert ok.stdout is not None and ok.stdout.readline().strip() == "listening"
+        assert ok.stdout is not None
+        first = b""
+        while not notices(first):  # its first frame, however the pipe delivers it
+            more = ok.stdout.read1(64)
+            assert more, "the site router exited without a notice"
+            first += more
+        assert notices(first) == [SiteNotice("listening")]
         assert ok.stdin is not None
         ok.stdin.close()  # the daemon ends the run
         assert ok.wait(timeout=60) == 0
@@ -242,4 +291,5 @@ def test_a_site_router_says_listening_or_why_not_and_ends_when_its_stdin_closes(
         port = taken.getsockname()[1]
         bad = router(port)
         out, _ = bad.communicate(timeout=60)
-    assert bad.returncode == 1 and out.startswith("failed ") and str(port) in out, out
+    said = notices(out)
+    assert bad.returncode == 1 and len(said) == 1 and said[0].what == "failed" and str(port) in said[0].detail, said

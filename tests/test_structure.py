@@ -218,3 +218,13 @@ def test_key_expressions_are_built_in_contracts_keys_only() -> None:
                     text = node.value
                     assert not ("/**" in text or text.endswith("/*") or text.startswith(("etswarm/", "etswarm-lab/"))), \
                         f"{path.relative_to(ROOT)}:{node.lineno} builds a key expression {text!r}"
+
+
+def test_one_wire_format() -> None:
+    """Issue 29.2: every message that crosses a process boundary is encoded by contracts/codec.py (the
+    role messages, the lab's requests and replies, the site router's notices): nothing else imports msgpack."""
+    for top in ("contracts", "runtime", "agent", "plant", "netem", "models", "orchestrator"):
+        for path in (ROOT / top).rglob("*.py"):
+            if path.relative_to(ROOT).as_posix() != "contracts/codec.py":
+                assert not any(name == "msgpack" or name.startswith("msgpack.") for name in imports(path)), \
+                    f"{path.relative_to(ROOT)} imports msgpack: encode with contracts/codec.py"

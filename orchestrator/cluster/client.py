@@ -10,36 +10,20 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
-import msgpack
 import zenoh
+from etswarm.contracts import codec
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.keys import LabKeys
+from etswarm.contracts.lab import DaemonInfo, Declined, Ended, LabReply
+from etswarm.contracts.messages import Refusal
 from etswarm.orchestrator.cluster.secret import LabError, Secret, open_reply, request
 
 SETTLE_S = 1.5  # --daemons all: every daemon seen is taken once no new one has come for this long
 ASK_S = 30.0
 UNROUTED_S = 0.5  # a query that came back empty sooner than this reached no queryable
 RETRY_S = 0.1
-
-
-@dataclass(frozen=True)
-class DaemonInfo:
-    name: str
-    host: str
-    cores: int
-    slots: int
-    free: int
-    pid: int
-
-    @classmethod
-    def of(cls, body: dict[str, Any]) -> DaemonInfo:
-        try:
-            return cls(str(body["name"]), str(body["host"]), int(body["cores"]), int(body["slots"]), int(body["free"]), int(body["pid"]))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise LabError(f"an info reply without {exc}") from None
 
 
 class Fleet:
@@ -90,12 +74,16 @@ class Fleet:
                                    "with another secret is refused by this hub and refuses this orchestrator)")
                 self.changed.wait(timeout=0.1)
         for name in found:
-            self.info[name] = DaemonInfo.of(self.ask(name, "info"))
+            info = self.ask(name, "info")
+            if not isinstance(info, DaemonInfo):
+                raise RunError(f"daemon {name}: a {type(info).__name__} in reply to info")
+            self.info[name] = info
         self.used = found
         return found
 
-    def ask(self, daemon: str, kind: str, timeout: float = ASK_S, **fields: Any) -> dict[str, Any]:
-        """A signed request to one daemon and its verified reply (RunError when it refuses or does not answer)."""
+    def ask(self, daemon: str, kind: str, timeout: float = ASK_S, **fields: Any) -> LabReply:
+        """A signed request of `kind` (contracts/lab.py REQUESTS, with its fields) to one daemon and its
+        verified reply (RunError when it refuses or does not answer)."""
         deadline = time.monotonic() + timeout
         while True:
             payload, nonce = request(self.secret, kind, daemon, self.run, **fields)
@@ -105,12 +93,12 @@ class Fleet:
                     continue
                 data = reply.ok.payload.to_bytes()
                 try:
-                    body = open_reply(self.secret, data, nonce)
+                    answer = open_reply(self.secret, data, nonce)
                 except LabError as exc:
                     raise RunError(f"daemon {daemon}: {_refusal(data) or f'its reply to {kind} is refused: {exc}'}") from None
-                if "refused" in body:
-                    raise RunError(str(body["refused"]))
-                return body
+                if isinstance(answer, Declined):
+                    raise RunError(answer.why)
+                return answer
             # no reply at once: the hub did not know the daemon's queryable yet (its token can arrive
             # first); a request that waited its time out was delivered, or lost, and is not sent twice
             if time.monotonic() - sent > UNROUTED_S or time.monotonic() + RETRY_S > deadline or daemon in self.gone:
@@ -122,18 +110,20 @@ class Fleet:
         with self.changed:
             return self.changed.wait_for(lambda: name in self.gone, timeout)
 
-    def end_all(self, timeout: Callable[[str], float]) -> dict[str, dict[str, Any]]:
+    def end_all(self, timeout: Callable[[str], float]) -> dict[str, Ended | str]:
         """Ask every daemon of the run to end it (each reaps its processes, within `timeout(name)` s);
-        what each said, or why not."""
-        out: dict[str, dict[str, Any]] = {}
+        what each said, or why not ("gone": its token went away)."""
+        out: dict[str, Ended | str] = {}
         for name in self.used:
             if name in self.gone:
-                out[name] = {"error": "gone"}
+                out[name] = "gone"
                 continue
             try:
-                out[name] = self.ask(name, "end", timeout=timeout(name))
+                answer = self.ask(name, "end", timeout=timeout(name))
             except RunError as exc:
-                out[name] = {"error": str(exc)}
+                out[name] = str(exc)
+                continue
+            out[name] = answer if isinstance(answer, Ended) else f"daemon {name}: a {type(answer).__name__} in reply to end"
         return out
 
     def close(self) -> None:
@@ -143,7 +133,7 @@ class Fleet:
 def _refusal(data: bytes) -> str | None:
     """The words of an unsigned refusal (a daemon that could not verify us cannot sign for us)."""
     try:
-        body = msgpack.unpackb(data, raw=False)
-    except Exception:  # noqa: BLE001 - anything from the wire
+        msg = codec.decode(data)
+    except codec.DecodeError:
         return None
-    return str(body["refused"]) if isinstance(body, dict) and isinstance(body.get("refused"), str) else None
+    return msg.why if isinstance(msg, Refusal) else None

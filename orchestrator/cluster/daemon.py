@@ -23,6 +23,7 @@ secret, which is how it refuses an orchestrator that does not authenticate.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import queue
@@ -37,9 +38,25 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import msgpack
 import zenoh
+from etswarm.contracts import codec
 from etswarm.contracts.keys import Keys, LabKeys, check_name
+from etswarm.contracts.lab import (
+    AskEnd,
+    AskInfo,
+    AskSpawn,
+    AskStatus,
+    DaemonInfo,
+    Declined,
+    Ended,
+    Frames,
+    LabReply,
+    Placed,
+    ProcessStatus,
+    SiteNotice,
+    Spawned,
+)
+from etswarm.contracts.messages import Refusal
 from etswarm.orchestrator.cluster.auth import (
     Subject,
     access_control,
@@ -53,12 +70,11 @@ from etswarm.orchestrator.cluster.auth import (
     write_dictionary,
     write_private,
 )
-from etswarm.orchestrator.cluster.secret import LAB_RUN, LAB_USER, LabError, Nonces, Secret, reply
+from etswarm.orchestrator.cluster.secret import LAB_RUN, LAB_USER, LabError, Nonces, Secret
 from etswarm.orchestrator.ports import endpoint, reserve_port
 from etswarm.orchestrator.processes import Process, reap, spawn
 from etswarm.runtime.zenoh_setup import NETWORK_LEASE_S, lease_problem, open_session, zenoh_config
 
-ROLES = ("agent", "plant", "netem")
 ORCHESTRATOR_WAIT_S = 60.0  # a run whose orchestrator never shows up in it is ended after this long
 LINK_WAIT_S = 20.0  # a site router's link to the hub, before its processes start
 ANSWER_S = 60.0  # a request's answer waits at most this long for the main thread
@@ -76,7 +92,7 @@ SITE_USER = "site"  # the user every daemon's site router presents to a run's hu
 
 def refusal(why: str) -> bytes:
     """An unsigned refusal: the asker could not verify a signature made with a secret it lacks."""
-    return bytes(msgpack.packb({"refused": why}, use_bin_type=True))
+    return codec.encode(Refusal(why))
 
 
 @dataclass
@@ -96,22 +112,33 @@ class Site:
     up: set[str] = field(default_factory=set)  # names whose "up" token the site router has seen (the reader thread adds)
 
     def read(self) -> None:
-        """The router's lines (site_router.py's docstring), in a thread of their own until it ends."""
+        """The router's notices (contracts/lab.py SiteNotice, framed), in a thread of their own until it ends;
+        bytes that are not a notice end the reading, as the router's end does."""
         assert self.router.stdout is not None
-        for raw in self.router.stdout:
-            line = raw.decode(errors="replace").strip()
-            if line == "listening":
-                self.listening.set()
-            elif line == "orchestrator seen":
-                self.orchestrator_seen.set()
-            elif line == "orchestrator gone":
-                self.orchestrator_gone = True
-            elif line.startswith("up "):
-                self.up.add(line[3:])
-            elif line.startswith("failed "):
-                self.failed = line[7:]
+        frames = Frames()
+        while not frames.broken and (data := os.read(self.router.stdout.fileno(), 4096)):
+            for one in frames.feed(data):
+                try:
+                    notice = codec.decode(one)
+                except codec.DecodeError as exc:
+                    self.failed = self.failed or f"it wrote what is not a notice ({exc})"
+                    continue
+                if isinstance(notice, SiteNotice):
+                    self.take(notice)
         self.listening.set()  # it ended: nobody waits for it any longer
         self.orchestrator_seen.set()
+
+    def take(self, notice: SiteNotice) -> None:
+        if notice.what == "listening":
+            self.listening.set()
+        elif notice.what == "orchestrator seen":
+            self.orchestrator_seen.set()
+        elif notice.what == "orchestrator gone":
+            self.orchestrator_gone = True
+        elif notice.what == "up":
+            self.up.add(notice.detail)
+        elif notice.what == "failed":
+            self.failed = notice.detail
 
     def start_more(self, at_once: int) -> list[Process]:
         """Start waiting processes while fewer than `at_once` are starting (started, neither up nor exited)."""
@@ -155,7 +182,7 @@ class Daemon:
         self.state = state or default_state(name)
         self.extra_listen = list(listen or [])
         self.sites: dict[str, Site] = {}
-        self.ended: dict[str, dict[str, Any]] = {}  # the last runs' exit codes, for an end asked after they ended
+        self.ended: dict[str, Ended] = {}  # the last runs' exit codes, for an end asked after they ended
         self.requests: queue.SimpleQueue[tuple[str, bytes, threading.Event, list[bytes]]] = queue.SimpleQueue()
         self.nonces = Nonces()
         self.stopping: str | None = None
@@ -236,58 +263,58 @@ class Daemon:
     # -- requests (main thread) --------------------------------------------------------------------
     def _answer(self, kind: str, payload: bytes) -> bytes:
         try:
-            body = self.secret.open_signed(payload)
-            asked, run = self.nonces.check(body, self.name)
-            if asked != kind:
-                raise LabError(f"a {asked!r} request sent to the {kind!r} queryable")
+            asked = self.secret.open_signed(payload)
+            if not isinstance(asked, (AskInfo, AskSpawn, AskStatus, AskEnd)):
+                raise LabError(f"a {type(asked).__name__}, not a request")
+            self.nonces.check(asked.asked, self.name)
+            if asked.KIND != kind:
+                raise LabError(f"a {asked.KIND!r} request sent to the {kind!r} queryable")
         except LabError as exc:
             self.log(f"refused a {kind!r} request: {exc}")
             return refusal(f"daemon {self.name} refused the request: {exc}")
-        nonce = body["nonce"]
+        nonce, run = asked.asked.nonce, asked.asked.run
         try:
-            if kind == "info":
-                return reply(self.secret, nonce, **self.info())
-            if kind == "spawn":
-                existed = run in self.sites
-                try:
-                    return reply(self.secret, nonce, **self._spawn(run, body))
-                except Exception:
-                    if not existed and run in self.sites:  # this request's own site, part started: none of it stays
-                        self._end(run, "its processes could not all be started")
-                    raise
-            if kind == "status":
-                return reply(self.secret, nonce, **self._status(run, body.get("process")))
-            if kind == "end":
-                return reply(self.secret, nonce, **self._end(run, "ended by its orchestrator"))
-            raise LabError(f"an unknown request {kind!r}; expected info, spawn, status or end")
+            return self.secret.sign(self._obey(asked))
         except LabError as exc:
             self.log(f"refused {kind} for run {run}: {exc}")
-            return reply(self.secret, nonce, refused=f"daemon {self.name}: {exc}")
+            return self.secret.sign(Declined(nonce, f"daemon {self.name}: {exc}"))
 
-    def info(self) -> dict[str, Any]:
-        return {"name": self.name, "host": socket.gethostname(), "cores": os.cpu_count() or 1, "slots": self.slots,
-                "free": self.free, "zid": self.zid, "runs": sorted(self.sites), "pid": os.getpid()}
+    def _obey(self, asked: AskInfo | AskSpawn | AskStatus | AskEnd) -> LabReply:
+        nonce, run = asked.asked.nonce, asked.asked.run
+        if isinstance(asked, AskInfo):
+            return self.info(nonce)
+        if isinstance(asked, AskSpawn):
+            existed = run in self.sites
+            try:
+                return self._spawn(asked)
+            except Exception:
+                if not existed and run in self.sites:  # this request's own site, part started: none of it stays
+                    self._end(run, "its processes could not all be started")
+                raise
+        if isinstance(asked, AskStatus):
+            return self._status(nonce, run, asked.process)
+        return dataclasses.replace(self._end(run, "ended by its orchestrator"), nonce=nonce)
 
-    def _spawn(self, run: str, body: dict[str, Any]) -> dict[str, Any]:
-        here = _process_list(body.get("processes"), "processes")
-        everyone = _process_list(body.get("everyone"), "everyone")
-        hub_zid = body.get("hub_zid")
-        if not isinstance(hub_zid, str) or not 1 <= len(hub_zid) <= 32 or any(c not in "0123456789abcdef" for c in hub_zid):
-            raise LabError(f"hub_zid {hub_zid!r}: expected the hub's Zenoh id in hex")
-        lease_s = body.get("lease_s")
-        if (problem := lease_problem(lease_s)) is not None or not isinstance(lease_s, (int, float)):
-            raise LabError(f"lease_s {lease_s!r:.40}: expected the run's Zenoh lease, {problem}")
+    def info(self, nonce: str = "0") -> DaemonInfo:
+        return DaemonInfo(nonce, self.name, socket.gethostname()[:255], os.cpu_count() or 1, self.slots, self.free, self.zid,
+                          tuple(sorted(self.sites)), os.getpid())
+
+    def _spawn(self, asked: AskSpawn) -> Spawned:
+        run = asked.asked.run
+        here, everyone = _process_list(asked.processes, "processes"), _process_list(asked.everyone, "everyone")
+        if (problem := lease_problem(asked.lease_s)) is not None:
+            raise LabError(f"lease_s {asked.lease_s!r:.40}: expected the run's Zenoh lease, {problem}")
         if run in self.sites:
             raise LabError(f"run {run} already has processes here")
         if not here or not set(here) <= set(everyone):
             raise LabError("processes: expected a non-empty part of everyone")
         if len(here) > self.free:
             raise LabError(f"{len(here)} processes placed here, {self.free} of {self.slots} slots free (--slots)")
-        site = self._open_site(run, here, everyone, hub_zid, float(lease_s))
+        site = self._open_site(run, here, everyone, asked.hub_zid, asked.lease_s)
         started = site.start_more(self.starting_at_once)
         waiting = f", {len(site.waiting)} waiting their turn" if site.waiting else ""
         self.log(f"run {run}: started {len(started)} processes ({', '.join(f'{p.role} {p.name}' for p in started)}){waiting}")
-        return {"host": socket.gethostname(), "pids": pids(site)}
+        return Spawned(asked.asked.nonce, socket.gethostname()[:255], pids(site))
 
     def _open_site(self, run: str, here: dict[tuple[str, str], list[int]], everyone: dict[tuple[str, str], list[int]],
                    hub_zid: str, lease_s: float) -> Site:
@@ -334,29 +361,28 @@ class Daemon:
             site.processes.append(Process(role, name, agents))
         return site
 
-    def _status(self, run: str, name: Any) -> dict[str, Any]:
+    def _status(self, nonce: str, run: str, name: str) -> ProcessStatus:
         site = self.sites.get(run)
         proc = next((p for p in site.processes if p.name == name), None) if site else None
         if proc is None:
             raise LabError(f"no process {name!r} of run {run} here")
         if proc.popen is None:
-            return {"exit_code": None, "how": f"waiting its turn to start ({self.starting_at_once} start at once here)", "log": []}
+            return ProcessStatus(nonce, None, f"waiting its turn to start ({self.starting_at_once} start at once here)", (), None)
         code = proc.popen.poll()
-        return {"exit_code": code, "how": proc.exit_description(code)[0] if code is not None else "still running",
-                "log": proc.log_tail(5), "pid": proc.popen.pid}
+        return ProcessStatus(nonce, code, proc.exit_description(code)[0] if code is not None else "still running",
+                             tuple(proc.log_tail(5)), proc.popen.pid)
 
-    def _end(self, run: str, why: str) -> dict[str, Any]:
+    def _end(self, run: str, why: str) -> Ended:
         site = self.sites.pop(run, None)
         if site is None:  # ended already (its processes all exited after the stop): what they ended with
-            return self.ended.get(run, {"exit_codes": {}, "logs": {}})
+            return self.ended.get(run, Ended("0", {}, {}, {}))
         reap(site.processes)
         _close_router(site)
         shutil.rmtree(site.folder / ".auth", ignore_errors=True)
         codes = {p.name: p.exit_code for p in site.processes}
         never = f"; never started: {', '.join(p.name for p in site.waiting)}" if site.waiting else ""
         self.log(f"run {run} ended ({why}): exit codes {codes}{never}")
-        self.ended[run] = {"exit_codes": codes, "logs": {p.name: p.log_tail(5) for p in site.processes if p.exit_code},
-                           "pids": pids(site)}
+        self.ended[run] = Ended("0", codes, {p.name: tuple(p.log_tail(5)) for p in site.processes if p.exit_code}, pids(site))
         while len(self.ended) > ENDED_KEPT:
             self.ended.pop(next(iter(self.ended)))
         return self.ended[run]
@@ -391,22 +417,13 @@ def pids(site: Site) -> dict[str, int]:
     return {p.name: p.popen.pid for p in site.processes if p.popen is not None}
 
 
-def _process_list(value: Any, what: str) -> dict[tuple[str, str], list[int]]:
-    """[[role, name, [agent ids]], ...] from the wire, checked."""
-    if not isinstance(value, list) or len(value) > 100_000:
-        raise LabError(f"{what}: expected a list of [role, name, agents]")
+def _process_list(placed: tuple[Placed, ...], what: str) -> dict[tuple[str, str], list[int]]:
+    """(role, name) -> agent ids of a request's processes (their fields were checked as it was decoded)."""
     out: dict[tuple[str, str], list[int]] = {}
-    for item in value:
-        if not (isinstance(item, list) and len(item) == 3 and item[0] in ROLES and isinstance(item[1], str)
-                and isinstance(item[2], list) and all(type(i) is int for i in item[2])):
-            raise LabError(f"{what}: {str(item)[:80]} is not [role, name, agents]")
-        try:
-            check_name("process name", item[1])
-        except ValueError as exc:
-            raise LabError(str(exc)) from None
-        if (item[0], item[1]) in out:
-            raise LabError(f"{what}: {item[0]} {item[1]} twice")
-        out[item[0], item[1]] = item[2]
+    for p in placed:
+        if (p.role, p.name) in out:
+            raise LabError(f"{what}: {p.role} {p.name} twice")
+        out[p.role, p.name] = list(p.agents)
     return out
 
 

@@ -12,8 +12,9 @@ readable by its owner only). Nothing derived from it crosses the network in a fo
   daemon obeys no request that does not verify: that is how it refuses an orchestrator that does not
   authenticate, whatever reached its router.
 
-The wire format is msgpack `[body, mac]`, body a msgpack map; `open_signed` checks every field before
-anything uses it (no payload can crash a daemon).
+On the wire a request or reply is a `Signed` message of the one codec (contracts/codec.py), holding the
+encoded message and its MAC; `open_signed` verifies the MAC and decodes the message inside with every
+field's type and bound checked (contracts/lab.py) before anything uses it: no payload can crash a daemon.
 """
 from __future__ import annotations
 
@@ -27,15 +28,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import msgpack
+from etswarm.contracts import codec
+from etswarm.contracts.bounded import DecodeError
 from etswarm.contracts.errors import EtswarmError, Problem, ScenarioError
-from etswarm.contracts.keys import check_name
+from etswarm.contracts.lab import REQUESTS, Asked, DaemonInfo, Declined, Ended, LabReply, LabRequest, ProcessStatus, Signed, Spawned
 
 LAB_RUN = "lab"  # the "run id" of the daemons' own passwords
 LAB_USER = "lab-daemon"  # the user every daemon's own session presents
 MIN_SECRET = 32  # characters of the secret file
 FRESH_S = 120.0  # a request older (or newer) than this, by the daemon's clock, is refused
 MAX_PAYLOAD = 1 << 20
+
+
+REPLIES = (DaemonInfo, Spawned, ProcessStatus, Ended, Declined)
 
 
 class LabError(EtswarmError):
@@ -68,49 +73,52 @@ class Secret:
         digest = hmac.new(self.value, b"etswarm password\0" + run.encode() + b"\0" + user.encode(), hashlib.sha256).digest()
         return digest[:24].hex()
 
-    def sign(self, body: dict[str, Any]) -> bytes:
-        data = msgpack.packb(body, use_bin_type=True)
-        return bytes(msgpack.packb([data, self._mac(data)], use_bin_type=True))
+    def sign(self, message: LabRequest | LabReply) -> bytes:
+        return self.seal(codec.encode(message))
 
-    def open_signed(self, payload: bytes) -> dict[str, Any]:
-        """The body of a signed payload, or LabError saying why it is refused."""
+    def seal(self, data: bytes) -> bytes:
+        """Encoded bytes inside a Signed message (tests seal bytes that no typed message would encode)."""
+        return codec.encode(Signed(data, self._mac(data)))
+
+    def open_signed(self, payload: bytes) -> LabRequest | LabReply:
+        """The request or reply inside a signed payload, every field checked (contracts/lab.py), or
+        LabError saying why it is refused."""
         if len(payload) > MAX_PAYLOAD:
             raise LabError(f"a payload of {len(payload)} bytes (at most {MAX_PAYLOAD})")
         try:
-            data, mac = msgpack.unpackb(payload, raw=False, strict_map_key=True)
-        except Exception as exc:  # noqa: BLE001 - anything from the wire
-            raise LabError(f"not a signed etswarm message ({type(exc).__name__})") from None
-        if not isinstance(data, bytes) or not isinstance(mac, bytes):
-            raise LabError("not a signed etswarm message (expected [body, mac] as bytes)")
-        if not hmac.compare_digest(mac, self._mac(data)):
+            outer = codec.decode(payload)
+        except DecodeError as exc:
+            raise LabError(f"not a signed etswarm message ({exc})") from None
+        if not isinstance(outer, Signed):
+            raise LabError(f"not a signed etswarm message (a {type(outer).__name__})")
+        if not hmac.compare_digest(outer.mac, self._mac(outer.body)):
             raise LabError("its signature does not verify with this lab's secret (a different --secret, or no secret at all)")
         try:
-            body = msgpack.unpackb(data, raw=False, strict_map_key=True)
-        except Exception:  # noqa: BLE001
-            raise LabError("a signed body that is not msgpack") from None
-        if not isinstance(body, dict):
-            raise LabError("a signed body that is not a map")
-        return body
+            inner = codec.decode(outer.body)
+        except DecodeError as exc:
+            raise LabError(f"a signed body that is not a lab message: {exc}") from None
+        if not isinstance(inner, (*REQUESTS.values(), *REPLIES)):
+            raise LabError(f"a signed {type(inner).__name__}, not a lab request or reply")
+        return inner  # type: ignore[return-value]
 
     def _mac(self, data: bytes) -> bytes:
         return hmac.new(self.value, data, hashlib.sha256).digest()
 
 
 def request(secret: Secret, kind: str, daemon: str, run: str, **fields: Any) -> tuple[bytes, str]:
-    """A signed request for one daemon, and its nonce (the reply must carry it)."""
-    nonce = secrets.token_hex(16)
-    return secret.sign({"kind": kind, "daemon": daemon, "run": run, "nonce": nonce, "time": time.time(), **fields}), nonce
+    """A signed request of `kind` (contracts/lab.py REQUESTS) for one daemon, and its nonce (the reply
+    must carry it)."""
+    asked = Asked(daemon, run, secrets.token_hex(16), time.time())
+    return secret.sign(REQUESTS[kind](asked, **fields)), asked.nonce
 
 
-def reply(secret: Secret, nonce: str, **fields: Any) -> bytes:
-    return secret.sign({"nonce": nonce, **fields})
-
-
-def open_reply(secret: Secret, payload: bytes, nonce: str) -> dict[str, Any]:
-    body = secret.open_signed(payload)
-    if body.get("nonce") != nonce:
+def open_reply(secret: Secret, payload: bytes, nonce: str) -> LabReply:
+    reply = secret.open_signed(payload)
+    if not isinstance(reply, REPLIES):
+        raise LabError(f"a {type(reply).__name__} where a reply belongs")
+    if reply.nonce != nonce:
         raise LabError("a reply to another request")
-    return body
+    return reply
 
 
 class Nonces:
@@ -120,25 +128,16 @@ class Nonces:
         self.seen: OrderedDict[str, float] = OrderedDict()
         self.limit = limit
 
-    def check(self, body: dict[str, Any], daemon: str, now: float | None = None) -> tuple[str, str]:
-        """(kind, run) of a verified request meant for `daemon`; LabError when it is stale, replayed or
-        not for this daemon."""
+    def check(self, asked: Asked, daemon: str, now: float | None = None) -> None:
+        """LabError when a verified request is stale, replayed or not for `daemon` (its fields' types and
+        bounds were checked as it was decoded)."""
         now = time.time() if now is None else now
-        kind, target, run, nonce, sent = (body.get(k) for k in ("kind", "daemon", "run", "nonce", "time"))
-        if not isinstance(kind, str) or not isinstance(run, str) or not isinstance(nonce, str) or len(nonce) > 64:
-            raise LabError("a request without its kind, run id or nonce")
-        try:
-            check_name("run id", run)
-        except ValueError as exc:
-            raise LabError(str(exc)) from None
-        if target != daemon:
-            raise LabError(f"a request for daemon {target!r}, not for {daemon!r}")
-        if not isinstance(sent, (int, float)) or not abs(now - sent) <= FRESH_S:
+        if asked.daemon != daemon:
+            raise LabError(f"a request for daemon {asked.daemon!r}, not for {daemon!r}")
+        if not abs(now - asked.time) <= FRESH_S:
             raise LabError(f"a request sent more than {FRESH_S:g} s from this machine's time (a replay, or clocks apart)")
         while self.seen and (next(iter(self.seen.values())) < now - 2 * FRESH_S or len(self.seen) >= self.limit):
             self.seen.popitem(last=False)
-        if nonce in self.seen:
+        if asked.nonce in self.seen:
             raise LabError("a request already obeyed (a replay)")
-        self.seen[nonce] = now
-        return kind, run
-
+        self.seen[asked.nonce] = now

@@ -2,14 +2,15 @@
 `python -P -m etswarm.orchestrator.cluster.site_router --config FILE --listen EP --connect EP --run RUN --lease S`.
 
 The daemon (orchestrator/cluster/daemon.py) starts one per run placed on it. It is a Zenoh router listening on
-loopback for the run's processes on this machine, connected to the run's hub. It tells the daemon,
-one line each on standard output, what the daemon needs to know of the run:
+loopback for the run's processes on this machine, connected to the run's hub. It tells the daemon
+what the daemon needs to know of the run on standard output, as SiteNotice messages of the one codec
+(contracts/lab.py), one frame each:
 
     listening                    the session is open (the daemon may let go of the port it held)
     orchestrator seen            the hub's declarations have arrived: the run's processes may start
     orchestrator gone            the run's orchestrator went away
-    up NAME                      the "up" token of process NAME (the daemon starts the next in turn)
-    failed WHY                   the session could not open (the process then exits with 1)
+    up, NAME                     the "up" token of process NAME (the daemon starts the next in turn)
+    failed, WHY                  the session could not open (the process then exits with 1)
 
 It ends when its standard input closes (the daemon ends the run, or the daemon died) or on SIGTERM.
 A process of its own because Zenoh keeps memory of a closed router session that has routed a run
@@ -24,24 +25,27 @@ import sys
 import threading
 
 import zenoh
+from etswarm.contracts import codec
 from etswarm.contracts.keys import Keys, process_of
+from etswarm.contracts.lab import SiteNotice, frame
 from etswarm.runtime.process import exit_with_parent, lease_seconds
 from etswarm.runtime.zenoh_setup import open_session, zenoh_config
 
 SITE_MODE = "router"
 
 
-class Lines:
-    """Standard output, one whole line at a time (Zenoh's threads and the main thread both write)."""
+class Notices:
+    """Standard output, one whole frame at a time (Zenoh's threads and the main thread both write)."""
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
 
-    def say(self, line: str) -> None:
+    def say(self, what: str, detail: str = "") -> None:
+        data = frame(codec.encode(SiteNotice(what, detail[:4000])))
         with self.lock:
             try:
-                sys.stdout.write(line + "\n")
-                sys.stdout.flush()
+                sys.stdout.buffer.write(data)
+                sys.stdout.buffer.flush()
             except (BrokenPipeError, ValueError):  # the daemon is gone: stdin closes too, and the main thread ends
                 pass
 
@@ -55,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--lease", type=lease_seconds, required=True, metavar="SECONDS")
     args = p.parse_args(argv)
     exit_with_parent()
-    out = Lines()
+    out = Notices()
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -63,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         session = open_session(zenoh_config(SITE_MODE, listen=[args.listen], connect=args.connect, file=args.config, lease_s=args.lease))
     except zenoh.ZError as exc:
-        out.say(f"failed {' '.join(str(exc).split())}")
+        out.say("failed", " ".join(str(exc).split()))
         return 1
     out.say("listening")
 
@@ -72,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def on_up(sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
-            out.say(f"up {process_of(sample.key_expr)[1]}")
+            out.say("up", process_of(sample.key_expr)[1])
 
     def watch_stdin() -> None:
         while os.read(0, 4096):  # the daemon writes nothing: this returns b"" when the pipe closes

@@ -26,6 +26,7 @@ import zenoh
 from etswarm.contracts import codec
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.keys import LAB_ROOT, Keys, LabKeys, new_run_id, process_of
+from etswarm.contracts.lab import Placed, ProcessStatus, Spawned
 from etswarm.contracts.messages import Control, Refusal
 from etswarm.contracts.placement import LOCAL, PlacementTable
 from etswarm.contracts.scenario import Scenario
@@ -262,16 +263,16 @@ class Launcher:
         if placement is None:
             raise RunError(f"placement: {why}")
         self._plan(placement.hosts, placement.machine)
-        everyone = [[role, name, p.agents] for (role, name), p in self.processes.items()]
+        everyone = tuple(Placed(role, name, tuple(p.agents)) for (role, name), p in self.processes.items())
         for daemon, keys in placement.by_machine().items():
             if daemon == LOCAL:
                 continue
-            answer = fleet.ask(daemon, "spawn", processes=[[r, n, self.processes[r, n].agents] for r, n in keys],
-                                    everyone=everyone, hub_zid=self.auth.zid, lease_s=self.lease_s)
-            pids: dict[str, Any] = answer["pids"] if isinstance(answer.get("pids"), dict) else {}
+            answer = fleet.ask(daemon, "spawn", processes=tuple(Placed(r, n, tuple(self.processes[r, n].agents)) for r, n in keys),
+                               everyone=everyone, hub_zid=self.auth.zid, lease_s=float(self.lease_s))
+            if not isinstance(answer, Spawned):
+                raise RunError(f"daemon {daemon}: a {type(answer).__name__} in reply to spawn")
             for key in keys:
-                pid = pids.get(key[1])
-                self.processes[key].pid = pid if isinstance(pid, int) else None
+                self.processes[key].pid = answer.pids.get(key[1])
 
     def _explain(self, proc: Process) -> tuple[str, str]:
         """What became of a process on a daemon whose token went away: its daemon went away (seen
@@ -284,23 +285,24 @@ class Launcher:
             status = self.fleet.ask(proc.machine, "status", timeout=5.0, process=proc.name)
         except RunError as exc:
             return f"stopped answering ({exc})", ""
-        log = status.get("log") if isinstance(status.get("log"), list) else []
-        return str(status.get("how", "stopped answering")), (f": {' | '.join(map(str, log[-3:]))}" if log else "")
+        if not isinstance(status, ProcessStatus):
+            return f"stopped answering (a {type(status).__name__} in reply to status)", ""
+        return status.how, (f": {' | '.join(status.log[-3:])}" if status.log else "")
 
     def _end_on_daemons(self) -> None:
         """Every daemon of the run reaps its processes; their exit codes go into the results."""
         assert self.fleet is not None
         placed = Counter(p.machine for p in self.processes.values() if p.machine)
         for daemon, answer in self.fleet.end_all(lambda name: END_S + END_PER_PROCESS_S * placed[name]).items():
-            codes: dict[str, Any] = answer["exit_codes"] if isinstance(answer.get("exit_codes"), dict) else {}
-            pids: dict[str, Any] = answer["pids"] if isinstance(answer.get("pids"), dict) else {}  # those started after the spawn's answer too
-            for proc in self.processes.values():
-                if proc.machine == daemon and isinstance(codes.get(proc.name), int):
-                    proc.exit_code = codes[proc.name]
-                if proc.machine == daemon and proc.pid is None and isinstance(pids.get(proc.name), int):
-                    proc.pid = pids[proc.name]
-            if "error" in answer and answer["error"] != "gone":
-                print(f"orchestrator: {answer['error']}", file=sys.stderr)
+            if isinstance(answer, str):
+                if answer != "gone":
+                    print(f"orchestrator: {answer}", file=sys.stderr)
+                continue
+            for proc in self.processes.values():  # the pids: of those started after the spawn's answer too
+                if proc.machine == daemon and (code := answer.exit_codes.get(proc.name)) is not None:
+                    proc.exit_code = code
+                if proc.machine == daemon and proc.pid is None:
+                    proc.pid = answer.pids.get(proc.name)
         self.fleet.close()
 
     def _zenoh_file(self, role: str, name: str) -> str | None:

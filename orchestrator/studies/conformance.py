@@ -19,10 +19,11 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-import msgpack
 import numpy as np
+from etswarm.contracts import codec
 from etswarm.contracts.capabilities import NamesItsError, RunsAhead, Warns
 from etswarm.contracts.errors import EtswarmError
+from etswarm.contracts.messages import Config
 from etswarm.contracts.model import event_clock_problem
 from etswarm.contracts.scenario import Scenario, load, parse
 
@@ -85,8 +86,8 @@ def _plain_configs(s: Scenario) -> str | None:
     if set(configs) != set(s.followers):
         return f"agent_configs() gives agents {sorted(configs)}, the scenario's followers are {list(s.followers)}"
     try:
-        msgpack.packb(configs, strict_types=False, use_bin_type=True)
-    except (TypeError, ValueError) as exc:
+        codec.encode(Config({"agents": configs}))  # as it travels, inside its host's configuration
+    except (TypeError, ValueError, OverflowError) as exc:
         return f"agent_configs() must be plain data that travels to an agent's process (numbers, str, lists, dicts): {exc}"
     return None
 
