@@ -72,6 +72,22 @@ class NamesItsError(Protocol):
 
 
 @runtime_checkable
+class HasReferences(Protocol):
+    def references(self, s: Scenario, states_of: Any) -> dict[AgentId, np.ndarray]:
+        """Each follower's reference over the recorded samples, an array of the shape of its states
+        (samples x n), given `states_of(agent)` of the record: what its error is measured from (the
+        consensus model: the leader's states, or the follower's point in the leaders' hull). The
+        recording and the figures draw the followers' states relative to it. Without it they draw them
+        relative to the leader when there is one, else as they are (the recording) or relative to the
+        leaders' mean (the figures)."""
+        ...
+
+    def reference_name(self, s: Scenario) -> str:
+        """What the reference is, for titles ("the leader", "the containment target")."""
+        ...
+
+
+@runtime_checkable
 class StatesInPlane(Protocol):
     """`paths_in_plane = False`: 2-D states that are no points in a plane (the arm's q and tau)."""
 

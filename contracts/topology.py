@@ -105,19 +105,6 @@ class Graph:
             h[a, a] += 1.0
         return h
 
-    def leader_matrix(self, followers: Sequence[AgentId], leaders: Sequence[AgentId]) -> np.ndarray:
-        """L_L of (5-3): minus the leader -> follower adjacency, F x L."""
-        fi = {a: k for k, a in enumerate(followers)}
-        li = {a: k for k, a in enumerate(leaders)}
-        ll = np.zeros((len(followers), len(leaders)))
-        for leader, follower in self.leader_edges:
-            ll[fi[follower], li[leader]] -= 1.0
-        return ll
-
-    def containment_weights(self, followers: Sequence[AgentId], leaders: Sequence[AgentId]) -> np.ndarray:
-        """-L_F^-1 L_L of (5-3), F x L: each follower's fixed convex combination of the leaders."""
-        return -np.linalg.solve(self.follower_matrix(followers), self.leader_matrix(followers, leaders))
-
     def reachable(self, starts: Iterable[AgentId]) -> frozenset[AgentId]:
         """Every agent with a path of follower edges (and arcs, along them) from one of `starts` (themselves included)."""
         reached = set(starts)

@@ -214,6 +214,14 @@ class LinearConsensus(LinearParts):
     def error_name(self, s: Scenario) -> str:
         return "consensus error" if len(s.leaders) == 1 else "containment error"
 
+    def references(self, s: Scenario, states_of: Callable[[AgentId], np.ndarray]) -> dict[AgentId, np.ndarray]:
+        from etswarm.models.consensus.metrics import references
+
+        return references(s, states_of)
+
+    def reference_name(self, s: Scenario) -> str:
+        return "the leader" if len(s.leaders) == 1 else "the containment target"
+
     def with_threshold(self, s: Scenario, mode: str) -> Scenario:
         """The same scenario with the estimate trigger's threshold mode switched (--threshold)."""
         p: LinearParams = s.params

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from etswarm.contracts.capabilities import ComparesRuns, DrawsFigures, StatesInPlane
+from etswarm.contracts.capabilities import ComparesRuns, DrawsFigures, HasReferences, StatesInPlane
 from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.orchestrator.outputs.results import Results
 
@@ -118,7 +118,7 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
             ax.axvline(when, color="0.5", linestyle=":", linewidth=0.8, label="topology switch" if k == 0 else None)
 
     s = _scenario(results)  # None: moved, edited, or a model of someone else's: the figures fall back to the leaders' mean
-    targets = _containment_targets(s, data, col, followers, leaders, n) if not consensus and leaders else None
+    targets = _model_references(s, data, col, followers, leaders, n) if not consensus and leaders else None
 
     def relative(c: int, agent: str | None = None) -> tuple[np.ndarray, str]:
         """The reference agent's component c is plotted against: the leader; for containment the
@@ -402,17 +402,17 @@ def _scenario(results: dict[str, Any]) -> Any:
     return None
 
 
-def _containment_targets(s: Any, data: np.ndarray, col: dict[str, int], followers: list[str],
-                         leaders: list[str], n: int) -> dict[str, np.ndarray] | None:
-    """Each follower's point in the leaders' hull over time, x_F* = -L_F^-1 L_L x_L (5-3), on the run's
-    first graph; None when the scenario (read from results.json's source) is missing or does not match."""
-    if s is None:
+def _model_references(s: Any, data: np.ndarray, col: dict[str, int], followers: list[str],
+                      leaders: list[str], n: int) -> dict[str, np.ndarray] | None:
+    """Each follower's reference over time from its model (HasReferences: the consensus model's point in
+    the leaders' hull, x_F* = -L_F^-1 L_L x_L of (5-3)); None when the scenario (read from results.json's
+    source) is missing, does not match, or its model has none."""
+    if s is None or not isinstance(s.model, HasReferences):
         return None
     if [str(i) for i in s.followers] != followers or [str(a) for a in s.leaders] != leaders or not data.size:
         return None
-    mix = next(iter(s.graphs.values())).containment_weights(s.followers, s.leaders)  # F x L, rows summing to 1
-    xl = np.stack([data[:, [col[f"x_{a}_{c}"] for c in range(n)]] for a in leaders], axis=1)  # samples x L x n
-    return {i: np.einsum("l,sln->sn", mix[k], xl) for k, i in enumerate(followers)}
+    refs = s.model.references(s, lambda a: data[:, [col[f"x_{a}_{c}"] for c in range(n)]])
+    return {str(i): refs[i] for i in s.followers}
 
 
 def _error(value: float | None) -> str:

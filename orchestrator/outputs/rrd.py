@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
-from etswarm.contracts.capabilities import NamesItsError, Records, StatesInPlane
+from etswarm.contracts.capabilities import HasReferences, NamesItsError, Records, StatesInPlane
 from etswarm.contracts.scenario import Scenario
 from etswarm.netem.timeline import link_states
 from etswarm.orchestrator.outputs.record import Recorder
@@ -56,10 +56,11 @@ def error_name(s: Scenario) -> str:
 
 
 def reference_name(s: Scenario) -> str | None:
-    """What a follower's state is shown relative to: the leader, the containment target, or None (no leader)."""
-    if not s.leaders:
-        return None
-    return "the leader" if len(s.leaders) == 1 else "the containment target"
+    """What a follower's state is shown relative to: the model's reference (HasReferences), else the
+    leader when there is one, else None (the states as they are)."""
+    if isinstance(s.model, HasReferences):
+        return s.model.reference_name(s)
+    return "the leader" if len(s.leaders) == 1 else None
 
 
 def blueprint(s: Scenario) -> rrb.Blueprint:
@@ -84,17 +85,15 @@ def blueprint(s: Scenario) -> rrb.Blueprint:
 
 
 def _relative_paths(s: Scenario, rec: Recorder) -> dict[int, np.ndarray]:
-    """Each follower's recorded states minus its reference: the leader's (one leader) or its point
-    -L_F^-1 L_L x_L in the leaders' hull on the first graph (several); absolute when there is no leader."""
-    leaders = list(s.leaders)
+    """Each follower's recorded states minus its reference: the model's (HasReferences), else the
+    leader's when there is one leader; absolute otherwise."""
     paths = {i: rec.trace.states_of(i) for i in s.followers}
-    if len(leaders) == 1:
-        x0 = rec.trace.states_of(leaders[0])
+    if isinstance(s.model, HasReferences):
+        refs = s.model.references(s, rec.trace.states_of)
+        return {i: x - refs[i] for i, x in paths.items()}
+    if len(s.leaders) == 1:
+        x0 = rec.trace.states_of(s.leaders[0])
         return {i: x - x0 for i, x in paths.items()}
-    if leaders:
-        mix = next(iter(s.graphs.values())).containment_weights(s.followers, leaders)
-        xl = np.stack([rec.trace.states_of(a) for a in leaders], axis=1)  # samples x leaders x n
-        return {i: x - np.einsum("l,sln->sn", mix[k], xl) for k, (i, x) in enumerate(paths.items())}
     return paths
 
 
