@@ -18,9 +18,10 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 from etswarm.contracts import codec
+from etswarm.contracts.lab import LAB_KINDS
 from etswarm.contracts.messages import (
     Actuate,
     Advance,
@@ -82,8 +83,10 @@ def admit(topic: str, key: str, payload: bytes, facts: Facts) -> tuple[Message |
         msg = codec.decode(payload)
     except codec.DecodeError as exc:
         return None, str(exc)
+    if type(msg) in LAB_KINDS:  # one codec carries both; a run's keys carry only the run's messages
+        return None, f"a {type(msg).__name__}, a message of the lab's daemons, not of a run"
     why = problem(topic, key, msg, facts)
-    return (msg, None) if why is None else (None, why)
+    return (cast(Message, msg), None) if why is None else (None, why)
 
 
 class Dropped(Counter[str]):

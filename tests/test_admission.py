@@ -82,3 +82,14 @@ def test_a_message_that_disagrees_with_its_key_or_the_run_is_refused_with_the_re
 
 def test_before_its_configuration_a_process_honours_any_stop() -> None:
     assert problem("control", K.control(), Control("stop"), Facts.bare()) is None
+
+
+def test_a_lab_message_on_a_runs_key_is_refused_whatever_the_topic() -> None:
+    """One codec carries the lab's messages too (contracts/lab.py): none is admitted on a run's key."""
+    from etswarm.contracts import codec
+    from etswarm.contracts.lab import SiteNotice
+    from etswarm.runtime.admission import admit
+
+    for topic in ("control", "report", "bcast", "config", "anything"):
+        msg, why = admit(topic, K.control(), codec.encode(SiteNotice("up", "h0")), FACTS)
+        assert msg is None and why is not None and "a message of the lab's daemons, not of a run" in why
