@@ -342,7 +342,7 @@ def _config(m: dict[Any, Any]) -> Config:
     return Config(body, tuple((a[0], a[1]) for a in awaits))
 
 
-DECODERS: dict[str, Callable[[dict[Any, Any]], Message]] = {
+_ROLE_DECODERS: dict[str, Callable[[dict[Any, Any]], Message]] = {
     "bcast": _broadcast,
     "bcasts": _broadcasts,
     "dlv": _delivery,
@@ -359,8 +359,11 @@ DECODERS: dict[str, Callable[[dict[Any, Any]], Message]] = {
     "report": _report,
     "config": _config,
     "error": lambda m: Refusal(_str(m, "why")),
-    **{kind: (lambda m, cls=cls: bounded.load(cls, m)) for cls, kind in LAB_KINDS.items()},
 }
+_LAB_DECODERS = {kind: (lambda m, cls=cls: bounded.load(cls, m)) for cls, kind in LAB_KINDS.items()}
+if set(_ROLE_DECODERS) & set(_LAB_DECODERS):  # a kind is one message's only
+    raise TypeError(f"message kinds of both the run and the lab: {sorted(set(_ROLE_DECODERS) & set(_LAB_DECODERS))}")
+DECODERS: dict[str, Callable[[dict[Any, Any]], Message | LabMessage]] = {**_ROLE_DECODERS, **_LAB_DECODERS}
 
 
 def encode(message: Message | LabMessage) -> bytes:

@@ -201,7 +201,7 @@ class SiteNotice:
 
 
 LabMessage = LabRequest | LabReply | Signed | SiteNotice
-LAB_KINDS: dict[type, str] = {**{cls: kind for kind, cls in REQUESTS.items()}, DaemonInfo: "info_reply", Spawned: "spawned",
+LAB_KINDS: dict[type, str] = {**{cls: f"ask_{kind}" for kind, cls in REQUESTS.items()}, DaemonInfo: "info_reply", Spawned: "spawned",
                               ProcessStatus: "process_status", Ended: "ended", Declined: "declined", Signed: "signed",
                               SiteNotice: "site"}
 

@@ -60,7 +60,7 @@ def raw(secret: Secret, kind: str, daemon: str = "m1", run: str = "r1", sent: fl
     """A signed request built by hand, field by field, as a forger with the secret could: (payload, nonce)."""
     nonce = secrets.token_hex(16)
     asked = {"daemon": daemon, "run": run, "nonce": nonce, "time": time.time() if sent is None else sent}
-    return secret.seal(msgpack.packb({"v": codec.VERSION, "k": kind, "asked": asked, **fields}, use_bin_type=True)), nonce
+    return secret.seal(msgpack.packb({"v": codec.VERSION, "k": f"ask_{kind}", "asked": asked, **fields}, use_bin_type=True)), nonce
 
 
 ONE = (Placed("agent", "h0", (1,)),)

@@ -185,3 +185,13 @@ def test_a_site_takes_its_routers_notices_and_what_is_not_one_is_its_failure(tmp
         router.wait(timeout=120)
     assert site.listening.is_set() and site.orchestrator_seen.is_set() and site.orchestrator_gone
     assert site.up == {"h0", "h1"} and "not a notice" in site.failed
+
+
+def test_no_lab_message_takes_a_kind_of_the_runs_messages() -> None:
+    """The lab's "end" request and the orchestrator's "end" control are two kinds (they once shared one,
+    and every wall-clock run lost its end control to the lab's decoder)."""
+    from etswarm.contracts.messages import CONTROLS, Control
+
+    for kind in CONTROLS:
+        assert codec.decode(codec.encode(Control(kind, "why", "tok"))) == Control(kind, "why", "tok")
+    assert codec.decode(codec.encode(AskEnd(ASKED))) == AskEnd(ASKED)
