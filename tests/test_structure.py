@@ -33,13 +33,30 @@ def test_contracts_import_no_middleware_no_io_and_no_role() -> None:
     assert out.returncode == 0 and out.stdout.strip() == "[]", out.stdout + out.stderr
 
 
+def _clock_branches(source: str, names: set[str]) -> list[int]:
+    """Lines of `source` that compare with, match on or look up a clock's name, or ask a clock its name."""
+    lines = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.Compare, ast.Match, ast.Dict)) or (isinstance(node, ast.Call) and ast.unparse(node.func).endswith(".get")):
+            if names & {c.value for c in ast.walk(node) if isinstance(c, ast.Constant) and isinstance(c.value, str)}:
+                lines.append(node.lineno)
+        if isinstance(node, ast.Attribute) and node.attr == "name" and "clock" in ast.unparse(node.value):
+            lines.append(node.lineno)
+    return lines
+
+
 def test_no_role_module_branches_on_the_name_of_a_clock() -> None:
-    for path in [ROOT / "agent" / "host.py", ROOT / "plant" / "role.py", ROOT / "netem" / "role.py", ROOT / "netem" / "network.py"]:
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
-            if isinstance(node, ast.Compare):
-                consts = [c.value for c in ast.walk(node) if isinstance(c, ast.Constant)]
-                assert not {"virtual", "wall", "event"} & set(consts), f"{path.name}:{node.lineno} compares with a clock name"
+    """Issue 25.5: a role asks its clock (runtime/protocol.py) for its program and never which clock it
+    is: no module of agent/, plant/ or netem/ compares anything with a clock's name, for every clock
+    there is (runtime/protocol.py CLOCKS), nor asks a clock's `name`."""
+    from etswarm.runtime.protocol import CLOCKS
+
+    names = set(CLOCKS)
+    assert names >= {"virtual", "wall", "event"}
+    caught = "if self.clock.name == 'event':\n    pass\nmatch c:\n    case 'wall':\n        pass\nx = {'virtual': 1}.get(k)\nself.clock.name\n"
+    assert sorted(set(_clock_branches(caught, names))) == [1, 3, 6, 7]  # the check sees each way of asking
+    for path in [*ROOT.glob("agent/*.py"), *ROOT.glob("plant/*.py"), *ROOT.glob("netem/*.py")]:
+        assert not _clock_branches(path.read_text(), names), f"{path.relative_to(ROOT)}:{_clock_branches(path.read_text(), names)} branches on a clock name"
 
 
 def test_the_sample_protocol_is_written_once() -> None:
