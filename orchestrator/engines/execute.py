@@ -88,11 +88,7 @@ def _run(opts: RunOptions, s: Scenario, d: Any, out: Path, listener: Any) -> tup
             inprocess.run(s, d, engine, run_id=run_id, clock=opts.clock)
         else:
             secret = Secret.load(opts.secret) if opts.secret is not None and opts.daemons is not None else None
-            engine = Launcher(s, d, rec, out=out, agents_per_process=opts.agents_per_process, listen=opts.listen,
-                              clock=opts.clock, zenoh_file=opts.zenoh_config, watchdog_s=opts.watchdog, progress=bar,
-                              run_id=run_id, remote_agents=opts.remote_ids, remote_roles=opts.remote_roles,
-                              join_timeout_s=opts.join_timeout, data_path=opts.data_path, daemons=opts.daemon_names, secret=secret,
-                              lease_s=opts.lease_s)
+            engine = Launcher(s, d, rec, opts, out=out, run_id=run_id, progress=bar, secret=secret)
             counted.update(engine.run())
     except (KeyboardInterrupt, Interrupted) as exc:
         name = exc.args[0] if isinstance(exc, Interrupted) else "SIGINT"

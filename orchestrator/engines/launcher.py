@@ -25,7 +25,7 @@ from typing import Any
 import zenoh
 from etswarm.contracts import codec
 from etswarm.contracts.errors import RunError
-from etswarm.contracts.keys import LAB_ROOT, Keys, LabKeys, new_run_id, process_of
+from etswarm.contracts.keys import LAB_ROOT, Keys, LabKeys, process_of
 from etswarm.contracts.lab import Placed, ProcessStatus, Spawned
 from etswarm.contracts.messages import Control, Refusal
 from etswarm.contracts.placement import LOCAL, PlacementTable
@@ -38,13 +38,14 @@ from etswarm.orchestrator.cluster.secret import LAB_RUN, LAB_USER, Secret
 from etswarm.orchestrator.engines.collector import Collector
 from etswarm.orchestrator.engines.remote import announce, choose_data_path, not_ready
 from etswarm.orchestrator.engines.role_configs import NETEM, hosts_of, role_configs
+from etswarm.orchestrator.engines.run_options import RunOptions
 from etswarm.orchestrator.engines.supervisor import Supervisor
 from etswarm.orchestrator.outputs.record import Diverged, Recorder
 from etswarm.orchestrator.ports import endpoint, reserve_port
 from etswarm.orchestrator.processes import EXIT_WAIT_S, Process, reap, spawn
 from etswarm.orchestrator.signals import SIGNALS
 from etswarm.runtime.admission import Facts, admit
-from etswarm.runtime.zenoh_setup import BLOCK, LEASE_S, ZenohSettingError, listen_problem, open_session, up_events, zenoh_config
+from etswarm.runtime.zenoh_setup import BLOCK, ZenohSettingError, listen_problem, open_session, up_events, zenoh_config
 
 STARTUP_TIMEOUT_S = 60.0
 NETEM_REPORT_S = 10.0
@@ -55,24 +56,22 @@ DAEMON_GONE_S = 1.5  # a process gone with its daemon: the daemon's token follow
 
 
 class Launcher:
-    def __init__(self, s: Scenario, d: Any, recorder: Recorder, *, out: Path, agents_per_process: int = 1,
-                 listen: str | None = None, clock: str = "virtual", zenoh_file: str | None = None,
-                 watchdog_s: float = 10.0, progress: Callable[[int], None] | None = None, run_id: str | None = None,
-                 remote_agents: frozenset[int] = frozenset(), remote_roles: frozenset[str] = frozenset(),
-                 join_timeout_s: float = 120.0, data_path: str = "auto", daemons: list[str] | None = None,
-                 secret: Secret | None = None, lease_s: float = LEASE_S) -> None:
+    def __init__(self, s: Scenario, d: Any, recorder: Recorder, opts: RunOptions, *, out: Path, run_id: str,
+                 progress: Callable[[int], None] | None = None, secret: Secret | None = None) -> None:
+        """A distributed run of `s` as `opts` says (engine options: orchestrator/engines/run_options.py), its
+        results into `out`; `secret`: the lab's, for a run on daemons."""
         self.s, self.d = s, d
-        self.lease_s = lease_s  # every session of the run, the hub's and its processes'; daemons are told it
+        self.lease_s = opts.lease_s  # every session of the run, the hub's and its processes'; daemons are told it
         self.out = out
-        self.clock = clock
-        self.per_process = agents_per_process
+        self.clock = opts.clock
+        self.per_process = opts.agents_per_process
         self._reserved: list[socket.socket] = []  # ports chosen for this run's listeners, held until the run ends
-        self.listen = listen or self._reserve()
+        self.listen = opts.listen or self._reserve()
         self.connect = self.listen.replace("0.0.0.0", "127.0.0.1")
-        self.zenoh_file = zenoh_file
-        self.watchdog_s = watchdog_s
-        self.keys = Keys(run_id or new_run_id())
-        self.join_timeout_s = join_timeout_s
+        self.zenoh_file = opts.zenoh_config
+        self.watchdog_s = opts.watchdog
+        self.keys = Keys(run_id)
+        self.join_timeout_s = opts.join_timeout
         self.token = secrets.token_hex(16)  # the run's capability: in every configuration, on every control and report
         self.events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.collector = Collector(s, recorder, progress)
@@ -80,23 +79,33 @@ class Launcher:
         self.stop_sent = False
         self.auth: RunAuth | None = None
         # on daemons (--daemons: [] for all of them) the agents' hosts are known once the daemons are
-        self.daemons, self.secret = daemons, secret
+        self.daemons, self.secret = opts.daemon_names, secret
         self.fleet: Fleet | None = None
         self.table = s.placement or PlacementTable()
-        if daemons is not None:
-            assert secret is not None, "--daemons needs the lab's secret"
-            self.data_path = "routers"
-            self.local = self._reserve()  # the hub's loopback endpoint, for the processes started here
-            self._plan({}, {("plant", "plant"): self.table.plant, NETEM: self.table.netem})
-            self.authenticated = True
-            return
-        self._plan(hosts_of(s, agents_per_process, remote_agents), {}, remote_agents, remote_roles)
-        self.data_path = choose_data_path(data_path, self.processes.values(), zenoh_file)
-        # direct path: the endpoints plant and netem listen on, for the processes that talk to them
-        self.endpoints = {"plant": self._reserve(), "netem": self._reserve()} if self.data_path == "direct" else {}
+        self.endpoints: dict[str, str] = {}  # direct path: the endpoints plant and netem listen on
+        if self.daemons is not None:
+            self._on_daemons()
+        else:
+            self._here(opts)
+
+    def _on_daemons(self) -> None:
+        """A run on daemons: plant and netem where [placement] puts them, the agents' hosts once the
+        daemons are known (`_place`), every link through routers, every session authenticated."""
+        assert self.secret is not None, "--daemons needs the lab's secret"
+        self.data_path = "routers"
+        self.local = self._reserve()  # the hub's loopback endpoint, for the processes started here
+        self._plan({}, {("plant", "plant"): self.table.plant, NETEM: self.table.netem})
+        self.authenticated = True
+
+    def _here(self, opts: RunOptions) -> None:
+        """A run started here, some of its processes perhaps joining from elsewhere (--remote)."""
+        self._plan(hosts_of(self.s, opts.agents_per_process, opts.remote_ids), {}, opts.remote_ids, opts.remote_roles)
+        self.data_path = choose_data_path(opts.data_path, self.processes.values(), opts.zenoh_config)
+        if self.data_path == "direct":
+            self.endpoints = {"plant": self._reserve(), "netem": self._reserve()}
         # a local run authenticates every session with secrets of its own; remote joiners cannot know
         # them, so a run with remote processes authenticates only with the user's --zenoh-config
-        self.authenticated = zenoh_file is None and not any(p.remote for p in self.processes.values())
+        self.authenticated = opts.zenoh_config is None and not any(p.remote for p in self.processes.values())
 
     def _plan(self, hosts: dict[str, list[int]], machine: dict[tuple[str, str], str],
               remote_agents: frozenset[int] = frozenset(), remote_roles: frozenset[str] = frozenset()) -> None:
