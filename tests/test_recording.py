@@ -96,3 +96,25 @@ def test_a_large_run_is_recorded_as_one_entity_of_many_series(tmp_path: Path) ->
     total = sum(res["broadcasts"].values()) + sum(res["switch_broadcasts"].values())
     assert len(scalars(rrd, "/events")) == total and scalars(rrd, "/messages/cumulative")[-1] == [float(total)]
     assert len(scalars(rrd, "/intervals")) == total - 40  # every broadcast after each sender's first
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in (Path(__file__).parent.parent / "scenarios").glob("*.toml")))
+def test_every_shipped_scenarios_recording_reads_back(tmp_path: Path, name: str) -> None:
+    """Each shipped scenario, cut to 1 s (its switches inside it), recorded and read back with rerun's
+    own reader: an error and an event series per follower, the cumulative count ending at the run's
+    broadcasts. (The full-length formation's run.rrd, 4.2 MB, is README's "Recordings".)"""
+    from tests.helpers import raw
+
+    data = raw(name)
+    data["duration"] = min(1.0, float(data["duration"]))
+    if "topology" in data and "schedule" in data["topology"]:
+        data["topology"]["schedule"] = [e for e in data["topology"]["schedule"] if e["t"] < data["duration"]]
+    path = write(tmp_path, data)
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    res = json.loads((tmp_path / "o" / "results.json").read_text())
+    rrd = tmp_path / "o" / "run.rrd"
+    names = entities(rrd)
+    for i in res["broadcasts"]:
+        assert f"/error/{i}" in names and f"/events/{i}" in names
+    total = sum(res["broadcasts"].values()) + sum(res["switch_broadcasts"].values())  # (heartbeats are among the broadcasts)
+    assert total > 0 and scalars(rrd, "/messages/cumulative")[-1] == [float(total)]

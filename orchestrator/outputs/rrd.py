@@ -16,6 +16,9 @@ Entities:
   /events/<id>               one point at the agent's index each time it broadcasts (SeriesPoints)
   /intervals/<id>            the inter-event interval tau_k at each broadcast after the first (SeriesPoints)
   /messages/cumulative       inter-agent broadcasts so far (Scalars)
+                             (these three: a run of more than orchestrator/outputs/thinning.py MOST_POINTS
+                             samples has them a point per bin of samples: the formation's 1.5 million
+                             broadcasts took 63 MB of run.rrd, 4.2 MB so)
   /topology                  the follower graph and its leaders as it switches (GraphNodes, GraphEdges)
   /links/<i>-<j>             up / down / absent for every pair of possible neighbours (StateChange)
   /summary                   the per-agent summary (TextLog, static)
@@ -32,6 +35,7 @@ import rerun.blueprint as rrb
 from etswarm.contracts.capabilities import HasReferences, NamesItsError, Records, StatesInPlane
 from etswarm.contracts.scenario import Scenario
 from etswarm.netem.timeline import link_states
+from etswarm.orchestrator.outputs import thinning
 from etswarm.orchestrator.outputs.record import Recorder
 from etswarm.orchestrator.outputs.results import Results
 
@@ -145,39 +149,44 @@ def write_recording(path: Path, s: Scenario, rec: Recorder, results: Results, ru
                     stream.log(f"/trajectory/{i}", rr.LineStrips2D([path_i], labels=[f"follower {i}"],
                                                                    colors=[colour[i]] if i in colour else None), static=True)
     events = rec.events.events_only().sorted().columns()  # state samples are no events (results.json counts them)
-    if len(events["sample"]) and batched:  # the raster and the intervals as one entity each: a point per broadcast
-        ev_times = events["sample"] * dt
-        stream.send_columns("/messages/cumulative", indexes=[rr.TimeColumn(TIMELINE, duration=ev_times)],
-                            columns=rr.Scalars.columns(scalars=np.arange(1, len(ev_times) + 1, dtype=float)))
+    width = thinning.bin_width(s.n_samples)  # more samples than thinning.MOST_POINTS: event series a point per bin
+    if len(events["sample"]):
+        cum_k, cum_n = thinning.cumulative(events["sample"], width)
+        stream.send_columns("/messages/cumulative", indexes=[rr.TimeColumn(TIMELINE, duration=cum_k * dt)],
+                            columns=rr.Scalars.columns(scalars=cum_n))
+    if len(events["sample"]) and batched:  # the raster and the intervals as one entity each
+        keep = thinning.raster(events["sender"], events["sample"], width)
         row_of = {i: row for row, i in enumerate(s.followers, start=1)}
-        rows = np.array([row_of.get(int(i), 0) for i in events["sender"]], dtype=float)
+        rows = np.array([row_of.get(int(i), 0) for i in events["sender"][keep]], dtype=float)
         stream.log("/events", rr.SeriesPoints(names=["agent (row)"], marker_sizes=[1.5]), static=True)
-        stream.send_columns("/events", indexes=[rr.TimeColumn(TIMELINE, duration=ev_times)], columns=rr.Scalars.columns(scalars=rows))
+        stream.send_columns("/events", indexes=[rr.TimeColumn(TIMELINE, duration=events["sample"][keep] * dt)],
+                            columns=rr.Scalars.columns(scalars=rows))
         order = np.lexsort((events["sample"], events["sender"]))
         senders, ks = events["sender"][order], events["sample"][order]
         later = np.r_[False, senders[1:] == senders[:-1]]  # a broadcast after the same sender's previous one
         if later.any():
-            gaps = (ks[1:] - ks[:-1])[later[1:]] * dt
-            at = ks[later] * dt
+            gaps = (ks[1:] - ks[:-1])[later[1:]]
+            kept = thinning.intervals(senders[later], ks[later], gaps, width)
+            at, gaps = ks[later][kept] * dt, gaps[kept] * dt
             by_time = np.argsort(at, kind="stable")
             stream.log("/intervals", rr.SeriesPoints(names=["inter-event interval"], marker_sizes=[1.5]), static=True)
             stream.send_columns("/intervals", indexes=[rr.TimeColumn(TIMELINE, duration=at[by_time])],
                                 columns=rr.Scalars.columns(scalars=gaps[by_time].astype(float)))
     elif len(events["sample"]):
-        ev_times = events["sample"] * dt
-        stream.send_columns("/messages/cumulative", indexes=[rr.TimeColumn(TIMELINE, duration=ev_times)],
-                            columns=rr.Scalars.columns(scalars=np.arange(1, len(ev_times) + 1, dtype=float)))
         for row, i in enumerate(s.followers, start=1):
             ks = events["sample"][events["sender"] == i]
             colours = [colour[i]] if i in colour else None
             stream.log(f"/events/{i}", rr.SeriesPoints(colors=colours, names=[f"agent {i}"], marker_sizes=[2.0]), static=True)
             if ks.size:
-                stream.send_columns(f"/events/{i}", indexes=[rr.TimeColumn(TIMELINE, duration=ks * dt)],
-                                    columns=rr.Scalars.columns(scalars=np.full(ks.size, float(row))))
+                shown = ks[thinning.raster(np.zeros_like(ks), ks, width)]
+                stream.send_columns(f"/events/{i}", indexes=[rr.TimeColumn(TIMELINE, duration=shown * dt)],
+                                    columns=rr.Scalars.columns(scalars=np.full(shown.size, float(row))))
             if ks.size > 1:
+                gaps = np.diff(ks)
+                kept = thinning.intervals(np.zeros(len(gaps), dtype=ks.dtype), ks[1:], gaps, width)
                 stream.log(f"/intervals/{i}", rr.SeriesPoints(colors=colours, names=[f"agent {i}"], marker_sizes=[1.5]), static=True)
-                stream.send_columns(f"/intervals/{i}", indexes=[rr.TimeColumn(TIMELINE, duration=ks[1:] * dt)],
-                                    columns=rr.Scalars.columns(scalars=np.diff(ks) * dt))
+                stream.send_columns(f"/intervals/{i}", indexes=[rr.TimeColumn(TIMELINE, duration=ks[1:][kept] * dt)],
+                                    columns=rr.Scalars.columns(scalars=gaps[kept] * dt))
     nodes = [str(a.id) for a in s.agents]
     labels = [f"{'L' if a.role == 'leader' else 'F'}{a.id}" for a in s.agents]
     for switch in s.topology.switches:
