@@ -134,9 +134,6 @@ def _link(table: f.Table, path: str, dt: float, base: LinkSpec, out: list[Proble
                 samples = round(period / dt)
                 if samples < 1 or abs(samples * dt - period) > 1e-9 * max(1.0, period):
                     out.append(Problem(f"{path}.updown.period", period, f"a whole, positive number of samples of dt = {dt}"))
-                elif samples > n_samples:
-                    out.append(Problem(f"{path}.updown.period", period, f"at most the run's {n_samples * dt:g} s: a link's state is drawn "
-                                                                        "once a period, so a longer one is the same single draw (write the run's length)"))
                 elif p_up is not None:
                     updown = UpDown(p_up, samples)
     return LinkSpec(loss if loss is not None else base.loss, gemodel, duplicate if duplicate is not None else base.duplicate,

@@ -390,7 +390,6 @@ def test_misspelt_values_get_a_suggestion_and_every_problem_shows_at_once(tmp_pa
     (lambda d: d.update(netem={"delay": 10**9}), "netem.delay: 1000000000 -- fewer samples than the run has (2,000)"),
     (lambda d: d.update(netem={"delay_ms": 1e9}), "netem.delay_ms: 1000000000.0 -- milliseconds >= 0 and shorter than the run"),
     (lambda d: d.update(netem={"updown": {"p_up": 0.5, "period": 1e300}}), "netem.updown.period: 1e+300 -- a positive number of seconds"),
-    (lambda d: d.update(netem={"updown": {"p_up": 0.5, "period": 1e12}}), "netem.updown.period: 1000000000000.0 -- at most the run's 2 s"),
     (lambda d: d.update(netem={"faults": [{"kind": "crash", "agent": 1, "t": 100.0}]}), "netem.faults[0].t: 100.0 -- a time in seconds inside the run"),
 ])
 def test_netem_numbers_beyond_the_run_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str], change: Any, words: str) -> None:
