@@ -100,7 +100,8 @@ class AskEnd:
 
 
 LabRequest = AskInfo | AskSpawn | AskStatus | AskEnd
-REQUESTS: dict[str, type[LabRequest]] = {cls.KIND: cls for cls in (AskInfo, AskSpawn, AskStatus, AskEnd)}
+REQUEST_TYPES = (AskInfo, AskSpawn, AskStatus, AskEnd)  # for isinstance
+REQUESTS: dict[str, type[LabRequest]] = {cls.KIND: cls for cls in REQUEST_TYPES}
 
 
 @check_declared
@@ -174,6 +175,7 @@ class Declined:
 
 
 LabReply = DaemonInfo | Spawned | ProcessStatus | Ended | Declined
+REPLY_TYPES = (DaemonInfo, Spawned, ProcessStatus, Ended, Declined)  # for isinstance
 
 
 @check_declared

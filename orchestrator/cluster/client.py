@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
 
 import zenoh
 from etswarm.contracts import codec
@@ -24,6 +24,7 @@ SETTLE_S = 1.5  # --daemons all: every daemon seen is taken once no new one has 
 ASK_S = 30.0
 UNROUTED_S = 0.5  # a query that came back empty sooner than this reached no queryable
 RETRY_S = 0.1
+R = TypeVar("R", bound=LabReply)
 
 
 class Fleet:
@@ -74,16 +75,13 @@ class Fleet:
                                    "with another secret is refused by this hub and refuses this orchestrator)")
                 self.changed.wait(timeout=0.1)
         for name in found:
-            info = self.ask(name, "info")
-            if not isinstance(info, DaemonInfo):
-                raise RunError(f"daemon {name}: a {type(info).__name__} in reply to info")
-            self.info[name] = info
+            self.info[name] = self.ask(name, "info", DaemonInfo)
         self.used = found
         return found
 
-    def ask(self, daemon: str, kind: str, timeout: float = ASK_S, **fields: Any) -> LabReply:
+    def ask(self, daemon: str, kind: str, expected: type[R], timeout: float = ASK_S, **fields: Any) -> R:
         """A signed request of `kind` (contracts/lab.py REQUESTS, with its fields) to one daemon and its
-        verified reply (RunError when it refuses or does not answer)."""
+        verified reply of type `expected` (RunError when it refuses, does not answer, or answers something else)."""
         deadline = time.monotonic() + timeout
         while True:
             payload, nonce = request(self.secret, kind, daemon, self.run, **fields)
@@ -98,6 +96,8 @@ class Fleet:
                     raise RunError(f"daemon {daemon}: {_refusal(data) or f'its reply to {kind} is refused: {exc}'}") from None
                 if isinstance(answer, Declined):
                     raise RunError(answer.why)
+                if not isinstance(answer, expected):
+                    raise RunError(f"daemon {daemon}: a {type(answer).__name__} in reply to {kind}")
                 return answer
             # no reply at once: the hub did not know the daemon's queryable yet (its token can arrive
             # first); a request that waited its time out was delivered, or lost, and is not sent twice
@@ -119,11 +119,9 @@ class Fleet:
                 out[name] = "gone"
                 continue
             try:
-                answer = self.ask(name, "end", timeout=timeout(name))
+                out[name] = self.ask(name, "end", Ended, timeout=timeout(name))
             except RunError as exc:
                 out[name] = str(exc)
-                continue
-            out[name] = answer if isinstance(answer, Ended) else f"daemon {name}: a {type(answer).__name__} in reply to end"
         return out
 
     def close(self) -> None:

@@ -42,6 +42,7 @@ import zenoh
 from etswarm.contracts import codec
 from etswarm.contracts.keys import Keys, LabKeys, check_name
 from etswarm.contracts.lab import (
+    REQUEST_TYPES,
     AskEnd,
     AskInfo,
     AskSpawn,
@@ -113,7 +114,7 @@ class Site:
 
     def read(self) -> None:
         """The router's notices (contracts/lab.py SiteNotice, framed), in a thread of their own until it ends;
-        bytes that are not a notice end the reading, as the router's end does."""
+        a frame that is not a notice is the site's failure, a frame too long for one ends the reading."""
         assert self.router.stdout is not None
         frames = Frames()
         while not frames.broken and (data := os.read(self.router.stdout.fileno(), 4096)):
@@ -264,7 +265,7 @@ class Daemon:
     def _answer(self, kind: str, payload: bytes) -> bytes:
         try:
             asked = self.secret.open_signed(payload)
-            if not isinstance(asked, (AskInfo, AskSpawn, AskStatus, AskEnd)):
+            if not isinstance(asked, REQUEST_TYPES):
                 raise LabError(f"a {type(asked).__name__}, not a request")
             self.nonces.check(asked.asked, self.name)
             if asked.KIND != kind:

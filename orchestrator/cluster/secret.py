@@ -31,16 +31,13 @@ from typing import Any
 from etswarm.contracts import codec
 from etswarm.contracts.bounded import DecodeError
 from etswarm.contracts.errors import EtswarmError, Problem, ScenarioError
-from etswarm.contracts.lab import REQUESTS, Asked, DaemonInfo, Declined, Ended, LabReply, LabRequest, ProcessStatus, Signed, Spawned
+from etswarm.contracts.lab import REPLY_TYPES, REQUEST_TYPES, REQUESTS, Asked, LabReply, LabRequest, Signed
 
 LAB_RUN = "lab"  # the "run id" of the daemons' own passwords
 LAB_USER = "lab-daemon"  # the user every daemon's own session presents
 MIN_SECRET = 32  # characters of the secret file
 FRESH_S = 120.0  # a request older (or newer) than this, by the daemon's clock, is refused
 MAX_PAYLOAD = 1 << 20
-
-
-REPLIES = (DaemonInfo, Spawned, ProcessStatus, Ended, Declined)
 
 
 class LabError(EtswarmError):
@@ -97,7 +94,7 @@ class Secret:
             inner = codec.decode(outer.body)
         except DecodeError as exc:
             raise LabError(f"a signed body that is not a lab message: {exc}") from None
-        if not isinstance(inner, (*REQUESTS.values(), *REPLIES)):
+        if not isinstance(inner, (*REQUEST_TYPES, *REPLY_TYPES)):
             raise LabError(f"a signed {type(inner).__name__}, not a lab request or reply")
         return inner  # type: ignore[return-value]
 
@@ -114,7 +111,7 @@ def request(secret: Secret, kind: str, daemon: str, run: str, **fields: Any) -> 
 
 def open_reply(secret: Secret, payload: bytes, nonce: str) -> LabReply:
     reply = secret.open_signed(payload)
-    if not isinstance(reply, REPLIES):
+    if not isinstance(reply, REPLY_TYPES):
         raise LabError(f"a {type(reply).__name__} where a reply belongs")
     if reply.nonce != nonce:
         raise LabError("a reply to another request")

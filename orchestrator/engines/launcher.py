@@ -276,10 +276,8 @@ class Launcher:
         for daemon, keys in placement.by_machine().items():
             if daemon == LOCAL:
                 continue
-            answer = fleet.ask(daemon, "spawn", processes=tuple(Placed(r, n, tuple(self.processes[r, n].agents)) for r, n in keys),
+            answer = fleet.ask(daemon, "spawn", Spawned, processes=tuple(Placed(r, n, tuple(self.processes[r, n].agents)) for r, n in keys),
                                everyone=everyone, hub_zid=self.auth.zid, lease_s=float(self.lease_s))
-            if not isinstance(answer, Spawned):
-                raise RunError(f"daemon {daemon}: a {type(answer).__name__} in reply to spawn")
             for key in keys:
                 self.processes[key].pid = answer.pids.get(key[1])
 
@@ -291,11 +289,9 @@ class Launcher:
         if self.fleet.gone_within(proc.machine, DAEMON_GONE_S):
             return f"ended with its daemon {proc.machine}, which went away", ""
         try:
-            status = self.fleet.ask(proc.machine, "status", timeout=5.0, process=proc.name)
+            status = self.fleet.ask(proc.machine, "status", ProcessStatus, timeout=5.0, process=proc.name)
         except RunError as exc:
             return f"stopped answering ({exc})", ""
-        if not isinstance(status, ProcessStatus):
-            return f"stopped answering (a {type(status).__name__} in reply to status)", ""
         return status.how, (f": {' | '.join(status.log[-3:])}" if status.log else "")
 
     def _end_on_daemons(self) -> None:
