@@ -1,7 +1,8 @@
 """Trigger rules that test against the neighbours' current states, as their papers state them, and
 the bank that runs them: every agent exchanges state samples with its neighbours over the network
-(kind "sample", through netem, so that loss and delay apply; counted apart from the event broadcasts),
-and broadcasts its event value x_i(t_k^i) only when its trigger fires.
+(kind "sample", through netem, so that loss and delay apply; counted apart from the event broadcasts;
+the slots and the messages are agent/exchange.py's kit), and broadcasts its event value x_i(t_k^i)
+only when its trigger fires.
 
 - `dfj`: Dimarogonas, Frazzoli and Johansson 2012, Sec. IV: control (9) u_i = -sum_{j in N_i}
   (x_i(t_k^i) - x_j(t_k'^j)) on the neighbours' event values; error (8) e_i = x_i(t_k^i) - x_i(t);
@@ -34,12 +35,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from etswarm.agent.bank import Wiring
-from etswarm.agent.publishing import consecutive, due_now
+from etswarm.agent.exchange import HEARTBEAT, INITIAL, SAMPLE, TRIGGER, SampleExchange
+from etswarm.agent.publishing import consecutive
 from etswarm.contracts import fields as f
-from etswarm.contracts.columns import KIND_INDEX, BroadcastColumns
 from etswarm.contracts.errors import Problem
-from etswarm.contracts.messages import Broadcast, Delivery
-from etswarm.contracts.rows import Index, Rows, take_rows
+from etswarm.contracts.messages import Broadcast
+from etswarm.contracts.rows import Rows, take_rows
+from etswarm.contracts.sampling import row_squares
 from etswarm.contracts.topology import AgentId
 from etswarm.models.consensus.conditions import Condition, below, between, laplacian_spectrum
 
@@ -48,7 +50,6 @@ if TYPE_CHECKING:
 
 Table = Mapping[str, Any]
 POSITIVE = {"check": lambda v: v > 0, "expected": "a positive number"}
-SAMPLE, INITIAL, TRIGGER, HEARTBEAT = KIND_INDEX["sample"], KIND_INDEX["initial"], KIND_INDEX["trigger"], KIND_INDEX["heartbeat"]
 
 
 @dataclass(frozen=True)
@@ -165,55 +166,16 @@ def period_samples(h: float, dt: float) -> int:
     return max(1, int(round(h / dt)))
 
 
-class ExchangeBank:
-    """The agents of one host under an exchange rule: own event values xh_i, the neighbours' event
-    values (for the control) and their newest state samples (for the test), each in slots (agent,
-    neighbour) made at sample 0, with the newest seq applied in each."""
-
-    immutable_arrays = False  # (the event clock, which saves copies of banks, refuses these rules)
+class ExchangeBank(SampleExchange):
+    """The agents of one host under an exchange rule (agent/exchange.py keeps the slots): own event
+    values xh_i and own state samples, the test of (11)/(2) at each check, the control (9)/(3)."""
 
     def __init__(self, ids: Sequence[AgentId], tests: Sequence[ExchangeTest], heartbeat: int | None = None) -> None:
-        if list(ids) != sorted(set(ids)) or not ids:
-            raise ValueError(f"ExchangeBank: agent ids ascending and distinct, not {list(ids)}")
-        if len(tests) != len(ids) or len({t.period for t in tests}) != 1:
-            raise ValueError(f"ExchangeBank: one test per agent ({len(ids)}), all with one check period")
-        self.ids = tuple(ids)
-        self.index = Index(self.ids)
+        super().__init__(ids, heartbeat)
+        if len(tests) != len(self.ids) or len({t.period for t in tests}) != 1:
+            raise ValueError(f"ExchangeBank: one test per agent ({len(self.ids)}), all with one check period")
         self.coef = np.array([t.coef for t in tests], dtype=float)
         self.period = tests[0].period
-        self.heartbeat = heartbeat
-        self.sample = -1
-        self.neighbours: tuple[frozenset[AgentId], ...] | None = None
-        self._id_array = np.array(self.ids, dtype=np.int64)
-        self.seq = np.zeros(len(self.ids), dtype=np.int64)
-        self.last_event = np.zeros(len(self.ids), dtype=np.int64)
-        self.stale_counts = np.zeros(len(self.ids), dtype=np.int64)
-        self.samples_applied = 0  # state samples applied (the others are in stale)
-
-    def _wire(self, wiring: Wiring, n: int) -> None:
-        self.neighbours = wiring.neighbours
-        self.slot: dict[tuple[int, AgentId], int] = {}
-        rows: list[list[int]] = []
-        for a, nbrs in enumerate(self.neighbours):
-            rows.append([self.slot.setdefault((a, j), len(self.slot)) for j in sorted(nbrs)])
-        slots = len(self.slot)
-        self.events = np.zeros((slots, n))  # the neighbours' event values xh_j
-        self.samples = np.zeros((slots, n))  # the neighbours' newest state samples
-        self.have_event = np.zeros(slots, dtype=bool)
-        self.have_sample = np.zeros(slots, dtype=bool)
-        self.newest_event = np.full(slots, -1, dtype=np.int64)
-        self.newest_sample = np.full(slots, -1, dtype=np.int64)
-        width = max((len(r) for r in rows), default=0)
-        self._columns = [(np.array([r[d] if d < len(r) else 0 for r in rows], dtype=np.intp),
-                          np.array([d < len(r) for r in rows], dtype=bool)) for d in range(width)]
-
-    def _sum(self, values: np.ndarray, have: np.ndarray, own: np.ndarray) -> np.ndarray:
-        """sum_j (own_i - values_j) over each agent's neighbours heard from, in ascending neighbour id."""
-        total = np.zeros_like(own)
-        for slots, has in self._columns:
-            mask = (has & have[slots])[:, None]
-            total = np.where(mask, total + (own - values[slots]), total)
-        return total
 
     # -- steps 2 to 4 ----------------------------------------------------------------------------
     def sense(self, sample: int, states: Mapping[AgentId, np.ndarray], fed: Mapping[AgentId, np.ndarray], wiring: Wiring,
@@ -229,8 +191,6 @@ class ExchangeBank:
             raise ValueError(f"ExchangeBank: the graph switched at sample {sample}; these rules are for a fixed graph")
         parts: list[tuple[np.ndarray, int, np.ndarray]] = []
         if (sample - 1) % self.period == 0:  # decide on the check of sample - 1 (its samples arrived at its step 5)
-            from etswarm.contracts.sampling import row_squares
-
             e = self.own_event - self.own_sample  # (8): e_i = x_i(t_k^i) - x_i(t_c)
             z = self._sum(self.samples, self.have_sample, self.own_sample)  # z_i(t_c) = sum_j (x_i(t_c) - x_j(t_c))
             fired = row_squares(e) > self.coef * row_squares(z)
@@ -250,51 +210,6 @@ class ExchangeBank:
             parts.append((np.ones(len(self.ids), dtype=bool), SAMPLE, x))
         return self._sent(parts) if parts else []
 
-    def _sent(self, parts: list[tuple[np.ndarray, int, np.ndarray]]) -> BroadcastColumns:
-        """The broadcasts of this sample in (sender, seq) order: per agent its event (or heartbeat) first, then its sample."""
-        rows, kinds, values = [], [], []
-        for who, kind, value in parts:
-            r = np.flatnonzero(who)
-            rows.append(r)
-            kinds.append(np.full(len(r), kind, dtype=np.int8))
-            values.append(value[r])
-        row = np.concatenate(rows)
-        order = np.argsort(row, kind="stable")
-        row, kind_codes, states = row[order], np.concatenate(kinds)[order], np.concatenate(values)[order]
-        firsts = np.r_[True, row[1:] != row[:-1]]
-        offset = np.arange(len(row)) - np.maximum.accumulate(np.where(firsts, np.arange(len(row)), 0))  # 0, 1 within an agent
-        seqs = self.seq[row] + offset
-        self.seq = self.seq + np.bincount(row, minlength=len(self.ids))
-        return BroadcastColumns(self.sample, self._id_array[row], seqs, kind_codes, states)
-
-    # -- step 5 ----------------------------------------------------------------------------------
-    def receive(self, deliveries: Sequence[Delivery]) -> int:
-        """Event values into the event slots, state samples into the sample slots (the initial broadcast
-        into both), each only when newer than the newest applied there; the others are stale."""
-        if not deliveries:
-            return 0
-        assert self.neighbours is not None
-        events, samples = self.events.copy(), self.samples.copy()
-        applied = 0
-        for d in deliveries:
-            due_now(d.receiver, d, self.sample)
-            b = d.broadcast
-            a = self.index[d.receiver]
-            slot = self.slot.get((a, b.sender), -1)
-            used = False
-            if slot >= 0 and b.kind in ("sample", "initial") and b.seq > self.newest_sample[slot]:
-                samples[slot], self.newest_sample[slot], self.have_sample[slot] = b.state, b.seq, True
-                self.samples_applied += b.kind == "sample"
-                used = True
-            if slot >= 0 and b.kind != "sample" and b.seq > self.newest_event[slot]:
-                events[slot], self.newest_event[slot], self.have_event[slot] = b.state, b.seq, True
-                used = True
-            applied += used
-            if not used:
-                self.stale_counts[a] += 1
-        self.events, self.samples = events, samples
-        return applied
-
     # -- step 6 ----------------------------------------------------------------------------------
     def control(self, only: Collection[AgentId] | None = None) -> Mapping[AgentId, np.ndarray]:
         """(9)/(3): u_i = -sum_j (xh_i - xh_j) over the neighbours whose event value it holds."""
@@ -303,12 +218,6 @@ class ExchangeBank:
             return Rows(self.ids, u, self.index)
         chosen = tuple(i for i in sorted(only) if i in self.index)
         return Rows(chosen, u[[self.index[i] for i in chosen]])
-
-    def stale(self) -> dict[AgentId, int]:
-        return {i: int(n) for i, n in zip(self.ids, self.stale_counts.tolist(), strict=True)}
-
-    def link_drops(self) -> dict[str, dict[str, int]]:
-        return {}
 
 
 def exchanges_samples(kind: Any) -> bool:
