@@ -13,7 +13,7 @@ from tests.helpers import ROOT, SCENARIOS
 
 @pytest.mark.parametrize("path", [SCENARIOS / "consensus_switching.toml", ROOT / "examples" / "dfj" / "dfj_4agents.toml",
                                   SCENARIOS / "formation_stopgo.toml", SCENARIOS / "arm_switch_1s.toml",
-                                  ROOT / "examples" / "li2021" / "example51.toml",
+                                  ROOT / "examples" / "li2021" / "example51.toml", ROOT / "examples" / "hu2020" / "example.toml",
                                   ROOT / "examples" / "kuramoto" / "kuramoto.toml"], ids=lambda p: p.stem)
 def test_every_shipped_model_and_the_kuramoto_example_pass_check_model(path: Path) -> None:
     passed = check_model(path, duration=0.3)

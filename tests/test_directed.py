@@ -109,7 +109,7 @@ def test_the_event_clock_runs_the_stateful_dynamic_rule_exactly(tmp_path: Path) 
 
 
 def test_hu_2020s_printed_numbers_follow_from_its_graph_and_mu_at_30_percent_of_its_bound() -> None:
-    """Hu et al. 2020's example (their rule (10) is not implemented: it needs the current q_i): six
+    """Hu et al. 2020's example (its rule (10) is hu_dynamic, examples/hu2020): six
     satellites' relative dynamics on Fig. 1's digraph. From the graph: xi (w'L = 0) as printed; with the
     printed a(L) = 0.7939, mu = 0.3 x 2 a(L) / (xi_M ||L||^2) = 0.086856 (printed 0.0869) gives the printed
     theta_i = ||PBB'P|| = 87.3971 and, with sigma_i = 0.979, the printed delta_i = xi_i sigma_i / theta_i;

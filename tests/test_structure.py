@@ -87,8 +87,7 @@ REACHING_IN = {
     ("models/average/model.py", "etswarm.models.consensus.literature_rules"),  # ... time_decay, whose conditions it checks
     ("models/average/held_rules.py", "etswarm.models.consensus.literature_rules"),  # the held DFJ variants: the rule kit
     ("models/average/held_rules.py", "etswarm.models.consensus.triggers"),  # ... and the estimate rule they are
-    ("models/average/held_rules.py", "etswarm.models.consensus.conditions"),  # the theorems' conditions, of the rule kit
-    ("models/average/exchange.py", "etswarm.models.consensus.conditions"),
+    ("models/average/exchange.py", "etswarm.models.consensus.conditions"),  # lambda_n of the Laplacian
     ("models/average/model.py", "etswarm.models.consensus.conditions"),
     # the directed model is the linear one on a digraph: the same follower bank, [dynamics] and [trigger]
     # tables, continuous / periodic rules, theorem conditions and rounding of designed numbers
@@ -97,7 +96,6 @@ REACHING_IN = {
     ("models/directed/model.py", "etswarm.models.consensus.triggers"),
     ("models/directed/model.py", "etswarm.models.consensus.conditions"),
     ("models/directed/model.py", "etswarm.models.consensus.design"),
-    ("models/directed/rules.py", "etswarm.models.consensus.conditions"),
 }
 
 

@@ -38,12 +38,13 @@ from etswarm.agent.bank import Wiring
 from etswarm.agent.exchange import HEARTBEAT, INITIAL, SAMPLE, TRIGGER, SampleExchange
 from etswarm.agent.publishing import consecutive
 from etswarm.contracts import fields as f
+from etswarm.contracts.conditions import Condition, below, between
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.messages import Broadcast
 from etswarm.contracts.rows import Rows, take_rows
 from etswarm.contracts.sampling import row_squares
 from etswarm.contracts.topology import AgentId
-from etswarm.models.consensus.conditions import Condition, below, between, laplacian_spectrum
+from etswarm.models.consensus.conditions import laplacian_spectrum
 
 if TYPE_CHECKING:
     from etswarm.contracts.scenario import Scenario

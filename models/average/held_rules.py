@@ -23,9 +23,9 @@ import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from etswarm.contracts.conditions import Condition, below, between
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.topology import AgentId
-from etswarm.models.consensus.conditions import Condition, below, between
 from etswarm.models.consensus.literature_rules import POSITIVE, UNIT, Table, _per_agent, _required, _Rule
 from etswarm.models.consensus.triggers import EstimateTrigger
 

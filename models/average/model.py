@@ -8,7 +8,7 @@ model-based estimate is the held one). The state may have any dimension.
 Its table: [trigger], any rule of models/consensus/triggers.py and the single-integrator rules of this
 package: the papers' `dfj` and `meng_chen`, which exchange state samples (models/average/exchange.py),
 and the held variants `dfj_held` and `self_triggered_held` (models/average/held_rules.py). Rules with
-theorems give their conditions (models/average/conditions.py): broken ones are warned about, recorded in
+theorems give their conditions (contracts/conditions.py): broken ones are warned about, recorded in
 results.json (trigger.conditions), and refused with `strict = true`.
 """
 from __future__ import annotations
@@ -20,13 +20,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from etswarm.agent.bank import BankAgent
+from etswarm.contracts.conditions import Condition, strict_problems
+from etswarm.contracts.conditions import warnings as condition_warnings
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.topology import AgentId, Graph
 from etswarm.models.average.exchange import DfjRule, ExchangeBank, MengChenRule, exchanges_samples
 from etswarm.models.average.held_rules import DfjHeldRule, SelfTriggeredHeldRule
 from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
-from etswarm.models.consensus.conditions import Condition, laplacian_spectrum, strict_problems, yang_time_decay
-from etswarm.models.consensus.conditions import warnings as condition_warnings
+from etswarm.models.consensus.conditions import laplacian_spectrum, yang_time_decay
 from etswarm.models.consensus.literature_rules import TimeDecayRule
 from etswarm.models.consensus.model import TriggerSpec, follower_bank, parse_trigger
 from etswarm.models.consensus.triggers import RULES, RuleType, needs_degrees

@@ -13,12 +13,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from etswarm.contracts import fields as f
+from etswarm.contracts.conditions import Condition, strict_problems
+from etswarm.contracts.conditions import warnings as condition_warnings
 from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.contracts.plugins import PluginError
 from etswarm.contracts.topology import AgentId
 from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
-from etswarm.models.consensus.conditions import Condition, closed_loop_rate, strict_problems, yang_time_decay
-from etswarm.models.consensus.conditions import warnings as condition_warnings
+from etswarm.models.consensus.conditions import closed_loop_rate, yang_time_decay
 from etswarm.models.consensus.literature_rules import TimeDecayRule
 from etswarm.models.consensus.triggers import RULES, THRESHOLDS, EstimateSpec, RuleType, holds_estimates, needs_degrees, rule_type
 from etswarm.plant.linear import LinearPlant

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from etswarm.contracts import fields as f
+from etswarm.contracts.conditions import Condition, below
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.topology import AgentId
-from etswarm.models.consensus.conditions import Condition, below
 
 if TYPE_CHECKING:
     from etswarm.models.directed.model import DirectedDesign
@@ -45,7 +45,7 @@ def _number(table: Table, key: str, rule: str, out: list[Problem], checks: dict[
     return value
 
 
-def _per_agent(table: Table, key: str, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], rule: str,
+def per_agent(table: Table, key: str, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], rule: str,
                out: list[Problem], checks: dict[str, Any]) -> dict[AgentId, float | None]:
     """`key` for every agent: [trigger] key, overridden by [trigger.agents.ID] key; missing somewhere: a problem."""
     common = f.number(table, key, "trigger", out, default=None, **checks)
@@ -145,10 +145,10 @@ class LiDynamicRule(LiStaticRule):
 
     def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> dict[str, Any]:
         spec = super().parse(table, agents, followers, out)
-        spec["chi"] = _per_agent(table, "chi", agents, followers, self.name, out, POSITIVE)
-        spec["xi"] = _per_agent(table, "xi", agents, followers, self.name, out, NON_NEGATIVE)
-        spec["theta"] = _per_agent(table, "theta", agents, followers, self.name, out, POSITIVE)
-        spec["eta0"] = _per_agent(table, "eta0", agents, followers, self.name, out, POSITIVE)
+        spec["chi"] = per_agent(table, "chi", agents, followers, self.name, out, POSITIVE)
+        spec["xi"] = per_agent(table, "xi", agents, followers, self.name, out, NON_NEGATIVE)
+        spec["theta"] = per_agent(table, "theta", agents, followers, self.name, out, POSITIVE)
+        spec["eta0"] = per_agent(table, "eta0", agents, followers, self.name, out, POSITIVE)
         return spec
 
     def params(self, spec: dict[str, Any], agent: AgentId, design: DirectedDesign) -> dict[str, Any]:
@@ -167,9 +167,9 @@ class LiDynamicRule(LiStaticRule):
         out = [_strongly_connected(design),
                Condition("trigger.alpha_star", spec["alpha_star"], f"> max xi_i ||L||^2 = {xi_max:g} x {norm2:.6g} = {xi_max * norm2:.6g}",
                          bool(spec["alpha_star"] > xi_max * norm2), theorem)]
-        for i in _distinct(spec, ("chi", "xi", "theta")):
+        for i in distinct_agents(spec, ("chi", "xi", "theta")):
             need = (xi_max - spec["xi"][i]) / spec["chi"][i]
-            out.append(Condition(_name(spec, "theta", i), spec["theta"][i], f"> (max xi - xi_i) / chi_i = {need:.6g}",
+            out.append(Condition(value_name(spec, "theta", i), spec["theta"][i], f"> (max xi - xi_i) / chi_i = {need:.6g}",
                                  bool(spec["theta"][i] > need), theorem))
             step = design.dt * (spec["chi"][i] + spec["xi"][i] / spec["theta"][i])
             out.append(below(f"dt (chi_i + xi_i / theta_i) of agent {i}", step, 1.0,
@@ -182,7 +182,7 @@ def _strongly_connected(design: DirectedDesign) -> Condition:
                      design.strongly_connected, "Li et al. 2021 (a strongly connected digraph)")
 
 
-def _distinct(spec: dict[str, Any], keys: tuple[str, ...]) -> list[AgentId]:
+def distinct_agents(spec: dict[str, Any], keys: tuple[str, ...]) -> list[AgentId]:
     """One agent per distinct combination of its per-agent values: one condition line each, not one per agent."""
     seen: dict[tuple[float, ...], AgentId] = {}
     for i in sorted(spec[keys[0]]):
@@ -190,7 +190,7 @@ def _distinct(spec: dict[str, Any], keys: tuple[str, ...]) -> list[AgentId]:
     return sorted(seen.values())
 
 
-def _name(spec: dict[str, Any], key: str, agent: AgentId) -> str:
+def value_name(spec: dict[str, Any], key: str, agent: AgentId) -> str:
     values = spec[key]
     return f"trigger.{key}" if len(set(values.values())) == 1 else f"{key} of agent {agent}"
 
