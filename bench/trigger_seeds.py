@@ -39,7 +39,11 @@ continuous broadcast, IAE relative to continuous broadcast's on the same seed.
   A + c lambda_i BK is Hurwitz (etswarm checks it per seed); dt = 1 ms, 20 s. Theorem points: yang with
   c1 = 0.1, alpha half the rate -max Re eig(Pi) (Theorem 1); li_dynamic with xi = chi = theta = eta0 = 1,
   eps = 1, alpha* = 2 ||L||^2 (the printable part of the chain: alpha* > max xi ||L||^2); li_static with
-  eps = 1, alpha* = 2 ||L||^2. The error is the distance to the w-weighted mean (w'L = 0).
+  eps = 1, alpha* = 2 ||L||^2; hu_dynamic and hu_static with their Theorem 1's own gain K = mu B'P (mu at 30%
+  of its bound 2 a(L) / (xi_M ||L||^2), a(L) of Lemma 3, as in Hu et al.'s example; the only rules here not on
+  the family's gain), theta_i = ||PBB'P||, sigma_i = 0.9 and their example's beta_i = 0.004, pi_i = 0.002,
+  eta_i(0) = 1; they sense their in-neighbours' states by a state sample at every sample (counted apart).
+  The error is the distance to the w-weighted mean (w'L = 0).
 """
 from __future__ import annotations
 
@@ -183,12 +187,15 @@ def leader_keys(rule: str, data: dict[str, Any], value: float | None) -> dict[st
 
 
 # -- directed: Yang 2016 and Li 2021 over seeds ------------------------------------------------------------
-DIRECTED_RULES = ("yang", "li_dynamic", "li_static")
+DIRECTED_RULES = ("yang", "li_dynamic", "li_static", "hu_dynamic", "hu_static")
 DIRECTED_GRIDS: dict[str, tuple[str, list[float]]] = {
     "yang": ("c1", [0.003, 0.01, 0.03, 0.1, 0.3, 1.0]),
     "li_dynamic": ("eps", [0.03, 0.1, 0.3, 1.0, 3.0, 10.0]),  # times ||L||^2 / alpha*: sigma = eps / alpha*
     "li_static": ("eps", [0.03, 0.1, 0.3, 1.0, 3.0, 10.0]),
+    "hu_dynamic": ("sigma", [0.1, 0.3, 0.9, 3.0, 10.0, 30.0]),  # sigma_i < 1 is Theorem 1's
+    "hu_static": ("sigma", [0.1, 0.3, 0.9, 3.0, 10.0, 30.0]),
 }
+HU_MU_SHARE = 0.3  # mu at this share of Theorem 1's bound 2 a(L) / (xi_M ||L||^2), as Hu et al.'s example
 OSCILLATOR = {"A": [[0.0, 1.0], [-1.0, 0.0]], "B": [[1.0], [1.0]]}
 DIRECTED_DURATION = 20.0  # s: continuous broadcast reaches 1% at 8-10 s on these digraphs
 
@@ -238,7 +245,28 @@ def directed_numbers(data: dict[str, Any]) -> tuple[float, float]:
     return design.rate, design.norm_L ** 2
 
 
+def directed_gains(rule: str, data: dict[str, Any]) -> dict[str, Any] | None:
+    """Hu et al.'s rules with their Theorem 1's gain, K = mu B'P, mu at HU_MU_SHARE of its bound (a(L) of Lemma 3);
+    None: the family's gain."""
+    if not rule.startswith("hu_"):
+        return None
+    s = parse({**data, "gains": {"mu": 1e-6}, "trigger": {"rule": "continuous"}}, "numbers")
+    design = s.model.design(s)
+    assert design.hu is not None and design.weights is not None
+    bound = 2.0 * design.hu.a / (float(design.weights.max()) * design.norm_L ** 2)
+    return {"mu": round(HU_MU_SHARE * bound, 6)}
+
+
 def directed_keys(rule: str, data: dict[str, Any], value: float | None) -> dict[str, Any] | None:
+    if rule.startswith("hu_"):  # Theorem 1: theta_i = ||PBB'P|| of the design, sigma_i = 0.9; Hu et al.'s beta_i, pi_i
+        gains = directed_gains(rule, data)
+        s = parse({**data, "gains": gains, "trigger": {"rule": "continuous"}}, "numbers")
+        hu = s.model.design(s).hu
+        assert hu is not None
+        keys = {"sigma": 0.9 if value is None else value, "theta": hu.PBBP}
+        if rule == "hu_dynamic":
+            keys.update(beta=0.004, pi=0.002, eta0=1.0)
+        return keys
     rate, norm2 = directed_numbers(data)
     if rule == "yang":
         return {"c1": 0.1 if value is None else value, "alpha": 0.5 * rate}
@@ -258,7 +286,7 @@ FAMILIES: dict[str, dict[str, Any]] = {
                 "per_seed": ("meng_chen", "time_decay", "dfj", "dfj_held")},
     "leader": {"rules": LEADER_RULES, "grids": LEADER_GRIDS, "problem": leader_problem, "keys": leader_keys, "per_seed": ("time_decay",)},
     "directed": {"rules": DIRECTED_RULES, "grids": DIRECTED_GRIDS, "problem": directed_problem, "keys": directed_keys,
-                 "per_seed": DIRECTED_RULES},
+                 "per_seed": DIRECTED_RULES, "gains": directed_gains},
 }
 
 
@@ -266,6 +294,9 @@ def one(job: tuple[str, int, str, str, float | None, dict[str, Any]]) -> dict[st
     family, seed, rule, column, value, keys = job
     data = FAMILIES[family]["problem"](seed)
     data["trigger"] = {"rule": rule, **keys}
+    gains = FAMILIES[family].get("gains", lambda _rule, _data: None)(rule, data)
+    if gains is not None:  # a rule whose theorem designs its own gain
+        data["gains"] = gains
     with tempfile.TemporaryDirectory() as tmp:
         r, _ = execute(run_options(engine="inprocess", quiet=True, trace="csv"), parse(data, f"seed{seed}"), Path(tmp))
         with open(Path(tmp) / "trace.csv", newline="") as fh:

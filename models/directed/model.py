@@ -206,7 +206,7 @@ class DirectedConsensus(LinearParts):
         else:  # Hu et al. 2020 Theorem 1: K = mu B'P, P of PA + A'P - alpha' PBB'P + I = 0
             assert p.mu is not None
             K_bank = np.zeros((p.B.shape[1], p.A.shape[0]))
-            lemma3 = lemma3_a(L, weights) if weights is not None and strongly and bool((weights > 0).all()) else None
+            lemma3 = significant(lemma3_a(L, weights)) if weights is not None and strongly and bool((weights > 0).all()) else None
             a = p.a_L if p.a_L is not None else lemma3
             if a is not None and weights is not None:
                 alpha_prime = 2.0 * p.mu * a - p.mu**2 * float(weights.max()) * norm_L**2
@@ -215,7 +215,7 @@ class DirectedConsensus(LinearParts):
                     P = theorem1_riccati(p.A, p.B, alpha_prime)
                     K_bank = machine_independent(p.mu * p.B.T @ P)  # u_i = K_bank sum_j a_ij (x_j - x_i), as the banks' z
                     PBBP = significant(float(np.linalg.norm(P @ p.B @ p.B.T @ P, 2)))
-                hu = HuGain(p.mu, a, None if lemma3 is None else significant(lemma3), alpha_prime, PBBP)
+                hu = HuGain(p.mu, a, lemma3, alpha_prime, PBBP)
         rate = closed_loop_rate(p.A, p.B @ K_bank, nonzero) if len(nonzero) else 0.0
         return DirectedDesign(K_bank, L, eig, weights, norm_L, strongly, rate, s.dt, tuple(s.followers), hu)
 
