@@ -48,8 +48,9 @@ LINEAR = {"consensus_fixed": ROOT / "scenarios" / "consensus_fixed.toml", "conse
           "containment": ROOT / "scenarios" / "containment.toml"}
 SINGLE = {"dfj_4agents": ROOT / "examples" / "dfj" / "dfj_4agents.toml", "random10": ROOT / "examples" / "dfj" / "random10.toml"}
 # the directed papers' examples (model directed_consensus), for the Zeno check at the papers' own parameters
-DIRECTED = {"yang2016": ROOT / "examples" / "yang2016" / "example.toml", "li2021": ROOT / "examples" / "li2021" / "example51.toml"}
-DIRECTED_ZENO = {"yang2016": ("yang",), "li2021": ("li_dynamic", "li_static")}
+DIRECTED = {"yang2016": ROOT / "examples" / "yang2016" / "example.toml", "li2021": ROOT / "examples" / "li2021" / "example51.toml",
+            "hu2020": ROOT / "examples" / "hu2020" / "example.toml"}
+DIRECTED_ZENO = {"yang2016": ("yang",), "li2021": ("li_dynamic", "li_static"), "hu2020": ("hu_dynamic", "hu_static")}
 # rule -> (the swept key, the fixed keys, the grid's range, log spaced); continuous is the reference
 GRID: dict[str, tuple[str, dict[str, Any], tuple[float, float]]] = {
     "estimate": ("c", {}, (1e-3, 1.0)),
@@ -123,13 +124,13 @@ def main() -> int:
     ap.add_argument("--replot", action="store_true", help="redraw the plots from bench/triggers.json without running")
     ap.add_argument("--zeno", action="store_true",
                     help="instead of the grid: each rule's smallest inter-event interval as dt is halved three times (bench/triggers_zeno.json)")
-    ap.add_argument("--scenarios", default=",".join([*LINEAR, *SINGLE]))
+    ap.add_argument("--scenarios", default=None, help=f"default {','.join([*LINEAR, *SINGLE])} (--zeno: {','.join([*SINGLE, *DIRECTED])})")
     args = ap.parse_args()
-    names = args.scenarios.split(",")
+    names = args.scenarios.split(",") if args.scenarios else [*LINEAR, *SINGLE, *(DIRECTED if args.zeno else ())]
     if args.distributed:
         return check_distributed(names)
     if args.zeno:
-        return zeno([n for n in names if n in SINGLE] + list(DIRECTED), executor_named(args.executor, args.jobs))
+        return zeno([n for n in names if n in SINGLE or n in DIRECTED], executor_named(args.executor, args.jobs))
     if args.replot:
         return replot(names, args.plots or ROOT / "docs" / "img")
     jobs: list[tuple[str, str, dict[str, Any], str | None, float | None, dict[str, Any]]] = []
@@ -287,8 +288,8 @@ def zeno(names: list[str], executor: Any) -> int:
             for k in range(4):
                 jobs.append((name, rule, base / 2**k, scenario))
     rows = ordered_map(executor, zeno_one, jobs)
-    print("| scenario | rule | parameters | min interval ms at dt = 1, 1/2, 1/4, 1/8 ms | events at each dt | state samples at dt |")
-    print("|---|---|---|---|---|---|")
+    print("| scenario | rule | parameters | dt ms | min interval ms at dt, dt/2, dt/4, dt/8 | events at each dt | state samples at dt |")
+    print("|---|---|---|---|---|---|---|")
     for name in names:
         for rule in DIRECTED_ZENO.get(name, tuple(ZENO_POINTS)):
             mine = [r for r in rows if r["scenario"] == name and r["rule"] == rule]
@@ -296,8 +297,10 @@ def zeno(names: list[str], executor: Any) -> int:
             events = ", ".join(str(r["events"]) for r in mine)
             params = ("the paper's" if name in DIRECTED else
                       ", ".join(f"{k} = {v:g}" for k, v in ZENO_POINTS[rule].items()))
-            print(f"| {name} | {rule} | {params} | {lows} | {events} | {mine[0]['state_samples']} |")
-    (ROOT / "bench" / "triggers_zeno.json").write_text(json.dumps(rows, indent=1) + "\n")
+            print(f"| {name} | {rule} | {params} | {1000 * mine[0]['dt']:g} | {lows} | {events} | {mine[0]['state_samples']} |")
+    stored = ROOT / "bench" / "triggers_zeno.json"  # the rows of scenarios not run this time are kept
+    kept = [r for r in json.loads(stored.read_text()) if r["scenario"] not in names] if stored.exists() else []
+    stored.write_text(json.dumps(kept + rows, indent=1) + "\n")
     return 0
 
 
