@@ -1,4 +1,5 @@
-"""The bank of the rules that exchange state samples (models/average/exchange.py), driven by hand."""
+"""The banks of the rules that exchange state samples (agent/exchange.py: models/average/exchange.py,
+models/directed/sensed.py), driven by hand."""
 from __future__ import annotations
 
 import numpy as np
@@ -87,3 +88,51 @@ def test_a_switching_graph_is_refused_by_the_bank() -> None:
     bank.sense(0, {1: np.zeros(1)}, {}, Wiring("G", ((),), (frozenset({2}),)))
     with pytest.raises(ValueError, match="the graph switched at sample 1"):
         bank.sense(1, {1: np.zeros(1)}, {}, Wiring("H", ((),), (frozenset({2, 3}),)))
+
+
+def test_hu_2020s_sensed_bank_by_hand() -> None:
+    """models/directed/sensed.py: agent 1 hears agent 2 (n = m = 1, K = 2): q_1 = x_2 - x_1 from the newest
+    sample, u_1 = K q_1(t_k), the first event at t = 0 from the initial broadcasts, the test (10) one sample
+    after its check, eta_1 stepped after the decision, and an event announced with q_1(t_k)."""
+    from etswarm.models.directed.sensed import HuTest, SensedBank
+
+    bank = SensedBank((1,), [HuTest(delta=0.5, pi=1.0, beta=2.0, theta=4.0, eta0=0.1, dt=0.1)], np.array([[2.0]]))
+    w = Wiring("G", ((),), (frozenset({2}),))
+    assert [(b.kind, b.seq) for b in bank.sense(0, {1: np.array([1.0])}, {}, w)] == [("initial", 0)]
+    assert bank.receive([Delivery(1, 0, Broadcast(2, 0, 0, "initial", np.array([3.0])))]) == 1
+    assert bank.control()[1].tolist() == [4.0]  # K q_1(0) = 2 (3 - 1)
+    # sample 1 decides the check of 0: the first event, no announcement; eta = 0.1 + 0.1 (-0.2 + 4 (0.5 * 4 - 0))
+    assert [(b.kind, b.state.tolist()) for b in bank.sense(1, {1: np.array([1.5])}, {}, w)] == [("sample", [1.5])]
+    assert bank.eta.tolist() == pytest.approx([0.1 + 0.1 * (-0.2 + 4.0 * 2.0)])
+    assert bank.receive([Delivery(1, 1, Broadcast(2, 1, 1, "sample", np.array([2.5])))]) == 1
+    assert bank.control()[1].tolist() == [4.0]  # held: q_1(t_0) = 2
+    # sample 2, the check of 1: q = 1, e = 2 - 1, ||e||^2 - delta ||q||^2 - pi eta = 1 - 0.5 - 0.88 < 0: no event
+    eta = bank.eta[0]
+    assert [b.kind for b in bank.sense(2, {1: np.array([1.8])}, {}, w)] == ["sample"]
+    assert bank.eta.tolist() == pytest.approx([eta + 0.1 * (-2.0 * eta + 4.0 * (0.5 * 1.0 - 1.0))])
+    assert bank.receive([Delivery(1, 2, Broadcast(2, 2, 2, "sample", np.array([1.8])))]) == 1
+    # sample 3, the check of 2: q = 0, e = 2: 4 - 0 - eta >= 0 fires; u_1 = K q_1(t_2) = 0; eta's step takes e = 0
+    eta = bank.eta[0]
+    sent = bank.sense(3, {1: np.array([1.8])}, {}, w)
+    assert [(b.kind, b.seq, b.state.tolist()) for b in sent] == [("trigger", 3, [0.0]), ("sample", 4, [1.8])]
+    assert bank.control()[1].tolist() == [0.0]
+    assert bank.eta.tolist() == pytest.approx([eta + 0.1 * (-2.0 * eta + 0.0)])
+    # at rest (e = 0, q = 0) it does not fire, however small eta becomes
+    assert [b.kind for b in bank.sense(4, {1: np.array([1.8])}, {}, w)] == ["sample"]
+
+
+def test_a_sensed_bank_of_several_agents_is_its_agents_one_by_one() -> None:
+    from etswarm.models.directed.sensed import HuTest, SensedBank
+
+    def banks(sizes: list[int]) -> list[SensedBank]:
+        out, at = [], 0
+        for size in sizes:
+            ids = IDS[at:at + size]
+            out.append(SensedBank(ids, [HuTest(0.02 * i, 0.5, 0.3, 2.0, 0.05, DT) for i in ids], np.array([[0.8, 0.0], [0.0, 0.6]])))
+            at += size
+        return out
+
+    reference = drive(banks([1, 1, 1, 1]), 200, seed=5)
+    assert {kind for _k, sent, _u in reference for _i, _q, kind, _x in sent} == {"initial", "trigger", "sample"}
+    for split in ([4], [2, 2], [1, 3]):
+        assert drive(banks(split), 200, seed=5) == reference
