@@ -294,7 +294,8 @@ def one(job: tuple[str, int, str, str, float | None, dict[str, Any]]) -> dict[st
     family, seed, rule, column, value, keys = job
     data = FAMILIES[family]["problem"](seed)
     data["trigger"] = {"rule": rule, **keys}
-    gains = FAMILIES[family].get("gains", lambda _rule, _data: None)(rule, data)
+    owner = column.removeprefix("reference:") if column.startswith("reference:") else rule  # continuous on a rule's own gain
+    gains = FAMILIES[family].get("gains", lambda _rule, _data: None)(owner, data)
     if gains is not None:  # a rule whose theorem designs its own gain
         data["gains"] = gains
     with tempfile.TemporaryDirectory() as tmp:
@@ -343,6 +344,8 @@ def main() -> int:
         data = fam["problem"](seed)
         jobs.append((args.family, seed, "continuous", "reference", None, {}))
         for rule in rules:
+            if fam.get("gains", lambda _rule, _data: None)(rule, data) is not None:  # continuous broadcast on the rule's own gain
+                jobs.append((args.family, seed, "continuous", f"reference:{rule}", None, {}))
             point = fam["keys"](rule, data, None)
             if point is not None and seed in test:
                 jobs.append((args.family, seed, rule, "theorem", None, point))
@@ -363,10 +366,12 @@ def tables(done: list[dict[str, Any]], fam: dict[str, Any], train: list[int], te
     """The tuned value of each rule (on the training seeds) and the table of the reported seeds, printed:
     messages as counts first (median [min, max]), their share of continuous broadcast beside them."""
     rules, grids = fam["rules"], fam["grids"]
-    ref = {d["seed"]: d for d in done if d["rule"] == "continuous"}
-    for d in done:
+    ref = {d["seed"]: d for d in done if d["rule"] == "continuous" and d["column"] == "reference"}
+    own = {(d["seed"], d["column"].removeprefix("reference:")): d for d in done if d["column"].startswith("reference:")}
+    for d in done:  # IAE against continuous broadcast on the same gain: the family's, or the rule's own
+        base = own.get((d["seed"], d["rule"]), ref[d["seed"]]) if d["rule"] != "continuous" else d
         d["share"] = d["messages"] / d["continuous"]
-        d["iae_ratio"] = d["iae"] / ref[d["seed"]]["iae"] if ref[d["seed"]]["iae"] > 0 else math.nan
+        d["iae_ratio"] = d["iae"] / base["iae"] if base["iae"] > 0 else math.nan
     chosen: dict[str, float | None] = {}
     for rule in rules:
         best: tuple[float, float] | None = None
@@ -381,6 +386,13 @@ def tables(done: list[dict[str, Any]], fam: dict[str, Any], train: list[int], te
     print(f"\n{len(test)} reported seeds ({test[0]}..{test[-1]}), tuned on {len(train)} (1..{train[-1]}); median [min, max]\n")
     print(f"continuous broadcast: {spread([d['messages'] for d in cont], '.0f')} messages, IAE {spread([d['iae'] for d in cont], '.3g')}, "
           f"time to 1% {spread([d['t1'] for d in cont if d['t1'] is not None], '.3g')} s\n")
+    for rule in sorted({r for _s, r in own}):
+        mine = [own[s, rule] for s in test if (s, rule) in own]
+        unreached = sum(d["t1"] is None for d in mine)
+        print(f"continuous broadcast on {rule}'s own gain: IAE {spread([d['iae'] for d in mine], '.3g')} "
+              f"({spread([d['iae'] / ref[d['seed']]['iae'] for d in mine], '.3g')} times the family gain's), time to 1% "
+              f"{spread([d['t1'] for d in mine if d['t1'] is not None], '.3g')} s" + (f" ({unreached} of {len(mine)} never)" if unreached else "")
+              + "; the rule's IAE below is against this run\n")
     print("| rule | point | parameter | messages | share of continuous | state samples (share) | IAE / continuous | time to 1% s "
           "| final error | conditions hold |")
     print("|---|---|---|---|---|---|---|---|---|---|")
