@@ -120,12 +120,19 @@ def test_sixty_seconds_of_both_rules_against_the_independent_implementation_and_
 
 def test_the_distributed_engine_gives_the_same_files_and_the_event_clock_says_why_not(tmp_path: Path,
                                                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    """With loss on every arc and a delay on one, so that the state samples the rule senses are lost and late too."""
     path = tmp_path / "hu.toml"
-    path.write_text(to_toml(scenario("hu_dynamic", 8.0)))
+    data = scenario("hu_dynamic", 8.0)
+    data["netem"] = {"loss": 0.1, "seed": 3, "links": {"4->2": {"delay": 5}}}
+    path.write_text(to_toml(data))
     for engine in ("inprocess", "distributed"):
         assert main(["run", str(path), "--engine", engine, "--out", str(tmp_path / engine), "--quiet"]) == 0
     for name in ("events.csv", "trace.csv"):
         assert (tmp_path / "distributed" / name).read_bytes() == (tmp_path / "inprocess" / name).read_bytes()
+    res = json.loads((tmp_path / "inprocess" / "results.json").read_text())
+    links = res["messages"]["per_link"]
+    assert sum(c["dropped"] for c in links.values()) > 0 and links["4->2"]["delayed"] > 0
+    assert sum(res["state_samples"].values()) == 6 * 799 and res["complete"]
     capsys.readouterr()
     assert main(["run", str(path), "--clock", "event", "--out", str(tmp_path / "event"), "--quiet"]) == 2
     assert "senses the neighbours' states through samples" in capsys.readouterr().err
