@@ -7,8 +7,10 @@ ideal network (every broadcast delivered at its sample, no delay): the true stat
 follower (on an ideal network every neighbour of j holds the same x_hat_j), the estimate trigger
 (4-20) and u = K z_hat (4-7), all as arrays over the followers, with no message, no role and no
 record. It writes each matrix product out column by column and sums z_hat over the neighbours in
-ascending id order, as the engine does (contracts/sampling.py), so the two must give the same
-broadcast counts per agent: the script checks that they do before it reports a time.
+ascending id order, as the engine does (contracts/sampling.py), and takes its matrix exponentials from
+the engine's machine-independent series (`expm_fixed`: SciPy's expm differs in the last bits between CPUs,
+and on an AVX-512 machine that moved three of consensus_fixed's 2716 decisions), so the two must give the
+same broadcast counts per agent: the script checks that they do before it reports a time.
 
 Cases: scenarios/consensus_fixed.toml (N = 4, 20 000 samples) and generated rings (`etswarm generate
 --graph ring --c 0.02 --duration 1`, 1000 samples) of the sizes asked. Each repeat runs, alternating
@@ -86,9 +88,8 @@ def plain_loop(case: dict) -> tuple[float, np.ndarray]:
 
 def prepare(path: Path) -> dict:
     """The numbers of a scenario as the engine sees them: its A, B, dt, x0, graph, the designed K, c_i."""
-    from etswarm.contracts.sampling import zoh
+    from etswarm.contracts.sampling import expm_fixed, zoh
     from etswarm.contracts.scenario import load
-    from scipy.linalg import expm
 
     s = load(path)
     if len(s.topology.graphs) != 1 or s.params.trigger.rule != "estimate":
@@ -108,7 +109,7 @@ def prepare(path: Path) -> dict:
     spec = s.params.trigger.spec
     c = np.array([d.c_certified[i] if spec.threshold == "certified" else spec.c[i] for i in followers])
     x0 = s.initial_states()
-    return {"Ad": Ad, "Bd": Bd, "phi": expm(A * s.dt), "K": np.asarray(d.K, dtype=float), "c": c, "terms": terms, "n_samples": s.n_samples,
+    return {"Ad": Ad, "Bd": Bd, "phi": expm_fixed(A * s.dt), "K": np.asarray(d.K, dtype=float), "c": c, "terms": terms, "n_samples": s.n_samples,
             "followers": followers, "x0": np.array([x0[i] for i in followers], dtype=float),
             "xl0": np.array([x0[j] for j in leaders], dtype=float).reshape(len(leaders), -1)}
 
