@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from etswarm.agent.bank import BankAgent
@@ -39,7 +39,9 @@ from etswarm.models.directed.sensed import SENSED_RULES, HuStaticRule, SensedBan
 if TYPE_CHECKING:
     from etswarm.contracts.scenario import Scenario
 
-RULES: dict[str, Callable[[], RuleType]] = {"continuous": ContinuousRule, "periodic": PeriodicRule, **DIRECTED_RULES, **SENSED_RULES}
+# (Hu et al.'s rules build a SensedBank's HuTest, not a TriggerRule of the follower bank: only bank() builds them, for a SensedBank)
+RULES: dict[str, Callable[[], RuleType]] = {"continuous": ContinuousRule, "periodic": PeriodicRule, **DIRECTED_RULES,
+                                            **cast(dict[str, Callable[[], RuleType]], SENSED_RULES)}
 ZERO = 1e-9  # |lambda| below this is the zero eigenvalue of L
 
 
@@ -154,14 +156,14 @@ class DirectedConsensus(LinearParts):
         name, g = next(iter(s.graphs.items()))
         if g.leader_edges:
             out.append(Problem(f"graphs.{name}.leader_edges", sorted(g.leader_edges), "none: leaderless consensus has no leader"))
-        if not out and self.design(s).weights is None:
+        design = self.design(s) if not out else None
+        if design is not None and design.weights is None:
             out.append(Problem(f"graphs.{name}", sorted(g.pairs()), "a directed spanning tree (some agent every other hears through "
                                                                      "a chain of arcs): without one no consensus exists"))
         p: DirectedParams = s.params
-        hu = self.design(s).hu if not out else None
-        if hu is not None and hu.alpha_prime <= 0:
-            assert self.design(s).weights is not None
-            bound = 2.0 * hu.a / (float(self.design(s).weights.max()) * self.design(s).norm_L ** 2)  # type: ignore[union-attr]
+        hu = design.hu if design is not None and not out else None
+        if hu is not None and hu.alpha_prime <= 0 and design is not None and design.weights is not None:
+            bound = 2.0 * hu.a / (float(design.weights.max()) * design.norm_L ** 2)
             out.append(Problem("gains.mu", hu.mu, f"0 < mu < 2 a(L) / (xi_M ||L||^2) = {bound:.6g} (a(L) = {hu.a:.6g}): otherwise alpha' = "
                                                   f"{hu.alpha_prime:.6g} <= 0 and Theorem 1's Riccati equation has no solution"))
         if not out and p.mu is not None and hu is None:
@@ -227,10 +229,10 @@ class DirectedConsensus(LinearParts):
         """The agents of one host: a FollowerBank of propagated broadcasts, or for Hu et al.'s rules a
         SensedBank on exchanged state samples."""
         p: DirectedParams = s.params
-        if senses_neighbours(p.trigger.kind):
+        kind = p.trigger.kind
+        if isinstance(kind, HuStaticRule):
             configs = sorted(configs, key=lambda c: int(c["id"]))
-            return SensedBank([int(c["id"]) for c in configs], [p.trigger.kind.build(c["trigger"]) for c in configs],
-                              np.array(configs[0]["K"], dtype=float))
+            return SensedBank([int(c["id"]) for c in configs], [kind.build(c["trigger"]) for c in configs], np.array(configs[0]["K"], dtype=float))
         return follower_bank(configs, p.trigger.kind, Propagator(p.A, s.dt))
 
     def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, BankAgent]:  # type: ignore[override]
