@@ -18,7 +18,7 @@ from etswarm.orchestrator.cli import main
 from scipy.linalg import expm, null_space, solve_continuous_are
 
 from examples.yang2016.test_example import in_neighbours
-from tests.helpers import to_toml
+from tests.helpers import to_toml, write
 
 HERE = Path(__file__).resolve().parent
 SCENARIO = HERE / "example.toml"
@@ -149,9 +149,7 @@ def test_the_distributed_engine_gives_the_same_files_and_the_event_clock_says_wh
 def test_bad_hu_scenarios_name_the_field(tmp_path: Path, capsys: pytest.CaptureFixture[str], change, expected: str) -> None:
     data = scenario()
     change(data)
-    path = tmp_path / "bad.toml"
-    path.write_text(to_toml(data))
-    assert main(["validate", str(path)]) == 2
+    assert main(["validate", str(write(tmp_path, data, "bad.toml"))]) == 2
     assert expected in capsys.readouterr().err
 
 
