@@ -145,6 +145,8 @@ def test_the_distributed_engine_gives_the_same_files_and_the_event_clock_says_wh
     (lambda d: d["trigger"].update(heartbeat=10), "trigger.heartbeat: 10 -- 0 for rule 'hu_dynamic'"),
     (lambda d: d["trigger"].pop("eta0"), "trigger.eta0: '<missing>' -- a positive number"),
     (lambda d: d["trigger"].update(pi=-1.0), "trigger.pi: -1.0 -- a positive number"),
+    (lambda d: d["trigger"].update(strict=True), "gains.a_L: 0.7939 -- <= a(L) of Lemma 3 = 0.713178: Hu et al. 2020 Lemma 3"),
+    (lambda d: d["trigger"].update(strict=True, sigma=1.5) or d["gains"].pop("a_L"), "trigger.sigma: 1.5 -- strictly between 0 and 1"),
 ])
 def test_bad_hu_scenarios_name_the_field(tmp_path: Path, capsys: pytest.CaptureFixture[str], change, expected: str) -> None:
     data = scenario()
