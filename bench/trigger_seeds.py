@@ -290,12 +290,18 @@ FAMILIES: dict[str, dict[str, Any]] = {
 }
 
 
+def own_gains(fam: dict[str, Any], rule: str, data: dict[str, Any]) -> dict[str, Any] | None:
+    """The [gains] a rule's theorem designs for itself in this family (None: the family's gain)."""
+    gains = fam.get("gains")
+    return None if gains is None else gains(rule, data)
+
+
 def one(job: tuple[str, int, str, str, float | None, dict[str, Any]]) -> dict[str, Any]:
     family, seed, rule, column, value, keys = job
     data = FAMILIES[family]["problem"](seed)
     data["trigger"] = {"rule": rule, **keys}
     owner = column.removeprefix("reference:") if column.startswith("reference:") else rule  # continuous on a rule's own gain
-    gains = FAMILIES[family].get("gains", lambda _rule, _data: None)(owner, data)
+    gains = own_gains(FAMILIES[family], owner, data)
     if gains is not None:  # a rule whose theorem designs its own gain
         data["gains"] = gains
     with tempfile.TemporaryDirectory() as tmp:
@@ -344,7 +350,7 @@ def main() -> int:
         data = fam["problem"](seed)
         jobs.append((args.family, seed, "continuous", "reference", None, {}))
         for rule in rules:
-            if fam.get("gains", lambda _rule, _data: None)(rule, data) is not None:  # continuous broadcast on the rule's own gain
+            if own_gains(fam, rule, data) is not None:  # continuous broadcast on the rule's own gain
                 jobs.append((args.family, seed, "continuous", f"reference:{rule}", None, {}))
             point = fam["keys"](rule, data, None)
             if point is not None and seed in test:

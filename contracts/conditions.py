@@ -28,8 +28,6 @@ class Condition:
         return {"name": self.name, "value": self.value, "bound": self.bound, "held": self.held, "theorem": self.theorem}
 
 
-
-
 def below(name: str, value: float, limit: float, theorem: str, *, strict: bool = True, label: str = "") -> Condition:
     """value < limit (or <= with strict False)."""
     held = value < limit if strict else value <= limit

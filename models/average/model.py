@@ -26,7 +26,7 @@ from etswarm.contracts.errors import Problem
 from etswarm.contracts.topology import AgentId, Graph
 from etswarm.models.average.exchange import DfjRule, ExchangeBank, MengChenRule, exchanges_samples
 from etswarm.models.average.held_rules import DfjHeldRule, SelfTriggeredHeldRule
-from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
+from etswarm.models.consensus.bank import FollowerBank, Propagator, one_agent
 from etswarm.models.consensus.conditions import laplacian_spectrum, yang_time_decay
 from etswarm.models.consensus.literature_rules import TimeDecayRule
 from etswarm.models.consensus.model import TriggerSpec, follower_bank, parse_trigger
@@ -165,8 +165,7 @@ class AverageConsensus:
         return follower_bank([{**c, "K": np.eye(n).tolist()} for c in configs], trigger.kind, Propagator(np.zeros((n, n)), s.dt))
 
     def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, BankAgent]:
-        return {int(c["id"]): FollowerAgent(bank) if isinstance(bank := self.bank(s, [c]), FollowerBank) else BankAgent(bank)
-                for c in configs}
+        return {int(c["id"]): one_agent(self.bank(s, [c])) for c in configs}
 
     def plant(self, s: Scenario) -> LinearPlant:
         n = s.state_size

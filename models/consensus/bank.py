@@ -372,6 +372,12 @@ def _columns(rows: list[list[int]]) -> list[tuple[np.ndarray, np.ndarray]]:
             for d in range(width)]
 
 
+def one_agent(bank: Any) -> BankAgent:
+    """A bank of one agent as an agent: a FollowerAgent (its estimates open to inspection) for a FollowerBank,
+    else a BankAgent (a bank of the rules that exchange state samples)."""
+    return FollowerAgent(bank) if isinstance(bank, FollowerBank) else BankAgent(bank)
+
+
 class FollowerAgent(BankAgent):
     """Follower i on its own: a FollowerBank of one agent, with what it holds open to inspection."""
 

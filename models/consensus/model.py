@@ -12,13 +12,14 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from etswarm.agent.bank import BankAgent
 from etswarm.contracts import fields as f
 from etswarm.contracts.conditions import Condition, strict_problems
 from etswarm.contracts.conditions import warnings as condition_warnings
 from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.contracts.plugins import PluginError
 from etswarm.contracts.topology import AgentId
-from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
+from etswarm.models.consensus.bank import FollowerBank, Propagator, one_agent
 from etswarm.models.consensus.conditions import closed_loop_rate, yang_time_decay
 from etswarm.models.consensus.literature_rules import TimeDecayRule
 from etswarm.models.consensus.triggers import RULES, THRESHOLDS, EstimateSpec, RuleType, holds_estimates, needs_degrees, rule_type
@@ -80,9 +81,9 @@ class LinearParts:
         return {i: {"id": i, "K": self.bank_gain(design).tolist(), "trigger": trigger.kind.params(trigger.spec, i, design),
                     "heartbeat": trigger.heartbeat} for i in s.followers}
 
-    def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, FollowerAgent]:
+    def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, BankAgent]:
         """Each follower on its own, a bank of one (the event clock runs each ahead of the plant)."""
-        return {int(c["id"]): FollowerAgent(self.bank(s, [c])) for c in configs}
+        return {int(c["id"]): one_agent(self.bank(s, [c])) for c in configs}
 
     def plant(self, s: Scenario) -> LinearPlant:
         return LinearPlant(s.params.A, s.params.B, s.dt, s.initial_states(), s.followers)

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
-from etswarm.agent.bank import BankAgent
 from etswarm.contracts import fields as f
 from etswarm.contracts.conditions import Condition, strict_problems
 from etswarm.contracts.conditions import warnings as condition_warnings
@@ -28,7 +27,7 @@ from etswarm.contracts.errors import Problem
 from etswarm.contracts.rows import take_rows
 from etswarm.contracts.sampling import row_norms
 from etswarm.contracts.topology import AgentId, Graph
-from etswarm.models.consensus.bank import FollowerAgent, FollowerBank, Propagator
+from etswarm.models.consensus.bank import FollowerBank, Propagator
 from etswarm.models.consensus.conditions import closed_loop_rate
 from etswarm.models.consensus.design import machine_independent, significant
 from etswarm.models.consensus.model import LinearParts, TriggerSpec, follower_bank, parse_dynamics, parse_trigger
@@ -234,10 +233,6 @@ class DirectedConsensus(LinearParts):
             configs = sorted(configs, key=lambda c: int(c["id"]))
             return SensedBank([int(c["id"]) for c in configs], [kind.build(c["trigger"]) for c in configs], np.array(configs[0]["K"], dtype=float))
         return follower_bank(configs, p.trigger.kind, Propagator(p.A, s.dt))
-
-    def agents(self, s: Scenario, configs: list[dict[str, Any]]) -> dict[AgentId, BankAgent]:  # type: ignore[override]
-        return {int(c["id"]): FollowerAgent(bank) if isinstance(bank := self.bank(s, [c]), FollowerBank) else BankAgent(bank)
-                for c in configs}
 
     def exchanges_state_samples(self, s: Scenario) -> bool:
         return senses_neighbours(s.params.trigger.kind)

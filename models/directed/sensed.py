@@ -182,16 +182,15 @@ class SensedBank(SampleExchange):
         q = self._q()  # the check of sample - 1: its samples arrived at its step 5
         parts: list[tuple[np.ndarray, int, np.ndarray]] = []
         q2 = row_squares(q)
-        if self.held is None:  # the check of t = 0 is the first event t_0^i = 0
-            fired, e2 = everyone, np.zeros(len(self.ids))
+        if self.held is None:  # the check of t = 0 is the first event t_0^i = 0 (announced by the initial broadcast)
+            self.held = q.copy()
+            fired, e2 = np.zeros(len(self.ids), dtype=bool), np.zeros(len(self.ids))
         else:
             e2 = row_squares(self.held - q)  # (6): e_i = q_i(t_k^i) - q_i(t_c)
             fired = (e2 > 0.0) & (e2 - self.delta * q2 - self.pi * self.eta >= 0.0)  # (10); e_i = 0 does not fire
-        after = np.where(fired, 0.0, e2)
+        after = np.where(fired, 0.0, e2)  # e_i = 0 after an event (and at the first)
         self.eta = self.eta + self.dt * (-self.beta * self.eta + self.theta * (self.delta * q2 - after))  # eta_i', one Euler step
-        if self.held is None:
-            self.held = q.copy()
-        elif fired.any():
+        if fired.any():
             held = self.held.copy()
             held[fired] = q[fired]
             self.held = held
