@@ -148,7 +148,7 @@ class AgentHost:
         broadcasts = tuple(b for a in ahead.values() if a.at == nxt for b in a.out)
         self.bus.put(keys.ahead(name), Ahead(after, name, nxt, broadcasts), "barrier")
         inputs = {i: (ahead[i].committed, np.array(ahead[i].inputs, dtype=float)) for i in sorted(moved) if ahead[i].committed >= 0}
-        predicted = {i: (ahead[i].at, ahead[i].state()) for i in sorted(moved) if 0 < ahead[i].at < n}
+        predicted = {i: (ahead[i].at, ahead[i].state()) for i in sorted(moved) if 0 < ahead[i].at < n and ahead[i].predicts}
         self._inputs.append(Inputs(after, name, inputs, predicted))
         if len(self._inputs) >= BATCH_ROUNDS:
             self.flush_inputs()

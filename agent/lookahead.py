@@ -23,6 +23,7 @@ from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from etswarm.contracts.capabilities import PredictsNoState
 from etswarm.contracts.messages import Broadcast
 from etswarm.contracts.topology import AgentId
 
@@ -46,13 +47,18 @@ class SharesParts(Protocol):
         ...
 
 
-def snapshot(obj: Any, memo: dict[int, Any]) -> Any:
+def snapshot(obj: Any, memo: dict[int, Any], light: bool | None = None) -> Any:
     """A copy of an agent or a replica that later calls cannot change. An object that declares
     `immutable_arrays = True` (it replaces its arrays, never writes into them) is copied one level of
-    containers deep, sharing the arrays (microseconds); any other is deep-copied."""
-    if not (isinstance(obj, ImmutableArrays) and obj.immutable_arrays):
-        return copy.deepcopy(obj, dict(memo))
-    return _light(obj, memo)
+    containers deep, sharing the arrays (microseconds); any other is deep-copied. `light`: that
+    declaration, when the caller has looked it up already (a Protocol check costs microseconds)."""
+    if light is None:
+        light = replaces_arrays(obj)
+    return _light(obj, memo) if light else copy.deepcopy(obj, dict(memo))
+
+
+def replaces_arrays(obj: Any) -> bool:
+    return isinstance(obj, ImmutableArrays) and bool(obj.immutable_arrays)
 
 
 def _light(obj: Any, memo: dict[int, Any]) -> Any:
@@ -82,7 +88,9 @@ class AgentAhead:
         self.samples_run = 0  # samples sensed ahead (rewinds included): the work of the event clock
         self.rewound = 0  # samples sensed again by rewinds
         self.window = WINDOW_MIN  # samples it runs ahead at most: WINDOW_GROWTH times the distance at which it moved last
+        self.predicts = not (isinstance(replica, PredictsNoState) and not replica.predicts_state)  # the plant checks its state
         self._memo = {id(v): v for obj in (agent, replica) if isinstance(obj, SharesParts) for v in obj.shared_parts()}
+        self._light = (replaces_arrays(agent), replaces_arrays(replica))  # (a copy of either is of its class)
         self._saved: list[tuple[int, Any, Any]] = []  # (sample s, agent, replica) after u(s), from `committed` on
 
     def _sense(self, k: int) -> list[Broadcast]:
@@ -93,7 +101,7 @@ class AgentAhead:
         return out
 
     def _save(self) -> None:
-        self._saved.append((self.at, snapshot(self.agent, self._memo), snapshot(self.replica, self._memo)))
+        self._saved.append((self.at, snapshot(self.agent, self._memo, self._light[0]), snapshot(self.replica, self._memo, self._light[1])))
 
     def start(self) -> list[Broadcast]:
         """Sample 0 (every follower broadcasts its initial state)."""

@@ -11,6 +11,9 @@ engine, direct data path, this machine).
    of its follower-samples to converge, so nearly every sample is a round: the case against the event clock.
 3. consensus_fixed with its thresholds scaled by 0.25 .. 4 on the event clock: cost against the
    broadcast rate.
+4. Chapter 2's arm (arm_switch_1s, 20 s, one process per agent), its sensor at every sample and
+   event-triggered (threshold 0.005 rad), both clocks interleaved.
+`--cases arm` (or fixed, rings, rate) runs only those and keeps the other cases of bench/event_clock.json.
 For every run: Zenoh messages of the run (every put of every process: inter-agent and plumbing) per
 inter-agent broadcast. Writes bench/event_clock.json, docs/img/event_clock.png and prints markdown tables.
 """
@@ -33,6 +36,8 @@ sys.path.insert(0, str(ROOT))
 from etswarm.contracts.toml_writer import dumps  # noqa: E402
 
 FIXED = ROOT / "scenarios" / "consensus_fixed.toml"
+ARM = ROOT / "scenarios" / "arm_switch_1s.toml"
+CASES = ("fixed", "rings", "rate", "arm")
 
 
 def run(path: Path, out: Path, clock: str, per_process: int) -> dict[str, Any]:
@@ -80,43 +85,76 @@ def scaled(tmp: Path, factor: float) -> Path:
     return path
 
 
+def sensor(tmp: Path, threshold: float) -> Path:
+    with open(ARM, "rb") as fh:
+        data = tomllib.load(fh)
+    data["sensing"] = {"threshold": threshold}
+    path = tmp / f"arm_{threshold:g}.toml"
+    path.write_text(dumps(data))
+    return path
+
+
+def interleaved(path: Path, tmp: Path, tag: str, repeat: int, per_process: int) -> tuple[dict[str, Any], dict[str, Any], bool]:
+    """Both clocks, alternated `repeat` times: their medians and whether every pair gave the same files."""
+    rows: dict[str, list[dict[str, Any]]] = {"virtual": [], "event": []}
+    for k in range(repeat):
+        for clock in ("virtual", "event"):
+            rows[clock].append(run(path, tmp / f"{tag}-{clock}-{k}", clock, per_process))
+    identical = all(same_files(tmp / f"{tag}-virtual-{k}", tmp / f"{tag}-event-{k}") for k in range(repeat))
+    return median_of(rows["virtual"]), median_of(rows["event"]), identical
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one run each, rings to N = 64, no 20 s ring, no N = 1024")
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--cases", default=",".join(CASES), help=f"which of {', '.join(CASES)} to run (comma-separated; default all)")
     args = parser.parse_args()
+    chosen = [c for c in args.cases.split(",") if c]
+    if not chosen or set(chosen) - set(CASES):
+        parser.error(f"--cases {args.cases!r}: expected a comma-separated subset of {', '.join(CASES)}")
     repeat = 1 if args.quick else args.repeat
     out: dict[str, Any] = {"machine": f"{platform.system()} {platform.machine()}, Python {platform.python_version()}", "cases": []}
     with tempfile.TemporaryDirectory() as t:
         tmp = Path(t)
-        # 1. consensus_fixed, both clocks, interleaved
-        rows: dict[str, list[dict[str, Any]]] = {"virtual": [], "event": []}
-        for k in range(repeat):
-            for clock in ("virtual", "event"):
-                rows[clock].append(run(FIXED, tmp / f"fixed-{clock}-{k}", clock, 1))
-        identical = all(same_files(tmp / f"fixed-virtual-{k}", tmp / f"fixed-event-{k}") for k in range(repeat))
-        lock, event = median_of(rows["virtual"]), median_of(rows["event"])
-        out["cases"].append({"case": "consensus_fixed 20 s, 1 agent per process", "lock": lock, "event": event, "identical": identical,
-                             "speedup": round(lock["run_s"] / event["run_s"], 2)})
-        # 2. rings
-        for n, seconds in ((16, 2.0), (64, 2.0)) if args.quick else ((16, 2.0), (64, 2.0), (256, 1.0)):
+        if "fixed" in chosen:  # 1. consensus_fixed, both clocks, interleaved
+            lock, event, identical = interleaved(FIXED, tmp, "fixed", repeat, 1)
+            out["cases"].append({"case": "consensus_fixed 20 s, 1 agent per process", "group": "fixed", "lock": lock, "event": event,
+                                 "identical": identical, "speedup": round(lock["run_s"] / event["run_s"], 2)})
+        for n, seconds in () if "rings" not in chosen else ((16, 2.0), (64, 2.0)) if args.quick else ((16, 2.0), (64, 2.0), (256, 1.0)):
             path = ring(tmp, n, seconds)
             lock = run(path, tmp / f"ring{n}-virtual", "virtual", 16)
             event = run(path, tmp / f"ring{n}-event", "event", 16)
-            out["cases"].append({"case": f"ring N = {n}, {seconds:g} s, 16 per process", "n": n, "lock": lock, "event": event,
+            out["cases"].append({"case": f"ring N = {n}, {seconds:g} s, 16 per process", "group": "rings", "n": n, "lock": lock, "event": event,
                                  "identical": same_files(tmp / f"ring{n}-virtual", tmp / f"ring{n}-event"),
                                  "speedup": round(lock["run_s"] / event["run_s"], 2)})
-        if not args.quick:
+        if "rings" in chosen and not args.quick:
             event = run(ring(tmp, 1024, 0.5), tmp / "ring1024-event", "event", 64)
-            out["cases"].append({"case": "ring N = 1024, 0.5 s, 64 per process (event clock only)", "n": 1024, "event": event})
-        # 3. broadcast rate
-        for factor in (0.25, 0.5, 1.0, 2.0, 4.0):
+            out["cases"].append({"case": "ring N = 1024, 0.5 s, 64 per process (event clock only)", "group": "rings", "n": 1024,
+                                 "event": event})
+        for factor in (0.25, 0.5, 1.0, 2.0, 4.0) if "rate" in chosen else ():  # 3. broadcast rate
             event = run(scaled(tmp, factor), tmp / f"rate-{factor}", "event", 1)
-            out["cases"].append({"case": f"consensus_fixed 20 s, c x {factor:g}", "factor": factor, "event": event})
-    (ROOT / "bench" / "event_clock.json").write_text(json.dumps(out, indent=2) + "\n")
+            out["cases"].append({"case": f"consensus_fixed 20 s, c x {factor:g}", "group": "rate", "factor": factor, "event": event})
+        for threshold in (0.0, 0.005) if "arm" in chosen else ():  # 4. the arm
+            lock, event, identical = interleaved(sensor(tmp, threshold), tmp, f"arm{threshold:g}", repeat, 1)
+            what = "sensor at every sample" if threshold == 0 else f"event-triggered sensor, threshold {threshold:g} rad"
+            out["cases"].append({"case": f"arm_switch_1s 20 s, {what}, 1 agent per process", "group": "arm", "threshold": threshold,
+                                 "lock": lock, "event": event, "identical": identical, "speedup": round(lock["run_s"] / event["run_s"], 2)})
+    path = ROOT / "bench" / "event_clock.json"
+    if set(chosen) != set(CASES) and path.exists():  # keep the cases not run this time
+        kept = [c for c in json.loads(path.read_text())["cases"] if c.get("group", _group(c)) not in chosen]
+        out["cases"] = sorted(kept + out["cases"], key=lambda c: CASES.index(c.get("group", _group(c))))
+        out["machine"] += f" (this run: {', '.join(chosen)})"
+    path.write_text(json.dumps(out, indent=2) + "\n")
     print_tables(out)
     plot(out, ROOT / "docs" / "img" / "event_clock.png")
     return 0
+
+
+def _group(case: dict[str, Any]) -> str:
+    """The group of a case written before cases had one."""
+    name = case["case"]
+    return "rings" if name.startswith("ring") else "rate" if "factor" in case else "arm" if name.startswith("arm") else "fixed"
 
 
 def print_tables(out: dict[str, Any]) -> None:

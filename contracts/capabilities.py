@@ -50,9 +50,19 @@ class RunsAhead(Protocol):
 
 
 @runtime_checkable
+class PredictsNoState(Protocol):
+    """A replica from local_plant for an agent whose state in the plant is not its own to predict (the
+    arm's controller: the plant's state of agent 2 is the torque agent 1 applies). `predicts_state =
+    False`: its host sends the plant no prediction for that agent and the plant checks none; the agent's
+    inputs still go to the plant."""
+
+    predicts_state: bool
+
+
+@runtime_checkable
 class LimitsEventClock(Protocol):
     def event_clock(self, s: Scenario) -> str | None:
-        """Why the event clock cannot run this scenario of a model that RunsAhead (None: it can)."""
+        """Why the event clock cannot run this scenario (None: it can, if the model RunsAhead)."""
         ...
 
 

@@ -134,15 +134,17 @@ def event_clock_problem(s: Scenario) -> str | None:
     It needs the model's optional `local_plant(s, states, agent)`, a plant over agent `agent` and the
     agents it is fed whose arithmetic per agent is the full plant's (so that an agent run ahead on it
     computes the true state bit for bit), and its `event_clock(s)` (a reason, or None) for what else it
-    needs; agents whose `control()` has no side effect; and no scripted crash, which the lock-step clock
-    places at a sample no host reaches on this one."""
+    needs (a model may give its reason without local_plant); agents whose `control()`, asked once before
+    a sample's deliveries and again after them (a rewound sample), leaves the agent as one call after
+    them would; and no scripted crash, which the lock-step clock places at a sample no host reaches on
+    this one."""
     model = s.model
-    if not isinstance(model, RunsAhead):
-        return (f"model {model.name!r} has no local_plant(): its agents cannot be run ahead of the plant exactly "
-                f"(its dynamics are nonlinear, disturbed or shared between agents); use --clock virtual")
     why = model.event_clock(s) if isinstance(model, LimitsEventClock) else None
     if why:
         return str(why)
+    if not isinstance(model, RunsAhead):
+        return (f"model {model.name!r} has no local_plant(): its agents cannot be run ahead of the plant exactly "
+                f"(their dynamics are shared between agents, or the model does not say how); use --clock virtual")
     if s.netem.crashes:
         return "netem.faults has a scripted crash: the event clock does not visit every sample, so it cannot crash at one; use --clock virtual"
     return None

@@ -83,6 +83,13 @@ CASES: dict[str, dict[str, Any]] = {
     "periodic": short("consensus_fixed", 2.0, **rule("periodic", period=25)),
     "zoh": short("consensus_fixed", 2.0, **rule("zoh", c=0.05)),
     "continuous": short("consensus_fixed", 0.5, **rule("continuous")),
+    # chapter 2's arm: its node run ahead on the arm's own step, the controller on a seat that predicts nothing
+    "arm, event-triggered sensor": short("arm_switch_1s", 2.5, sensing={"threshold": 0.002, "heartbeat": 15}),
+    "arm, every sample, lossy and late": short("arm_switch_3s", 1.5, netem={"links": {"1->2": {"loss": 0.2}, "2->1": {"delay": 2}},
+                                                                           "seed": 4}),
+    "arm, random switching, disturbed": short("arm_switch_1s", 2.5, sensing={"threshold": 0.001},
+                                              switching={"signal": "random", "min_dwell": 0.3, "max_dwell": 0.7, "seed": 2},
+                                              arm={"disturbance": {"amplitude": [0.5, 0.2], "frequency": 3.0}}),
 }
 
 
@@ -123,7 +130,8 @@ def test_the_held_dfj_rules_on_the_event_clock(tmp_path: Path) -> None:
         assert_same(tmp_path / f"{name}-lock", tmp_path / f"{name}-event")
 
 
-@pytest.mark.parametrize("case, seed", [("switching", 1), ("delay and loss", 2), ("duplication", 3), ("heartbeat", 4), ("delay", 5)])
+@pytest.mark.parametrize("case, seed", [("switching", 1), ("delay and loss", 2), ("duplication", 3), ("heartbeat", 4), ("delay", 5),
+                                        ("arm, event-triggered sensor", 6)])
 def test_the_protocol_does_not_depend_on_who_is_quicker(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, case: str, seed: int) -> None:
     """One agent per host, every message of the protocol delivered late and out of turn at random
     (order kept per publisher and key, as Zenoh keeps it): still the lock-step run."""
@@ -165,14 +173,27 @@ def test_distributed_event_clock_equals_the_lock_step_run(tmp_path: Path, name: 
 
 
 def test_models_and_faults_the_event_clock_cannot_run_exactly_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    for name in ("formation_stopgo", "arm_switch_1s"):
-        assert main(["run", str(ROOT / "scenarios" / f"{name}.toml"), "--engine", "inprocess", "--clock", "event",
-                     "--out", str(tmp_path / name), "--quiet"]) == 2
-        err = capsys.readouterr().err
-        assert "--clock" in err and "local_plant" in err and "--clock virtual" in err
+    assert main(["run", str(ROOT / "scenarios" / "formation_stopgo.toml"), "--engine", "inprocess", "--clock", "event",
+                 "--out", str(tmp_path / "formation"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--clock" in err and "true positions of the agents within delta_1 = 5" in err and "--clock virtual" in err
+    assert not (tmp_path / "formation" / "trace.csv").exists()
     crash = write(tmp_path, short("consensus_fixed", 2.0, netem={"faults": [{"kind": "crash", "agent": 2, "t": 1.0}]}))
     assert main(["run", str(crash), "--engine", "inprocess", "--clock", "event", "--out", str(tmp_path / "c"), "--quiet"]) == 2
     assert "scripted crash" in capsys.readouterr().err
+
+
+def test_the_arm_on_the_event_clock_over_zenoh_checks_the_arm_and_not_the_controllers_seat(tmp_path: Path) -> None:
+    """Two processes, the arm's node and the controller: the node's q at each of its events is checked
+    against the plant's arm bit for bit; the controller's 'state' (the torque the arm applies) is not
+    its own, and no prediction of it is sent."""
+    path = write(tmp_path, CASES["arm, event-triggered sensor"])
+    lock = run(path, tmp_path / "lock")
+    dist = run(path, tmp_path / "event", "--clock", "event", engine="distributed")
+    assert_same(tmp_path / "lock", tmp_path / "event")
+    events = lock["messages"]["per_sender"]
+    assert 0 < dist["predictions_checked"] <= events["1"] and lock["predictions_checked"] is None
+    assert dist["netem_rounds"] < 0.6 * dist["samples"]  # the quiet samples are skipped
 
 
 # -- the pure parts -------------------------------------------------------------------------------------

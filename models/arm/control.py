@@ -89,7 +89,10 @@ class FilterState:
 
 
 class ArmNode:
-    """Agent 1: the arm's sensor and actuator on the network."""
+    """Agent 1: the arm's sensor and actuator on the network. Its arrays are replaced, never written
+    into (`immutable_arrays`: the event clock's saved copies share them)."""
+
+    immutable_arrays = True
 
     def __init__(self, threshold: float = 0.0, heartbeat: int = 0) -> None:
         self.id = ARM
@@ -122,7 +125,10 @@ class ArmNode:
 
 
 class ControllerAgent:
-    """Agent 2: the output-feedback controller, fed q over the network."""
+    """Agent 2: the output-feedback controller, fed q over the network. Its arrays are replaced, never
+    written into (`immutable_arrays`)."""
+
+    immutable_arrays = True
 
     def __init__(self, g: Gains, estimates: tuple[Theta, ...], sigma: Callable[[int], int], dt: float,
                  q0: np.ndarray, p0: np.ndarray | None = None) -> None:
@@ -136,6 +142,10 @@ class ControllerAgent:
         self._seq = 0
         self._newest = Newest()
         self.stale = 0
+
+    def shared_parts(self) -> tuple[object, ...]:
+        """What never changes (gains, estimates, the switching signal): the event clock's saved copies share it."""
+        return (self.g, self.estimates, self.sigma, self.filter.g, self.filter.rate)
 
     def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
               neighbours: frozenset[AgentId], *, allow_gap: bool = False) -> list[Broadcast]:

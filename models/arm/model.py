@@ -32,7 +32,7 @@ from etswarm.contracts import fields as f
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.topology import AgentId, Graph
 from etswarm.models.arm.control import ARM, CONTROLLER, ArmNode, ControllerAgent, FilterState, Gains, desired
-from etswarm.models.arm.plant import THETA_1, THETA_1_HAT, THETA_2, THETA_2_HAT, ArmPlant
+from etswarm.models.arm.plant import THETA_1, THETA_1_HAT, THETA_2, THETA_2_HAT, ArmPlant, ArmReplica, ControllerSeat
 
 if TYPE_CHECKING:
     from etswarm.contracts.scenario import Scenario
@@ -252,6 +252,17 @@ class ArmSwitched:
                          s.record_every, s.n_samples, _tau_d(p.disturbance))
         plant.tau = np.array(s.initial_states()[CONTROLLER], dtype=float)
         return plant
+
+    def local_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agent: AgentId) -> ArmReplica | ControllerSeat:
+        """The event clock's replica of `agent` from the plant's states at sample 0 (runtime/event_clock.py):
+        the arm itself under its node's torque for agent 1 (the plant's step, bit for bit), a seat that
+        integrates nothing for the controller, which senses only what the network brings it."""
+        p: ArmParams = s.params
+        if agent == CONTROLLER:
+            return ControllerSeat(states[CONTROLLER])
+        q0 = states[ARM]
+        return ArmReplica(s.dt, q0, p.qdot0, THETAS, self.signal(s), p.substeps, desired, FilterState(p.gains, desired(0.0)[0] - q0, p.p0),
+                          p.gains.a, p.transient, s.record_every, s.n_samples, _tau_d(p.disturbance))
 
     def metric(self, s: Scenario) -> ArmMetric:
         return ArmMetric(s.dt)

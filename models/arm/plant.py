@@ -168,19 +168,23 @@ class ArmPlant:
             self.jumps.append({"t": k * self.dt, "before": before, "after": after, "ratio": after / before if before > 0 else 1.0})
 
     def step(self, inputs: Mapping[int, np.ndarray]) -> None:
+        t = self.sample * self.dt
+        e = self._desired(t)[0] - self.x[:2]
+        self._move(inputs)
+        self._peaks(self.tau, self.peak_tau, self.peak_tau_at, self.peak_tau_value)
+        self._peaks(e, self.peak_e, self.peak_e_at, self.peak_e_value)
+        self.shadow.step(t, e, self.dt)
+        self._measure()
+
+    def _move(self, inputs: Mapping[int, np.ndarray]) -> None:
+        """x over one sample (2-1), the torque of agent 1 held, the parameters of the active subsystem."""
         if 1 not in inputs:
             raise ValueError(f"plant at sample {self.sample}: no torque from the arm's node (agent 1)")
         self.tau = np.asarray(inputs[1], dtype=float).reshape(2)
-        t = self.sample * self.dt
-        e = self._desired(t)[0] - self.x[:2]
-        self._peaks(self.tau, self.peak_tau, self.peak_tau_at, self.peak_tau_value)
-        self._peaks(e, self.peak_e, self.peak_e_at, self.peak_e_value)
-        self.x = rk4_step(self.f[self.sigma(self.sample)], t, self.x, self.tau, self.dt, self.substeps)
-        self.shadow.step(t, e, self.dt)
+        self.x = rk4_step(self.f[self.sigma(self.sample)], self.sample * self.dt, self.x, self.tau, self.dt, self.substeps)
         self.sample += 1
         if not np.all(np.isfinite(self.x)):
             raise ValueError(f"the arm's state left the floating-point range at t = {self.sample * self.dt:g} s")
-        self._measure()
 
     def _peaks(self, v: np.ndarray, peak: np.ndarray, at: np.ndarray, value: np.ndarray) -> None:
         higher = np.abs(v) > peak
@@ -207,3 +211,46 @@ class ArmPlant:
                 "peaks": {"tau": self._peak_json(self.peak_tau_value, self.peak_tau_at),  # every sample, not only the recorded ones
                           "error": self._peak_json(self.peak_e_value, self.peak_e_at)},
                 "left_D": self.left_d, "violations": [], "summary": summary}
+
+
+class ArmReplica(ArmPlant):
+    """The event clock's replica of the arm's node (agent 1, runtime/event_clock.py): the plant's own
+    step of x (2-1) under the torque the node applies, without what the plant measures on the way (the
+    tracking error, V of (2-33) on its shadow filter: none of it feeds back into x). So the node run
+    ahead on it senses q as the plant has it, bit for bit, and the plant checks it at every event.
+    Its step replaces x and tau, never writes into them (`immutable_arrays`)."""
+
+    immutable_arrays = True
+
+    def step(self, inputs: Mapping[int, np.ndarray]) -> None:
+        self._move(inputs)
+
+    def state(self, agent: int) -> np.ndarray:
+        if agent != 1:
+            raise ValueError(f"the arm's replica holds the arm's node (agent 1), not agent {agent}")
+        return self.x[:2].copy()
+
+    def shared_parts(self) -> tuple[Any, ...]:
+        """What never changes (the subsystems' right-hand sides, the switching signal): a saved copy shares it."""
+        return (self.f, self.sigma, self.thetas, self._desired, self.shadow)
+
+
+class ControllerSeat:
+    """The event clock's replica for the controller (agent 2): the plant integrates nothing of its own
+    (its input is ignored) and the controller reads nothing from it; what it senses, q, comes over the
+    network. The plant's state of agent 2 is the torque the arm applies, which agent 1 sets, so this
+    replica predicts no state (`predicts_state = False`) and the plant checks none for agent 2."""
+
+    predicts_state = False
+    immutable_arrays = True
+
+    def __init__(self, tau: np.ndarray) -> None:
+        self._tau = np.array(tau, dtype=float).reshape(2)
+
+    def step(self, inputs: Mapping[int, np.ndarray]) -> None:
+        pass
+
+    def state(self, agent: int) -> np.ndarray:
+        if agent != 2:
+            raise ValueError(f"the controller's seat holds agent 2, not agent {agent}")
+        return self._tau

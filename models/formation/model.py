@@ -130,6 +130,14 @@ class FormationStopGo:
     def state_size(self, params: Any) -> int:
         return 2
 
+    def event_clock(self, s: Scenario) -> str:
+        """Why no host can run a formation agent ahead of the plant exactly (runtime/event_clock.py)."""
+        d1 = s.params.gains.delta_1
+        return (f"model 'formation_stopgo': every agent senses the true positions of the agents within delta_1 = {d1:g} at every "
+                "sample (onboard proximity sensing, Assumption 3.5, in its collision terms and in Stop-Go's V_f), so its next "
+                "sample depends on the others' true motion, not only on what reaches it over the network; a host cannot run it "
+                "ahead of the plant exactly (use --clock virtual)")
+
     def problems(self, s: Scenario) -> list[Problem]:
         p: FormationParams = s.params
         g = p.gains

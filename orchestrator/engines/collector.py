@@ -129,6 +129,7 @@ class Collector:
             "plumbing": plumbing,
             "events_source": self.events_source,
             "netem_rounds": plant.get("rounds") if clock in ("virtual", "event") else None,  # samples netem routed (broadcasts sent or deliveries due)
+            "predictions_checked": plant.get("predictions_checked") if clock == "event" else None,  # agents' states at their events, checked
         }
         out["checks"] = plant.get("checks")
         out["puts"] = control_sent + sum(int(n) for rep in self.reports.values() for n in (rep.get("published") or {}).values())

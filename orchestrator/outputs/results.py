@@ -51,6 +51,7 @@ class Results:
     plumbing: dict[str, int] = field(default_factory=dict)  # sensing, leader_feed, actuation, barrier, telemetry
     events_source: str = "tap"
     netem_rounds: int | None = None
+    predictions_checked: int | None = None  # event clock: agents' own states at their events the plant checked bit for bit
     decode_errors: int = 0
     decode_errors_by_key: dict[str, int] = field(default_factory=dict)  # key below the run root -> payloads dropped there
     wall_time_s: float = 0.0
