@@ -4,7 +4,8 @@ netem) on a third "machine", Zenoh routers between them (tests/netns.py; needs r
     .venv/bin/python bench/scale.py [--quick]
 
 1. A generated ring of 1024 followers (c = 0.02), 64 agents per process (8 processes per daemon), on
-   the lock-step (virtual) clock and on the event clock: samples/s (wall time less start-up), packets
+   the lock-step (virtual) clock and on the event clock, and with 256 and 512 per process (2 and 1 per
+   daemon) on the lock-step clock (--per-process): samples/s (wall time less start-up), packets
    and bytes per sample through each daemon machine's link (the kernel's counters of its veth: every
    Zenoh message between its site router and the hub, both ways), Zenoh puts per sample (every process),
    the largest resident memory of an agent host, of the plant and of netem.
@@ -121,14 +122,19 @@ def ring_row(res: dict[str, Any], clock: str) -> dict[str, Any]:
             "puts_per_sample": round(res["puts"] / samples, 1),
             "link_packets_per_sample": round(packets / samples, 1), "link_kb_per_sample": round(bytes_ / samples / 1024, 2),
             "link_per_daemon": res["link"], "rss_mb": {r: rss(res, r) for r in ("agent", "plant", "netem")},
-            "processes": len(res["processes"]), "daemon_rss_mb": res["daemon_rss_mb"]}
+            "processes": len(res["processes"]), "daemon_rss_mb": res["daemon_rss_mb"],
+            "cpu_s": {r: round(sum(p["cpu_s"] or 0 for p in res["processes"] if p["role"] == r), 2) for r in ("agent", "plant", "netem")}}
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="N = 256 and 50, 100 processes: a check that the script works")
-    p.add_argument("--sizes", default=None, metavar="N,N", help="start-up sizes (followers, one per process; default 100,200,400)")
+    p.add_argument("--sizes", default=None, metavar="N,N", help="start-up sizes (followers, one per process; default 100,200,400; "
+                                                                '"" for the ring only, keeping the start-up rows of bench/scale.json)')
+    p.add_argument("--per-process", default="64,256,512", metavar="K,K",
+                   help="agents per host process for the ring on the lock-step clock (the event clock runs the first); default 64,256,512")
     args = p.parse_args()
+    per_process = [int(v) for v in args.per_process.split(",") if v.strip()]
     why = Machines.unavailable()
     if why:
         raise SystemExit(f"bench/scale.py {why}")
@@ -142,13 +148,14 @@ def main() -> None:
         lab = Lab(tmp, slots=max(sizes, default=0) // 2 + 8)
         try:
             ring = generate(tmp, ring_n, duration)
-            for clock in ("virtual", "event"):
-                res = lab.run(ring, tmp / f"ring-{clock}", "--clock", clock, "--agents-per-process", "64")
-                out["ring"].append(ring_row(res, clock))
-                print(f"ring {ring_n} {clock}: {out['ring'][-1]['samples_per_s']} samples/s", flush=True)
-            a, b = (tmp / f"ring-{c}" for c in ("virtual", "event"))
-            out["ring_identical"] = all((a / f).read_bytes() == (b / f).read_bytes()
-                                        for f in ("trace.csv", "trace.npz", "events.csv") if a.joinpath(f).exists())
+            runs = [(clock, k) for k in per_process for clock in ("virtual", "event") if clock == "virtual" or k == per_process[0]]
+            for clock, k in runs:
+                res = lab.run(ring, tmp / f"ring-{clock}-{k}", "--clock", clock, "--agents-per-process", str(k))
+                out["ring"].append({**ring_row(res, clock), "agents_per_process": k})
+                print(f"ring {ring_n} {clock}, {k} per process: {out['ring'][-1]['samples_per_s']} samples/s", flush=True)
+            first = tmp / f"ring-virtual-{per_process[0]}"
+            out["ring_identical"] = all(first.joinpath(f).read_bytes() == (tmp / f"ring-{clock}-{k}" / f).read_bytes()
+                                        for clock, k in runs for f in ("trace.csv", "trace.npz", "events.csv") if first.joinpath(f).exists())
             for n in sizes:
                 if available_mb() < n * MB_PER_PROCESS:
                     out["startup"].append({"processes": n, "skipped": f"{available_mb():.0f} MB available, {n * MB_PER_PROCESS} MB wanted"})
@@ -171,14 +178,23 @@ def main() -> None:
                 print(f"start-up {n}: {res['startup_s']} s", flush=True)
         finally:
             lab.close()
-    (ROOT / "bench" / ("scale.quick.json" if args.quick else "scale.json")).write_text(json.dumps(out, indent=2) + "\n")
-    print("\n| clock | followers | processes | samples/s | run s | start-up s | puts/sample | link packets/sample | link KiB/sample | "
+    path = ROOT / "bench" / ("scale.quick.json" if args.quick else "scale.json")
+    if not sizes and path.exists():  # --sizes "": the ring only; the start-up rows of the last run that measured them stay
+        earlier = json.loads(path.read_text())
+        out["startup"] = earlier.get("startup", [])
+        out["startup_run"] = earlier.get("startup_run", "an earlier run of this script")
+    path.write_text(json.dumps(out, indent=2) + "\n")
+    print("\n| clock | followers | agents per process | processes | samples/s | run s | start-up s | puts/sample | link packets/sample | link KiB/sample | "
           "max RSS agent/plant/netem MB |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in out["ring"]:
         m = r["rss_mb"]
-        print(f"| {r['clock']} | {r['followers']} | {r['processes']} | {r['samples_per_s']} | {r['run_s']} | {r['startup_s']} | "
-              f"{r['puts_per_sample']} | {r['link_packets_per_sample']} | {r['link_kb_per_sample']} | {m['agent']}/{m['plant']}/{m['netem']} |")
+        print(f"| {r['clock']} | {r['followers']} | {r.get('agents_per_process', 64)} | {r['processes']} | {r['samples_per_s']} | {r['run_s']} | "
+              f"{r['startup_s']} | {r['puts_per_sample']} | {r['link_packets_per_sample']} | {r['link_kb_per_sample']} | "
+              f"{m['agent']}/{m['plant']}/{m['netem']} |")
+    print("\nCPU of the run's processes, start-up included (the routers' not), s: " +
+          "; ".join(f"{r['clock']} {r.get('agents_per_process', 64)} per process: " + ", ".join(f"{k} {v:g}" for k, v in r["cpu_s"].items())
+                    for r in out["ring"] if "cpu_s" in r))
     print(f"\ntrace.csv and events.csv identical on both clocks: {out['ring_identical']}")
     print("\nthe daemons' resident memory after each run, MB: " +
           ", ".join(f"{r['daemon_rss_mb']['da']}/{r['daemon_rss_mb']['db']}" for r in [*out["ring"], *out["startup"]] if "daemon_rss_mb" in r))

@@ -90,6 +90,26 @@ def _count(value: Any, where: str) -> int:
     return value
 
 
+def _counts_body(counts: Mapping[int, int]) -> dict[str, Any] | Mapping[int, int]:
+    """Counts by agent id: a map up to SMALL of them, else two integer columns (ids, counts)."""
+    if len(counts) <= SMALL:
+        return counts
+    return {"i": _int_bytes(np.fromiter(counts.keys(), dtype=np.int64, count=len(counts))),
+            "n": _int_bytes(np.fromiter(counts.values(), dtype=np.int64, count=len(counts)))}
+
+
+def _counts(msg: dict[Any, Any], key: str) -> dict[int, int]:
+    """Counts by agent id in either form of `_counts_body`: ids distinct, counts >= 0."""
+    value = msg.get(key)
+    if isinstance(value, dict) and set(value) == {"i", "n"} and not any(isinstance(k, int) for k in value):
+        where = f"field {key!r}"
+        ids = _ints(value, "i", where, None)
+        if len(np.unique(ids)) != len(ids):
+            raise DecodeError(f"{where}.i: an agent id twice in {ids.tolist()!r:.60}")
+        return dict(zip(ids.tolist(), _ints(value, "n", where, len(ids)).tolist(), strict=True))
+    return _map(msg, key, _count)
+
+
 MAX_WIDTH = 1 << 16  # the longest state or input vector a columnar map may claim
 
 
@@ -105,17 +125,17 @@ def _vecs(states: Mapping[int, np.ndarray]) -> dict[str, Any] | dict[int, list[f
             return {i: np.asarray(x, dtype=float).tolist() for i, x in states.items()}
         matrix = np.array(vectors, dtype=float)
     ids = list(states.ids) if isinstance(states, Rows) else list(states.keys())
-    return {"i": ids, "w": int(matrix.shape[1]), "v": np.ascontiguousarray(matrix, dtype="<f8").tobytes()}
+    return {"i": _int_bytes(np.asarray(ids, dtype=np.int64)), "w": int(matrix.shape[1]), "v": np.ascontiguousarray(matrix, dtype="<f8").tobytes()}
 
 
 def _vec_map(msg: dict[Any, Any], key: str) -> Mapping[int, np.ndarray]:
     """A map of vectors by agent id, in either form of `_vecs`; the columnar one decodes to Rows."""
     value = msg.get(key)
     if isinstance(value, dict) and set(value) == {"i", "w", "v"} and not any(isinstance(k, int) for k in value):
-        ids, width, data = value["i"], value["w"], value["v"]
-        if not isinstance(ids, list) or not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in ids):
-            raise DecodeError(f"field {key!r}.i: expected a list of agent ids, found {ids!r:.60}")
-        if len(set(ids)) != len(ids):
+        width, data = value["w"], value["v"]
+        column = _ints(value, "i", f"field {key!r}", None)
+        ids = column.tolist()
+        if len(np.unique(column)) != len(ids):
             raise DecodeError(f"field {key!r}.i: an agent id twice in {ids!r:.60}")
         if not isinstance(width, int) or isinstance(width, bool) or not 1 <= width <= MAX_WIDTH:
             raise DecodeError(f"field {key!r}.w: expected a vector length 1..{MAX_WIDTH}, found {width!r:.60}")
@@ -147,23 +167,23 @@ def _body(message: Message | LabMessage) -> tuple[str, dict[str, Any]]:
         if not len(message.items):
             return "bcasts", {"n": message.sample, "h": message.host, "b": []}
         c = BroadcastColumns.of(message.sample, message.items, len(message.items[0].state))
-        return "bcasts", {"n": message.sample, "h": message.host, "bc": {"s": c.senders.tolist(), "q": c.seqs.tolist(), "k": c.kinds.tolist(),
-                                                                        **_matrix(c.states)}}
+        return "bcasts", {"n": message.sample, "h": message.host, "bc": {"s": _int_bytes(c.senders), "q": _int_bytes(c.seqs),
+                                                                        "k": _int_bytes(c.kinds), **_matrix(c.states)}}
     if isinstance(message, Delivery):
         return "dlv", {"r": message.receiver, "due": message.due, **_broadcast_body(message.broadcast)}
     if isinstance(message, Sense):
         return "sense", {"n": message.sample, "x": _vecs(message.states), "L": _vecs(message.leaders)}
     if isinstance(message, Actuate):
-        return "actuate", {"n": message.sample, "h": message.host, "u": _vecs(message.inputs), "c": message.counts,
+        return "actuate", {"n": message.sample, "h": message.host, "u": _vecs(message.inputs), "c": _counts_body(message.counts),
                            "final": message.final}
     if isinstance(message, Round):
         return "round", {"n": message.sample, "c": message.counts}
     if isinstance(message, Routed):
-        body = {"n": message.sample, "c": message.counts, "due": list(message.due)}
+        body = {"n": message.sample, "c": _counts_body(message.counts), "due": list(message.due)}
         if len(message.deliveries):
             d = delivery_columns(message.deliveries, len(message.deliveries[0].broadcast.state))
-            body["dc"] = {"r": d.receivers.tolist(), "s": d.senders.tolist(), "q": d.seqs.tolist(), "k": d.kinds.tolist(),
-                          "t": d.sent.tolist(), "due": d.due.tolist(), **_matrix(d.states)}
+            body["dc"] = {"r": _int_bytes(d.receivers), "s": _int_bytes(d.senders), "q": _int_bytes(d.seqs), "k": _int_bytes(d.kinds),
+                          "t": _int_bytes(d.sent), "due": _int_bytes(d.due), **_matrix(d.states)}
         return "routed", body
     if isinstance(message, Telemetry):
         return "telemetry", _telemetry_body(message)
@@ -245,13 +265,27 @@ def _matrix(states: np.ndarray) -> dict[str, Any]:
     return {"w": int(states.shape[1]), "x": np.ascontiguousarray(states, dtype="<f8").tobytes()}
 
 
+def _int_bytes(column: np.ndarray) -> bytes:
+    """An integer column as one little-endian int32 binary, decoded and bounded as a whole, not number
+    by number (every value of a column is an id, a sample, a sequence number or a kind: 0 <= v < 2^31)."""
+    if len(column) and not (int(column.min()) >= 0 and int(column.max()) < INT_BOUND):
+        raise ValueError(f"a column of integers from {int(column.min())} to {int(column.max())}: expected each in 0 .. 2^31 - 1")
+    return np.ascontiguousarray(column, dtype="<i4").tobytes()
+
+
 def _ints(table: dict[Any, Any], key: str, where: str, count: int | None, high: int | None = None) -> np.ndarray:
-    value = table.get(key)
-    if (not isinstance(value, list) or (count is not None and len(value) != count)
-            or not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < (high if high is not None else INT_BOUND) for v in value)):
-        expected = f"{count} integers" if count is not None else "a list of integers"
-        raise DecodeError(f"{where}.{key}: expected {expected} >= 0 and below {high if high is not None else INT_BOUND}, found {value!r:.60}")
-    return np.array(value, dtype=np.int64)
+    """An integer column of `_int_bytes`: `count` of them (any number if None), each >= 0 and below `high` (2^31 if None)."""
+    value, top = table.get(key), high if high is not None else INT_BOUND
+    column = None
+    if isinstance(value, bytes) and len(value) % 4 == 0 and (count is None or len(value) == 4 * count):
+        column = np.frombuffer(value, dtype="<i4").astype(np.int64)  # a copy: writable, native order
+        if len(column) and not (int(column.min()) >= 0 and int(column.max()) < top):
+            column = None
+    if column is None:
+        expected = f"{count} integers" if count is not None else "integers"
+        found = f"{len(value)} bytes" if isinstance(value, bytes) else f"{value!r:.60}"
+        raise DecodeError(f"{where}.{key}: expected {expected} >= 0 and below {top} as little-endian int32 bytes, found {found}")
+    return column
 
 
 def _states_of(table: dict[Any, Any], where: str, count: int) -> np.ndarray:
@@ -302,7 +336,7 @@ def _actuate(m: dict[Any, Any]) -> Actuate:
     final = m.get("final")
     if not isinstance(final, bool):
         raise DecodeError(f"field 'final': expected true or false, found {final!r:.60}")
-    return Actuate(_int(m, "n"), _str(m, "h"), _vec_map(m, "u"), _map(m, "c", _count), final)
+    return Actuate(_int(m, "n"), _str(m, "h"), _vec_map(m, "u"), _counts(m, "c"), final)
 
 
 def _routed(m: dict[Any, Any]) -> Routed:
@@ -315,11 +349,11 @@ def _routed(m: dict[Any, Any]) -> Routed:
         n = len(receivers)
         columns = DeliveryColumns(receivers, _ints(c, "s", where, n), _ints(c, "q", where, n), _ints(c, "k", where, n, len(KINDS)).astype(np.int8),
                                   _ints(c, "t", where, n), _ints(c, "due", where, n), _states_of(c, where, n))
-        return Routed(_int(m, "n"), _map(m, "c", _count), tuple(due), columns)
+        return Routed(_int(m, "n"), _counts(m, "c"), tuple(due), columns)
     deliveries = m.get("d", [])
     if not isinstance(deliveries, list) or not all(isinstance(d, dict) for d in deliveries):
         raise DecodeError(f"field 'd': expected a list of deliveries, found {deliveries!r:.60}")
-    return Routed(_int(m, "n"), _map(m, "c", _count), tuple(due), tuple(_delivery(d) for d in deliveries))
+    return Routed(_int(m, "n"), _counts(m, "c"), tuple(due), tuple(_delivery(d) for d in deliveries))
 
 
 def _delivery(m: dict[Any, Any]) -> Delivery:

@@ -67,6 +67,24 @@ class Rows(Mapping[AgentId, np.ndarray]):
     def __getitem__(self, agent: AgentId) -> np.ndarray:
         return self.matrix[self.index[agent]]
 
+    def rows_of(self, ids: Sequence[AgentId]) -> np.ndarray | None:
+        """The rows of `ids` as one array (None when one of them is not here), from the ids as an array:
+        a Rows decoded off the wire needs no Index for it (building one costs a dict of every id)."""
+        if self._row is not None:
+            return self._row.rows_of(ids)
+        mine = np.fromiter(self.ids, dtype=np.int64, count=len(self.ids))
+        if not len(mine):
+            return None if len(ids) else np.zeros(0, dtype=np.intp)
+        if mine.min() < 0:  # (no agent id is negative; a made-up one finds no row)
+            return None
+        lookup = np.full(int(mine.max()) + 1, -1, dtype=np.intp)
+        lookup[mine] = np.arange(len(mine))
+        wanted = np.fromiter(ids, dtype=np.int64, count=len(ids))
+        if len(wanted) and (wanted.min() < 0 or wanted.max() >= len(lookup)):
+            return None
+        rows = lookup[wanted]
+        return None if (rows < 0).any() else rows
+
     def __iter__(self) -> Iterator[AgentId]:
         return iter(self.ids)
 
@@ -130,12 +148,11 @@ def merged(base: Mapping[AgentId, np.ndarray], update: Mapping[AgentId, np.ndarr
         return base
     if isinstance(base, Rows):
         ids = update.ids if isinstance(update, Rows) else tuple(update)
-        index = base.index
-        rows = index.rows_of(ids)
+        rows = base.rows_of(ids)
         if rows is not None:
             matrix = base.matrix.copy()
             matrix[rows] = take_rows(update, ids)
-            return Rows(base.ids, matrix, index)
+            return Rows(base.ids, matrix, base._row)
     out = dict(base)
     out.update(update)
     return out

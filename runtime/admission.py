@@ -18,9 +18,12 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, cast
 
+import numpy as np
 from etswarm.contracts import codec
+from etswarm.contracts.columns import KIND_INDEX, BroadcastColumns, DeliveryColumns
 from etswarm.contracts.lab import LAB_KINDS
 from etswarm.contracts.messages import (
     Actuate,
@@ -41,6 +44,7 @@ from etswarm.contracts.messages import (
     Telemetries,
     Telemetry,
 )
+from etswarm.contracts.rows import Rows
 
 KIND_OF_TOPIC: dict[str, type | tuple[type, ...]] = {
     "bcast": Broadcasts, "inbox": Delivery, "sense": Sense, "actuate": (Actuate, InputsBatch), "round": Round, "routed": Routed, "ahead": Ahead,
@@ -116,7 +120,9 @@ def _sample(n: int, facts: Facts, end_allowed: bool = False) -> str | None:
 
 
 def _states(states: Mapping[int, Any], ids: Iterable[int], size: int | None, what: str) -> str | None:
-    allowed = set(ids)
+    allowed = ids if isinstance(ids, (set, frozenset)) else set(ids)
+    if isinstance(states, Rows) and (size is None or states.matrix.shape[1] == size) and allowed.issuperset(states.ids):
+        return None  # (a matrix of states: its rows checked at once; anything wrong is found and named below)
     for i, x in states.items():
         if i not in allowed:
             return f"{what} of agent {i}, not one of {sorted(allowed)[:8]}"
@@ -154,6 +160,8 @@ def _bcast(msg: Broadcasts, tail: list[str], facts: Facts) -> str | None:
     ids, wrong = _of_host(msg.host, msg.sample, tail, facts)
     if wrong:
         return wrong
+    if isinstance(msg.items, BroadcastColumns) and _broadcast_columns_pass(msg.items, ids, msg.sample, facts):
+        return None
     senders = [b.sender for b in msg.items]
     events = [b.sender for b in msg.items if b.kind != "sample"]
     samples = len(senders) - len(events)
@@ -175,6 +183,54 @@ def _broadcasts_of(items: Sequence[Broadcast], host: str, ids: frozenset[int], s
         if wrong:
             return wrong
     return None
+
+
+# -- columns (contracts/columns.py): every row checked at once ------------------------------------------
+# Each returns True only when every row passes what the checks above ask of it one object at a time;
+# on False those checks run and name the reason, so a message is refused for the same reason either way.
+SAMPLE_KIND = KIND_INDEX["sample"]
+
+
+@lru_cache(maxsize=256)
+def _table(ids: frozenset[int]) -> np.ndarray:
+    return np.array(sorted(ids), dtype=np.int64)
+
+
+def _all_in(values: np.ndarray, ids: frozenset[int]) -> bool:
+    table = _table(ids)
+    if not len(table):
+        return not len(values)
+    at = np.minimum(np.searchsorted(table, values), len(table) - 1)
+    return bool((table[at] == values).all())
+
+
+def _ascending(values: np.ndarray) -> bool:
+    return bool((values[1:] > values[:-1]).all())
+
+
+def _broadcast_columns_pass(c: BroadcastColumns, ids: frozenset[int], sample: int, facts: Facts) -> bool:
+    """_bcast and _broadcasts_of on columns: of that sample, of the host's agents (followers), an event
+    and a state sample at most once each per agent (a bank sends them in ascending sender order), the
+    run's state size, state samples only in a run that exchanges them."""
+    if c.sample != sample or c.states.shape != (len(c), facts.state_size) or _sample(sample, facts) is not None:
+        return False
+    samples = c.kinds == SAMPLE_KIND
+    if samples.any() and not facts.state_samples:
+        return False
+    return (_ascending(c.senders[~samples]) and _ascending(c.senders[samples]) and _all_in(c.senders, ids)
+            and _all_in(c.senders, facts.followers))
+
+
+def _delivery_columns_pass(c: DeliveryColumns, ids: frozenset[int], sample: int, facts: Facts) -> bool:
+    """_routed's loop on columns: for the host's agents, due at the marker's sample and not before their
+    broadcast's, from followers, of the run's samples and state size, state samples only where exchanged."""
+    if c.states.shape != (len(c), facts.state_size) or not (c.due == sample).all() or (c.due < c.sent).any():
+        return False
+    if len(c) and not (0 <= int(c.sent.min()) and int(c.sent.max()) <= facts.n_samples - 1):
+        return False
+    if (c.kinds == SAMPLE_KIND).any() and not facts.state_samples:
+        return False
+    return _all_in(c.receivers, ids) and _all_in(c.senders, facts.followers)
 
 
 def _due(d: Delivery) -> str | None:
@@ -223,7 +279,8 @@ def _routed(msg: Routed, tail: list[str], facts: Facts) -> str | None:
         return f"counts of agents {sorted(extra)[:8]}, not followers of the run"
     if msg.deliveries:  # the event clock's, on routed/<host>: for that host's agents, of that sample
         ids = facts.hosts.get(tail[-1], frozenset())
-        for d in msg.deliveries:
+        fine = isinstance(msg.deliveries, DeliveryColumns) and _delivery_columns_pass(msg.deliveries, ids, msg.sample, facts)
+        for d in () if fine else msg.deliveries:
             if d.receiver not in ids or d.due != msg.sample:
                 return f"a delivery for agent {d.receiver} due at {d.due} in host {tail[-1]}'s marker of sample {msg.sample}"
             wrong = _due(d) or _broadcast(d.broadcast, facts)

@@ -30,7 +30,7 @@ from typing import Any
 import zenoh
 from etswarm.contracts import codec
 from etswarm.contracts.keys import Keys
-from etswarm.contracts.messages import Actuate, Config, Message, Refusal, Report, Round, Sense
+from etswarm.contracts.messages import Actuate, Broadcasts, Config, Message, Refusal, Report, Round, Routed, Sense
 from etswarm.runtime.admission import Dropped, Facts, admit
 from etswarm.runtime.bus import TIMEOUT, Event, Role, Stopped, Wait
 from etswarm.runtime.driver import Driven
@@ -41,8 +41,8 @@ UP_KEYS_MAX = 8  # awaiting more processes than this (netem awaits every host): 
 UP_TELL_S = 10.0  # a process still waiting for "up" tokens says which, this often
 MIN_WAIT_S = 1e-3  # shorter waits are polls every POLL_S (see ZenohBus.next_event)
 POLL_S = 50e-6
-TIMED = ("sense", "actuate", "round")  # the topics whose times ETSWARM_TIMING records
-TIMED_TYPES: dict[type, str] = {Sense: "sense", Actuate: "actuate", Round: "round"}
+TIMED = ("sense", "actuate", "round", "bcast", "routed")  # the topics whose times ETSWARM_TIMING records
+TIMED_TYPES: dict[type, str] = {Sense: "sense", Actuate: "actuate", Round: "round", Broadcasts: "bcast", Routed: "routed"}
 
 
 class ZenohBus:
@@ -71,7 +71,8 @@ class ZenohBus:
         if timing and not Path(timing).is_dir():
             raise Stopped(f"ETSWARM_TIMING={timing!r}: expected an existing directory for the timing trace, or unset")
         self._timing_file = Path(timing) / f"{role}-{name}.json" if timing else None
-        self.timing: dict[str, list[Any]] = {"put": [], "take": []}  # [kind, n, before, after] / [topic, n, final, arrived, taken]
+        # [kind, n, before, after] / [topic, n, final, arrived, taken] / [topic, n, callback called, decoded, bytes]
+        self.timing: dict[str, list[Any]] = {"put": [], "take": [], "decode": []}
 
     # -- lifecycle -------------------------------------------------------------------------------
     def __enter__(self) -> ZenohBus:
@@ -149,10 +150,14 @@ class ZenohBus:
 
     def subscribe(self, key: str, topic: str) -> None:
         def on_sample(sample: zenoh.Sample) -> None:
+            called = time.perf_counter()
             payload = sample.payload.to_bytes()
             msg, why = admit(topic, str(sample.key_expr), payload, self.facts)
             if why is None:
-                self.events.put((topic, msg, time.perf_counter()))
+                arrived = time.perf_counter()
+                if self._timing_file is not None and topic in TIMED:
+                    self.timing["decode"].append([topic, msg.sample, called, arrived, len(payload)])  # type: ignore[union-attr]
+                self.events.put((topic, msg, arrived))
                 return
             where, first = self.decode_errors.note(str(sample.key_expr), self.keys.root)
             if first:

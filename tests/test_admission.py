@@ -93,3 +93,59 @@ def test_a_lab_message_on_a_runs_key_is_refused_whatever_the_topic() -> None:
     for topic in ("control", "report", "bcast", "config", "anything"):
         msg, why = admit(topic, K.control(), codec.encode(SiteNotice("up", "h0")), FACTS)
         assert msg is None and why is not None and "a message of the lab's daemons, not of a run" in why
+
+
+# -- columns (contracts/columns.py) are judged at once, for the same reasons as the objects they stand for
+def _as_columns(msg: object) -> object | None:
+    """The message with its broadcasts, deliveries or vectors as columns and matrices (None: no such form)."""
+    from etswarm.contracts.columns import BroadcastColumns, delivery_columns
+    from etswarm.contracts.rows import Rows
+
+    def rows(vectors: dict[int, np.ndarray]) -> object:
+        widths = {len(v) for v in vectors.values()}
+        return Rows(tuple(vectors), np.array(list(vectors.values()))) if vectors and len(widths) == 1 else vectors
+
+    if isinstance(msg, Broadcasts) and msg.items and all(b.sample == msg.sample for b in msg.items) and len({len(b.state) for b in msg.items}) == 1:
+        return Broadcasts(msg.sample, msg.host, BroadcastColumns.of(msg.sample, msg.items, len(msg.items[0].state)))
+    if isinstance(msg, Routed) and msg.deliveries and len({len(d.broadcast.state) for d in msg.deliveries}) == 1:
+        return Routed(msg.sample, msg.counts, msg.due, delivery_columns(msg.deliveries, len(msg.deliveries[0].broadcast.state)))
+    if isinstance(msg, Sense) and msg.states:
+        return Sense(msg.sample, rows(msg.states), rows(msg.leaders) if msg.leaders else {})  # type: ignore[arg-type]
+    if isinstance(msg, Actuate) and msg.inputs:
+        return Actuate(msg.sample, msg.host, rows(msg.inputs), msg.counts, msg.final)  # type: ignore[arg-type]
+    return None
+
+
+def d(receiver: int, due: int, b: Broadcast = B) -> Delivery:
+    return Delivery(receiver, due, b)
+
+
+COLUMNS = [  # event-clock markers with deliveries, and broadcasts, right and wrong in every way the checks know
+    ("routed", K.routed_to("h0"), Routed(10, {1: 1, 2: 1}, (), (d(1, 10), d(2, 10))), None),
+    ("routed", K.routed_to("h0"), Routed(10, {3: 1}, (), (d(1, 10), d(3, 10))), "a delivery for agent 3"),
+    ("routed", K.routed_to("h0"), Routed(10, {1: 1}, (), (d(1, 10), d(2, 11))), "due at 11"),
+    ("routed", K.routed_to("h0"), Routed(10, {1: 1}, (), (d(1, 10, Broadcast(2, 12, 0, "trigger", X)),)), "before its broadcast's sample"),
+    ("routed", K.routed_to("h0"), Routed(100, {1: 1}, (), (d(1, 100, Broadcast(2, 100, 0, "trigger", X)),)), "outside the run's samples"),
+    ("routed", K.routed_to("h0"), Routed(10, {1: 1}, (), (d(1, 10, Broadcast(7, 10, 0, "trigger", X)),)), "sender 7 is not a follower"),
+    ("routed", K.routed_to("h0"), Routed(10, {1: 1}, (), (d(1, 10, Broadcast(2, 10, 0, "trigger", np.zeros(3))),)), "of size 3"),
+    ("routed", K.routed_to("h0"), Routed(10, {1: 1}, (), (d(1, 10, S),)), "a state sample (kind 'sample')"),
+    ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (Broadcast(2, 10, 0, "trigger", X), Broadcast(1, 10, 0, "trigger", X))), None),
+    ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (Broadcast(1, 10, 0, "trigger", X), Broadcast(3, 10, 0, "trigger", X))),
+     "host h0's agents"),
+    ("sense", K.sense("h0"), Sense(10, {1: X, 2: X}, {0: X, 3: X}), "leader state of agent 3"),
+    ("sense", K.sense("h0"), Sense(10, {1: X, 2: X}, {0: np.zeros(3)}), "of size 3, expected 2"),
+    ("actuate", K.actuate("h0"), Actuate(10, "h0", {1: X, 2: X}, {}, False), "of size 2, expected 1"),
+]
+
+
+@pytest.mark.parametrize("topic, key, msg", [(t, k, m) for t, k, m, *_ in ADMITTED + REFUSED + COLUMNS if _as_columns(m) is not None])
+def test_columns_are_refused_for_the_reason_their_objects_are(topic: str, key: str, msg: object) -> None:
+    columns = _as_columns(msg)
+    for facts in (FACTS, SAMPLES):
+        assert problem(topic, key, columns, facts) == problem(topic, key, msg, facts)
+
+
+@pytest.mark.parametrize("topic, key, msg, words", COLUMNS)
+def test_event_clock_markers_and_broadcasts_are_judged_row_by_row(topic: str, key: str, msg: object, words: str | None) -> None:
+    why = problem(topic, key, msg, FACTS)
+    assert (why is None) if words is None else (why is not None and words in why), why

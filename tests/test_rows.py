@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from etswarm.contracts.messages import Broadcast
+from etswarm.contracts.messages import Actuate, Broadcast
 from etswarm.contracts.netem_spec import LinkSpec, NetemSpec, Window
 from etswarm.contracts.rows import Rows, merged, select, take_rows
 from etswarm.contracts.topology import Graph, Switch, Topology
@@ -118,21 +118,46 @@ def test_vectors_by_agent_travel_as_columns_bit_for_bit() -> None:
     assert [len(v) for v in ragged.states.values()] == [2, 3]  # type: ignore[attr-defined]
 
 
+def ids_of(*ids: int) -> bytes:
+    return np.array(ids, dtype="<i4").tobytes()
+
+
 @pytest.mark.parametrize("columns, why", [
-    ({"i": [1, 1], "w": 1, "v": b"\0" * 16}, "an agent id twice"),
-    ({"i": [1, -2], "w": 1, "v": b"\0" * 16}, "a list of agent ids"),
-    ({"i": [1], "w": 2, "v": b"\0" * 8}, "16 bytes of float64"),
-    ({"i": [1], "w": 0, "v": b""}, "a vector length"),
-    ({"i": [1], "w": 1 << 40, "v": b""}, "a vector length"),
-    ({"i": [1], "w": True, "v": b"\0" * 8}, "a vector length"),
-    ({"i": [1], "w": 1, "v": [0.0]}, "bytes of float64"),
-    ({"i": "1", "w": 1, "v": b"\0" * 8}, "a list of agent ids"),
+    ({"i": ids_of(1, 1), "w": 1, "v": b"\0" * 16}, "an agent id twice"),
+    ({"i": ids_of(1, -2), "w": 1, "v": b"\0" * 16}, "integers >= 0 and below 2147483648 as little-endian int32 bytes, found 8 bytes"),
+    ({"i": ids_of(1)[:3], "w": 1, "v": b"\0" * 8}, "int32 bytes, found 3 bytes"),
+    ({"i": [1], "w": 1, "v": b"\0" * 8}, r"int32 bytes, found \[1\]"),
+    ({"i": ids_of(1), "w": 2, "v": b"\0" * 8}, "16 bytes of float64"),
+    ({"i": ids_of(1), "w": 0, "v": b""}, "a vector length"),
+    ({"i": ids_of(1), "w": 1 << 40, "v": b""}, "a vector length"),
+    ({"i": ids_of(1), "w": True, "v": b"\0" * 8}, "a vector length"),
+    ({"i": ids_of(1), "w": 1, "v": [0.0]}, "bytes of float64"),
+    ({"i": "1", "w": 1, "v": b"\0" * 8}, "field 'x'.i: expected integers"),
 ])
 def test_malformed_columns_are_refused_by_field(columns: dict[str, object], why: str) -> None:
     import msgpack
     from etswarm.contracts import codec
 
     payload = msgpack.packb({"v": codec.VERSION, "k": "sense", "n": 1, "x": columns, "L": {}}, use_bin_type=True)
+    with pytest.raises(codec.DecodeError, match=why):
+        codec.decode(payload)
+
+
+@pytest.mark.parametrize("counts, why", [
+    ({"i": ids_of(1, 1), "n": ids_of(1, 1)}, "an agent id twice"),
+    ({"i": ids_of(1, 2), "n": ids_of(1)}, r"field 'c'.n: expected 2 integers"),
+    ({"i": ids_of(1, 2), "n": ids_of(1, -1)}, r"field 'c'.n: expected 2 integers >= 0"),
+    ({"i": [1, 2], "n": [1, 1]}, r"field 'c'.i: expected integers"),
+])
+def test_malformed_count_columns_are_refused_by_field(counts: dict[str, object], why: str) -> None:
+    """Counts per agent travel as two integer columns when there are many (a 512-agent host's actuation)."""
+    import msgpack
+    from etswarm.contracts import codec
+
+    ok = codec.decode(codec.encode(Actuate(2, "h0", {1: np.zeros(1)}, {i: i % 3 for i in range(1, 20)}, True)))
+    assert ok.counts == {i: i % 3 for i in range(1, 20)}  # type: ignore[attr-defined]
+    payload = msgpack.packb({"v": codec.VERSION, "k": "actuate", "n": 1, "h": "h0", "u": {1: [0.0]}, "c": counts, "final": True},
+                            use_bin_type=True)
     with pytest.raises(codec.DecodeError, match=why):
         codec.decode(payload)
 
