@@ -12,7 +12,9 @@ LockStep (the virtual clock; deterministic, docs/semantics.md exactly). Per samp
   (a marker with those counts); netem collects as many broadcasts (Zenoh orders messages per publisher
   only, so a broadcast may arrive before or after the marker), routes them, publishes each delivery
   on its receiver's key and then one marker, to hosts and plant, with the count per receiver and the
-  samples at which delayed deliveries are still due;
+  samples at which delayed deliveries are still due; a sample at which every host broadcast (the
+  earliest not routed, nothing due before it) netem routes as soon as the last batch is in, without
+  waiting for the plant's round, which follows and is checked against what was routed;
 - a host whose agents got deliveries applies them (step 5) and publishes the final u_i(t_k) of those
   agents (the others' provisional input stands); the plant takes it and steps (step 6, then step 1). A sample with no broadcast and nothing due needs no round:
   two hops, plant -> host -> plant. After the last sample an end marker goes to every host and to netem.
@@ -121,17 +123,21 @@ class LockStep:
             p.sense(k)
             provisional: dict[str, Actuate] = {}
             final: dict[str, Actuate] = {}
-            while len(provisional) < hosts:  # (a final input needs the round below)
+            marker: Routed | None = None  # netem routes a sample every host broadcast in without waiting for the round
+            while len(provisional) < hosts:
                 msg = self._plant_take(k, (yield None), provisional, final, p.received_actuation)
                 if msg is not None:
-                    raise Stopped(f"plant: netem's marker of sample {k} before its round")
+                    if marker is not None:
+                        raise Stopped(f"plant: two markers of sample {k} from netem")
+                    marker = msg
             corrected: set[str] = set()
             sent = sum(sum(m.counts.values()) for m in provisional.values())
             p.broadcasts += sent
+            if marker is not None and not sent:
+                raise Stopped(f"plant: netem's marker of sample {k}, at which no host broadcast")
             if sent or k in p.due:
                 p.rounds += 1
                 p.bus.put(keys.round(), Round(k, {h: sum(m.counts.values()) for h, m in provisional.items()}), "barrier")
-                marker = None
                 while marker is None:
                     marker = self._plant_take(k, (yield None), provisional, final, p.received_actuation)
                 p.due.update(marker.due)
@@ -226,20 +232,32 @@ class LockStep:
 
     # -- network emulation ---------------------------------------------------------------------------
     def netem(self, t: NetemSide) -> Program:
+        """Route each sample the plant calls a round, once its broadcasts are in; a sample at which every
+        host broadcast, the earliest not routed, is routed as soon as the last host's batch is in: those
+        are all its broadcasts (a host sends one batch a sample), so the plant's round, which follows,
+        is not waited for (one hop less where every host broadcasts at every sample)."""
         keys = t.bus.keys
         broadcasts = t.held  # sample -> host -> its batch (one each), until routed
         rounds: dict[int, int] = {}  # sample -> broadcasts the plant's round marker announces
+        early: dict[int, int] = {}  # sample routed before its round -> the broadcasts routed then
+        hosts = len(t.host_names)
         while True:
-            while not rounds:
-                yield from self._netem_take(t, broadcasts, rounds)
-            k = min(rounds)
-            if k >= t.n_samples:  # the plant's end marker
-                return
-            while sum(map(len, broadcasts.get(k, {}).values())) < rounds[k]:
-                yield from self._netem_take(t, broadcasts, rounds)
-            del rounds[k]
+            ready = None
+            while not rounds and (ready := self._complete(t, broadcasts, hosts)) is None:
+                yield from self._netem_take(t, broadcasts, rounds, early)
+            if rounds:  # (the plant calls rounds in order: a sample complete before the earliest called would be called too)
+                k = min(rounds)
+                if k >= t.n_samples:  # the plant's end marker
+                    return
+                while sum(map(len, broadcasts.get(k, {}).values())) < rounds[k]:
+                    yield from self._netem_take(t, broadcasts, rounds, early)
+                del rounds[k]
+            else:
+                k = ready  # type: ignore[assignment]
             # noted for the record of events as they are routed: a batch that is never routed is in no count
             batches = [t.received_all(items) for _host, items in sorted(broadcasts.pop(k, {}).items())]
+            if ready is not None:
+                early[k] = sum(map(len, batches))
             deliveries = t.network.route_batches(k, batches)
             due = tuple(t.network.due_samples())
             for host, mine in _per_host(t, deliveries):  # each host its deliveries with its marker: one message per host and round
@@ -247,7 +265,18 @@ class LockStep:
             t.bus.put(keys.routed(), Routed(k, _receiver_counts(deliveries), due), "barrier")
 
     @staticmethod
-    def _netem_take(t: NetemSide, broadcasts: dict[int, dict[str, Sequence[Broadcast]]], rounds: dict[int, int]) -> Program:
+    def _complete(t: NetemSide, broadcasts: dict[int, dict[str, Sequence[Broadcast]]], hosts: int) -> int | None:
+        """The earliest sample not routed if every host's batch of it is in and no delayed delivery falls
+        due before it (else None: the plant's rounds say what comes next)."""
+        if not broadcasts:
+            return None
+        k = min(broadcasts)
+        due = t.network.due_samples()
+        return k if len(broadcasts[k]) == hosts and (not due or due[0] >= k) else None
+
+    @staticmethod
+    def _netem_take(t: NetemSide, broadcasts: dict[int, dict[str, Sequence[Broadcast]]], rounds: dict[int, int],
+                    early: dict[int, int]) -> Program:
         topic, msg = yield None
         if topic == "bcast":  # a host's broadcasts of one sample: one batch per host and sample, of a sample not routed yet
             if msg.sample <= t.network.sample or msg.host in broadcasts.get(msg.sample, {}):
@@ -255,7 +284,9 @@ class LockStep:
             else:
                 broadcasts.setdefault(msg.sample, {})[msg.host] = msg.items
         elif topic == "round":
-            if msg.sample <= t.network.sample or msg.sample in rounds:  # the plant calls each round once, in order: a copy
+            if early.get(msg.sample) == sum(msg.counts.values()):  # the round of a sample routed as soon as every host's batch was in
+                del early[msg.sample]
+            elif msg.sample <= t.network.sample or msg.sample in rounds:  # the plant calls each round once, in order: a copy
                 t.bus.decode_errors.note(t.bus.keys.round(), t.bus.keys.root)  # put by someone else, dropped and counted
             else:
                 rounds[msg.sample] = sum(msg.counts.values())

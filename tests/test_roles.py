@@ -127,6 +127,47 @@ def test_netem_routes_a_round_once_its_broadcasts_are_in_whatever_their_order() 
     assert netem.done and list(EventLog.unpacked(netem.role.report()["events"])) == [(0, 1, "initial", 0), (0, 3, "initial", 0)]
 
 
+def test_netem_routes_a_sample_every_host_broadcast_in_before_its_round() -> None:
+    """Every host's batch of the earliest sample not routed is in: that is all of its broadcasts, so it
+    is routed at once; the plant's round that follows is taken without a word when its counts are what
+    was routed, and counted as a forged copy when they are not."""
+    bus = ScriptedBus("netem", "netem")
+    netem = RoleDriver(NetemRole(bus, configs()["netem", "netem"]), bus)
+    assert netem.send("bcast", Broadcasts(0, "h0", (Broadcast(1, 0, 0, "initial", np.array([10.0, 2.0])),))) == []
+    out = netem.send("bcast", Broadcasts(0, "h1", (Broadcast(3, 0, 0, "initial", np.array([3.0, 7.0])),)))  # the last host's batch
+    assert [(key.rsplit("/", 1)[-1], d.receiver, d.broadcast.sender) for key, m, _ in out for d in m.deliveries] == [("h0", 2, 1), ("h1", 4, 1)]
+    assert out[-1][1] == Routed(0, {2: 1, 4: 1}, ())
+    assert netem.send("round", Round(0, {"h0": 1, "h1": 1})) == [] and not bus.decode_errors  # its round, after it: taken
+    # sample 1: only h0 broadcasts, so the round says when its broadcasts are in
+    assert netem.send("bcast", Broadcasts(1, "h0", (Broadcast(2, 1, 0, "trigger", np.array([1.0, 1.0])),))) == []
+    out = netem.send("round", Round(1, {"h0": 1}))
+    assert [(key.rsplit("/", 1)[-1], m.sample) for key, m, _ in out] == [("h0", 1), ("routed", 1)]  # agent 2's neighbour 1, the marker
+    # sample 2 routed early; a round of it with other counts is not the plant's
+    netem.send("bcast", Broadcasts(2, "h0", (Broadcast(1, 2, 1, "trigger", np.array([1.0, 1.0])),)))
+    assert [m.sample for _, m, _ in netem.send("bcast", Broadcasts(2, "h1", (Broadcast(3, 2, 1, "trigger", np.array([1.0, 1.0])),)))] == [2, 2, 2]
+    assert netem.send("round", Round(2, {"h0": 5})) == [] and bus.decode_errors == {"round": 1}
+    netem.send("round", Round(10, {}))  # the end marker
+    assert netem.done
+
+
+def test_the_plant_takes_netems_marker_before_it_calls_the_round() -> None:
+    """netem routed sample 0 as soon as both hosts' broadcasts were in: its marker reaches the plant
+    before the last provisional input; the plant still calls the round (netem checks it) and steps."""
+    bus = ScriptedBus("plant", "plant")
+    plant = RoleDriver(PlantRole(bus, configs()["plant", "plant"]), bus)
+    plant.new()
+    u = np.array([1.0])
+    assert plant.send("actuate", Actuate(0, "h0", {1: u, 2: u}, {1: 1}, False)) == []
+    assert plant.send("routed", Routed(0, {2: 1})) == []  # early: h1's provisional input is still to come
+    (rnd,) = plant.send("actuate", Actuate(0, "h1", {3: u, 4: u}, {3: 1}, False))
+    assert rnd[1] == Round(0, {"h0": 1, "h1": 1})
+    out = plant.send("actuate", Actuate(0, "h0", {1: u, 2: u}, {}, True))  # h0's agents got deliveries; h1's did not
+    assert [m.sample for _, m, _ in out if isinstance(m, Sense)] == [1, 1]
+    with pytest.raises(Stopped, match="two markers of sample 1"):
+        plant.send("routed", Routed(1, {}))
+        plant.send("routed", Routed(1, {}))
+
+
 def test_a_roles_configuration_is_typed_and_every_field_checked() -> None:
     """contracts/role_config.py: the Config body round-trips, and a body that is wrong names its field."""
     import pytest
