@@ -55,11 +55,27 @@ def expm_fixed(M: np.ndarray) -> np.ndarray:
     return E
 
 
+SMALL_PRODUCT = 64  # entries of M up to which one row's product is computed on Python floats
+
+
 def apply_rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:
     """Every row x of X times M (M x, for x a row of X): written out column by column, multiplies and
     adds in a fixed order with no fused multiply-add, so that a row's result does not depend on the
     other rows, on how many there are, or on the machine's BLAS. The plant (plant/linear.py) and the
-    agents (models/consensus/bank.py) step with it, so a host's replica of one agent computes the plant's bits."""
+    agents (models/consensus/bank.py) step with it, so a host's replica of one agent computes the plant's bits.
+
+    One row times a small matrix (a bank of one, as the event clock runs it) is the same products and
+    sums in the same order on Python floats (IEEE binary64, no fused multiply-add either): the same
+    bits, in a third of the time numpy's calls on 1 x n arrays take."""
+    if X.shape[0] == 1 and M.size <= SMALL_PRODUCT and X.shape[1] == M.shape[1] >= 1:
+        x = X[0].tolist()
+        out_row = []
+        for row in M.tolist():
+            acc = x[0] * row[0]
+            for j in range(1, len(x)):
+                acc = acc + x[j] * row[j]
+            out_row.append(acc)
+        return np.array([out_row], dtype=float).reshape(1, M.shape[0])
     out = X[:, 0:1] * M[:, 0]
     if M.shape[1] > 1:
         term = np.empty_like(out)  # (in place: the same operations, hence the same bits, as out = out + X_j M_j)

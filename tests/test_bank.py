@@ -38,6 +38,22 @@ def test_apply_rows_gives_each_row_the_bits_it_gets_alone() -> None:
     assert np.allclose(norms, np.linalg.norm(X, axis=1), rtol=1e-14)
 
 
+@pytest.mark.parametrize("shape", [(2, 2), (2, 1), (1, 2), (4, 4), (3, 5), (8, 8)])
+def test_one_row_on_python_floats_has_the_bits_of_the_array_path(shape: tuple[int, int]) -> None:
+    """A bank of one takes apply_rows' scalar path: the same bits as its row among others (the array
+    path), over magnitudes from 1e-12 to 1e12 and signed zeros."""
+    rng = np.random.default_rng(sum(shape))
+    n, m = shape
+    X = rng.standard_normal((400, m)) * 10.0 ** rng.uniform(-12, 12, (400, 1))
+    X[::7, 0] = -0.0
+    M = rng.standard_normal((n, m)) * 10.0 ** rng.uniform(-6, 6, (n, m))
+    together = apply_rows(np.vstack([X, X[:1]]), M)  # more than one row: the array path
+    for r in range(len(X)):
+        alone = apply_rows(X[r:r + 1], M)
+        assert alone.shape == (1, n) and alone.dtype == np.float64
+        assert alone[0].tobytes() == together[r].tobytes()
+
+
 def _drive(banks: list[FollowerBank], seed: int, columns: bool = False) -> list[tuple[int, list[tuple[int, int, str, bytes]], dict[int, bytes]]]:
     """A hand-made run of 200 samples over `banks` (which together hold IDS): switching graphs, every
     broadcast delivered to the sender's neighbours with a random delay of 0-3 samples, duplicates and
