@@ -12,8 +12,8 @@ LockStep (the virtual clock; deterministic, docs/semantics.md exactly). Per samp
   (a marker with those counts); netem collects as many broadcasts (Zenoh orders messages per publisher
   only, so a broadcast may arrive before or after the marker), routes them, publishes each delivery
   on its receiver's key and then one marker, to hosts and plant, with the count per receiver and the
-  samples at which delayed deliveries are still due; a sample at which every host broadcast (the
-  earliest not routed, nothing due before it) netem routes as soon as the last batch is in, without
+  samples at which delayed deliveries are still due; a sample at which every host broadcast (the one
+  after the last routed) netem routes as soon as the last batch is in, without
   waiting for the plant's round, which follows and is checked against what was routed;
 - a host whose agents got deliveries applies them (step 5) and publishes the final u_i(t_k) of those
   agents (the others' provisional input stands); the plant takes it and steps (step 6, then step 1). A sample with no broadcast and nothing due needs no round:
@@ -233,7 +233,7 @@ class LockStep:
     # -- network emulation ---------------------------------------------------------------------------
     def netem(self, t: NetemSide) -> Program:
         """Route each sample the plant calls a round, once its broadcasts are in; a sample at which every
-        host broadcast, the earliest not routed, is routed as soon as the last host's batch is in: those
+        host broadcast, the one after the last routed, is routed as soon as the last host's batch is in: those
         are all its broadcasts (a host sends one batch a sample), so the plant's round, which follows,
         is not waited for (one hop less where every host broadcasts at every sample)."""
         keys = t.bus.keys
@@ -266,13 +266,12 @@ class LockStep:
 
     @staticmethod
     def _complete(t: NetemSide, broadcasts: dict[int, dict[str, Sequence[Broadcast]]], hosts: int) -> int | None:
-        """The earliest sample not routed if every host's batch of it is in and no delayed delivery falls
-        due before it (else None: the plant's rounds say what comes next)."""
-        if not broadcasts:
-            return None
-        k = min(broadcasts)
-        due = t.network.due_samples()
-        return k if len(broadcasts[k]) == hosts and (not due or due[0] >= k) else None
+        """The sample after the last one routed if every host's batch of it is in (no delayed delivery can
+        fall due before it), else None: the plant's rounds say what comes next. Only the next sample: a
+        batch of a later one (a host's own credentials can put one) waits for its round, as before."""
+        k = t.network.sample + 1
+        mine = broadcasts.get(k)
+        return k if mine is not None and len(mine) == hosts else None
 
     @staticmethod
     def _netem_take(t: NetemSide, broadcasts: dict[int, dict[str, Sequence[Broadcast]]], rounds: dict[int, int],

@@ -128,8 +128,8 @@ def test_netem_routes_a_round_once_its_broadcasts_are_in_whatever_their_order() 
 
 
 def test_netem_routes_a_sample_every_host_broadcast_in_before_its_round() -> None:
-    """Every host's batch of the earliest sample not routed is in: that is all of its broadcasts, so it
-    is routed at once; the plant's round that follows is taken without a word when its counts are what
+    """Every host's batch of the sample after the last routed is in: that is all of its broadcasts, so it
+    is routed at once (a later sample's waits for its round); the plant's round that follows is taken without a word when its counts are what
     was routed, and counted as a forged copy when they are not."""
     bus = ScriptedBus("netem", "netem")
     netem = RoleDriver(NetemRole(bus, configs()["netem", "netem"]), bus)
@@ -146,6 +146,10 @@ def test_netem_routes_a_sample_every_host_broadcast_in_before_its_round() -> Non
     netem.send("bcast", Broadcasts(2, "h0", (Broadcast(1, 2, 1, "trigger", np.array([1.0, 1.0])),)))
     assert [m.sample for _, m, _ in netem.send("bcast", Broadcasts(2, "h1", (Broadcast(3, 2, 1, "trigger", np.array([1.0, 1.0])),)))] == [2, 2, 2]
     assert netem.send("round", Round(2, {"h0": 5})) == [] and bus.decode_errors == {"round": 1}
+    # every host's batch of a later sample (3 and 4 quiet, not routed): it waits for its round
+    assert netem.send("bcast", Broadcasts(5, "h0", (Broadcast(1, 5, 2, "trigger", np.array([1.0, 1.0])),))) == []
+    assert netem.send("bcast", Broadcasts(5, "h1", (Broadcast(3, 5, 2, "trigger", np.array([1.0, 1.0])),))) == []
+    assert [m.sample for _, m, _ in netem.send("round", Round(5, {"h0": 1, "h1": 1}))] == [5, 5, 5]
     netem.send("round", Round(10, {}))  # the end marker
     assert netem.done
 
