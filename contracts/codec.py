@@ -40,7 +40,9 @@ from etswarm.contracts.messages import (
 )
 from etswarm.contracts.rows import SMALL, Rows
 
-VERSION = 5  # 3: Control and Report carry the run's capability token; 4: vectors by agent as columns (_vecs); 5: the lab's messages
+# 3: Control and Report carry the run's capability token; 4: vectors by agent as columns (_vecs); 5: the lab's messages;
+# 6: integer columns and per-agent counts as int32 binaries
+VERSION = 6
 
 __all__ = ["DecodeError", "decode", "encode"]
 
