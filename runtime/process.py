@@ -17,7 +17,7 @@ import numpy as np
 from etswarm.contracts.role_config import RoleConfig
 from etswarm.runtime.bus import Crashed, Role, Stopped, describe_failure
 from etswarm.runtime.parent import process_state
-from etswarm.runtime.zenoh_bus import ZenohBus
+from etswarm.runtime.zenoh_bus import ORCHESTRATOR_GONE, ZenohBus
 from etswarm.runtime.zenoh_setup import CONNECT_TIMEOUT_S, LEASE_S, MODES, lease_problem, zenoh_file_problem
 
 
@@ -99,7 +99,9 @@ def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, RoleC
         os._exit(Crashed.CRASH_EXIT)
     except Stopped as stop:
         print(f"{role}/{args.name}: {stop.reason}", file=sys.stderr)
-        if stop.reason.startswith("signal") and args.exit_with_parent and args.zenoh_config:
+        # a SIGKILLed orchestrator: its children see the parent-death signal or its token go, whichever
+        # comes first (on a loaded machine either); the first to leave removes the run's credentials
+        if stop.reason.startswith(("signal", ORCHESTRATOR_GONE)) and args.exit_with_parent and args.zenoh_config:
             remove_orphaned_credentials(Path(args.zenoh_config))
         return 0 if stop.reason.startswith("stop from orchestrator") else 1
     except Exception as exc:  # the role's own code raised (a model, a user's rule): the traceback, then one line
@@ -109,8 +111,10 @@ def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, RoleC
 
 
 def remove_orphaned_credentials(config: Path, wait_s: float = 3.0) -> None:
-    """A child ended by a signal whose orchestrator died (SIGKILL: it could not clean up) removes the
-    run's credentials folder, DIR/.auth, on its way out: the passwords of a run that no longer exists do
+    """A child ended by a signal, or by its orchestrator's liveliness token going away, whose orchestrator
+    died (SIGKILL: it could not clean up) removes the run's credentials folder, DIR/.auth, on its way out
+    (the kernel closes a dying process's sockets before it sends the parent-death signal, so on a loaded
+    machine every child may see the token go first): the passwords of a run that no longer exists do
     not stay behind. The parent-death signal can come while the parent is still exiting (its other
     threads), so the parent is given `wait_s` to be gone; one that is still alive is not (its SIGTERM
     was the orchestrator's own teardown). Only a folder named .auth holding this file."""

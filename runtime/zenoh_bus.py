@@ -41,6 +41,7 @@ UP_KEYS_MAX = 8  # awaiting more processes than this (netem awaits every host): 
 UP_TELL_S = 10.0  # a process still waiting for "up" tokens says which, this often
 MIN_WAIT_S = 1e-3  # shorter waits are polls every POLL_S (see ZenohBus.next_event)
 POLL_S = 50e-6
+ORCHESTRATOR_GONE = "the orchestrator's liveliness token went away"  # (a Stopped's reason)
 TIMED = ("sense", "actuate", "round", "bcast", "routed")  # the topics whose times ETSWARM_TIMING records
 TIMED_TYPES: dict[type, str] = {Sense: "sense", Actuate: "actuate", Round: "round", Broadcasts: "bcast", Routed: "routed"}
 
@@ -264,7 +265,7 @@ class ZenohBus:
         if topic == "signal":
             raise Stopped(f"signal {signal.Signals(msg).name}")
         if topic == "orchestrator-gone":
-            raise Stopped("the orchestrator's liveliness token went away")
+            raise Stopped(ORCHESTRATOR_GONE)
         return topic, msg
 
     def _raise_if_stopped(self, wait: float) -> None:
