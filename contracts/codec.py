@@ -105,9 +105,7 @@ def _counts(msg: dict[Any, Any], key: str) -> dict[int, int]:
     value = msg.get(key)
     if isinstance(value, dict) and set(value) == {"i", "n"} and not any(isinstance(k, int) for k in value):
         where = f"field {key!r}"
-        ids = _ints(value, "i", where, None)
-        if len(np.unique(ids)) != len(ids):
-            raise DecodeError(f"{where}.i: an agent id twice in {ids.tolist()!r:.60}")
+        ids = _ids(value, where)
         return dict(zip(ids.tolist(), _ints(value, "n", where, len(ids)).tolist(), strict=True))
     return _map(msg, key, _count)
 
@@ -135,10 +133,7 @@ def _vec_map(msg: dict[Any, Any], key: str) -> Mapping[int, np.ndarray]:
     value = msg.get(key)
     if isinstance(value, dict) and set(value) == {"i", "w", "v"} and not any(isinstance(k, int) for k in value):
         width, data = value["w"], value["v"]
-        column = _ints(value, "i", f"field {key!r}", None)
-        ids = column.tolist()
-        if len(np.unique(column)) != len(ids):
-            raise DecodeError(f"field {key!r}.i: an agent id twice in {ids!r:.60}")
+        ids = _ids(value, f"field {key!r}").tolist()
         if not isinstance(width, int) or isinstance(width, bool) or not 1 <= width <= MAX_WIDTH:
             raise DecodeError(f"field {key!r}.w: expected a vector length 1..{MAX_WIDTH}, found {width!r:.60}")
         if not isinstance(data, bytes) or len(data) != 8 * width * len(ids):
@@ -288,6 +283,14 @@ def _ints(table: dict[Any, Any], key: str, where: str, count: int | None, high: 
         found = f"{len(value)} bytes" if isinstance(value, bytes) else f"{value!r:.60}"
         raise DecodeError(f"{where}.{key}: expected {expected} >= 0 and below {top} as little-endian int32 bytes, found {found}")
     return column
+
+
+def _ids(table: dict[Any, Any], where: str) -> np.ndarray:
+    """The agent ids of a columnar map (`table["i"]`), each once."""
+    ids = _ints(table, "i", where, None)
+    if len(np.unique(ids)) != len(ids):
+        raise DecodeError(f"{where}.i: an agent id twice in {ids.tolist()!r:.60}")
+    return ids
 
 
 def _states_of(table: dict[Any, Any], where: str, count: int) -> np.ndarray:

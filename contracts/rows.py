@@ -29,13 +29,8 @@ class Index(dict[AgentId, int]):
         """The rows of `ids` as one array, computed as arrays (a new selection every time, not kept);
         None when one of them is not here."""
         if self._lookup is None:
-            self._lookup = np.full(max(self, default=-1) + 1, -1, dtype=np.intp)
-            self._lookup[np.fromiter(self.keys(), dtype=np.intp, count=len(self))] = np.arange(len(self))
-        wanted = np.fromiter(ids, dtype=np.int64, count=len(ids))
-        if len(wanted) and (wanted.min() < 0 or wanted.max() >= len(self._lookup)):
-            return None
-        rows = self._lookup[wanted]
-        return None if (rows < 0).any() else rows
+            self._lookup = lookup_of(np.fromiter(self.keys(), dtype=np.int64, count=len(self)))
+        return rows_in(self._lookup, ids)
 
     def select(self, ids: tuple[AgentId, ...]) -> tuple[np.ndarray, Index]:
         """(the rows of `ids`, the Index of a matrix made of those rows)"""
@@ -46,6 +41,22 @@ class Index(dict[AgentId, int]):
             rows = np.fromiter((self[i] for i in ids), dtype=np.intp, count=len(ids))
             found = self.selections[ids] = (rows, Index(ids))
         return found
+
+
+def lookup_of(ids: np.ndarray) -> np.ndarray:
+    """Agent id -> its row among `ids` (-1: not among them), as one array indexed by id (ids >= 0)."""
+    lookup = np.full(int(ids.max()) + 1 if len(ids) else 0, -1, dtype=np.intp)
+    lookup[ids] = np.arange(len(ids))
+    return lookup
+
+
+def rows_in(lookup: np.ndarray, ids: Sequence[AgentId]) -> np.ndarray | None:
+    """The rows of `ids` in a `lookup_of` table; None when one of them has none."""
+    wanted = np.fromiter(ids, dtype=np.int64, count=len(ids))
+    if len(wanted) and (wanted.min() < 0 or wanted.max() >= len(lookup)):
+        return None
+    rows = lookup[wanted]
+    return None if (rows < 0).any() else rows
 
 
 class Rows(Mapping[AgentId, np.ndarray]):
@@ -72,18 +83,7 @@ class Rows(Mapping[AgentId, np.ndarray]):
         a Rows decoded off the wire needs no Index for it (building one costs a dict of every id)."""
         if self._row is not None:
             return self._row.rows_of(ids)
-        mine = np.fromiter(self.ids, dtype=np.int64, count=len(self.ids))
-        if not len(mine):
-            return None if len(ids) else np.zeros(0, dtype=np.intp)
-        if mine.min() < 0:  # (no agent id is negative; a made-up one finds no row)
-            return None
-        lookup = np.full(int(mine.max()) + 1, -1, dtype=np.intp)
-        lookup[mine] = np.arange(len(mine))
-        wanted = np.fromiter(ids, dtype=np.int64, count=len(ids))
-        if len(wanted) and (wanted.min() < 0 or wanted.max() >= len(lookup)):
-            return None
-        rows = lookup[wanted]
-        return None if (rows < 0).any() else rows
+        return rows_in(lookup_of(np.fromiter(self.ids, dtype=np.int64, count=len(self.ids))), ids)
 
     def __iter__(self) -> Iterator[AgentId]:
         return iter(self.ids)

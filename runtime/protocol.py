@@ -253,7 +253,8 @@ class LockStep:
                     yield from self._netem_take(t, broadcasts, rounds, early)
                 del rounds[k]
             else:
-                k = ready  # type: ignore[assignment]
+                assert ready is not None  # (the wait above ends on a round or on a complete sample)
+                k = ready
             # noted for the record of events as they are routed: a batch that is never routed is in no count
             batches = [t.received_all(items) for _host, items in sorted(broadcasts.pop(k, {}).items())]
             if ready is not None:
