@@ -18,7 +18,7 @@ from etswarm.agent.lookahead import AgentAhead
 from etswarm.contracts.capabilities import Banks, RunsAhead
 from etswarm.contracts.columns import BroadcastColumns, DeliveryColumns
 from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Broadcasts, Delivery, Inputs, InputsBatch, Sense
-from etswarm.contracts.model import Agent, fed, fed_ever
+from etswarm.contracts.model import Agent, fed_each, fed_ever
 from etswarm.contracts.role_config import RoleConfig
 from etswarm.runtime.admission import Facts
 from etswarm.runtime.bus import Bus, Crashed, Program
@@ -65,7 +65,7 @@ class AgentHost:
         graph = self.s.topology.graph_at(k)
         wiring = self._wiring.get(graph.name)
         if wiring is None:
-            wiring = self._wiring[graph.name] = Wiring(graph.name, tuple(tuple(sorted(fed(self.s, graph, i))) for i in self.ids),
+            wiring = self._wiring[graph.name] = Wiring(graph.name, tuple(tuple(sorted(f)) for f in fed_each(self.s, graph, self.ids)),
                                                        tuple(graph.neighbours(i) for i in self.ids))
         return wiring
 

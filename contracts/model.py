@@ -8,7 +8,7 @@ clock, driven the same way by the in-process engine and by the Zenoh processes.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -60,8 +60,9 @@ class Plant(Protocol):
 
 
 class Metric(Protocol):
-    def errors(self, states: Mapping[AgentId, np.ndarray], graph: Graph) -> dict[AgentId, float]:
-        """Each follower's error from the true states (the quantity the model drives to zero)."""
+    def errors(self, states: Mapping[AgentId, np.ndarray], graph: Graph) -> Mapping[AgentId, float]:
+        """Each follower's error from the true states (the quantity the model drives to zero): a dict,
+        or a `Scalars` (contracts/rows.py) when they are computed as one array."""
         ...
 
     # Optional: `errors_at(sample, states, graph)`, for an error that needs the time (a tracking error);
@@ -115,6 +116,14 @@ def fed(s: Scenario, graph: Graph, agent: AgentId) -> frozenset[AgentId]:
     from the inter-agent messages): the leaders that feed it, unless the model says otherwise with an
     optional `sensed(s, graph, agent)` (formation_stopgo: every other agent, for collision avoidance)."""
     return frozenset(s.model.sensed(s, graph, agent)) if isinstance(s.model, Senses) else graph.leaders_of(agent)
+
+
+def fed_each(s: Scenario, graph: Graph, agents: Sequence[AgentId]) -> list[frozenset[AgentId]]:
+    """`fed` of each of `agents` (the model asked once whether it says whom its agents sense: a
+    Protocol check costs about 15 us, and a plant asks for every agent of a 1024 ring)."""
+    if isinstance(s.model, Senses):
+        return [frozenset(s.model.sensed(s, graph, i)) for i in agents]
+    return [graph.leaders_of(i) for i in agents]
 
 
 def fed_any(s: Scenario) -> frozenset[AgentId]:

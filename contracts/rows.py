@@ -112,10 +112,40 @@ SMALL = 8  # agents up to which a plain dict of vectors is cheaper to make, enco
 
 
 def select(vectors: Mapping[AgentId, np.ndarray], ids: Sequence[AgentId]) -> Mapping[AgentId, np.ndarray]:
-    """The vectors of `ids` (Rows of Rows, a dict of a dict or of a few)."""
-    if isinstance(vectors, Rows) and len(ids) > SMALL:
+    """The vectors of `ids` (Rows of Rows, a dict of a dict): one indexing, whose rows a bank then takes
+    whole (the codec sends a few of them as a map of lists either way)."""
+    if isinstance(vectors, Rows):
         return vectors.subset(tuple(ids))
     return {i: vectors[i] for i in ids}
+
+
+class Scalars(Mapping[AgentId, float]):
+    """One number per agent (a metric's errors), backed by one float array: value r is agent ids[r]'s.
+    Read as a mapping it is what a dict of floats would show; a recorder takes `values` whole instead
+    of building a dict of every agent at every sample. Never modified after it is made."""
+
+    __slots__ = ("ids", "values_array", "_row")
+
+    def __init__(self, ids: tuple[AgentId, ...], values: np.ndarray) -> None:
+        if values.ndim != 1 or values.shape[0] != len(ids):
+            raise ValueError(f"Scalars: {len(ids)} values expected for agents {list(ids)[:8]}, found shape {values.shape}")
+        self.ids = ids
+        self.values_array = values
+        self._row: dict[AgentId, int] | None = None
+
+    def __getitem__(self, agent: AgentId) -> float:
+        if self._row is None:
+            self._row = {i: r for r, i in enumerate(self.ids)}
+        return float(self.values_array[self._row[agent]])
+
+    def __iter__(self) -> Iterator[AgentId]:
+        return iter(self.ids)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def __repr__(self) -> str:
+        return f"Scalars({dict(zip(self.ids[:8], self.values_array[:8].tolist(), strict=True))}{'...' if len(self.ids) > 8 else ''})"
 
 
 def take_rows(vectors: Mapping[AgentId, np.ndarray], ids: Sequence[AgentId], width: int | None = None) -> np.ndarray:

@@ -56,6 +56,8 @@ def expm_fixed(M: np.ndarray) -> np.ndarray:
 
 
 SMALL_PRODUCT = 64  # entries of M up to which one row's product is computed on Python floats
+FEW_ROWS = 32  # rows up to which one broadcast multiply (fewer numpy calls) beats a multiply per column
+MANY_ROWS = 256  # rows per output from which 1-D products on contiguous columns beat strided 2-D ones (3x at 3072 x 2)
 
 
 def apply_rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:
@@ -66,7 +68,10 @@ def apply_rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:
 
     One row times a small matrix (a bank of one, as the event clock runs it) is the same products and
     sums in the same order on Python floats (IEEE binary64, no fused multiply-add either): the same
-    bits, in a third of the time numpy's calls on 1 x n arrays take."""
+    bits, in a third of the time numpy's calls on 1 x n arrays take. A few rows take every product in one
+    broadcast multiply and then the same sums in the same order, and many rows are computed an output
+    column at a time on contiguous copies of the input columns: the same bits again, in fewer calls or
+    on faster memory."""
     if X.shape[0] == 1 and M.size <= SMALL_PRODUCT and X.shape[1] == M.shape[1] >= 1:
         x = X[0].tolist()
         out_row = []
@@ -76,6 +81,23 @@ def apply_rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:
                 acc = acc + x[j] * row[j]
             out_row.append(acc)
         return np.array([out_row], dtype=float).reshape(1, M.shape[0])
+    if X.shape[0] <= FEW_ROWS:  # every product in one call, then summed over j in ascending order
+        products = X[:, :, None] * M.T  # products[r, j, i] = x_rj m_ij
+        out = products[:, 0]
+        if M.shape[1] > 1:
+            out = out + products[:, 1]
+            for j in range(2, M.shape[1]):
+                np.add(out, products[:, j], out=out)
+        return out
+    if X.shape[0] >= MANY_ROWS * M.shape[0]:  # one output column at a time, on contiguous input columns
+        columns = X.T.copy()
+        out = np.empty((X.shape[0], M.shape[0]))
+        for i in range(M.shape[0]):
+            acc = columns[0] * M[i, 0]
+            for j in range(1, M.shape[1]):
+                acc += columns[j] * M[i, j]
+            out[:, i] = acc
+        return out
     out = X[:, 0:1] * M[:, 0]
     if M.shape[1] > 1:
         term = np.empty_like(out)  # (in place: the same operations, hence the same bits, as out = out + X_j M_j)
@@ -87,9 +109,12 @@ def apply_rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:
 
 def row_squares(X: np.ndarray) -> np.ndarray:
     """The squared Euclidean norm of every row, its squares summed in column order (as apply_rows)."""
-    total: np.ndarray = X[:, 0] * X[:, 0]
-    for j in range(1, X.shape[1]):
-        total = total + X[:, j] * X[:, j]
+    squares = X * X
+    total: np.ndarray = squares[:, 0]
+    if X.shape[1] > 1:
+        total = total + squares[:, 1]
+        for j in range(2, X.shape[1]):
+            np.add(total, squares[:, j], out=total)
     return total
 
 

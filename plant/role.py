@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from etswarm.contracts.capabilities import ChecksPlant, SizedInputs
 from etswarm.contracts.messages import Advance, Inputs, Sense, Telemetries, Telemetry
-from etswarm.contracts.model import fed, fed_ever
+from etswarm.contracts.model import fed_each, fed_ever
 from etswarm.contracts.role_config import RoleConfig
 from etswarm.contracts.rows import select
 from etswarm.contracts.scenario import Scenario
@@ -79,9 +79,10 @@ class PlantRole:
         graph = self.s.topology.graph_at(k)
         feeds = self._by_graph.get(graph.name)
         if feeds is None:
-            feeds = self._by_graph[graph.name] = [
-                (self.bus.keys.sense(host), tuple(ids), tuple(sorted({j for i in ids for j in fed(self.s, graph, i)})),
-                 sum(len(fed(self.s, graph, i)) for i in ids)) for host, ids in self.hosts.items()]
+            feeds = self._by_graph[graph.name] = []
+            for host, ids in self.hosts.items():
+                each = fed_each(self.s, graph, ids)
+                feeds.append((self.bus.keys.sense(host), tuple(ids), tuple(sorted(frozenset().union(*each))), sum(map(len, each))))
         return feeds
 
     def telemetry(self, k: int) -> None:

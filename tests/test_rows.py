@@ -24,8 +24,9 @@ def test_rows_read_as_the_dict_they_stand_for() -> None:
     assert np.array_equal(take_rows(rows, [9, 0]), X[[3, 0]])
     assert np.array_equal(take_rows(as_dict, [9, 0]), X[[3, 0]])  # a dict gives the same matrix
     assert take_rows({}, [], 2).shape == (0, 2)
-    few = select(rows, (3, 9))  # a few agents: a dict of their rows (cheaper to make and to encode)
-    assert not isinstance(few, Rows) and list(few) == [3, 9] and np.array_equal(few[9], X[3])
+    few = select(rows, (3, 9))  # a few agents: their rows, in one indexing (the codec sends them as a map of lists)
+    assert isinstance(few, Rows) and list(few) == [3, 9] and np.array_equal(few[9], X[3]) and few.matrix.tobytes() == X[[1, 3]].tobytes()
+    assert select(as_dict, (3, 9)).keys() == {3, 9}  # a dict of a dict
     big = Rows(tuple(range(20)), np.arange(40.0).reshape(20, 2))
     sub = select(big, tuple(range(2, 14)))
     assert isinstance(sub, Rows) and list(sub) == list(range(2, 14)) and np.array_equal(sub.matrix, big.matrix[2:14])
@@ -102,7 +103,8 @@ def test_vectors_by_agent_travel_as_columns_bit_for_bit() -> None:
 
     X = np.tile(np.array([[1.0, -0.0], [np.inf, np.nan], [5e-324, 1.7976931348623157e308]]), (4, 1))  # 12 agents: columns
     ids = tuple(range(1, 13))
-    for message in (Sense(3, Rows(ids, X), {0: np.array([0.5, 0.25])}), Telemetry(9, {i: X[r] for r, i in enumerate(ids)}, 4),
+    for message in (Sense(3, Rows(ids, X), {0: np.array([0.5, 0.25])}), Sense(3, Rows(ids, X), Rows((0,), np.array([[0.5, -0.0]]))),
+                    Telemetry(9, {i: X[r] for r, i in enumerate(ids)}, 4),
                     Actuate(2, "h0", Rows(ids, X[:, :1]), {1: 1}, True)):
         payload = codec.encode(message)
         vectors = next(v for v in msgpack.unpackb(payload, strict_map_key=False).values() if isinstance(v, dict) and "v" in v)

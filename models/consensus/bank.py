@@ -62,6 +62,7 @@ class FollowerBank:
         if len(rules) != len(ids):
             raise ValueError(f"FollowerBank: one rule per agent ({len(ids)}), not {len(rules)}")
         self.ids = tuple(ids)
+        self._name = self.ids[0] if len(self.ids) == 1 else f"bank {self.ids[0]}..{self.ids[-1]}"  # what a sample error names
         self.index = Index(self.ids)
         self.K = np.asarray(K, dtype=float)
         self.rule: BankRule = stack(rules)
@@ -86,6 +87,10 @@ class FollowerBank:
         self.stale_counts = [0] * count
         self.last_broadcast = np.zeros(count, dtype=np.int64)
         self.states = np.zeros((count, n))  # x_i(t_k) as sensed
+        self._none = np.zeros(count, dtype=bool)  # no agent switched (read only: shared by every sample without a switch)
+        self._none.flags.writeable = False
+        self._all = ~self._none
+        self._all.flags.writeable = False
         self.fed = np.zeros((0, n))  # the states the agents are fed at t_k, in `_fed_ids` order
         self._z: np.ndarray | None = None  # z_hat of this sample while no estimate changed since sense computed it
         self._wiring_key: Any = None
@@ -95,6 +100,9 @@ class FollowerBank:
         self._masks: list[np.ndarray | None] = []  # z_hat's per column d: who has a d-th neighbour heard from (None: every agent)
         self._masks_of: np.ndarray | None = None  # the `have` and the columns those masks are of
         self._masks_for: list[tuple[np.ndarray, np.ndarray]] | None = None
+        self._gathered = self._gathered_fed = np.zeros(0, dtype=np.intp)  # every column's slots (rows of `fed`) end to end
+        self._gathered_for: list[tuple[np.ndarray, np.ndarray]] | None = None  # the columns they are of
+        self._gathered_fed_for: list[tuple[np.ndarray, np.ndarray | None]] | None = None
 
     def shared_parts(self) -> tuple[Any, ...]:
         return (self.K, self.phi)
@@ -103,8 +111,7 @@ class FollowerBank:
     def sense(self, sample: int, states: Mapping[AgentId, np.ndarray], fed: Mapping[AgentId, np.ndarray], wiring: Wiring,
               *, allow_gap: bool = False) -> Sequence[Broadcast]:
         """Sense x_i(t_k) and the leaders each agent is fed; return the broadcasts they send at t_k (columns)."""
-        gap = consecutive(self.ids[0] if len(self.ids) == 1 else f"bank {self.ids[0]}..{self.ids[-1]}", sample, self.sample,  # type: ignore[arg-type]
-                          allow_gap)
+        gap = consecutive(self._name, sample, self.sample, allow_gap)  # type: ignore[arg-type]
         self.sample = sample
         self.states = take_rows(states, self.ids)
         if wiring.key != self._wiring_key:
@@ -116,7 +123,7 @@ class FollowerBank:
             self._wiring_key = wiring.key
             return self._broadcast(np.ones(len(self.ids), dtype=bool), np.full(len(self.ids), KIND_INDEX["initial"], dtype=np.int8))
         self.H = apply_rows(self.H, self.phi(gap))  # step 2
-        switched = np.zeros(len(self.ids), dtype=bool)
+        switched, unswitched = self._none, self._all
         if wiring.key != self._wiring_key:  # step 3: the topology may have switched for some agents
             switched = self._switch(wiring)
             self._wiring_key = wiring.key
@@ -124,13 +131,16 @@ class FollowerBank:
                 H = self.H.copy()
                 H[: len(self.ids)][switched] = self.states[switched]
                 self.H = H
+            unswitched = ~switched
         errors = self.H[: len(self.ids)] - self.states  # e_i = x_hat_i - x_i (4-11)
         z = self._z = self.z_hat()
-        fired = self.rule.fires(sample, sample * self.phi.dt, row_norms(errors), row_norms(z), errors, z, self.states, ~switched)  # step 4
+        fired = self.rule.fires(sample, sample * self.phi.dt, row_norms(errors), row_norms(z), errors, z, self.states, unswitched)  # step 4
         beat = None
         if self.heartbeat:  # refreshes neighbours whose copy a lost message left stale
-            beat = ~switched & ~fired & (sample - self.last_broadcast >= self.heartbeat)
-        who = switched | fired if beat is None else switched | fired | beat
+            beat = unswitched & ~fired & (sample - self.last_broadcast >= self.heartbeat)
+        who = fired if switched is self._none else switched | fired
+        if beat is not None:
+            who = who | beat
         if not who.any():
             return []
         kinds = np.where(switched, KIND_INDEX["switch"], KIND_INDEX["trigger"]).astype(np.int8)
@@ -314,26 +324,37 @@ class FollowerBank:
         whichever rows are asked for."""
         H, have = self.H, self.have
         if self._masks_of is not have or self._masks_for is not self._neighbour_columns:  # per column: who adds a term (None: all)
-            masks = [has & have[slots] for slots, has in self._neighbour_columns]
-            self._masks = [None if m.all() else m[:, None] for m in masks]
+            heard = [has & have[slots] for slots, has in self._neighbour_columns]
+            self._masks = [None if m.all() else m[:, None] for m in heard]
             self._masks_of, self._masks_for = have, self._neighbour_columns
         if agents is None:
             own = H[: len(self.ids)]
-            neighbours = [(slots, mask) for (slots, _), mask in zip(self._neighbour_columns, self._masks, strict=True)]
-            fed = self._fed_columns
+            if self._gathered_for is not self._neighbour_columns or self._gathered_fed_for is not self._fed_columns:
+                self._gathered = _gather([slots for slots, _ in self._neighbour_columns])
+                self._gathered_fed = _gather([rows for rows, _ in self._fed_columns])
+                self._gathered_for, self._gathered_fed_for = self._neighbour_columns, self._fed_columns
+            slots, rows = self._gathered, self._gathered_fed
+            masks = self._masks
+            fed_masks = [mask for _, mask in self._fed_columns]
         else:
             own = H.take(agents, axis=0)
-            neighbours = [(slots.take(agents), None if mask is None else mask.take(agents, axis=0))
-                          for (slots, _), mask in zip(self._neighbour_columns, self._masks, strict=True)]
-            fed = [(rows.take(agents), None if mask is None else mask.take(agents, axis=0)) for rows, mask in self._fed_columns]
-        z = np.zeros_like(own)
-        term = np.empty_like(own)  # (in place: the same operations, hence the same bits, as z = z + (x_j - x_hat_i))
-        for slots, mask in neighbours:
-            np.subtract(H.take(slots, axis=0), own, out=term)
-            np.add(z, term, out=z, where=True if mask is None else mask)
-        for rows, fed_mask in fed:
-            np.subtract(self.fed.take(rows, axis=0), own, out=term)
-            np.add(z, term, out=z, where=True if fed_mask is None else fed_mask)
+            slots = _gather([column.take(agents) for column, _ in self._neighbour_columns])
+            rows = _gather([column.take(agents) for column, _ in self._fed_columns])
+            masks = [None if mask is None else mask.take(agents, axis=0) for mask in self._masks]
+            fed_masks = [None if mask is None else mask.take(agents, axis=0) for _, mask in self._fed_columns]
+        z = np.zeros(own.shape)
+        # every column's terms x_j - x_hat_i in one take and one subtract, then added column by column: the same
+        # operations in the same order, hence the same bits, as z = z + (x_j - x_hat_i) for each j in turn
+        for source, gathered, column_masks in ((H, slots, masks), (self.fed, rows, fed_masks)):
+            if not column_masks:
+                continue
+            terms = source.take(gathered, axis=0).reshape(len(column_masks), len(own), own.shape[1])
+            np.subtract(terms, own, out=terms)
+            for term, mask in zip(terms, column_masks, strict=True):
+                if mask is None:
+                    np.add(z, term, out=z)
+                else:
+                    np.add(z, term, out=z, where=mask)
         return z
 
     def control(self, only: Collection[AgentId] | None = None) -> Mapping[AgentId, np.ndarray]:
@@ -362,6 +383,11 @@ class FollowerBank:
         held = {agent: self.H[a]} if self.sample >= 0 else {}
         held.update({j: self.H[slot] for (b, j), slot in self.slot.items() if b == a and self.have[slot]})
         return held
+
+
+def _gather(columns: list[np.ndarray]) -> np.ndarray:
+    """Index columns end to end, for one take of all of them."""
+    return np.concatenate(columns) if len(columns) > 1 else columns[0] if columns else np.zeros(0, dtype=np.intp)
 
 
 def _columns(rows: list[list[int]]) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
-from etswarm.contracts.rows import take_rows
+from etswarm.contracts.rows import Scalars, take_rows
 from etswarm.contracts.sampling import row_norms
 from etswarm.contracts.scenario import Scenario
 from etswarm.contracts.topology import AgentId, Graph
@@ -44,15 +44,16 @@ class ErrorMetric:
 
     def __init__(self, scenario: Scenario) -> None:
         self.followers = scenario.followers
+        self._ids = tuple(scenario.followers)
         self.leaders = scenario.leaders
         self._weights: dict[str, np.ndarray] = {}
         for name, g in scenario.graphs.items():
             self._weights[name] = containment_weights(g, self.followers, self.leaders)
 
-    def errors(self, states: Mapping[AgentId, np.ndarray], graph: Graph) -> dict[AgentId, float]:
-        X = take_rows(states, self.followers)
+    def errors(self, states: Mapping[AgentId, np.ndarray], graph: Graph) -> Scalars:
+        X = take_rows(states, self._ids)
         if len(self.leaders) == 1:
             targets = states[self.leaders[0]]
         else:
             targets = self._weights[graph.name] @ take_rows(states, self.leaders)
-        return dict(zip(self.followers, row_norms(X - targets).tolist(), strict=True))
+        return Scalars(self._ids, row_norms(X - targets))

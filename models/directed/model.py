@@ -24,7 +24,7 @@ from etswarm.contracts import fields as f
 from etswarm.contracts.conditions import Condition, strict_problems
 from etswarm.contracts.conditions import warnings as condition_warnings
 from etswarm.contracts.errors import Problem
-from etswarm.contracts.rows import take_rows
+from etswarm.contracts.rows import Scalars, take_rows
 from etswarm.contracts.sampling import row_norms
 from etswarm.contracts.topology import AgentId, Graph
 from etswarm.models.consensus.bank import FollowerBank, Propagator
@@ -105,12 +105,12 @@ class DisagreementMetric:
     """||x_i - sum_j w_j x_j||, per agent: the distance to the w-weighted mean, which u leaves where the plant takes it."""
 
     def __init__(self, s: Scenario, weights: np.ndarray) -> None:
-        self.agents = s.followers
+        self.agents = tuple(s.followers)
         self.weights = weights
 
-    def errors(self, states: Mapping[AgentId, np.ndarray], graph: Graph) -> dict[AgentId, float]:
+    def errors(self, states: Mapping[AgentId, np.ndarray], graph: Graph) -> Scalars:
         X = take_rows(states, self.agents)
-        return dict(zip(self.agents, row_norms(X - self.weights @ X).tolist(), strict=True))
+        return Scalars(self.agents, row_norms(X - self.weights @ X))
 
 
 class DirectedConsensus(LinearParts):

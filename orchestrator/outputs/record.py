@@ -18,7 +18,7 @@ import numpy as np
 from etswarm.contracts.capabilities import TotalsItsError
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.events import KIND_CODES, KIND_NAMES, EventLog
-from etswarm.contracts.rows import take_rows
+from etswarm.contracts.rows import Scalars, take_rows
 from etswarm.contracts.scenario import Scenario
 from etswarm.contracts.topology import AgentId
 from etswarm.orchestrator.outputs.results import Results
@@ -34,6 +34,7 @@ class Trace:
         self.agents = agents
         self.n = state_size
         self.error_ids: list[AgentId] | None = None  # the metric's, from the first sample
+        self._error_tuple: tuple[AgentId, ...] = ()
         self.samples: list[int] = []
         self._chunks: list[np.ndarray] = []
         self._rows: np.ndarray | None = None  # rows(), until the next append
@@ -41,12 +42,17 @@ class Trace:
     def append(self, sample: int, errors: Mapping[AgentId, float], states: Mapping[AgentId, np.ndarray]) -> None:
         if self.error_ids is None:
             self.error_ids = list(errors)
+            self._error_tuple = tuple(self.error_ids)
         at = len(self.samples) % self.CHUNK
         if at == 0:
             self._chunks.append(np.empty((self.CHUNK, len(self.error_ids) + len(self.agents) * self.n)))
         row = self._chunks[-1][at]
         e = len(self.error_ids)
-        row[:e] = list(errors.values()) if list(errors) == self.error_ids else [errors[i] for i in self.error_ids]
+        if isinstance(errors, Scalars) and (errors.ids is self._error_tuple or errors.ids == self._error_tuple):
+            row[:e] = errors.values_array
+            self._error_tuple = errors.ids  # the next sample's are likely the same tuple: compared by identity
+        else:
+            row[:e] = list(errors.values()) if list(errors) == self.error_ids else [errors[i] for i in self.error_ids]
         row[e:] = take_rows(states, self.agents).ravel()
         self.samples.append(sample)
         self._rows = None
@@ -98,13 +104,13 @@ class Recorder:
         if self.listener is not None:
             self.listener.broadcast(sample, sender, kind, seq)
 
-    def sample(self, sample: int, errors: dict[AgentId, float], states: Mapping[AgentId, np.ndarray]) -> None:
+    def sample(self, sample: int, errors: Mapping[AgentId, float], states: Mapping[AgentId, np.ndarray]) -> None:
         """Record the true errors and states of a sample; raises Diverged (after recording it) when an
         error is no longer a finite number, in either engine at the same recorded sample."""
         self.trace.append(sample, errors, states)
         if self.listener is not None:
             self.listener.sample(sample, errors, states)
-        if not all(map(math.isfinite, errors.values())):
+        if not (bool(np.isfinite(errors.values_array).all()) if isinstance(errors, Scalars) else all(map(math.isfinite, errors.values()))):
             lost = [i for i, e in errors.items() if not math.isfinite(e)]
             self.samples_done = sample
             raise Diverged(f"the run diverged: the error of follower{'s' if len(lost) > 1 else ''} "
