@@ -1,6 +1,7 @@
 """The distributed engine with real processes and real Zenoh sessions on loopback."""
 from __future__ import annotations
 
+import contextlib
 import copy
 import csv
 import json
@@ -11,6 +12,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -189,6 +191,19 @@ def _start_and_reach(tmp_path: Path, sample: int, duration: float = 30.0, *extra
     return proc, run_id, ctx
 
 
+@contextlib.contextmanager
+def paused(proc: subprocess.Popen[str], role: str = "agent/h1") -> Iterator[None]:
+    """The run held at a sample while the block runs: one of its processes stopped (SIGSTOP), so no
+    sample can end, however long the block takes on a loaded machine (the run needs a --lease longer
+    than that), then resumed."""
+    pid = _children_by_role(proc)[role]
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        os.kill(pid, signal.SIGCONT)
+
+
 def _children_by_role(proc: subprocess.Popen[str]) -> dict[str, int]:
     roles = {}
     for pid in descendants(proc.pid):
@@ -288,7 +303,7 @@ def test_a_process_stalled_for_less_than_the_lease_does_not_end_the_run(tmp_path
     """A machine starting a hundred processes starves some of them for seconds: with --lease 8 an agent
     host stopped for 4 s (longer than the default lease, which would end the run: see above) resumes,
     and the run is the in-process one."""
-    duration = 10.0
+    duration = 2.0  # (the stall holds the run wherever it is: lock-step, no sample ends without h2)
     proc, run_id, ctx = _start_and_reach(tmp_path, 300, duration, "--lease", "8")
     try:
         pid = _children_by_role(proc)["agent/h2"]

@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from tests.test_distributed import _children_by_role, _start_and_reach
+from tests.test_distributed import _children_by_role, _start_and_reach, paused
 from tests.zenoh_helpers import stop
 
 
@@ -125,7 +125,7 @@ def test_a_process_with_the_runs_secret_cannot_put_on_keys_it_does_not_own(tmp_p
 
     from tests.helpers import small, write
 
-    proc, run_id, ctx = _start_and_reach(tmp_path, 200, 6.0, "--data-path", data_path)
+    proc, run_id, ctx = _start_and_reach(tmp_path, 200, 2.0, "--data-path", data_path, "--lease", "60")
     replies: list[Any] = []
     try:
         roles = _children_by_role(proc)
@@ -136,13 +136,14 @@ def test_a_process_with_the_runs_secret_cannot_put_on_keys_it_does_not_own(tmp_p
         creds = tmp_path / "h0.json"
         creds.write_text(json.dumps(conf))
         keys = Keys(run_id)
-        for endpoint in endpoints:
-            with zenoh.open(zenoh_config("client", connect=[endpoint], file=creds)) as session:
-                token = session.liveliness().declare_token(keys.alive("plant", "plant"))
-                for key, message in _forgeries(keys):
-                    session.put(key, codec.encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
-                replies += [r for r in session.get(keys.config("agent", "h1"), timeout=5.0) if r.ok is not None]
-                token.undeclare()
+        with paused(proc):  # the run mid-way however long the drill takes (a short run, a long lease)
+            for endpoint in endpoints:
+                with zenoh.open(zenoh_config("client", connect=[endpoint], file=creds)) as session:
+                    token = session.liveliness().declare_token(keys.alive("plant", "plant"))
+                    for key, message in _forgeries(keys):
+                        session.put(key, codec.encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
+                    replies += [r for r in session.get(keys.config("agent", "h1"), timeout=5.0) if r.ok is not None]
+                    token.undeclare()
         _, err = proc.communicate(timeout=120)
     finally:
         ctx.__exit__(None, None, None)
@@ -153,7 +154,7 @@ def test_a_process_with_the_runs_secret_cannot_put_on_keys_it_does_not_own(tmp_p
     from etswarm.orchestrator.cli import main
 
     (tmp_path / "ref").mkdir()
-    ref_path = write(tmp_path / "ref", small(6.0))
+    ref_path = write(tmp_path / "ref", small(2.0))
     assert main(["run", str(ref_path), "--engine", "inprocess", "--out", str(tmp_path / "ref" / "o"), "--quiet"]) == 0
     ref = json.loads((tmp_path / "ref" / "o" / "results.json").read_text())
     assert res["complete"] and res["samples"] == ref["samples"]
@@ -181,7 +182,7 @@ def test_an_insiders_malformed_report_ends_the_run_incomplete_by_name(tmp_path: 
     from etswarm.contracts.messages import Config, Report
     from etswarm.runtime.zenoh_setup import zenoh_config
 
-    proc, run_id, ctx = _start_and_reach(tmp_path, 200, 6.0)
+    proc, run_id, ctx = _start_and_reach(tmp_path, 200, 2.0, "--lease", "60")
     try:
         conf = json.loads((tmp_path / "o" / ".auth" / "agent-h0.json").read_text())
         conf.pop("id")
@@ -189,7 +190,7 @@ def test_an_insiders_malformed_report_ends_the_run_incomplete_by_name(tmp_path: 
         creds.write_text(json.dumps(conf))
         keys = Keys(run_id)
         hub = f"tcp/127.0.0.1:{listening(proc.pid)[0][1]}"
-        with zenoh.open(zenoh_config("client", connect=[hub], file=creds)) as session:
+        with paused(proc), zenoh.open(zenoh_config("client", connect=[hub], file=creds)) as session:  # before h0's own report, surely
             configs = [codec.decode(r.ok.payload.to_bytes()) for r in session.get(keys.config("agent", "h0"), timeout=10.0) if r.ok is not None]
             token = next(c.body["token"] for c in configs if isinstance(c, Config))
             session.put(keys.report("agent", "h0"), codec.encode(Report("agent", "h0", body, token)),
