@@ -16,6 +16,7 @@ import json
 import os
 import re
 import socket
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -72,6 +73,24 @@ def open_session(config: zenoh.Config) -> zenoh.Session:
         why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
         raise ZenohSettingError(f"ZENOH_RUNTIME = {value!r}: Zenoh could not read it ({why}); unset it, or give its runtimes in "
                                 "RON, e.g. ZENOH_RUNTIME='(rx: (worker_threads: 1))'") from None
+
+
+def close_within(session: Any, seconds: float, before: Callable[[], None] | None = None) -> bool:
+    """Close `session` (after `before`, e.g. undeclaring what it declared) within `seconds`: True when it
+    closed. Zenoh's close can hang for ever (seen once on a daemon after a TLS run, as a process that
+    ends with a session open hangs in its exit); a process whose own processes are all gone then exits
+    without it (os._exit) instead of outliving its run, after saying so."""
+    def close() -> None:
+        try:
+            if before is not None:
+                before()
+        finally:
+            session.close()
+
+    done = threading.Thread(target=close, name="close-session", daemon=True)
+    done.start()
+    done.join(seconds)
+    return not done.is_alive()
 
 
 def zenoh_config(mode: str, *, listen: list[str] | None = None, connect: list[str] | None = None,

@@ -167,6 +167,31 @@ def test_a_zenoh_runtime_setting_zenoh_cannot_read_is_named_not_a_rust_panic(tmp
     assert not results["complete"] and "ZENOH_RUNTIME" in results["error"]
 
 
+def test_a_session_that_will_not_close_is_given_up_at_its_deadline_and_one_that_closes_is_closed() -> None:
+    """A daemon's end (orchestrator/cluster/daemon.py): its own session closed within a deadline, after
+    what it declared is undeclared; a close that hangs (seen once after a TLS run) is given up, so that
+    the daemon exits instead of outliving its runs."""
+    import threading
+
+    from etswarm.runtime.zenoh_setup import close_within
+
+    port = free_port()
+    session = zenoh.open(zenoh_config("peer", listen=[f"tcp/127.0.0.1:{port}"]))
+    token = session.liveliness().declare_token("etswarm/test/close")
+    assert close_within(session, 60.0, token.undeclare) and session.is_closed()
+    release, undeclared = threading.Event(), []
+
+    class Stuck:
+        def close(self) -> None:
+            release.wait()
+
+    try:
+        assert not close_within(Stuck(), 0.5, lambda: undeclared.append(True))  # (it never closes until released)
+        assert undeclared == [True]
+    finally:
+        release.set()
+
+
 def test_two_runs_at_once_do_not_mix(tmp_path: Path) -> None:
     path = write(tmp_path, small(2.0))
     ref = run(path, tmp_path / "ref", engine="inprocess")

@@ -74,7 +74,7 @@ from etswarm.orchestrator.cluster.auth import (
 from etswarm.orchestrator.cluster.secret import LAB_RUN, LAB_USER, LabError, Nonces, Secret
 from etswarm.orchestrator.ports import endpoint, reserve_port
 from etswarm.orchestrator.processes import Process, reap, spawn
-from etswarm.runtime.zenoh_setup import NETWORK_LEASE_S, lease_problem, open_session, zenoh_config
+from etswarm.runtime.zenoh_setup import NETWORK_LEASE_S, close_within, lease_problem, open_session, zenoh_config
 
 ORCHESTRATOR_WAIT_S = 60.0  # a run whose orchestrator never shows up in it is ended after this long
 LINK_WAIT_S = 20.0  # a site router's link to the hub, before its processes start
@@ -84,6 +84,7 @@ ANSWER_S = 60.0  # a request's answer waits at most this long for the main threa
 # of the links, and answers the spawn request late; the others wait their turn (Site.start_more).
 STARTING_PER_CORE = 4
 POLL_S = 0.2
+CLOSE_S = 10.0  # the daemon's own session closing at its end, after which it exits without it (close_within)
 ROUTER_EXIT_S = 5.0  # a site router closing its session (zenoh-python 1.10's session close was seen to hang at shutdown), then SIGKILL
 ENDED_KEPT = 100
 
@@ -187,6 +188,7 @@ class Daemon:
         self.requests: queue.SimpleQueue[tuple[str, bytes, threading.Event, list[bytes]]] = queue.SimpleQueue()
         self.nonces = Nonces()
         self.stopping: str | None = None
+        self.unclosed = False  # its session would not close at the end: the process must exit with os._exit
         self.zid = new_zid()
 
     @property
@@ -217,9 +219,10 @@ class Daemon:
                 session = open_session(self._lab_config(listen))
             finally:
                 loopback.close()
-            with session:
-                keep: list[Any] = [session.declare_queryable(LabKeys.query(self.name, "*"), self._on_query),
-                        session.liveliness().declare_token(LabKeys.daemon(self.name))]
+            keep: list[Any] = []
+            try:
+                keep += [session.declare_queryable(LabKeys.query(self.name, "*"), self._on_query),
+                         session.liveliness().declare_token(LabKeys.daemon(self.name))]
                 self.log(f"up: router on {', '.join(listen)}, connecting to {', '.join(self.connect)}; {self.slots} slots, "
                          f"{os.cpu_count()} cores; state in {self.state}")
                 try:
@@ -240,8 +243,14 @@ class Daemon:
                 finally:
                     for run in list(self.sites):
                         self._end(run, f"the daemon is stopping ({self.stopping or 'error'})")
+            finally:  # every run's processes are gone: nothing is lost if the session will not close
+                def undeclare() -> None:
                     for entity in reversed(keep):
                         entity.undeclare()
+
+                if not close_within(session, CLOSE_S, undeclare):
+                    self.unclosed = True
+                    self.log(f"its Zenoh session did not close within {CLOSE_S:g} s; the daemon exits without it")
         finally:
             for sig, handler in old.items():
                 signal.signal(sig, handler)

@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import argparse
+import os
 import socket
+import sys
 from pathlib import Path
 
 from etswarm.contracts.errors import Problem, ScenarioError
@@ -54,5 +56,11 @@ def run(args: argparse.Namespace) -> int:
     if problems:
         raise ScenarioError(problems)
     secret = Secret.load(args.secret)
-    return Daemon(name, args.connect, secret, listen=args.listen, slots=args.slots, zenoh_file=args.zenoh_config, state=args.state,
-                  lease_s=args.lease).serve()
+    daemon = Daemon(name, args.connect, secret, listen=args.listen, slots=args.slots, zenoh_file=args.zenoh_config, state=args.state,
+                    lease_s=args.lease)
+    code = daemon.serve()
+    if daemon.unclosed:  # an interpreter exit with the session still open would hang: every process of its runs is gone
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
