@@ -108,7 +108,7 @@ class Rows(Mapping[AgentId, np.ndarray]):
         return Rows(ids, self.matrix[rows], index)
 
 
-SMALL = 8  # agents up to which a plain dict of vectors is cheaper to make, encode and decode than one matrix
+SMALL = 8  # agents up to which the codec sends vectors as a map of lists (cheaper to encode and decode than one matrix)
 
 
 def select(vectors: Mapping[AgentId, np.ndarray], ids: Sequence[AgentId]) -> Mapping[AgentId, np.ndarray]:

@@ -72,7 +72,9 @@ def apply_rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:
     broadcast multiply and then the same sums in the same order, and many rows are computed an output
     column at a time on contiguous copies of the input columns: the same bits again, in fewer calls or
     on faster memory."""
-    if X.shape[0] == 1 and M.size <= SMALL_PRODUCT and X.shape[1] == M.shape[1] >= 1:
+    if X.ndim != 2 or M.ndim != 2 or X.shape[1] != M.shape[1]:  # (broadcasting would silently compute something else)
+        raise ValueError(f"apply_rows: rows of length {M.shape[-1]} expected, found an array of shape {X.shape}")
+    if X.shape[0] == 1 and M.size <= SMALL_PRODUCT and X.shape[1] >= 1:
         x = X[0].tolist()
         out_row = []
         for row in M.tolist():

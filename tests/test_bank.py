@@ -38,6 +38,28 @@ def test_apply_rows_gives_each_row_the_bits_it_gets_alone() -> None:
     assert np.allclose(norms, np.linalg.norm(X, axis=1), rtol=1e-14)
 
 
+@pytest.mark.parametrize("rows", [1, 4, 31, 33, 300, 3072])
+def test_apply_rows_has_the_bits_of_the_product_written_out_column_by_column_on_every_path(rows: int) -> None:
+    """One row, a few rows, rows between, many rows (each its own way of making the same products and
+    sums): every one the bits of x_0 m_0 + x_1 m_1 + ... in that order, with signed zeros and inf, for
+    outputs from 1 to 12; a row of the wrong length is refused, not broadcast."""
+    rng = np.random.default_rng(rows)
+    for n, m in [(1, 1), (2, 2), (2, 1), (1, 2), (3, 5), (12, 12)]:
+        X = rng.standard_normal((rows, m)) * 10.0 ** rng.uniform(-12, 12, (rows, 1))
+        X[::5, 0] = -0.0
+        X[1::13, -1] = np.inf
+        M = rng.standard_normal((n, m)) * 10.0 ** rng.uniform(-6, 6, (n, m))
+        M[0, 0] = -0.0
+        with np.errstate(invalid="ignore"):
+            expected = X[:, 0:1] * M[:, 0]
+            for j in range(1, m):
+                expected = expected + X[:, j:j + 1] * M[:, j]
+            got = apply_rows(X, M)
+        assert got.shape == (rows, n) and got.flags.c_contiguous and got.tobytes() == expected.tobytes(), (rows, n, m)
+    with pytest.raises(ValueError, match="rows of length 3 expected, found an array of shape"):
+        apply_rows(np.zeros((rows, 1)), np.zeros((2, 3)))
+
+
 @pytest.mark.parametrize("shape", [(2, 2), (2, 1), (1, 2), (4, 4), (3, 5), (8, 8)])
 def test_one_row_on_python_floats_has_the_bits_of_the_array_path(shape: tuple[int, int]) -> None:
     """A bank of one takes apply_rows' scalar path: the same bits as its row among others (the array
