@@ -11,15 +11,16 @@ others (train+1..seeds) are reported; no reported number comes from a seed its p
 
 Per rule two points:
 - **theorem**: inside the conditions of the rule's theorem on that seed's graph (etswarm checks and
-  records them: results.json trigger.conditions); dfj and dfj_held a = 0.9 / d_max, sigma = 0.9 (DFJ
-  Theorem 4); meng_chen h = the largest multiple of dt <= 1 / (2 lambda_n), sigma_i = 0.9 / lambda_n^2
+  records them: results.json trigger.conditions); dfj, dfj_self_triggered and dfj_held a = 0.9 / d_max,
+  sigma = 0.9 (DFJ Theorems 4 and 7); meng_chen h = the largest multiple of dt <= 1 / (2 lambda_n), sigma_i = 0.9 / lambda_n^2
   (Meng & Chen Theorem 8); time_decay c0 = 0, alpha = lambda_2 / 2, c1 = 0.1 (Yang 2016 Theorem 1 with
   A = 0: alpha below lambda_2). The dissertation's estimate rule has no theorem for leaderless
   integrators: no such point.
 - **tuned**: the grid value with the fewest median messages on the training seeds among those whose
   IAE stays within 25% of continuous broadcast's on every training seed (may lie outside the theorem).
 Per run: messages (inter-agent broadcasts, every kind), state samples (exchanged for dfj and meng_chen's
-tests, counted apart), IAE = integral of sum_i |x_i - x_avg| dt over the run (trapezoid on the recorded
+tests, counted apart), inputs (sent by dfj_self_triggered's agents when they change, counted apart),
+IAE = integral of sum_i |x_i - x_avg| dt over the run (trapezoid on the recorded
 samples), the time to 1% (results.json time_to_1pct_s: every error within 1% of the largest initial
 one) and the final error. Tables: median [min, max] over the reported seeds; messages as a share of
 continuous broadcast, IAE relative to continuous broadcast's on the same seed.
@@ -69,9 +70,10 @@ from etswarm.orchestrator.studies.executor import executor_named, ordered_map  #
 
 N, P_EDGE, DT, DURATION = 10, 0.3, 0.001, 10.0
 IAE_SLACK = 1.25  # tuned points: IAE within 25% of continuous broadcast's on every training seed
-RULES = ("dfj", "dfj_held", "meng_chen", "time_decay", "estimate")
+RULES = ("dfj", "dfj_self_triggered", "dfj_held", "meng_chen", "time_decay", "estimate")
 GRIDS: dict[str, tuple[str, list[float]]] = {  # the tuned key and its values (relative to the theorem's where noted)
     "dfj": ("sigma", [0.05, 0.1, 0.2, 0.4, 0.7, 0.95]),  # sigma_i < 1: the rule's own bound (etswarm refuses more)
+    "dfj_self_triggered": ("sigma", [0.05, 0.1, 0.2, 0.4, 0.7, 0.95]),
     "dfj_held": ("sigma", [0.05, 0.1, 0.2, 0.4, 0.7, 0.95]),
     "meng_chen": ("sigma", [0.1, 0.3, 0.9, 3.0, 10.0, 30.0]),  # times 1 / lambda_n^2
     "time_decay": ("c1", [0.003, 0.01, 0.03, 0.1, 0.3, 1.0]),
@@ -115,7 +117,7 @@ def spectrum(data: dict[str, Any]) -> tuple[int, float, float]:
 
 def theorem_point(rule: str, data: dict[str, Any]) -> dict[str, Any] | None:
     d_max, lam2, lamn = spectrum(data)
-    if rule in ("dfj", "dfj_held"):
+    if rule in ("dfj", "dfj_self_triggered", "dfj_held"):
         return {"sigma": 0.9, "a": 0.9 / d_max}
     if rule == "meng_chen":
         return {"sigma": 0.9 / lamn**2, "h": max(1, math.floor(1.0 / (2.0 * lamn) / DT + 1e-9)) * DT}
@@ -126,7 +128,7 @@ def theorem_point(rule: str, data: dict[str, Any]) -> dict[str, Any] | None:
 
 def tuned_point(rule: str, data: dict[str, Any], value: float) -> dict[str, Any]:
     d_max, lam2, lamn = spectrum(data)
-    if rule in ("dfj", "dfj_held"):
+    if rule in ("dfj", "dfj_self_triggered", "dfj_held"):
         return {"sigma": value, "a": 0.9 / d_max}
     if rule == "meng_chen":
         return {"sigma": value / lamn**2, "h": max(1, math.floor(1.0 / (2.0 * lamn) / DT + 1e-9)) * DT}
@@ -283,7 +285,7 @@ def average_keys(rule: str, data: dict[str, Any], value: float | None) -> dict[s
 
 FAMILIES: dict[str, dict[str, Any]] = {
     "average": {"rules": RULES, "grids": GRIDS, "problem": problem, "keys": average_keys,
-                "per_seed": ("meng_chen", "time_decay", "dfj", "dfj_held")},
+                "per_seed": ("meng_chen", "time_decay", "dfj", "dfj_self_triggered", "dfj_held")},
     "leader": {"rules": LEADER_RULES, "grids": LEADER_GRIDS, "problem": leader_problem, "keys": leader_keys, "per_seed": ("time_decay",)},
     "directed": {"rules": DIRECTED_RULES, "grids": DIRECTED_GRIDS, "problem": directed_problem, "keys": directed_keys,
                  "per_seed": DIRECTED_RULES, "gains": directed_gains},
@@ -314,7 +316,8 @@ def one(job: tuple[str, int, str, str, float | None, dict[str, Any]]) -> dict[st
     iae = float(np.sum(0.5 * (total[1:] + total[:-1]) * np.diff(t)))
     conditions = (r.trigger or {}).get("conditions") or []
     return {"seed": seed, "rule": rule, "column": column, "value": value, "keys": keys, "messages": r.total_messages(),
-            "state_samples": r.total_state_samples(), "continuous": r.continuous_broadcasts * len(followers), "iae": iae,
+            "state_samples": r.total_state_samples(), "input_samples": r.total_input_samples(),
+            "continuous": r.continuous_broadcasts * len(followers), "iae": iae,
             "t1": r.time_to_1pct_s, "final_error": float(total[-1]), "complete": r.complete,
             "conditions_hold": all(bool(c.get("held")) for c in conditions) if conditions else None}
 
@@ -399,9 +402,9 @@ def tables(done: list[dict[str, Any]], fam: dict[str, Any], train: list[int], te
               f"({spread([d['iae'] / ref[d['seed']]['iae'] for d in mine], '.3g')} times the family gain's), time to 1% "
               f"{spread([d['t1'] for d in mine if d['t1'] is not None], '.3g')} s" + (f" ({unreached} of {len(mine)} never)" if unreached else "")
               + "; the rule's IAE below is against this run\n")
-    print("| rule | point | parameter | messages | share of continuous | state samples (share) | IAE / continuous | time to 1% s "
-          "| final error | conditions hold |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| rule | point | parameter | messages | share of continuous | state samples (share) | inputs (share) | IAE / continuous "
+          "| time to 1% s | final error | conditions hold |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     table = []
     for rule in rules:
         key = grids[rule][0]
@@ -423,10 +426,12 @@ def tables(done: list[dict[str, Any]], fam: dict[str, Any], train: list[int], te
             row = {"rule": rule, "point": column, "parameter": label, "seeds": [d["seed"] for d in pts],
                    "messages": [d["messages"] for d in pts],
                    "messages_share": [d["share"] for d in pts], "state_samples_share": [d["state_samples"] / d["continuous"] for d in pts],
+                   "input_samples_share": [d.get("input_samples", 0) / d["continuous"] for d in pts],
                    "iae_ratio": [d["iae_ratio"] for d in pts], "t1": [d["t1"] for d in pts], "final_error": [d["final_error"] for d in pts]}
             table.append(row)
             print(f"| {rule} | {column} | {label} | {spread(row['messages'], '.0f')} | {spread([100 * x for x in row['messages_share']], '.2f')} % | "
-                  f"{spread([100 * x for x in row['state_samples_share']], '.1f')} % | {spread(row['iae_ratio'], '.3f')} | {t1} | "
+                  f"{spread([100 * x for x in row['state_samples_share']], '.1f')} % | {spread([100 * x for x in row['input_samples_share']], '.2f')} % | "
+                  f"{spread(row['iae_ratio'], '.3f')} | {t1} | "
                   f"{spread(row['final_error'], '.2g')} | {held} |")
     return chosen, table
 

@@ -33,12 +33,13 @@ class Senses(Protocol):
 
 
 @runtime_checkable
-class ExchangesStateSamples(Protocol):
-    """Agents that send their neighbours state samples (Broadcast kind "sample") besides their events,
-    for triggers on the neighbours' current states (models/average/exchange.py): then each agent may
-    send one event and one state sample at a sample. Without it, admission refuses kind "sample"."""
+class Exchanges(Protocol):
+    """Agents that send their neighbours, besides their events, state samples (Broadcast kind "sample",
+    for triggers on the neighbours' current states: models/average/exchange.py) or their inputs (kind
+    "input": models/average/self_triggered.py): `exchanges` names the kind, or None. Then each agent
+    may send one event and one message of that kind at a sample; admission refuses the other kind."""
 
-    def exchanges_state_samples(self, s: Scenario) -> bool: ...
+    def exchanges(self, s: Scenario) -> str | None: ...
 
 
 @runtime_checkable

@@ -1,7 +1,7 @@
 """The record of a run's broadcasts, compact: 13 bytes a broadcast instead of a tuple of Python objects.
 
 One row per inter-agent broadcast: (sample, sender, kind, seq), the rows of events.csv (state samples,
-kind "sample", among them: `events_only` leaves them out). Netem keeps one
+kind "sample", and inputs, kind "input", among them: `events_only` leaves them out). Netem keeps one
 (it receives every broadcast by protocol) and sends it in its report as packed columns; the
 orchestrator keeps one from its tap (the live view, and the record of a run that ended early). Rows
 iterate as tuples and sort as tuples would (kinds are coded in alphabetical order). Pure.
@@ -13,10 +13,11 @@ from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
-from etswarm.contracts.messages import KINDS
+from etswarm.contracts.messages import EXCHANGE_KINDS, KINDS
 
 KIND_CODES = {kind: code for code, kind in enumerate(sorted(KINDS))}  # tuple order of the kind names
 KIND_NAMES = sorted(KINDS)
+EXCHANGE_CODES = np.array([KIND_CODES[kind] for kind in EXCHANGE_KINDS], dtype=np.int8)
 FROM_MESSAGE_CODES = np.array([KIND_CODES[kind] for kind in KINDS], dtype=np.int8)  # a message's kind code (its index in KINDS) -> ours
 COLUMNS = (("sample", "i"), ("sender", "i"), ("kind", "b"), ("seq", "i"))
 
@@ -63,10 +64,10 @@ class EventLog:
         return self.taken(order)
 
     def events_only(self) -> EventLog:
-        """The rows that are events: without the state samples (kind "sample") of the rules that
-        exchange them (models/average/exchange.py); the log itself when it has none."""
+        """The rows that are events: without the state samples (kind "sample") and inputs (kind "input")
+        of the rules that exchange them (EXCHANGE_KINDS); the log itself when it has none."""
         kinds = self.columns()["kind"]
-        samples = kinds == KIND_CODES["sample"]
+        samples = np.isin(kinds, EXCHANGE_CODES)
         return self.taken(np.flatnonzero(~samples)) if samples.any() else self
 
     def before(self, sample: int) -> EventLog:

@@ -17,7 +17,10 @@ from typing import Any
 import numpy as np
 from etswarm.contracts.topology import AgentId
 
-KINDS = ("initial", "trigger", "switch", "heartbeat", "sample")
+KINDS = ("initial", "trigger", "switch", "heartbeat", "sample", "input")
+# what some rules exchange besides their events, counted apart: state samples (the rules on the
+# neighbours' current states), inputs (DFJ's self-triggered rule, on the neighbours' current inputs)
+EXCHANGE_KINDS = ("sample", "input")
 CONTROLS = ("go", "end", "stop")
 
 

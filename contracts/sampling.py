@@ -109,15 +109,20 @@ def apply_rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:
     return out
 
 
+def row_dots(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """The dot product of every row of X with the same row of Y, the products summed in column order (as apply_rows)."""
+    products = X * Y
+    total: np.ndarray = products[:, 0]
+    if X.shape[1] > 1:
+        total = total + products[:, 1]
+        for j in range(2, X.shape[1]):
+            np.add(total, products[:, j], out=total)
+    return total
+
+
 def row_squares(X: np.ndarray) -> np.ndarray:
     """The squared Euclidean norm of every row, its squares summed in column order (as apply_rows)."""
-    squares = X * X
-    total: np.ndarray = squares[:, 0]
-    if X.shape[1] > 1:
-        total = total + squares[:, 1]
-        for j in range(2, X.shape[1]):
-            np.add(total, squares[:, j], out=total)
-    return total
+    return row_dots(X, X)
 
 
 def row_norms(X: np.ndarray) -> np.ndarray:

@@ -26,6 +26,7 @@ from etswarm.contracts import codec
 from etswarm.contracts.columns import KIND_INDEX, BroadcastColumns, DeliveryColumns
 from etswarm.contracts.lab import LAB_KINDS
 from etswarm.contracts.messages import (
+    EXCHANGE_KINDS,
     Actuate,
     Advance,
     Advances,
@@ -63,7 +64,7 @@ class Facts:
     input_size: int | None = None  # known to the plant, the only receiver of inputs
     token: str | None = None  # the run's capability; None: not known yet (a stop is then honoured)
     fed: frozenset[int] | None = None  # whose states a Sense may carry beside the host's own (None: the leaders)
-    state_samples: bool = False  # the model's agents send state samples (kind "sample") besides their events
+    exchanged: str | None = None  # what the model's agents send besides their events: "sample", "input" (EXCHANGE_KINDS) or nothing
 
     @classmethod
     def bare(cls) -> Facts:
@@ -72,12 +73,12 @@ class Facts:
 
     @classmethod
     def of(cls, s: Any, hosts: Mapping[str, Iterable[int]], input_size: int | None = None, token: str | None = None) -> Facts:
-        from etswarm.contracts.capabilities import ExchangesStateSamples
+        from etswarm.contracts.capabilities import Exchanges
         from etswarm.contracts.model import fed_any
 
-        samples = isinstance(s.model, ExchangesStateSamples) and bool(s.model.exchanges_state_samples(s))
+        exchanged = s.model.exchanges(s) if isinstance(s.model, Exchanges) else None
         return cls({h: frozenset(ids) for h, ids in hosts.items()}, frozenset(s.followers), frozenset(a.id for a in s.agents),
-                   s.n_samples, s.state_size, input_size, token, fed_any(s), samples)
+                   s.n_samples, s.state_size, input_size, token, fed_any(s), exchanged)
 
 
 def admit(topic: str, key: str, payload: bytes, facts: Facts) -> tuple[Message | None, str | None]:
@@ -134,8 +135,8 @@ def _states(states: Mapping[int, Any], ids: Iterable[int], size: int | None, wha
 def _broadcast(b: Broadcast, facts: Facts) -> str | None:
     if b.sender not in facts.followers:
         return f"sender {b.sender} is not a follower of the run"
-    if b.kind == "sample" and not facts.state_samples:
-        return "a state sample (kind 'sample') in a run whose agents exchange none"
+    if b.kind in EXCHANGE_KINDS and b.kind != facts.exchanged:
+        return f"a message of kind {b.kind!r} in a run whose agents exchange {'none' if facts.exchanged is None else repr(facts.exchanged)}"
     return _sample(b.sample, facts) or _states({b.sender: b.state}, facts.followers, facts.state_size, "state")
 
 
@@ -163,11 +164,11 @@ def _bcast(msg: Broadcasts, tail: list[str], facts: Facts) -> str | None:
     if isinstance(msg.items, BroadcastColumns) and _broadcast_columns_pass(msg.items, ids, msg.sample, facts):
         return None
     senders = [b.sender for b in msg.items]
-    events = [b.sender for b in msg.items if b.kind != "sample"]
+    events = [b.sender for b in msg.items if b.kind not in EXCHANGE_KINDS]
     samples = len(senders) - len(events)
-    if len(set(events)) != len(events) or not set(senders) <= ids or (samples and len({b.sender for b in msg.items if b.kind == "sample"}) != samples):
+    if len(set(events)) != len(events) or not set(senders) <= ids or (samples and len({b.sender for b in msg.items if b.kind in EXCHANGE_KINDS}) != samples):
         return (f"broadcasts of agents {senders[:8]}: host {msg.host}'s agents, each at most once a sample"
-                f"{' (and one state sample)' if facts.state_samples else ''}")
+                f"{f' (and one of kind {facts.exchanged!r})' if facts.exchanged else ''}")
     return _broadcasts_of(msg.items, msg.host, ids, msg.sample, f"host {msg.host}'s broadcasts", facts)
 
 
@@ -188,7 +189,15 @@ def _broadcasts_of(items: Sequence[Broadcast], host: str, ids: frozenset[int], s
 # -- columns (contracts/columns.py): every row checked at once ------------------------------------------
 # Each returns True only when every row passes what the checks above ask of it one object at a time;
 # on False those checks run and name the reason, so a message is refused for the same reason either way.
-SAMPLE_KIND = KIND_INDEX["sample"]
+EXCHANGE_CODES = np.array([KIND_INDEX[k] for k in EXCHANGE_KINDS], dtype=np.int8)
+
+
+def _exchange_rows(kinds: np.ndarray, facts: Facts) -> np.ndarray | None:
+    """The rows of an exchange kind (a state sample, an input); None when one is not the run's."""
+    rows = np.isin(kinds, EXCHANGE_CODES)
+    if rows.any() and (facts.exchanged is None or not (kinds[rows] == KIND_INDEX[facts.exchanged]).all()):
+        return None
+    return rows
 
 
 @lru_cache(maxsize=256)
@@ -210,12 +219,12 @@ def _ascending(values: np.ndarray) -> bool:
 
 def _broadcast_columns_pass(c: BroadcastColumns, ids: frozenset[int], sample: int, facts: Facts) -> bool:
     """_bcast and _broadcasts_of on columns: of that sample, of the host's agents (followers), an event
-    and a state sample at most once each per agent (a bank sends them in ascending sender order), the
-    run's state size, state samples only in a run that exchanges them."""
+    and an exchanged message (state sample, input) at most once each per agent (a bank sends them in
+    ascending sender order), the run's state size, exchanged messages only of the kind the run exchanges."""
     if c.sample != sample or c.states.shape != (len(c), facts.state_size) or _sample(sample, facts) is not None:
         return False
-    samples = c.kinds == SAMPLE_KIND
-    if samples.any() and not facts.state_samples:
+    samples = _exchange_rows(c.kinds, facts)
+    if samples is None:
         return False
     return (_ascending(c.senders[~samples]) and _ascending(c.senders[samples]) and _all_in(c.senders, ids)
             and _all_in(c.senders, facts.followers))
@@ -223,12 +232,12 @@ def _broadcast_columns_pass(c: BroadcastColumns, ids: frozenset[int], sample: in
 
 def _delivery_columns_pass(c: DeliveryColumns, ids: frozenset[int], sample: int, facts: Facts) -> bool:
     """_routed's loop on columns: for the host's agents, due at the marker's sample and not before their
-    broadcast's, from followers, of the run's samples and state size, state samples only where exchanged."""
+    broadcast's, from followers, of the run's samples and state size, exchanged messages only of the run's kind."""
     if c.states.shape != (len(c), facts.state_size) or not (c.due == sample).all() or (c.due < c.sent).any():
         return False
     if len(c) and not (0 <= int(c.sent.min()) and int(c.sent.max()) <= facts.n_samples - 1):
         return False
-    if (c.kinds == SAMPLE_KIND).any() and not facts.state_samples:
+    if _exchange_rows(c.kinds, facts) is None:
         return False
     return _all_in(c.receivers, ids) and _all_in(c.senders, facts.followers)
 

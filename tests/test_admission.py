@@ -12,8 +12,10 @@ FACTS = Facts({"h0": frozenset({1, 2}), "h1": frozenset({3})}, frozenset({1, 2, 
 X = np.zeros(2)
 U = np.zeros(1)
 B = Broadcast(2, 10, 0, "trigger", X)
-SAMPLES = Facts(FACTS.hosts, FACTS.followers, FACTS.agents, 100, 2, 1, "tok", state_samples=True)  # a run of dfj or meng_chen
+SAMPLES = Facts(FACTS.hosts, FACTS.followers, FACTS.agents, 100, 2, 1, "tok", exchanged="sample")  # a run of dfj or meng_chen
 S = Broadcast(2, 10, 1, "sample", X)
+INPUTS = Facts(FACTS.hosts, FACTS.followers, FACTS.agents, 100, 2, 1, "tok", exchanged="input")  # a run of dfj_self_triggered
+UIN = Broadcast(2, 10, 1, "input", X)
 
 ADMITTED = [
     ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (Broadcast(1, 10, 3, "trigger", X), B))),
@@ -56,8 +58,9 @@ REFUSED = [  # (topic, key, message, words of the reason)
     ("report", K.report("agent", "h1"), Report("plant", "plant", {}, "tok"), "a report of plant/plant on the key of agent/h1"),
     ("report", K.report("agent", "h1"), Report("agent", "h1", {}, "guess"), "without the run's capability"),
     ("control", K.control(), Control("stop"), "without the run's capability"),
-    ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (B, S)), "a state sample (kind 'sample') in a run whose agents exchange none"),
-    ("inbox", K.inbox(3), Delivery(3, 11, S), "a state sample (kind 'sample') in a run whose agents exchange none"),
+    ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (B, S)), "a message of kind 'sample' in a run whose agents exchange none"),
+    ("inbox", K.inbox(3), Delivery(3, 11, S), "a message of kind 'sample' in a run whose agents exchange none"),
+    ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (B, UIN)), "a message of kind 'input' in a run whose agents exchange none"),
 ]
 
 
@@ -66,7 +69,21 @@ def test_in_a_run_of_state_samples_an_agent_sends_one_event_and_one_sample_a_sam
     assert problem("inbox", K.inbox(3), Delivery(3, 11, S), SAMPLES) is None
     for twice in ((B, S, S), (B, B, S), (B, B)):
         why = problem("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", twice), SAMPLES)
-        assert why is not None and "each at most once a sample (and one state sample)" in why
+        assert why is not None and "each at most once a sample (and one of kind 'sample')" in why
+
+
+def test_in_a_run_of_inputs_an_agent_sends_one_event_and_one_input_a_sample_and_no_state_sample() -> None:
+    assert problem("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (B, UIN)), INPUTS) is None
+    assert problem("inbox", K.inbox(3), Delivery(3, 11, UIN), INPUTS) is None
+    why = problem("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (B, UIN, UIN)), INPUTS)
+    assert why is not None and "each at most once a sample (and one of kind 'input')" in why
+    for facts, other, words in ((INPUTS, S, "kind 'sample' in a run whose agents exchange 'input'"),
+                                (SAMPLES, UIN, "kind 'input' in a run whose agents exchange 'sample'")):
+        for msg in (Broadcasts(10, "h0", (B, other)), _as_columns(Broadcasts(10, "h0", (B, other)))):
+            why = problem("bcast", K.broadcasts("h0"), msg, facts)
+            assert why is not None and words in why, why
+        why = problem("inbox", K.inbox(3), Delivery(3, 11, other), facts)
+        assert why is not None and words in why, why
 
 
 @pytest.mark.parametrize("topic, key, msg", ADMITTED)
@@ -128,7 +145,7 @@ COLUMNS = [  # event-clock markers with deliveries, and broadcasts, right and wr
     ("routed", K.routed_to("h0"), Routed(100, {1: 1}, (), (d(1, 100, Broadcast(2, 100, 0, "trigger", X)),)), "outside the run's samples"),
     ("routed", K.routed_to("h0"), Routed(10, {1: 1}, (), (d(1, 10, Broadcast(7, 10, 0, "trigger", X)),)), "sender 7 is not a follower"),
     ("routed", K.routed_to("h0"), Routed(10, {1: 1}, (), (d(1, 10, Broadcast(2, 10, 0, "trigger", np.zeros(3))),)), "of size 3"),
-    ("routed", K.routed_to("h0"), Routed(10, {1: 1}, (), (d(1, 10, S),)), "a state sample (kind 'sample')"),
+    ("routed", K.routed_to("h0"), Routed(10, {1: 1}, (), (d(1, 10, S),)), "a message of kind 'sample' in a run whose agents exchange none"),
     ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (Broadcast(2, 10, 0, "trigger", X), Broadcast(1, 10, 0, "trigger", X))), None),
     ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (Broadcast(1, 10, 0, "trigger", X), Broadcast(3, 10, 0, "trigger", X))),
      "host h0's agents"),
@@ -141,7 +158,7 @@ COLUMNS = [  # event-clock markers with deliveries, and broadcasts, right and wr
 @pytest.mark.parametrize("topic, key, msg", [(t, k, m) for t, k, m, *_ in ADMITTED + REFUSED + COLUMNS if _as_columns(m) is not None])
 def test_columns_are_refused_for_the_reason_their_objects_are(topic: str, key: str, msg: object) -> None:
     columns = _as_columns(msg)
-    for facts in (FACTS, SAMPLES):
+    for facts in (FACTS, SAMPLES, INPUTS):
         assert problem(topic, key, columns, facts) == problem(topic, key, msg, facts)
 
 

@@ -136,3 +136,50 @@ def test_a_sensed_bank_of_several_agents_is_its_agents_one_by_one() -> None:
     assert {kind for _k, sent, _u in reference for _i, _q, kind, _x in sent} == {"initial", "trigger", "sample"}
     for split in ([4], [2, 2], [1, 3]):
         assert drive(banks(split), 200, seed=5) == reference
+
+
+@pytest.mark.parametrize("split", [[4], [2, 2], [1, 3]])
+def test_a_self_triggered_bank_of_several_agents_is_its_agents_one_by_one_on_a_lossy_late_network(split: list[int]) -> None:
+    """models/average/self_triggered.py on states of size 2, with loss, delays and copies: every kind sent,
+    the same broadcasts and inputs whatever the grouping of agents into banks."""
+    from etswarm.models.average.self_triggered import SelfTriggeredBank, SelfTriggeredTest
+
+    def banks(sizes: list[int]) -> list[ExchangeBank]:
+        out, at = [], 0
+        for size in sizes:
+            ids = IDS[at:at + size]
+            out.append(SelfTriggeredBank(ids, [SelfTriggeredTest(0.02 * i) for i in ids], DT, heartbeat=15))  # type: ignore[arg-type]
+            at += size
+        return out
+
+    reference = drive(banks([1, 1, 1, 1]), 300, seed=7)
+    kinds = {kind for _k, sent, _u in reference for _i, _q, kind, _x in sent}
+    assert kinds == {"initial", "trigger", "input", "heartbeat"}
+    assert drive(banks(split), 300, seed=7) == reference
+
+
+def test_the_self_triggered_bank_keeps_its_neighbours_states_from_their_inputs_and_schedules_by_15() -> None:
+    """Agent 1 hears agent 2 (beta = 0.25): its input from the event values, agent 2's state carried by
+    agent 2's inputs (one sample late), and the event at the first sample (10) breaks by (15)."""
+    from etswarm.models.average.self_triggered import NEVER, SelfTriggeredBank, SelfTriggeredTest
+
+    dt = 0.1
+    bank = SelfTriggeredBank((1,), [SelfTriggeredTest(0.25)], dt)
+    w = Wiring("G", ((),), (frozenset({2}),))
+    assert [(b.kind, b.seq) for b in bank.sense(0, {1: np.array([1.0])}, {}, w)] == [("initial", 0)]
+    assert bank.receive([Delivery(1, 0, Broadcast(2, 0, 0, "initial", np.array([0.0])))]) == 1
+    assert bank.control()[1].tolist() == [-1.0] and bank.next_event.tolist() == [NEVER]  # no schedule before the inputs
+    # sample 1: x_1 = 0.9; agent 1 sends u_1(0) = -1; agent 2's u_2(0) = +1 arrives: x_2(0.1) = 0.1 kept
+    sent = bank.sense(1, {1: np.array([0.9])}, {}, w)
+    assert [(b.kind, b.seq, b.state.tolist()) for b in sent] == [("input", 1, [-1.0])]
+    assert bank.receive([Delivery(1, 1, Broadcast(2, 1, 1, "input", np.array([1.0])))]) == 1
+    bank.control()
+    assert bank.track.tolist() == [[0.1]]
+    # from t_1: e = 0.1 + s, z = 0.8 - 2 s; (0.1 + s)^2 = 0.25 (0.8 - 2 s)^2 at s = 0.15: at most 1.5 samples on, sample 2
+    assert bank.next_event.tolist() == [2]
+    sent = bank.sense(2, {1: np.array([0.8])}, {}, w)  # due: the event, whatever e is now; the input has not changed
+    assert [(b.kind, b.seq, b.state.tolist()) for b in sent] == [("trigger", 2, [0.8])]
+    # from t_2: e = 0.8 s, z = (0.8 - 0.2) - 1.8 s (x_2 = 0.1 + 0.1 * 1 kept): equality at s = 0.3 / 1.7, sample 3
+    assert bank.control()[1].tolist() == pytest.approx([-0.8]) and bank.next_event.tolist() == [3]
+    sent = bank.sense(3, {1: np.array([0.72])}, {}, w)  # the event, then the input u_1(2) that changed at 2
+    assert [(b.kind, b.seq, b.state.tolist()) for b in sent] == [("trigger", 3, [0.72]), ("input", 4, pytest.approx([-0.8]))]

@@ -139,3 +139,114 @@ def test_ten_agents_on_a_random_graph_self_triggered_held_reach_the_average_the_
     assert sum(ref["broadcasts"].values()) < 0.01 * 10 * ref["samples"]
     assert outs["distributed"]["broadcasts"] == ref["broadcasts"]
     assert (tmp_path / "distributed" / "events.csv").read_bytes() == (tmp_path / "inprocess" / "events.csv").read_bytes()
+
+
+def _breaks_at(e: float, r: float, z: float, p: float, beta: float) -> float:
+    """The first s >= 0 after which |e + r s| > sqrt(beta) |z + p s| (15), from the two lines of equality
+    e + r s = +-sqrt(beta) (z + p s) (inf when the condition never breaks; 0 when it is broken at 0)."""
+    b = math.sqrt(beta)
+    if abs(e) > b * abs(z):
+        return 0.0
+
+    def broken(s: float) -> bool:
+        return abs(e + r * s) > b * abs(z + p * s)
+
+    roots = sorted(s for sign in (1.0, -1.0) if (den := r - sign * b * p) != 0 and (s := (sign * b * z - e) / den) >= 0)
+    for n, s in enumerate(roots):
+        after = (s + roots[n + 1]) / 2 if n + 1 < len(roots) else s + 1.0 + s
+        if broken(after):
+            return s
+    return 0.0 if broken(1e-300) and e == 0 and z == 0 else math.inf
+
+
+def independent_self_triggered(L: np.ndarray, x0: np.ndarray, sigma: np.ndarray, a: float, dt: float, n: int) -> tuple[list[list[int]], list[int]]:
+    """DFJ 2012's self-triggered rule (14)-(15), Def. 6, written from the paper, on samples with etswarm's
+    timing (docs/triggers.md): an agent's input u_j(k) reaches its neighbours at sample k + 1; at each
+    sample an agent fired, or heard a neighbour's event or a changed input, it solves (15) from t_k on with
+    e_i = x_i(t_k^i) - x_i(t_k), z_i of the CURRENT states and the neighbours' newest inputs, and fires at
+    k + max(1, floor(s / dt)). Returns every agent's event samples and the inputs each sent."""
+    d = np.diag(L)
+    beta = sigma * a * (1 - a * d) / d
+    m = len(x0)
+    neighbours = [[j for j in range(m) if j != i and L[i, j] != 0] for i in range(m)]
+    x, xh = [float(v) for v in x0], [float(v) for v in x0]
+    events: list[list[int]] = [[0] for _ in range(m)]
+    inputs = [0] * m
+
+    def control() -> list[float]:
+        return [-sum((xh[i] - xh[j] for j in neighbours[i]), 0.0) for i in range(m)]
+
+    u, before = control(), None
+    nxt = [math.inf] * m
+    for k in range(1, n):
+        x = [x[i] + dt * u[i] for i in range(m)]
+        fired = [k >= nxt[i] for i in range(m)]
+        for i in range(m):
+            if fired[i]:
+                xh[i], nxt[i] = x[i], math.inf
+                events[i].append(k)
+        heard = u  # u(k - 1): the inputs that arrive at k
+        changed = [before is None or heard[j] != before[j] for j in range(m)]
+        for j in range(m):
+            inputs[j] += changed[j]
+        before, u = heard, control()
+        for i in range(m):
+            if fired[i] or any(fired[j] or changed[j] for j in neighbours[i]):
+                z = sum((x[i] - x[j] for j in neighbours[i]), 0.0)
+                p = sum((u[i] - heard[j] for j in neighbours[i]), 0.0)
+                s = _breaks_at(xh[i] - x[i], -u[i], z, p, float(beta[i]))
+                nxt[i] = k + max(1, math.floor(s / dt)) if math.isfinite(s) else math.inf
+    return events, inputs
+
+
+def test_the_self_triggered_rule_of_definition_6_gives_the_events_of_an_independent_implementation(tmp_path: Path) -> None:
+    path = HERE / "dfj_section6_self_triggered.toml"
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    r = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert all(c["held"] for c in r["trigger"]["conditions"]) and r["complete"]
+    assert [c["theorem"] for c in r["trigger"]["conditions"]][0] == "DFJ 2012 Theorem 7 (Theorem 4's conditions)"
+    assert max(r["final_error"].values()) < 1e-12  # Theorem 7: asymptotic average consensus
+    L = np.array([[1, -1, 0, 0], [-1, 3, -1, -1], [0, -1, 2, -1], [0, -1, -1, 2]], dtype=float)
+    x0 = np.array([-0.5244, -0.8536, -0.2854, -0.4282])
+    reference, inputs = independent_self_triggered(L, x0, np.array([0.55, 0.55, 0.75, 0.75]), 0.2, 0.001, 30_000)
+    ours: dict[str, list[int]] = {str(i): [] for i in range(1, 5)}
+    with open(tmp_path / "run" / "events.csv", newline="") as fh:
+        for row in csv.DictReader(fh):
+            if row["kind"] != "input":
+                ours[row["agent"]].append(int(row["sample"]))
+    assert [ours[str(i)] for i in range(1, 5)] == reference
+    assert r["input_samples"] == {str(i): inputs[i - 1] for i in range(1, 5)} and r["state_samples"] == {}
+    assert [r["broadcasts"][str(i)] for i in range(1, 5)] == [116, 282, 145, 144]
+    # the paper's remark: the event-triggered rule (which senses continuously) needs fewer updates
+    event_triggered = independent_dfj(L, x0, np.array([0.55, 0.55, 0.75, 0.75]), 0.2, 0.001, 30_000)
+    assert sum(map(len, event_triggered)) == 605 < sum(r["broadcasts"].values()) == 687
+
+
+def test_the_self_triggered_rule_runs_the_same_distributed_and_its_inputs_pass_netem(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = tomllib.loads((HERE / "dfj_section6_self_triggered.toml").read_text())
+    data["duration"] = 1.0
+    path = tmp_path / "st.toml"
+    path.write_text(to_toml(data))
+    outs = {}
+    for engine, extra in (("inprocess", ["--engine", "inprocess"]), ("distributed", ["--agents-per-process", "2"])):
+        assert main(["run", str(path), "--out", str(tmp_path / engine), "--quiet", *extra]) == 0
+        outs[engine] = json.loads((tmp_path / engine / "results.json").read_text())
+    for name in ("events.csv", "trace.csv"):
+        assert (tmp_path / "distributed" / name).read_bytes() == (tmp_path / "inprocess" / name).read_bytes()
+    dist = outs["distributed"]
+    assert dist["input_samples"] == outs["inprocess"]["input_samples"] and sum(dist["input_samples"].values()) > 0
+    assert dist["messages"]["input_samples"] == sum(dist["input_samples"].values())
+    assert dist["messages"]["broadcasts"] == sum(dist["broadcasts"].values())  # the inputs are not broadcasts
+    sent = sum(link["sent"] for link in dist["messages"]["per_link"].values())
+    degree = {1: 1, 2: 3, 3: 2, 4: 2}
+    assert sent == sum(degree[int(i)] * (n + dist["input_samples"][i]) for i, n in dist["broadcasts"].items())
+    data["duration"] = 3.0
+    data["netem"] = {"loss": 0.3, "seed": 5}
+    path.write_text(to_toml(data))
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "lossy"), "--quiet"]) == 0
+    lossy = json.loads((tmp_path / "lossy" / "results.json").read_text())
+    dropped = sum(link["dropped"] for link in lossy["messages"]["per_link"].values())
+    assert lossy["complete"] and dropped > 0
+    capsys.readouterr()
+    assert main(["run", str(path), "--clock", "event", "--out", str(tmp_path / "event"), "--quiet"]) == 2
+    assert "keeps its neighbours' states from their inputs" in capsys.readouterr().err

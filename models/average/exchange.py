@@ -105,6 +105,7 @@ class DfjRule(ExchangeRule):
 
     name = "dfj"
     keys = frozenset({"sigma", "a"})
+    theorem = "DFJ 2012 Theorem 4"
 
     def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> dict[str, Any]:
         return {"sigma": _sigmas(table, agents, followers, self.name, out), "a": _number(table, "a", self.name, out)}
@@ -116,8 +117,8 @@ class DfjRule(ExchangeRule):
     def conditions(self, spec: dict[str, Any], s: Scenario, design: Any) -> list[Condition]:
         """Theorem 4's (Theorem 3 omits them): 0 < a < 1/|N_i| for every i, 0 < sigma_i < 1."""
         d_max = max(design.degrees.values())
-        out = [below("trigger.a", spec["a"], 1.0 / d_max, "DFJ 2012 Theorem 4", label=f"1 / max |N_i| (max |N_i| = {d_max})")]
-        out += [between(_sigma_name(spec, i), spec["sigma"][i], 0.0, 1.0, "DFJ 2012 Theorem 4") for i in _sigma_agents(spec)]
+        out = [below("trigger.a", spec["a"], 1.0 / d_max, self.theorem, label=f"1 / max |N_i| (max |N_i| = {d_max})")]
+        out += [between(_sigma_name(spec, i), spec["sigma"][i], 0.0, 1.0, self.theorem) for i in _sigma_agents(spec)]
         return out
 
 

@@ -7,6 +7,7 @@ model-based estimate is the held one). The state may have any dimension.
 
 Its table: [trigger], any rule of models/consensus/triggers.py and the single-integrator rules of this
 package: the papers' `dfj` and `meng_chen`, which exchange state samples (models/average/exchange.py),
+DFJ's self-triggered `dfj_self_triggered`, which exchanges inputs (models/average/self_triggered.py),
 and the held variants `dfj_held` and `self_triggered_held` (models/average/held_rules.py). Rules with
 theorems give their conditions (contracts/conditions.py): broken ones are warned about, recorded in
 results.json (trigger.conditions), and refused with `strict = true`.
@@ -14,9 +15,9 @@ results.json (trigger.conditions), and refused with `strict = true`.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from etswarm.agent.bank import BankAgent
@@ -26,6 +27,7 @@ from etswarm.contracts.errors import Problem
 from etswarm.contracts.topology import AgentId, Graph
 from etswarm.models.average.exchange import DfjRule, ExchangeBank, MengChenRule, exchanges_samples
 from etswarm.models.average.held_rules import DfjHeldRule, SelfTriggeredHeldRule
+from etswarm.models.average.self_triggered import DfjSelfTriggeredRule, SelfTriggeredBank, sends_inputs
 from etswarm.models.consensus.bank import FollowerBank, Propagator, one_agent
 from etswarm.models.consensus.conditions import laplacian_spectrum, yang_time_decay
 from etswarm.models.consensus.literature_rules import TimeDecayRule
@@ -37,8 +39,9 @@ if TYPE_CHECKING:
     from etswarm.contracts.scenario import Scenario
 
 
-AVERAGE_RULES = {**RULES, "dfj": DfjRule, "meng_chen": MengChenRule, "dfj_held": DfjHeldRule,
-                 "self_triggered_held": SelfTriggeredHeldRule}
+# dfj_self_triggered builds a schedule's constant, not a TriggerRule: its bank (SelfTriggeredBank) reads it
+AVERAGE_RULES = {**RULES, "dfj": DfjRule, "meng_chen": MengChenRule, "dfj_held": DfjHeldRule, "self_triggered_held": SelfTriggeredHeldRule,
+                 **cast(dict[str, Callable[[], RuleType]], {"dfj_self_triggered": DfjSelfTriggeredRule})}
 
 
 @dataclass(frozen=True)
@@ -134,11 +137,15 @@ class AverageConsensus:
         """One line per broken condition of the rule's theorem."""
         return condition_warnings(self.conditions(s))
 
-    def exchanges_state_samples(self, s: Scenario) -> bool:
-        return exchanges_samples(s.params.kind)
+    def exchanges(self, s: Scenario) -> str | None:
+        kind = s.params.kind
+        return "input" if sends_inputs(kind) else "sample" if exchanges_samples(kind) else None
 
     def event_clock(self, s: Scenario) -> str | None:
         trigger: TriggerSpec = s.params
+        if sends_inputs(trigger.kind):
+            return (f"rule {trigger.rule!r} keeps its neighbours' states from their inputs, which its bank holds in arrays "
+                    "the event clock cannot save and rewind (run it on the virtual clock)")
         if exchanges_samples(trigger.kind):
             return (f"rule {trigger.rule!r} exchanges state samples every check, so every check is a round of messages: "
                     "the event clock has nothing to skip (run it on the virtual clock)")
@@ -155,10 +162,14 @@ class AverageConsensus:
         return {i: {"id": i, "trigger": trigger.kind.params(trigger.spec, i, design), "heartbeat": trigger.heartbeat}
                 for i in s.followers}
 
-    def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FollowerBank | ExchangeBank:
+    def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FollowerBank | ExchangeBank | SelfTriggeredBank:
         """The agents of one host, computed together: K = I, estimates held (A = 0); an ExchangeBank
         for the rules that exchange state samples."""
         n, trigger = s.state_size, s.params
+        if sends_inputs(trigger.kind):
+            configs = sorted(configs, key=lambda c: int(c["id"]))
+            return SelfTriggeredBank([int(c["id"]) for c in configs], [trigger.kind.build(c["trigger"]) for c in configs], s.dt,
+                                     trigger.heartbeat)
         if exchanges_samples(trigger.kind):
             configs = sorted(configs, key=lambda c: int(c["id"]))
             return ExchangeBank([int(c["id"]) for c in configs], [trigger.kind.build(c["trigger"]) for c in configs], trigger.heartbeat)

@@ -234,8 +234,8 @@ class DirectedConsensus(LinearParts):
             return SensedBank([int(c["id"]) for c in configs], [kind.build(c["trigger"]) for c in configs], np.array(configs[0]["K"], dtype=float))
         return follower_bank(configs, p.trigger.kind, Propagator(p.A, s.dt))
 
-    def exchanges_state_samples(self, s: Scenario) -> bool:
-        return senses_neighbours(s.params.trigger.kind)
+    def exchanges(self, s: Scenario) -> str | None:
+        return "sample" if senses_neighbours(s.params.trigger.kind) else None
 
     def event_clock(self, s: Scenario) -> str | None:
         p: DirectedParams = s.params

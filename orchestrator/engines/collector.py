@@ -95,7 +95,8 @@ class Collector:
         """messages (inter-agent: per sender, per link, deliveries) and plumbing, from the reports."""
         columns = self.rec.events.columns()
         state_sample = columns["kind"] == KIND_CODES["sample"]  # not events: counted apart
-        senders = columns["sender"][~state_sample]
+        input_sample = columns["kind"] == KIND_CODES["input"]
+        senders = columns["sender"][~(state_sample | input_sample)]
         followers = np.array(self.s.followers, dtype=np.int64)
         n = np.bincount(np.searchsorted(followers, senders), minlength=len(followers) + 1) if len(senders) else np.zeros(len(followers) + 1, int)
         strangers = int(len(senders) - np.isin(senders, followers).sum())
@@ -125,7 +126,8 @@ class Collector:
         out: dict[str, Any] = {
             "messages": {"per_sender": per_sender, "per_link": links,
                          "delivered": sum(int(c.get("delivered", 0)) for c in links.values()),
-                         "broadcasts": sum(per_sender.values()), "state_samples": int(np.count_nonzero(state_sample))},
+                         "broadcasts": sum(per_sender.values()), "state_samples": int(np.count_nonzero(state_sample)),
+                         "input_samples": int(np.count_nonzero(input_sample))},
             "plumbing": plumbing,
             "events_source": self.events_source,
             "netem_rounds": plant.get("rounds") if clock in ("virtual", "event") else None,  # samples netem routed (broadcasts sent or deliveries due)

@@ -57,7 +57,7 @@ def _load(run_dir: Path) -> tuple[dict[str, Any], list[str], np.ndarray, list[li
         header, data = table.header, table.data
         name = "events.csv"
         with open(run_dir / name, newline="", encoding="utf-8") as fh:
-            events = [e for e in list(csv.reader(fh))[1:] if e[3:4] != ["sample"]]  # state samples are no events (summary.md counts them)
+            events = [e for e in list(csv.reader(fh))[1:] if e[3:4] not in (["sample"], ["input"])]  # exchanged, not events (summary.md counts them)
     except (OSError, ValueError, IndexError) as exc:
         raise ScenarioError([Problem("DIR", str(run_dir), f"a run folder whose {name} etswarm can read ({exc})")]) from exc
     return results, header, data, events
@@ -266,6 +266,8 @@ def write_report(run_dir: Path, fmt: str = "png") -> list[Path]:
     lines += ["", f"Inter-agent broadcasts: {total}; continuous broadcast would send {results['continuous_broadcasts'] * len(followers)}."]
     if read.state_samples:
         lines.append(f"State samples exchanged for the triggers (counted apart, not events): {read.total_state_samples()}.")
+    if read.input_samples:
+        lines.append(f"Inputs exchanged for the schedules (counted apart, not events): {read.total_input_samples()}.")
     lines += ["", *[f"![{p.stem}]({p.name})" for p in written]]
     summary = out / "summary.md"
     summary.write_text("\n".join(lines) + "\n", encoding="utf-8")

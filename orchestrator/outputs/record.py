@@ -148,7 +148,7 @@ def build_results(s: Scenario, d: Any, rec: Recorder, *, engine: str, clock: str
     by_kind: dict[str, dict[str, int]] = {}
     size = 1 + max([*s.followers, int(c["sender"].max(initial=0))])
     for kind, codes in (("broadcast", [KIND_CODES["initial"], KIND_CODES["trigger"]]), ("switch", [KIND_CODES["switch"]]),
-                        ("heartbeat", [KIND_CODES["heartbeat"]]), ("sample", [KIND_CODES["sample"]])):
+                        ("heartbeat", [KIND_CODES["heartbeat"]]), ("sample", [KIND_CODES["sample"]]), ("input", [KIND_CODES["input"]])):
         n = np.bincount(c["sender"][np.isin(c["kind"], codes)], minlength=size)
         by_kind[kind] = {str(i): int(n[i]) for i in s.followers}
     counts, switch_counts = by_kind["broadcast"], by_kind["switch"]
@@ -162,6 +162,7 @@ def build_results(s: Scenario, d: Any, rec: Recorder, *, engine: str, clock: str
         netem={"perfect": s.netem.perfect, "seed": s.netem.seed, "crashes": {str(i): k for i, k in s.netem.crashes.items()}},
         broadcasts=counts, switch_broadcasts=switch_counts, heartbeat_broadcasts=by_kind["heartbeat"],
         state_samples=by_kind["sample"] if any(by_kind["sample"].values()) else {},
+        input_samples=by_kind["input"] if any(by_kind["input"].values()) else {},
         mean_interval_s=mean, min_interval_s=low,
         initial_error={str(i): v for i, v in first[1].items()} if first else None,
         final_error={str(i): v for i, v in last[1].items()} if last else None,

@@ -69,6 +69,9 @@ class Results:
     # state samples each follower sent its neighbours for their triggers (rules that sense current states: dfj,
     # meng_chen); inter-agent messages, but not events: apart from broadcasts and from messages_per_agent
     state_samples: PerAgent = field(default_factory=dict)
+    # inputs each follower sent its neighbours for their schedules (dfj_self_triggered: whenever its input
+    # changed); inter-agent messages, but not events, counted apart as state_samples are
+    input_samples: PerAgent = field(default_factory=dict)
     time_to_1pct_s: float | None = None  # as time_to_10pct_s, within 1%
     total_error: dict[str, Any] | None = None  # a model that totals its error (TotalsItsError): name, initial, final
 
@@ -89,6 +92,9 @@ class Results:
 
     def total_state_samples(self) -> int:
         return sum(int(n) for n in self.state_samples.values())
+
+    def total_input_samples(self) -> int:
+        return sum(int(n) for n in self.input_samples.values())
 
     def to_json(self) -> dict[str, Any]:
         out = {"schema": self.schema}

@@ -40,6 +40,8 @@ def summary(r: Results, timing: bool = True) -> str:
     lines.append(f"  total  {total} inter-agent broadcasts; continuous broadcast would send {continuous} ({share})")
     if r.state_samples:
         lines.append(f"  plus {r.total_state_samples()} state samples sent to neighbours for their triggers (counted apart, not events)")
+    if r.input_samples:
+        lines.append(f"  plus {r.total_input_samples()} inputs sent to neighbours for their schedules (counted apart, not events)")
     heartbeats = sum(r.heartbeat_broadcasts.values())
     if heartbeats:
         lines.append(f"  of which heartbeat re-broadcasts {heartbeats}")
