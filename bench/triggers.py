@@ -241,7 +241,7 @@ def replot(names: list[str], folder: Path) -> int:
 def trigger_table(scenario: dict[str, Any], rule: str, keys: dict[str, Any]) -> dict[str, Any]:
     """[trigger] of one point: the rule and its keys; the DFJ rules keep the scenario's a."""
     table = {"rule": rule, **keys}
-    if rule in ("dfj", "dfj_held", "self_triggered_held"):
+    if rule in ("dfj", "dfj_self_triggered", "dfj_held", "self_triggered_held"):
         table["a"] = scenario["trigger"]["a"]
     return table
 
@@ -249,7 +249,7 @@ def trigger_table(scenario: dict[str, Any], rule: str, keys: dict[str, Any]) -> 
 # one point per rule inside its theorem's conditions where it has one (dfj: Theorem 4; meng_chen: Theorem 8 on
 # these graphs, lambda_n <= 6.3; time_decay: c0 = 0, alpha below lambda_2), else a point of the grid above
 ZENO_POINTS: dict[str, dict[str, Any]] = {
-    "dfj": {"sigma": 0.9}, "meng_chen": {"sigma": 0.02, "h": 0.01}, "dfj_held": {"sigma": 0.9},
+    "dfj": {"sigma": 0.9}, "dfj_self_triggered": {"sigma": 0.9}, "meng_chen": {"sigma": 0.02, "h": 0.01}, "dfj_held": {"sigma": 0.9},
     "time_decay": {"c0": 0.0, "c1": 0.1, "alpha": 0.1}, "estimate": {"c": 0.25}, "mixed": {"c": 0.02, "c0": 0.004},
     "dynamic": {"sigma": 0.0362, "theta": 1.0, "beta": 1.0, "eta0": 0.01},
 }
@@ -265,7 +265,7 @@ def zeno_one(job: tuple[str, str, float, dict[str, Any]]) -> dict[str, Any]:
         r, _ = execute(run_options(engine="inprocess", quiet=True), parse(data, name), Path(tmp))
     low = [v for v in r.min_interval_s.values() if v is not None]
     return {"scenario": name, "rule": rule, "dt": dt, "events": sum(r.broadcasts.values()), "state_samples": r.total_state_samples(),
-            "min_interval_s": min(low) if low else None, "min_interval_per_agent_s": r.min_interval_s,
+            "input_samples": r.total_input_samples(), "min_interval_s": min(low) if low else None, "min_interval_per_agent_s": r.min_interval_s,
             "final_error_max": max(r.final_error.values()) if r.final_error else None, "complete": r.complete}
 
 
@@ -288,8 +288,9 @@ def zeno(names: list[str], executor: Any) -> int:
             for k in range(4):
                 jobs.append((name, rule, base / 2**k, scenario))
     rows = ordered_map(executor, zeno_one, jobs)
-    print("| scenario | rule | parameters | dt ms | min interval ms at dt, dt/2, dt/4, dt/8 | events at each dt | state samples at dt |")
-    print("|---|---|---|---|---|---|---|")
+    print("| scenario | rule | parameters | dt ms | min interval ms at dt, dt/2, dt/4, dt/8 | events at each dt | state samples at dt "
+          "| inputs at each dt |")
+    print("|---|---|---|---|---|---|---|---|")
     for name in names:
         for rule in DIRECTED_ZENO.get(name, tuple(ZENO_POINTS)):
             mine = [r for r in rows if r["scenario"] == name and r["rule"] == rule]
@@ -297,7 +298,8 @@ def zeno(names: list[str], executor: Any) -> int:
             events = ", ".join(str(r["events"]) for r in mine)
             params = ("the paper's" if name in DIRECTED else
                       ", ".join(f"{k} = {v:g}" for k, v in ZENO_POINTS[rule].items()))
-            print(f"| {name} | {rule} | {params} | {1000 * mine[0]['dt']:g} | {lows} | {events} | {mine[0]['state_samples']} |")
+            inputs = ", ".join(str(r.get("input_samples", 0)) for r in mine)
+            print(f"| {name} | {rule} | {params} | {1000 * mine[0]['dt']:g} | {lows} | {events} | {mine[0]['state_samples']} | {inputs} |")
     stored = ROOT / "bench" / "triggers_zeno.json"  # the rows of scenarios not run this time are kept
     kept = [r for r in json.loads(stored.read_text()) if r["scenario"] not in names] if stored.exists() else []
     stored.write_text(json.dumps(kept + rows, indent=1) + "\n")

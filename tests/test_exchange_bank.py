@@ -1,6 +1,9 @@
-"""The banks of the rules that exchange state samples (agent/exchange.py: models/average/exchange.py,
-models/directed/sensed.py), driven by hand."""
+"""The banks of the rules that exchange state samples or inputs (agent/exchange.py: models/average/exchange.py,
+models/average/self_triggered.py, models/directed/sensed.py), driven by hand."""
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -45,16 +48,20 @@ def drive(banks: list[ExchangeBank], samples: int, seed: int) -> list[tuple[int,
     return out
 
 
+def grouped(sizes: list[int], make: Callable[[tuple[int, ...]], Any]) -> list[Any]:
+    """The agents IDS in banks of `sizes`, in order, each made by `make(ids)`."""
+    out, at = [], 0
+    for size in sizes:
+        out.append(make(IDS[at:at + size]))
+        at += size
+    return out
+
+
 @pytest.mark.parametrize("split", [[4], [2, 2], [1, 3]])
 @pytest.mark.parametrize("period", [1, 3])
 def test_a_bank_of_several_agents_is_its_agents_one_by_one(split: list[int], period: int) -> None:
     def banks(sizes: list[int]) -> list[ExchangeBank]:
-        out, at = [], 0
-        for size in sizes:
-            ids = IDS[at:at + size]
-            out.append(ExchangeBank(ids, [ExchangeTest(0.05 * i, period) for i in ids], heartbeat=40))
-            at += size
-        return out
+        return grouped(sizes, lambda ids: ExchangeBank(ids, [ExchangeTest(0.05 * i, period) for i in ids], heartbeat=40))
 
     reference = drive(banks([1, 1, 1, 1]), 200, seed=4)
     kinds = {kind for _k, sent, _u in reference for _i, _q, kind, _x in sent}
@@ -145,12 +152,7 @@ def test_a_self_triggered_bank_of_several_agents_is_its_agents_one_by_one_on_a_l
     from etswarm.models.average.self_triggered import SelfTriggeredBank, SelfTriggeredTest
 
     def banks(sizes: list[int]) -> list[ExchangeBank]:
-        out, at = [], 0
-        for size in sizes:
-            ids = IDS[at:at + size]
-            out.append(SelfTriggeredBank(ids, [SelfTriggeredTest(0.02 * i) for i in ids], DT, heartbeat=15))  # type: ignore[arg-type]
-            at += size
-        return out
+        return grouped(sizes, lambda ids: SelfTriggeredBank(ids, [SelfTriggeredTest(0.02 * i) for i in ids], DT, heartbeat=15))
 
     reference = drive(banks([1, 1, 1, 1]), 300, seed=7)
     kinds = {kind for _k, sent, _u in reference for _i, _q, kind, _x in sent}

@@ -95,21 +95,29 @@ def independent_dfj(L: np.ndarray, x0: np.ndarray, sigma: np.ndarray, a: float, 
     return events
 
 
+SECTION_VI = (np.array([[1, -1, 0, 0], [-1, 3, -1, -1], [0, -1, 2, -1], [0, -1, -1, 2]], dtype=float),  # L, x0, sigma_i
+              np.array([-0.5244, -0.8536, -0.2854, -0.4282]), np.array([0.55, 0.55, 0.75, 0.75]))
+
+
+def event_samples(run: Path) -> list[list[int]]:
+    """Each agent's event samples in a run's events.csv (ascending agents), without the exchanged messages."""
+    ours: dict[int, list[int]] = {}
+    with open(run / "events.csv", newline="") as fh:
+        for row in csv.DictReader(fh):
+            if row["kind"] not in ("sample", "input"):
+                ours.setdefault(int(row["agent"]), []).append(int(row["sample"]))
+    return [ours[i] for i in sorted(ours)]
+
+
 def test_the_papers_section_vi_example_gives_the_events_of_an_independent_implementation(tmp_path: Path) -> None:
     path = HERE / "dfj_section6.toml"
     assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "run"), "--quiet"]) == 0
     r = json.loads((tmp_path / "run" / "results.json").read_text())
     assert all(c["held"] for c in r["trigger"]["conditions"]) and r["complete"]
     assert max(r["final_error"].values()) < 1e-9  # Theorem 3: asymptotic average consensus
-    L = np.array([[1, -1, 0, 0], [-1, 3, -1, -1], [0, -1, 2, -1], [0, -1, -1, 2]], dtype=float)
-    x0 = np.array([-0.5244, -0.8536, -0.2854, -0.4282])
-    reference = independent_dfj(L, x0, np.array([0.55, 0.55, 0.75, 0.75]), 0.2, 0.001, 30_000)
-    ours: dict[str, list[int]] = {str(i): [] for i in range(1, 5)}
-    with open(tmp_path / "run" / "events.csv", newline="") as fh:
-        for row in csv.DictReader(fh):
-            if row["kind"] != "sample":
-                ours[row["agent"]].append(int(row["sample"]))
-    assert [ours[str(i)] for i in range(1, 5)] == reference
+    L, x0, sigma = SECTION_VI
+    reference = independent_dfj(L, x0, sigma, 0.2, 0.001, 30_000)
+    assert event_samples(tmp_path / "run") == reference
     assert [r["broadcasts"][str(i)] for i in range(1, 5)] == [len(e) for e in reference]
     assert r["state_samples"] == {str(i): 29_999 for i in range(1, 5)}  # DFJ senses continuously: a sample every sample
     # the path of dfj_4agents: the paper's rule against its held variant
@@ -206,19 +214,13 @@ def test_the_self_triggered_rule_of_definition_6_gives_the_events_of_an_independ
     assert all(c["held"] for c in r["trigger"]["conditions"]) and r["complete"]
     assert [c["theorem"] for c in r["trigger"]["conditions"]][0] == "DFJ 2012 Theorem 7 (Theorem 4's conditions)"
     assert max(r["final_error"].values()) < 1e-12  # Theorem 7: asymptotic average consensus
-    L = np.array([[1, -1, 0, 0], [-1, 3, -1, -1], [0, -1, 2, -1], [0, -1, -1, 2]], dtype=float)
-    x0 = np.array([-0.5244, -0.8536, -0.2854, -0.4282])
-    reference, inputs = independent_self_triggered(L, x0, np.array([0.55, 0.55, 0.75, 0.75]), 0.2, 0.001, 30_000)
-    ours: dict[str, list[int]] = {str(i): [] for i in range(1, 5)}
-    with open(tmp_path / "run" / "events.csv", newline="") as fh:
-        for row in csv.DictReader(fh):
-            if row["kind"] != "input":
-                ours[row["agent"]].append(int(row["sample"]))
-    assert [ours[str(i)] for i in range(1, 5)] == reference
+    L, x0, sigma = SECTION_VI
+    reference, inputs = independent_self_triggered(L, x0, sigma, 0.2, 0.001, 30_000)
+    assert event_samples(tmp_path / "run") == reference
     assert r["input_samples"] == {str(i): inputs[i - 1] for i in range(1, 5)} and r["state_samples"] == {}
     assert [r["broadcasts"][str(i)] for i in range(1, 5)] == [116, 282, 145, 144]
     # the paper's remark: the event-triggered rule (which senses continuously) needs fewer updates
-    event_triggered = independent_dfj(L, x0, np.array([0.55, 0.55, 0.75, 0.75]), 0.2, 0.001, 30_000)
+    event_triggered = independent_dfj(L, x0, sigma, 0.2, 0.001, 30_000)
     assert sum(map(len, event_triggered)) == 605 < sum(r["broadcasts"].values()) == 687
 
 
