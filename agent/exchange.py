@@ -12,13 +12,13 @@ no I/O, no clock.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 from etswarm.agent.bank import Wiring
 from etswarm.agent.publishing import due_now
 from etswarm.contracts.columns import KIND_INDEX, BroadcastColumns
-from etswarm.contracts.messages import Delivery
+from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.rows import Index
 from etswarm.contracts.topology import AgentId
 
@@ -89,6 +89,13 @@ class SampleExchange:
         return BroadcastColumns(self.sample, self._id_array[row], seqs, kind_codes, states)
 
     # -- step 5 ----------------------------------------------------------------------------------
+    def _addressed(self, deliveries: Sequence[Delivery]) -> Iterator[tuple[int, int, Broadcast]]:
+        """Each delivery of this sample as (receiver's row, its slot of the sender or -1, the broadcast)."""
+        for d in deliveries:
+            due_now(d.receiver, d, self.sample)
+            a = self.index[d.receiver]
+            yield a, self.slot.get((a, d.broadcast.sender), -1), d.broadcast
+
     def receive(self, deliveries: Sequence[Delivery]) -> int:
         """Event values into the event slots, state samples into the sample slots (the initial broadcast
         into both), each only when newer than the newest applied there; the others are stale."""
@@ -97,11 +104,7 @@ class SampleExchange:
         assert self.neighbours is not None
         events, samples = self.events.copy(), self.samples.copy()
         applied = 0
-        for d in deliveries:
-            due_now(d.receiver, d, self.sample)
-            b = d.broadcast
-            a = self.index[d.receiver]
-            slot = self.slot.get((a, b.sender), -1)
+        for a, slot, b in self._addressed(deliveries):
             used = False
             if slot >= 0 and b.kind in ("sample", "initial") and b.seq > self.newest_sample[slot]:
                 samples[slot], self.newest_sample[slot], self.have_sample[slot] = b.state, b.seq, True

@@ -185,3 +185,34 @@ def test_the_self_triggered_bank_keeps_its_neighbours_states_from_their_inputs_a
     assert bank.control()[1].tolist() == pytest.approx([-0.8]) and bank.next_event.tolist() == [3]
     sent = bank.sense(3, {1: np.array([0.72])}, {}, w)  # the event, then the input u_1(2) that changed at 2
     assert [(b.kind, b.seq, b.state.tolist()) for b in sent] == [("trigger", 3, [0.72]), ("input", 4, pytest.approx([-0.8]))]
+
+
+def test_algorithm_1s_copies_are_the_true_states_and_a_late_broadcast_is_caught_up() -> None:
+    """models/directed/algorithm1.py: two agents hearing each other (x' = 0.5 x + u, K = 1); agent 1's
+    broadcasts reach agent 2 three samples late. Whenever none of them is on its way, agent 2's copy of
+    x_1 is x_1 (to rounding), and on a prompt network agent 1's copy of x_2 is x_2 to the bit."""
+    from etswarm.contracts.sampling import zoh
+    from etswarm.models.directed.algorithm1 import Algorithm1Bank
+    from etswarm.models.directed.sensed import HuTest
+
+    A, B, K, dt = np.array([[0.5]]), np.array([[1.0]]), np.array([[1.0]]), 0.1
+    Ad, Bd = zoh(A, B, dt)
+    x = {1: np.array([1.0]), 2: np.array([-2.0])}
+    test = HuTest(delta=0.05, pi=0.0, beta=0.0, theta=0.0, eta0=0.0, dt=dt)
+    banks = {i: Algorithm1Bank((i,), [test], K, Ad, Bd, x) for i in (1, 2)}
+    wirings = {1: Wiring("G", ((),), (frozenset({2}),)), 2: Wiring("G", ((),), (frozenset({1}),))}
+    late: dict[int, list[Delivery]] = {}
+    fired_late = 0
+    for k in range(60):
+        sent = {i: list(banks[i].sense(k, x, {}, wirings[i])) for i in (1, 2)}
+        for b in sent[1]:
+            late.setdefault(k + 3, []).append(Delivery(2, k + 3, b))
+            fired_late += b.kind == "trigger"
+        banks[2].receive(late.pop(k, []))
+        banks[1].receive([Delivery(1, k, b) for b in sent[2]])
+        u = {i: banks[i].control()[i] for i in (1, 2)}
+        assert banks[1].copies[0].tobytes() == x[2].tobytes()  # prompt: the plant's own bits
+        if not late:
+            assert banks[2].copies[0] == pytest.approx(x[1], abs=1e-12)
+        x = {i: Ad @ x[i] + Bd @ u[i] for i in (1, 2)}
+    assert fired_late >= 3  # the late path was taken

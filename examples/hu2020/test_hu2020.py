@@ -33,13 +33,14 @@ def scenario(rule: str = "hu_dynamic", duration: float | None = None) -> dict:
     return data
 
 
-def independent(data: dict) -> list[int]:
+def independent(data: dict, at_the_check: bool = False) -> list[int]:
     """Events per agent, from the paper: q_i = sum_j a_ij (x_j - x_i) over the in-neighbours, u_i = K q_i(t_k^i),
     K = mu B'P with P of PA + A'P - alpha' PBB'P + I = 0 (alpha' = 2 mu a(L) - mu^2 xi_M ||L||^2), xi from
     w'L = 0; an event when ||e_i||^2 - delta_i ||q_i||^2 - pi_i eta_i >= 0 (and e_i != 0), e_i = q_i(t_k^i) -
     q_i, delta_i = xi_i sigma_i / theta_i, eta_i' = -beta_i eta_i + theta_i (delta_i ||q_i||^2 - ||e_i||^2) by
     explicit Euler after the decision. Sampled as etswarm senses (docs/triggers.md): the check of t_c is
-    decided at t_{c+1} on the states of t_c, the first event at t = 0; the plant holds u over dt (scipy's expm)."""
+    decided at t_{c+1} on the states of t_c, the first event at t = 0; the plant holds u over dt (scipy's expm).
+    `at_the_check`: Algorithm 1's timing, each check decided at its own instant on the current states, from t_1 on."""
     A, B = np.array(data["dynamics"]["A"]), np.array(data["dynamics"]["B"])
     g, t, dt = data["gains"], data["trigger"], data["dt"]
     heard = in_neighbours(data)
@@ -54,7 +55,7 @@ def independent(data: dict) -> list[int]:
     alpha = 2 * g["mu"] * g["a_L"] - g["mu"] ** 2 * xi.max() * np.linalg.norm(L, 2) ** 2
     P = solve_continuous_are(A, B, np.eye(n), np.eye(m) / alpha)
     K = g["mu"] * B.T @ P
-    dynamic = t["rule"] == "hu_dynamic"
+    dynamic = t["rule"] in ("hu_dynamic", "hu_algorithm1")
     delta = xi * t["sigma"] / t["theta"]
     pi, beta, theta = (t["pi"], t["beta"], t["theta"]) if dynamic else (0.0, 0.0, 0.0)
     eta = np.full(N, t["eta0"] if dynamic else 0.0)
@@ -69,17 +70,27 @@ def independent(data: dict) -> list[int]:
     events = [1] * N  # t_0^i = 0
     for k in range(round(data["duration"] / dt)):
         if k:
-            qc = q(before)  # the check of t_{k-1}
+            qc = q(x if at_the_check else before)  # the check of t_k, or of t_{k-1}
+            first = k == 1 and not at_the_check  # the check of t_0: the first event
             for i in range(N):
                 e2, q2 = float((held[i] - qc[i]) @ (held[i] - qc[i])), float(qc[i] @ qc[i])
-                fire = k > 1 and e2 > 0 and e2 - delta[i] * q2 - pi * eta[i] >= 0
-                eta[i] += dt * (-beta * eta[i] + theta * (delta[i] * q2 - (0.0 if fire or k == 1 else e2)))
+                fire = not first and e2 > 0 and e2 - delta[i] * q2 - pi * eta[i] >= 0
+                eta[i] += dt * (-beta * eta[i] + theta * (delta[i] * q2 - (0.0 if fire or first else e2)))
                 if fire:
                     held[i] = qc[i]
                     events[i] += 1
         u = held @ K.T
         before, x = x, x @ Ad.T + u @ Bd.T
     return events
+
+
+def run_60s(tmp_path: Path, rule: str) -> tuple[dict, dict]:
+    """The example under `rule`, in process: its tables and its results.json."""
+    data = scenario(rule)
+    path = tmp_path / f"{rule}.toml"
+    path.write_text(to_toml(data))
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / rule), "--quiet"]) == 0
+    return data, json.loads((tmp_path / rule / "results.json").read_text())
 
 
 def test_the_printed_numbers_follow_and_the_printed_a_of_l_breaks_lemma_3(capsys: pytest.CaptureFixture[str]) -> None:
@@ -103,11 +114,7 @@ def test_sixty_seconds_of_both_rules_against_the_independent_implementation_and_
     one (Table I: 542 against 4462 events, 8.2x); here 576 against 4003 (6.9x). Every count is the independent one."""
     got = {}
     for rule in ("hu_dynamic", "hu_static"):
-        data = scenario(rule)
-        path = tmp_path / f"{rule}.toml"
-        path.write_text(to_toml(data))
-        assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / rule), "--quiet"]) == 0
-        results = json.loads((tmp_path / rule / "results.json").read_text())
+        data, results = run_60s(tmp_path, rule)
         got[rule] = [results["broadcasts"][str(i)] for i in range(1, 7)]
         assert got[rule] == independent(data)
         assert sum(results["state_samples"].values()) == 6 * 5999  # sensing, counted apart from the events
@@ -171,3 +178,37 @@ def test_a_gain_of_ones_own_is_run_with_a_warning_that_it_is_outside_theorem_1(t
     path.write_text(to_toml(designed))
     assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "designed"), "--quiet"]) == 0
     assert (tmp_path / "own" / "events.csv").read_bytes() == (tmp_path / "designed" / "events.csv").read_bytes()
+
+
+def test_algorithm_1_rebuilds_q_from_broadcasts_and_fires_where_the_current_states_say(tmp_path: Path) -> None:
+    """hu_algorithm1 (models/directed/algorithm1.py): no state samples; its copies of the in-neighbours'
+    states, rebuilt from x_j(0) and the broadcasts q_j(t_k^j), are the true ones, so each check is decided
+    at its own instant on the current q_i: every count equals the independent implementation's with that
+    timing; the sensed rule, deciding one sample later, sends 576 and 4003."""
+    got = {}
+    for rule in ("hu_algorithm1", "hu_algorithm1_static"):
+        data, results = run_60s(tmp_path, rule)
+        got[rule] = [results["broadcasts"][str(i)] for i in range(1, 7)]
+        assert got[rule] == independent(data, at_the_check=True)
+        assert results["state_samples"] == {} and results["input_samples"] == {}  # broadcasts only
+        assert max(results["final_error"].values()) < 0.01 * max(results["initial_error"].values())
+    assert sum(got["hu_algorithm1"]) == 561 and sum(got["hu_algorithm1_static"]) < 4003
+    assert all(d < st for d, st in zip(got["hu_algorithm1"], got["hu_algorithm1_static"], strict=True))
+
+
+def test_algorithm_1_runs_the_same_distributed_and_on_the_event_clock_with_loss_and_delay(tmp_path: Path) -> None:
+    """With loss on every arc and a delay on one: lost broadcasts leave the copies wrong, late ones are
+    applied with their missed steps redone; every engine and clock computes the same bits."""
+    path = tmp_path / "hu.toml"
+    data = scenario("hu_algorithm1", 8.0)
+    data["netem"] = {"loss": 0.1, "seed": 3, "links": {"4->2": {"delay": 5}}}
+    path.write_text(to_toml(data))
+    runs = {"inprocess": ["--engine", "inprocess"], "distributed": ["--agents-per-process", "2"], "event": ["--clock", "event"]}
+    for name, extra in runs.items():
+        assert main(["run", str(path), "--out", str(tmp_path / name), "--quiet", *extra]) == 0
+    for name in ("events.csv", "trace.csv"):
+        reference = (tmp_path / "inprocess" / name).read_bytes()
+        assert all((tmp_path / run / name).read_bytes() == reference for run in ("distributed", "event"))
+    res = json.loads((tmp_path / "inprocess" / "results.json").read_text())
+    links = res["messages"]["per_link"]
+    assert sum(c["dropped"] for c in links.values()) > 0 and links["4->2"]["delayed"] > 0 and res["complete"]

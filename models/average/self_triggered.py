@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from etswarm.agent.bank import Wiring
 from etswarm.agent.exchange import HEARTBEAT, INITIAL, TRIGGER, SampleExchange
-from etswarm.agent.publishing import consecutive, due_now
+from etswarm.agent.publishing import consecutive
 from etswarm.contracts.columns import KIND_INDEX
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.rows import Rows, take_rows
@@ -176,11 +176,7 @@ class SelfTriggeredBank(SampleExchange):
         assert self.neighbours is not None
         self._advance()
         k, applied = self.sample, 0
-        for d in deliveries:
-            due_now(d.receiver, d, k)
-            b = d.broadcast
-            a = self.index[d.receiver]
-            slot = self.slot.get((a, b.sender), -1)
+        for a, slot, b in self._addressed(deliveries):
             used = False
             if slot >= 0 and b.kind == "input" and b.seq > self.newest_input[slot]:
                 start = b.sample - 1  # u_j(start) holds from t_start on

@@ -6,10 +6,11 @@ last broadcast of j (models/directed/rules.py). Every agent is a follower; the g
 Its tables: [dynamics] A, B; [gains] K (the papers' K, m x n) and c (default 1), or mu and optionally a_L
 (Hu et al. 2020 Theorem 1: K = mu B'P); [trigger] a rule of
 models/directed/rules.py (yang, li_dynamic, li_static), of models/directed/sensed.py (hu_dynamic, hu_static, on
-sensed states, with Theorem 1's gain from [gains] mu) or continuous / periodic. Its parts: the exact ZOH
+sensed states, with Theorem 1's gain from [gains] mu), of models/directed/algorithm1.py (hu_algorithm1,
+hu_algorithm1_static: the same on states rebuilt from broadcasts) or continuous / periodic. Its parts: the exact ZOH
 plant (plant/linear.py), the agents of a host as one FollowerBank (models/consensus/bank.py) with the
 bank's K = -c K (u_i = K_bank z_hat_i, z_hat_i = sum_j a_ij (xbar_j - xbar_i)), or for Hu et al.'s rules one
-SensedBank (u_i = K_bank q_i(t_k^i), K_bank = mu B'P), and the disagreement
+SensedBank or Algorithm1Bank (u_i = K_bank q_i(t_k^i), K_bank = mu B'P), and the disagreement
 metric: ||x_i - sum_j w_j x_j||, w the left eigenvector of L (w'L = 0, sum w = 1), whose weighted mean
 the control does not move (w' L = 0), so it is the consensus value the agents approach.
 """
@@ -25,13 +26,14 @@ from etswarm.contracts.conditions import Condition, strict_problems
 from etswarm.contracts.conditions import warnings as condition_warnings
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.rows import Scalars, take_rows
-from etswarm.contracts.sampling import row_norms
+from etswarm.contracts.sampling import row_norms, zoh
 from etswarm.contracts.topology import AgentId, Graph
 from etswarm.models.consensus.bank import FollowerBank, Propagator
 from etswarm.models.consensus.conditions import closed_loop_rate
 from etswarm.models.consensus.design import machine_independent, significant
 from etswarm.models.consensus.model import LinearParts, TriggerSpec, follower_bank, parse_dynamics, parse_trigger
 from etswarm.models.consensus.triggers import ContinuousRule, PeriodicRule, RuleType
+from etswarm.models.directed.algorithm1 import ALGORITHM1_RULES, Algorithm1Bank, rebuilds_states
 from etswarm.models.directed.rules import DIRECTED_RULES, LiStaticRule, YangRule
 from etswarm.models.directed.sensed import SENSED_RULES, HuStaticRule, SensedBank, lemma3_a, senses_neighbours, theorem1_riccati
 
@@ -40,7 +42,7 @@ if TYPE_CHECKING:
 
 # (Hu et al.'s rules build a SensedBank's HuTest, not a TriggerRule of the follower bank: only bank() builds them, for a SensedBank)
 RULES: dict[str, Callable[[], RuleType]] = {"continuous": ContinuousRule, "periodic": PeriodicRule, **DIRECTED_RULES,
-                                            **cast(dict[str, Callable[[], RuleType]], SENSED_RULES)}
+                                            **cast(dict[str, Callable[[], RuleType]], {**SENSED_RULES, **ALGORITHM1_RULES})}
 ZERO = 1e-9  # |lambda| below this is the zero eigenvalue of L
 
 
@@ -171,6 +173,9 @@ class DirectedConsensus(LinearParts):
         if not out and senses_neighbours(p.trigger.kind) and p.trigger.heartbeat:
             out.append(Problem("trigger.heartbeat", p.trigger.heartbeat, f"0 for rule {p.trigger.rule!r}: its control uses no neighbour's event, "
                                                                          "only the state samples every agent sends at every sample"))
+        if not out and rebuilds_states(p.trigger.kind) and p.trigger.heartbeat:
+            out.append(Problem("trigger.heartbeat", p.trigger.heartbeat, f"0 for rule {p.trigger.rule!r}: a repeated q_j(t_k^j) would be "
+                                                                         "taken for a new event (Algorithm 1 has no heartbeat)"))
         if not out and p.trigger.strict:
             out += strict_problems(self.conditions(s), True, "")
         return out
@@ -224,11 +229,16 @@ class DirectedConsensus(LinearParts):
     def bank_gain(self, design: DirectedDesign) -> np.ndarray:
         return design.K_bank
 
-    def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FollowerBank | SensedBank:  # type: ignore[override]
+    def bank(self, s: Scenario, configs: list[dict[str, Any]]) -> FollowerBank | SensedBank | Algorithm1Bank:  # type: ignore[override]
         """The agents of one host: a FollowerBank of propagated broadcasts, or for Hu et al.'s rules a
         SensedBank on exchanged state samples."""
         p: DirectedParams = s.params
         kind = p.trigger.kind
+        if rebuilds_states(kind):
+            configs = sorted(configs, key=lambda c: int(c["id"]))
+            Ad, Bd = zoh(p.A, p.B, s.dt)  # the plant's (plant/linear.py)
+            return Algorithm1Bank([int(c["id"]) for c in configs], [kind.build(c["trigger"]) for c in configs],
+                                  np.array(configs[0]["K"], dtype=float), Ad, Bd, s.initial_states())
         if isinstance(kind, HuStaticRule):
             configs = sorted(configs, key=lambda c: int(c["id"]))
             return SensedBank([int(c["id"]) for c in configs], [kind.build(c["trigger"]) for c in configs], np.array(configs[0]["K"], dtype=float))

@@ -22,7 +22,7 @@ Euler step of dt per check, after the decision (e_i = 0 after an event). The fir
 u_i(0) = K q_i(0) from the initial broadcasts. Theorem 1's control needs no message at an event; each event
 is announced to the out-neighbours (kind "trigger", carrying q_i(t_k^i), as Hu et al.'s Algorithm 1
 broadcasts it) so that the run's events are counted where every rule's are, and the receivers keep it
-unused. Not implemented: Algorithm 1's reconstruction (23) of q_i from those broadcasts (not in our notes).
+unused. Algorithm 1, which rebuilds q_i from those broadcasts (23), is models/directed/algorithm1.py.
 """
 from __future__ import annotations
 
@@ -81,6 +81,35 @@ class HuTest:
     dt: float
 
 
+@dataclass(frozen=True)
+class HuNumbers:
+    """The HuTest numbers of a bank's agents as arrays (one dt), and the test (10) with eta_i's step."""
+
+    delta: np.ndarray
+    pi: np.ndarray
+    beta: np.ndarray
+    theta: np.ndarray
+    eta0: np.ndarray
+    dt: float
+
+    @classmethod
+    def of(cls, tests: Sequence[HuTest], agents: int, bank: str) -> HuNumbers:
+        if len(tests) != agents or len({t.dt for t in tests}) != 1:
+            raise ValueError(f"{bank}: one test per agent ({agents}), all with one dt")
+        def column(values: list[float]) -> np.ndarray:
+            return np.array(values, dtype=float)
+
+        return cls(column([t.delta for t in tests]), column([t.pi for t in tests]), column([t.beta for t in tests]),
+                   column([t.theta for t in tests]), column([t.eta0 for t in tests]), tests[0].dt)
+
+    def decide(self, e2: np.ndarray, q2: np.ndarray, eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(10) on ||e_i||^2, ||q_i||^2 and eta_i: who fires (e_i = 0 does not), and eta_i after one explicit
+        Euler step of eta_i' = -beta_i eta_i + theta_i (delta_i ||q_i||^2 - ||e_i||^2) (e_i = 0 after an event)."""
+        fired = (e2 > 0.0) & (e2 - self.delta * q2 - self.pi * eta >= 0.0)
+        after = np.where(fired, 0.0, e2)
+        return fired, eta + self.dt * (-self.beta * eta + self.theta * (self.delta * q2 - after))
+
+
 class HuStaticRule:
     """`hu_static`: ||e_i||^2 - delta_i ||q_i||^2 >= 0 (pi_i = 0), with delta_i = xi_i sigma_i / theta_i."""
 
@@ -88,6 +117,7 @@ class HuStaticRule:
     keys = frozenset({"sigma", "theta"})
     agent_keys = frozenset({"sigma", "theta"})
     dynamic = False
+    senses = True  # q_i from state samples (False: rebuilt from broadcasts, models/directed/algorithm1.py)
 
     def parse(self, table: Table, agents: dict[AgentId, Table], followers: tuple[AgentId, ...], out: list[Problem]) -> dict[str, Any]:
         return {key: per_agent(table, key, agents, followers, self.name, out, POSITIVE) for key in sorted(self.keys)}
@@ -141,7 +171,7 @@ class HuRule(HuStaticRule):
 
 
 def senses_neighbours(kind: Any) -> bool:
-    return isinstance(kind, HuStaticRule)
+    return isinstance(kind, HuStaticRule) and kind.senses
 
 
 class SensedBank(SampleExchange):
@@ -150,15 +180,9 @@ class SensedBank(SampleExchange):
 
     def __init__(self, ids: Sequence[AgentId], tests: Sequence[HuTest], K: np.ndarray) -> None:
         super().__init__(ids)
-        if len(tests) != len(self.ids) or len({t.dt for t in tests}) != 1:
-            raise ValueError(f"SensedBank: one test per agent ({len(self.ids)}), all with one dt")
+        self.numbers = HuNumbers.of(tests, len(self.ids), "SensedBank")
         self.K = np.asarray(K, dtype=float)
-        self.delta = np.array([t.delta for t in tests], dtype=float)
-        self.pi = np.array([t.pi for t in tests], dtype=float)
-        self.beta = np.array([t.beta for t in tests], dtype=float)
-        self.theta = np.array([t.theta for t in tests], dtype=float)
-        self.eta = np.array([t.eta0 for t in tests], dtype=float)
-        self.dt = tests[0].dt
+        self.eta = self.numbers.eta0
         self.held: np.ndarray | None = None  # q_i(t_k^i), from the first check on
         self.own_sample = np.zeros((0, 0))
 
@@ -181,15 +205,10 @@ class SensedBank(SampleExchange):
             raise ValueError(f"SensedBank: the graph switched at sample {sample}; Hu et al.'s rules are for a fixed graph")
         q = self._q()  # the check of sample - 1: its samples arrived at its step 5
         parts: list[tuple[np.ndarray, int, np.ndarray]] = []
-        q2 = row_squares(q)
-        if self.held is None:  # the check of t = 0 is the first event t_0^i = 0 (announced by the initial broadcast)
+        if self.held is None:  # the check of t = 0 is the first event t_0^i = 0 (announced by the initial broadcast): e_i = 0
             self.held = q.copy()
-            fired, e2 = np.zeros(len(self.ids), dtype=bool), np.zeros(len(self.ids))
-        else:
-            e2 = row_squares(self.held - q)  # (6): e_i = q_i(t_k^i) - q_i(t_c)
-            fired = (e2 > 0.0) & (e2 - self.delta * q2 - self.pi * self.eta >= 0.0)  # (10); e_i = 0 does not fire
-        after = np.where(fired, 0.0, e2)  # e_i = 0 after an event (and at the first)
-        self.eta = self.eta + self.dt * (-self.beta * self.eta + self.theta * (self.delta * q2 - after))  # eta_i', one Euler step
+        e2 = row_squares(self.held - q)  # (6): e_i = q_i(t_k^i) - q_i(t_c)
+        fired, self.eta = self.numbers.decide(e2, row_squares(q), self.eta)
         if fired.any():
             held = self.held.copy()
             held[fired] = q[fired]
