@@ -40,10 +40,11 @@ continuous broadcast, IAE relative to continuous broadcast's on the same seed.
   A + c lambda_i BK is Hurwitz (etswarm checks it per seed); dt = 1 ms, 20 s. Theorem points: yang with
   c1 = 0.1, alpha half the rate -max Re eig(Pi) (Theorem 1); li_dynamic with xi = chi = theta = eta0 = 1,
   eps = 1, alpha* = 2 ||L||^2 (the printable part of the chain: alpha* > max xi ||L||^2); li_static with
-  eps = 1, alpha* = 2 ||L||^2; hu_dynamic and hu_static with their Theorem 1's own gain K = mu B'P (mu at 30%
+  eps = 1, alpha* = 2 ||L||^2; hu_dynamic, hu_static and hu_algorithm1 with their Theorem 1's own gain K = mu B'P (mu at 30%
   of its bound 2 a(L) / (xi_M ||L||^2), a(L) of Lemma 3, as in Hu et al.'s example; the only rules here not on
   the family's gain), theta_i = ||PBB'P||, sigma_i = 0.9 and their example's beta_i = 0.004, pi_i = 0.002,
-  eta_i(0) = 1; they sense their in-neighbours' states by a state sample at every sample (counted apart).
+  eta_i(0) = 1; they sense their in-neighbours' states by a state sample at every sample (counted apart),
+  and hu_algorithm1 (Hu et al.'s Algorithm 1, hu_dynamic's point) rebuilds them from broadcasts instead.
   The error is the distance to the w-weighted mean (w'L = 0).
 """
 from __future__ import annotations
@@ -189,13 +190,14 @@ def leader_keys(rule: str, data: dict[str, Any], value: float | None) -> dict[st
 
 
 # -- directed: Yang 2016 and Li 2021 over seeds ------------------------------------------------------------
-DIRECTED_RULES = ("yang", "li_dynamic", "li_static", "hu_dynamic", "hu_static")
+DIRECTED_RULES = ("yang", "li_dynamic", "li_static", "hu_dynamic", "hu_static", "hu_algorithm1")
 DIRECTED_GRIDS: dict[str, tuple[str, list[float]]] = {
     "yang": ("c1", [0.003, 0.01, 0.03, 0.1, 0.3, 1.0]),
     "li_dynamic": ("eps", [0.03, 0.1, 0.3, 1.0, 3.0, 10.0]),  # times ||L||^2 / alpha*: sigma = eps / alpha*
     "li_static": ("eps", [0.03, 0.1, 0.3, 1.0, 3.0, 10.0]),
     "hu_dynamic": ("sigma", [0.1, 0.3, 0.9, 3.0, 10.0, 30.0]),  # sigma_i < 1 is Theorem 1's
     "hu_static": ("sigma", [0.1, 0.3, 0.9, 3.0, 10.0, 30.0]),
+    "hu_algorithm1": ("sigma", [0.1, 0.3, 0.9, 3.0, 10.0, 30.0]),  # hu_dynamic on states rebuilt from broadcasts
 }
 HU_MU_SHARE = 0.3  # mu at this share of Theorem 1's bound 2 a(L) / (xi_M ||L||^2), as Hu et al.'s example
 OSCILLATOR = {"A": [[0.0, 1.0], [-1.0, 0.0]], "B": [[1.0], [1.0]]}
@@ -266,7 +268,7 @@ def directed_keys(rule: str, data: dict[str, Any], value: float | None) -> dict[
         hu = s.model.design(s).hu
         assert hu is not None
         keys = {"sigma": 0.9 if value is None else value, "theta": hu.PBBP}
-        if rule == "hu_dynamic":
+        if rule in ("hu_dynamic", "hu_algorithm1"):
             keys.update(beta=0.004, pi=0.002, eta0=1.0)
         return keys
     rate, norm2 = directed_numbers(data)

@@ -50,7 +50,7 @@ SINGLE = {"dfj_4agents": ROOT / "examples" / "dfj" / "dfj_4agents.toml", "random
 # the directed papers' examples (model directed_consensus), for the Zeno check at the papers' own parameters
 DIRECTED = {"yang2016": ROOT / "examples" / "yang2016" / "example.toml", "li2021": ROOT / "examples" / "li2021" / "example51.toml",
             "hu2020": ROOT / "examples" / "hu2020" / "example.toml"}
-DIRECTED_ZENO = {"yang2016": ("yang",), "li2021": ("li_dynamic", "li_static"), "hu2020": ("hu_dynamic", "hu_static")}
+DIRECTED_ZENO = {"yang2016": ("yang",), "li2021": ("li_dynamic", "li_static"), "hu2020": ("hu_dynamic", "hu_static", "hu_algorithm1", "hu_algorithm1_static")}
 # rule -> (the swept key, the fixed keys, the grid's range, log spaced); continuous is the reference
 GRID: dict[str, tuple[str, dict[str, Any], tuple[float, float]]] = {
     "estimate": ("c", {}, (1e-3, 1.0)),
