@@ -224,17 +224,18 @@ def test_the_self_triggered_rule_of_definition_6_gives_the_events_of_an_independ
     assert sum(map(len, event_triggered)) == 605 < sum(r["broadcasts"].values()) == 687
 
 
-def test_the_self_triggered_rule_runs_the_same_distributed_and_its_inputs_pass_netem(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_the_self_triggered_rule_runs_the_same_distributed_on_both_clocks_and_its_inputs_pass_netem(tmp_path: Path) -> None:
     data = tomllib.loads((HERE / "dfj_section6_self_triggered.toml").read_text())
     data["duration"] = 1.0
     path = tmp_path / "st.toml"
     path.write_text(to_toml(data))
     outs = {}
-    for engine, extra in (("inprocess", ["--engine", "inprocess"]), ("distributed", ["--agents-per-process", "2"])):
+    for engine, extra in (("inprocess", ["--engine", "inprocess"]), ("distributed", ["--agents-per-process", "2"]), ("event", ["--clock", "event"])):
         assert main(["run", str(path), "--out", str(tmp_path / engine), "--quiet", *extra]) == 0
         outs[engine] = json.loads((tmp_path / engine / "results.json").read_text())
     for name in ("events.csv", "trace.csv"):
-        assert (tmp_path / "distributed" / name).read_bytes() == (tmp_path / "inprocess" / name).read_bytes()
+        reference = (tmp_path / "inprocess" / name).read_bytes()
+        assert (tmp_path / "distributed" / name).read_bytes() == reference and (tmp_path / "event" / name).read_bytes() == reference
     dist = outs["distributed"]
     assert dist["input_samples"] == outs["inprocess"]["input_samples"] and sum(dist["input_samples"].values()) > 0
     assert dist["messages"]["input_samples"] == sum(dist["input_samples"].values())
@@ -249,6 +250,3 @@ def test_the_self_triggered_rule_runs_the_same_distributed_and_its_inputs_pass_n
     lossy = json.loads((tmp_path / "lossy" / "results.json").read_text())
     dropped = sum(link["dropped"] for link in lossy["messages"]["per_link"].values())
     assert lossy["complete"] and dropped > 0
-    capsys.readouterr()
-    assert main(["run", str(path), "--clock", "event", "--out", str(tmp_path / "event"), "--quiet"]) == 2
-    assert "keeps its neighbours' states from their inputs" in capsys.readouterr().err

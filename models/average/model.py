@@ -143,10 +143,7 @@ class AverageConsensus:
 
     def event_clock(self, s: Scenario) -> str | None:
         trigger: TriggerSpec = s.params
-        if sends_inputs(trigger.kind):
-            return (f"rule {trigger.rule!r} keeps its neighbours' states from their inputs, which its bank holds in arrays "
-                    "the event clock cannot save and rewind (run it on the virtual clock)")
-        if exchanges_samples(trigger.kind):
+        if exchanges_samples(trigger.kind) and not sends_inputs(trigger.kind):  # (inputs travel only when they change)
             return (f"rule {trigger.rule!r} exchanges state samples every check, so every check is a round of messages: "
                     "the event clock has nothing to skip (run it on the virtual clock)")
         return None
