@@ -12,7 +12,7 @@ no I/O, no clock.
 """
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from etswarm.agent.bank import Wiring
@@ -89,12 +89,14 @@ class SampleExchange:
         return BroadcastColumns(self.sample, self._id_array[row], seqs, kind_codes, states)
 
     # -- step 5 ----------------------------------------------------------------------------------
-    def _addressed(self, deliveries: Sequence[Delivery]) -> Iterator[tuple[int, int, Broadcast]]:
+    def _addressed(self, deliveries: Sequence[Delivery]) -> list[tuple[int, int, Broadcast]]:
         """Each delivery of this sample as (receiver's row, its slot of the sender or -1, the broadcast)."""
+        out = []
         for d in deliveries:
             due_now(d.receiver, d, self.sample)
             a = self.index[d.receiver]
-            yield a, self.slot.get((a, d.broadcast.sender), -1), d.broadcast
+            out.append((a, self.slot.get((a, d.broadcast.sender), -1), d.broadcast))
+        return out
 
     def receive(self, deliveries: Sequence[Delivery]) -> int:
         """Event values into the event slots, state samples into the sample slots (the initial broadcast
