@@ -12,14 +12,14 @@ no I/O, no clock.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 
 import numpy as np
 from etswarm.agent.bank import Wiring
 from etswarm.agent.publishing import due_now
 from etswarm.contracts.columns import KIND_INDEX, BroadcastColumns
 from etswarm.contracts.messages import Broadcast, Delivery
-from etswarm.contracts.rows import Index
+from etswarm.contracts.rows import Index, Rows
 from etswarm.contracts.topology import AgentId
 
 SAMPLE, INITIAL, TRIGGER, HEARTBEAT = KIND_INDEX["sample"], KIND_INDEX["initial"], KIND_INDEX["trigger"], KIND_INDEX["heartbeat"]
@@ -120,6 +120,14 @@ class SampleExchange:
                 self.stale_counts[a] += 1
         self.events, self.samples = events, samples
         return applied
+
+    # -- step 6 ----------------------------------------------------------------------------------
+    def _rows(self, u: np.ndarray, only: Collection[AgentId] | None) -> Rows:
+        """The inputs `u` (a row per agent) of every agent, or of those of `only` this bank holds."""
+        if only is None:
+            return Rows(self.ids, u, self.index)
+        chosen = tuple(i for i in sorted(only) if i in self.index)
+        return Rows(chosen, u[[self.index[i] for i in chosen]])
 
     def stale(self) -> dict[AgentId, int]:
         return {i: int(n) for i, n in zip(self.ids, self.stale_counts.tolist(), strict=True)}

@@ -41,7 +41,7 @@ from etswarm.contracts import fields as f
 from etswarm.contracts.conditions import Condition, below, between
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.messages import Broadcast
-from etswarm.contracts.rows import Rows, take_rows
+from etswarm.contracts.rows import take_rows
 from etswarm.contracts.sampling import row_squares
 from etswarm.contracts.topology import AgentId
 from etswarm.models.consensus.conditions import laplacian_spectrum
@@ -216,10 +216,7 @@ class ExchangeBank(SampleExchange):
     def control(self, only: Collection[AgentId] | None = None) -> Mapping[AgentId, np.ndarray]:
         """(9)/(3): u_i = -sum_j (xh_i - xh_j) over the neighbours whose event value it holds."""
         u = -self._sum(self.events, self.have_event, self.own_event)
-        if only is None:
-            return Rows(self.ids, u, self.index)
-        chosen = tuple(i for i in sorted(only) if i in self.index)
-        return Rows(chosen, u[[self.index[i] for i in chosen]])
+        return self._rows(u, only)
 
 
 def exchanges_samples(kind: Any) -> bool:

@@ -46,7 +46,7 @@ from etswarm.agent.exchange import HEARTBEAT, INITIAL, TRIGGER, SampleExchange
 from etswarm.agent.publishing import consecutive
 from etswarm.contracts.columns import KIND_INDEX
 from etswarm.contracts.messages import Broadcast, Delivery
-from etswarm.contracts.rows import Rows, take_rows
+from etswarm.contracts.rows import take_rows
 from etswarm.contracts.sampling import row_dots, row_squares
 from etswarm.contracts.topology import AgentId
 from etswarm.models.average.exchange import DfjRule
@@ -110,7 +110,6 @@ class SelfTriggeredBank(SampleExchange):
         super()._wire(wiring, n)
         slots = len(self.slot)
         self.inputs = np.zeros((slots, n))  # the neighbours' newest inputs u_j
-        self.have_input = np.zeros(slots, dtype=bool)
         self.newest_input = np.full(slots, -1, dtype=np.int64)
         self.track = np.zeros((slots, n))  # the neighbour's state at sample `advanced`, from its event value and inputs
         self.track_prev = np.zeros((slots, n))  # ... and at the sample before
@@ -187,7 +186,7 @@ class SelfTriggeredBank(SampleExchange):
                 else:  # a delayed input: the steps since it started (or since the event value) redone at once
                     since = k - max(start, int(self.track_at[slot]))
                     self.track[slot] = self.track[slot] + (since * self.dt) * (b.state - self.inputs[slot])
-                self.inputs[slot], self.newest_input[slot], self.have_input[slot] = b.state, b.seq, True
+                self.inputs[slot], self.newest_input[slot] = b.state, b.seq
                 self.samples_applied += 1
                 used = True
             elif slot >= 0 and b.kind != "input" and b.seq > self.newest_event[slot]:
@@ -215,10 +214,7 @@ class SelfTriggeredBank(SampleExchange):
         if self.sample >= 1 and self.changed.any():
             self._schedule(self.changed)
         self.changed = np.zeros(len(self.ids), dtype=bool)
-        if only is None:
-            return Rows(self.ids, u, self.index)
-        chosen = tuple(i for i in sorted(only) if i in self.index)
-        return Rows(chosen, u[[self.index[i] for i in chosen]])
+        return self._rows(u, only)
 
     def _schedule(self, who: np.ndarray) -> None:
         """From t_k on, e_i grows at rho_i = -u_i and z_i at P_i = sum_j (u_i - u_j) (15): the event at

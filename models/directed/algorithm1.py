@@ -33,7 +33,7 @@ from etswarm.agent.bank import Wiring
 from etswarm.agent.exchange import INITIAL, TRIGGER, SampleExchange
 from etswarm.agent.publishing import consecutive
 from etswarm.contracts.messages import Broadcast, Delivery
-from etswarm.contracts.rows import Rows, take_rows
+from etswarm.contracts.rows import take_rows
 from etswarm.contracts.sampling import apply_rows, row_squares
 from etswarm.contracts.topology import AgentId
 from etswarm.models.directed.sensed import HuNumbers, HuRule, HuStaticRule, HuTest
@@ -145,10 +145,7 @@ class Algorithm1Bank(SampleExchange):
     def control(self, only: Collection[AgentId] | None = None) -> Mapping[AgentId, np.ndarray]:
         """(4): u_i = K q_i(t_k^i)."""
         u = apply_rows(self.held, self.K)
-        if only is None:
-            return Rows(self.ids, u, self.index)
-        chosen = tuple(i for i in sorted(only) if i in self.index)
-        return Rows(chosen, u[[self.index[i] for i in chosen]])
+        return self._rows(u, only)
 
 
 ALGORITHM1_RULES: dict[str, type[HuStaticRule]] = {"hu_algorithm1": HuAlgorithm1Rule, "hu_algorithm1_static": HuAlgorithm1StaticRule}

@@ -37,7 +37,7 @@ from etswarm.agent.publishing import consecutive
 from etswarm.contracts.conditions import Condition, below, between
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.messages import Broadcast
-from etswarm.contracts.rows import Rows, take_rows
+from etswarm.contracts.rows import take_rows
 from etswarm.contracts.sampling import apply_rows, row_squares
 from etswarm.contracts.topology import AgentId
 from etswarm.models.directed.rules import POSITIVE, distinct_agents, per_agent, value_name
@@ -223,10 +223,7 @@ class SensedBank(SampleExchange):
     def control(self, only: Collection[AgentId] | None = None) -> Mapping[AgentId, np.ndarray]:
         """(4): u_i = K q_i(t_k^i); at sample 0, before the first check is decided, K q_i(0) of the initial broadcasts."""
         u = apply_rows(self.held if self.held is not None else self._q(), self.K)
-        if only is None:
-            return Rows(self.ids, u, self.index)
-        chosen = tuple(i for i in sorted(only) if i in self.index)
-        return Rows(chosen, u[[self.index[i] for i in chosen]])
+        return self._rows(u, only)
 
 
 SENSED_RULES: dict[str, type[HuStaticRule]] = {"hu_dynamic": HuRule, "hu_static": HuStaticRule}
