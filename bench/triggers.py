@@ -64,6 +64,7 @@ GRID: dict[str, tuple[str, dict[str, Any], tuple[float, float]]] = {
 SINGLE_GRID: dict[str, tuple[str, dict[str, Any], tuple[float, float]]] = {
     "dfj": ("sigma", {}, (0.05, 0.95)),  # the paper's: z_i of the neighbours' state samples, exchanged every sample
     "meng_chen": ("sigma", {"h": 0.01}, (1e-3, 0.5)),  # state samples every h = 10 samples
+    "dfj_self_triggered": ("sigma", {}, (0.05, 0.95)),  # the paper's Def. 6: the neighbours' inputs, at each event of theirs
     "dfj_held": ("sigma", {}, (0.05, 0.95)),
     "self_triggered_held": ("sigma", {}, (0.05, 0.95)),
     **{k: v for k, v in GRID.items() if k != "zoh"},  # A = 0: zoh is the estimate rule there
@@ -92,7 +93,7 @@ def one(job: tuple[str, str, dict[str, Any], str | None, float | None, dict[str,
     tail = t >= 0.9 * t[-1]
     low = [v for v in r.min_interval_s.values() if v is not None]
     return {"scenario": name, "rule": rule, "key": key, "value": value, "messages": r.total_messages(),
-            "state_samples": r.total_state_samples(),
+            "state_samples": r.total_state_samples(), "input_samples": r.total_input_samples(),
             "continuous": r.continuous_broadcasts * len(followers), "final_error": float(errors[tail].mean()),
             "t10": r.time_to_10pct_s, "min_interval_s": min(low) if low else None, "states": states.tolist(),
             "errors": errors.tolist(), "broadcasts": r.broadcasts, "complete": r.complete}
@@ -157,7 +158,7 @@ def main() -> int:
         print(f"\n### {name}\n")
         print(f"continuous broadcast: {cont['messages']} messages, final error {cont['final_error']:.4g}\n")
         print("| rule | at final error within 10% of continuous: messages (share) | parameter | time to 10% s | min interval ms "
-              "| at deviation <= 5%: messages (share) | parameter | state samples (first column's point) |")
+              "| at deviation <= 5%: messages (share) | parameter | state / input samples (first column's point) |")
         print("|---|---|---|---|---|---|---|---|")
         for rule in (GRID if name in LINEAR else SINGLE_GRID):
             mine = [d for d in rows if d["rule"] == rule and d["complete"]]
@@ -178,20 +179,23 @@ def main() -> int:
             cb, pb = cell(b)
             t10 = "-" if a is None or a["t10"] is None else f"{a['t10']:.3g}"
             mi = "-" if a is None or a["min_interval_s"] is None else f"{1000 * a['min_interval_s']:.3g}"
-            samples = "-" if a is None or not a.get("state_samples") else str(a["state_samples"])
+            samples = "-" if a is None or not (a.get("state_samples") or a.get("input_samples")) else \
+                f"{a.get('state_samples', 0)} / {a.get('input_samples', 0)}"
             print(f"| {rule} | {ca} | {pa} | {t10} | {mi} | {cb} | {pb} | {samples} |")
         if name in LINEAR:
             print(f"\n(the dissertation's given c: {given['messages']} messages, final error {given['final_error']:.4g}, "
                   f"deviation {given['deviation']:.3f})")
         out[name] = {"continuous": {k: cont[k] for k in ("messages", "final_error")},
-                     "points": [{k: d[k] for k in ("rule", "key", "value", "messages", "state_samples", "final_error", "deviation", "t10",
+                     "points": [{k: d[k] for k in ("rule", "key", "value", "messages", "state_samples", "input_samples", "final_error", "deviation", "t10",
                                                    "min_interval_s")}
                                 for d in rows],
                      "pareto": {rule: [(d["messages"], d["final_error"]) for d in pareto([d for d in rows if d["rule"] == rule])]
                                 for rule in {d["rule"] for d in rows}}}
         if args.plots:
             plot(name, rows, cont, args.plots)
-    (ROOT / "bench" / "triggers.json").write_text(json.dumps(out, indent=1) + "\n")
+    store = ROOT / "bench" / "triggers.json"  # a run of some scenarios keeps the others' stored tables
+    kept = json.loads(store.read_text()) if store.exists() else {}
+    store.write_text(json.dumps({**kept, **out}, indent=1) + "\n")
     return 0
 
 
