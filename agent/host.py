@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
 
 import numpy as np
 from etswarm.agent.bank import AgentBank, ObjectBank, Wiring
@@ -19,6 +18,7 @@ from etswarm.contracts.capabilities import Banks, RunsAhead
 from etswarm.contracts.columns import BroadcastColumns, DeliveryColumns
 from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Broadcasts, Delivery, Inputs, InputsBatch, Sense
 from etswarm.contracts.model import Agent, fed_each, fed_ever
+from etswarm.contracts.reports import AgentReport
 from etswarm.contracts.role_config import RoleConfig
 from etswarm.runtime.admission import Facts
 from etswarm.runtime.bus import Bus, Crashed, Program
@@ -171,12 +171,12 @@ class AgentHost:
             if agent_id in self.ids and k >= at:
                 raise Crashed(f"agent {agent_id} crashed at sample {k} (scripted fault netem.faults)")
 
-    def report(self) -> dict[str, Any]:
-        return {"cpu_s": time.process_time(), "agents": list(self.ids), "published": dict(self.bus.published),
-                "applied": self.applied, "skipped_samples": self.skipped,
-                "samples_run_ahead": sum(a.samples_run for a in self.ahead.values()) if self.ahead else None,
-                "samples_rewound": sum(a.rewound for a in self.ahead.values()) if self.ahead else None,
-                "stale": self.bank.stale(), "decode_errors": dict(self.bus.decode_errors), "link_drops": self.bank.link_drops()}
+    def report(self) -> AgentReport:
+        return AgentReport(cpu_s=time.process_time(), agents=tuple(self.ids), published=dict(self.bus.published),
+                           applied=self.applied, skipped_samples=self.skipped,
+                           samples_run_ahead=sum(a.samples_run for a in self.ahead.values()) if self.ahead else None,
+                           samples_rewound=sum(a.rewound for a in self.ahead.values()) if self.ahead else None,
+                           stale=self.bank.stale(), decode_errors=dict(self.bus.decode_errors), link_drops=self.bank.link_drops())
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -38,11 +38,12 @@ from etswarm.contracts.messages import (
     Telemetries,
     Telemetry,
 )
+from etswarm.contracts.reports import REPORTS, loaded
 from etswarm.contracts.rows import SMALL, Rows
 
 # 3: Control and Report carry the run's capability token; 4: vectors by agent as columns (_vecs); 5: the lab's messages;
-# 6: integer columns and per-agent counts as int32 binaries
-VERSION = 6
+# 6: integer columns and per-agent counts as int32 binaries; 7: report bodies as declared types (contracts/reports.py)
+VERSION = 7
 
 __all__ = ["DecodeError", "decode", "encode"]
 
@@ -195,7 +196,7 @@ def _body(message: Message | LabMessage) -> tuple[str, dict[str, Any]]:
     if isinstance(message, Control):
         return message.kind, {"why": message.why, "t": message.token}
     if isinstance(message, Report):
-        return "report", {"role": message.role, "name": message.name, "body": message.body, "t": message.token}
+        return "report", {"role": message.role, "name": message.name, "body": bounded.dump(message.body), "t": message.token}
     if isinstance(message, Config):
         return "config", {"body": message.body, "await": [list(a) for a in message.awaits]}
     if isinstance(message, Refusal):
@@ -366,10 +367,11 @@ def _delivery(m: dict[Any, Any]) -> Delivery:
 
 
 def _report(m: dict[Any, Any]) -> Report:
-    body = m.get("body")
-    if not isinstance(body, dict):
-        raise DecodeError(f"field 'body': expected a map, found {body!r:.60}")
-    return Report(_str(m, "role"), _str(m, "name"), body, _str(m, "t"))
+    """The envelope checked strictly (a report of no role, or of no name, is no report); a body wrong
+    in any field is refused whole, and the Report says why (contracts/reports.py)."""
+    role = _str(m, "role", tuple(REPORTS))
+    body, wrong = loaded(role, m.get("body"))
+    return Report(role, _str(m, "name"), body, _str(m, "t"), wrong)
 
 
 def _config(m: dict[Any, Any]) -> Config:

@@ -11,10 +11,11 @@ On the in-process bus these objects pass as they are; receivers never modify the
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from etswarm.contracts.reports import RoleReport
 from etswarm.contracts.topology import AgentId
 
 KINDS = ("initial", "trigger", "switch", "heartbeat", "sample", "input")
@@ -187,8 +188,9 @@ class Report:
 
     role: str
     name: str
-    body: dict[str, Any] = field(default_factory=dict)
+    body: RoleReport  # the role's own class (contracts/reports.py)
     token: str = ""  # the run's capability, from the process's configuration
+    wrong: tuple[str, ...] = ()  # the decoder's: why it refused the body off the wire (then an empty one of the role); never encoded
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,186 +1,172 @@
-"""What each role's report at its end may hold: every field with a type and a bound (pure).
+"""What each role's report at its end holds, as typed messages: every field with a type and a bound (pure).
 
-A report travels as a Report (contracts/messages.py) whose body is a map; the orchestrator turns the
-bodies into results.json's counts. A process of the run holds the run's token, so a broken or
-compromised one can put any map there; `checked(role, body)` is the one door through which a body
-reaches the counts: each known field of the role is checked against its type and bound, an unknown
-field is dropped, and what was wrong is returned, naming the field, the value and what is expected.
-The orchestrator then ends the run as incomplete naming the process (orchestrator/engines/collector.py), instead
-of crashing on a string where a count belongs or writing a count no run can produce.
+A process's report travels as a Report (contracts/messages.py) whose body is one of the three classes
+here, declared field by field for the codec (contracts/bounded.py), as the lab's messages are. A
+process of the run holds the run's token, so a broken or compromised one can put any map there: the
+codec decodes the body against its role's declaration, and a body with any field of the wrong type,
+out of its bound, missing or unknown is refused whole. The Report then carries an empty body of its
+role and, in `wrong`, what was wrong (naming the field, the value and what is expected); the
+orchestrator ends the run as incomplete naming the process (orchestrator/engines/collector.py),
+instead of crashing on a string where a count belongs or writing a count no run can produce.
 """
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
-from etswarm.contracts.errors import EtswarmError
+from etswarm.contracts.bounded import Blob, DecodeError, Field, Int, Maybe, Of, Real, Seq, Table, Text, check_declared, load
 
 COUNT_BOUND = 1 << 53  # counts above this are no count of a run (and no longer exact as floats in JSON)
 SECONDS_BOUND = 1e9  # cpu_s, max_lag_s
-CATEGORIES = ("inter_agent", "sensing", "actuation", "barrier", "telemetry")
 DEPTH_BOUND = 8  # nesting of a model's own plant checks
 ITEMS_BOUND = 100_000  # values in a model's own plant checks
+MOST_AGENTS = 1 << 20  # of one process
+MOST_LINKS = 1 << 22  # of one run
+EVENTS_BOUND = 1 << 31  # bytes of one packed column of netem's event record
 
-Check = Callable[[Any, str], Any]  # (value, field path) -> the value to keep; raises Wrong
-
-
-class Wrong(EtswarmError, ValueError):
-    """A report's field that is not of its type or out of its bound (caught here, returned as a violation)."""
-
-
-def _count(value: Any, where: str) -> int:
-    if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value < COUNT_BOUND:
-        raise Wrong(f"field {where}: expected a count 0..2^53, found {_short(value)}")
-    return value
-
-
-def _maybe_count(value: Any, where: str) -> int | None:
-    return None if value is None else _count(value, where)
-
-
-def _seconds(value: Any, where: str) -> float:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not (math.isfinite(value) and 0 <= value < SECONDS_BOUND):
-        raise Wrong(f"field {where}: expected a finite number of seconds 0..1e9, found {_short(value)}")
-    return float(value)
-
-
-def _counts_by(key_check: Callable[[Any], bool], what: str, size: int = 100_000) -> Check:
-    def check(value: Any, where: str) -> dict[Any, int]:
-        if not isinstance(value, dict) or len(value) > size:
-            raise Wrong(f"field {where}: expected a map of {what} to counts, found {_short(value)}")
-        for k in value:
-            if not key_check(k):
-                raise Wrong(f"field {where}: expected {what} as keys, found {_short(k)}")
-        return {k: _count(v, f"{where}.{k}") for k, v in value.items()}
-    return check
-
-
-def _name(k: Any) -> bool:
-    return isinstance(k, str) and 0 < len(k) <= 256
-
-
-def _agent(k: Any) -> bool:
-    return isinstance(k, int) and not isinstance(k, bool) and 0 <= k < (1 << 31)
-
-
+COUNT = Int(0, COUNT_BOUND)
+SECONDS = Real(0.0, SECONDS_BOUND)
+KEY = Text(256, what="a key")
+AGENT = Int(0, 1 << 31)
 PUBLISHES = {"plant": ("sensing", "barrier", "telemetry"), "netem": ("inter_agent", "barrier"),
              "agent": ("inter_agent", "actuation", "barrier")}  # what each role puts: a count of another is no count of its
+CAUSES = Table(Text(64, what="a drop cause"), COUNT, 16)
 
 
-def _published(role: str) -> Check:
-    mine = PUBLISHES[role]
-    return _counts_by(lambda k: k in mine, f"the categories {'an' if role[0] in 'aeiou' else 'a'} {role} publishes ({', '.join(mine)})")
+def _published(role: str) -> Field:
+    return Table(Text(choices=PUBLISHES[role]), COUNT, len(PUBLISHES[role]))
 
 
-def _received(value: Any, where: str) -> dict[str, dict[str, int]]:
-    """The plant's count of what it received: {"actuation": {host: n}}."""
-    if not isinstance(value, dict) or set(value) - {"actuation"}:
-        raise Wrong(f"field {where}: expected {{\"actuation\": {{host: count}}}}, found {_short(value)}")
-    return {"actuation": _counts_by(_name, "host names", size=1 << 20)(value.get("actuation", {}), f"{where}.actuation")}
+@dataclass(frozen=True)
+class Plain:
+    """Plain data (maps with string keys, lists, strings, finite or infinite floats, integers within
+    2^53, booleans, nil), at most `depth` deep and `items` values: a model's own plant checks."""
+
+    depth: int = DEPTH_BOUND
+    items: int = ITEMS_BOUND
+
+    def load(self, value: Any, where: str) -> Any:
+        seen = [0]
+
+        def walk(v: Any, depth: int, at: str) -> Any:
+            seen[0] += 1
+            if seen[0] > self.items:
+                raise DecodeError(f"{where}: expected at most {self.items:,} values")
+            if depth > self.depth:
+                raise DecodeError(f"{at}: expected plain data at most {self.depth} deep")
+            if v is None or isinstance(v, (bool, str, float)) or (isinstance(v, int) and abs(v) < COUNT_BOUND):
+                return v
+            if isinstance(v, list):
+                return [walk(x, depth + 1, f"{at}[]") for x in v]
+            if isinstance(v, dict) and all(isinstance(k, str) for k in v):
+                return {k: walk(x, depth + 1, f"{at}.{k}") for k, x in v.items()}
+            raise DecodeError(f"{at}: expected plain data (maps, lists, strings, numbers), found {v!r:.60}")
+
+        return walk(value, 0, where)
+
+    def dump(self, value: Any) -> Any:
+        return value
 
 
-def _agents(value: Any, where: str) -> list[int]:
-    if not isinstance(value, list) or len(value) > (1 << 20) or not all(_agent(i) for i in value):
-        raise Wrong(f"field {where}: expected a list of agent ids, found {_short(value)}")
-    return value
+USAGE: dict[str, Field] = {"cpu_s": SECONDS, "max_rss_mb": Maybe(Real(0.0, 1e9)), "decode_errors": Table(KEY, COUNT, 100_000)}
 
 
-def _per_link(value: Any, where: str) -> dict[str, dict[str, Any]]:
-    if not isinstance(value, dict) or len(value) > (1 << 22) or not all(_name(k) for k in value):
-        raise Wrong(f"field {where}: expected a map of links \"i->j\" to their counts, found {_short(value)}")
-    out = {}
-    for link, counts in value.items():
-        at = f"{where}.{link}"
-        if not isinstance(counts, dict):
-            raise Wrong(f"field {at}: expected the link's counts, found {_short(counts)}")
-        kept: dict[str, Any] = {key: _count(counts.get(key), f"{at}.{key}") for key in ("sent", "delivered", "dropped", "delayed", "duplicated")}
-        kept["dropped_by"] = _counts_by(_name, "drop causes", 16)(counts.get("dropped_by"), f"{at}.dropped_by")
-        out[link] = kept
-    return out
+@check_declared
+@dataclass(frozen=True, slots=True)
+class PlantReport:
+    """The plant's counts: what it published, the leaders' feed, the samples netem routed (rounds), the
+    agents' states it checked (event clock), the wall clock's lateness, the inputs it received per host,
+    and the model's own checks (ChecksPlant)."""
+
+    cpu_s: float = 0.0
+    max_rss_mb: float | None = None
+    decode_errors: dict[str, int] = field(default_factory=dict)
+    published: dict[str, int] = field(default_factory=dict)
+    leader_feed: int = 0
+    rounds: int = 0
+    predictions_checked: int = 0
+    late_samples: int = 0
+    missing_inputs: int = 0
+    max_lag_s: float = 0.0
+    received_actuation: dict[str, int] = field(default_factory=dict)
+    checks: Any = None
+    FIELDS: ClassVar[Mapping[str, Field]] = {**USAGE, "published": _published("plant"), "leader_feed": COUNT, "rounds": COUNT,
+                                             "predictions_checked": COUNT, "late_samples": COUNT, "missing_inputs": COUNT,
+                                             "max_lag_s": SECONDS, "received_actuation": Table(KEY, COUNT, MOST_AGENTS),
+                                             "checks": Maybe(Plain())}
 
 
-def _link_drops(value: Any, where: str) -> dict[str, dict[str, int]]:
-    if not isinstance(value, dict) or not all(_name(k) for k in value):
-        raise Wrong(f"field {where}: expected a map of links to drop causes, found {_short(value)}")
-    return {link: _counts_by(_name, "drop causes", 16)(causes, f"{where}.{link}") for link, causes in value.items()}
+@check_declared
+@dataclass(frozen=True, slots=True)
+class LinkReport:
+    """One directed link's counts, as netem kept them."""
+
+    sent: int = 0
+    delivered: int = 0
+    dropped: int = 0
+    delayed: int = 0
+    duplicated: int = 0
+    dropped_by: dict[str, int] = field(default_factory=dict)
+    FIELDS: ClassVar[Mapping[str, Field]] = {"sent": COUNT, "delivered": COUNT, "dropped": COUNT, "delayed": COUNT, "duplicated": COUNT,
+                                             "dropped_by": CAUSES}
+
+    def to_json(self) -> dict[str, Any]:
+        return {"sent": self.sent, "delivered": self.delivered, "dropped": self.dropped, "delayed": self.delayed,
+                "duplicated": self.duplicated, "dropped_by": dict(self.dropped_by)}
 
 
-def _events(value: Any, where: str) -> dict[str, bytes]:
-    if not isinstance(value, dict) or not all(isinstance(k, str) and isinstance(v, bytes) for k, v in value.items()):
-        raise Wrong(f"field {where}: expected packed event columns, found {_short(value)}")
-    return value
+@check_declared
+@dataclass(frozen=True, slots=True)
+class NetemReport:
+    """netem's counts: what it published, every link's counts ("i->j"), and its record of every broadcast
+    it received, as packed columns (contracts/events.py)."""
+
+    cpu_s: float = 0.0
+    max_rss_mb: float | None = None
+    decode_errors: dict[str, int] = field(default_factory=dict)
+    published: dict[str, int] = field(default_factory=dict)
+    links: dict[str, LinkReport] = field(default_factory=dict)
+    events: dict[str, bytes] | None = None
+    FIELDS: ClassVar[Mapping[str, Field]] = {**USAGE, "published": _published("netem"), "links": Table(KEY, Of(LinkReport), MOST_LINKS),
+                                             "events": Maybe(Table(Text(16), Blob(EVENTS_BOUND), 16))}
 
 
-def _plain(value: Any, where: str) -> Any:
-    """A model's own plant checks: plain data (maps with string keys, lists, strings, numbers, booleans,
-    None), at most DEPTH_BOUND deep and ITEMS_BOUND values."""
-    seen = [0]
+@check_declared
+@dataclass(frozen=True, slots=True)
+class AgentReport:
+    """An agent host's counts: its agents, what it published, the inputs it applied, the samples it
+    skipped (wall clock), ran ahead and rewound (event clock), its estimates' staleness per agent, and
+    the messages it refused for a reason of the link (per link and cause)."""
 
-    def walk(v: Any, depth: int, at: str) -> Any:
-        seen[0] += 1
-        if seen[0] > ITEMS_BOUND:
-            raise Wrong(f"field {where}: expected at most {ITEMS_BOUND:,} values")
-        if depth > DEPTH_BOUND:
-            raise Wrong(f"field {at}: expected plain data at most {DEPTH_BOUND} deep")
-        if v is None or isinstance(v, (bool, str)) or (isinstance(v, int) and abs(v) < COUNT_BOUND):
-            return v
-        if isinstance(v, float):
-            return v
-        if isinstance(v, list):
-            return [walk(x, depth + 1, f"{at}[]") for x in v]
-        if isinstance(v, dict) and all(isinstance(k, str) for k in v):
-            return {k: walk(x, depth + 1, f"{at}.{k}") for k, x in v.items()}
-        raise Wrong(f"field {at}: expected plain data (maps, lists, strings, numbers), found {_short(v)}")
-
-    return walk(value, 0, where)
-
-
-def _megabytes(value: Any, where: str) -> float | None:
-    if value is None:
-        return None
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not (math.isfinite(value) and 0 <= value < 1e9):
-        raise Wrong(f"field {where}: expected a finite number of megabytes, found {_short(value)}")
-    return float(value)
+    cpu_s: float = 0.0
+    max_rss_mb: float | None = None
+    decode_errors: dict[str, int] = field(default_factory=dict)
+    published: dict[str, int] = field(default_factory=dict)
+    agents: tuple[int, ...] = ()
+    applied: int = 0
+    skipped_samples: int = 0
+    samples_run_ahead: int | None = None
+    samples_rewound: int | None = None
+    stale: dict[int, int] = field(default_factory=dict)
+    link_drops: dict[str, dict[str, int]] = field(default_factory=dict)
+    FIELDS: ClassVar[Mapping[str, Field]] = {**USAGE, "published": _published("agent"), "agents": Seq(AGENT, MOST_AGENTS),
+                                             "applied": COUNT, "skipped_samples": COUNT, "samples_run_ahead": Maybe(COUNT),
+                                             "samples_rewound": Maybe(COUNT), "stale": Table(AGENT, COUNT, MOST_AGENTS),
+                                             "link_drops": Table(KEY, CAUSES, MOST_LINKS)}
 
 
-COMMON: dict[str, Check] = {"cpu_s": _seconds, "max_rss_mb": _megabytes, "decode_errors": _counts_by(_name, "keys")}
-FIELDS: dict[str, dict[str, Check]] = {
-    "plant": {**COMMON, "published": _published("plant"), "leader_feed": _count, "rounds": _count, "predictions_checked": _count,
-              "late_samples": _count, "missing_inputs": _count, "max_lag_s": _seconds, "received": _received,
-              "checks": lambda v, w: None if v is None else _plain(v, w)},
-    "netem": {**COMMON, "published": _published("netem"), "links": _per_link, "events": _events},
-    "agent": {**COMMON, "published": _published("agent"), "agents": _agents, "applied": _count, "skipped_samples": _count, "samples_run_ahead": _maybe_count,
-              "samples_rewound": _maybe_count, "stale": _counts_by(_agent, "agent ids"), "link_drops": _link_drops},
-}
+RoleReport = PlantReport | NetemReport | AgentReport
+REPORTS: dict[str, type[PlantReport] | type[NetemReport] | type[AgentReport]] = {
+    "plant": PlantReport, "netem": NetemReport, "agent": AgentReport}
 
 
-def checked(role: str, body: Any) -> tuple[dict[str, Any], list[str]]:
-    """(the body with only its well-formed known fields, what was wrong with the others)."""
-    fields = FIELDS.get(role)
-    if fields is None:
-        return {}, [f"a report of role {_short(role)}, not one of {', '.join(FIELDS)}"]
-    if not isinstance(body, dict):
-        return {}, [f"a report body that is {_short(body)}, not a map"]
-    out: dict[str, Any] = {}
-    wrong: list[str] = []
-    for key, value in body.items():
-        check = fields.get(key) if isinstance(key, str) else None
-        if check is None:
-            wrong.append(f"field {_short(key)}: not a field of a {role} report ({', '.join(fields)})")
-            continue
-        try:
-            out[key] = check(value, key)
-        except Wrong as exc:
-            wrong.append(str(exc))
-        except RecursionError:
-            wrong.append(f"field {key}: nested too deep")
-    return out, wrong
-
-
-def _short(value: Any) -> str:
+def loaded(role: str, body: Any) -> tuple[RoleReport, tuple[str, ...]]:
+    """(the typed body of a report of `role`, ()) or, when any field is wrong, (an empty body of the
+    role, (what was wrong,)). `role` is one of REPORTS (the codec checks it first)."""
     try:
-        text = repr(value)
-    except (RecursionError, ValueError):
-        text = f"a {type(value).__name__}"
-    return text if len(text) <= 60 else text[:57] + "..."
+        return load(REPORTS[role], body, "report body"), ()
+    except DecodeError as exc:
+        return REPORTS[role](), (str(exc),)
+    except RecursionError:
+        return REPORTS[role](), ("report body: nested too deep",)

@@ -22,6 +22,7 @@ import random
 from dataclasses import dataclass, field
 
 from etswarm.contracts.netem_spec import LinkSpec
+from etswarm.contracts.reports import LinkReport
 from etswarm.contracts.topology import AgentId
 
 DROP_CAUSES = ("loss", "burst", "down", "fault")
@@ -36,9 +37,8 @@ class LinkCounters:
     duplicated: int = 0
     dropped_by: dict[str, int] = field(default_factory=lambda: dict.fromkeys(DROP_CAUSES, 0))
 
-    def to_json(self) -> dict[str, object]:
-        return {"sent": self.sent, "delivered": self.delivered, "dropped": self.dropped, "delayed": self.delayed,
-                "duplicated": self.duplicated, "dropped_by": dict(self.dropped_by)}
+    def report(self) -> LinkReport:
+        return LinkReport(self.sent, self.delivered, self.dropped, self.delayed, self.duplicated, dict(self.dropped_by))
 
 
 class Link:

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 from etswarm.contracts.columns import BroadcastColumns
 from etswarm.contracts.events import FROM_MESSAGE_CODES, EventLog
 from etswarm.contracts.messages import Broadcast, Delivery
+from etswarm.contracts.reports import NetemReport
 from etswarm.contracts.role_config import RoleConfig
 from etswarm.netem.network import COLUMNS_FROM, Network
 from etswarm.runtime.admission import Facts
@@ -67,10 +67,10 @@ class NetemRole:
         for d in deliveries:
             self.bus.put(key(d.receiver), d, "inter_agent")
 
-    def report(self) -> dict[str, Any]:
-        return {"cpu_s": time.process_time(), "published": dict(self.bus.published),
-                "links": {f"{a}->{b}": c.to_json() for (a, b), c in sorted(self.network.links.items())},
-                "decode_errors": dict(self.bus.decode_errors), "events": self.seen.sorted().packed()}
+    def report(self) -> NetemReport:
+        return NetemReport(cpu_s=time.process_time(), published=dict(self.bus.published),
+                           links={f"{a}->{b}": c.report() for (a, b), c in sorted(self.network.links.items())},
+                           decode_errors=dict(self.bus.decode_errors), events=self.seen.sorted().packed())
 
 
 def main(argv: list[str] | None = None) -> int:

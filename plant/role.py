@@ -16,6 +16,7 @@ import numpy as np
 from etswarm.contracts.capabilities import ChecksPlant, SizedInputs
 from etswarm.contracts.messages import Advance, Inputs, Sense, Telemetries, Telemetry
 from etswarm.contracts.model import fed_each, fed_ever
+from etswarm.contracts.reports import PlantReport
 from etswarm.contracts.role_config import RoleConfig
 from etswarm.contracts.rows import select
 from etswarm.contracts.scenario import Scenario
@@ -143,12 +144,11 @@ class PlantRole:
         if items:
             self.bus.put(self.bus.keys.telemetry(), Telemetries(tuple(items)), "telemetry")
 
-    def report(self) -> dict[str, Any]:
-        return {"cpu_s": time.process_time(), "published": dict(self.bus.published), "leader_feed": self.leader_feed,
-                "rounds": self.rounds, "predictions_checked": self.predictions_checked, "decode_errors": dict(self.bus.decode_errors),
-                "late_samples": self.late_samples,
-                "missing_inputs": self.missing_inputs, "max_lag_s": self.max_lag_s, "checks": self.checks(),
-                "received": {"actuation": dict(self.received_actuation)}}
+    def report(self) -> PlantReport:
+        return PlantReport(cpu_s=time.process_time(), published=dict(self.bus.published), leader_feed=self.leader_feed,
+                           rounds=self.rounds, predictions_checked=self.predictions_checked, decode_errors=dict(self.bus.decode_errors),
+                           late_samples=self.late_samples, missing_inputs=self.missing_inputs, max_lag_s=self.max_lag_s,
+                           checks=self.checks(), received_actuation=dict(self.received_actuation))
 
     def checks(self) -> dict[str, Any] | None:
         """What the model's plant checked at every sample (None: it checks nothing)."""

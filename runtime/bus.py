@@ -21,6 +21,7 @@ from typing import Any, Protocol
 from etswarm.contracts.errors import EtswarmError
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Message
+from etswarm.contracts.reports import RoleReport
 from etswarm.runtime.admission import Dropped, Facts
 
 Event = tuple[str, Any]  # (topic, typed message)
@@ -91,7 +92,7 @@ class Role(Protocol):
     def run(self) -> Program:
         ...
 
-    def report(self) -> dict[str, Any]:
+    def report(self) -> RoleReport:
         """What it counted, sent once at its end (docs/results.md)."""
         ...
 

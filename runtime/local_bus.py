@@ -18,7 +18,6 @@ from __future__ import annotations
 import time
 from collections import Counter, deque
 from collections.abc import Callable
-from typing import Any
 
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Message, Report
@@ -178,5 +177,5 @@ class _FromTap(BaseException):
 
 
 def _report(endpoint: LocalEndpoint, role: Role) -> None:
-    body: dict[str, Any] = role.report()
+    body = role.report()
     endpoint.put(endpoint.keys.report(endpoint.role, endpoint.name), Report(endpoint.role, endpoint.name, body), "telemetry")

@@ -302,8 +302,8 @@ class ZenohBus:
         driven = Driven(role)  # (its waits are the event queue's timeouts: next_event)
         while not driven.done:
             driven.send(self.next_event(timeout=driven.wait))
-        usage = {"max_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}  # Linux: ru_maxrss in KiB
-        report = Report(self.role, self.name, {**role.report(), **usage}, self.facts.token or "")
+        rss_mb = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)  # Linux: ru_maxrss in KiB
+        report = Report(self.role, self.name, dataclasses.replace(role.report(), max_rss_mb=rss_mb), self.facts.token or "")
         self.put(self.keys.report(self.role, self.name), report, "telemetry")
         self.linger()
         return 0

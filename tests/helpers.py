@@ -8,6 +8,10 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+import msgpack
+from etswarm.contracts import bounded, codec
+from etswarm.contracts.messages import Report
+from etswarm.contracts.reports import REPORTS
 from etswarm.contracts.toml_writer import dumps
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -68,3 +72,21 @@ def tls_files(folder: Path, cn: str, alt_names: str) -> Path:
                                                                "listen_private_key": str(folder / "hub.key"),
                                                                "listen_certificate": str(folder / "hub.pem")}}}}))
     return conf
+
+
+def report_body(role: str, **fields: Any) -> dict[str, Any]:
+    """A complete report body of `role` as it goes on the wire, `fields` in place of the defaults."""
+    return {**bounded.dump(REPORTS[role]()), **fields}
+
+
+def raw_report(role: str, name: str, body: Any, token: str = "") -> bytes:
+    """A report on the wire with any body at all: what an insider with the run's token can put."""
+    return msgpack.packb({"v": codec.VERSION, "k": "report", "role": role, "name": name, "body": body, "t": token},
+                         use_bin_type=True)  # type: ignore[no-any-return]
+
+
+def wire_report(role: str, name: str, token: str = "", **fields: Any) -> Report:
+    """The Report the codec gives for a complete body with `fields` changed (a wrong one refused, and said why)."""
+    msg = codec.decode(raw_report(role, name, report_body(role, **fields), token))
+    assert isinstance(msg, Report)
+    return msg

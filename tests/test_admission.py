@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Actuate, Broadcast, Broadcasts, Control, Delivery, Report, Round, Routed, Sense, Telemetry
+from etswarm.contracts.reports import AgentReport, PlantReport
 from etswarm.runtime.admission import Facts, problem
 
 K = Keys("r1")
@@ -26,7 +27,7 @@ ADMITTED = [
     ("round", K.round(), Round(100, {"h0": 0})),
     ("routed", K.routed(), Routed(10, {3: 1}, (12,))),
     ("telemetry", K.telemetry(), Telemetry(100, {i: X for i in range(4)}, 7)),
-    ("report", K.report("agent", "h1"), Report("agent", "h1", {}, "tok")),
+    ("report", K.report("agent", "h1"), Report("agent", "h1", AgentReport(), "tok")),
     ("control", K.control(), Control("stop", "", "tok")),
 ]
 
@@ -55,8 +56,8 @@ REFUSED = [  # (topic, key, message, words of the reason)
     ("routed", K.routed(), Routed(10, {0: 1}), "not followers"),
     ("routed", K.routed(), Routed(10, {}, (10,)), "not after its sample 10"),
     ("telemetry", K.telemetry(), Telemetry(5, {0: X}), "expected every agent"),
-    ("report", K.report("agent", "h1"), Report("plant", "plant", {}, "tok"), "a report of plant/plant on the key of agent/h1"),
-    ("report", K.report("agent", "h1"), Report("agent", "h1", {}, "guess"), "without the run's capability"),
+    ("report", K.report("agent", "h1"), Report("plant", "plant", PlantReport(), "tok"), "a report of plant/plant on the key of agent/h1"),
+    ("report", K.report("agent", "h1"), Report("agent", "h1", AgentReport(), "guess"), "without the run's capability"),
     ("control", K.control(), Control("stop"), "without the run's capability"),
     ("bcast", K.broadcasts("h0"), Broadcasts(10, "h0", (B, S)), "a message of kind 'sample' in a run whose agents exchange none"),
     ("inbox", K.inbox(3), Delivery(3, 11, S), "a message of kind 'sample' in a run whose agents exchange none"),

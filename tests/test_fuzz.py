@@ -23,6 +23,7 @@ import zenoh
 from etswarm.contracts import codec
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Actuate, Broadcast, Broadcasts, Config, Control, Delivery, Report, Round, Routed, Sense, Telemetry
+from etswarm.contracts.reports import AgentReport, PlantReport
 from etswarm.orchestrator.cli import main
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -50,8 +51,8 @@ def valid_bases(keys: Keys, out_of_run: int) -> list[tuple[str, dict[str, Any]]]
         (keys.round(), Round(late, {"h1": 3})), (keys.round(), Round(10, {"h9": 1})),
         (keys.routed(), Routed(late, {2: 4})), (keys.routed(), Routed(10, {0: 4})),
         (keys.telemetry(), Telemetry(late, {i: X for i in range(5)}, 1)), (keys.telemetry(), Telemetry(10, {1: X}, 1)),
-        (keys.report("plant", "plant"), Report("plant", "plant", {"broadcasts": 1}, "not-the-token")),
-        (keys.report("netem", "netem"), Report("agent", "h0", {})),
+        (keys.report("plant", "plant"), Report("plant", "plant", PlantReport(rounds=1), "not-the-token")),
+        (keys.report("netem", "netem"), Report("agent", "h0", AgentReport())),
         *[(keys.control(), Control(kind, "fuzz", "not-the-token")) for kind in ("go", "end", "stop")],
     ]
     return [(key, msgpack.unpackb(codec.encode(m), strict_map_key=False)) for key, m in messages]

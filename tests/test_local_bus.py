@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Report
+from etswarm.contracts.reports import AgentReport
 from etswarm.orchestrator.cli import main
 from etswarm.runtime.admission import Facts
 from etswarm.runtime.bus import Program, Stopped
@@ -64,9 +65,9 @@ def test_a_program_that_yields_a_wait_is_timed_out_once_it_has_passed_and_events
             role.seen.append((event[0], clock.now))
 
     def pinger(role: Scripted) -> Program:
-        pinger_ep.put("t/ping", Report("agent", "p", {}), "barrier")  # before anyone waits: the waiter gets it, no timeout
+        pinger_ep.put("t/ping", Report("agent", "p", AgentReport()), "barrier")  # before anyone waits: the waiter gets it, no timeout
         yield 2.0
-        pinger_ep.put("t/ping", Report("agent", "p", {}), "barrier")  # at 100 + 0.25 + 2.0, after the waiter's timeout at 0.25 s
+        pinger_ep.put("t/ping", Report("agent", "p", AgentReport()), "barrier")  # at 100 + 0.25 + 2.0, after the waiter's timeout at 0.25 s
 
     w = Scripted("t/ping", "ping", waiter)
     bus.run([(pinger_ep, Scripted("t/none", "none", pinger)), (waiter_ep, w)])

@@ -108,7 +108,7 @@ def test_netem_takes_one_batch_per_host_and_sample_and_records_only_what_it_rout
     netem.send("bcast", Broadcasts(0, "h1", (Broadcast(3, 0, 0, "initial", x),)))  # of a routed sample: dropped
     assert bus.decode_errors == {"msg/h0": 1, "msg/h1": 1}
     netem.send("round", Round(10, {}))
-    assert list(EventLog.unpacked(netem.role.report()["events"])) == [(0, 1, "initial", 0)]
+    assert list(EventLog.unpacked(netem.role.report().events)) == [(0, 1, "initial", 0)]
 
 
 def test_netem_routes_a_round_once_its_broadcasts_are_in_whatever_their_order() -> None:
@@ -124,7 +124,7 @@ def test_netem_routes_a_round_once_its_broadcasts_are_in_whatever_their_order() 
     assert out[-1][1] == Routed(0, {2: 1, 4: 1}, ())  # the plant's marker, with the counts only
     assert netem.send("round", Round(0, {})) == [] and bus.decode_errors == {"round": 1}  # a copy of a routed round: dropped, counted
     netem.send("round", Round(10, {}))  # the end marker
-    assert netem.done and list(EventLog.unpacked(netem.role.report()["events"])) == [(0, 1, "initial", 0), (0, 3, "initial", 0)]
+    assert netem.done and list(EventLog.unpacked(netem.role.report().events)) == [(0, 1, "initial", 0), (0, 3, "initial", 0)]
 
 
 def test_netem_routes_a_sample_every_host_broadcast_in_before_its_round() -> None:

@@ -74,7 +74,7 @@ def _route_all(spec: NetemSpec, samples: int = 40) -> tuple[list[list[tuple[int,
                 sent.append(Broadcast(i, k, seq[i], "trigger", np.array([float(i), float(k)])))
                 seq[i] += 1
         out.append([(d.receiver, d.broadcast.sender, d.broadcast.seq, d.due) for d in net.route(k, sent)])
-    return out, {f"{a}->{b}": c.to_json() for (a, b), c in sorted(net.links.items())}
+    return out, {f"{a}->{b}": c.report().to_json() for (a, b), c in sorted(net.links.items())}
 
 
 def test_all_perfect_links_route_and_count_as_the_per_link_path() -> None:
@@ -189,5 +189,5 @@ def test_broadcasts_as_columns_are_routed_as_the_objects_are() -> None:
         assert [(d.receiver, d.broadcast.sender, d.broadcast.seq, d.due, d.broadcast.state.tobytes()) for d in a] == \
                [(d.receiver, d.broadcast.sender, d.broadcast.seq, d.due, d.broadcast.state.tobytes()) for d in b]
     assert columns_seen >= 10  # most rounds took the arrays path
-    as_json = {key: c.to_json() for key, c in by_objects.links.items()}
-    assert as_json == {key: c.to_json() for key, c in by_columns.links.items()} and sum(c["sent"] for c in as_json.values()) > 500
+    as_json = {key: c.report().to_json() for key, c in by_objects.links.items()}
+    assert as_json == {key: c.report().to_json() for key, c in by_columns.links.items()} and sum(c["sent"] for c in as_json.values()) > 500

@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 
+from tests.helpers import raw_report, report_body
 from tests.test_distributed import _children_by_role, _start_and_reach, paused
 from tests.zenoh_helpers import stop
 
@@ -98,13 +99,14 @@ def _forgeries(keys: Any) -> list[tuple[str, Any]]:
     change the run if it got through (docs/security.md)."""
     import numpy as np
     from etswarm.contracts.messages import Actuate, Broadcast, Broadcasts, Control, Delivery, Report, Round, Routed, Sense, Telemetry
+    from etswarm.contracts.reports import NetemReport, PlantReport
 
     x = np.array([1e3, -1e3])
     forged = Broadcast(2, 250, 0, "trigger", x)
     return [*[(keys.broadcasts("h1"), Broadcasts(k, "h1", (Broadcast(2, k, k, "trigger", x),))) for k in range(240, 245)],
             (keys.telemetry(), Telemetry(3000, {i: x for i in range(5)}, 1)),
-            (keys.report("plant", "plant"), Report("plant", "plant", {"broadcasts": 1})),
-            (keys.report("netem", "netem"), Report("netem", "netem", {})),
+            (keys.report("plant", "plant"), Report("plant", "plant", PlantReport(rounds=1))),
+            (keys.report("netem", "netem"), Report("netem", "netem", NetemReport())),
             (keys.sense("h1"), Sense(251, {2: x}, {0: x})), (keys.actuate("h1"), Actuate(251, "h1", {2: x[:1]}, {}, True)),
             (keys.round(), Round(251, {"h1": 3})), (keys.routed(), Routed(251, {2: 4})),
             (keys.inbox(3), Delivery(3, 252, forged)), (keys.control(), Control("stop", "forged"))]
@@ -165,9 +167,9 @@ def test_a_process_with_the_runs_secret_cannot_put_on_keys_it_does_not_own(tmp_p
 
 
 @pytest.mark.parametrize("body, words", [
-    ({"published": {"sensing": 1_000_048_000}}, "agent h0's report: field published: expected the categories an agent publishes "
-                                                "(inter_agent, actuation, barrier) as keys, found 'sensing'"),
-    ({"cpu_s": {"x": {"x": {"x": 1.0}}}, "applied": -211}, "agent h0's report: field cpu_s: expected a finite number of seconds"),
+    ({"published": {"sensing": 1_000_048_000}}, "agent h0's report: report body.published key: expected one of inter_agent, actuation, "
+                                                "barrier, found 'sensing'"),
+    ({"cpu_s": {"x": {"x": {"x": 1.0}}}, "applied": -211}, "agent h0's report: report body.cpu_s: expected a finite number from 0 to 1e+09"),
     ({"published": {"actuation": 1_000_000}}, "agent host h0 says it published 1000000 input messages; the plant received"),
 ])
 def test_an_insiders_malformed_report_ends_the_run_incomplete_by_name(tmp_path: Path, body: dict[str, Any], words: str) -> None:
@@ -179,7 +181,7 @@ def test_an_insiders_malformed_report_ends_the_run_incomplete_by_name(tmp_path: 
     import zenoh
     from etswarm.contracts import codec
     from etswarm.contracts.keys import Keys
-    from etswarm.contracts.messages import Config, Report
+    from etswarm.contracts.messages import Config
     from etswarm.runtime.zenoh_setup import zenoh_config
 
     proc, run_id, ctx = _start_and_reach(tmp_path, 200, 2.0, "--lease", "60")
@@ -193,7 +195,7 @@ def test_an_insiders_malformed_report_ends_the_run_incomplete_by_name(tmp_path: 
         with paused(proc), zenoh.open(zenoh_config("client", connect=[hub], file=creds)) as session:  # before h0's own report, surely
             configs = [codec.decode(r.ok.payload.to_bytes()) for r in session.get(keys.config("agent", "h0"), timeout=10.0) if r.ok is not None]
             token = next(c.body["token"] for c in configs if isinstance(c, Config))
-            session.put(keys.report("agent", "h0"), codec.encode(Report("agent", "h0", body, token)),
+            session.put(keys.report("agent", "h0"), raw_report("agent", "h0", report_body("agent", **body), token),
                         congestion_control=zenoh.CongestionControl.BLOCK)
         _, err = proc.communicate(timeout=120)
     finally:

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from etswarm.contracts.errors import RunError
 from etswarm.contracts.messages import Report, Telemetry
+from etswarm.contracts.reports import REPORTS
 from etswarm.contracts.scenario import parse
 from etswarm.orchestrator.engines.collector import Collector
 from etswarm.orchestrator.engines.remote import not_ready
@@ -91,7 +92,7 @@ def test_the_run_ends_when_every_report_and_the_final_state_are_in() -> None:
     for k in (0, 1, 2):
         events.put(("telemetry", Telemetry(k, states)))
     for role, name in procs:  # each role counts only what it publishes (the plant its sensing)
-        events.put(("report", Report(role, name, {"published": {"sensing": 6} if role == "plant" else {"barrier": 2}})))
+        events.put(("report", Report(role, name, REPORTS[role](published={"sensing": 6} if role == "plant" else {"barrier": 2}))))
     sup.collect(list(procs), watchdog_s=60)
     assert sup.collector.final_seen and sup.collector.sample == 2 and all(p.reported for p in procs.values())
     assert sup.collector.totals(control_sent=1, clock="virtual")["plumbing"]["sensing"] == 6

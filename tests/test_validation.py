@@ -448,7 +448,6 @@ def test_every_error_of_etswarm_crosses_a_process_boundary_whole() -> None:
     from etswarm.contracts.codec import DecodeError
     from etswarm.contracts.errors import Problem, RunError, ScenarioError
     from etswarm.contracts.plugins import PluginError
-    from etswarm.contracts.reports import Wrong
     from etswarm.orchestrator.cluster.secret import LabError
     from etswarm.orchestrator.outputs.record import Diverged
     from etswarm.orchestrator.studies.conformance import ModelCheckFailed
@@ -459,7 +458,7 @@ def test_every_error_of_etswarm_crosses_a_process_boundary_whole() -> None:
         ScenarioError([Problem("trigger.sigma", 3.0, "a number strictly between 0 and 1"), Problem("dt", -1, "a positive number")], "seed1"),
         ScenarioError([], "FILE: not found"), RunError("plant died"), Diverged("at sample 3"), PluginError("model", "x:Y", "importable"),
         RoleFailed("agent/h0", ValueError("boom")), Stopped("told to stop"), Crashed("agent 3 crashed"), ModelCheckFailed("shapes"),
-        VersionMismatch("1 vs 2"), ClusterLost("gone"), RunInterrupted("ctrl-c"), LabError("bad signature"), DecodeError("bad"), Wrong("field x"),
+        VersionMismatch("1 vs 2"), ClusterLost("gone"), RunInterrupted("ctrl-c"), LabError("bad signature"), DecodeError("bad"),
     ]
     for exc in errors:
         back = pickle.loads(pickle.dumps(exc))

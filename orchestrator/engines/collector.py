@@ -14,7 +14,7 @@ import numpy as np
 from etswarm.contracts.capabilities import TimedErrors
 from etswarm.contracts.events import KIND_CODES, EventLog
 from etswarm.contracts.messages import Broadcast, Broadcasts, Report, Telemetries, Telemetry
-from etswarm.contracts.reports import checked
+from etswarm.contracts.reports import AgentReport, NetemReport, PlantReport, RoleReport
 from etswarm.contracts.scenario import Scenario
 from etswarm.orchestrator.outputs.record import Recorder
 from etswarm.runtime.admission import Dropped
@@ -29,7 +29,7 @@ class Collector:
         self.progress = progress
         self.metric = s.model.metric(s)
         self._errors_at = self.metric.errors_at if isinstance(self.metric, TimedErrors) else None  # an error that needs the time (the arm's)
-        self.reports: dict[tuple[str, str], dict[str, Any]] = {}
+        self.reports: dict[tuple[str, str], RoleReport] = {}
         self.sample = 0  # last sample whose true states arrived
         self.broadcasts_before = 0  # broadcasts sent before that sample, as the plant counted them
         self.final_seen = False
@@ -65,27 +65,34 @@ class Collector:
             self.broadcast(b)
 
     def report(self, msg: Report) -> tuple[str, str]:
-        """A process's report, once: its fields checked (contracts/reports.py); a second report of the
-        same process is dropped and counted, a field that is wrong makes the run incomplete, naming it."""
+        """A process's report, once: its body typed and bounded by the codec (contracts/reports.py); a
+        second report of the same process is dropped and counted, a body the codec refused makes the
+        run incomplete, naming the process and the field."""
         key = (msg.role, msg.name)
         if key in self.reports:
             self.dropped[f"report/{msg.role}/{msg.name}"] += 1
             return key
-        body, wrong = checked(msg.role, msg.body)
-        self.reports[key] = body
-        if wrong:
-            more = f" (and {len(wrong) - 1} more)" if len(wrong) > 1 else ""
-            self.violations.append(f"{msg.role} {msg.name}'s report: {wrong[0]}{more}")
+        self.reports[key] = msg.body
+        if msg.wrong:
+            self.violations.append(f"{msg.role} {msg.name}'s report: {msg.wrong[0]}")
         return key
+
+    def _netem(self) -> NetemReport | None:
+        rep = self.reports.get(("netem", "netem"))
+        return rep if isinstance(rep, NetemReport) else None
+
+    def _plant(self) -> PlantReport | None:
+        rep = self.reports.get(("plant", "plant"))
+        return rep if isinstance(rep, PlantReport) else None
 
     def settle_events(self) -> None:
         """Broadcast events from netem's report (it receives every one by protocol); the tap only stands
         in when netem never reported, and then may miss messages still in flight."""
-        netem = self.reports.get(("netem", "netem"))
+        netem = self._netem()
         self.events_source = "tap"
-        if netem is not None and "events" in netem:
+        if netem is not None and netem.events is not None:
             try:
-                self.rec.events = EventLog.unpacked(netem["events"])
+                self.rec.events = EventLog.unpacked(netem.events)
                 self.events_source = "netem"
             except ValueError as exc:
                 print(f"orchestrator: netem's record of events is unreadable ({exc}); the tap's stands in", file=sys.stderr)
@@ -103,23 +110,22 @@ class Collector:
         if strangers:
             self.violations.append(f"netem's record of events holds {strangers} broadcasts of agents that are not followers of the run")
         per_sender = {str(i): int(np.count_nonzero(senders == i)) if strangers else int(n[r]) for r, i in enumerate(self.s.followers)}
-        links = _with_receiver_drops(self.reports.get(("netem", "netem"), {}).get("links", {}),
-                                     [rep.get("link_drops") or {} for (role, _n), rep in self.reports.items() if role == "agent"],
+        netem, plant = self._netem(), self._plant()
+        links = _with_receiver_drops({key: c.to_json() for key, c in netem.links.items()} if netem is not None else {},
+                                     [rep.link_drops for rep in self.reports.values() if isinstance(rep, AgentReport)],
                                      self.violations)
         plumbing = dict.fromkeys(PLUMBING, 0)
         plumbing["barrier"] = control_sent
         for rep in self.reports.values():
-            published = rep.get("published", {})
             for category in ("sensing", "actuation", "barrier", "telemetry"):
-                plumbing[category] += int(published.get(category, 0))
-            plumbing["leader_feed"] += int(rep.get("leader_feed", 0))
-        plant = self.reports.get(("plant", "plant"), {})
-        received = (plant.get("received") or {}).get("actuation")
-        if received is not None:  # the receiving side's count, not the hosts' word (a host of the run may lie)
+                plumbing[category] += rep.published.get(category, 0)
+        if plant is not None:
+            plumbing["leader_feed"] = plant.leader_feed
+            received = plant.received_actuation  # the receiving side's count, not the hosts' word (a host of the run may lie)
             plumbing["actuation"] = sum(received.values())
             if self.final_seen and clock in ("virtual", "event"):  # by protocol every input reaches the plant
                 for (role, name), rep in sorted(self.reports.items()):
-                    claimed = int((rep.get("published") or {}).get("actuation", 0))
+                    claimed = rep.published.get("actuation", 0)
                     if role == "agent" and claimed != received.get(name, 0):
                         self.violations.append(f"agent host {name} says it published {claimed} input messages; "
                                                f"the plant received {received.get(name, 0)}")
@@ -130,18 +136,20 @@ class Collector:
                          "input_samples": int(np.count_nonzero(input_sample))},
             "plumbing": plumbing,
             "events_source": self.events_source,
-            "netem_rounds": plant.get("rounds") if clock in ("virtual", "event") else None,  # samples netem routed (broadcasts sent or deliveries due)
-            "predictions_checked": plant.get("predictions_checked") if clock == "event" else None,  # agents' states at their events, checked
+            # samples netem routed (broadcasts sent or deliveries due); agents' states at their events, checked
+            "netem_rounds": plant.rounds if plant is not None and clock in ("virtual", "event") else None,
+            "predictions_checked": plant.predictions_checked if plant is not None and clock == "event" else None,
         }
-        out["checks"] = plant.get("checks")
-        out["puts"] = control_sent + sum(int(n) for rep in self.reports.values() for n in (rep.get("published") or {}).values())
+        out["checks"] = plant.checks if plant is not None else None
+        out["puts"] = control_sent + sum(n for rep in self.reports.values() for n in rep.published.values())
         dropped = Counter(self.dropped)
         for rep in self.reports.values():
-            dropped.update(rep.get("decode_errors") or {})
+            dropped.update(rep.decode_errors)
         out["decode_errors"] = sum(dropped.values())
         out["decode_errors_by_key"] = dict(sorted(dropped.items()))
         if clock == "wall":
-            out["wall"] = {k: plant.get(k) for k in ("late_samples", "missing_inputs", "max_lag_s")}
+            out["wall"] = {"late_samples": plant.late_samples, "missing_inputs": plant.missing_inputs,
+                           "max_lag_s": plant.max_lag_s} if plant is not None else dict.fromkeys(("late_samples", "missing_inputs", "max_lag_s"))
         return out
 
 

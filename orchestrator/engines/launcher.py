@@ -320,8 +320,8 @@ class Launcher:
         reports = self.collector.reports
         out["processes"] = [{"role": p.role, "name": p.name, "agents": p.agents, "pid": p.popen.pid if p.popen else p.pid,
                              "remote": p.remote, "machine": p.machine or LOCAL, "exit_code": p.exit_code,
-                             "cpu_s": reports.get((p.role, p.name), {}).get("cpu_s"),
-                             "max_rss_mb": reports.get((p.role, p.name), {}).get("max_rss_mb")}
+                             "cpu_s": rep.cpu_s if (rep := reports.get((p.role, p.name))) is not None else None,
+                             "max_rss_mb": rep.max_rss_mb if rep is not None else None}
                             for p in self.processes.values()]
         if self.fleet is not None:
             out["daemons"] = {name: {"host": info.host, "cores": info.cores, "slots": info.slots,
