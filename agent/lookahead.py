@@ -30,7 +30,13 @@ from etswarm.contracts.topology import AgentId
 Wiring = Callable[[int], tuple[tuple[AgentId, ...], frozenset[AgentId]]]  # sample -> (leaders fed, neighbours)
 CHECKPOINT_EVERY = 16  # samples run ahead between two saved copies: a rewind re-runs fewer than this many
 WINDOW_MIN, WINDOW_MAX = 32, 1 << 16  # how far an agent runs ahead without broadcasting before it reports anyway
-WINDOW_GROWTH = 8  # (2x and 4x cost more rounds than they save work: bench/event_clock.py, consensus_fixed)
+# the next window, as a multiple of how far the agent got since its last commit, by what ended the stretch: its
+# own broadcast or a delivery, which likely come as soon again; or its window, nothing having happened, after
+# which it looks further. On consensus_fixed, one process per agent, 8 after either (before) against 2 and 8:
+# run time 15.0 s against 12.8 s, CPU 23.3 s against 20.8 s, agent 1 sensing 82 498 samples against 66 842
+# (medians of 3, alternated; a WINDOW_MIN of 8 saves 4% more CPU for 37% more rounds, no faster)
+EVENT_GROWTH = 2
+QUIET_GROWTH = 8
 
 
 @runtime_checkable
@@ -87,7 +93,8 @@ class AgentAhead:
         self.inputs: list[np.ndarray] = []  # u(committed) .. u(at - 1)
         self.samples_run = 0  # samples sensed ahead (rewinds included): the work of the event clock
         self.rewound = 0  # samples sensed again by rewinds
-        self.window = WINDOW_MIN  # samples it runs ahead at most: WINDOW_GROWTH times the distance at which it moved last
+        self.window = WINDOW_MIN  # samples it runs ahead at most: a multiple of the distance at which it moved last
+        self.interrupted = False  # a delivery ended the stretch since `committed` (a rewind)
         self.predicts = not (isinstance(replica, PredictsNoState) and not replica.predicts_state)  # the plant checks its state
         self._memo = {id(v): v for obj in (agent, replica) if isinstance(obj, SharesParts) for v in obj.shared_parts()}
         self._light = (replaces_arrays(agent), replaces_arrays(replica))  # (a copy of either is of its class)
@@ -110,8 +117,11 @@ class AgentAhead:
 
     def commit(self) -> np.ndarray:
         """Step 6 at `at`, after its deliveries: u(at) is final and the agent is committed there."""
-        if self.committed >= 0:  # how far it got this time sets how far it looks next time
-            self.window = min(WINDOW_MAX, max(WINDOW_MIN, WINDOW_GROWTH * (self.at - self.committed)))
+        if self.committed >= 0:  # how far it got this time, and what stopped it, set how far it looks next time
+            quiet = not self.interrupted and not self.out and self.at == self.committed + self.window
+            growth = QUIET_GROWTH if quiet else EVENT_GROWTH
+            self.window = min(WINDOW_MAX, max(WINDOW_MIN, growth * (self.at - self.committed)))
+        self.interrupted = False
         u = np.asarray(self.agent.control(), dtype=float)
         self.committed = self.at
         self.inputs = [u]
@@ -140,6 +150,7 @@ class AgentAhead:
         if self._advance(s + 1, k + 1, stop=False):
             raise RuntimeError(f"agent {self.id}: broadcast at sample {k} on the rewind but at {self.at} ahead: not deterministic")
         self.rewound += self.samples_run - before
+        self.interrupted = True
         self.inputs.pop()  # u(k) waits for the deliveries of k
         self.out = []
 

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 from etswarm.agent.lookahead import AgentAhead
+from etswarm.contracts.messages import Broadcast
 from etswarm.contracts.scenario import load
 from etswarm.orchestrator.cli import main
 from etswarm.orchestrator.engines import inprocess
@@ -157,6 +158,9 @@ def test_distributed_event_clock_equals_the_lock_step_run(tmp_path: Path, name: 
     assert dist["data_path"] == data_path and dist["authenticated"] == "run secret"
     assert_same(tmp_path / "lock", tmp_path / "event")
     assert all(p["exit_code"] == 0 for p in dist["processes"])
+    for p in dist["processes"]:  # every agent senses every sample at least once; a rewind only re-senses some
+        if p["role"] == "agent":
+            assert p["samples_run_ahead"] >= len(p["agents"]) * dist["samples"] and 0 <= p["samples_rewound"] < p["samples_run_ahead"]
     # what the run's messages cost: per round at most a report, the inputs and a marker per host, one
     # telemetry message and the plant's round; nothing per quiet sample
     rounds, hosts = dist["netem_rounds"], len(dist["processes"]) - 2
@@ -252,6 +256,59 @@ def test_an_agent_run_ahead_and_rewound_is_the_agent_run_sample_by_sample() -> N
         assert all(np.array_equal(probe.agent.estimates[j], step.agent.estimates[j]) for j in step.agent.estimates)
     with pytest.raises(ValueError, match="outside"):
         ahead.rewind(f)
+
+
+class _FiresAt:
+    """A toy agent that broadcasts at the given samples, and its replica: only when it runs ahead matters."""
+
+    def __init__(self, fires: set[int]) -> None:
+        self.fires = fires
+        self.x = np.zeros(1)
+
+    def sense(self, k: int, x: np.ndarray, leaders: dict[int, np.ndarray], neighbours: frozenset[int]) -> list[Broadcast]:
+        return [Broadcast(1, k, 0, "trigger", x)] if k in self.fires else []
+
+    def control(self) -> np.ndarray:
+        return np.zeros(1)
+
+    def step(self, inputs: dict[int, np.ndarray]) -> None:
+        self.x = self.x + 1.0
+
+    def state(self, i: int) -> np.ndarray:
+        return self.x
+
+
+def test_the_look_ahead_window_shrinks_after_events_and_grows_while_nothing_happens() -> None:
+    """agent/lookahead.py: the next window is EVENT_GROWTH times the stretch just ended by the agent's own
+    broadcast or by a delivery, QUIET_GROWTH times the window that ran out with nothing happening,
+    within WINDOW_MIN .. WINDOW_MAX. Where it stops changes no value, only the work a rewind wastes."""
+    from etswarm.agent.lookahead import EVENT_GROWTH, QUIET_GROWTH, WINDOW_MAX, WINDOW_MIN
+
+    a = AgentAhead(_FiresAt({100, 400}), _FiresAt(set()), 1, lambda k: ((), frozenset()))
+    a.start()
+    a.commit()
+    assert a.window == WINDOW_MIN
+    a.run_ahead(10**6)  # nothing within its first window: it reports at the window's end
+    assert a.at == WINDOW_MIN and not a.out
+    a.commit()
+    assert a.window == QUIET_GROWTH * WINDOW_MIN
+    a.run_ahead(10**6)  # its own broadcast at 100
+    assert a.at == 100 and a.out
+    a.commit()
+    assert a.window == max(WINDOW_MIN, EVENT_GROWTH * (100 - WINDOW_MIN))
+    a.run_ahead(10**6)
+    assert a.at == 100 + a.window and not a.out
+    a.rewind(150)  # a delivery at 150: a stretch of 50 a delivery ended
+    a.commit()
+    assert a.window == EVENT_GROWTH * 50
+    a.run_ahead(10**6)  # to 250, quietly
+    assert a.at == 250 and not a.out
+    a.commit()
+    assert a.window == QUIET_GROWTH * 100
+    for _ in range(6):  # its second broadcast at 400, then nothing: QUIET_GROWTH each time, up to WINDOW_MAX
+        a.run_ahead(10**6)
+        a.commit()
+    assert a.committed > 400 and a.window == WINDOW_MAX
 
 
 # -- continuous time ------------------------------------------------------------------------------------

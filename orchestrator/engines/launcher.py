@@ -29,6 +29,7 @@ from etswarm.contracts.keys import LAB_ROOT, Keys, LabKeys, process_of
 from etswarm.contracts.lab import Placed, ProcessStatus, Spawned
 from etswarm.contracts.messages import Control, Refusal
 from etswarm.contracts.placement import LOCAL, PlacementTable
+from etswarm.contracts.reports import AgentReport, RoleReport
 from etswarm.contracts.scenario import Scenario
 from etswarm.orchestrator.cluster.auth import RunAuth, Subject, any_agent, merged_owned, union
 from etswarm.orchestrator.cluster.client import Fleet
@@ -321,7 +322,8 @@ class Launcher:
         out["processes"] = [{"role": p.role, "name": p.name, "agents": p.agents, "pid": p.popen.pid if p.popen else p.pid,
                              "remote": p.remote, "machine": p.machine or LOCAL, "exit_code": p.exit_code,
                              "cpu_s": rep.cpu_s if (rep := reports.get((p.role, p.name))) is not None else None,
-                             "max_rss_mb": rep.max_rss_mb if rep is not None else None}
+                             "max_rss_mb": rep.max_rss_mb if rep is not None else None,
+                             **_run_ahead(rep)}
                             for p in self.processes.values()]
         if self.fleet is not None:
             out["daemons"] = {name: {"host": info.host, "cores": info.cores, "slots": info.slots,
@@ -334,3 +336,11 @@ class Launcher:
         out["authenticated"] = ("lab secret" if self.daemons is not None else "run secret" if self.authenticated
                                 else "--zenoh-config" if self.zenoh_file else "none")
         return out
+
+
+def _run_ahead(rep: RoleReport | None) -> dict[str, int]:
+    """An agent host's work on the event clock: the samples it sensed ahead of the plant, and of those
+    the samples it sensed again after a rewind (agent/lookahead.py)."""
+    if isinstance(rep, AgentReport) and rep.samples_run_ahead is not None and rep.samples_rewound is not None:
+        return {"samples_run_ahead": rep.samples_run_ahead, "samples_rewound": rep.samples_rewound}
+    return {}
