@@ -149,6 +149,39 @@ class Table:
         return {self.key.dump(k): self.value.dump(v) for k, v in value.items()}
 
 
+@dataclass(frozen=True)
+class Plain:
+    """Plain data (maps with string keys, lists, strings, floats (inf and nan too), integers of magnitude
+    below `integers`, booleans, nil), at most `depth` deep and `items` values in all: a model's own
+    checks, a scenario's tables, an agent's configuration."""
+
+    depth: int
+    items: int
+    integers: int = 1 << 53
+
+    def load(self, value: Any, where: str) -> Any:
+        seen = [0]
+
+        def walk(v: Any, depth: int, at: str) -> Any:
+            seen[0] += 1
+            if seen[0] > self.items:
+                raise DecodeError(f"{where}: expected at most {self.items:,} values")
+            if depth > self.depth:
+                raise DecodeError(f"{at}: expected plain data at most {self.depth} deep")
+            if v is None or isinstance(v, (bool, str, float)) or (isinstance(v, int) and abs(v) < self.integers):
+                return v
+            if isinstance(v, list):
+                return [walk(x, depth + 1, f"{at}[]") for x in v]
+            if isinstance(v, dict) and all(isinstance(k, str) for k in v):
+                return {k: walk(x, depth + 1, f"{at}.{k}") for k, x in v.items()}
+            raise DecodeError(f"{at}: expected plain data (maps, lists, strings, numbers), found {_found(v)}")
+
+        return walk(value, 0, where)
+
+    def dump(self, value: Any) -> Any:
+        return value
+
+
 class Declared(Protocol):
     """A dataclass whose fields are declared for the wire: FIELDS names a Field per dataclass field."""
 

@@ -39,10 +39,12 @@ from etswarm.contracts.messages import (
     Telemetry,
 )
 from etswarm.contracts.reports import REPORTS, loaded
+from etswarm.contracts.role_config import RoleConfig
 from etswarm.contracts.rows import SMALL, Rows
 
 # 3: Control and Report carry the run's capability token; 4: vectors by agent as columns (_vecs); 5: the lab's messages;
-# 6: integer columns and per-agent counts as int32 binaries; 7: report bodies as declared types (contracts/reports.py)
+# 6: integer columns and per-agent counts as int32 binaries; 7: report and configuration bodies as declared types
+# (contracts/reports.py, contracts/role_config.py)
 VERSION = 7
 
 __all__ = ["DecodeError", "decode", "encode"]
@@ -198,7 +200,7 @@ def _body(message: Message | LabMessage) -> tuple[str, dict[str, Any]]:
     if isinstance(message, Report):
         return "report", {"role": message.role, "name": message.name, "body": bounded.dump(message.body), "t": message.token}
     if isinstance(message, Config):
-        return "config", {"body": message.body, "await": [list(a) for a in message.awaits]}
+        return "config", {"body": bounded.dump(message.body), "await": [list(a) for a in message.awaits]}
     if isinstance(message, Refusal):
         return "error", {"why": message.why}
     raise TypeError(f"not an etswarm message: {type(message).__name__}")
@@ -375,9 +377,7 @@ def _report(m: dict[Any, Any]) -> Report:
 
 
 def _config(m: dict[Any, Any]) -> Config:
-    body, awaits = m.get("body"), m.get("await")
-    if not isinstance(body, dict):
-        raise DecodeError(f"field 'body': expected a map, found {body!r:.60}")
+    body, awaits = bounded.load(RoleConfig, m.get("body"), "configuration"), m.get("await")
     if not isinstance(awaits, list) or not all(isinstance(a, list) and len(a) == 2 and all(isinstance(x, str) for x in a) for a in awaits):
         raise DecodeError(f"field 'await': expected a list of [role, name], found {awaits!r:.60}")
     return Config(body, tuple((a[0], a[1]) for a in awaits))

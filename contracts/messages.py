@@ -12,10 +12,10 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from etswarm.contracts.reports import RoleReport
+from etswarm.contracts.role_config import RoleConfig
 from etswarm.contracts.topology import AgentId
 
 KINDS = ("initial", "trigger", "switch", "heartbeat", "sample", "input")
@@ -198,7 +198,7 @@ class Config:
     """Orchestrator -> one process, by query: its configuration, and the processes it publishes to
     (their "up" tokens must be seen before it declares itself alive)."""
 
-    body: dict[str, Any]
+    body: RoleConfig  # every field declared with its type and bound (contracts/role_config.py)
     awaits: tuple[tuple[str, str], ...] = ()
 
 

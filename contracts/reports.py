@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from etswarm.contracts.bounded import Blob, DecodeError, Field, Int, Maybe, Of, Real, Seq, Table, Text, check_declared, load
+from etswarm.contracts.bounded import Blob, DecodeError, Field, Int, Maybe, Of, Plain, Real, Seq, Table, Text, check_declared, load
 
 COUNT_BOUND = 1 << 53  # counts above this are no count of a run (and no longer exact as floats in JSON)
 SECONDS_BOUND = 1e9  # cpu_s, max_lag_s
@@ -36,37 +36,6 @@ CAUSES = Table(Text(64, what="a drop cause"), COUNT, 16)
 
 def _published(role: str) -> Field:
     return Table(Text(choices=PUBLISHES[role]), COUNT, len(PUBLISHES[role]))
-
-
-@dataclass(frozen=True)
-class Plain:
-    """Plain data (maps with string keys, lists, strings, finite or infinite floats, integers within
-    2^53, booleans, nil), at most `depth` deep and `items` values: a model's own plant checks."""
-
-    depth: int = DEPTH_BOUND
-    items: int = ITEMS_BOUND
-
-    def load(self, value: Any, where: str) -> Any:
-        seen = [0]
-
-        def walk(v: Any, depth: int, at: str) -> Any:
-            seen[0] += 1
-            if seen[0] > self.items:
-                raise DecodeError(f"{where}: expected at most {self.items:,} values")
-            if depth > self.depth:
-                raise DecodeError(f"{at}: expected plain data at most {self.depth} deep")
-            if v is None or isinstance(v, (bool, str, float)) or (isinstance(v, int) and abs(v) < COUNT_BOUND):
-                return v
-            if isinstance(v, list):
-                return [walk(x, depth + 1, f"{at}[]") for x in v]
-            if isinstance(v, dict) and all(isinstance(k, str) for k in v):
-                return {k: walk(x, depth + 1, f"{at}.{k}") for k, x in v.items()}
-            raise DecodeError(f"{at}: expected plain data (maps, lists, strings, numbers), found {v!r:.60}")
-
-        return walk(value, 0, where)
-
-    def dump(self, value: Any) -> Any:
-        return value
 
 
 USAGE: dict[str, Field] = {"cpu_s": SECONDS, "max_rss_mb": Maybe(Real(0.0, 1e9)), "decode_errors": Table(KEY, COUNT, 100_000)}
@@ -94,7 +63,7 @@ class PlantReport:
     FIELDS: ClassVar[Mapping[str, Field]] = {**USAGE, "published": _published("plant"), "leader_feed": COUNT, "rounds": COUNT,
                                              "predictions_checked": COUNT, "late_samples": COUNT, "missing_inputs": COUNT,
                                              "max_lag_s": SECONDS, "received_actuation": Table(KEY, COUNT, MOST_AGENTS),
-                                             "checks": Maybe(Plain())}
+                                             "checks": Maybe(Plain(DEPTH_BOUND, ITEMS_BOUND))}
 
 
 @check_declared

@@ -79,10 +79,7 @@ def run_role(role: str, argv: list[str] | None, build: Callable[[ZenohBus, RoleC
     try:
         with ZenohBus(role, args.name, args.run, args.connect, args.zenoh_config, args.mode, args.listen, args.connect_timeout,
                       lease_s=args.lease) as bus:
-            try:
-                config = RoleConfig.of(bus.fetch_config())
-            except ValueError as exc:
-                raise Stopped(f"the configuration from the orchestrator could not be used: {exc}") from None
+            config = bus.fetch_config()  # (the codec checked every field: a configuration it cannot read stops the process, naming it)
             role_object = build(bus, config)
             profile_dir = os.environ.get("ETSWARM_PROFILE")
             if not profile_dir:

@@ -31,6 +31,7 @@ import zenoh
 from etswarm.contracts import codec
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Actuate, Broadcasts, Config, Message, Refusal, Report, Round, Routed, Sense
+from etswarm.contracts.role_config import RoleConfig
 from etswarm.runtime.admission import Dropped, Facts, admit
 from etswarm.runtime.bus import TIMEOUT, Event, Role, Stopped, Wait
 from etswarm.runtime.driver import Driven
@@ -127,7 +128,7 @@ class ZenohBus:
         return self._session
 
     # -- plumbing --------------------------------------------------------------------------------
-    def fetch_config(self, timeout: float = CONFIG_WAIT_S) -> dict[str, Any]:
+    def fetch_config(self, timeout: float = CONFIG_WAIT_S) -> RoleConfig:
         """Ask the orchestrator's queryable for this process's configuration."""
         deadline = time.monotonic() + timeout
         key = self.keys.config(self.role, self.name)
@@ -143,8 +144,7 @@ class ZenohBus:
                     raise Stopped(f"orchestrator refused configuration: {msg.why}")
                 if isinstance(msg, Config):
                     self.awaited = set(msg.awaits)
-                    token = msg.body.get("token")
-                    self.facts = dataclasses.replace(self.facts, token=token if isinstance(token, str) else None)
+                    self.facts = dataclasses.replace(self.facts, token=msg.body.token)
                     return msg.body
             self._raise_if_stopped(0.2)
         raise Stopped(f"no configuration for {self.role}/{self.name} at {key} within {timeout:.0f} s")

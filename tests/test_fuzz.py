@@ -107,7 +107,7 @@ def test_fuzzed_payloads_on_every_key_leave_a_live_run_exact(tmp_path: Path) -> 
             replies = [r.ok for r in w.session.get(keys.config("plant", "plant"), timeout=5.0) if r.ok is not None]
             config = codec.decode(replies[0].payload.to_bytes())
             assert isinstance(config, Config)
-            w.session.put(keys.control(), codec.encode(Control("go", "a second go", config.body["token"])))
+            w.session.put(keys.control(), codec.encode(Control("go", "a second go", config.body.token)))
 
             @settings(max_examples=400, deadline=None, database=None, derandomize=True,
                       suppress_health_check=list(HealthCheck))

@@ -93,7 +93,7 @@ def test_an_insider_on_its_own_keys_changes_no_count_and_crashes_nothing(tmp_pat
             with zenoh.open(zenoh_config("client", connect=[endpoint], file=creds)) as session:
                 configs = [codec.decode(r.ok.payload.to_bytes()) for r in session.get(keys.config("agent", "h0"), timeout=10.0)
                            if r.ok is not None]
-                assert any(isinstance(c, Config) and c.body.get("token") for c in configs)  # h0's own: it holds the token
+                assert any(isinstance(c, Config) and c.body.token for c in configs)  # h0's own: it holds the token
 
                 @settings(max_examples=300, deadline=None, database=None, derandomize=True, suppress_health_check=list(HealthCheck))
                 @given(forgeries())

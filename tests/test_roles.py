@@ -24,7 +24,7 @@ HOSTS = {"h0": [1, 2], "h1": [3, 4]}
 
 def configs(duration: float = 0.01) -> dict[tuple[str, str], RoleConfig]:
     s = parse(small(duration))
-    return {key: RoleConfig.of(c.body) for key, c in role_configs(s, design(s), HOSTS, "virtual").items()}
+    return {key: c.body for key, c in role_configs(s, design(s), HOSTS, "virtual").items()}
 
 
 def test_plant_calls_a_round_only_when_broadcasts_were_sent_and_steps_with_the_final_inputs() -> None:
@@ -173,20 +173,28 @@ def test_the_plant_takes_netems_marker_before_it_calls_the_round() -> None:
 
 
 def test_a_roles_configuration_is_typed_and_every_field_checked() -> None:
-    """contracts/role_config.py: the Config body round-trips, and a body that is wrong names its field."""
+    """contracts/role_config.py: the Config message round-trips through the codec, and a body off the
+    wire that is wrong is a DecodeError naming its field, the value and what is expected."""
+    import msgpack
     import pytest
+    from etswarm.contracts import bounded, codec
+    from etswarm.contracts.messages import Config
 
     config = configs()["agent", "h0"]
-    assert RoleConfig.of(config.body()) == config and config.hosts == {"h0": (1, 2), "h1": (3, 4)} and len(config.agents) == 2
+    assert codec.decode(codec.encode(Config(config, (("plant", "plant"),)))) == Config(config, (("plant", "plant"),))
+    assert config.hosts == {"h0": (1, 2), "h1": (3, 4)} and len(config.agents) == 2
     assert config.parsed().followers == (1, 2, 3, 4)
-    body = config.body()
-    for change, words in (({"scenario": [1]}, "field scenario: expected the scenario's tables as a map"),
-                          ({"clock": "sundial"}, "field clock: expected one of virtual, wall, event"),
-                          ({"hosts": {"h0": [1, -2]}}, "field hosts.h0: expected agent ids 0..2^31"),
-                          ({"hosts": {"h 0": [1]}}, "field hosts: host 'h 0'"),
-                          ({"token": 5}, "field token: expected a text"),
-                          ({"agents": [1]}, "field agents: expected a list of the agents' configurations"),
-                          ({"base_dir": 3}, "field base_dir: expected a folder's path or none")):
-        with pytest.raises(ValueError) as caught:
-            RoleConfig.of({**body, **change})
+    body = bounded.dump(config)
+    for change, words in (({"scenario": [1]}, "configuration.scenario: expected a map"),
+                          ({"scenario": {"netem": {"x": {1: 2}}}}, "configuration.scenario['netem'].x: expected plain data"),
+                          ({"clock": "sundial"}, "configuration.clock: expected one of virtual, wall, event"),
+                          ({"hosts": {"h0": [1, -2]}}, "configuration.hosts['h0'][1]: expected an integer >= 0 and below 2147483648"),
+                          ({"hosts": {"h 0": [1]}}, "configuration.hosts key: expected a name of letters, digits, '_' or '-'"),
+                          ({"token": 5}, "configuration.token: expected a text of at most 256 characters"),
+                          ({"agents": [1]}, "configuration.agents[0]: expected a map"),
+                          ({"base_dir": 3}, "configuration.base_dir: expected a folder's path"),
+                          ({"mood": "fine"}, "configuration: unknown field 'mood'")):
+        wire = msgpack.packb({"v": codec.VERSION, "k": "config", "body": {**body, **change}, "await": []}, use_bin_type=True)
+        with pytest.raises(codec.DecodeError) as caught:
+            codec.decode(wire)
         assert words in str(caught.value), (change, str(caught.value))

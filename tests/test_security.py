@@ -194,7 +194,7 @@ def test_an_insiders_malformed_report_ends_the_run_incomplete_by_name(tmp_path: 
         hub = f"tcp/127.0.0.1:{listening(proc.pid)[0][1]}"
         with paused(proc), zenoh.open(zenoh_config("client", connect=[hub], file=creds)) as session:  # before h0's own report, surely
             configs = [codec.decode(r.ok.payload.to_bytes()) for r in session.get(keys.config("agent", "h0"), timeout=10.0) if r.ok is not None]
-            token = next(c.body["token"] for c in configs if isinstance(c, Config))
+            token = next(c.body.token for c in configs if isinstance(c, Config))
             session.put(keys.report("agent", "h0"), raw_report("agent", "h0", report_body("agent", **body), token),
                         congestion_control=zenoh.CongestionControl.BLOCK)
         _, err = proc.communicate(timeout=120)

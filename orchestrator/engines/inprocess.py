@@ -42,7 +42,7 @@ def run(s: Scenario, d: Any, collector: Collector, run_id: str = "inprocess", cl
         (PLANT, PlantRole), (NETEM, NetemRole), *((("agent", h), AgentHost) for h in hosts)]
     for key, build in builders:
         endpoint = bus.endpoint(*key)
-        roles.append((endpoint, build(endpoint, RoleConfig.of(configs[key].body))))
+        roles.append((endpoint, build(endpoint, configs[key].body)))
     netem_endpoint, netem = roles[1]
     assert isinstance(netem, NetemRole)
     if clock == "wall":  # netem routes as broadcasts come until told the samples are over, as the launcher tells it

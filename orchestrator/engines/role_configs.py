@@ -29,8 +29,8 @@ def role_configs(s: Scenario, d: Any, hosts: dict[str, list[int]], clock: str, t
     the run's capability `token` (runtime/admission.py)."""
     base = RoleConfig(s.raw, {h: tuple(ids) for h, ids in hosts.items()}, clock, token, s.base_dir)
     host_keys = tuple(("agent", h) for h in hosts)
-    configs = {PLANT: Config(base.body(), host_keys), NETEM: Config(base.body(), (*host_keys, PLANT))}
+    configs = {PLANT: Config(base, host_keys), NETEM: Config(base, (*host_keys, PLANT))}
     agents = s.model.agent_configs(s, d)
     for host, ids in hosts.items():
-        configs[("agent", host)] = Config(base.with_agents([agents[i] for i in ids]).body(), (PLANT, NETEM))
+        configs[("agent", host)] = Config(base.with_agents([agents[i] for i in ids]), (PLANT, NETEM))
     return configs

@@ -25,6 +25,7 @@ from etswarm.contracts.capabilities import NamesItsError, RunsAhead, Warns
 from etswarm.contracts.errors import EtswarmError
 from etswarm.contracts.messages import Config
 from etswarm.contracts.model import event_clock_problem
+from etswarm.contracts.role_config import RoleConfig
 from etswarm.contracts.scenario import Scenario, load, parse
 
 FILES = ("trace.csv", "events.csv")
@@ -86,7 +87,7 @@ def _plain_configs(s: Scenario) -> str | None:
     if set(configs) != set(s.followers):
         return f"agent_configs() gives agents {sorted(configs)}, the scenario's followers are {list(s.followers)}"
     try:
-        codec.encode(Config({"agents": configs}))  # as it travels, inside its host's configuration
+        codec.decode(codec.encode(Config(RoleConfig({}, {}, agents=tuple(configs[i] for i in s.followers)))))  # as it travels, in its host's
     except (TypeError, ValueError, OverflowError) as exc:
         return f"agent_configs() must be plain data that travels to an agent's process (numbers, str, lists, dicts): {exc}"
     return None
