@@ -80,10 +80,6 @@ class LinkReport:
     FIELDS: ClassVar[Mapping[str, Field]] = {"sent": COUNT, "delivered": COUNT, "dropped": COUNT, "delayed": COUNT, "duplicated": COUNT,
                                              "dropped_by": CAUSES}
 
-    def to_json(self) -> dict[str, Any]:
-        return {"sent": self.sent, "delivered": self.delivered, "dropped": self.dropped, "delayed": self.delayed,
-                "duplicated": self.duplicated, "dropped_by": dict(self.dropped_by)}
-
 
 @check_declared
 @dataclass(frozen=True, slots=True)

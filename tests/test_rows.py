@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from etswarm.contracts import bounded
 from etswarm.contracts.messages import Actuate, Broadcast
 from etswarm.contracts.netem_spec import LinkSpec, NetemSpec, Window
 from etswarm.contracts.rows import Rows, merged, select, take_rows
@@ -74,7 +75,7 @@ def _route_all(spec: NetemSpec, samples: int = 40) -> tuple[list[list[tuple[int,
                 sent.append(Broadcast(i, k, seq[i], "trigger", np.array([float(i), float(k)])))
                 seq[i] += 1
         out.append([(d.receiver, d.broadcast.sender, d.broadcast.seq, d.due) for d in net.route(k, sent)])
-    return out, {f"{a}->{b}": c.report().to_json() for (a, b), c in sorted(net.links.items())}
+    return out, {f"{a}->{b}": bounded.dump(c.report()) for (a, b), c in sorted(net.links.items())}
 
 
 def test_all_perfect_links_route_and_count_as_the_per_link_path() -> None:
@@ -189,5 +190,5 @@ def test_broadcasts_as_columns_are_routed_as_the_objects_are() -> None:
         assert [(d.receiver, d.broadcast.sender, d.broadcast.seq, d.due, d.broadcast.state.tobytes()) for d in a] == \
                [(d.receiver, d.broadcast.sender, d.broadcast.seq, d.due, d.broadcast.state.tobytes()) for d in b]
     assert columns_seen >= 10  # most rounds took the arrays path
-    as_json = {key: c.report().to_json() for key, c in by_objects.links.items()}
-    assert as_json == {key: c.report().to_json() for key, c in by_columns.links.items()} and sum(c["sent"] for c in as_json.values()) > 500
+    as_json = {key: bounded.dump(c.report()) for key, c in by_objects.links.items()}
+    assert as_json == {key: bounded.dump(c.report()) for key, c in by_columns.links.items()} and sum(c["sent"] for c in as_json.values()) > 500

@@ -11,6 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from etswarm.contracts import bounded
 from etswarm.contracts.capabilities import TimedErrors
 from etswarm.contracts.events import KIND_CODES, EventLog
 from etswarm.contracts.messages import Broadcast, Broadcasts, Report, Telemetries, Telemetry
@@ -111,7 +112,7 @@ class Collector:
             self.violations.append(f"netem's record of events holds {strangers} broadcasts of agents that are not followers of the run")
         per_sender = {str(i): int(np.count_nonzero(senders == i)) if strangers else int(n[r]) for r, i in enumerate(self.s.followers)}
         netem, plant = self._netem(), self._plant()
-        links = _with_receiver_drops({key: c.to_json() for key, c in netem.links.items()} if netem is not None else {},
+        links = _with_receiver_drops({key: bounded.dump(c) for key, c in netem.links.items()} if netem is not None else {},
                                      [rep.link_drops for rep in self.reports.values() if isinstance(rep, AgentReport)],
                                      self.violations)
         plumbing = dict.fromkeys(PLUMBING, 0)
