@@ -243,3 +243,34 @@ def test_one_wire_format() -> None:
             if path.relative_to(ROOT).as_posix() != "contracts/codec.py":
                 assert not any(name == "msgpack" or name.startswith("msgpack.") for name in imports(path)), \
                     f"{path.relative_to(ROOT)} imports msgpack: encode with contracts/codec.py"
+
+
+def test_no_free_map_crosses_the_wire() -> None:
+    """Issues 29.2 and 30.1: every message the codec carries is typed field by field. A field whose type
+    is left open (Any) must be declared for the wire as bounded plain data (contracts/bounded.py Plain,
+    perhaps inside a Table, Seq or Maybe): a scenario's tables, an agent's configuration, a model's
+    checks. Everything else has a concrete type, checked on decoding."""
+    import dataclasses
+
+    from etswarm.contracts import bounded
+    from etswarm.contracts.lab import LAB_KINDS
+    from etswarm.contracts.messages import Message
+    from etswarm.contracts.reports import REPORTS, LinkReport
+    from etswarm.contracts.role_config import RoleConfig
+
+    def plain_inside(f: object) -> bool:
+        while isinstance(f, (bounded.Maybe, bounded.Seq, bounded.Table)):
+            f = f.inner if not isinstance(f, bounded.Table) else f.value
+        return isinstance(f, bounded.Plain)
+
+    role_messages = list(Message.__args__)  # type: ignore[attr-defined]
+    declared = [*LAB_KINDS, *REPORTS.values(), LinkReport, RoleConfig]
+    open_fields = []
+    for cls in [*role_messages, *declared]:
+        for f in dataclasses.fields(cls):
+            if "Any" in str(f.type):
+                fields = getattr(cls, "FIELDS", None)
+                if fields is None or not plain_inside(fields[f.name]):
+                    open_fields.append(f"{cls.__name__}.{f.name}: {f.type}")
+    assert not open_fields, open_fields
+    assert len(role_messages) >= 15 and len(declared) >= 15
