@@ -27,7 +27,7 @@ from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, CancelledError, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 from etswarm.contracts.errors import EXIT_INTERRUPTED, EtswarmError, Problem, ScenarioError
 from etswarm.orchestrator.signals import Interrupted, deferred
@@ -36,6 +36,8 @@ MODULE_BYTES = 4 * 1024 * 1024  # the scenario folder's Python files that travel
 POLL_S = 0.2  # how soon a study's wait for its runs sees a signal
 CLOSE_S = 60.0  # how long an interrupted study waits for its runs in flight to stop before it kills their processes
 OUTPUTS = ("results.json", "trace.csv", "trace.npz", "events.csv", "run.rrd")
+T = TypeVar("T")  # what a study maps over (a task)
+R = TypeVar("R")  # what each item gives
 
 
 def etswarm_version() -> str:
@@ -178,7 +180,7 @@ class Executor(Protocol):
     dashboard: str | None  # where the cluster's dashboard is served, when it is
     shares_files: bool  # its workers see this machine's files (the local pool): runs leave their files in a spool
 
-    def map_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any], keys: Iterable[str]) -> Iterator[tuple[str, Any, BaseException | None]]:
+    def map_unordered(self, fn: Callable[[T], R], items: Iterable[T], keys: Iterable[str]) -> Iterator[tuple[str, R | None, BaseException | None]]:
         """fn(item) for every item, as they finish: (its key, its value or None, the exception it raised or None)."""
         ...
 
@@ -198,10 +200,10 @@ class LocalExecutor:
         self.dashboard: str | None = None
         self.shares_files = True
         self._pool: ProcessPoolExecutor | None = None
-        self._pending: set[Future[Any]] = set()
+        self._pending: set[Future[Any]] = set()  # (of the map running now, whatever its values)
         self._inline = 0
 
-    def map_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any], keys: Iterable[str]) -> Iterator[tuple[str, Any, BaseException | None]]:
+    def map_unordered(self, fn: Callable[[T], R], items: Iterable[T], keys: Iterable[str]) -> Iterator[tuple[str, R | None, BaseException | None]]:
         if self.jobs == 1:  # one at a time: here, in this process (no pool to start, nothing pickled)
             for key, item in zip(keys, items, strict=True):
                 self._inline = 1
@@ -218,7 +220,7 @@ class LocalExecutor:
             # spawned, not forked: a process that has opened a Zenoh session (its runtime's threads) cannot fork
             # a child that opens another (it hangs in zenoh.open); a pool started after one would inherit that
             self._pool = ProcessPoolExecutor(max_workers=self.jobs, initializer=_stop_on_interrupt, mp_context=multiprocessing.get_context("spawn"))
-        key_of: dict[Future[Any], str] = {}
+        key_of: dict[Future[R], str] = {}
         with deferred() as held:
             for key, item in zip(keys, items, strict=True):
                 fut = self._pool.submit(fn, item)
@@ -227,7 +229,7 @@ class LocalExecutor:
         held.deliver()
         while self._pending:
             with deferred() as held:  # the pool's locks are taken in Python loops: no signal may raise in them
-                done: set[Future[Any]] = set()
+                done: set[Future[R]] = set()
                 while not done and held.signum is None:
                     done, self._pending = wait(self._pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
                 finished = []
@@ -328,7 +330,7 @@ class DaskExecutor:
         self.name = f"Dask scheduler {address} ({self.workers} worker{'s' if self.workers != 1 else ''})"
         self.dashboard: str | None = self._dashboard()
 
-    def map_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any], keys: Iterable[str]) -> Iterator[tuple[str, Any, BaseException | None]]:
+    def map_unordered(self, fn: Callable[[T], R], items: Iterable[T], keys: Iterable[str]) -> Iterator[tuple[str, R | None, BaseException | None]]:
         from distributed import as_completed
 
         key_of = {}
@@ -398,15 +400,15 @@ class DaskExecutor:
         held.deliver()
 
 
-def ordered_map(executor: Executor, fn: Callable[[Any], Any], items: list[Any]) -> list[Any]:
+def ordered_map(executor: Executor, fn: Callable[[T], R], items: list[T]) -> list[R]:
     """fn over items on the executor, the values in the items' order (the bench scripts' pools); the first
     failure raises once the executor is closed."""
-    values: dict[int, Any] = {}
+    values: dict[int, R] = {}
     try:
         for key, value, failure in executor.map_unordered(fn, items, [f"{k:06d}" for k in range(len(items))]):
             if failure is not None:
                 raise failure
-            values[int(key)] = value
+            values[int(key)] = value  # type: ignore[assignment]  # (None only with a failure, raised above)
     finally:
         executor.close()
     return [values[k] for k in range(len(items))]
