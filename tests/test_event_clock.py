@@ -19,6 +19,8 @@ from etswarm.contracts.messages import Broadcast
 from etswarm.contracts.scenario import load
 from etswarm.orchestrator.cli import main
 from etswarm.orchestrator.engines import inprocess
+from etswarm.orchestrator.outputs.results import Results
+from etswarm.orchestrator.outputs.summary import summary
 from etswarm.plant.tapes import InputTape
 
 from tests.helpers import ROOT, raw, write
@@ -161,6 +163,8 @@ def test_distributed_event_clock_equals_the_lock_step_run(tmp_path: Path, name: 
     for p in dist["processes"]:  # every agent senses every sample at least once; a rewind only re-senses some
         if p["role"] == "agent":
             assert p["samples_run_ahead"] >= len(p["agents"]) * dist["samples"] and 0 <= p["samples_rewound"] < p["samples_run_ahead"]
+    sensed = sum(p.get("samples_run_ahead", 0) for p in dist["processes"])
+    assert f"look-ahead: the hosts sensed {sensed:,} agent-samples for {4 * dist['samples']:,}" in summary(Results.from_json(dist))
     # what the run's messages cost: per round at most a report, the inputs and a marker per host, one
     # telemetry message and the plant's round; nothing per quiet sample
     rounds, hosts = dist["netem_rounds"], len(dist["processes"]) - 2

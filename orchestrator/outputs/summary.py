@@ -108,6 +108,12 @@ def _timing(r: Results) -> str:
         line += f", {r.puts / r.samples:,.2f} messages published per sample, {r.total_messages() / r.samples:,.3g} broadcasts per sample"
     if r.processes:
         line += f"; {plural(len(r.processes), 'process')} besides the orchestrator, {r.data_path or '?'} data path"
+        ahead = [p for p in r.processes if p.get("samples_run_ahead") is not None]
+        if ahead and r.samples:  # the event clock's look-ahead: what the hosts sensed against what the run needed
+            sensed, rewound = sum(p["samples_run_ahead"] for p in ahead), sum(p["samples_rewound"] for p in ahead)
+            needed = sum(len(p["agents"]) for p in ahead) * r.samples
+            line += (f"\n  look-ahead: the hosts sensed {sensed:,} agent-samples for {needed:,} ({sensed / needed:.2f}x), "
+                     f"{rewound:,} of them again after a rewind")
     for name, where in (r.daemons or {}).items():
         line += (f"\n  daemon {name} ({where['host']}): {plural(len(where['processes']), 'process')}, "
                  f"agents {_ranges(where['agents']) or 'none'}")
