@@ -151,13 +151,15 @@ class Table:
 
 @dataclass(frozen=True)
 class Plain:
-    """Plain data (maps with string keys, lists, strings, floats (inf and nan too), integers of magnitude
-    below `integers`, booleans, nil), at most `depth` deep and `items` values in all: a model's own
-    checks, a scenario's tables, an agent's configuration."""
+    """Plain data (maps with string keys, or with integer keys below 2^31 too where `integer_keys`; lists,
+    strings, floats (inf and nan too), integers of magnitude below `integers`, booleans, nil), at most
+    `depth` deep and `items` values in all: a model's own checks, a scenario's tables, an agent's
+    configuration."""
 
     depth: int
     items: int
     integers: int = 1 << 53
+    integer_keys: bool = False
 
     def load(self, value: Any, where: str) -> Any:
         seen = [0]
@@ -172,8 +174,8 @@ class Plain:
                 return v
             if isinstance(v, list):
                 return [walk(x, depth + 1, f"{at}[]") for x in v]
-            if isinstance(v, dict) and all(isinstance(k, str) for k in v):
-                return {k: walk(x, depth + 1, f"{at}.{k}") for k, x in v.items()}
+            if isinstance(v, dict) and all(isinstance(k, str) or (self.integer_keys and type(k) is int and abs(k) < 1 << 31) for k in v):
+                return {k: walk(x, depth + 1, f"{at}[{k!r}]") for k, x in v.items()}
             raise DecodeError(f"{at}: expected plain data (maps, lists, strings, numbers), found {_found(v)}")
 
         return walk(value, 0, where)

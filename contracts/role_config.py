@@ -25,7 +25,7 @@ AGENTS_BOUND = 1 << 20  # of one host
 PATH_BOUND = 4096  # characters of a folder's path
 # the scenario's tables and the agents' configurations: plain data (TOML's, and the model's agent_configs)
 TABLES = Plain(depth=32, items=1 << 24, integers=1 << 64)
-AGENT_CONFIG = Plain(depth=32, items=1 << 20, integers=1 << 64)
+AGENT_CONFIG = Plain(depth=32, items=1 << 20, integers=1 << 64, integer_keys=True)  # (e.g. a value per neighbour id)
 NAME_OF = Text(200, what="a name")
 
 

@@ -175,6 +175,8 @@ def test_the_plant_takes_netems_marker_before_it_calls_the_round() -> None:
 def test_a_roles_configuration_is_typed_and_every_field_checked() -> None:
     """contracts/role_config.py: the Config message round-trips through the codec, and a body off the
     wire that is wrong is a DecodeError naming its field, the value and what is expected."""
+    import dataclasses
+
     import msgpack
     import pytest
     from etswarm.contracts import bounded, codec
@@ -184,9 +186,12 @@ def test_a_roles_configuration_is_typed_and_every_field_checked() -> None:
     assert codec.decode(codec.encode(Config(config, (("plant", "plant"),)))) == Config(config, (("plant", "plant"),))
     assert config.hosts == {"h0": (1, 2), "h1": (3, 4)} and len(config.agents) == 2
     assert config.parsed().followers == (1, 2, 3, 4)
+    per_neighbour = dataclasses.replace(config, agents=({"w": {2: 0.5, 3: 0.25}},))  # an agent's map by neighbour id travels
+    assert codec.decode(codec.encode(Config(per_neighbour))) == Config(per_neighbour)
     body = bounded.dump(config)
     for change, words in (({"scenario": [1]}, "configuration.scenario: expected a map"),
-                          ({"scenario": {"netem": {"x": {1: 2}}}}, "configuration.scenario['netem'].x: expected plain data"),
+                          ({"scenario": {"netem": {"x": {1: 2}}}}, "configuration.scenario['netem']['x']: expected plain data"),
+                          ({"agents": [{"w": {2**40: 1.0}}]}, "configuration.agents[0]['w']: expected plain data"),
                           ({"clock": "sundial"}, "configuration.clock: expected one of virtual, wall, event"),
                           ({"hosts": {"h0": [1, -2]}}, "configuration.hosts['h0'][1]: expected an integer >= 0 and below 2147483648"),
                           ({"hosts": {"h 0": [1]}}, "configuration.hosts key: expected a name of letters, digits, '_' or '-'"),
