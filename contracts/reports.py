@@ -41,17 +41,24 @@ def _published(role: str) -> Field:
 USAGE: dict[str, Field] = {"cpu_s": SECONDS, "max_rss_mb": Maybe(Real(0.0, 1e9)), "decode_errors": Table(KEY, COUNT, 100_000)}
 
 
-@check_declared
 @dataclass(frozen=True, slots=True)
-class PlantReport:
-    """The plant's counts: what it published, the leaders' feed, the samples netem routed (rounds), the
-    agents' states it checked (event clock), the wall clock's lateness, the inputs it received per host,
-    and the model's own checks (ChecksPlant)."""
+class Usage:
+    """What every role's report opens with: its process's CPU seconds and largest resident memory, the
+    payloads it dropped per key, and what it published per category (each role's own, in its FIELDS)."""
 
     cpu_s: float = 0.0
     max_rss_mb: float | None = None
     decode_errors: dict[str, int] = field(default_factory=dict)
     published: dict[str, int] = field(default_factory=dict)
+
+
+@check_declared
+@dataclass(frozen=True, slots=True)
+class PlantReport(Usage):
+    """The plant's counts: what it published, the leaders' feed, the samples netem routed (rounds), the
+    agents' states it checked (event clock), the wall clock's lateness, the inputs it received per host,
+    and the model's own checks (ChecksPlant)."""
+
     leader_feed: int = 0
     rounds: int = 0
     predictions_checked: int = 0
@@ -83,14 +90,10 @@ class LinkReport:
 
 @check_declared
 @dataclass(frozen=True, slots=True)
-class NetemReport:
+class NetemReport(Usage):
     """netem's counts: what it published, every link's counts ("i->j"), and its record of every broadcast
     it received, as packed columns (contracts/events.py)."""
 
-    cpu_s: float = 0.0
-    max_rss_mb: float | None = None
-    decode_errors: dict[str, int] = field(default_factory=dict)
-    published: dict[str, int] = field(default_factory=dict)
     links: dict[str, LinkReport] = field(default_factory=dict)
     events: dict[str, bytes] | None = None
     FIELDS: ClassVar[Mapping[str, Field]] = {**USAGE, "published": _published("netem"), "links": Table(KEY, Of(LinkReport), MOST_LINKS),
@@ -99,15 +102,11 @@ class NetemReport:
 
 @check_declared
 @dataclass(frozen=True, slots=True)
-class AgentReport:
+class AgentReport(Usage):
     """An agent host's counts: its agents, what it published, the inputs it applied, the samples it
     skipped (wall clock), ran ahead and rewound (event clock), its estimates' staleness per agent, and
     the messages it refused for a reason of the link (per link and cause)."""
 
-    cpu_s: float = 0.0
-    max_rss_mb: float | None = None
-    decode_errors: dict[str, int] = field(default_factory=dict)
-    published: dict[str, int] = field(default_factory=dict)
     agents: tuple[int, ...] = ()
     applied: int = 0
     skipped_samples: int = 0
