@@ -78,6 +78,9 @@ class PerAgent:
 
     def __init__(self, rules: Sequence[Any]) -> None:
         self.rules = tuple(rules)
+        # which rules decide on vectors, asked once: isinstance on a runtime-checkable Protocol costs tens of
+        # microseconds, once per agent and sample on a host's critical path otherwise
+        self.on_vectors = tuple(isinstance(rule, FiresOnVectors) for rule in self.rules)
 
     def __copy__(self) -> PerAgent:
         return copy.deepcopy(self)
@@ -87,7 +90,7 @@ class PerAgent:
         out = np.zeros(len(self.rules), dtype=bool)
         for a in np.flatnonzero(candidates):
             rule = self.rules[a]
-            if isinstance(rule, FiresOnVectors):
+            if self.on_vectors[a]:
                 out[a] = bool(rule.fires_vec(sample, errors[a], z[a], states[a]))
             else:
                 out[a] = bool(rule.fires(sample, t, float(error_norms[a]), float(z_norms[a])))
