@@ -42,6 +42,31 @@ def write(tmp_path: Path, data: dict[str, Any], name: str = "s.toml") -> Path:
     return path
 
 
+def distributed_is_inprocess(data: dict[str, Any], out: Path, duration: float, *extra: str) -> dict[str, Any]:
+    """The scenario `data` cut to its first `duration` seconds, run in process and distributed (one process
+    per agent unless `extra` says otherwise): the same broadcasts and the same events.csv and trace.csv, byte
+    for byte. For an example whose long run checks its model against an independent implementation in
+    process: the distributed engine's part is that it runs the model's rules as the in-process engine does,
+    which the first seconds, with their events, show as well as the whole run (whose lock-step samples cost
+    a round of messages each). Returns the distributed run's results.json."""
+    from etswarm.orchestrator.cli import main
+
+    short = copy.deepcopy(data)
+    short["duration"] = duration
+    path = write(out, short, "distributed_is_inprocess.toml")
+    results = {}
+    for engine in ("inprocess", "distributed"):
+        assert main(["run", str(path), "--engine", engine, "--out", str(out / f"short-{engine}"), "--quiet",
+                     *(extra if engine == "distributed" else ())]) == 0
+        results[engine] = json.loads((out / f"short-{engine}" / "results.json").read_text())
+    assert results["distributed"]["engine"] == "distributed" and results["distributed"]["complete"]
+    assert results["distributed"]["broadcasts"] == results["inprocess"]["broadcasts"]
+    assert sum(results["inprocess"]["broadcasts"].values()) > len(results["inprocess"]["broadcasts"]), "no event after t = 0"
+    for name in ("events.csv", "trace.csv"):
+        assert (out / "short-distributed" / name).read_bytes() == (out / "short-inprocess" / name).read_bytes(), name
+    return results["distributed"]
+
+
 def diverging(duration: float = 8.0) -> dict[str, Any]:
     """A scenario that validates (its sampled loop is stable under continuous broadcast) and still
     diverges: A = 100 I grows like e^(100 t) and B = I, and c = 1e9 means no follower broadcasts after

@@ -40,7 +40,7 @@ def short(name: str, duration: float) -> dict[str, Any]:
 
 
 @pytest.mark.parametrize("name, duration, per_process, data_path", [
-    ("consensus_fixed", 3.0, 1, "direct"), ("consensus_switching", 5.0, 1, "direct"), ("containment", 3.0, 3, "direct"),
+    ("consensus_fixed", 3.0, 1, "direct"), ("consensus_switching", 3.3, 1, "direct"), ("containment", 3.0, 3, "direct"),
     ("consensus_switching", 3.0, 2, "hub")])
 def test_distributed_equals_inprocess_bit_for_bit(tmp_path: Path, name: str, duration: float, per_process: int, data_path: str) -> None:
     path = write(tmp_path, short(name, duration))
@@ -193,7 +193,7 @@ def test_a_session_that_will_not_close_is_given_up_at_its_deadline_and_one_that_
 
 
 def test_two_runs_at_once_do_not_mix(tmp_path: Path) -> None:
-    path = write(tmp_path, small(2.0))
+    path = write(tmp_path, small(1.0))
     ref = run(path, tmp_path / "ref", engine="inprocess")
     procs = [etswarm("run", str(path), "--out", str(tmp_path / f"r{i}"), "--quiet") for i in range(2)]
     for p in procs:

@@ -152,7 +152,7 @@ def test_the_protocol_does_not_depend_on_who_is_quicker(tmp_path: Path, monkeypa
 def test_distributed_event_clock_equals_the_lock_step_run(tmp_path: Path, name: str, per_process: int, netem: dict[str, Any],
                                                           data_path: str) -> None:
     """Over Zenoh, on both data paths, with the run's secret and access control (orchestrator/cluster/auth.py)."""
-    path = write(tmp_path, short(name, 3.0, netem=netem) if netem else short(name, 3.0))
+    path = write(tmp_path, short(name, 2.0, netem=netem) if netem else short(name, 2.0))  # (consensus_switching: two switches)
     run(path, tmp_path / "lock")
     dist = run(path, tmp_path / "event", "--clock", "event", "--agents-per-process", str(per_process), "--data-path", data_path,
                engine="distributed")

@@ -14,21 +14,15 @@ import numpy as np
 import pytest
 from etswarm.orchestrator.cli import main
 
-from tests.helpers import small, to_toml
+from tests.helpers import distributed_is_inprocess, small, to_toml
 
 HERE = Path(__file__).resolve().parent
 SCENARIO = HERE / "dfj_4agents.toml"
 
 
 def test_the_four_agents_reach_the_average_with_few_broadcasts_in_both_engines(tmp_path: Path) -> None:
-    short = tmp_path / "short.toml"
-    short.write_text(SCENARIO.read_text().replace("duration = 10.0", "duration = 2.0"))  # a state sample every sample: 2 s distributed
-    outs = {}
-    for engine, path in (("inprocess", SCENARIO), ("short", short), ("distributed", short)):
-        extra = ["--engine", "inprocess"] if engine != "distributed" else []
-        assert main(["run", str(path), "--out", str(tmp_path / engine), "--quiet", *extra]) == 0
-        outs[engine] = json.loads((tmp_path / engine / "results.json").read_text())
-    ref, dist = outs["inprocess"], outs["distributed"]
+    assert main(["run", str(SCENARIO), "--engine", "inprocess", "--out", str(tmp_path / "inprocess"), "--quiet"]) == 0
+    ref = json.loads((tmp_path / "inprocess" / "results.json").read_text())
     assert ref["objective"] == "average consensus" and ref["complete"]
     assert max(ref["final_error"].values()) < 1e-3 and ref["initial_error"]["1"] == pytest.approx(0.15)
     assert sum(ref["broadcasts"].values()) < 0.01 * 4 * ref["samples"]
@@ -37,8 +31,9 @@ def test_the_four_agents_reach_the_average_with_few_broadcasts_in_both_engines(t
     with open(tmp_path / "inprocess" / "trace.csv") as fh:
         last = list(csv.DictReader(fh))[-1]
     assert sum(float(last[f"x_{i}_0"]) for i in range(1, 5)) / 4 == pytest.approx(0.25, abs=1e-12)  # the average is kept
-    assert dist["broadcasts"] == outs["short"]["broadcasts"] and dist["final_error"] == outs["short"]["final_error"]
-    assert (tmp_path / "distributed" / "events.csv").read_bytes() == (tmp_path / "short" / "events.csv").read_bytes()
+    # distributed, one process per agent: a state sample of every agent every sample, so a netem round each
+    dist = distributed_is_inprocess(tomllib.loads(SCENARIO.read_text()), tmp_path, 1.0)
+    assert dist["state_samples"] == {str(i): 999 for i in range(1, 5)}
 
 
 def test_outside_theorem_4_a_run_is_warned_about_and_strict_refuses_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -138,15 +133,11 @@ def test_ten_agents_on_a_random_graph_self_triggered_held_reach_the_average_the_
     data["duration"] = 5.0
     path = tmp_path / "r10.toml"
     path.write_text(to_toml(data))
-    outs = {}
-    for engine, extra in (("inprocess", []), ("distributed", ["--agents-per-process", "5"])):
-        assert main(["run", str(path), "--engine", engine, "--out", str(tmp_path / engine), "--quiet", *extra]) == 0
-        outs[engine] = json.loads((tmp_path / engine / "results.json").read_text())
-    ref = outs["inprocess"]
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "inprocess"), "--quiet"]) == 0
+    ref = json.loads((tmp_path / "inprocess" / "results.json").read_text())
     assert max(ref["final_error"].values()) < 0.1 * max(ref["initial_error"].values())
     assert sum(ref["broadcasts"].values()) < 0.01 * 10 * ref["samples"]
-    assert outs["distributed"]["broadcasts"] == ref["broadcasts"]
-    assert (tmp_path / "distributed" / "events.csv").read_bytes() == (tmp_path / "inprocess" / "events.csv").read_bytes()
+    distributed_is_inprocess(data, tmp_path, 2.0, "--agents-per-process", "5")
 
 
 def _breaks_at(e: float, r: float, z: float, p: float, beta: float) -> float:

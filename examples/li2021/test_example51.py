@@ -17,7 +17,7 @@ from etswarm.contracts.scenario import load
 from etswarm.orchestrator.cli import main
 
 from examples.yang2016.test_example import independent
-from tests.helpers import to_toml
+from tests.helpers import distributed_is_inprocess, to_toml
 
 HERE = Path(__file__).resolve().parent
 SCENARIO = HERE / "example51.toml"
@@ -62,20 +62,15 @@ def test_the_counts_agree_with_an_independent_implementation_in_both_engines(tmp
     data["trigger"]["rule"] = rule
     if rule == "li_static":
         del data["trigger"]["agents"]  # (eta_i(0) is the dynamic rule's)
-    data["duration"] = 6.0  # (the distributed run of 15 s takes long on a loaded machine; 6 s has every agent fire often)
     path = tmp_path / "li.toml"
     path.write_text(to_toml(data))
     # the engine's z_i is sum_j (xbar_j - xbar_i), the paper's its negative: the rules take its norm
     ref = independent(data, dynamic(data, static=rule == "li_static"))
-    outs = {}
-    for engine in ("inprocess", "distributed"):
-        extra = ["--engine", "inprocess"] if engine == "inprocess" else []
-        assert main(["run", str(path), "--out", str(tmp_path / engine), "--quiet", *extra]) == 0
-        outs[engine] = json.loads((tmp_path / engine / "results.json").read_text())
-    got = outs["inprocess"]
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "inprocess"), "--quiet"]) == 0
+    got = json.loads((tmp_path / "inprocess" / "results.json").read_text())
     assert [got["broadcasts"][str(i)] for i in range(1, 7)] == [1 + k for k in ref]  # and the first event at t = 0
-    assert outs["distributed"]["broadcasts"] == got["broadcasts"]
-    assert (tmp_path / "distributed" / "events.csv").read_bytes() == (tmp_path / "inprocess" / "events.csv").read_bytes()
+    # the distributed engine, one process per agent, on the first 2 s (the dynamic rule: 54 of its 188 broadcasts)
+    distributed_is_inprocess(data, tmp_path, 2.0)
     assert max(got["final_error"].values()) < 0.2 * max(got["initial_error"].values())
     assert [c["held"] for c in got["trigger"]["conditions"] if c["name"] == "trigger.alpha_star"] == ([False] if rule == "li_dynamic" else [])
 

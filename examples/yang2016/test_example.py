@@ -18,7 +18,7 @@ from etswarm.contracts.scenario import load
 from etswarm.orchestrator.cli import main
 from scipy.linalg import expm
 
-from tests.helpers import to_toml
+from tests.helpers import distributed_is_inprocess, to_toml
 
 HERE = Path(__file__).resolve().parent
 SCENARIO = HERE / "example.toml"
@@ -73,18 +73,13 @@ def test_the_counts_agree_with_an_independent_implementation_in_both_engines(tmp
     data = tomllib.loads(SCENARIO.read_text())
     c1, alpha = data["trigger"]["c1"], data["trigger"]["alpha"]
     ref = independent(data, lambda i, t, e, z: bool(np.linalg.norm(e) > 0 and np.linalg.norm(e) >= c1 * math.exp(-alpha * t)))
-    outs = {}
-    for engine in ("inprocess", "distributed"):
-        extra = ["--engine", "inprocess"] if engine == "inprocess" else []
-        assert main(["run", str(SCENARIO), "--out", str(tmp_path / engine), "--quiet", *extra]) == 0
-        outs[engine] = json.loads((tmp_path / engine / "results.json").read_text())
-    got = outs["inprocess"]
+    assert main(["run", str(SCENARIO), "--engine", "inprocess", "--out", str(tmp_path / "inprocess"), "--quiet"]) == 0
+    got = json.loads((tmp_path / "inprocess" / "results.json").read_text())
     assert [got["broadcasts"][str(i)] for i in range(1, 7)] == [1 + k for k in ref]  # and the initial broadcast, t_0^i = 0
     assert got["objective"] == "directed consensus" and got["complete"]
     assert max(got["final_error"].values()) < 0.05 < min(got["initial_error"][k] for k in ("1", "2", "6"))
-    assert outs["distributed"]["broadcasts"] == got["broadcasts"]
-    assert (tmp_path / "distributed" / "events.csv").read_bytes() == (tmp_path / "inprocess" / "events.csv").read_bytes()
-    assert (tmp_path / "distributed" / "trace.csv").read_bytes() == (tmp_path / "inprocess" / "trace.csv").read_bytes()
+    # the distributed engine, one process per agent, on the first 3 s (31 of the 78 broadcasts)
+    distributed_is_inprocess(data, tmp_path, 3.0)
 
 
 def test_alpha_above_the_rate_is_warned_about_and_strict_refuses_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
