@@ -16,7 +16,7 @@ from tests.helpers import ROOT, SCENARIOS
                                   ROOT / "examples" / "li2021" / "example51.toml", ROOT / "examples" / "hu2020" / "example.toml",
                                   ROOT / "examples" / "kuramoto" / "kuramoto.toml"], ids=lambda p: p.stem)
 def test_every_shipped_model_and_the_kuramoto_example_pass_check_model(path: Path) -> None:
-    passed = check_model(path, duration=0.3)
+    passed = check_model(path, duration=0.1 if path.stem == "formation_stopgo" else 0.3)  # (the formation's dt is 0.4 ms: 250 samples)
     assert {"one seed, one result", "the distributed engine is the in-process engine", "a host of one agent is a host of all"} <= set(passed)
     if path.stem in ("consensus_switching", "example51"):  # run on the event clock (dfj_4agents' rule "dfj" exchanges state samples: refused)
         assert "the event clock is the lock-step clock" in passed

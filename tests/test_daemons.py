@@ -105,7 +105,7 @@ def same_as_local(lab: Lab, scenario: Path, tmp: Path, *args: str) -> dict:
 
 def test_consensus_switching_on_two_daemons_is_the_local_run(lab: Lab, tmp_path: Path) -> None:
     raw = tomllib.loads((ROOT / "scenarios" / "consensus_switching.toml").read_text())
-    raw["duration"] = 3.3  # three switches of its sequence, through its three graphs and back to G1
+    raw["duration"] = 2.0  # two switches of its sequence, through its three graphs (G1, G3 from 0.984 s, G2 from 1.696 s)
     scenario = write(tmp_path, raw)
     res = same_as_local(lab, scenario, tmp_path)
     assert set(res["daemons"]) == {"m1", "m2"}

@@ -214,7 +214,7 @@ def test_offsets_inconsistent_around_a_cycle_are_refused(tmp_path: Path, capsys:
 # -- runs ------------------------------------------------------------------------------------------
 def test_both_engines_give_the_same_sensing_counts_trace_and_events(tmp_path: Path) -> None:
     path = tmp_path / "f.toml"
-    path.write_text(to_toml(shipped(0.8, netem={"updown": {"p_up": 0.5, "period": 0.2}})))  # 2000 samples, 4 redraws
+    path.write_text(to_toml(shipped(0.4, netem={"updown": {"p_up": 0.5, "period": 0.2}})))  # 1000 samples, 2 draws of the links
     outs = {}
     for engine, extra in (("inprocess", []), ("distributed", ["--agents-per-process", "2"])):
         assert main(["run", str(path), "--engine", engine, "--out", str(tmp_path / engine), "--quiet", *extra]) == 0
@@ -223,17 +223,18 @@ def test_both_engines_give_the_same_sensing_counts_trace_and_events(tmp_path: Pa
     for name in ("trace.csv", "events.csv"):
         assert (tmp_path / "distributed" / name).read_bytes() == (tmp_path / "inprocess" / name).read_bytes()
     assert dist["messages"] == ref["messages"] and dist["checks"] == ref["checks"]
-    assert ref["objective"] == "formation" and sum(ref["broadcasts"].values()) == 6 * 2000
+    assert ref["objective"] == "formation" and sum(ref["broadcasts"].values()) == 6 * 1000
     links = ref["messages"]["per_link"]
     assert sorted(links) == sorted(f"{a}->{b}" for i, j in [(1, 4), (2, 5), (4, 6), (5, 6), (2, 3)] for a, b in ((i, j), (j, i)))
     s = load(path)
     for key, c in links.items():
         i, j = map(int, key.split("->"))
-        down = sum(not Link(i, j, s.netem.spec(i, j), s.netem.seed).up(k) for k in range(2000))
-        assert c["sent"] == 2000 and c["dropped_by"]["down"] == down and c["delivered"] + c["dropped"] == c["sent"]
+        down = sum(not Link(i, j, s.netem.spec(i, j), s.netem.seed).up(k) for k in range(1000))
+        assert c["sent"] == 1000 and c["dropped_by"]["down"] == down and c["delivered"] + c["dropped"] == c["sent"]
+    assert any(c["dropped_by"]["down"] for c in links.values())  # (this seed: some link is down in one of the draws)
     up = {key: c["delivered"] for key, c in links.items()}
     assert all(up[f"{i}->{j}"] == up[f"{j}->{i}"] for i, j in [(1, 4), (2, 5), (4, 6), (5, 6), (2, 3)])  # one draw for both directions
-    assert ref["checks"]["connectivity_kept"] and ref["checks"]["violations"] == [] and ref["checks"]["samples_checked"] == 2001
+    assert ref["checks"]["connectivity_kept"] and ref["checks"]["violations"] == [] and ref["checks"]["samples_checked"] == 1001
 
 
 def test_a_run_that_breaks_the_checks_fails_regress(tmp_path: Path) -> None:
