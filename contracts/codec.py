@@ -6,6 +6,7 @@ counted, never crash a process. Floats travel as IEEE doubles, so a state decode
 """
 from __future__ import annotations
 
+import struct
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -265,12 +266,24 @@ def _matrix(states: np.ndarray) -> dict[str, Any]:
     return {"w": int(states.shape[1]), "x": np.ascontiguousarray(states, dtype="<f8").tobytes()}
 
 
+SHORT_COLUMN = 32  # up to this many integers, a column is packed and unpacked by struct: the same bytes, a few us less
+
+
 def _int_bytes(column: np.ndarray) -> bytes:
     """An integer column as one little-endian int32 binary, decoded and bounded as a whole, not number
-    by number (every value of a column is an id, a sample, a sequence number or a kind: 0 <= v < 2^31)."""
-    if len(column) and not (int(column.min()) >= 0 and int(column.max()) < INT_BOUND):
-        raise ValueError(f"a column of integers from {int(column.min())} to {int(column.max())}: expected each in 0 .. 2^31 - 1")
-    return np.ascontiguousarray(column, dtype="<i4").tobytes()
+    by number (every value of a column is an id, a sample, a sequence number or a kind: 0 <= v < 2^31).
+    A short column (a round's few deliveries, the common case) goes through a list: numpy's min, max and
+    conversion cost about 4.5 us a column whatever its length, struct about 1.2 us for one value."""
+    if len(column) <= SHORT_COLUMN:
+        values = column.tolist()
+        low, high = (min(values), max(values)) if values else (0, 0)
+        packed = struct.pack(f"<{len(values)}i", *values) if 0 <= low and high < INT_BOUND else None
+    else:
+        low, high = (int(column.min()), int(column.max())) if len(column) else (0, 0)
+        packed = np.ascontiguousarray(column, dtype="<i4").tobytes() if 0 <= low and high < INT_BOUND else None
+    if packed is None:
+        raise ValueError(f"a column of integers from {low} to {high}: expected each in 0 .. 2^31 - 1")
+    return packed
 
 
 def _ints(table: dict[Any, Any], key: str, where: str, count: int | None, high: int | None = None) -> np.ndarray:
@@ -278,9 +291,14 @@ def _ints(table: dict[Any, Any], key: str, where: str, count: int | None, high: 
     value, top = table.get(key), high if high is not None else INT_BOUND
     column = None
     if isinstance(value, bytes) and len(value) % 4 == 0 and (count is None or len(value) == 4 * count):
-        column = np.frombuffer(value, dtype="<i4").astype(np.int64)  # a copy: writable, native order
-        if len(column) and not (int(column.min()) >= 0 and int(column.max()) < top):
-            column = None
+        if len(value) <= 4 * SHORT_COLUMN:  # (as _int_bytes: struct for a short column)
+            values = struct.unpack(f"<{len(value) // 4}i", value)
+            if not values or (min(values) >= 0 and max(values) < top):
+                column = np.array(values, dtype=np.int64)
+        else:
+            column = np.frombuffer(value, dtype="<i4").astype(np.int64)  # a copy: writable, native order
+            if not (int(column.min()) >= 0 and int(column.max()) < top):
+                column = None
     if column is None:
         expected = f"{count} integers" if count is not None else "integers"
         found = f"{len(value)} bytes" if isinstance(value, bytes) else f"{value!r:.60}"
