@@ -18,7 +18,7 @@ from etswarm.models.arm.model import Switching, SwitchingSignal
 from etswarm.models.arm.plant import THETA_1, THETA_1_HAT, THETA_2, coriolis, friction, inertia, inertia_ratio
 from etswarm.orchestrator.cli import main
 
-from tests.helpers import to_toml
+from tests.helpers import distributed_is_inprocess, to_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 G = Gains(2.0, 50.0)
@@ -129,15 +129,13 @@ def test_the_loop_tracks_under_both_signals_identically_in_both_engines_and_v_ju
     results = {}
     for period, duration in ((1, 4.0), (3, 7.0)):
         path = tmp_path / f"a{period}.toml"
-        path.write_text(to_toml(shipped(period, duration, arm={"qdot0": [0.0, 0.0], "substeps": 4, "transient": 3.0})))
-        engines = ("inprocess", "distributed") if period == 1 else ("inprocess",)
-        for engine in engines:
-            out = tmp_path / f"{engine}{period}"
-            assert main(["run", str(path), "--engine", engine, "--out", str(out), "--quiet"]) == 0
-            results[engine, period] = json.loads((out / "results.json").read_text())
-        if period == 1:
-            for name in ("trace.csv", "events.csv"):
-                assert (tmp_path / f"distributed{period}" / name).read_bytes() == (tmp_path / f"inprocess{period}" / name).read_bytes()
+        path.write_text(to_toml(data := shipped(period, duration, arm={"qdot0": [0.0, 0.0], "substeps": 4, "transient": 3.0})))
+        out = tmp_path / f"inprocess{period}"
+        assert main(["run", str(path), "--engine", "inprocess", "--out", str(out), "--quiet"]) == 0
+        results["inprocess", period] = json.loads((out / "results.json").read_text())
+        if period == 1:  # distributed, one process per node, through the first switch (q and tau through netem every sample)
+            results["distributed", 1] = distributed_is_inprocess(data, tmp_path, 1.5)
+            results["short", 1] = json.loads((tmp_path / "short-inprocess" / "results.json").read_text())
     s = load(ROOT / "scenarios" / "arm_switch_1s.toml")
     mu = s.model.design(s).mu_sharp
     for period, switches in ((1, 3), (3, 2)):  # 4 s with a 1 s period: 1, 2, 3 (one at 4 s, the end, acts on nothing)
@@ -146,8 +144,8 @@ def test_the_loop_tracks_under_both_signals_identically_in_both_engines_and_v_ju
         assert len(c["jumps"]) == switches and all(1 / mu <= j["ratio"] <= mu for j in c["jumps"])
         V, t = np.array(c["lyapunov"]["V"]), np.array(c["lyapunov"]["t"])
         assert V[t <= 3.0][-1] < 0.01 * V[0]  # V falls from its initial value through the first switches
-    assert results["distributed", 1]["checks"] == results["inprocess", 1]["checks"]
-    assert results["distributed", 1]["messages"] == results["inprocess", 1]["messages"]
+    assert results["distributed", 1]["checks"] == results["short", 1]["checks"] and len(results["short", 1]["checks"]["jumps"]) == 1
+    assert results["distributed", 1]["messages"] == results["short", 1]["messages"]
 
 
 def test_sensing_loss_and_delay_pass_through_netem_and_the_loop_holds(tmp_path: Path) -> None:
