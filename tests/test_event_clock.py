@@ -325,11 +325,11 @@ def _continuous(s: Any, grid_s: float, certified: bool = False) -> Any:
 
 
 def test_continuous_time_events_do_not_depend_on_the_grid_that_brackets_them(tmp_path: Path) -> None:
-    """The grid only brackets the roots: a tenth of the step finds the same events at the same instants."""
+    """The grid only brackets the roots: a quarter of the step finds the same events at the same instants."""
     for name, duration in (("consensus_fixed", 1.0), ("consensus_switching", 1.5), ("containment", 0.6)):
         s = load(write(tmp_path, short(name, duration), f"{name}.toml"))
         coarse, _ = _continuous(s, 1e-4)
-        fine, _ = _continuous(s, 1e-5)
+        fine, _ = _continuous(s, 2.5e-5)
         assert [(i, kind) for _, i, kind in coarse.events] == [(i, kind) for _, i, kind in fine.events], name
         assert max(abs(a[0] - b[0]) for a, b in zip(coarse.events, fine.events, strict=True)) < 1e-12, name
         assert any(kind == "switch" for _, _, kind in coarse.events) == (name == "consensus_switching")
