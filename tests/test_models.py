@@ -150,7 +150,9 @@ class Model(Kuramoto):
         done = etswarm(folder, "run", "kuramoto.toml", "--engine", engine, "--out", engine, "--quiet")
         assert done.returncode == 1 and words in done.stderr and "Traceback" not in done.stderr, done.stderr
         res = json.loads((folder / engine / "results.json").read_text())
-        assert res["complete"] is False and (res["samples"] == 50 if engine == "inprocess" else 45 <= res["samples"] <= 50)
+        # distributed: the record ends where the orchestrator's telemetry had got to when the process died, never
+        # past the sample that raised (the last telemetry is of that sample); beside two busy loops it was seen below 45
+        assert res["complete"] is False and (res["samples"] == 50 if engine == "inprocess" else res["samples"] <= 50)
     assert "failed: ZeroDivisionError: the model divided by zero (broken.py:8, in control)" in done.stderr
 
 
