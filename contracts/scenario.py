@@ -201,7 +201,8 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
 
     ids: dict[int, str] = {}
     agents_table = raw.get("agents")
-    followers_hint = tuple(sorted({a["id"] for a in agents_table if isinstance(a, dict) and a.get("role") == "follower"
+    default_role = None if model.needs_leader else "follower"
+    followers_hint = tuple(sorted({a["id"] for a in agents_table if isinstance(a, dict) and a.get("role", default_role) == "follower"
                                   and isinstance(a.get("id"), int)})) if isinstance(agents_table, list) else ()
     params = _model_params(model, raw, followers_hint, out)
     n = model.state_size(params) if params is not None else None
@@ -252,20 +253,23 @@ def _model_problems(model: Model, s: Scenario) -> list[Problem]:
 
 
 def _agents(raw: dict[str, Any], n: int | None, out: list[Problem], ids: dict[int, str], needs_leader: bool) -> list[AgentSpec]:
-    """The agents; `ids` gets the role of every well-formed id, even one whose x0 is wrong."""
+    """The agents; `ids` gets the role of every well-formed id, even one whose x0 is wrong. An agent is
+    its id and initial state; `role` is required only by a model with leaders (`needs_leader`): for
+    the others every agent is a follower unless it says otherwise (and the model then refuses a leader)."""
+    default_role = None if needs_leader else "follower"
     items = raw.get("agents")
     if items is None:
         return []
     if not isinstance(items, list) or not all(isinstance(a, dict) for a in items):
-        out.append(Problem("agents", items, "an array of tables ([[agents]] with id, role, x0)"))
+        out.append(Problem("agents", items, "an array of tables ([[agents]] with id and x0, and role where the model has leaders)"))
         return []
     agents: list[AgentSpec] = []
     seen: dict[int, int] = {}
     for k, item in enumerate(items):
         path = f"agents[{k}]"
-        f.check_keys(item, path, {"id", "role", "x0"}, {"id", "role", "x0"}, out)
+        f.check_keys(item, path, {"id", "role", "x0"}, {"id", "x0"} if default_role else {"id", "role", "x0"}, out)
         aid = f.integer(item, "id", path, out, default=None, minimum=0)
-        role = f.string(item, "role", path, out, default=None, choices=("leader", "follower"))
+        role = f.string(item, "role", path, out, default=default_role, choices=("leader", "follower"))
         x0 = f.vector(item["x0"], f"{path}.x0", out, length=n, name="x0") if "x0" in item else None
         if aid is not None and aid in seen:
             out.append(Problem(f"{path}.id", aid, f"a unique agent id; {aid} is already used by agents[{seen[aid]}]"))

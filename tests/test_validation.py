@@ -27,6 +27,24 @@ def test_shipped_scenarios_are_valid(capsys: pytest.CaptureFixture[str]) -> None
     assert capsys.readouterr().out.count(": ok") == len(files)
 
 
+def test_an_agent_is_its_id_and_x0_and_only_a_model_with_leaders_asks_its_role(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The arm's and the formation's files give no role (every agent of a leaderless model is one of its
+    agents); a role there is still accepted, and the consensus model, which has leaders, requires it."""
+    import tomllib
+
+    arm = tomllib.loads((SCENARIOS / "arm_switch_1s.toml").read_text())
+    assert all("role" not in a for a in arm["agents"]) and "leader_edges" not in arm["graphs"]["loop"]
+    assert main(["validate", str(SCENARIOS / "arm_switch_1s.toml"), str(SCENARIOS / "formation_stopgo.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "arm_switch_1s.toml: ok (2 agents, 1 graph, 20,000 samples of 0.001 s)" in out and "formation_stopgo.toml: ok (6 agents, " in out
+    arm["agents"][0]["role"] = "follower"
+    assert main(["validate", str(write(tmp_path, arm))]) == 0
+    capsys.readouterr()
+    data = raw()
+    del data["agents"][2]["role"]
+    assert "agents[2].role: '<missing>' -- required key is missing" in problems(tmp_path, data, capsys)
+
+
 def test_unknown_key(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     data = raw()
     data["trigger"]["sigmaa"] = 0.5

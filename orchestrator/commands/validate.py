@@ -34,6 +34,7 @@ def run(args: argparse.Namespace) -> int:
             continue
         for line in (s.model.warnings(s) if isinstance(s.model, Warns) else []):
             print(f"{path}: warning: {line}", file=sys.stderr)
-        print(f"{path}: ok ({plural(len(s.followers), 'follower')}, {plural(len(s.leaders), 'leader')}, "
-              f"{plural(len(s.graphs), 'graph')}, {s.n_samples:,} samples of {s.dt:g} s)")
+        agents = (f"{plural(len(s.followers), 'follower')}, {plural(len(s.leaders), 'leader')}" if s.model.needs_leader or s.leaders
+                  else plural(len(s.agents), "agent"))  # a model without leaders: its agents are just agents
+        print(f"{path}: ok ({agents}, {plural(len(s.graphs), 'graph')}, {s.n_samples:,} samples of {s.dt:g} s)")
     return status
