@@ -139,13 +139,13 @@ class BankAgent:
     def stale(self) -> int:
         return self.bank.stale()[self.id]
 
-    def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
+    def sense(self, sample: int, state: np.ndarray, fed_states: Mapping[AgentId, np.ndarray],
               neighbours: frozenset[AgentId], *, allow_gap: bool = False) -> list[Broadcast]:
-        key = (tuple(sorted(leader_states)), neighbours)
+        key = (tuple(sorted(fed_states)), neighbours)
         wiring = self._wirings.get(key)
         if wiring is None:
             wiring = self._wirings[key] = Wiring(key, (key[0],), (neighbours,))
-        return list(self.bank.sense(sample, {self.id: state}, leader_states, wiring, allow_gap=allow_gap))
+        return list(self.bank.sense(sample, {self.id: state}, fed_states, wiring, allow_gap=allow_gap))
 
     def receive(self, delivery: Delivery) -> bool:
         return bool(self.bank.receive([delivery]))

@@ -24,14 +24,15 @@ if TYPE_CHECKING:
 class Agent(Protocol):
     """One agent, driven once per sample in three calls (docs/semantics.md):
 
-        out = agent.sense(k, x_i, leader_states, neighbours)   # steps 2-4: the broadcasts it sends at t_k
+        out = agent.sense(k, x_i, fed_states, neighbours)   # steps 2-4: the broadcasts it sends at t_k;
+                                                           # fed_states: the true states the plant feeds it (leaders, or sensed others)
         agent.receive(delivery) for each delivery due at k     # step 5
         u = agent.control()                                    # step 6
     """
 
     stale: int  # deliveries it ignored (from a non-neighbour, or older than one applied)
 
-    def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
+    def sense(self, sample: int, state: np.ndarray, fed_states: Mapping[AgentId, np.ndarray],
               neighbours: frozenset[AgentId], *, allow_gap: bool = False) -> list[Broadcast]: ...
 
     def receive(self, delivery: Delivery) -> bool: ...

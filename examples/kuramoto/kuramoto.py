@@ -16,7 +16,7 @@ class Oscillator:
         self.id, self.omega, self.k, self.c, self.dt = i, omega, k, c, dt
         self.hat, self.seen, self.seq, self.sample, self.stale = {}, {}, 0, -1, 0
 
-    def sense(self, sample, state, leader_states, neighbours, *, allow_gap=False):
+    def sense(self, sample, state, fed_states, neighbours, *, allow_gap=False):
         for j in self.hat:  # the model of every phase held: theta_hat' = omega
             self.hat[j] += self.omega * self.dt * (sample - self.sample)
         self.sample, self.theta, self.neighbours = sample, float(state[0]), neighbours

@@ -103,7 +103,7 @@ class ArmNode:
         self._newest = Newest()
         self.stale = 0
 
-    def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
+    def sense(self, sample: int, state: np.ndarray, fed_states: Mapping[AgentId, np.ndarray],
               neighbours: frozenset[AgentId], *, allow_gap: bool = False) -> list[Broadcast]:
         consecutive(self.id, sample, self.sample, allow_gap)
         self.sample = sample
@@ -147,7 +147,7 @@ class ControllerAgent:
         """What never changes (gains, estimates, the switching signal): the event clock's saved copies share it."""
         return (self.g, self.estimates, self.sigma, self.filter.g, self.filter.rate)
 
-    def sense(self, sample: int, state: np.ndarray, leader_states: Mapping[AgentId, np.ndarray],
+    def sense(self, sample: int, state: np.ndarray, fed_states: Mapping[AgentId, np.ndarray],
               neighbours: frozenset[AgentId], *, allow_gap: bool = False) -> list[Broadcast]:
         gap = consecutive(self.id, sample, self.sample, allow_gap)
         if self.sample >= 0:  # the filter over the sample that ended, with the error it used
