@@ -13,11 +13,11 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from etswarm.contracts.capabilities import LimitsEventClock, RunsAhead, Senses
+from etswarm.contracts.errors import Problem
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.topology import AgentId, Graph
 
 if TYPE_CHECKING:
-    from etswarm.contracts.errors import Problem
     from etswarm.contracts.scenario import Scenario
 
 
@@ -158,6 +158,15 @@ def event_clock_problem(s: Scenario) -> str | None:
     if s.netem.crashes:
         return "netem.faults has a scripted crash: the event clock does not visit every sample, so it cannot crash at one; use --clock virtual"
     return None
+
+
+def leaderless_problems(s: Scenario, what: str) -> list[Problem]:
+    """What a model without leaders refuses (its problems() calls this): an agent with role = "leader"
+    (the plant would carry it as an exogenous state no agent reads) and leader edges, `what` naming the model."""
+    out = [Problem("agents", list(s.leaders), f'no agent with role = "leader": {what} has none (leave role out)')] if s.leaders else []
+    out += [Problem(f"graphs.{name}.leader_edges", sorted(g.leader_edges), f"none: {what} has no leader")
+            for name, g in s.graphs.items() if g.leader_edges]
+    return out
 
 
 MODEL_CALLS = ("parse", "state_size", "problems", "design", "agent_configs", "agents", "plant", "metric", "describe")

@@ -210,7 +210,8 @@ def parse(raw: dict[str, Any], source: str = "<scenario>", *, check: bool = True
     if any(p.expected.startswith("a unique agent id") for p in out):  # what refers to agents would only echo it
         raise ScenarioError([p for p in out if not p.path.startswith(tuple(model.tables))], source)
     followers = sorted(i for i, role in ids.items() if role == "follower")
-    graphs = _graphs(raw, ids, out, directed=isinstance(model, TakesDirectedGraphs) and bool(model.directed_graphs), model_name=model.name)
+    graphs = _graphs(raw, ids, out, directed=isinstance(model, TakesDirectedGraphs) and bool(model.directed_graphs), model_name=model.name,
+                     needs_leader=model.needs_leader)
     topology, topo_spec = _topology(raw, graphs, dt, n_samples, seed or 0, out)
     record = f.table(raw, "record", "", out, required=False) or {}
     f.check_keys(record, "record", {"every"}, set(), out)
@@ -301,7 +302,7 @@ def _pairs(value: Any, path: str, out: list[Problem]) -> list[tuple[int, int]] |
 
 
 def _graphs(raw: dict[str, Any], ids: dict[int, str], out: list[Problem], *, directed: bool = False,
-            model_name: str = "") -> dict[str, Graph]:
+            model_name: str = "", needs_leader: bool = True) -> dict[str, Graph]:
     table = f.table(raw, "graphs", "", out, required=True)
     if table is None:
         return {}
@@ -329,7 +330,9 @@ def _graphs(raw: dict[str, Any], ids: dict[int, str], out: list[Problem], *, dir
                     out.append(Problem(f"{path}.edges[{k}]", [i, j], f"an edge between known agents; {end} is not an agent id"))
                     bad = True
                 elif ids[end] != "follower":
-                    out.append(Problem(f"{path}.edges[{k}]", [i, j], f"edges join followers; {end} is a leader (put it in leader_edges as [leader, follower])"))
+                    fix = ("put it in leader_edges as [leader, follower]" if needs_leader
+                           else f"model {model_name!r} needs no leader: leave its role out")
+                    out.append(Problem(f"{path}.edges[{k}]", [i, j], f"edges join followers; {end} is a leader ({fix})"))
                     bad = True
             if i == j:
                 out.append(Problem(f"{path}.edges[{k}]", [i, j], "an edge between two different agents"))
@@ -340,7 +343,8 @@ def _graphs(raw: dict[str, Any], ids: dict[int, str], out: list[Problem], *, dir
             where = f"{path}.arcs[{k}]"
             if any(end not in ids or ids[end] != "follower" for end in (i, j)):
                 end = next(e for e in (i, j) if e not in ids or ids[e] != "follower")
-                out.append(Problem(where, [i, j], f"an arc [from, to] between followers; {end} is {_role(ids, end)}"))
+                fix = f" (model {model_name!r} needs no leader: leave its role out)" if ids.get(end) == "leader" and not needs_leader else ""
+                out.append(Problem(where, [i, j], f"an arc [from, to] between followers; {end} is {_role(ids, end)}{fix}"))
                 bad = True
             elif i == j:
                 out.append(Problem(where, [i, j], "an arc between two different agents"))

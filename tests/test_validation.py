@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 from etswarm.orchestrator.cli import main
 
-from tests.helpers import SCENARIOS, raw, small, write
+from tests.helpers import ROOT, SCENARIOS, raw, small, write
 
 
 def problems(tmp_path: Path, data: dict[str, Any], capsys: pytest.CaptureFixture[str]) -> list[str]:
@@ -43,6 +43,26 @@ def test_an_agent_is_its_id_and_x0_and_only_a_model_with_leaders_asks_its_role(t
     data = raw()
     del data["agents"][2]["role"]
     assert "agents[2].role: '<missing>' -- required key is missing" in problems(tmp_path, data, capsys)
+
+
+@pytest.mark.parametrize("file, model", [("examples/dfj/dfj_4agents.toml", "average consensus"),
+                                         ("examples/yang2016/example.toml", "leaderless consensus"),
+                                         ("scenarios/formation_stopgo.toml", "formation_stopgo")])
+def test_a_leaderless_model_refuses_a_leader_even_one_no_edge_reaches(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                                     file: str, model: str) -> None:
+    """A leader no edge touches would be an exogenous state in the plant that no agent reads: refused by
+    name; one in an edge is told to leave its role out, not to add the leader edges the model refuses."""
+    import tomllib
+
+    data = tomllib.loads((ROOT / file).read_text())
+    last = max(a["id"] for a in data["agents"])
+    data["agents"].append({"id": last + 1, "role": "leader", "x0": data["agents"][0]["x0"]})
+    lines = problems(tmp_path, data, capsys)
+    assert f'agents: [{last + 1}] -- no agent with role = "leader": {model} has none (leave role out)' in lines, lines
+    data["agents"][0]["role"] = "leader"
+    first = data["agents"][0]["id"]
+    assert any(f"is a leader (model {data.get('model')!r} needs no leader: leave its role out)" in line and f" {first} " in line
+               for line in problems(tmp_path, data, capsys))
 
 
 def test_unknown_key(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -157,7 +157,7 @@ class ArmSwitched:
         p: ArmParams = s.params
         out: list[Problem] = []
         if sorted(s.followers) != [ARM, CONTROLLER] or s.leaders:
-            out.append(Problem("agents", [a.id for a in s.agents], "two followers: 1 (the arm's node, x0 = q(0)) and 2 (the controller, "
+            out.append(Problem("agents", [a.id for a in s.agents], "two agents, no leader: 1 (the arm's node, x0 = q(0)) and 2 (the controller, "
                                "x0 = the torque held before the first command)"))
             return out
         if len(s.graphs) != 1 or {tuple(sorted(e)) for e in next(iter(s.graphs.values())).edges} != {(1, 2)}:

@@ -24,6 +24,7 @@ from etswarm.agent.bank import BankAgent
 from etswarm.contracts.conditions import Condition, strict_problems
 from etswarm.contracts.conditions import warnings as condition_warnings
 from etswarm.contracts.errors import Problem
+from etswarm.contracts.model import leaderless_problems
 from etswarm.contracts.topology import AgentId, Graph
 from etswarm.models.average.exchange import DfjRule, ExchangeBank, MengChenRule, exchanges_samples
 from etswarm.models.average.held_rules import DfjHeldRule, SelfTriggeredHeldRule
@@ -91,10 +92,8 @@ class AverageConsensus:
         return None
 
     def problems(self, s: Scenario) -> list[Problem]:
-        out = []
+        out = leaderless_problems(s, "average consensus")
         for name, g in s.graphs.items():
-            if g.leader_edges:
-                out.append(Problem(f"graphs.{name}.leader_edges", sorted(g.leader_edges), "none: average consensus has no leader"))
             alone = [i for i in s.followers if not g.neighbours(i)]
             if alone:
                 out.append(Problem(f"graphs.{name}.edges", sorted(alone), "an edge for every agent (these have no neighbour)"))

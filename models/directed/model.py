@@ -25,6 +25,7 @@ from etswarm.contracts import fields as f
 from etswarm.contracts.conditions import Condition, strict_problems
 from etswarm.contracts.conditions import warnings as condition_warnings
 from etswarm.contracts.errors import Problem
+from etswarm.contracts.model import leaderless_problems
 from etswarm.contracts.rows import Scalars, take_rows
 from etswarm.contracts.sampling import row_norms, zoh
 from etswarm.contracts.topology import AgentId, Graph
@@ -149,14 +150,12 @@ class DirectedConsensus(LinearParts):
         return int(params.A.shape[0]) if params is not None else None
 
     def problems(self, s: Scenario) -> list[Problem]:
-        out = []
+        out = leaderless_problems(s, "leaderless consensus")
         if len(s.graphs) != 1:
             out.append(Problem("graphs", sorted(s.graphs), "one graph: the consensus value (the w-weighted mean) and the "
                                                            "rules' conditions are the fixed graph's"))
             return out
         name, g = next(iter(s.graphs.items()))
-        if g.leader_edges:
-            out.append(Problem(f"graphs.{name}.leader_edges", sorted(g.leader_edges), "none: leaderless consensus has no leader"))
         design = self.design(s) if not out else None
         if design is not None and design.weights is None:
             out.append(Problem(f"graphs.{name}", sorted(g.pairs()), "a directed spanning tree (some agent every other hears through "

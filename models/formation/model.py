@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from etswarm.contracts import fields as f
 from etswarm.contracts.errors import Problem
+from etswarm.contracts.model import leaderless_problems
 from etswarm.contracts.topology import AgentId, Graph
 from etswarm.models.formation.bank import PUBLISH, FormationBank, StopGoAgent
 from etswarm.models.formation.navigation import NavigationGains
@@ -141,15 +142,11 @@ class FormationStopGo:
     def problems(self, s: Scenario) -> list[Problem]:
         p: FormationParams = s.params
         g = p.gains
-        out: list[Problem] = []
-        if s.leaders:
-            out.append(Problem("agents", [a for a in s.leaders], "followers only: formation_stopgo has no leader"))
+        out: list[Problem] = leaderless_problems(s, "formation_stopgo")
         if len(s.graphs) != 1:
             out.append(Problem("graphs", sorted(s.graphs), "one graph: its edges are the formation pairs (a fixed formation graph)"))
             return out
         name, graph = next(iter(s.graphs.items()))
-        if graph.leader_edges:
-            out.append(Problem(f"graphs.{name}.leader_edges", sorted(graph.leader_edges), "none: formation_stopgo has no leader"))
         edges = {tuple(sorted(e)) for e in graph.edges}
         given = {tuple(sorted(pair)) for pair in p.offsets}
         for i, j in sorted(edges - given):
