@@ -22,7 +22,7 @@ class Index(dict[AgentId, int]):
 
     def __init__(self, ids: tuple[AgentId, ...]) -> None:
         super().__init__((i, r) for r, i in enumerate(ids))
-        self.selections: dict[tuple[AgentId, ...], tuple[np.ndarray, Index]] = {}
+        self.selections: dict[tuple[AgentId, ...], tuple[np.ndarray, Index, np.ndarray | slice]] = {}
         self._lookup: np.ndarray | None = None  # agent id -> row (-1: not here), made when first asked for
 
     def rows_of(self, ids: Sequence[AgentId]) -> np.ndarray | None:
@@ -34,12 +34,21 @@ class Index(dict[AgentId, int]):
 
     def select(self, ids: tuple[AgentId, ...]) -> tuple[np.ndarray, Index]:
         """(the rows of `ids`, the Index of a matrix made of those rows)"""
+        rows, index, _ = self.selection(ids)
+        return rows, index
+
+    def selection(self, ids: tuple[AgentId, ...]) -> tuple[np.ndarray, Index, np.ndarray | slice]:
+        """`select`'s rows and Index, and the rows as a slice when they are consecutive (a view of the
+        matrix in a tenth of the time a copy of a few rows takes), else the rows again."""
         found = self.selections.get(ids)
         if found is None:
             if len(self.selections) >= 64:
                 self.selections.clear()
             rows = np.fromiter((self[i] for i in ids), dtype=np.intp, count=len(ids))
-            found = self.selections[ids] = (rows, Index(ids))
+            window: np.ndarray | slice = rows
+            if len(rows) and int(rows[-1]) - int(rows[0]) == len(rows) - 1 and bool(np.all(np.diff(rows) == 1)):
+                window = slice(int(rows[0]), int(rows[-1]) + 1)
+            found = self.selections[ids] = (rows, Index(ids), window)
         return found
 
 
@@ -104,8 +113,8 @@ class Rows(Mapping[AgentId, np.ndarray]):
         """The rows of these agents (one indexing; the same object when they are all of them)."""
         if ids == self.ids:
             return self
-        rows, index = self.index.select(ids)
-        return Rows(ids, self.matrix[rows], index)
+        _, index, window = self.index.selection(ids)
+        return Rows(ids, self.matrix[window], index)  # (a view when the rows are consecutive: a Rows is never written into)
 
 
 SMALL = 8  # agents up to which the codec sends vectors as a map of lists (cheaper to encode and decode than one matrix)

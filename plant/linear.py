@@ -32,7 +32,9 @@ class LinearPlant:
         self.ids = tuple(sorted(initial))
         self.row = Index(self.ids)
         self._follower_ids = tuple(i for i in self.ids if i in self.followers)
-        self._follower_rows = np.array([self.row[i] for i in self._follower_ids], dtype=np.intp)
+        self._follower_rows: np.ndarray | slice = np.array([self.row[i] for i in self._follower_ids], dtype=np.intp)
+        if len(self._follower_ids):  # their rows as a slice when consecutive (leaders first, or last): one add in place
+            _, _, self._follower_rows = self.row.selection(self._follower_ids)
         self._X = np.array([np.asarray(initial[i], dtype=float) for i in self.ids], dtype=float).reshape(len(self.ids), A.shape[0])
         self._X.flags.writeable = False
         self.sample = 0
@@ -53,7 +55,7 @@ class LinearPlant:
         if not (isinstance(inputs, Rows) and inputs.ids == self._follower_ids):
             require_inputs(self.followers, inputs, self.sample)
         X = apply_rows(self._X, self.Ad)
-        if len(self._follower_rows):
+        if self._follower_ids:
             if isinstance(inputs, Rows) and inputs.matrix.shape[1] == self.m:
                 U = take_rows(inputs, self._follower_ids)
             else:

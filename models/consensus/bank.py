@@ -97,12 +97,12 @@ class FollowerBank:
         self._fed_ids: tuple[AgentId, ...] = ()
         self._fed_columns: list[tuple[np.ndarray, np.ndarray | None]] = []  # per column d: (row in `fed`, who has a d-th; None: all)
         self._neighbour_columns: list[tuple[np.ndarray, np.ndarray]] = []  # per column d: (slot, agent has a d-th)
-        self._masks: list[np.ndarray | None] = []  # z_hat's per column d: who has a d-th neighbour heard from (None: every agent)
-        self._masks_of: np.ndarray | None = None  # the `have` and the columns those masks are of
-        self._masks_for: list[tuple[np.ndarray, np.ndarray]] | None = None
-        self._gathered = self._gathered_fed = np.zeros(0, dtype=np.intp)  # every column's slots (rows of `fed`) end to end
-        self._gathered_for: list[tuple[np.ndarray, np.ndarray]] | None = None  # the columns they are of
-        self._gathered_fed_for: list[tuple[np.ndarray, np.ndarray | None]] | None = None
+        # z_hat's terms (_z_of): per column d and agent, the row of [H; fed; a zero row] it takes (the zero row
+        # where the agent has no d-th term), whether any is absent, and the columns and `have` they are of
+        self._terms: tuple[np.ndarray, np.ndarray | None] = (np.zeros((0, count), dtype=np.intp), None)
+        self._terms_of: tuple[Any, ...] | None = None
+        self._zero_row = np.zeros((1, n))
+        self._zero_row.flags.writeable = False
 
     def shared_parts(self) -> tuple[Any, ...]:
         return (self.K, self.phi)
@@ -141,7 +141,7 @@ class FollowerBank:
         who = fired if switched is self._none else switched | fired
         if beat is not None:
             who = who | beat
-        if not who.any():
+        if not np.count_nonzero(who):  # (a third of ndarray.any's time on a few agents)
             return []
         kinds = np.where(switched, KIND_INDEX["switch"], KIND_INDEX["trigger"]).astype(np.int8)
         if beat is not None:
@@ -321,41 +321,46 @@ class FollowerBank:
 
     def _z_of(self, agents: np.ndarray | None) -> np.ndarray:
         """z_hat of the agents at these rows of the bank (None: all), each row's arithmetic the same
-        whichever rows are asked for."""
-        H, have = self.H, self.have
-        if self._masks_of is not have or self._masks_for is not self._neighbour_columns:  # per column: who adds a term (None: all)
-            heard = [has & have[slots] for slots, has in self._neighbour_columns]
-            self._masks = [None if m.all() else m[:, None] for m in heard]
-            self._masks_of, self._masks_for = have, self._neighbour_columns
-        if agents is None:
-            own = H[: len(self.ids)]
-            if self._gathered_for is not self._neighbour_columns or self._gathered_fed_for is not self._fed_columns:
-                self._gathered = _gather([slots for slots, _ in self._neighbour_columns])
-                self._gathered_fed = _gather([rows for rows, _ in self._fed_columns])
-                self._gathered_for, self._gathered_fed_for = self._neighbour_columns, self._fed_columns
-            slots, rows = self._gathered, self._gathered_fed
-            masks = self._masks
-            fed_masks = [mask for _, mask in self._fed_columns]
-        else:
-            own = H.take(agents, axis=0)
-            slots = _gather([column.take(agents) for column, _ in self._neighbour_columns])
-            rows = _gather([column.take(agents) for column, _ in self._fed_columns])
-            masks = [None if mask is None else mask.take(agents, axis=0) for mask in self._masks]
-            fed_masks = [None if mask is None else mask.take(agents, axis=0) for _, mask in self._fed_columns]
+        whichever rows are asked for.
+
+        Every term x_j - x_hat_i is taken in one take from [H; fed] and one subtract, then the terms are
+        added column by column into zeros: the same operations in the same order, hence the same bits,
+        as z = z + (x_j - x_hat_i) for each j in turn. Where an agent has no d-th term its column holds
+        +0.0 (the zero row, not subtracted), and z + 0.0 is z: z starts at +0.0 and a sum is -0.0 only
+        when both of its terms are, so z is never -0.0."""
+        rows, present = self._term_rows()
+        n = self.H.shape[1]
+        own = self.H[: len(self.ids)] if agents is None else self.H.take(agents, axis=0)
         z = np.zeros(own.shape)
-        # every column's terms x_j - x_hat_i in one take and one subtract, then added column by column: the same
-        # operations in the same order, hence the same bits, as z = z + (x_j - x_hat_i) for each j in turn
-        for source, gathered, column_masks in ((H, slots, masks), (self.fed, rows, fed_masks)):
-            if not column_masks:
-                continue
-            terms = source.take(gathered, axis=0).reshape(len(column_masks), len(own), own.shape[1])
+        if not len(rows):
+            return z
+        if agents is not None:
+            rows = rows[:, agents]
+            present = None if present is None else present[:, agents]
+        terms = np.concatenate((self.H, self.fed, self._zero_row)).take(rows.ravel(), axis=0).reshape(len(rows), len(own), n)
+        if present is None:
             np.subtract(terms, own, out=terms)
-            for term, mask in zip(terms, column_masks, strict=True):
-                if mask is None:
-                    np.add(z, term, out=z)
-                else:
-                    np.add(z, term, out=z, where=mask)
+        else:
+            np.subtract(terms, own, out=terms, where=present)
+        for term in terms:
+            np.add(z, term, out=z)
         return z
+
+    def _term_rows(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """Per column d (neighbours' in ascending id, then the fed leaders') and agent, the row of
+        [H; fed; zero row] its d-th term takes, and where it has one (None: every agent has every term).
+        A neighbour whose first broadcast has not arrived yet (only under network delay) has none."""
+        key = (self._neighbour_columns, self._fed_columns, self.have, len(self.H))
+        if self._terms_of is not None and all(a is b for a, b in zip(key[:3], self._terms_of[:3], strict=True)) and key[3] == self._terms_of[3]:
+            return self._terms
+        zero = len(self.H) + len(self._fed_ids)
+        columns = [np.where(has & self.have[slots], slots, zero) for slots, has in self._neighbour_columns]
+        columns += [len(self.H) + rows if mask is None else np.where(mask[:, 0], len(self.H) + rows, zero) for rows, mask in self._fed_columns]
+        rows = np.array(columns, dtype=np.intp).reshape(len(columns), len(self.ids))
+        absent = rows == zero
+        self._terms = (rows, ~absent[:, :, None] if absent.any() else None)
+        self._terms_of = key
+        return self._terms
 
     def control(self, only: Collection[AgentId] | None = None) -> Mapping[AgentId, np.ndarray]:
         """u_i = K z_hat_i (4-7), (4-43), (5-4) of every agent (or of `only` those of them here); the
@@ -383,11 +388,6 @@ class FollowerBank:
         held = {agent: self.H[a]} if self.sample >= 0 else {}
         held.update({j: self.H[slot] for (b, j), slot in self.slot.items() if b == a and self.have[slot]})
         return held
-
-
-def _gather(columns: list[np.ndarray]) -> np.ndarray:
-    """Index columns end to end, for one take of all of them."""
-    return np.concatenate(columns) if len(columns) > 1 else columns[0] if columns else np.zeros(0, dtype=np.intp)
 
 
 def _columns(rows: list[list[int]]) -> list[tuple[np.ndarray, np.ndarray]]:
