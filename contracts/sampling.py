@@ -72,9 +72,11 @@ def apply_rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:
     broadcast multiply and then the same sums in the same order, and many rows are computed an output
     column at a time on contiguous copies of the input columns: the same bits again, in fewer calls or
     on faster memory."""
-    if X.ndim != 2 or M.ndim != 2 or X.shape[1] != M.shape[1]:  # (broadcasting would silently compute something else)
+    xs, ms = X.shape, M.shape
+    if len(xs) != 2 or len(ms) != 2 or xs[1] != ms[1]:  # (broadcasting would silently compute something else)
         raise ValueError(f"apply_rows: rows of length {M.shape[-1]} expected, found an array of shape {X.shape}")
-    if X.shape[0] == 1 and M.size <= SMALL_PRODUCT and X.shape[1] >= 1:
+    rows, width = xs
+    if rows == 1 and M.size <= SMALL_PRODUCT and width >= 1:
         x = X[0].tolist()
         out_row = []
         for row in M.tolist():
@@ -83,15 +85,15 @@ def apply_rows(X: np.ndarray, M: np.ndarray) -> np.ndarray:
                 acc = acc + x[j] * row[j]
             out_row.append(acc)
         return np.array([out_row], dtype=float).reshape(1, M.shape[0])
-    if X.shape[0] <= FEW_ROWS:  # every product in one call, then summed over j in ascending order
+    if rows <= FEW_ROWS:  # every product in one call, then summed over j in ascending order
         products = X[:, :, None] * M.T  # products[r, j, i] = x_rj m_ij
-        out = products[:, 0]
-        if M.shape[1] > 1:
-            out = out + products[:, 1]
-            for j in range(2, M.shape[1]):
-                np.add(out, products[:, j], out=out)
+        if width == 1:
+            return products[:, 0]
+        out = products[:, 0] + products[:, 1]
+        for j in range(2, width):
+            np.add(out, products[:, j], out=out)
         return out
-    if X.shape[0] >= MANY_ROWS * M.shape[0]:  # one output column at a time, on contiguous input columns
+    if rows >= MANY_ROWS * ms[0]:  # one output column at a time, on contiguous input columns
         columns = X.T.copy()
         out = np.empty((X.shape[0], M.shape[0]))
         for i in range(M.shape[0]):

@@ -350,8 +350,8 @@ class FollowerBank:
         """Per column d (neighbours' in ascending id, then the fed leaders') and agent, the row of
         [H; fed; zero row] its d-th term takes, and where it has one (None: every agent has every term).
         A neighbour whose first broadcast has not arrived yet (only under network delay) has none."""
-        key = (self._neighbour_columns, self._fed_columns, self.have, len(self.H))
-        if self._terms_of is not None and all(a is b for a, b in zip(key[:3], self._terms_of[:3], strict=True)) and key[3] == self._terms_of[3]:
+        of = self._terms_of
+        if of is not None and of[0] is self._neighbour_columns and of[1] is self._fed_columns and of[2] is self.have and of[3] == len(self.H):
             return self._terms
         zero = len(self.H) + len(self._fed_ids)
         columns = [np.where(has & self.have[slots], slots, zero) for slots, has in self._neighbour_columns]
@@ -359,7 +359,7 @@ class FollowerBank:
         rows = np.array(columns, dtype=np.intp).reshape(len(columns), len(self.ids))
         absent = rows == zero
         self._terms = (rows, ~absent[:, :, None] if absent.any() else None)
-        self._terms_of = key
+        self._terms_of = (self._neighbour_columns, self._fed_columns, self.have, len(self.H))
         return self._terms
 
     def control(self, only: Collection[AgentId] | None = None) -> Mapping[AgentId, np.ndarray]:
