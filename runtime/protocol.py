@@ -261,9 +261,12 @@ class LockStep:
                 early[k] = sum(map(len, batches))
             deliveries = t.network.route_batches(k, batches)
             due = tuple(t.network.due_samples())
+            counts = None
             for host, mine in _per_host(t, deliveries):  # each host its deliveries with its marker: one message per host and round
-                t.bus.put(keys.routed_to(host), Routed(k, _receiver_counts(mine), due, mine), "inter_agent")
-            t.bus.put(keys.routed(), Routed(k, _receiver_counts(deliveries), due), "barrier")
+                counts = _receiver_counts(mine)
+                t.bus.put(keys.routed_to(host), Routed(k, counts, due, mine), "inter_agent")
+                counts = counts if mine is deliveries else None  # (one host had them all: the plant's counts are its)
+            t.bus.put(keys.routed(), Routed(k, counts if counts is not None else _receiver_counts(deliveries), due), "barrier")
 
     @staticmethod
     def _complete(t: NetemSide, broadcasts: dict[int, dict[str, Sequence[Broadcast]]], hosts: int) -> int | None:
@@ -296,6 +299,8 @@ class LockStep:
 
 def _per_host(t: NetemSide, deliveries: Sequence[Delivery]) -> list[tuple[str, Sequence[Delivery]]]:
     """The deliveries of a round split by the receivers' hosts, in host name order, each in the round's order."""
+    if len(t.host_names) == 1:  # (the in-process engine's one host: every delivery is its)
+        return [(t.host_names[0], deliveries if isinstance(deliveries, DeliveryColumns) else tuple(deliveries))] if len(deliveries) else []
     if isinstance(deliveries, DeliveryColumns):
         codes = t.host_codes[deliveries.receivers]
         present = sorted(set(codes.tolist()))
