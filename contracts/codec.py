@@ -274,16 +274,14 @@ def _int_bytes(column: np.ndarray) -> bytes:
     by number (every value of a column is an id, a sample, a sequence number or a kind: 0 <= v < 2^31).
     A short column (a round's few deliveries, the common case) goes through a list: numpy's min, max and
     conversion cost about 4.5 us a column whatever its length, struct about 1.2 us for one value."""
-    if len(column) <= SHORT_COLUMN:
-        values = column.tolist()
-        low, high = (min(values), max(values)) if values else (0, 0)
-        packed = struct.pack(f"<{len(values)}i", *values) if 0 <= low and high < INT_BOUND else None
+    values = column.tolist() if len(column) <= SHORT_COLUMN else None
+    if not len(column):
+        low, high = 0, 0
     else:
-        low, high = (int(column.min()), int(column.max())) if len(column) else (0, 0)
-        packed = np.ascontiguousarray(column, dtype="<i4").tobytes() if 0 <= low and high < INT_BOUND else None
-    if packed is None:
+        low, high = (min(values), max(values)) if values is not None else (int(column.min()), int(column.max()))
+    if not (0 <= low and high < INT_BOUND):
         raise ValueError(f"a column of integers from {low} to {high}: expected each in 0 .. 2^31 - 1")
-    return packed
+    return struct.pack(f"<{len(values)}i", *values) if values is not None else np.ascontiguousarray(column, dtype="<i4").tobytes()
 
 
 def _ints(table: dict[Any, Any], key: str, where: str, count: int | None, high: int | None = None) -> np.ndarray:
