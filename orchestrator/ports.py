@@ -35,7 +35,9 @@ def candidates(ephemeral: tuple[int, int]) -> list[int]:
     return [p for p in (*range(LOWEST, min(low, 65536)), *range(max(high + 1, LOWEST), 65536)) if p not in AVOID]
 
 
-def _bindable(host: str, port: int) -> bool:
+def bindable(host: str, port: int) -> bool:
+    """Whether a socket without SO_REUSEADDR can bind the port now: nothing bound or listening there, and
+    no connection of an earlier listener on it in TIME_WAIT."""
     with socket.socket() as sock:
         try:
             sock.bind((host, port))
@@ -51,7 +53,7 @@ def reserve_port(host: str = "127.0.0.1", ephemeral: tuple[int, int] | None = No
     another run's bind check can take the port meanwhile."""
     pool = candidates(ephemeral or ephemeral_range())
     for port in [*_pick.sample(pool, min(TRIES, len(pool))), 0]:  # 0: no room outside the range, the kernel's choice
-        if port and not _bindable(host, port):  # taken, or a reservation of another run
+        if port and not bindable(host, port):  # taken, or a reservation of another run
             continue
         sock = socket.socket()
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)

@@ -19,7 +19,7 @@ from typing import Any
 import pytest
 import zenoh
 from etswarm.orchestrator.cli import main
-from etswarm.orchestrator.ports import LOWEST, ephemeral_range, free_port, reserve_port
+from etswarm.orchestrator.ports import LOWEST, bindable, ephemeral_range, free_port, reserve_port
 from etswarm.runtime.zenoh_setup import LEASE_S, zenoh_config
 
 from tests.helpers import SCENARIOS, diverging, raw, small, write
@@ -471,6 +471,12 @@ def test_listening_ports_are_chosen_outside_the_ephemeral_range() -> None:
     low, high = ephemeral_range()
     ports = [free_port() for _ in range(200)]
     assert all(not low <= p <= high and p >= 1024 for p in ports) and len(set(ports)) > 100
+    # the two ports below are the only candidates of a range ending at 65533; a run of the other test worker
+    # may have listened on one of them in the last minute (its connections then in TIME_WAIT there): wait until both are free
+    deadline = time.monotonic() + 180
+    while not all(bindable("127.0.0.1", p) for p in (65534, 65535)):
+        assert time.monotonic() < deadline, "ports 65534 and 65535 stayed in use for 180 s"
+        time.sleep(0.5)
     with socket.socket() as held:  # a port something is bound to is never handed out
         held.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # an earlier test's connection on it may be in TIME_WAIT
         held.bind(("127.0.0.1", 65534))
