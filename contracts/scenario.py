@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 from etswarm.contracts import fields as f
-from etswarm.contracts.capabilities import TakesDirectedGraphs
+from etswarm.contracts.capabilities import TakesDirectedGraphs, Warns
 from etswarm.contracts.errors import Problem, ScenarioError
 from etswarm.contracts.model import MODEL_CALLS, Model
 from etswarm.contracts.netem_spec import NetemSpec, parse_netem
@@ -119,6 +119,21 @@ def _entry(name: str) -> Any:
     except Exception as exc:
         raise PluginError("model", name, f"the installed entry point {ep.value!r} could not be loaded: {type(exc).__name__}: {exc}") from None
     return obj() if isinstance(obj, type) else obj
+
+
+def warnings_of(s: Scenario) -> list[str]:
+    """What validate and run say of a valid scenario that may not do what its author meant: the common
+    tables' (a period longer than the run, which a scenario cut short keeps without harm, so it is not
+    refused) and then its model's (`Warns`: e.g. a rule outside its theorem's conditions)."""
+    out = []
+    if s.record_every > s.n_samples:
+        out.append(f"record.every = {s.record_every:,} samples is longer than the run ({s.n_samples:,}): only t = 0 and the last "
+                   "sample are recorded")
+    periods = sorted({spec.updown.period_samples for spec in (s.netem.default, *s.netem.links.values()) if spec.updown is not None})
+    if periods and periods[-1] > s.n_samples:
+        out.append(f"netem.updown.period = {periods[-1] * s.dt:g} s is longer than the run ({s.duration:g} s): each link's state "
+                   "is drawn once for the whole run")
+    return out + (list(s.model.warnings(s)) if isinstance(s.model, Warns) else [])
 
 
 MAX_SAMPLES = 2_000_000  # more only with allow_long (--allow-long): 2.5 min in-process at 13,000 samples/s, hours distributed

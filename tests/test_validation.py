@@ -65,6 +65,28 @@ def test_a_leaderless_model_refuses_a_leader_even_one_no_edge_reaches(tmp_path: 
                for line in problems(tmp_path, data, capsys))
 
 
+def test_a_period_longer_than_the_run_is_said_not_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A recording period or a link's up/down period longer than the run is kept (a scenario cut short
+    keeps its periods without harm) and said, by validate and by run; within the run, nothing is said."""
+    data = raw()
+    data["duration"] = 1.0
+    data["record"] = {"every": 10**6}
+    data["netem"] = {"updown": {"p_up": 0.5, "period": 1e12}}
+    path = write(tmp_path, data)
+    assert main(["validate", str(path)]) == 0
+    err = capsys.readouterr().err
+    assert (f"{path}: warning: record.every = 1,000,000 samples is longer than the run (1,000): only t = 0 and the last sample "
+            "are recorded") in err
+    assert f"{path}: warning: netem.updown.period = 1e+12 s is longer than the run (1 s): each link's state is drawn once" in err
+    assert main(["run", str(path), "--engine", "inprocess", "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    assert "etswarm: warning: record.every = 1,000,000 samples" in err and "etswarm: warning: netem.updown.period" in err
+    assert (tmp_path / "o" / "trace.csv").read_text().count("\n") == 3  # the header, t = 0 and t = 1 s
+    data["record"], data["netem"] = {"every": 1000}, {"updown": {"p_up": 0.5, "period": 1.0}}
+    assert main(["validate", str(write(tmp_path, data))]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
 def test_unknown_key(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     data = raw()
     data["trigger"]["sigmaa"] = 0.5

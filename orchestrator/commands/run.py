@@ -6,10 +6,9 @@ import json
 import sys
 from pathlib import Path
 
-from etswarm.contracts.capabilities import Warns
 from etswarm.contracts.errors import EXIT_INTERRUPTED, Problem, ScenarioError
 from etswarm.contracts.keys import new_run_id
-from etswarm.contracts.scenario import MAX_SAMPLES, Scenario
+from etswarm.contracts.scenario import MAX_SAMPLES, Scenario, warnings_of
 from etswarm.orchestrator.engines.execute import execute, prepare
 from etswarm.orchestrator.engines.remote import DATA_PATHS, hub_only_because
 from etswarm.orchestrator.engines.run_options import CLOCKS, DEFAULTS, ENGINES, RunOptions
@@ -101,8 +100,8 @@ def run(args: argparse.Namespace) -> int:
             raise ScenarioError([Problem("--grid", args.grid, "a positive number of seconds")])
         return main_from_run(s, args.out or Path("runs") / s.name, args.grid, opts.quiet, opts.json)
     remote_problems(opts, s)
-    if not opts.quiet and isinstance(s.model, Warns):  # e.g. a rule run outside its theorem's conditions
-        for line in s.model.warnings(s):
+    if not opts.quiet:  # e.g. a rule run outside its theorem's conditions
+        for line in warnings_of(s):
             print(f"etswarm: warning: {line}", file=sys.stderr)
     if opts.has_remote and opts.zenoh_config is None:
         print(f"etswarm: warning: remote processes join without authentication: anyone who reaches {opts.listen or 'the hub'} can "

@@ -4,9 +4,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from etswarm.contracts.capabilities import Warns
 from etswarm.contracts.errors import EXIT_BAD_INPUT, EXIT_OK, ScenarioError
-from etswarm.contracts.scenario import MAX_SAMPLES, load
+from etswarm.contracts.scenario import MAX_SAMPLES, load, warnings_of
 from etswarm.orchestrator.outputs.summary import plural
 
 
@@ -32,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
                 print(line, file=sys.stderr)
             status = EXIT_BAD_INPUT
             continue
-        for line in (s.model.warnings(s) if isinstance(s.model, Warns) else []):
+        for line in warnings_of(s):
             print(f"{path}: warning: {line}", file=sys.stderr)
         agents = (f"{plural(len(s.followers), 'follower')}, {plural(len(s.leaders), 'leader')}" if s.model.needs_leader or s.leaders
                   else plural(len(s.agents), "agent"))  # a model without leaders: its agents are just agents
