@@ -7,6 +7,7 @@ import csv
 import json
 import math
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -18,8 +19,9 @@ from typing import Any
 
 import pytest
 import zenoh
+from etswarm.orchestrator import ports as port_choice
 from etswarm.orchestrator.cli import main
-from etswarm.orchestrator.ports import LOWEST, bindable, ephemeral_range, free_port, reserve_port
+from etswarm.orchestrator.ports import AVOID, LOWEST, bindable, ephemeral_range, free_port, reserve_port
 from etswarm.runtime.zenoh_setup import LEASE_S, zenoh_config
 
 from tests.helpers import SCENARIOS, diverging, raw, small, write
@@ -465,26 +467,27 @@ def test_a_hub_port_in_use_is_a_clear_failure(tmp_path: Path, capsys: pytest.Cap
     assert "--listen: 'tcp/127.0.0.1:0' -- a Zenoh endpoint with its port" in capsys.readouterr().err
 
 
-def test_listening_ports_are_chosen_outside_the_ephemeral_range() -> None:
+def test_listening_ports_are_chosen_outside_the_ephemeral_range(monkeypatch: pytest.MonkeyPatch) -> None:
     """Outgoing connections take their source port from the ephemeral range, so a listening port
     chosen there can be taken before the process that should listen on it starts (a CI failure)."""
     low, high = ephemeral_range()
     ports = [free_port() for _ in range(200)]
     assert all(not low <= p <= high and p >= 1024 for p in ports) and len(set(ports)) > 100
-    # the two ports below are the only candidates of a range ending at 65533; a run of the other test worker
-    # may have listened on one of them in the last minute (its connections then in TIME_WAIT there): wait until both are free
-    deadline = time.monotonic() + 180
-    while not all(bindable("127.0.0.1", p) for p in (65534, 65535)):
-        assert time.monotonic() < deadline, "ports 65534 and 65535 stayed in use for 180 s"
-        time.sleep(0.5)
+    # a range that leaves exactly two candidates, P and P + 1: two ports free now, chosen here rather than
+    # fixed (a run of the other test worker may have listened on a fixed one, its connections in TIME_WAIT)
+    pick = random.Random(os.getpid())
+    first = next(p for p in (pick.randrange(LOWEST, 30000) for _ in range(1000))
+                 if not {p, p + 1} & AVOID and bindable("127.0.0.1", p) and bindable("127.0.0.1", p + 1))
+    monkeypatch.setattr(port_choice, "LOWEST", first)
+    only_two = (first + 2, 65535)  # candidates: [first, first + 2) below the range, none above it
     with socket.socket() as held:  # a port something is bound to is never handed out
-        held.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # an earlier test's connection on it may be in TIME_WAIT
-        held.bind(("127.0.0.1", 65534))
-        assert {free_port(ephemeral=(LOWEST, 65533)) for _ in range(20)} == {65535}
-    assert LOWEST <= free_port(ephemeral=(LOWEST, 65535)) <= 65535  # no room outside: the kernel's choice
-    with reserve_port(ephemeral=(LOWEST, 65533)) as held:  # a reserved port goes to nobody else, yet Zenoh listens on it
-        port, other = held.getsockname()[1], {65534: 65535, 65535: 65534}[held.getsockname()[1]]
-        assert {free_port(ephemeral=(LOWEST, 65533)) for _ in range(20)} == {other}
+        held.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        held.bind(("127.0.0.1", first))
+        assert {free_port(ephemeral=only_two) for _ in range(20)} == {first + 1}
+    assert LOWEST <= free_port(ephemeral=(first, 65535)) <= 65535  # no room outside: the kernel's choice
+    with reserve_port(ephemeral=only_two) as held:  # a reserved port goes to nobody else, yet Zenoh listens on it
+        port, other = held.getsockname()[1], {first: first + 1, first + 1: first}[held.getsockname()[1]]
+        assert {free_port(ephemeral=only_two) for _ in range(20)} == {other}
         with zenoh.open(zenoh_config("peer", listen=[f"tcp/127.0.0.1:{port}"])):
             zenoh.open(zenoh_config("client", connect=[f"tcp/127.0.0.1:{port}"])).close()  # a client opens only if it connects
 
