@@ -275,10 +275,10 @@ def _int_bytes(column: np.ndarray) -> bytes:
     A short column (a round's few deliveries, the common case) goes through a list: numpy's min, max and
     conversion cost about 4.5 us a column whatever its length, struct about 1.2 us for one value."""
     values = column.tolist() if len(column) <= SHORT_COLUMN else None
-    if not len(column):
-        low, high = 0, 0
+    if values is not None:
+        low, high = (min(values), max(values)) if values else (0, 0)
     else:
-        low, high = (min(values), max(values)) if values is not None else (int(column.min()), int(column.max()))
+        low, high = int(column.min()), int(column.max())
     if not (0 <= low and high < INT_BOUND):
         raise ValueError(f"a column of integers from {low} to {high}: expected each in 0 .. 2^31 - 1")
     return struct.pack(f"<{len(values)}i", *values) if values is not None else np.ascontiguousarray(column, dtype="<i4").tobytes()

@@ -46,7 +46,7 @@ class Index(dict[AgentId, int]):
                 self.selections.clear()
             rows = np.fromiter((self[i] for i in ids), dtype=np.intp, count=len(ids))
             window: np.ndarray | slice = rows
-            if len(rows) and int(rows[-1]) - int(rows[0]) == len(rows) - 1 and bool(np.all(np.diff(rows) == 1)):
+            if len(rows) and bool(np.all(np.diff(rows) == 1)):
                 window = slice(int(rows[0]), int(rows[-1]) + 1)
             found = self.selections[ids] = (rows, Index(ids), window)
         return found

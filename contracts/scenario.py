@@ -129,9 +129,9 @@ def warnings_of(s: Scenario) -> list[str]:
     if s.record_every > s.n_samples:
         out.append(f"record.every = {s.record_every:,} samples is longer than the run ({s.n_samples:,}): only t = 0 and the last "
                    "sample are recorded")
-    periods = sorted({spec.updown.period_samples for spec in (s.netem.default, *s.netem.links.values()) if spec.updown is not None})
-    if periods and periods[-1] > s.n_samples:
-        out.append(f"netem.updown.period = {periods[-1] * s.dt:g} s is longer than the run ({s.duration:g} s): each link's state "
+    longest = max((spec.updown.period_samples for spec in (s.netem.default, *s.netem.links.values()) if spec.updown is not None), default=0)
+    if longest > s.n_samples:
+        out.append(f"netem.updown.period = {longest * s.dt:g} s is longer than the run ({s.duration:g} s): each link's state "
                    "is drawn once for the whole run")
     return out + (list(s.model.warnings(s)) if isinstance(s.model, Warns) else [])
 

@@ -32,9 +32,7 @@ class LinearPlant:
         self.ids = tuple(sorted(initial))
         self.row = Index(self.ids)
         self._follower_ids = tuple(i for i in self.ids if i in self.followers)
-        self._follower_rows: np.ndarray | slice = np.array([self.row[i] for i in self._follower_ids], dtype=np.intp)
-        if len(self._follower_ids):  # their rows as a slice when consecutive (leaders first, or last): one add in place
-            _, _, self._follower_rows = self.row.selection(self._follower_ids)
+        _, _, self._follower_rows = self.row.selection(self._follower_ids)  # a slice when consecutive: one add in place
         self._X = np.array([np.asarray(initial[i], dtype=float) for i in self.ids], dtype=float).reshape(len(self.ids), A.shape[0])
         self._X.flags.writeable = False
         self.sample = 0

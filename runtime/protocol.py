@@ -261,11 +261,12 @@ class LockStep:
                 early[k] = sum(map(len, batches))
             deliveries = t.network.route_batches(k, batches)
             due = tuple(t.network.due_samples())
-            counts = None
+            counts = None  # the plant's: those of the one host that had them all, else counted over the round
             for host, mine in _per_host(t, deliveries):  # each host its deliveries with its marker: one message per host and round
-                counts = _receiver_counts(mine)
-                t.bus.put(keys.routed_to(host), Routed(k, counts, due, mine), "inter_agent")
-                counts = counts if mine is deliveries else None  # (one host had them all: the plant's counts are its)
+                mine_counts = _receiver_counts(mine)
+                t.bus.put(keys.routed_to(host), Routed(k, mine_counts, due, mine), "inter_agent")
+                if mine is deliveries:
+                    counts = mine_counts
             t.bus.put(keys.routed(), Routed(k, counts if counts is not None else _receiver_counts(deliveries), due), "barrier")
 
     @staticmethod

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import copy
 import json
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -30,8 +31,6 @@ def test_shipped_scenarios_are_valid(capsys: pytest.CaptureFixture[str]) -> None
 def test_an_agent_is_its_id_and_x0_and_only_a_model_with_leaders_asks_its_role(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The arm's and the formation's files give no role (every agent of a leaderless model is one of its
     agents); a role there is still accepted, and the consensus model, which has leaders, requires it."""
-    import tomllib
-
     arm = tomllib.loads((SCENARIOS / "arm_switch_1s.toml").read_text())
     assert all("role" not in a for a in arm["agents"]) and "leader_edges" not in arm["graphs"]["loop"]
     assert main(["validate", str(SCENARIOS / "arm_switch_1s.toml"), str(SCENARIOS / "formation_stopgo.toml")]) == 0
@@ -52,8 +51,6 @@ def test_a_leaderless_model_refuses_a_leader_even_one_no_edge_reaches(tmp_path: 
                                                                      file: str, model: str) -> None:
     """A leader no edge touches would be an exogenous state in the plant that no agent reads: refused by
     name; one in an edge is told to leave its role out, not to add the leader edges the model refuses."""
-    import tomllib
-
     data = tomllib.loads((ROOT / file).read_text())
     last = max(a["id"] for a in data["agents"])
     data["agents"].append({"id": last + 1, "role": "leader", "x0": data["agents"][0]["x0"]})
@@ -474,8 +471,6 @@ def test_an_arm_switching_period_below_one_sample_is_refused(tmp_path: Path, cap
 
 
 def test_every_agent_has_a_state_of_one_length_when_the_model_does_not_fix_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    import tomllib
-
     from tests.helpers import ROOT
 
     data = tomllib.loads((ROOT / "examples" / "dfj" / "dfj_4agents.toml").read_text())
@@ -484,8 +479,6 @@ def test_every_agent_has_a_state_of_one_length_when_the_model_does_not_fix_it(tm
 
 
 def test_average_consensus_needs_a_connected_graph(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    import tomllib
-
     from tests.helpers import ROOT
 
     data = tomllib.loads((ROOT / "examples" / "dfj" / "dfj_4agents.toml").read_text())
