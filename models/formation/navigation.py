@@ -47,8 +47,9 @@ def db_rows(d: np.ndarray, g: NavigationGains) -> np.ndarray:
 
 
 def B_rows(d: np.ndarray, g: NavigationGains) -> np.ndarray:
-    """Collision avoidance (after (3-8)), elementwise: 0 at contact, 1 from delta_1 on."""
-    return np.where(d > g.delta_1, 1.0, -d * d / g.delta_1**2 + 2.0 * d / g.delta_1)
+    """Collision avoidance (after (3-8)), elementwise: 0 at contact, 1 beyond delta_1 (and for an agent not
+    sensed, d = NaN: the event clock's placeholder for one that is certainly beyond it)."""
+    return np.where(d <= g.delta_1, -d * d / g.delta_1**2 + 2.0 * d / g.delta_1, 1.0)
 
 
 def dB_rows(d: np.ndarray, g: NavigationGains) -> np.ndarray:
@@ -92,7 +93,8 @@ def navigation_rows(q: np.ndarray, formation: np.ndarray, offsets: np.ndarray, i
     q (m, 2): the agents; formation (m, F, 2): where each believes its formation neighbours are, with
     offsets (m, F, 2) the c_ij and in_formation (m, F) which slots hold a neighbour (rows have F slots,
     the others padding); others (m, O, 2): every other agent and obstacle each must keep clear of
-    (B = 1 beyond delta_1, so "those within the collision region" need not be picked out), in_others
+    (only those within delta_1, "the collision region", act: beyond it a slot multiplies by 1 and adds
+    +0.0, whatever its position, and a NaN position, an agent not sensed, is beyond it), in_others
     (m, O) which slots are real. Every sum and product runs along the slots in order, so an agent's
     bits do not depend on the other rows or on the padding (a padded slot adds 0 and multiplies by 1).
     grad beta_i is the product rule of the expression before (3-11), each factor's gradient times the
@@ -102,16 +104,25 @@ def navigation_rows(q: np.ndarray, formation: np.ndarray, offsets: np.ndarray, i
     gamma = _last(np.add.accumulate(r[..., 0] * r[..., 0] + r[..., 1] * r[..., 1], axis=1), (m,))  # (3-6)
     grad_gamma = _last(np.add.accumulate(2.0 * r, axis=1), (m, 2))
     d_f, u_f = _distances(np.where(in_formation[..., None], q[:, None, :] - formation, 0.0))
-    d_o, u_o = _distances(q[:, None, :] - others)
-    factors = np.concatenate([np.where(in_formation, b_rows(d_f, g), 1.0), np.where(in_others, B_rows(d_o, g), 1.0)], axis=1)
-    grads = np.concatenate([np.where(in_formation, db_rows(d_f, g), 0.0)[..., None] * u_f,
-                            np.where(in_others, dB_rows(d_o, g), 0.0)[..., None] * u_o], axis=1)
+    V_o = q[:, None, :] - others
+    d_o = np.hypot(V_o[..., 0], V_o[..., 1])
+    near = in_others & (d_o <= g.delta_1)  # only these act: B = 1 and grad B = +0.0 exactly for the others
+    factors = np.where(in_formation, b_rows(d_f, g), 1.0)
+    grads = np.where(in_formation, db_rows(d_f, g), 0.0)[..., None] * u_f
+    acting = np.count_nonzero(near)
+    if acting:
+        u_o = np.divide(V_o, d_o[..., None], out=np.zeros_like(V_o), where=d_o[..., None] > 0)
+        factors = np.concatenate([factors, np.where(near, B_rows(d_o, g), 1.0)], axis=1)
+        grads = np.concatenate([grads, np.where(near[..., None], dB_rows(d_o, g)[..., None] * u_o, 0.0)], axis=1)
+    # (else every other slot would multiply by 1.0 and add +0.0: the same bits without them, but for one + 0.0 below)
     ones = np.ones((m, 1))
     prefix = np.multiply.accumulate(np.concatenate([ones, factors], axis=1), axis=1)  # prefix[:, h] = f_0 ... f_{h-1}
     suffix = np.multiply.accumulate(np.concatenate([ones, factors[:, ::-1]], axis=1), axis=1)[:, ::-1]  # suffix[:, h] = f_h ... f_last
     beta = prefix[:, -1]  # (3-7)
     without = prefix[:, :-1] * suffix[:, 1:]  # the product of every factor but h
     grad_beta = _last(np.add.accumulate(grads * without[..., None], axis=1), (m, 2))
+    if not acting and others.shape[1]:
+        grad_beta = grad_beta + 0.0  # what the other slots' +0.0 terms do: -0.0 becomes +0.0
     base = gamma**g.k + beta
     if (base <= 0.0).any():  # gamma = beta = 0 at once: excluded by Assumption 3.4
         raise ValueError("gamma_i and beta_i are both zero (Assumption 3.4 violated: the goal lies in a constraint region)")
