@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from etswarm.agent.bank import AgentBank, ObjectBank, Wiring
 from etswarm.agent.lookahead import AgentAhead
-from etswarm.contracts.capabilities import Banks, RunsAhead
+from etswarm.contracts.capabilities import Banks, RunsAhead, SensesNearby
 from etswarm.contracts.columns import BroadcastColumns, DeliveryColumns
 from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Broadcasts, Delivery, Inputs, InputsBatch, Sense
 from etswarm.contracts.model import Agent, fed_each, fed_ever
@@ -48,6 +48,7 @@ class AgentHost:
         self.skipped = 0  # wall clock: sensings skipped because a newer one had arrived
         self._wiring: dict[str, Wiring] = {}
         self.ahead: dict[int, AgentAhead] = {}  # the event clock's: each agent run ahead on its replica
+        self.nearby = isinstance(model, SensesNearby)  # the event clock's: its agents sense others within a radius
         self._inputs: list[Inputs] = []  # the event clock's: reports to the plant not sent yet
 
     @property
@@ -111,9 +112,14 @@ class AgentHost:
             raise TypeError(f"model {model.name!r}: the event clock needs local_plant() (contracts/capabilities.py)")
         local_plant = model.local_plant
         for i, agent in self.agents.items():
-            ids = [i, *sorted(fed_ever(self.s, i))]
-            replica = local_plant(self.s, {j: states[j] for j in ids}, i)
-            self.ahead[i] = AgentAhead(agent, replica, i, self._wiring_of(i))
+            fed = sorted(fed_ever(self.s, i))
+            if self.nearby:  # (SensesNearby: a replica of its own; it senses the others' true states at 0 as sent)
+                replica = local_plant(self.s, {i: states[i]}, i)
+                self.ahead[i] = AgentAhead(agent, replica, i, self._wiring_of(i), nearby=True)
+                self.ahead[i].sense_with(0, {j: states[j] for j in fed})
+            else:
+                replica = local_plant(self.s, {j: states[j] for j in (i, *fed)}, i)
+                self.ahead[i] = AgentAhead(agent, replica, i, self._wiring_of(i))
             self.ahead[i].start()
 
     def _wiring_of(self, i: int) -> Callable[[int], tuple[tuple[int, ...], frozenset[int]]]:
@@ -124,21 +130,36 @@ class AgentHost:
             return w.fed[a], w.neighbours[a]
         return wiring
 
-    def settle(self, k: int, deliveries: list[Delivery]) -> set[int]:
+    def settle(self, k: int, deliveries: list[Delivery], tight: tuple[int, ...] = (), sensed: dict[int, np.ndarray] | None = None) -> set[int]:
         """The end of round k: the receivers that ran past k come back to it, the deliveries are applied
-        (step 5), and every agent that broadcast or received computes u(k) and runs ahead again."""
+        (step 5), and every agent that broadcast or received computes u(k) and runs ahead again. `tight`
+        (SensesNearby): agents that may be within the radius of another at k, sensed again at k with the
+        true states `sensed` where they had NaN for one of them, and run ahead by one sample only."""
         receivers = {d.receiver for d in deliveries}
-        for i in receivers:
+        for i in sorted(receivers | set(tight)):
+            a = self.ahead[i]
+            if i in tight and sensed:
+                a.sense_with(k, sensed)
+            if a.at > k or (i in tight and a.at == k and not a.unknown_at.isdisjoint(sensed or ())):
+                a.rewind(k)
+                self.agents[i] = a.agent
+        self.apply(deliveries)
+        moved = receivers | set(tight) | {i for i, a in self.ahead.items() if a.at == k}
+        for i in sorted(moved):
+            self.ahead[i].commit()
+            self.ahead[i].run_ahead(self.n_samples, tight=i in tight)
+        return moved
+
+    def answer(self, k: int, asks: tuple[int, ...]) -> None:
+        """Netem needs the true states at sample k of agents `asks` (SensesNearby: another agent broadcast
+        close to them): each comes back to k (it ran past it) and its state there goes to netem."""
+        for i in asks:
             a = self.ahead[i]
             if a.at > k:
                 a.rewind(k)
                 self.agents[i] = a.agent
-        self.apply(deliveries)
-        moved = receivers | {i for i, a in self.ahead.items() if a.at == k}
-        for i in sorted(moved):
-            self.ahead[i].commit()
-            self.ahead[i].run_ahead(self.n_samples)
-        return moved
+        name = self.bus.name
+        self.bus.put(self.bus.keys.ahead(name), Ahead(k, name, k, (), {i: self.ahead[i].state() for i in asks}), "barrier")
 
     def report_ahead(self, after: int, moved: set[int]) -> None:
         """Where the agents stand: to netem their earliest next event with its broadcasts, to the plant
@@ -146,7 +167,8 @@ class AgentHost:
         ahead, n, keys, name = self.ahead, self.n_samples, self.bus.keys, self.bus.name
         nxt = min(a.at for a in ahead.values())
         broadcasts = tuple(b for a in ahead.values() if a.at == nxt for b in a.out)
-        self.bus.put(keys.ahead(name), Ahead(after, name, nxt, broadcasts), "barrier")
+        states = {i: a.state() for i, a in ahead.items() if a.at == nxt} if self.nearby and nxt < n else {}
+        self.bus.put(keys.ahead(name), Ahead(after, name, nxt, broadcasts, states), "barrier")
         inputs = {i: (ahead[i].committed, np.array(ahead[i].inputs, dtype=float)) for i in sorted(moved) if ahead[i].committed >= 0}
         predicted = {i: (ahead[i].at, ahead[i].state()) for i in sorted(moved) if 0 < ahead[i].at < n and ahead[i].predicts}
         self._inputs.append(Inputs(after, name, inputs, predicted))

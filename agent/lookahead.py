@@ -19,12 +19,13 @@ The object does no I/O and reads no clock.
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from etswarm.contracts.capabilities import PredictsNoState
 from etswarm.contracts.messages import Broadcast
+from etswarm.contracts.rows import Rows
 from etswarm.contracts.topology import AgentId
 
 Wiring = Callable[[int], tuple[tuple[AgentId, ...], frozenset[AgentId]]]  # sample -> (leaders fed, neighbours)
@@ -82,11 +83,18 @@ def _light(obj: Any, memo: dict[int, Any]) -> Any:
 class AgentAhead:
     """Agent `agent_id` and the replica of its dynamics, committed at `committed`, sensed up to `at`."""
 
-    def __init__(self, agent: Any, replica: Any, agent_id: AgentId, wiring: Wiring) -> None:
+    def __init__(self, agent: Any, replica: Any, agent_id: AgentId, wiring: Wiring, nearby: bool = False) -> None:
         self.agent = agent
         self.replica = replica
         self.id = agent_id
         self.wiring = wiring
+        # nearby (contracts/capabilities.py SensesNearby): the agents it is fed are not in the replica; it
+        # senses the true states it is given for one sample (`sensed` at `sensed_at`) and NaN for the others
+        self.nearby = nearby
+        self.sensed: dict[AgentId, np.ndarray] = {}
+        self.sensed_at = -1
+        self.unknown_at: set[AgentId] = set()  # the agents it was fed NaN for at `at`
+        self._unknown: dict[tuple[AgentId, ...], Rows] = {}
         self.committed = -1  # the last sample whose final input u(committed) is known
         self.at = -1  # the sample it has sensed, steps 2-4 (>= committed)
         self.out: list[Broadcast] = []  # its broadcasts at `at`
@@ -103,9 +111,31 @@ class AgentAhead:
     def _sense(self, k: int) -> list[Broadcast]:
         leaders, neighbours = self.wiring(k)
         replica = self.replica
-        out: list[Broadcast] = self.agent.sense(k, replica.state(self.id), {j: replica.state(j) for j in leaders}, neighbours)
+        if self.nearby:
+            fed = self._nearby(k, leaders)
+        else:
+            fed = {j: replica.state(j) for j in leaders}
+        out: list[Broadcast] = self.agent.sense(k, replica.state(self.id), fed, neighbours)
         self.samples_run += 1
         return out
+
+    def _nearby(self, k: int, leaders: tuple[AgentId, ...]) -> Mapping[AgentId, np.ndarray]:
+        given = self.sensed if k == self.sensed_at else {}
+        if not given:  # (most samples: every one NaN, one matrix of them kept per set of agents)
+            self.unknown_at = set(leaders)
+            unknown = self._unknown.get(leaders)
+            if unknown is None:
+                width = np.shape(self.replica.state(self.id))[0]
+                unknown = self._unknown[leaders] = Rows(leaders, np.full((len(leaders), width), np.nan))
+            return unknown
+        nan = np.full(np.shape(self.replica.state(self.id)), np.nan)
+        self.unknown_at = {j for j in leaders if j not in given}
+        return {j: given.get(j, nan) for j in leaders}
+
+    def sense_with(self, k: int, sensed: dict[AgentId, np.ndarray]) -> None:
+        """The true states of agents it may be within the radius of at sample k (`nearby`): used when it
+        senses k, now or again (`rewind`)."""
+        self.sensed, self.sensed_at = sensed, k
 
     def _save(self) -> None:
         self._saved.append((self.at, snapshot(self.agent, self._memo, self._light[0]), snapshot(self.replica, self._memo, self._light[1])))
@@ -129,30 +159,39 @@ class AgentAhead:
         self._save()
         return u
 
-    def run_ahead(self, end: int) -> None:
+    def run_ahead(self, end: int, tight: bool = False) -> None:
         """Sense the samples after `committed` until the agent broadcasts, or to its window's last sample
         (sensed, no broadcast: it reports that nothing happens before, and goes on when the run gets
         there), or up to `end` (not sensed: nothing happens before it). Leaves `at` there, its
         broadcasts in `out` and u(committed) .. u(at - 1) in `inputs`: what the plant needs to step up
-        to `at`. Where it stops changes no value, only how much a rewind can waste."""
-        self.out = self._advance(self.at + 1, end, stop=True, horizon=self.committed + self.window)
+        to `at`. Where it stops changes no value, only how much a rewind can waste. `tight`: to the next
+        sample only (it may sense another agent there, whose true state it will be given)."""
+        self.out = self._advance(self.at + 1, end, stop=True, horizon=self.committed + (1 if tight else self.window))
 
     def rewind(self, k: int) -> None:
-        """A delivery is due at k, committed < k < at: back to the last copy saved before k and sensed up
-        to k again (the same arithmetic in the same order gives the same values: no broadcast before `at`)."""
-        if not self.committed < k < self.at:
-            raise ValueError(f"agent {self.id}: rewind to sample {k} outside ({self.committed}, {self.at})")
+        """A delivery is due at k, committed < k <= at: back to the last copy saved before k and sensed up
+        to k again (the same arithmetic in the same order gives the same values: no broadcast before `at`,
+        and at `at` the same broadcasts; k = at senses k again, with the states `sense_with` gave it)."""
+        if not self.committed < k <= self.at:
+            raise ValueError(f"agent {self.id}: rewind to sample {k} outside ({self.committed}, {self.at}]")
+        if self.committed < 0:
+            raise ValueError(f"agent {self.id}: no rewind to sample {k} before its first commit")
+        was_at, was_out = self.at, self.out
         while self._saved[-1][0] >= k:
             self._saved.pop()
-        s, self.agent, self.replica = self._saved.pop()
+        s, agent, replica = self._saved[-1]  # (kept: the same sample may be sensed again, `sense_with`)
+        self.agent, self.replica = snapshot(agent, self._memo, self._light[0]), snapshot(replica, self._memo, self._light[1])
         self.at, self.inputs = s, self.inputs[: s - self.committed + 1]
         before = self.samples_run
-        if self._advance(s + 1, k + 1, stop=False):
-            raise RuntimeError(f"agent {self.id}: broadcast at sample {k} on the rewind but at {self.at} ahead: not deterministic")
+        out = self._advance(s + 1, k + 1, stop=False, horizon=k)
+        if self.at != k or (out and k < was_at):
+            raise RuntimeError(f"agent {self.id}: broadcast at sample {self.at} on the rewind but at {was_at} ahead: not deterministic")
+        if k == was_at and not _same(out, was_out):
+            raise RuntimeError(f"agent {self.id}: other broadcasts at sample {k} when sensed again: its broadcasts depend on "
+                               "what it senses (SensesNearby needs them not to)")
         self.rewound += self.samples_run - before
         self.interrupted = True
-        self.inputs.pop()  # u(k) waits for the deliveries of k
-        self.out = []
+        self.out = out if k == was_at else []  # (u(k) waits for the deliveries of k)
 
     def _advance(self, first: int, end: int, stop: bool, horizon: int | None = None) -> list[Broadcast]:
         """Samples first .. end - 1, each a plant step with the last input and the agent's sample; stops
@@ -175,3 +214,8 @@ class AgentAhead:
     def state(self) -> np.ndarray:
         """Its own true state at `at`, as the replica has it (the plant checks it)."""
         return np.asarray(self.replica.state(self.id))
+
+
+def _same(a: list[Broadcast], b: list[Broadcast]) -> bool:
+    return len(a) == len(b) and all(x.sender == y.sender and x.seq == y.seq and x.kind == y.kind and np.array_equal(x.state, y.state)
+                                    for x, y in zip(a, b, strict=True))

@@ -32,6 +32,28 @@ class Senses(Protocol):
     def sensed(self, s: Scenario, graph: Graph, agent: AgentId) -> Any: ...
 
 
+@dataclass(frozen=True)
+class Proximity:
+    """What onboard sensing couples (a model that `SensesNearby`): agent i's computation depends on the
+    true state of a sensed agent j only at samples where ||x_i - x_j|| <= radius, and not at all beyond
+    (there it must accept NaN for x_j); between two of its broadcasts an agent's true state stays within
+    `slack` of the state it broadcast last (its first broadcast is at sample 0)."""
+
+    radius: float
+    slack: float
+
+
+@runtime_checkable
+class SensesNearby(Protocol):
+    """The event clock (runtime/event_clock.py) for agents that sense each other's true states onboard
+    (`Senses`), but only within a radius: netem keeps every agent's last broadcast state and runs in
+    step, sample by sample, only the agents that may be that close (runtime/proximity.py); the others
+    are run ahead with NaN for the agents they sense (formation_stopgo: delta_1, and `threshold` with
+    publish = "moved")."""
+
+    def proximity(self, s: Scenario) -> Proximity: ...
+
+
 @runtime_checkable
 class Exchanges(Protocol):
     """Agents that send their neighbours, besides their events, state samples (Broadcast kind "sample",

@@ -180,18 +180,27 @@ def _body(message: Message | LabMessage) -> tuple[str, dict[str, Any]]:
     if isinstance(message, Round):
         return "round", {"n": message.sample, "c": message.counts}
     if isinstance(message, Routed):
-        body = {"n": message.sample, "c": _counts_body(message.counts), "due": list(message.due)}
+        body: dict[str, Any] = {"n": message.sample, "c": _counts_body(message.counts), "due": list(message.due)}
         if len(message.deliveries):
             d = delivery_columns(message.deliveries, len(message.deliveries[0].broadcast.state))
             body["dc"] = {"r": _int_bytes(d.receivers), "s": _int_bytes(d.senders), "q": _int_bytes(d.seqs), "k": _int_bytes(d.kinds),
                           "t": _int_bytes(d.sent), "due": _int_bytes(d.due), **_matrix(d.states)}
+        if message.tight:
+            body["tight"] = list(message.tight)
+        if message.sensed:
+            body["xs"] = _vecs(message.sensed)
+        if message.asks:
+            body["asks"] = list(message.asks)
         return "routed", body
     if isinstance(message, Telemetry):
         return "telemetry", _telemetry_body(message)
     if isinstance(message, Telemetries):
         return "telemetries", {"items": [_telemetry_body(t) for t in message.items]}
     if isinstance(message, Ahead):
-        return "ahead", {"a": message.after, "h": message.host, "next": message.next, "b": [_broadcast_body(b) for b in message.broadcasts]}
+        ahead: dict[str, Any] = {"a": message.after, "h": message.host, "next": message.next, "b": [_broadcast_body(b) for b in message.broadcasts]}
+        if message.states:
+            ahead["x"] = _vecs(message.states)
+        return "ahead", ahead
     if isinstance(message, InputsBatch):
         return "inputs_batch", {"h": message.host, "items": [_inputs_body(m) for m in message.items]}
     if isinstance(message, Advances):
@@ -259,7 +268,7 @@ def _ahead(m: dict[Any, Any]) -> Ahead:
     broadcasts = m.get("b")
     if not isinstance(broadcasts, list) or not all(isinstance(b, dict) for b in broadcasts):
         raise DecodeError(f"field 'b': expected a list of broadcasts, found {broadcasts!r:.60}")
-    return Ahead(_int(m, "a"), _str(m, "h"), _int(m, "next"), tuple(_broadcast(b) for b in broadcasts))
+    return Ahead(_int(m, "a"), _str(m, "h"), _int(m, "next"), tuple(_broadcast(b) for b in broadcasts), _vec_map(m, "x") if "x" in m else {})
 
 
 def _matrix(states: np.ndarray) -> dict[str, Any]:
@@ -364,20 +373,27 @@ def _actuate(m: dict[Any, Any]) -> Actuate:
 
 
 def _routed(m: dict[Any, Any]) -> Routed:
-    due = m.get("due")
-    if not isinstance(due, list) or not all(isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in due):
-        raise DecodeError(f"field 'due': expected a list of sample numbers, found {due!r:.60}")
+    due = _naturals(m, "due", "sample numbers", required=True)
+    tight, sensed, asks = tuple(_naturals(m, "tight", "agent ids")), _vec_map(m, "xs") if "xs" in m else {}, tuple(_naturals(m, "asks", "agent ids"))
     if "dc" in m:  # columns
         c, where = _table(m, "dc"), "field 'dc'"
         receivers = _ints(c, "r", where, None)
         n = len(receivers)
         columns = DeliveryColumns(receivers, _ints(c, "s", where, n), _ints(c, "q", where, n), _ints(c, "k", where, n, len(KINDS)).astype(np.int8),
                                   _ints(c, "t", where, n), _ints(c, "due", where, n), _states_of(c, where, n))
-        return Routed(_int(m, "n"), _counts(m, "c"), tuple(due), columns)
+        return Routed(_int(m, "n"), _counts(m, "c"), tuple(due), columns, tight, sensed, asks)
     deliveries = m.get("d", [])
     if not isinstance(deliveries, list) or not all(isinstance(d, dict) for d in deliveries):
         raise DecodeError(f"field 'd': expected a list of deliveries, found {deliveries!r:.60}")
-    return Routed(_int(m, "n"), _counts(m, "c"), tuple(due), tuple(_delivery(d) for d in deliveries))
+    return Routed(_int(m, "n"), _counts(m, "c"), tuple(due), tuple(_delivery(d) for d in deliveries), tight, sensed, asks)
+
+
+def _naturals(m: dict[Any, Any], key: str, what: str, required: bool = False) -> list[int]:
+    """A list of integers >= 0 and below the codec's bound (absent and not required: empty)."""
+    value = m.get(key) if required else m.get(key, [])
+    if not isinstance(value, list) or not all(isinstance(k, int) and not isinstance(k, bool) and 0 <= k < INT_BOUND for k in value):
+        raise DecodeError(f"field {key!r}: expected a list of {what}, found {value!r:.60}")
+    return value
 
 
 def _delivery(m: dict[Any, Any]) -> Delivery:

@@ -11,7 +11,7 @@ On the in-process bus these objects pass as they are; receivers never modify the
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from etswarm.contracts.reports import RoleReport
@@ -94,12 +94,20 @@ class Round:
 @dataclass(frozen=True, slots=True)
 class Routed:
     """Netem -> hosts and plant: how many deliveries each receiver got at sample k, and the samples at
-    which delayed deliveries are still due (the plant calls a round at those too)."""
+    which delayed deliveries are still due (the plant calls a round at those too).
+
+    On the event clock, for a model whose agents sense each other within a radius (contracts/capabilities.py
+    `SensesNearby`): `tight`, this host's agents that may be that close to another at sample k, and
+    `sensed`, the true states at k of the agents they may be that close to; `asks`, before the round's
+    marker, the agents whose true state at k netem needs first (the host answers with an Ahead)."""
 
     sample: int
     counts: dict[AgentId, int]
     due: tuple[int, ...] = ()
     deliveries: Sequence[Delivery] = ()  # one host's deliveries of the round, in one message (a tuple, or DeliveryColumns)
+    tight: tuple[AgentId, ...] = ()
+    sensed: Mapping[AgentId, np.ndarray] = field(default_factory=dict)
+    asks: tuple[AgentId, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,12 +116,15 @@ class Ahead:
     first): `next` is the earliest sample at which one of its agents broadcasts if nothing reaches it
     (the run's sample count: none before the end) and `broadcasts` what they send there. Netem hands
     them to the network only if the run gets to `next` with no delivery for them before; a later
-    report replaces them (they are counted only when routed)."""
+    report replaces them (they are counted only when routed). `states`: for a model whose agents sense
+    each other within a radius, the true states at `next` of its agents that stand there (an answer to
+    a Routed's `asks` has `next` = `after` = the asked sample and no broadcasts)."""
 
     after: int
     host: str
     next: int
     broadcasts: tuple[Broadcast, ...]
+    states: Mapping[AgentId, np.ndarray] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, slots=True)

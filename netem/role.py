@@ -11,6 +11,7 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
+from etswarm.contracts.capabilities import SensesNearby
 from etswarm.contracts.columns import BroadcastColumns
 from etswarm.contracts.events import FROM_MESSAGE_CODES, EventLog
 from etswarm.contracts.messages import Broadcast, Delivery
@@ -20,6 +21,7 @@ from etswarm.netem.network import COLUMNS_FROM, Network
 from etswarm.runtime.admission import Facts
 from etswarm.runtime.bus import Bus, Program
 from etswarm.runtime.protocol import clock_named
+from etswarm.runtime.proximity import Nearness
 
 
 class NetemRole:
@@ -37,6 +39,9 @@ class NetemRole:
         self.network = Network(self.s.topology, self.s.netem, self.clock.delays_in)
         self.seen = EventLog()  # every broadcast routed (the wall clock: received): sample, sender, kind, seq
         self.held: dict[int, dict[str, Sequence[Broadcast]]] = {}  # the virtual clock's: received, not routed yet
+        model = self.s.model  # the event clock's, for agents that sense each other within a radius
+        self.nearness = (Nearness(model.proximity(self.s), self.s.followers, model.state_size(self.s.params))
+                         if self.clock.runs_ahead and isinstance(model, SensesNearby) else None)
 
     @property
     def facts(self) -> Facts:

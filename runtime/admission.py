@@ -286,6 +286,10 @@ def _routed(msg: Routed, tail: list[str], facts: Facts) -> str | None:
     extra = set(msg.counts) - facts.followers
     if extra:
         return f"counts of agents {sorted(extra)[:8]}, not followers of the run"
+    if msg.tight or msg.asks or msg.sensed:  # the event clock's, on routed/<host>, for agents that sense each other nearby
+        wrong = _near(msg, facts.hosts.get(tail[-1], frozenset()), tail[-1], facts)
+        if wrong:
+            return wrong
     if msg.deliveries:  # the event clock's, on routed/<host>: for that host's agents, of that sample
         ids = facts.hosts.get(tail[-1], frozenset())
         fine = isinstance(msg.deliveries, DeliveryColumns) and _delivery_columns_pass(msg.deliveries, ids, msg.sample, facts)
@@ -300,10 +304,24 @@ def _routed(msg: Routed, tail: list[str], facts: Facts) -> str | None:
     return _sample(msg.sample, facts, end_allowed=True)  # (the event clock's end marker is of the sample count)
 
 
+def _near(msg: Routed, ids: frozenset[int], host: str, facts: Facts) -> str | None:
+    for what, agents in (("tight", msg.tight), ("asks", msg.asks)):
+        extra = set(agents) - ids
+        if extra or len(set(agents)) != len(agents):
+            return f"{what} {sorted(agents)[:8]}: host {host}'s agents, each once"
+    if msg.asks and (msg.tight or msg.sensed or msg.deliveries or msg.counts):
+        return "a request for states (asks) with a round's contents"
+    return _states(msg.sensed, facts.followers, facts.state_size, "sensed state")
+
+
 def _ahead(msg: Ahead, tail: list[str], facts: Facts) -> str | None:
     wrong = _owner(tail, msg.host, "host") or _sample(msg.after, facts, end_allowed=True) or _sample(msg.next, facts, end_allowed=True)
     if wrong:
         return wrong
+    if msg.states:
+        wrong = _states(msg.states, facts.hosts.get(msg.host, frozenset()), facts.state_size, "state")
+        if wrong:
+            return wrong
     return _broadcasts_of(msg.broadcasts, msg.host, facts.hosts.get(msg.host, frozenset()), msg.next, "a report", facts)
 
 

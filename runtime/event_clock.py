@@ -32,6 +32,7 @@ from typing import Any, Protocol
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Advance, Advances, Ahead, Broadcast, Delivery, Inputs, Routed, Sense
 from etswarm.runtime.bus import Bus, Program, Stopped
+from etswarm.runtime.proximity import Nearness
 
 BATCH_ROUNDS = 32  # the plant is off the critical path: what it needs goes to it every this many rounds
 
@@ -53,7 +54,8 @@ class EventHostSide(Protocol):
     ids: tuple[int, ...]
 
     def start_ahead(self, msg: Sense) -> None: ...
-    def settle(self, k: int, deliveries: list[Delivery]) -> set[int]: ...
+    def settle(self, k: int, deliveries: list[Delivery], tight: tuple[int, ...] = (), sensed: dict[int, Any] | None = None) -> set[int]: ...
+    def answer(self, k: int, asks: tuple[int, ...]) -> None: ...
     def report_ahead(self, after: int, moved: set[int]) -> None: ...
     def flush_inputs(self) -> None: ...
 
@@ -63,6 +65,7 @@ class EventNetemSide(Protocol):
     n_samples: int
     network: Any
     hosts: dict[str, list[int]]
+    nearness: Nearness | None  # SensesNearby: who may sense whom (runtime/proximity.py)
 
     def received(self, b: Broadcast) -> Broadcast: ...
 
@@ -140,7 +143,10 @@ class EventDriven:
             if k >= h.n_samples:
                 h.flush_inputs()
                 return
-            h.report_ahead(k + 1, h.settle(k, list(marker.deliveries)))
+            if marker.asks:  # (SensesNearby) netem needs these agents' true states at k before the round's marker
+                h.answer(k, marker.asks)
+                continue
+            h.report_ahead(k + 1, h.settle(k, list(marker.deliveries), marker.tight, dict(marker.sensed)))
 
     @staticmethod
     def _host_take(h: EventHostSide, topic: str, msg: Any, routed: dict[int, Routed]) -> None:
@@ -175,17 +181,52 @@ class EventDriven:
                 t.bus.put(keys.advance(), Advances((*advances, Advance(k, {}, reports))), "barrier")
                 return
             firing = {h: a.broadcasts for h, a in nexts.items() if a.next == k}
-            deliveries = t.network.route(k, [t.received(b) for h in sorted(firing) for b in firing[h]])
+            sent = [t.received(b) for h in sorted(firing) for b in firing[h]]
+            deliveries = t.network.route(k, sent)
             per_host: dict[str, list[Delivery]] = {h: [] for h in firing}
             for d in deliveries:
                 per_host.setdefault(host_of[d.receiver], []).append(d)
+            tight: dict[str, list[int]] = {}
+            sensed: dict[str, dict[int, Any]] = {}
+            if t.nearness is not None:
+                t.nearness.broadcast(sent)
+                yield from self._near(t, t.nearness, k, nexts, host_of, tight, sensed)
+                for host in tight:
+                    per_host.setdefault(host, [])
             due_after = tuple(t.network.due_samples())
             for host in sorted(per_host):  # its deliveries with the marker: one message per host and round
                 mine = per_host[host]
-                t.bus.put(keys.routed_to(host), Routed(k, dict(Counter(d.receiver for d in mine)), due_after, tuple(mine)), "inter_agent")
+                t.bus.put(keys.routed_to(host), Routed(k, dict(Counter(d.receiver for d in mine)), due_after, tuple(mine),
+                                                       tuple(tight.get(host, ())), sensed.get(host, {})),
+                          "inter_agent" if mine or host in firing else "barrier")  # (tight alone: the exchange of true states)
             advances.append(Advance(k, {h: len(b) for h, b in firing.items()}, reports))
             if len(advances) >= BATCH_ROUNDS:
                 t.bus.put(keys.advance(), Advances(tuple(advances)), "barrier")
                 advances.clear()
             waiting = set(per_host)
             after = k + 1
+
+    @staticmethod
+    def _near(t: EventNetemSide, near: Nearness, k: int, nexts: dict[str, Ahead], host_of: dict[int, str],
+              tight: dict[str, list[int]], sensed: dict[str, dict[int, Any]]) -> Program:
+        """SensesNearby: every agent that may be within the radius of another at k, by host (`tight`), and
+        the true states at k of those others (`sensed`); states not reported yet are asked for first."""
+        partners = near.partners()
+        if not partners:
+            return
+        known = {i: x for a in nexts.values() if a.next == k for i, x in a.states.items()}
+        asks: dict[str, list[int]] = {}
+        for i in sorted(set(partners) - set(known)):
+            asks.setdefault(host_of[i], []).append(i)
+        for host, ids in sorted(asks.items()):
+            t.bus.put(t.bus.keys.routed_to(host), Routed(k, {}, asks=tuple(ids)), "barrier")
+        while asks:
+            topic, msg = yield None
+            if topic != "ahead" or msg.host not in asks or msg.after != k or msg.next != k or set(msg.states) != set(asks[msg.host]):
+                raise Stopped(f"netem: expected the states at sample {k} of agents {asks}, got {topic!r} {type(msg).__name__}")
+            known.update(msg.states)
+            del asks[msg.host]
+        for i, others in sorted(partners.items()):
+            host = host_of[i]
+            tight.setdefault(host, []).append(i)
+            sensed.setdefault(host, {}).update({j: known[j] for j in others})

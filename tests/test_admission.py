@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from etswarm.contracts.keys import Keys
-from etswarm.contracts.messages import Actuate, Broadcast, Broadcasts, Control, Delivery, Report, Round, Routed, Sense, Telemetry
+from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Broadcasts, Control, Delivery, Report, Round, Routed, Sense, Telemetry
 from etswarm.contracts.reports import AgentReport, PlantReport
 from etswarm.runtime.admission import Facts, problem
 
@@ -29,6 +29,10 @@ ADMITTED = [
     ("telemetry", K.telemetry(), Telemetry(100, {i: X for i in range(4)}, 7)),
     ("report", K.report("agent", "h1"), Report("agent", "h1", AgentReport(), "tok")),
     ("control", K.control(), Control("stop", "", "tok")),
+    # the event clock's, for agents that sense each other within a radius (runtime/proximity.py)
+    ("routed", K.routed_to("h0"), Routed(10, {}, (), (), (1, 2), {2: X, 3: X})),
+    ("routed", K.routed_to("h0"), Routed(10, {}, asks=(2,))),
+    ("ahead", K.ahead("h0"), Ahead(10, "h0", 10, (), {1: X, 2: X})),
 ]
 
 REFUSED = [  # (topic, key, message, words of the reason)
@@ -55,6 +59,14 @@ REFUSED = [  # (topic, key, message, words of the reason)
     ("round", K.round(), Round(101, {}), "sample 101 outside the run's samples 0..100"),
     ("routed", K.routed(), Routed(10, {0: 1}), "not followers"),
     ("routed", K.routed(), Routed(10, {}, (10,)), "not after its sample 10"),
+    ("routed", K.routed_to("h0"), Routed(10, {}, (), (), (1, 3), {3: X}), "tight [1, 3]: host h0's agents, each once"),
+    ("routed", K.routed_to("h0"), Routed(10, {}, (), (), (1, 1), {3: X}), "each once"),
+    ("routed", K.routed_to("h1"), Routed(10, {}, asks=(2,)), "asks [2]: host h1's agents"),
+    ("routed", K.routed_to("h0"), Routed(10, {}, (), (), (1,), {3: X}, (2,)), "a request for states (asks) with a round's contents"),
+    ("routed", K.routed_to("h0"), Routed(10, {}, (), (), (1,), {0: X}), "sensed state of agent 0"),
+    ("routed", K.routed_to("h0"), Routed(10, {}, (), (), (1,), {3: np.zeros(3)}), "of size 3, expected 2"),
+    ("ahead", K.ahead("h0"), Ahead(10, "h0", 10, (), {3: X}), "state of agent 3"),
+    ("ahead", K.ahead("h0"), Ahead(10, "h0", 10, (), {1: np.zeros(1)}), "of size 1, expected 2"),
     ("telemetry", K.telemetry(), Telemetry(5, {0: X}), "expected every agent"),
     ("report", K.report("agent", "h1"), Report("plant", "plant", PlantReport(), "tok"), "a report of plant/plant on the key of agent/h1"),
     ("report", K.report("agent", "h1"), Report("agent", "h1", AgentReport(), "guess"), "without the run's capability"),

@@ -61,6 +61,29 @@ def rule(name: str, **keys: Any) -> dict[str, Any]:
     return {"trigger": {"rule": name, **keys}}
 
 
+SWAP_CLOSER = [{"id": 1, "x0": [15.0, 1.0]}, {"id": 2, "x0": [10.0, 0.5]}, {"id": 3, "x0": [4.0, -1.0]}]
+
+
+def swap(duration: float, **changes: Any) -> dict[str, Any]:
+    """Three formation agents on a path 1-2-3 whose goal puts 1 and 3 on the other sides of 2: agent 1
+    passes agent 2 within delta_1 = 5 (its collision term acts, Assumption 3.5) within the first second."""
+    data: dict[str, Any] = {
+        "name": "swap", "model": "formation_stopgo", "dt": 0.0004, "duration": duration, "seed": 2,
+        "agents": [{"id": 1, "x0": [15.25, 1.3]}, {"id": 2, "x0": [10.0, 0.5]}, {"id": 3, "x0": [4.0, -1.0]}],
+        "graphs": {"formation": {"edges": [[1, 2], [2, 3]]}}, "record": {"every": 25},
+        "formation": {"R_s": 25.0, "delta_1": 5.0, "delta_2": 5.0, "k": 0.1, "Gamma": 500.0, "obstacles": [[10.0, 8.0]],
+                      "offsets": {"1-2": [-10, 0], "2-3": [-10, 0]}},
+        "sensing": {"publish": "moved", "threshold": 0.001, "heartbeat": 97}}
+    for table, values in changes.items():
+        if isinstance(values, dict):
+            data.setdefault(table, {}).update(values)
+        else:
+            data[table] = values
+    if data["sensing"]["publish"] == "every_sample":
+        data["sensing"] = {"publish": "every_sample"}
+    return data
+
+
 CASES: dict[str, dict[str, Any]] = {
     "fixed": short("consensus_fixed", 2.0),
     "switching": short("consensus_switching", 3.5),
@@ -86,6 +109,14 @@ CASES: dict[str, dict[str, Any]] = {
     "periodic": short("consensus_fixed", 2.0, **rule("periodic", period=25)),
     "zoh": short("consensus_fixed", 2.0, **rule("zoh", c=0.05)),
     "continuous": short("consensus_fixed", 0.5, **rule("continuous")),
+    # chapter 3's formation: agents that sense each other onboard within delta_1 run in step while they may be that
+    # close (runtime/proximity.py), the others ahead; SWAP's agents 1 and 2 pass within delta_1 of each other
+    "formation, moved, agents within delta_1": swap(1.5),
+    "formation, every sample": swap(0.5, sensing={"publish": "every_sample"}, agents=SWAP_CLOSER),
+    "formation, moved, up/down links, loss, delay, duplicates": swap(1.5, netem={"updown": {"p_up": 0.7, "period": 0.5}, "loss": 0.1, "delay": 3,
+                                                                                   "duplicate": 0.2, "seed": 5},
+                                                                     sensing={"heartbeat": 100, "hold": 200}, agents=SWAP_CLOSER),
+    "formation as shipped, moved": short("formation_stopgo", 1.0, sensing={"publish": "moved", "threshold": 0.002, "heartbeat": 250}),
     # chapter 2's arm: its node run ahead on the arm's own step, the controller on a seat that predicts nothing
     "arm, event-triggered sensor": short("arm_switch_1s", 2.5, sensing={"threshold": 0.002, "heartbeat": 15}),
     "arm, every sample, lossy and late": short("arm_switch_3s", 1.5, netem={"links": {"1->2": {"loss": 0.2}, "2->1": {"delay": 2}},
@@ -104,6 +135,8 @@ def test_the_event_clock_is_the_lock_step_clock_byte_for_byte(tmp_path: Path, ca
     assert event["clock"] == "event" and event["complete"]
     assert_same(tmp_path / "lock", tmp_path / "event")
     assert lock["messages"]["broadcasts"] > 0
+    if case.startswith("formation") and "shipped" not in case:  # the agents did come within delta_1 of each other
+        assert lock["checks"]["min_agent_distance"]["value"] < CASES[case]["formation"]["delta_1"]
 
 
 def _generated(tmp_path: Path, graph: str, n: int, c: float, seed: int = 4) -> Path:
@@ -134,7 +167,8 @@ def test_the_held_dfj_rules_on_the_event_clock(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("case, seed", [("switching", 1), ("delay and loss", 2), ("duplication", 3), ("heartbeat", 4), ("delay", 5),
-                                        ("arm, event-triggered sensor", 6)])
+                                        ("arm, event-triggered sensor", 6), ("formation, moved, agents within delta_1", 7),
+                                        ("formation, moved, up/down links, loss, delay, duplicates", 8)])
 def test_the_protocol_does_not_depend_on_who_is_quicker(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, case: str, seed: int) -> None:
     """One agent per host, every message of the protocol delivered late and out of turn at random
     (order kept per publisher and key, as Zenoh keeps it): still the lock-step run."""
@@ -180,12 +214,19 @@ def test_distributed_event_clock_equals_the_lock_step_run(tmp_path: Path, name: 
     assert len(sent) <= rounds <= 1.5 * len(sent | {k + delay for k in sent if k + delay < dist["samples"]})
 
 
-def test_models_and_faults_the_event_clock_cannot_run_exactly_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["run", str(ROOT / "scenarios" / "formation_stopgo.toml"), "--engine", "inprocess", "--clock", "event",
-                 "--out", str(tmp_path / "formation"), "--quiet"]) == 2
-    err = capsys.readouterr().err
-    assert "--clock" in err and "true positions of the agents within delta_1 = 5" in err and "--clock virtual" in err
-    assert not (tmp_path / "formation" / "trace.csv").exists()
+def test_formation_agents_that_pass_close_on_the_event_clock_over_zenoh(tmp_path: Path) -> None:
+    """One agent per process: the agents that may be within delta_1 of each other run in step and get each
+    other's true states from netem, asked for where one of them had run ahead; the lock-step run's files."""
+    path = write(tmp_path, CASES["formation, moved, agents within delta_1"])
+    lock = run(path, tmp_path / "lock")
+    dist = run(path, tmp_path / "event", "--clock", "event", "--agents-per-process", "1", engine="distributed")
+    assert dist["engine"] == "distributed" and dist["clock"] == "event" and dist["decode_errors"] == 0
+    assert_same(tmp_path / "lock", tmp_path / "event")
+    assert all(p["exit_code"] == 0 for p in dist["processes"])
+    assert dist["netem_rounds"] < dist["samples"] and lock["checks"]["min_agent_distance"]["value"] < 5.0
+
+
+def test_faults_the_event_clock_cannot_run_exactly_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     crash = write(tmp_path, short("consensus_fixed", 2.0, netem={"faults": [{"kind": "crash", "agent": 2, "t": 1.0}]}))
     assert main(["run", str(crash), "--engine", "inprocess", "--clock", "event", "--out", str(tmp_path / "c"), "--quiet"]) == 2
     assert "scripted crash" in capsys.readouterr().err
@@ -258,8 +299,11 @@ def test_an_agent_run_ahead_and_rewound_is_the_agent_run_sample_by_sample() -> N
         assert np.array_equal(probe.state(), step.state())
         assert probe.agent.estimates.keys() == step.agent.estimates.keys()
         assert all(np.array_equal(probe.agent.estimates[j], step.agent.estimates[j]) for j in step.agent.estimates)
+    out = ahead.out
+    ahead.rewind(f)  # sensed again where it broadcast: the same broadcasts
+    assert ahead.at == f and [(b.seq, b.kind, b.state.tolist()) for b in ahead.out] == [(b.seq, b.kind, b.state.tolist()) for b in out]
     with pytest.raises(ValueError, match="outside"):
-        ahead.rewind(f)
+        ahead.rewind(f + 1)
 
 
 class _FiresAt:
@@ -385,3 +429,44 @@ def test_a_round_marker_with_deliveries_for_another_hosts_agent_is_refused() -> 
     assert problem("ahead", keys.ahead("h1"), Ahead(11, "h1", 10, (b,)), facts) is None
     assert "not host h0's" in str(problem("ahead", keys.ahead("h0"), Ahead(11, "h0", 10, (b,)), facts))
     assert "sample 10 in a report of sample 12" in str(problem("ahead", keys.ahead("h1"), Ahead(11, "h1", 12, (b,)), facts))
+
+
+def test_agents_may_sense_each_other_while_their_last_broadcasts_are_within_radius_and_twice_the_slack() -> None:
+    from etswarm.contracts.capabilities import Proximity
+    from etswarm.runtime.proximity import Nearness
+
+    near = Nearness(Proximity(radius=5.0, slack=0.5), [3, 1, 2], 2)
+    assert near.partners() == {1: (2, 3), 2: (1, 3), 3: (1, 2)}  # nobody heard from yet: anyone may be anywhere
+    near.broadcast([Broadcast(1, 0, 0, "initial", np.array([0.0, 0.0])), Broadcast(2, 0, 0, "initial", np.array([5.9, 0.0])),
+                    Broadcast(3, 0, 0, "initial", np.array([0.0, 6.1]))])
+    assert near.partners() == {1: (2,), 2: (1,)}  # 5.9 <= 5 + 2 * 0.5 < 6.1
+    near.broadcast([Broadcast(2, 7, 1, "trigger", np.array([20.0, 0.0]))])
+    assert near.partners() == {}
+    near.broadcast([Broadcast(3, 9, 1, "trigger", np.array([np.nan, 0.0]))])  # a diverged state: close to everyone
+    assert near.partners() == {1: (3,), 2: (3,), 3: (1, 2)}
+    with pytest.raises(ValueError, match="radius and slack >= 0"):
+        Nearness(Proximity(radius=-1.0, slack=0.0), [1], 2)
+
+
+def test_the_exchange_of_true_states_travels_checked() -> None:
+    from etswarm.contracts import codec
+    from etswarm.contracts.codec import DecodeError
+    from etswarm.contracts.messages import Ahead, Routed
+
+    x = np.array([1.5, -2.0])
+    marker = codec.decode(codec.encode(Routed(10, {}, (), (), (1, 2), {2: x, 3: 2 * x})))
+    assert isinstance(marker, Routed) and marker.tight == (1, 2) and set(marker.sensed) == {2, 3} and not marker.asks
+    assert np.array_equal(marker.sensed[3], 2 * x)
+    ask = codec.decode(codec.encode(Routed(10, {}, asks=(4,))))
+    assert isinstance(ask, Routed) and ask.asks == (4,) and not ask.tight and not ask.sensed
+    answer = codec.decode(codec.encode(Ahead(10, "h0", 10, (), {4: x})))
+    assert isinstance(answer, Ahead) and np.array_equal(answer.states[4], x) and not answer.broadcasts
+    plain = codec.encode(Routed(10, {1: 0}))  # nothing of it in the other models' markers
+    assert b"tight" not in plain and b"asks" not in plain
+    import msgpack
+
+    for field, value in (("tight", ["1"]), ("asks", [-1]), ("xs", {1: "x"})):
+        body = msgpack.unpackb(plain, strict_map_key=False)
+        body[field] = value
+        with pytest.raises(DecodeError, match=field):
+            codec.decode(msgpack.packb(body))

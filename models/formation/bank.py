@@ -41,10 +41,10 @@ INITIAL, TRIGGER, HEARTBEAT = KIND_INDEX["initial"], KIND_INDEX["trigger"], KIND
 
 class FormationBank:
     """Agents `ids`, each with its desired offsets c_ij = q_i* - q_j* to its formation neighbours
-    (`offsets[i][j]`), the point obstacles and the gains of (3-5)-(3-9). Its arrays are written in
-    place (what it heard), so a saved copy must copy them."""
+    (`offsets[i][j]`), the point obstacles and the gains of (3-5)-(3-9). It replaces its arrays, never
+    writes into one (`receive` writes into copies), so a saved copy may share them (agent/lookahead.py)."""
 
-    immutable_arrays = False
+    immutable_arrays = True
 
     def __init__(self, ids: Sequence[AgentId], offsets: Mapping[AgentId, Mapping[AgentId, Sequence[float]]],
                  obstacles: Sequence[Sequence[float]], gains: NavigationGains, *, publish: str = "every_sample",
@@ -148,7 +148,10 @@ class FormationBank:
         else:
             moved = np.hypot(q[:, 0] - self.last_sent[:, 0], q[:, 1] - self.last_sent[:, 1]) > self.threshold
             beat = ~moved & (self.sample - self.last_broadcast >= self.heartbeat) if self.heartbeat else np.zeros(m, dtype=bool)
-            who, kinds = moved | beat, np.where(moved, TRIGGER, HEARTBEAT).astype(np.int8)
+            who = moved | beat
+            if not np.count_nonzero(who):  # (most samples: nobody publishes)
+                return BroadcastColumns(self.sample, self._id_array[:0], self.seq[:0], self._trigger[:0], q[:0])
+            kinds = np.where(moved, TRIGGER, HEARTBEAT).astype(np.int8)
         self.last_sent = np.where(who[:, None], q, self.last_sent)
         self.last_broadcast = np.where(who, self.sample, self.last_broadcast)
         rows = np.flatnonzero(who)
@@ -165,6 +168,9 @@ class FormationBank:
         else:
             rows = ((d.receiver, d.broadcast.sender, d.broadcast.seq, d.due, d.broadcast.state) for d in deliveries)
         applied = 0
+        if len(deliveries):  # (copies: a saved copy of the bank shares the arrays it had)
+            self.newest, self.stale_counts = self.newest.copy(), self.stale_counts.copy()
+            self.heard, self.heard_at = self.heard.copy(), self.heard_at.copy()
         for receiver, sender, seq, due, state in rows:
             if due != self.sample:
                 raise ValueError(f"agent {receiver}: delivery due at sample {due} applied at sample {self.sample}")
@@ -202,6 +208,8 @@ class FormationBank:
 
     def _inputs(self) -> np.ndarray:
         self.moving = moving = self.senses_all()
+        if not np.count_nonzero(moving):  # (V_u, all of them: u = 0)
+            return np.zeros((len(self.ids), 2))
         first = moving & (self._counted != self.sample)  # control() may be asked twice a sample (a provisional input first)
         if first.any():
             self.moving_samples = self.moving_samples + first

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from etswarm.contracts import fields as f
+from etswarm.contracts.capabilities import Proximity
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.model import leaderless_problems
 from etswarm.contracts.topology import AgentId, Graph
@@ -131,13 +132,18 @@ class FormationStopGo:
     def state_size(self, params: Any) -> int:
         return 2
 
-    def event_clock(self, s: Scenario) -> str:
-        """Why no host can run a formation agent ahead of the plant exactly (runtime/event_clock.py)."""
-        d1 = s.params.gains.delta_1
-        return (f"model 'formation_stopgo': every agent senses the true positions of the agents within delta_1 = {d1:g} at every "
-                "sample (onboard proximity sensing, Assumption 3.5, in its collision terms and in Stop-Go's V_f), so its next "
-                "sample depends on the others' true motion, not only on what reaches it over the network; a host cannot run it "
-                "ahead of the plant exactly (use --clock virtual)")
+    def proximity(self, s: Scenario) -> Proximity:
+        """The event clock (runtime/proximity.py): an agent senses the others onboard within delta_1 only
+        (Assumption 3.5; beyond it B = 1 and its gradient 0, and an agent given as NaN is beyond it), and
+        with publish = "moved" its true position stays within `threshold` of its last publication (with
+        every_sample it publishes at every sample). Its publications depend on its own position only."""
+        p: FormationParams = s.params
+        return Proximity(p.gains.delta_1, p.sensing.threshold if p.sensing.publish == "moved" else 0.0)
+
+    def local_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agent: AgentId) -> KinematicPlant:
+        """The event clock's replica of `agent`: the plant's own step (3-1) of that agent alone (no pairs,
+        no obstacles to check: the plant checks those)."""
+        return KinematicPlant(s.dt, {agent: states[agent]}, [agent], [], [], s.params.gains.R_s, s.params.gains.delta_1, checks=False)
 
     def problems(self, s: Scenario) -> list[Problem]:
         p: FormationParams = s.params

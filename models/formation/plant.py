@@ -24,9 +24,15 @@ OSCILLATION_SAMPLES = 200  # an input reversed at this many samples in a row, st
 
 
 class KinematicPlant:
+    """`checks = False` (the event clock's replica of one agent, models/formation/model.py `local_plant`):
+    the same step and nothing measured; it then replaces its arrays, never writes into one, so a saved
+    copy may share them (agent/lookahead.py)."""
+
     def __init__(self, dt: float, initial: Mapping[AgentId, np.ndarray], followers: Iterable[AgentId],
                  pairs: Sequence[tuple[AgentId, AgentId]], obstacles: Sequence[Sequence[float]], R_s: float,
-                 delta_1: float) -> None:
+                 delta_1: float, *, checks: bool = True) -> None:
+        self.measures = checks
+        self.immutable_arrays = not checks
         self.dt = dt
         self.input_size = 2
         self.followers = frozenset(followers)
@@ -56,8 +62,17 @@ class KinematicPlant:
     def states(self) -> dict[AgentId, np.ndarray]:
         return {i: x.copy() for i, x in self._states.items()}
 
+    def state(self, i: AgentId) -> np.ndarray:
+        """Agent i's position (a step replaces it, never writes into it)."""
+        return self._states[i]
+
     def step(self, inputs: Mapping[AgentId, np.ndarray]) -> None:
         require_inputs(self.followers, inputs, self.sample)
+        if not self.measures:
+            for i in self.followers:
+                self._states[i] = self._states[i] + self.dt * np.asarray(inputs[i], dtype=float).reshape(2)
+            self.sample += 1
+            return
         for i in self.followers:
             u = np.asarray(inputs[i], dtype=float).reshape(2)
             if not u.any():  # (3-9): stopped (V_u, a formation neighbour not sensed), or at rest
