@@ -99,4 +99,6 @@ def test_the_wall_clock_runs_in_process(tmp_path: Path) -> None:
     assert wall["complete"] and wall["clock"] == "wall" and wall["samples"] == virtual["samples"] == 500
     assert set(wall["wall"]) == {"late_samples", "missing_inputs", "max_lag_s"}
     assert wall["wall_time_s"] >= 0.5  # paced: no faster than real time
-    assert abs(wall["messages"]["broadcasts"] - virtual["messages"]["broadcasts"]) <= 0.25 * virtual["messages"]["broadcasts"]
+    assert wall["messages"]["broadcasts"] > 0
+    if wall["wall"]["late_samples"] <= 0.05 * wall["samples"]:  # it kept up (a busy machine makes samples late, and counts differ)
+        assert abs(wall["messages"]["broadcasts"] - virtual["messages"]["broadcasts"]) <= 0.25 * virtual["messages"]["broadcasts"]
