@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 from etswarm.agent.bank import AgentBank, ObjectBank, Wiring
-from etswarm.agent.lookahead import AgentAhead
-from etswarm.contracts.capabilities import Banks, RunsAhead, SensesNearby
+from etswarm.agent.lookahead import AgentAhead, BankAhead
+from etswarm.contracts.capabilities import Banks, RunsAhead, RunsBanksAhead, SensesNearby
 from etswarm.contracts.columns import BroadcastColumns, DeliveryColumns
 from etswarm.contracts.messages import Actuate, Ahead, Broadcast, Broadcasts, Delivery, Inputs, InputsBatch, Sense
 from etswarm.contracts.model import Agent, fed_each, fed_ever
@@ -36,8 +37,9 @@ class AgentHost:
         self.dt = self.s.dt
         model, configs = self.s.model, list(config.agents)
         self.ids: tuple[int, ...] = tuple(sorted(int(c["id"]) for c in configs))
-        self.agents: dict[int, Agent] = {}  # the event clock's: one object per agent, each run ahead on its own
-        if self.clock.runs_ahead or not isinstance(model, Banks):
+        self._configs = configs
+        self.agents: dict[int, Agent] = {}  # one object per agent (a model without banks, or one whose banks are not run ahead)
+        if not isinstance(model, Banks) or (self.clock.runs_ahead and not isinstance(model, RunsBanksAhead)):
             self.agents = dict(sorted(model.agents(self.s, configs).items()))
             self.bank: AgentBank = ObjectBank(self.agents)
         else:
@@ -47,7 +49,8 @@ class AgentHost:
         self.applied = 0
         self.skipped = 0  # wall clock: sensings skipped because a newer one had arrived
         self._wiring: dict[str, Wiring] = {}
-        self.ahead: dict[int, AgentAhead] = {}  # the event clock's: each agent run ahead on its replica
+        self.runners: list[BankAhead] = []  # the event clock's: the host's bank run ahead on its replica (or each agent on its own)
+        self.runner_of: dict[int, BankAhead] = {}
         self.nearby = isinstance(model, SensesNearby)  # the event clock's: its agents sense others within a radius
         self._inputs: list[Inputs] = []  # the event clock's: reports to the plant not sent yet
 
@@ -94,33 +97,40 @@ class AgentHost:
                 counts[i] = counts.get(i, 0) + 1
         self.bus.put(self.bus.keys.actuate(self.bus.name), Actuate(k, self.bus.name, self.bank.control(only), counts, final), "actuation")
 
-    def apply(self, deliveries: Sequence[Delivery]) -> None:
-        """Step 5 for the deliveries of this sample, in (receiver, sender, seq) order."""
+    def apply(self, deliveries: Sequence[Delivery], bank: AgentBank | None = None) -> None:
+        """Step 5 for the deliveries of this sample, in (receiver, sender, seq) order (to `bank`: the
+        event clock's, run ahead)."""
         if isinstance(deliveries, DeliveryColumns):
             ordered = deliveries if deliveries.in_order() else deliveries.take(np.lexsort((deliveries.seqs, deliveries.senders, deliveries.receivers)))
         else:
             ordered = sorted(deliveries, key=lambda d: (d.receiver, d.broadcast.sender, d.broadcast.seq))  # type: ignore[assignment]
-        self.applied += self.bank.receive(ordered)
+        self.applied += (self.bank if bank is None else bank).receive(ordered)
 
     # -- the event clock (runtime/event_clock.py) ------------------------------------------------------
     def start_ahead(self, msg: Sense) -> None:
-        """Sample 0 on the plant's true states: each agent with a replica of its own dynamics and of every
-        leader that feeds it in any graph (the model's local_plant), sensed at 0."""
+        """Sample 0 on the plant's true states. A model that runs banks ahead (contracts/capabilities.py
+        `RunsBanksAhead`): the host's agents as one bank on one replica of them and of every agent they
+        are fed in any graph; any other: each agent on its own replica (the model's local_plant)."""
         states = {**msg.leaders, **msg.states}
         model = self.s.model
-        if not isinstance(model, RunsAhead):
-            raise TypeError(f"model {model.name!r}: the event clock needs local_plant() (contracts/capabilities.py)")
-        local_plant = model.local_plant
-        for i, agent in self.agents.items():
-            fed = sorted(fed_ever(self.s, i))
-            if self.nearby:  # (SensesNearby: a replica of its own; it senses the others' true states at 0 as sent)
-                replica = local_plant(self.s, {i: states[i]}, i)
-                self.ahead[i] = AgentAhead(agent, replica, i, self._wiring_of(i), nearby=True)
-                self.ahead[i].sense_with(0, {j: states[j] for j in fed})
-            else:
-                replica = local_plant(self.s, {j: states[j] for j in (i, *fed)}, i)
-                self.ahead[i] = AgentAhead(agent, replica, i, self._wiring_of(i))
-            self.ahead[i].start()
+        fed = {i: sorted(fed_ever(self.s, i)) for i in self.ids}
+        if isinstance(model, RunsBanksAhead) and isinstance(model, Banks):
+            kept = set(self.ids) if self.nearby else set(self.ids).union(*fed.values())
+            replica = model.bank_plant(self.s, {j: states[j] for j in sorted(kept)}, self.ids)
+            self.runners = [BankAhead(model.bank(self.s, self._configs), replica, self.wiring, nearby=self.nearby)]
+        else:
+            if not isinstance(model, RunsAhead):
+                raise TypeError(f"model {model.name!r}: the event clock needs local_plant() (contracts/capabilities.py)")
+            self.runners = []
+            for i, agent in self.agents.items():
+                kept = {i} if self.nearby else {i, *fed[i]}
+                replica = model.local_plant(self.s, {j: states[j] for j in sorted(kept)}, i)
+                self.runners.append(AgentAhead(agent, replica, i, self._wiring_of(i), nearby=self.nearby))
+        self.runner_of = {i: r for r in self.runners for i in r.ids}
+        for r in self.runners:
+            if self.nearby:  # (SensesNearby: the others' true states at 0, as the plant sent them)
+                r.sense_with(0, {j: states[j] for i in r.ids for j in fed[i]})
+            r.start()
 
     def _wiring_of(self, i: int) -> Callable[[int], tuple[tuple[int, ...], frozenset[int]]]:
         a = self.ids.index(i)
@@ -131,46 +141,51 @@ class AgentHost:
         return wiring
 
     def settle(self, k: int, deliveries: list[Delivery], tight: tuple[int, ...] = (), sensed: dict[int, np.ndarray] | None = None) -> set[int]:
-        """The end of round k: the receivers that ran past k come back to it, the deliveries are applied
-        (step 5), and every agent that broadcast or received computes u(k) and runs ahead again. `tight`
-        (SensesNearby): agents that may be within the radius of another at k, sensed again at k with the
-        true states `sensed` where they had NaN for one of them, and run ahead by one sample only."""
-        receivers = {d.receiver for d in deliveries}
-        for i in sorted(receivers | set(tight)):
-            a = self.ahead[i]
-            if i in tight and sensed:
-                a.sense_with(k, sensed)
-            if a.at > k or (i in tight and a.at == k and not a.unknown_at.isdisjoint(sensed or ())):
-                a.rewind(k)
-                self.agents[i] = a.agent
-        self.apply(deliveries)
-        moved = receivers | set(tight) | {i for i, a in self.ahead.items() if a.at == k}
-        for i in sorted(moved):
-            self.ahead[i].commit()
-            self.ahead[i].run_ahead(self.n_samples, tight=i in tight)
+        """The end of round k: the banks of the receivers that ran past k come back to it, the deliveries
+        are applied (step 5), and every bank that broadcast or received computes u(k) and runs ahead
+        again. `tight` (SensesNearby): agents that may be within the radius of another at k; their banks
+        sense k again with the true states `sensed` where they had NaN for one of them, and run ahead by
+        one sample only. Returns the agents of the banks that moved."""
+        mine: dict[int, list[Delivery]] = {}
+        for d in deliveries:
+            mine.setdefault(id(self.runner_of[d.receiver]), []).append(d)
+        close = {id(self.runner_of[i]) for i in tight}
+        moved: set[int] = set()
+        for r in self.runners:
+            involved = id(r) in mine or id(r) in close
+            if not involved and r.at != k:
+                continue
+            if id(r) in close and sensed:
+                r.sense_with(k, sensed)
+            if r.at > k or (id(r) in close and r.at == k and not r.unknown_at.isdisjoint(sensed or ())):
+                r.rewind(k)
+            self.apply(mine.get(id(r), []), r.bank)
+            r.commit()
+            r.run_ahead(self.n_samples, tight=id(r) in close)
+            moved.update(r.ids)
         return moved
 
     def answer(self, k: int, asks: tuple[int, ...]) -> None:
         """Netem needs the true states at sample k of agents `asks` (SensesNearby: another agent broadcast
-        close to them): each comes back to k (it ran past it) and its state there goes to netem."""
-        for i in asks:
-            a = self.ahead[i]
-            if a.at > k:
-                a.rewind(k)
-                self.agents[i] = a.agent
+        close to them): their banks come back to k (they ran past it) and the states there go to netem."""
+        for r in {id(self.runner_of[i]): self.runner_of[i] for i in asks}.values():
+            if r.at > k:
+                r.rewind(k)
         name = self.bus.name
-        self.bus.put(self.bus.keys.ahead(name), Ahead(k, name, k, (), {i: self.ahead[i].state() for i in asks}), "barrier")
+        self.bus.put(self.bus.keys.ahead(name), Ahead(k, name, k, (), {i: self.runner_of[i].state(i) for i in asks}), "barrier")
 
     def report_ahead(self, after: int, moved: set[int]) -> None:
         """Where the agents stand: to netem their earliest next event with its broadcasts, to the plant
         the inputs of those that moved up to their next event and their states there."""
-        ahead, n, keys, name = self.ahead, self.n_samples, self.bus.keys, self.bus.name
-        nxt = min(a.at for a in ahead.values())
-        broadcasts = tuple(b for a in ahead.values() if a.at == nxt for b in a.out)
-        states = {i: a.state() for i, a in ahead.items() if a.at == nxt} if self.nearby and nxt < n else {}
+        runners, n, keys, name = self.runners, self.n_samples, self.bus.keys, self.bus.name
+        nxt = min(r.at for r in runners)
+        there = [r for r in runners if r.at == nxt]
+        broadcasts = tuple(b for r in there for b in r.out)
+        states = {i: r.state(i) for r in there for i in r.ids} if self.nearby and nxt < n else {}
         self.bus.put(keys.ahead(name), Ahead(after, name, nxt, broadcasts, states), "barrier")
-        inputs = {i: (ahead[i].committed, np.array(ahead[i].inputs, dtype=float)) for i in sorted(moved) if ahead[i].committed >= 0}
-        predicted = {i: (ahead[i].at, ahead[i].state()) for i in sorted(moved) if 0 < ahead[i].at < n and ahead[i].predicts}
+        of = self.runner_of
+        inputs = {i: (of[i].committed, of[i].inputs_of(i)) for i in sorted(moved) if of[i].committed >= 0}
+        predicted = {i: (of[i].at, of[i].state(i)) for i in sorted(moved) if 0 < of[i].at < n and of[i].predicts}
         self._inputs.append(Inputs(after, name, inputs, predicted))
         if len(self._inputs) >= BATCH_ROUNDS:
             self.flush_inputs()
@@ -196,9 +211,17 @@ class AgentHost:
     def report(self) -> AgentReport:
         return AgentReport(cpu_s=time.process_time(), agents=tuple(self.ids), published=dict(self.bus.published),
                            applied=self.applied, skipped_samples=self.skipped,
-                           samples_run_ahead=sum(a.samples_run for a in self.ahead.values()) if self.ahead else None,
-                           samples_rewound=sum(a.rewound for a in self.ahead.values()) if self.ahead else None,
-                           stale=self.bank.stale(), decode_errors=dict(self.bus.decode_errors), link_drops=self.bank.link_drops())
+                           samples_run_ahead=sum(r.samples_run for r in self.runners) if self.runners else None,
+                           samples_rewound=sum(r.rewound for r in self.runners) if self.runners else None,
+                           stale=self._banks(lambda b: b.stale()), decode_errors=dict(self.bus.decode_errors),
+                           link_drops=self._banks(lambda b: b.link_drops()))
+
+    def _banks(self, what: Callable[[AgentBank], dict[Any, Any]]) -> dict[Any, Any]:
+        """What the banks say (on the event clock, the ones run ahead: a rewind replaces a bank)."""
+        out: dict[Any, Any] = {}
+        for bank in [r.bank for r in self.runners] or [self.bank]:
+            out.update(what(bank))
+        return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -73,6 +73,16 @@ class RunsAhead(Protocol):
 
 
 @runtime_checkable
+class RunsBanksAhead(Protocol):
+    """The event clock for a model with `Banks`: a host's agents run ahead together as one bank
+    (agent/lookahead.py BankAhead) on one replica of them and of the agents they are fed, whose
+    arithmetic per agent is the full plant's. Without it, each agent is run ahead on its own
+    (`RunsAhead`, the model's `agents`)."""
+
+    def bank_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agents: tuple[AgentId, ...]) -> Any: ...
+
+
+@runtime_checkable
 class PredictsNoState(Protocol):
     """A replica from local_plant for an agent whose state in the plant is not its own to predict (the
     arm's controller: the plant's state of agent 2 is the torque agent 1 applies). `predicts_state =

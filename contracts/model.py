@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
-from etswarm.contracts.capabilities import LimitsEventClock, RunsAhead, Senses
+from etswarm.contracts.capabilities import Banks, LimitsEventClock, RunsAhead, RunsBanksAhead, Senses
 from etswarm.contracts.errors import Problem
 from etswarm.contracts.messages import Broadcast, Delivery
 from etswarm.contracts.topology import AgentId, Graph
@@ -152,7 +152,7 @@ def event_clock_problem(s: Scenario) -> str | None:
     why = model.event_clock(s) if isinstance(model, LimitsEventClock) else None
     if why:
         return str(why)
-    if not isinstance(model, RunsAhead):
+    if not isinstance(model, RunsAhead) and not (isinstance(model, RunsBanksAhead) and isinstance(model, Banks)):
         return (f"model {model.name!r} has no local_plant(): its agents cannot be run ahead of the plant exactly "
                 f"(their dynamics are shared between agents, or the model does not say how); use --clock virtual")
     if s.netem.crashes:

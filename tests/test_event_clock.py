@@ -293,7 +293,7 @@ def test_an_agent_run_ahead_and_rewound_is_the_agent_run_sample_by_sample() -> N
             step.at += 1
             assert not step._sense(step.at)
             if step.at < k:
-                step.inputs.append(step.agent.control())
+                step.inputs.append(step._control())
         assert probe.at == k and len(probe.inputs) == len(step.inputs) == k
         assert all(np.array_equal(a, b) for a, b in zip(probe.inputs, step.inputs, strict=True))
         assert np.array_equal(probe.state(), step.state())
@@ -313,7 +313,8 @@ class _FiresAt:
         self.fires = fires
         self.x = np.zeros(1)
 
-    def sense(self, k: int, x: np.ndarray, leaders: dict[int, np.ndarray], neighbours: frozenset[int]) -> list[Broadcast]:
+    def sense(self, k: int, x: np.ndarray, leaders: dict[int, np.ndarray], neighbours: frozenset[int], *,
+              allow_gap: bool = False) -> list[Broadcast]:
         return [Broadcast(1, k, 0, "trigger", x)] if k in self.fires else []
 
     def control(self) -> np.ndarray:

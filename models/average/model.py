@@ -180,8 +180,12 @@ class AverageConsensus:
 
     def local_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agent: AgentId) -> LinearPlant:
         """The event clock's replica of agent `agent` (runtime/event_clock.py): the plant's arithmetic, one agent."""
+        return self.bank_plant(s, states, (agent,))
+
+    def bank_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agents: tuple[AgentId, ...]) -> LinearPlant:
+        """The event clock's replica of a host's agents: the plant's arithmetic."""
         n = s.state_size
-        return LinearPlant(np.zeros((n, n)), np.eye(n), s.dt, states, [agent])
+        return LinearPlant(np.zeros((n, n)), np.eye(n), s.dt, states, list(agents))
 
     def metric(self, s: Scenario) -> AverageMetric:
         return AverageMetric(s)

@@ -89,9 +89,14 @@ class LinearParts:
         return LinearPlant(s.params.A, s.params.B, s.dt, s.initial_states(), s.followers)
 
     def local_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agent: AgentId) -> LinearPlant:
-        """The event clock's replica of agent `agent` and the leaders it is fed: each agent of a LinearPlant
-        is stepped on its own by the same arithmetic, so this one computes the plant's values bit for bit."""
-        return LinearPlant(s.params.A, s.params.B, s.dt, states, [agent])
+        """The event clock's replica of agent `agent` and the leaders it is fed."""
+        return self.bank_plant(s, states, (agent,))
+
+    def bank_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agents: tuple[AgentId, ...]) -> LinearPlant:
+        """The event clock's replica of a host's agents and the leaders they are fed: each agent of a
+        LinearPlant is stepped on its own by the same arithmetic, so this one computes the plant's values
+        bit for bit."""
+        return LinearPlant(s.params.A, s.params.B, s.dt, states, list(agents))
 
 
 class LinearConsensus(LinearParts):

@@ -141,9 +141,13 @@ class FormationStopGo:
         return Proximity(p.gains.delta_1, p.sensing.threshold if p.sensing.publish == "moved" else 0.0)
 
     def local_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agent: AgentId) -> KinematicPlant:
-        """The event clock's replica of `agent`: the plant's own step (3-1) of that agent alone (no pairs,
-        no obstacles to check: the plant checks those)."""
-        return KinematicPlant(s.dt, {agent: states[agent]}, [agent], [], [], s.params.gains.R_s, s.params.gains.delta_1, checks=False)
+        """The event clock's replica of `agent` alone."""
+        return self.bank_plant(s, states, (agent,))
+
+    def bank_plant(self, s: Scenario, states: dict[AgentId, np.ndarray], agents: tuple[AgentId, ...]) -> KinematicPlant:
+        """The event clock's replica of a host's agents: the plant's own step (3-1) of those agents (no
+        pairs, no obstacles to check: the plant checks those)."""
+        return KinematicPlant(s.dt, {i: states[i] for i in agents}, agents, [], [], s.params.gains.R_s, s.params.gains.delta_1, checks=False)
 
     def problems(self, s: Scenario) -> list[Problem]:
         p: FormationParams = s.params

@@ -57,7 +57,8 @@ class KinematicPlant:
         self._last_u: dict[AgentId, np.ndarray] = {}
         self._reversing: dict[AgentId, tuple[int, int, float]] = {}  # agent -> (first sample of the reversals, of the window, |u| there)
         self.oscillating: dict[AgentId, list[float]] = {}  # agent -> [first sample, samples, |step|] of its first period-2 oscillation
-        self._check()
+        if checks:
+            self._check()
 
     def states(self) -> dict[AgentId, np.ndarray]:
         return {i: x.copy() for i, x in self._states.items()}
@@ -100,10 +101,10 @@ class KinematicPlant:
                 contact = True
                 self._collided(k, f"agents {self.ids[self._I[at]]} and {self.ids[self._J[at]]} met")
             dp = d[self._P]
-            far = int(np.argmax(dp))
-            if dp[far] > self.max_pair[0]:
+            far = int(np.argmax(dp)) if dp.size else -1  # (no formation pair: nothing to keep in range)
+            if dp.size and dp[far] > self.max_pair[0]:
                 self.max_pair = (float(dp[far]), self.pairs[far], k)
-            if dp[far] >= self.R_s:
+            if dp.size and dp[far] >= self.R_s:
                 for n in np.flatnonzero(dp >= self.R_s):
                     seen = self.out_of_range.setdefault(self.pairs[n], [0, k])
                     seen[0] += 1
