@@ -13,7 +13,10 @@ engine, direct data path, this machine).
    broadcast rate.
 4. Chapter 2's arm (arm_switch_1s, 20 s, one process per agent), its sensor at every sample and
    event-triggered (threshold 0.005 rad), both clocks interleaved.
-`--cases arm` (or fixed, rings, rate) runs only those and keeps the other cases of bench/event_clock.json.
+5. Chapter 3's formation (formation_stopgo, 100 s; 10 s with --quick), 3 agents per process: as shipped
+   (publish at every sample) on the lock-step clock, and with publish = "moved" (threshold 0.05,
+   heartbeat 250) on the event clock, whose files are compared with an in-process lock-step run of it.
+`--cases arm` (or fixed, rings, rate, formation) runs only those and keeps the other cases of bench/event_clock.json.
 For every run: Zenoh messages of the run (every put of every process: inter-agent and plumbing) per
 inter-agent broadcast. Writes bench/event_clock.json, docs/img/event_clock.png and prints markdown tables.
 """
@@ -37,7 +40,9 @@ from etswarm.contracts.toml_writer import dumps  # noqa: E402
 
 FIXED = ROOT / "scenarios" / "consensus_fixed.toml"
 ARM = ROOT / "scenarios" / "arm_switch_1s.toml"
-CASES = ("fixed", "rings", "rate", "arm")
+FORMATION = ROOT / "scenarios" / "formation_stopgo.toml"
+CASES = ("fixed", "rings", "rate", "arm", "formation")
+MOVED = {"publish": "moved", "threshold": 0.05, "heartbeat": 250}  # docs/formation.md's event-triggered publication
 
 
 def run(path: Path, out: Path, clock: str, per_process: int) -> dict[str, Any]:
@@ -94,6 +99,17 @@ def sensor(tmp: Path, threshold: float) -> Path:
     return path
 
 
+def formation(tmp: Path, seconds: float, sensing: dict[str, Any] | None) -> Path:
+    with open(FORMATION, "rb") as fh:
+        data = tomllib.load(fh)
+    data["duration"] = seconds
+    if sensing:
+        data["sensing"] = sensing
+    path = tmp / f"formation_{seconds:g}{'_moved' if sensing else ''}.toml"
+    path.write_text(dumps(data))
+    return path
+
+
 def interleaved(path: Path, tmp: Path, tag: str, repeat: int, per_process: int) -> tuple[dict[str, Any], dict[str, Any], bool]:
     """Both clocks, alternated `repeat` times: their medians and whether every pair gave the same files."""
     rows: dict[str, list[dict[str, Any]]] = {"virtual": [], "event": []}
@@ -140,6 +156,16 @@ def main() -> int:
             what = "sensor at every sample" if threshold == 0 else f"event-triggered sensor, threshold {threshold:g} rad"
             out["cases"].append({"case": f"arm_switch_1s 20 s, {what}, 1 agent per process", "group": "arm", "threshold": threshold,
                                  "lock": lock, "event": event, "identical": identical, "speedup": round(lock["run_s"] / event["run_s"], 2)})
+        if "formation" in chosen:  # 5. the formation: the shipped scenario on the lock-step clock, its moved variant on the event clock
+            seconds = 10.0 if args.quick else 100.0
+            lock = run(formation(tmp, seconds, None), tmp / "formation-virtual", "virtual", 3)
+            moved = formation(tmp, seconds, MOVED)
+            event = run(moved, tmp / "formation-event", "event", 3)
+            reference = subprocess.run([sys.executable, "-m", "etswarm.orchestrator", "run", str(moved), "--engine", "inprocess", "--out",
+                                        str(tmp / "formation-moved-inprocess"), "--quiet", "--allow-long"], capture_output=True, cwd=ROOT)
+            out["cases"].append({"case": f"formation_stopgo {seconds:g} s, 3 per process: as shipped (lock-step), publish = moved (event)",
+                                 "group": "formation", "lock": lock, "event": event,
+                                 "identical": reference.returncode == 0 and same_files(tmp / "formation-moved-inprocess", tmp / "formation-event")})
     path = ROOT / "bench" / "event_clock.json"
     if set(chosen) != set(CASES) and path.exists():  # keep the cases not run this time
         kept = [c for c in json.loads(path.read_text())["cases"] if c.get("group", _group(c)) not in chosen]
@@ -154,7 +180,8 @@ def main() -> int:
 def _group(case: dict[str, Any]) -> str:
     """The group of a case written before cases had one."""
     name = case["case"]
-    return "rings" if name.startswith("ring") else "rate" if "factor" in case else "arm" if name.startswith("arm") else "fixed"
+    return ("rings" if name.startswith("ring") else "rate" if "factor" in case else "arm" if name.startswith("arm")
+            else "formation" if name.startswith("formation") else "fixed")
 
 
 def print_tables(out: dict[str, Any]) -> None:
