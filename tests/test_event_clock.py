@@ -306,6 +306,52 @@ def test_an_agent_run_ahead_and_rewound_is_the_agent_run_sample_by_sample() -> N
         ahead.rewind(f + 1)
 
 
+def test_a_bank_run_ahead_and_rewound_is_the_bank_run_sample_by_sample() -> None:
+    """agent/lookahead.py BankAhead: three agents of consensus_fixed as one bank on one replica, run
+    ahead to the first broadcast of any of them and rewound to earlier samples: the same states,
+    inputs and estimates as the bank driven one sample at a time on the full plant."""
+    from etswarm.agent.bank import Wiring
+    from etswarm.agent.lookahead import BankAhead
+
+    s = load(ROOT / "scenarios" / "consensus_fixed.toml")
+    model, d = s.model, s.model.design(s)
+    configs = model.agent_configs(s, d)
+    ids = (1, 2, 3)
+    graph = s.topology.graph_at(0)
+    wiring = Wiring("g", tuple(tuple(sorted(graph.leaders_of(i))) for i in ids), tuple(graph.neighbours(i) for i in ids))
+    fed = sorted({j for f in wiring.fed for j in f})
+
+    def fresh() -> BankAhead:
+        states = s.initial_states()
+        b = BankAhead(model.bank(s, [configs[i] for i in ids]), model.bank_plant(s, {j: states[j] for j in (*ids, *fed)}, ids),
+                      lambda k: wiring)
+        b.start()
+        b.commit()
+        return b
+
+    ahead = fresh()
+    ahead.run_ahead(s.n_samples)
+    f = ahead.at
+    assert 1 < f < s.n_samples and ahead.out and {b.sender for b in ahead.out} <= set(ids)
+    assert ahead.samples_run == 3 * (f + 1)  # agent-samples
+    for k in sorted({1, 2, f // 2, f - 1} & set(range(1, f))):
+        probe = fresh()
+        probe.run_ahead(s.n_samples)
+        probe.rewind(k)
+        step = fresh()
+        for _ in range(k):
+            step.replica.step(dict(zip(ids, step.inputs[-1], strict=True)))
+            step.at += 1
+            assert not step._sense(step.at)
+            if step.at < k:
+                step.inputs.append(step._control())
+        assert probe.at == k and len(probe.inputs) == len(step.inputs) == k
+        assert all(np.array_equal(a, b) for a, b in zip(probe.inputs, step.inputs, strict=True))
+        assert all(np.array_equal(probe.state(i), step.state(i)) for i in ids)
+        assert all(np.array_equal(probe.inputs_of(i), step.inputs_of(i)) for i in ids)
+        assert np.array_equal(probe.bank.H, step.bank.H)  # the estimates
+
+
 class _FiresAt:
     """A toy agent that broadcasts at the given samples, and its replica: only when it runs ahead matters."""
 
