@@ -37,7 +37,6 @@ class AgentHost:
         self.dt = self.s.dt
         model, configs = self.s.model, list(config.agents)
         self.ids: tuple[int, ...] = tuple(sorted(int(c["id"]) for c in configs))
-        self._configs = configs
         self.agents: dict[int, Agent] = {}  # one object per agent (a model without banks, or one whose banks are not run ahead)
         if not isinstance(model, Banks) or (self.clock.runs_ahead and not isinstance(model, RunsBanksAhead)):
             self.agents = dict(sorted(model.agents(self.s, configs).items()))
@@ -117,7 +116,7 @@ class AgentHost:
         if isinstance(model, RunsBanksAhead) and isinstance(model, Banks):
             kept = set(self.ids) if self.nearby else set(self.ids).union(*fed.values())
             replica = model.bank_plant(self.s, {j: states[j] for j in sorted(kept)}, self.ids)
-            self.runners = [BankAhead(model.bank(self.s, self._configs), replica, self.wiring, nearby=self.nearby)]
+            self.runners = [BankAhead(self.bank, replica, self.wiring, nearby=self.nearby)]
         else:
             if not isinstance(model, RunsAhead):
                 raise TypeError(f"model {model.name!r}: the event clock needs local_plant() (contracts/capabilities.py)")

@@ -197,6 +197,8 @@ class BankAhead:
         name = f"agent {self.ids[0]}" if len(self.ids) == 1 else f"bank {self.ids[0]}..{self.ids[-1]}"
         if not self.committed < k <= self.at:
             raise ValueError(f"{name}: rewind to sample {k} outside ({self.committed}, {self.at}]")
+        if not self._saved:
+            raise ValueError(f"{name}: no rewind to sample {k} before its first commit")
         was_at, was_out = self.at, self.out
         while self._saved[-1][0] >= k:
             self._saved.pop()
