@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
 
 import numpy as np
 from etswarm.agent.bank import AgentBank, ObjectBank, Wiring
@@ -212,15 +211,12 @@ class AgentHost:
                            applied=self.applied, skipped_samples=self.skipped,
                            samples_run_ahead=sum(r.samples_run for r in self.runners) if self.runners else None,
                            samples_rewound=sum(r.rewound for r in self.runners) if self.runners else None,
-                           stale=self._banks(lambda b: b.stale()), decode_errors=dict(self.bus.decode_errors),
-                           link_drops=self._banks(lambda b: b.link_drops()))
+                           stale={i: n for b in self._banks() for i, n in b.stale().items()}, decode_errors=dict(self.bus.decode_errors),
+                           link_drops={link: causes for b in self._banks() for link, causes in b.link_drops().items()})
 
-    def _banks(self, what: Callable[[AgentBank], dict[Any, Any]]) -> dict[Any, Any]:
-        """What the banks say (on the event clock, the ones run ahead: a rewind replaces a bank)."""
-        out: dict[Any, Any] = {}
-        for bank in [r.bank for r in self.runners] or [self.bank]:
-            out.update(what(bank))
-        return out
+    def _banks(self) -> list[AgentBank]:
+        """The host's banks (on the event clock, the ones run ahead: a rewind replaces a bank)."""
+        return [r.bank for r in self.runners] or [self.bank]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,13 +20,14 @@ The object does no I/O and reads no clock.
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from etswarm.agent.bank import ObjectBank, Wiring
+from etswarm.agent.bank import AgentBank, ObjectBank, Wiring
 from etswarm.contracts.capabilities import PredictsNoState
 from etswarm.contracts.messages import Broadcast
+from etswarm.contracts.model import Agent
 from etswarm.contracts.rows import Rows, take_rows
 from etswarm.contracts.topology import AgentId
 
@@ -47,6 +48,14 @@ class ImmutableArrays(Protocol):
     """`immutable_arrays = True`: the object replaces its arrays, never writes into one."""
 
     immutable_arrays: bool
+
+
+class Replica(Protocol):
+    """The model's plant over the agents run ahead (and those they are fed): `local_plant`, `bank_plant`."""
+
+    def state(self, i: AgentId) -> np.ndarray: ...
+
+    def step(self, inputs: Mapping[AgentId, np.ndarray]) -> None: ...
 
 
 @runtime_checkable
@@ -87,12 +96,12 @@ class AgentAsBank(ObjectBank):
     """One agent object (the Agent interface) as a bank of one, with the snapshot semantics of the agent
     (`immutable_arrays`, `shared_parts`): the event clock runs every agent as a bank."""
 
-    def __init__(self, agent: Any, agent_id: AgentId) -> None:
+    def __init__(self, agent: Agent, agent_id: AgentId) -> None:
         self.agent = agent
         self.ids = (agent_id,)
 
     @property
-    def agents(self) -> dict[AgentId, Any]:  # type: ignore[override]
+    def agents(self) -> dict[AgentId, Agent]:  # type: ignore[override]
         return {self.ids[0]: self.agent}
 
     @property
@@ -106,7 +115,7 @@ class BankAhead:
     """A host's agents as one bank (`bank.ids`), and the replica of their dynamics, committed at
     `committed`, sensed up to `at`, all at the same sample. `wiring(k)` is the bank's Wiring at k."""
 
-    def __init__(self, bank: Any, replica: Any, wiring: Callable[[int], Wiring], nearby: bool = False) -> None:
+    def __init__(self, bank: AgentBank, replica: Replica, wiring: Callable[[int], Wiring], nearby: bool = False) -> None:
         self.bank = bank
         self.replica = replica
         self.ids: tuple[AgentId, ...] = tuple(bank.ids)
@@ -129,7 +138,7 @@ class BankAhead:
         self._memo = {id(v): v for obj in (bank, replica) if isinstance(obj, SharesParts) for v in obj.shared_parts()}
         self._light = (replaces_arrays(bank), replaces_arrays(replica))  # (a copy of either is of its class)
         self._saved: list[tuple[int, Any, Any]] = []  # (sample s, bank, replica) after u(s), from `committed` on
-        self._fed: dict[Any, tuple[AgentId, ...]] = {}  # wiring key -> every agent fed to one of the bank's
+        self._fed: dict[object, tuple[AgentId, ...]] = {}  # wiring key -> every agent fed to one of the bank's
         self._width = int(np.shape(replica.state(self.ids[0]))[0])
 
     def _sense(self, k: int) -> list[Broadcast]:
@@ -248,7 +257,7 @@ class AgentAhead(BankAhead):
     """One agent object (the Agent interface) run ahead on its own: a BankAhead of it as a bank of one,
     with the agent's own view (`agent`, `inputs` as its vectors, `state()`)."""
 
-    def __init__(self, agent: Any, replica: Any, agent_id: AgentId, wiring: AgentWiring, nearby: bool = False) -> None:
+    def __init__(self, agent: Agent, replica: Replica, agent_id: AgentId, wiring: AgentWiring, nearby: bool = False) -> None:
         self.id = agent_id
         self._agent_wiring = wiring
         super().__init__(AgentAsBank(agent, agent_id), replica, self._wiring_at, nearby)
@@ -258,8 +267,9 @@ class AgentAhead(BankAhead):
         return Wiring((leaders, neighbours), (leaders,), (neighbours,))
 
     @property
-    def agent(self) -> Any:
-        return self.bank.agent
+    def agent(self) -> Agent:
+        """Its agent object as it stands (a rewind replaces it)."""
+        return self.bank.agents[self.id]  # type: ignore[attr-defined]
 
     def state(self, i: AgentId | None = None) -> np.ndarray:  # type: ignore[override]
         return super().state(self.id if i is None else i)

@@ -29,6 +29,7 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any, Protocol
 
+import numpy as np
 from etswarm.contracts.keys import Keys
 from etswarm.contracts.messages import Advance, Advances, Ahead, Broadcast, Delivery, Inputs, Routed, Sense
 from etswarm.runtime.bus import Bus, Program, Stopped
@@ -54,7 +55,7 @@ class EventHostSide(Protocol):
     ids: tuple[int, ...]
 
     def start_ahead(self, msg: Sense) -> None: ...
-    def settle(self, k: int, deliveries: list[Delivery], tight: tuple[int, ...] = (), sensed: dict[int, Any] | None = None) -> set[int]: ...
+    def settle(self, k: int, deliveries: list[Delivery], tight: tuple[int, ...] = (), sensed: dict[int, np.ndarray] | None = None) -> set[int]: ...
     def answer(self, k: int, asks: tuple[int, ...]) -> None: ...
     def report_ahead(self, after: int, moved: set[int]) -> None: ...
     def flush_inputs(self) -> None: ...
@@ -187,7 +188,7 @@ class EventDriven:
             for d in deliveries:
                 per_host.setdefault(host_of[d.receiver], []).append(d)
             tight: dict[str, list[int]] = {}
-            sensed: dict[str, dict[int, Any]] = {}
+            sensed: dict[str, dict[int, np.ndarray]] = {}
             if t.nearness is not None:
                 t.nearness.broadcast(sent)
                 yield from self._near(t, t.nearness, k, nexts, host_of, tight, sensed)
@@ -208,7 +209,7 @@ class EventDriven:
 
     @staticmethod
     def _near(t: EventNetemSide, near: Nearness, k: int, nexts: dict[str, Ahead], host_of: dict[int, str],
-              tight: dict[str, list[int]], sensed: dict[str, dict[int, Any]]) -> Program:
+              tight: dict[str, list[int]], sensed: dict[str, dict[int, np.ndarray]]) -> Program:
         """SensesNearby: every agent that may be within the radius of another at k, by host (`tight`), and
         the true states at k of those others (`sensed`); states not reported yet are asked for first."""
         partners = near.partners()
