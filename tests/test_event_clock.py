@@ -9,13 +9,15 @@ import csv
 import functools
 import json
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from etswarm.agent.lookahead import AgentAhead
+from etswarm.agent.lookahead import AgentAhead, BankAhead
 from etswarm.contracts.messages import Broadcast
+from etswarm.contracts.rows import Rows
 from etswarm.contracts.scenario import load
 from etswarm.orchestrator.cli import main
 from etswarm.orchestrator.engines import inprocess
@@ -255,6 +257,35 @@ def test_an_input_tape_is_cut_where_a_later_report_starts() -> None:
         tape.read(7)
 
 
+def _committed_at_0(a: BankAhead) -> Any:
+    a.start()
+    a.commit()
+    return a
+
+
+def _ahead_to_its_first_event(a: BankAhead, n_samples: int) -> Any:
+    a.run_ahead(n_samples)
+    return a
+
+
+def _rewound_and_stepped(fresh: Callable[[], BankAhead], k: int, n_samples: int) -> tuple[Any, Any]:
+    """`fresh()` run ahead and rewound to sample k, and `fresh()` driven one sample at a time to k, never
+    ahead (the reference): at the same sample with the same inputs."""
+    probe = fresh()
+    probe.run_ahead(n_samples)
+    probe.rewind(k)
+    step = fresh()
+    for _ in range(k):
+        step.replica.step(Rows(step.ids, step.inputs[-1]))
+        step.at += 1
+        assert not step._sense(step.at)
+        if step.at < k:
+            step.inputs.append(step._control())
+    assert probe.at == k and len(probe.inputs) == len(step.inputs) == k
+    assert all(np.array_equal(a, b) for a, b in zip(probe.inputs, step.inputs, strict=True))
+    return probe, step
+
+
 def test_an_agent_run_ahead_and_rewound_is_the_agent_run_sample_by_sample() -> None:
     """Run ahead to its broadcast, rewound to any earlier sample: the same state, estimates and inputs
     as the agent driven one sample at a time on the full plant."""
@@ -272,30 +303,15 @@ def test_an_agent_run_ahead_and_rewound_is_the_agent_run_sample_by_sample() -> N
         agent = model.agents(s, [configs[i]])[i]
         states = s.initial_states()
         replica = model.local_plant(s, {j: states[j] for j in (i, *leaders)}, i)
-        a = AgentAhead(agent, replica, i, wiring)
-        a.start()
-        a.commit()
-        return a
+        return _committed_at_0(AgentAhead(agent, replica, i, wiring))
 
-    ahead = fresh()
-    ahead.run_ahead(s.n_samples)
+    ahead = _ahead_to_its_first_event(fresh(), s.n_samples)
     f = ahead.at
     assert 1 < f < s.n_samples and ahead.out and ahead.out[0].kind == "trigger"
     for k in (1, 7, 8, 9, f - 1):
         if not 0 < k < f:
             continue
-        probe = fresh()
-        probe.run_ahead(s.n_samples)
-        probe.rewind(k)
-        step = fresh()  # sample by sample, never ahead: the reference
-        for _ in range(k):
-            step.replica.step({i: step.inputs[-1]})
-            step.at += 1
-            assert not step._sense(step.at)
-            if step.at < k:
-                step.inputs.append(step._control())
-        assert probe.at == k and len(probe.inputs) == len(step.inputs) == k
-        assert all(np.array_equal(a, b) for a, b in zip(probe.inputs, step.inputs, strict=True))
+        probe, step = _rewound_and_stepped(fresh, k, s.n_samples)
         assert np.array_equal(probe.state(), step.state())
         assert probe.agent.estimates.keys() == step.agent.estimates.keys()
         assert all(np.array_equal(probe.agent.estimates[j], step.agent.estimates[j]) for j in step.agent.estimates)
@@ -311,7 +327,6 @@ def test_a_bank_run_ahead_and_rewound_is_the_bank_run_sample_by_sample() -> None
     ahead to the first broadcast of any of them and rewound to earlier samples: the same states,
     inputs and estimates as the bank driven one sample at a time on the full plant."""
     from etswarm.agent.bank import Wiring
-    from etswarm.agent.lookahead import BankAhead
 
     s = load(ROOT / "scenarios" / "consensus_fixed.toml")
     model, d = s.model, s.model.design(s)
@@ -323,30 +338,15 @@ def test_a_bank_run_ahead_and_rewound_is_the_bank_run_sample_by_sample() -> None
 
     def fresh() -> BankAhead:
         states = s.initial_states()
-        b = BankAhead(model.bank(s, [configs[i] for i in ids]), model.bank_plant(s, {j: states[j] for j in (*ids, *fed)}, ids),
-                      lambda k: wiring)
-        b.start()
-        b.commit()
-        return b
+        return _committed_at_0(BankAhead(model.bank(s, [configs[i] for i in ids]),
+                                         model.bank_plant(s, {j: states[j] for j in (*ids, *fed)}, ids), lambda k: wiring))
 
-    ahead = fresh()
-    ahead.run_ahead(s.n_samples)
+    ahead = _ahead_to_its_first_event(fresh(), s.n_samples)
     f = ahead.at
     assert 1 < f < s.n_samples and ahead.out and {b.sender for b in ahead.out} <= set(ids)
     assert ahead.samples_run == 3 * (f + 1)  # agent-samples
     for k in sorted({1, 2, f // 2, f - 1} & set(range(1, f))):
-        probe = fresh()
-        probe.run_ahead(s.n_samples)
-        probe.rewind(k)
-        step = fresh()
-        for _ in range(k):
-            step.replica.step(dict(zip(ids, step.inputs[-1], strict=True)))
-            step.at += 1
-            assert not step._sense(step.at)
-            if step.at < k:
-                step.inputs.append(step._control())
-        assert probe.at == k and len(probe.inputs) == len(step.inputs) == k
-        assert all(np.array_equal(a, b) for a, b in zip(probe.inputs, step.inputs, strict=True))
+        probe, step = _rewound_and_stepped(fresh, k, s.n_samples)
         assert all(np.array_equal(probe.state(i), step.state(i)) for i in ids)
         assert all(np.array_equal(probe.inputs_of(i), step.inputs_of(i)) for i in ids)
         assert np.array_equal(probe.bank.H, step.bank.H)  # the estimates
