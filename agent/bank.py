@@ -65,7 +65,9 @@ class AgentBank(Protocol):
 
 @runtime_checkable
 class SharesParts(Protocol):
-    def shared_parts(self) -> tuple[Any, ...]: ...
+    def shared_parts(self) -> tuple[Any, ...]:
+        """Parts that never change (gains, propagators, discretised matrices): a saved copy shares them (agent/lookahead.py)."""
+        ...
 
 
 @runtime_checkable

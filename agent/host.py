@@ -144,29 +144,28 @@ class AgentHost:
         again. `tight` (SensesNearby): agents that may be within the radius of another at k; their banks
         sense k again with the true states `sensed` where they had NaN for one of them, and run ahead by
         one sample only. Returns the agents of the banks that moved."""
-        mine: dict[int, list[Delivery]] = {}
+        mine: dict[BankAhead, list[Delivery]] = {}
         for d in deliveries:
-            mine.setdefault(id(self.runner_of[d.receiver]), []).append(d)
-        close = {id(self.runner_of[i]) for i in tight}
+            mine.setdefault(self.runner_of[d.receiver], []).append(d)
+        close = {self.runner_of[i] for i in tight}
         moved: set[int] = set()
         for r in self.runners:
-            involved = id(r) in mine or id(r) in close
-            if not involved and r.at != k:
+            if r not in mine and r not in close and r.at != k:
                 continue
-            if id(r) in close and sensed:
+            if r in close and sensed:
                 r.sense_with(k, sensed)
-            if r.at > k or (id(r) in close and r.at == k and not r.unknown_at.isdisjoint(sensed or ())):
+            if r.at > k or (r in close and r.at == k and not r.unknown_at.isdisjoint(sensed or ())):
                 r.rewind(k)
-            self.apply(mine.get(id(r), []), r.bank)
+            self.apply(mine.get(r, []), r.bank)
             r.commit()
-            r.run_ahead(self.n_samples, tight=id(r) in close)
+            r.run_ahead(self.n_samples, tight=r in close)
             moved.update(r.ids)
         return moved
 
     def answer(self, k: int, asks: tuple[int, ...]) -> None:
         """Netem needs the true states at sample k of agents `asks` (SensesNearby: another agent broadcast
         close to them): their banks come back to k (they ran past it) and the states there go to netem."""
-        for r in {id(self.runner_of[i]): self.runner_of[i] for i in asks}.values():
+        for r in {self.runner_of[i] for i in asks}:
             if r.at > k:
                 r.rewind(k)
         name = self.bus.name

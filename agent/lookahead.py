@@ -24,7 +24,7 @@ from collections.abc import Callable, Mapping
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from etswarm.agent.bank import AgentBank, ObjectBank, Wiring
+from etswarm.agent.bank import AgentBank, ObjectBank, SharesParts, Wiring
 from etswarm.contracts.capabilities import PredictsNoState
 from etswarm.contracts.messages import Broadcast
 from etswarm.contracts.model import Agent
@@ -56,13 +56,6 @@ class Replica(Protocol):
     def state(self, i: AgentId) -> np.ndarray: ...
 
     def step(self, inputs: Mapping[AgentId, np.ndarray]) -> None: ...
-
-
-@runtime_checkable
-class SharesParts(Protocol):
-    def shared_parts(self) -> tuple[Any, ...]:
-        """Parts that never change (gains, propagators, discretised matrices): a saved copy shares them."""
-        ...
 
 
 def snapshot(obj: Any, memo: dict[int, Any], light: bool | None = None) -> Any:
@@ -139,7 +132,7 @@ class BankAhead:
         self._light = (replaces_arrays(bank), replaces_arrays(replica))  # (a copy of either is of its class)
         self._saved: list[tuple[int, Any, Any]] = []  # (sample s, bank, replica) after u(s), from `committed` on
         self._fed: dict[object, tuple[AgentId, ...]] = {}  # wiring key -> every agent fed to one of the bank's
-        self._width = int(np.shape(replica.state(self.ids[0]))[0])
+        self._nan = np.full(int(np.shape(replica.state(self.ids[0]))[0]), np.nan)  # the state of an agent not sensed
 
     def _sense(self, k: int) -> list[Broadcast]:
         w = self.wiring(k)
@@ -155,8 +148,7 @@ class BankAhead:
     def _nearby(self, k: int, fed_ids: tuple[AgentId, ...]) -> dict[AgentId, np.ndarray]:
         """The fed agents in the bank: their true states (the replica's); the others as given for k, else NaN."""
         given = self.sensed if k == self.sensed_at else {}
-        state, mine = self.replica.state, self.ids
-        nan = np.full(self._width, np.nan)
+        state, mine, nan = self.replica.state, self.ids, self._nan
         self.unknown_at = {j for j in fed_ids if j not in mine and j not in given}
         return {j: state(j) if j in mine else given.get(j, nan) for j in fed_ids}
 
@@ -260,11 +252,15 @@ class AgentAhead(BankAhead):
     def __init__(self, agent: Agent, replica: Replica, agent_id: AgentId, wiring: AgentWiring, nearby: bool = False) -> None:
         self.id = agent_id
         self._agent_wiring = wiring
+        self._wirings: dict[tuple[tuple[AgentId, ...], frozenset[AgentId]], Wiring] = {}
         super().__init__(AgentAsBank(agent, agent_id), replica, self._wiring_at, nearby)
 
     def _wiring_at(self, k: int) -> Wiring:
-        leaders, neighbours = self._agent_wiring(k)
-        return Wiring((leaders, neighbours), (leaders,), (neighbours,))
+        key = self._agent_wiring(k)
+        w = self._wirings.get(key)
+        if w is None:
+            w = self._wirings[key] = Wiring(key, (key[0],), (key[1],))
+        return w
 
     @property
     def agent(self) -> Agent:

@@ -21,6 +21,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 from etswarm.contracts.capabilities import Proximity
 from etswarm.contracts.messages import Broadcast
+from etswarm.contracts.rows import Index
 from etswarm.contracts.topology import AgentId
 
 MARGIN = 1e-6  # relative: the model's own distance (e.g. np.hypot) may round the other way at the boundary
@@ -34,7 +35,7 @@ class Nearness:
             raise ValueError("proximity: the agents' states of one size (the model's state_size), not None")
         self.reach = (proximity.radius + 2.0 * proximity.slack) * (1.0 + MARGIN)
         self.ids = tuple(sorted(agents))
-        self.row = {i: r for r, i in enumerate(self.ids)}
+        self.row = Index(self.ids)
         self.last = np.full((len(self.ids), size), np.nan)  # each agent's last broadcast state (NaN: none yet)
         self._partners: dict[AgentId, tuple[AgentId, ...]] | None = None
 

@@ -24,8 +24,8 @@ OSCILLATION_SAMPLES = 200  # an input reversed at this many samples in a row, st
 
 
 class KinematicPlant:
-    """`checks = False` (the event clock's replica of one agent, models/formation/model.py `local_plant`):
-    the same step and nothing measured; it then replaces its arrays, never writes into one, so a saved
+    """`checks = False` (the event clock's replica of a host's agents, models/formation/model.py
+    `bank_plant`): the same step and nothing measured; it then replaces its arrays, never writes into one, so a saved
     copy may share them (agent/lookahead.py)."""
 
     def __init__(self, dt: float, initial: Mapping[AgentId, np.ndarray], followers: Iterable[AgentId],
@@ -69,23 +69,24 @@ class KinematicPlant:
 
     def step(self, inputs: Mapping[AgentId, np.ndarray]) -> None:
         require_inputs(self.followers, inputs, self.sample)
-        if not self.measures:
-            for i in self.followers:
-                self._states[i] = self._states[i] + self.dt * np.asarray(inputs[i], dtype=float).reshape(2)
-            self.sample += 1
-            return
         for i in self.followers:
             u = np.asarray(inputs[i], dtype=float).reshape(2)
-            if not u.any():  # (3-9): stopped (V_u, a formation neighbour not sensed), or at rest
-                runs = self.stopped[i]
-                if runs and runs[-1][1] == self.sample - 1:
-                    runs[-1][1] = self.sample
-                elif len(runs) < self._runs_each:
-                    runs.append([self.sample, self.sample])
-            self._watch(i, u)
+            if self.measures:
+                self._stopped(i, u)
+                self._watch(i, u)
             self._states[i] = self._states[i] + self.dt * u
         self.sample += 1
-        self._check()
+        if self.measures:
+            self._check()
+
+    def _stopped(self, i: AgentId, u: np.ndarray) -> None:
+        """Note the samples at which u_i = 0: (3-9) stopped (V_u, a formation neighbour not sensed), or at rest."""
+        if not u.any():
+            runs = self.stopped[i]
+            if runs and runs[-1][1] == self.sample - 1:
+                runs[-1][1] = self.sample
+            elif len(runs) < self._runs_each:
+                runs.append([self.sample, self.sample])
 
     def _check(self) -> None:
         k = self.sample
@@ -101,13 +102,14 @@ class KinematicPlant:
                 contact = True
                 self._collided(k, f"agents {self.ids[self._I[at]]} and {self.ids[self._J[at]]} met")
             dp = d[self._P]
-            far = int(np.argmax(dp)) if dp.size else -1  # (no formation pair: nothing to keep in range)
-            if dp.size and dp[far] > self.max_pair[0]:
-                self.max_pair = (float(dp[far]), self.pairs[far], k)
-            if dp.size and dp[far] >= self.R_s:
-                for n in np.flatnonzero(dp >= self.R_s):
-                    seen = self.out_of_range.setdefault(self.pairs[n], [0, k])
-                    seen[0] += 1
+            if dp.size:  # (no formation pair: nothing to keep in range)
+                far = int(np.argmax(dp))
+                if dp[far] > self.max_pair[0]:
+                    self.max_pair = (float(dp[far]), self.pairs[far], k)
+                if dp[far] >= self.R_s:
+                    for n in np.flatnonzero(dp >= self.R_s):
+                        seen = self.out_of_range.setdefault(self.pairs[n], [0, k])
+                        seen[0] += 1
         if self.obstacles.size:
             diff = q[:, None, :] - self.obstacles[None, :, :]
             do = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
